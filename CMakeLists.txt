@@ -1,0 +1,63 @@
+cmake_minimum_required(VERSION 3.22)
+project(mirrorball VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE RelWithDebInfo CACHE STRING "Build type" FORCE)
+endif()
+
+option(MB_BUILD_TESTS "Build the unit and integration tests" ON)
+option(MB_BUILD_BENCHMARKS "Build the Google Benchmark programs in bench/" ON)
+option(MB_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
+option(MB_WERROR "Treat compiler warnings as errors" OFF)
+
+list(APPEND CMAKE_MODULE_PATH "${CMAKE_CURRENT_SOURCE_DIR}/cmake")
+include(MbHelpers)
+
+if(MB_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer
+                      -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc photo calib3d)
+find_package(Ceres REQUIRED)
+find_package(OpenImageIO REQUIRED)
+find_package(OpenEXR REQUIRED)
+find_package(Imath REQUIRED)
+find_package(CLI11 REQUIRED)
+find_package(nlohmann_json 3 REQUIRED)
+find_package(Threads REQUIRED)
+
+if(MB_BUILD_TESTS)
+  enable_testing()
+  find_package(GTest REQUIRED)
+  include(GoogleTest)
+endif()
+if(MB_BUILD_BENCHMARKS)
+  find_package(benchmark REQUIRED)
+endif()
+
+# The version string every output records (EXR headers, reports, --version).
+configure_file(core/version.h.in "${CMAKE_CURRENT_BINARY_DIR}/generated/mb/version.h" @ONLY)
+
+# Test data is found through this path, never the current directory.
+set(MB_TEST_DATA_DIR "${CMAKE_CURRENT_SOURCE_DIR}/tests/data")
+
+# Modules, bottom to top: core <- capture, calibrate, mapgen <- synth <- app.
+add_subdirectory(core)
+add_subdirectory(capture)
+add_subdirectory(calibrate)
+add_subdirectory(mapgen)
+add_subdirectory(synth)
+add_subdirectory(app)
+if(MB_BUILD_TESTS)
+  add_subdirectory(tests)
+endif()
+if(MB_BUILD_BENCHMARKS)
+  add_subdirectory(bench)
+endif()

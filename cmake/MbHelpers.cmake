@@ -1,0 +1,42 @@
+# One helper per target kind (after COLMAP's CMakeHelper.cmake).
+#
+# Headers are included as "<module>/<file>.h" relative to the source root, so a
+# module can only reach a sibling through the sibling's target (and its public
+# headers), which keeps the dependency direction explicit in CMake.
+
+set(MB_WARNING_FLAGS -Wall -Wextra -Wpedantic -Wshadow -Wnon-virtual-dtor)
+
+function(mb_add_library NAME)
+  cmake_parse_arguments(ARG "" "" "SRCS;PUBLIC_DEPS;PRIVATE_DEPS" ${ARGN})
+  add_library(${NAME} STATIC ${ARG_SRCS})
+  target_include_directories(${NAME} PUBLIC
+    "${PROJECT_SOURCE_DIR}" "${PROJECT_BINARY_DIR}/generated")
+  target_link_libraries(${NAME} PUBLIC ${ARG_PUBLIC_DEPS} PRIVATE ${ARG_PRIVATE_DEPS})
+  target_compile_options(${NAME} PRIVATE ${MB_WARNING_FLAGS} $<$<BOOL:${MB_WERROR}>:-Werror>)
+endfunction()
+
+# A GoogleTest executable; every TEST becomes its own CTest entry.
+function(mb_add_test NAME)
+  if(NOT MB_BUILD_TESTS)
+    return()
+  endif()
+  cmake_parse_arguments(ARG "" "" "SRCS;DEPS;LABELS" ${ARGN})
+  add_executable(${NAME} ${ARG_SRCS})
+  target_link_libraries(${NAME} PRIVATE ${ARG_DEPS} GTest::gtest GTest::gtest_main)
+  target_compile_options(${NAME} PRIVATE ${MB_WARNING_FLAGS})
+  target_compile_definitions(${NAME} PRIVATE
+    MB_TEST_DATA_DIR="${MB_TEST_DATA_DIR}"
+    MB_BINARY_DIR="${PROJECT_BINARY_DIR}")
+  gtest_discover_tests(${NAME} DISCOVERY_TIMEOUT 60
+    PROPERTIES LABELS "${ARG_LABELS}")
+endfunction()
+
+function(mb_add_benchmark NAME)
+  if(NOT MB_BUILD_BENCHMARKS)
+    return()
+  endif()
+  cmake_parse_arguments(ARG "" "" "SRCS;DEPS" ${ARGN})
+  add_executable(${NAME} ${ARG_SRCS})
+  target_link_libraries(${NAME} PRIVATE ${ARG_DEPS} benchmark::benchmark)
+  target_compile_options(${NAME} PRIVATE ${MB_WARNING_FLAGS})
+endfunction()

@@ -1,0 +1,8 @@
+mb_add_library(mb_core
+  SRCS camera.cc frames.cc image.cc mirror_ball.cc outline.cc
+  PUBLIC_DEPS Eigen3::Eigen)
+
+mb_add_test(core_test
+  SRCS camera_test.cc mirror_ball_test.cc frames_test.cc outline_test.cc
+  DEPS mb_core ${OpenCV_LIBS}
+  LABELS unit)

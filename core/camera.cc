@@ -1,0 +1,138 @@
+#include "core/camera.h"
+
+#include <algorithm>
+#include <sstream>
+
+#include <Eigen/LU>
+
+#include "core/check.h"
+
+namespace mb {
+namespace {
+
+// Derivative of the radial distortion r * (1 + k1 r^2 + k2 r^4 + k3 r^6)
+// with respect to r.
+double RadialSlope(double r, double k1, double k2, double k3) {
+  const double r2 = r * r;
+  return 1.0 + r2 * (3.0 * k1 + r2 * (5.0 * k2 + r2 * 7.0 * k3));
+}
+
+// The first radius at which the radial distortion stops increasing, or
+// infinity. Scanned up to r = 20 (87 degrees off-axis), then bisected.
+double FoldOverRadius(double k1, double k2, double k3) {
+  if (k1 == 0.0 && k2 == 0.0 && k3 == 0.0) return std::numeric_limits<double>::infinity();
+  constexpr double kMaxRadius = 20.0;
+  constexpr int kSteps = 20000;
+  double prev = 0.0;
+  for (int i = 1; i <= kSteps; ++i) {
+    const double r = kMaxRadius * i / kSteps;
+    if (RadialSlope(r, k1, k2, k3) <= 0.0) {
+      double lo = prev, hi = r;
+      for (int k = 0; k < 100; ++k) {
+        const double mid = 0.5 * (lo + hi);
+        (RadialSlope(mid, k1, k2, k3) > 0.0 ? lo : hi) = mid;
+      }
+      return lo;
+    }
+    prev = r;
+  }
+  return std::numeric_limits<double>::infinity();
+}
+
+}  // namespace
+
+std::string Camera::ValidationError(int width_px, int height_px, double fx_px, double fy_px,
+                                    double cx_px, double cy_px,
+                                    const std::array<double, 5>& distortion) {
+  std::ostringstream os;
+  if (width_px <= 0 || height_px <= 0) {
+    os << "image size must be positive (got " << width_px << " x " << height_px << ")";
+  } else if (!std::isfinite(fx_px) || !std::isfinite(fy_px) || fx_px <= 0 || fy_px <= 0) {
+    os << "focal lengths must be positive and finite (got fx = " << fx_px << ", fy = " << fy_px
+       << " px)";
+  } else if (!std::isfinite(cx_px) || !std::isfinite(cy_px)) {
+    os << "principal point must be finite";
+  } else if (std::any_of(distortion.begin(), distortion.end(),
+                         [](double d) { return !std::isfinite(d); })) {
+    os << "distortion coefficients must be finite";
+  }
+  return os.str();
+}
+
+Camera::Camera(int width_px, int height_px, double fx_px, double fy_px, double cx_px,
+               double cy_px, const std::array<double, 5>& distortion)
+    : width_(width_px), height_(height_px) {
+  const std::string error =
+      ValidationError(width_px, height_px, fx_px, fy_px, cx_px, cy_px, distortion);
+  if (!error.empty()) internal::CheckFailed(__FILE__, __LINE__, "invalid camera: " + error);
+  params_ = {fx_px,         fy_px,         cx_px,         cy_px,        distortion[0],
+             distortion[1], distortion[2], distortion[3], distortion[4]};
+  max_normalized_radius_ = FoldOverRadius(distortion[0], distortion[1], distortion[4]);
+}
+
+Camera Camera::FromHorizontalFov(int width_px, int height_px, double hfov_deg) {
+  MB_CHECK_GT(hfov_deg, 0.0);
+  MB_CHECK_LT(hfov_deg, 180.0);
+  const double f = 0.5 * width_px / std::tan(0.5 * hfov_deg * M_PI / 180.0);
+  return Camera(width_px, height_px, f, f, 0.5 * (width_px - 1), 0.5 * (height_px - 1));
+}
+
+bool Camera::has_distortion() const {
+  return std::any_of(params_.begin() + 4, params_.end(), [](double d) { return d != 0.0; });
+}
+
+bool Camera::PixelFromRay(const Eigen::Vector3d& ray_in_cam, Eigen::Vector2d* pixel) const {
+  if (!(ray_in_cam.z() > 0.0)) return false;
+  const double x = ray_in_cam.x() / ray_in_cam.z();
+  const double y = ray_in_cam.y() / ray_in_cam.z();
+  if (std::hypot(x, y) > max_normalized_radius_) return false;
+  return PixelFromRayT(params_.data(), ray_in_cam.data(), pixel->data());
+}
+
+bool Camera::Undistort(const Eigen::Vector2d& distorted, Eigen::Vector2d* undistorted) const {
+  if (!has_distortion()) {
+    *undistorted = distorted;
+    return true;
+  }
+  const double* d = params_.data() + 4;
+  const double k1 = d[0], k2 = d[1], p1 = d[2], p2 = d[3], k3 = d[4];
+  Eigen::Vector2d p = distorted;
+  for (int iter = 0; iter < kUndistortMaxIterations; ++iter) {
+    double xd, yd;
+    DistortNormalized(d, p.x(), p.y(), &xd, &yd);
+    const Eigen::Vector2d residual(xd - distorted.x(), yd - distorted.y());
+    if (residual.norm() <= kUndistortTolerance) {
+      if (p.norm() > max_normalized_radius_) return false;
+      *undistorted = p;
+      return true;
+    }
+    // Jacobian of the distortion map at p.
+    const double x = p.x(), y = p.y();
+    const double r2 = x * x + y * y;
+    const double radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
+    const double dradial_dr2 = k1 + r2 * (2.0 * k2 + r2 * 3.0 * k3);
+    Eigen::Matrix2d jac;
+    jac(0, 0) = radial + 2.0 * x * x * dradial_dr2 + 2.0 * p1 * y + 6.0 * p2 * x;
+    jac(0, 1) = 2.0 * x * y * dradial_dr2 + 2.0 * p1 * x + 2.0 * p2 * y;
+    jac(1, 0) = 2.0 * x * y * dradial_dr2 + 2.0 * p1 * x + 2.0 * p2 * y;
+    jac(1, 1) = radial + 2.0 * y * y * dradial_dr2 + 6.0 * p1 * y + 2.0 * p2 * x;
+    const double det = jac.determinant();
+    if (!(std::abs(det) > 1e-12)) return false;
+    Eigen::Vector2d step = jac.inverse() * residual;
+    // Damping keeps Newton inside the monotonic region on strong distortion.
+    const double max_step = 0.25 * std::max(1.0, p.norm());
+    if (step.norm() > max_step) step *= max_step / step.norm();
+    p -= step;
+  }
+  return false;
+}
+
+bool Camera::RayFromPixel(const Eigen::Vector2d& pixel, Eigen::Vector3d* ray_in_cam) const {
+  const Eigen::Vector2d distorted((pixel.x() - cx()) / fx(), (pixel.y() - cy()) / fy());
+  Eigen::Vector2d normalized;
+  if (!Undistort(distorted, &normalized)) return false;
+  *ray_in_cam = Eigen::Vector3d(normalized.x(), normalized.y(), 1.0).normalized();
+  return true;
+}
+
+}  // namespace mb

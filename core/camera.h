@@ -1,0 +1,126 @@
+#pragma once
+// Pinhole camera with OpenCV's distortion model.
+//
+// Conventions (DESIGN.md section 2):
+// - Photo pixels: x right, y down, the centre of pixel (0,0) at (0,0), exactly
+//   OpenCV's convention, so K and distortion coefficients from
+//   cv::calibrateCamera apply unchanged.
+// - Camera frame: x right, y down, z forward.
+// - Distortion (OpenCV's 5-coefficient model, k1, k2, p1, p2, k3), applied to
+//   the normalised coordinates (x, y) = (X/Z, Y/Z) of a ray:
+//     r2 = x^2 + y^2,  radial = 1 + k1 r2 + k2 r2^2 + k3 r2^3
+//     xd = x radial + 2 p1 x y + p2 (r2 + 2 x^2)
+//     yd = y radial + p1 (r2 + 2 y^2) + 2 p2 x y
+//     u  = fx xd + cx,  v = fy yd + cy
+//
+// Distortion polynomials fold over beyond some radius (for k1 < 0 the image of
+// a wide ray comes back inwards). The model is only used inside the radius
+// where the radial part is still increasing (`max_normalized_radius()`); rays
+// beyond it are reported as not imaged instead of being sent to a wrong pixel.
+//
+// Undistortion (pixel -> ray) is Newton's method on the 2x2 distortion map,
+// started at the distorted point and stopped when the distortion of the
+// estimate reproduces the pixel to kUndistortTolerance in normalised units
+// (1e-13, i.e. below 1e-9 px for focal lengths under 1e4 px).
+
+#include <array>
+#include <cmath>
+#include <limits>
+#include <string>
+
+#include <Eigen/Core>
+
+namespace mb {
+
+// Parameter block order used by the templated functions (and by Ceres later):
+// fx, fy, cx, cy, k1, k2, p1, p2, k3.
+inline constexpr int kCameraNumParams = 9;
+
+// Distorts normalised coordinates. Usable with Ceres jets.
+template <typename T>
+void DistortNormalized(const T* dist, const T& x, const T& y, T* xd, T* yd) {
+  const T& k1 = dist[0];
+  const T& k2 = dist[1];
+  const T& p1 = dist[2];
+  const T& p2 = dist[3];
+  const T& k3 = dist[4];
+  const T r2 = x * x + y * y;
+  const T radial = T(1) + r2 * (k1 + r2 * (k2 + r2 * k3));
+  *xd = x * radial + T(2) * p1 * x * y + p2 * (r2 + T(2) * x * x);
+  *yd = y * radial + p1 * (r2 + T(2) * y * y) + T(2) * p2 * x * y;
+}
+
+// Projects a ray in the camera frame to a pixel. Returns false for rays that
+// do not point forward (z <= 0). It does not check the fold-over radius (that
+// needs a precomputed bound; see Camera::PixelFromRay). Usable with Ceres jets.
+template <typename T>
+bool PixelFromRayT(const T* params, const T* ray_in_cam, T* pixel) {
+  if (!(ray_in_cam[2] > T(0))) return false;
+  const T x = ray_in_cam[0] / ray_in_cam[2];
+  const T y = ray_in_cam[1] / ray_in_cam[2];
+  T xd, yd;
+  DistortNormalized(params + 4, x, y, &xd, &yd);
+  pixel[0] = params[0] * xd + params[2];
+  pixel[1] = params[1] * yd + params[3];
+  return true;
+}
+
+class Camera {
+ public:
+  static constexpr double kUndistortTolerance = 1e-13;
+  static constexpr int kUndistortMaxIterations = 50;
+
+  Camera() = default;
+  // Validates the intrinsics (CHECKs: callers validate user input with
+  // ValidationError() first).
+  Camera(int width_px, int height_px, double fx_px, double fy_px, double cx_px, double cy_px,
+         const std::array<double, 5>& distortion = {0, 0, 0, 0, 0});
+  // A distortion-free camera with the principal point at the image centre and
+  // the given horizontal field of view.
+  static Camera FromHorizontalFov(int width_px, int height_px, double hfov_deg);
+
+  // Empty if the values describe a usable camera, otherwise what is wrong.
+  static std::string ValidationError(int width_px, int height_px, double fx_px, double fy_px,
+                                     double cx_px, double cy_px,
+                                     const std::array<double, 5>& distortion);
+
+  int width() const { return width_; }
+  int height() const { return height_; }
+  double fx() const { return params_[0]; }
+  double fy() const { return params_[1]; }
+  double cx() const { return params_[2]; }
+  double cy() const { return params_[3]; }
+  std::array<double, 5> distortion() const {
+    return {params_[4], params_[5], params_[6], params_[7], params_[8]};
+  }
+  const std::array<double, kCameraNumParams>& params() const { return params_; }
+  bool has_distortion() const;
+  // Largest normalised radius sqrt(x^2 + y^2) inside which the radial
+  // distortion is monotonic (infinity without distortion).
+  double max_normalized_radius() const { return max_normalized_radius_; }
+
+  // Pixel of a ray (any length) in the camera frame. False if the ray is not
+  // in front of the camera or lies beyond the fold-over radius. The pixel may
+  // be outside the image; see Contains().
+  bool PixelFromRay(const Eigen::Vector3d& ray_in_cam, Eigen::Vector2d* pixel) const;
+  // Unit ray through a pixel. False if the pixel lies beyond the image of the
+  // fold-over radius (undistortion has no unique answer there).
+  bool RayFromPixel(const Eigen::Vector2d& pixel, Eigen::Vector3d* ray_in_cam) const;
+  // Normalised undistorted coordinates (x, y) for distorted normalised ones.
+  bool Undistort(const Eigen::Vector2d& distorted, Eigen::Vector2d* undistorted) const;
+
+  // True if the pixel position lies inside the image, between the centres of
+  // the first and last pixels extended by half a pixel on each side.
+  bool Contains(const Eigen::Vector2d& pixel) const {
+    return pixel.x() >= -0.5 && pixel.y() >= -0.5 && pixel.x() < width_ - 0.5 &&
+           pixel.y() < height_ - 0.5;
+  }
+
+ private:
+  int width_ = 0;
+  int height_ = 0;
+  std::array<double, kCameraNumParams> params_{};
+  double max_normalized_radius_ = std::numeric_limits<double>::infinity();
+};
+
+}  // namespace mb

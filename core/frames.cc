@@ -1,0 +1,27 @@
+#include "core/frames.h"
+
+#include <cmath>
+
+#include <Eigen/Geometry>
+
+#include "core/check.h"
+
+namespace mb {
+
+Eigen::Matrix3d WorldFromCam() { return Eigen::Vector3d(1.0, -1.0, -1.0).asDiagonal(); }
+
+Eigen::Matrix3d RotationFromYawPitchRoll(double yaw_deg, double pitch_deg, double roll_deg) {
+  constexpr double kDegToRad = M_PI / 180.0;
+  return (Eigen::AngleAxisd(yaw_deg * kDegToRad, Eigen::Vector3d::UnitY()) *
+          Eigen::AngleAxisd(pitch_deg * kDegToRad, Eigen::Vector3d::UnitX()) *
+          Eigen::AngleAxisd(roll_deg * kDegToRad, Eigen::Vector3d::UnitZ()))
+      .toRotationMatrix();
+}
+
+Eigen::Matrix3d RotationFromUp(const Eigen::Vector3d& up_in_world) {
+  MB_CHECK_GT(up_in_world.norm(), 0.0);
+  return Eigen::Quaterniond::FromTwoVectors(up_in_world.normalized(), Eigen::Vector3d::UnitY())
+      .toRotationMatrix();
+}
+
+}  // namespace mb

@@ -1,0 +1,30 @@
+#pragma once
+// The world frame of every output map, and user rotations (DESIGN.md
+// section 2).
+//
+// World frame: right-handed, Y up, fixed to the camera:
+//   X_world = x_cam, Y_world = -y_cam, Z_world = -z_cam.
+// The camera looks along -Z; +Z points back at the photographer, which is what
+// the centre of the ball shows; the blind cone behind the ball is around -Z
+// for a ball on the optical axis. This is Debevec's angular-map convention.
+//
+// A user rotation R is applied on top (an active rotation of directions):
+//   dir_in_output = R * world_from_cam * dir_in_cam.
+// RotationFromYawPitchRoll(yaw, pitch, roll) = Ry(yaw) * Rx(pitch) * Rz(roll),
+// each a right-handed rotation about the output frame's own axis (Y up, X
+// right, Z back), angles in degrees.
+
+#include <Eigen/Core>
+
+namespace mb {
+
+// The fixed part: world_from_cam = diag(1, -1, -1), a proper rotation.
+Eigen::Matrix3d WorldFromCam();
+
+Eigen::Matrix3d RotationFromYawPitchRoll(double yaw_deg, double pitch_deg, double roll_deg);
+
+// The smallest rotation taking the given vector (world frame, any length) to
+// +Y, so that it becomes "up" in the output maps. CHECKs a non-zero vector.
+Eigen::Matrix3d RotationFromUp(const Eigen::Vector3d& up_in_world);
+
+}  // namespace mb

@@ -1,0 +1,51 @@
+#pragma once
+// The one image type that crosses module boundaries.
+//
+// Pixels are float, interleaved (channel fastest), rows top to bottom, and the
+// centre of pixel (x, y) is at coordinates (x, y) (OpenCV's convention,
+// DESIGN.md section 2). `encoding` says what the numbers mean: linear
+// scene-referred radiance, or sRGB-encoded display values in [0, 1].
+
+#include <cstddef>
+#include <string>
+#include <vector>
+
+#include "core/check.h"
+
+namespace mb {
+
+enum class Encoding { kLinear, kSrgb };
+
+struct Image {
+  int width = 0;
+  int height = 0;
+  int channels = 0;
+  Encoding encoding = Encoding::kLinear;
+  std::vector<float> pixels;  // width * height * channels values.
+
+  Image() = default;
+  Image(int width_px, int height_px, int num_channels, Encoding enc = Encoding::kLinear)
+      : width(width_px), height(height_px), channels(num_channels), encoding(enc) {
+    MB_CHECK_GE(width_px, 0);
+    MB_CHECK_GE(height_px, 0);
+    MB_CHECK_GT(num_channels, 0);
+    pixels.assign(static_cast<size_t>(width_px) * height_px * num_channels, 0.0f);
+  }
+
+  bool empty() const { return pixels.empty(); }
+  size_t index(int x, int y, int c = 0) const {
+    return (static_cast<size_t>(y) * width + x) * channels + c;
+  }
+  float& at(int x, int y, int c = 0) { return pixels[index(x, y, c)]; }
+  float at(int x, int y, int c = 0) const { return pixels[index(x, y, c)]; }
+  float* row(int y) { return pixels.data() + static_cast<size_t>(y) * width * channels; }
+  const float* row(int y) const {
+    return pixels.data() + static_cast<size_t>(y) * width * channels;
+  }
+};
+
+// sRGB transfer functions (IEC 61966-2-1), for 8-bit input and previews only.
+float SrgbToLinear(float encoded);
+float LinearToSrgb(float linear);
+
+}  // namespace mb
