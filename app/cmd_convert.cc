@@ -1,0 +1,49 @@
+// mirrorball convert: lat-long environment -> other maps (mapgen/convert.h).
+
+#include <iostream>
+
+#include "app/commands.h"
+#include "core/error.h"
+#include "core/frames.h"
+#include "mapgen/convert.h"
+
+namespace mb::app {
+
+void AddConvertCommand(CLI::App& app) {
+  auto opt = std::make_shared<ConvertOptions>();
+  auto rotate = std::make_shared<std::vector<double>>();
+  auto format = std::make_shared<std::string>("exr");
+  CLI::App* cmd = app.add_subcommand(
+      "convert",
+      "Convert a lat-long environment (OpenEXR convention) into cube, angular, sphere or\n"
+      "lat-long maps, optionally rotated. Example:\n"
+      "  mirrorball convert env.exr --out maps --cube 256 --angular 512 --preview");
+  cmd->add_option("input", opt->input_path, "Lat-long environment (EXR, HDR, ...)")
+      ->required();
+  cmd->add_option("--out", opt->out_dir, "Output folder (must exist)")->required();
+  cmd->add_option("--latlong", opt->latlong_width, "Write a lat-long map of this width (px)");
+  cmd->add_option("--cube", opt->cube_size, "Write a cube map with this face size (px)");
+  cmd->add_option("--cube-layout", opt->cube_layout,
+                  "strip (OpenEXR N x 6N, default), hcross, vcross or faces");
+  cmd->add_option("--angular", opt->angular_size, "Write an angular (light probe) map (px)");
+  cmd->add_option("--spheremap", opt->sphere_size, "Write an orthographic sphere map (px)");
+  cmd->add_option("--rotate", *rotate, "Rotate the environment: yaw,pitch,roll in degrees")
+      ->delimiter(',')
+      ->expected(3);
+  cmd->add_option("--format", *format, "exr (half, default), exr-float or hdr");
+  cmd->add_flag("--preview", opt->preview, "Also write an sRGB PNG preview of each map");
+  cmd->add_option("--preview-exposure", opt->preview_exposure, "Preview exposure in stops");
+  cmd->add_option("--threads", opt->threads, "Worker threads (0 = all cores)");
+  cmd->callback([opt, rotate, format]() {
+    if (!rotate->empty()) {
+      opt->rotation = RotationFromYawPitchRoll((*rotate)[0], (*rotate)[1], (*rotate)[2]);
+    }
+    if (!MapFileFormatFromName(*format, &opt->format)) {
+      throw InputError("--format must be exr, exr-float or hdr (got '" + *format + "')");
+    }
+    const ConvertResult result = RunConvert(*opt);
+    for (const std::string& path : result.written) std::cout << "wrote " << path << "\n";
+  });
+}
+
+}  // namespace mb::app

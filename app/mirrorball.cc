@@ -1,0 +1,45 @@
+// The `mirrorball` command-line tool: one binary, thin subcommands over the
+// libraries. Exit statuses are listed in core/error.h and README.md.
+
+#include <iostream>
+#include <string>
+
+#include <CLI/CLI.hpp>
+
+#include "app/commands.h"
+#include "core/error.h"
+#include "mb/version.h"
+
+int main(int argc, char** argv) {
+  CLI::App app{
+      "mirrorball: calibrated HDR environment maps from photographs of a mirror ball.\n"
+      "Fits the ball at its real (finite) distance and resamples into lat-long, cube,\n"
+      "angular and sphere maps.",
+      "mirrorball"};
+  app.set_version_flag("--version", std::string("mirrorball ") + mb::kVersion);
+  app.require_subcommand(1);
+  app.fallthrough(false);
+  mb::app::AddConvertCommand(app);
+
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::CallForHelp& e) {
+    return app.exit(e);  // help goes to stdout, status 0
+  } catch (const CLI::CallForAllHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::CallForVersion& e) {
+    return app.exit(e);
+  } catch (const CLI::ParseError& e) {
+    std::cerr << "mirrorball: " << e.what() << "\n"
+              << "Run 'mirrorball --help' for the list of commands and "
+                 "'mirrorball COMMAND --help' for a command's options.\n";
+    return mb::kExitUsage;
+  } catch (const mb::InputError& e) {
+    std::cerr << "mirrorball: error: " << e.what() << "\n";
+    return e.exit_status();
+  } catch (const std::exception& e) {
+    std::cerr << "mirrorball: error: " << e.what() << "\n";
+    return mb::kExitFailure;
+  }
+  return mb::kExitOk;
+}

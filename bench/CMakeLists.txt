@@ -1,0 +1,2 @@
+mb_add_benchmark(bench_geometry SRCS bench_geometry.cc DEPS mb_core)
+mb_add_benchmark(bench_projection SRCS bench_projection.cc DEPS mb_mapgen)

@@ -1,0 +1,70 @@
+#pragma once
+// Fitting a ball's outline cone to edge points (DESIGN.md section 4).
+//
+// A ray u is on the outline iff angle(u, a) = asin(eps). With the camera's
+// intrinsics known, the edge pixels become rays and the fit has three
+// parameters: the axis a on the unit sphere (Ceres SphereManifold) and the
+// cone's half-angle gamma = asin(eps). gamma (not eps, nor a distance and a
+// radius) is the parameter because the residual is linear in it, which keeps
+// the problem equally conditioned from eps = 1e-5 (a telephoto far away) to
+// eps = 0.7 (very close).
+//
+// Residual per edge point, in pixel-equivalent units so that the robust
+// loss's scale reads in pixels: f * (angle(u_i, a) - gamma), f the mean focal
+// length. Loss: Cauchy with the given scale.
+//
+// Uncertainties come from Ceres' covariance at the solution, scaled by the
+// residuals' variance (the loss's inliers), and are turned into the predicted
+// direction error of the map: the largest change of the reflected direction
+// over the ball's disc (outside the rim band) when the parameters move by one
+// standard deviation along each principal axis of the covariance.
+
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "core/camera.h"
+#include "core/mirror_ball.h"
+
+namespace mb {
+
+struct ConeFitOptions {
+  // Scale of the Cauchy loss, in pixels. Default 1; > 0.
+  double loss_scale_px = 1.0;
+  // Points whose final residual exceeds this many robust standard deviations
+  // (and at least 1 px) are reported as outliers. Default 3; > 0.
+  double outlier_sigmas = 3.0;
+  // Ceres iterations. Default 100; >= 1.
+  int max_iterations = 100;
+  // Rim band (degrees) excluded when predicting the map's direction error.
+  // Default 2; >= 0.
+  double rim_band_deg = 2.0;
+  // Empty if usable, otherwise what is wrong.
+  std::string ValidationError() const;
+};
+
+struct ConeFitResult {
+  bool converged = false;
+  std::string message;  // Ceres' summary line, or why the fit failed
+  Eigen::Vector3d axis_in_cam = Eigen::Vector3d::UnitZ();
+  double eps = 0.0;
+  int num_points = 0;
+  int num_inliers = 0;
+  double rms_px = 0.0;  // RMS residual of the inliers, pixel-equivalent
+  // One-sigma uncertainties; valid when covariance_ok.
+  bool covariance_ok = false;
+  double axis_sigma_deg = 0.0;   // largest axis standard deviation
+  double eps_sigma_rel = 0.0;    // sigma(eps) / eps
+  double predicted_direction_error_deg = 0.0;
+  std::vector<bool> inlier;  // per input point
+
+  MirrorBall ball() const { return MirrorBall(axis_in_cam, eps); }
+};
+
+// Needs at least 5 points; fewer (or points the camera cannot unproject) give
+// converged = false with a message. Throws InputError for bad options.
+ConeFitResult FitOutlineCone(const Camera& camera, const std::vector<Eigen::Vector2d>& edge_px,
+                             const ConeFitOptions& options = {});
+
+}  // namespace mb

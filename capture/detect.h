@@ -1,0 +1,190 @@
+#pragma once
+// Finding mirror balls in a photo, to sub-pixel accuracy (DESIGN.md section 4,
+// "Detect").
+//
+// Pipeline, coarse to fine:
+//  1. Luminance pyramid: one pass over the photo averages it into blocks (the
+//     "fine" level, long side <= 2048 px), halved down to the "coarse" level
+//     (long side <= DetectOptions::coarse_size_px).
+//  2. Candidates: gradient-based circle candidates on the coarse level (and on
+//     finer levels for balls too small to show there), each scored by the edge
+//     support around its circumference; or the user's hint.
+//  3. For each candidate, refine -> fit, level by level down to the photo's own
+//     pixels: sample the luminance along normals of the current outline, find
+//     the sub-pixel edge on each (the peak of the derivative of the
+//     Gaussian-smoothed profile, located by a Gaussian fit), then fit an
+//     ellipse to the edge points by iteratively reweighted least squares on the
+//     Sampson distance with Tukey's biweight and a MAD scale, which rejects the
+//     stand, occluders and highlights as outliers.
+//  4. Rank: overlapping detections are merged, balls below min_confidence are
+//     dropped, and chrome balls (high-contrast reflected detail inside) come
+//     before smooth (grey, diffuse) ones; ties by confidence.
+//
+// Profiles are smoothed only along the normal, which passes through the
+// centre of curvature, so the sigma^2/(2R) inward bias of 2-D smoothing
+// (DESIGN.md section 4) does not arise; the refinement works on linear
+// luminance, where an anti-aliased edge is a coverage-weighted mix.
+//
+// Coordinates are photo pixels in OpenCV's convention (the centre of pixel
+// (0,0) at (0,0)); the ellipse convention is core/outline.h's. Pixels outside
+// the frame are never sampled: a partly visible ball is fitted to its visible
+// arc and `visible_fraction` says how much of the outline that is.
+//
+// A photo without a ball gives an empty result (a runtime outcome); invalid
+// options throw mb::InputError.
+
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "core/image.h"
+#include "core/outline.h"
+
+namespace mb {
+
+// An approximate ball given by the user (photo pixels).
+struct CircleHint {
+  Eigen::Vector2d center_px = Eigen::Vector2d::Zero();
+  double radius_px = 0.0;
+};
+
+// A rectangle of the photo in pixels: columns [x, x + width), rows [y, y + height).
+struct PixelRegion {
+  int x = 0;
+  int y = 0;
+  int width = 0;
+  int height = 0;
+};
+
+struct DetectOptions {
+  // Approximate centre and radius of the ball (photo px). With a hint only
+  // balls whose centre lies within 0.5 radius of it and whose radius is
+  // within a factor 1.5 of it are considered. Default none (search the photo).
+  std::optional<CircleHint> hint;
+  // Search only for balls whose centre lies in this rectangle (photo px); the
+  // outline may extend beyond it. Default none (the whole photo). Must overlap
+  // the photo.
+  std::optional<PixelRegion> region;
+  // Report at most this many balls, best first. Default 4; >= 1.
+  int max_balls = 4;
+  // Smallest and largest ball radius searched for (photo px). Defaults 16 px
+  // and 0 (= no upper limit: up to the photo's long side). min >= 4; max is 0
+  // or > min. On photos larger than 2048 px the smallest ball found without a
+  // hint is about 3 px of the fine level (6 px on a 24 MP photo).
+  double min_radius_px = 16.0;
+  double max_radius_px = 0.0;
+  // Balls whose confidence is below this are not reported. Default 0.35; in [0, 1].
+  double min_confidence = 0.35;
+  // Long side of the coarse image the candidates are found on (px). Default
+  // 512; in [128, 4096].
+  int coarse_size_px = 512;
+  // Normals sampled around the outline at the photo's resolution (about one
+  // per pixel of perimeter, at least 360, at most this). Default 2000; in [64, 20000].
+  int max_normals = 2000;
+  // Standard deviation of the Gaussian that smooths each profile along its
+  // normal before the edge is located (photo px). Default 1.0; in [0.3, 8].
+  double edge_sigma_px = 1.0;
+  // Refine -> fit iterations at the photo's resolution. Default 3; in [1, 10].
+  int refine_iterations = 3;
+  // Fit a circle instead of an ellipse (for an orthographic or centred view).
+  // Default false: an ellipse, except on outlines with less than
+  // min_arc_for_ellipse of their length visible, where a free ellipse is not
+  // determined and a circle is fitted (reported in DetectedBall::model).
+  bool circle_only = false;
+  // Visible fraction of the outline below which a circle is fitted instead of
+  // an ellipse. Default 0.35; in [0, 1].
+  double min_arc_for_ellipse = 0.35;
+  // Worker threads for the pass over the full photo (0 = up to 2, this
+  // project's target machine; more do not help a memory-bound pass). Default 0; >= 0.
+  int threads = 0;
+
+  // Empty if the options are usable, otherwise what is wrong (naming the field).
+  std::string ValidationError() const;
+};
+
+struct DetectedBall {
+  // The fitted outline (photo px, core/outline.h convention).
+  Ellipse ellipse;
+  // Circle-equivalent: the ellipse's centre and the radius of the circle with
+  // the same area, sqrt(semi_major * semi_minor) (photo px).
+  double equivalent_radius_px = 0.0;
+  // "ellipse" or "circle": the model fitted (see DetectOptions::circle_only).
+  std::string model = "ellipse";
+  // Sub-pixel edge points (photo px) used by the final fit, and those rejected
+  // as outliers (stand, occluders, highlights, reflections near the rim).
+  std::vector<Eigen::Vector2d> edge_points_px;
+  std::vector<Eigen::Vector2d> rejected_points_px;
+  // RMS of the inliers' distances to the fitted outline (photo px).
+  double rms_px = 0.0;
+  // Robust scale of the residuals (1.4826 MAD, photo px).
+  double residual_scale_px = 0.0;
+  // 1-sigma uncertainty of the centre and of the equivalent radius from the
+  // fit's covariance (photo px); optimistic where edge errors are correlated.
+  double center_sigma_px = 0.0;
+  double radius_sigma_px = 0.0;
+  // Fraction of the outline's length that lies inside the frame and has an
+  // accepted edge point, in [0, 1].
+  double visible_fraction = 0.0;
+  // Fraction of the outline's length inside the frame, in [0, 1].
+  double in_frame_fraction = 0.0;
+  // Normals sampled at the final pass (all around the outline).
+  int num_normals = 0;
+  // How much the outline is worth trusting, in [0, 1]: edge support inside
+  // the frame, times a penalty for the residual relative to what a clean edge
+  // gives at this size.
+  double confidence = 0.0;
+  // High-contrast reflected detail inside the outline, in [0, 1]: near 1 for a
+  // chrome ball, near 0 for a smooth (grey, diffuse) ball.
+  double chrome_score = 0.0;
+  bool is_chrome = false;
+};
+
+// Wall-clock time of each stage (milliseconds).
+struct DetectTimings {
+  double pyramid_ms = 0.0;     // luminance pyramid and noise estimate
+  double candidates_ms = 0.0;  // coarse circle candidates and their scoring
+  double edges_ms = 0.0;       // sampling profiles and locating edges, all levels
+  double fit_ms = 0.0;         // robust ellipse fits, all levels
+  double rank_ms = 0.0;        // chrome score, merging, ranking
+  double total_ms = 0.0;
+};
+
+struct DetectResult {
+  int image_width = 0;
+  int image_height = 0;
+  // Best first: chrome balls before smooth ones, then by confidence.
+  std::vector<DetectedBall> balls;
+  // Candidates refined (before merging and the confidence threshold).
+  int num_candidates = 0;
+  // Estimated noise of the photo's linear luminance (standard deviation, in
+  // the photo's linear units).
+  double noise_sigma = 0.0;
+  DetectTimings timings;
+};
+
+// Finds the balls. Throws InputError if options.ValidationError() is not
+// empty or the photo is empty. Deterministic for any thread count.
+DetectResult DetectBalls(const Image& photo, const DetectOptions& options = {});
+
+struct DetectJsonOptions {
+  // Include the accepted and rejected edge points. Default true.
+  bool include_points = true;
+  // Recorded as "photo" in the JSON when not empty.
+  std::string photo_path;
+};
+
+// The result as JSON: {"photo", "image": {"width", "height"}, "balls": [{
+// "ellipse": {"center": [x, y], "axes": [semi_major, semi_minor], "angle_deg"},
+// "circle": {"center", "radius"}, "rms_px", "visible_fraction", "confidence",
+// "chrome_score", ... , "edge_points_px": [[x, y], ...], ...}], "timings_ms"}.
+std::string DetectResultToJson(const DetectResult& result, const DetectJsonOptions& options = {});
+
+// A copy of the photo (linear, RGB, for a PNG preview: HDR photos are scaled
+// so that their 99th luminance percentile is 0.9) with, for each ball, the
+// fitted outline (green for the first ball, cyan for the others), its centre,
+// the accepted edge points (yellow, every few) and the rejected ones (red).
+Image DrawDetectOverlay(const Image& photo, const DetectResult& result);
+
+}  // namespace mb

@@ -1,0 +1,116 @@
+#pragma once
+// Luminance levels and sub-pixel edges along normals; internal to the
+// detector (capture/detect.h), exposed for its tests.
+//
+// Level coordinates: a level made by averaging F x F blocks of photo pixels
+// has its pixel (x, y) centred on photo pixel (F x + (F - 1) / 2, F y +
+// (F - 1) / 2), so photo = F * level + (F - 1) / 2 on both axes (F = 1 is the
+// photo itself).
+
+#include <memory>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "core/image.h"
+#include "core/outline.h"
+
+namespace mb::detect_internal {
+
+// Rec. 709 / sRGB luminance weights (of linear RGB).
+inline constexpr float kLumaR = 0.2126f;
+inline constexpr float kLumaG = 0.7152f;
+inline constexpr float kLumaB = 0.0722f;
+
+// Bilinear samples of a luminance image in its own pixel coordinates.
+class LumaSampler {
+ public:
+  virtual ~LumaSampler() = default;
+  virtual int width() const = 0;
+  virtual int height() const = 0;
+  // Luminance of pixel (x, y), both in range.
+  virtual float At(int x, int y) const = 0;
+  // Bilinear interpolation; the position must satisfy Inside().
+  double Sample(double x, double y) const;
+  bool Inside(double x, double y) const {
+    return x >= 0.0 && y >= 0.0 && x <= width() - 1 && y <= height() - 1;
+  }
+};
+
+// A float plane (a pyramid level) with its block factor F.
+struct LumaPlane final : LumaSampler {
+  int w = 0;
+  int h = 0;
+  int factor = 1;  // F: photo pixels per level pixel along each axis
+  std::vector<float> values;
+  int width() const override { return w; }
+  int height() const override { return h; }
+  float At(int x, int y) const override { return values[static_cast<size_t>(y) * w + x]; }
+  Eigen::Vector2d ToPhoto(const Eigen::Vector2d& p) const {
+    return factor * p + Eigen::Vector2d::Constant(0.5 * (factor - 1));
+  }
+  Eigen::Vector2d FromPhoto(const Eigen::Vector2d& p) const {
+    return (p - Eigen::Vector2d::Constant(0.5 * (factor - 1))) / factor;
+  }
+};
+
+// The photo's linear luminance, computed per pixel on demand (sRGB-encoded
+// photos are decoded through a table with linear interpolation, error < 1e-6).
+class PhotoLuma final : public LumaSampler {
+ public:
+  explicit PhotoLuma(const Image& photo);
+  int width() const override { return photo_.width; }
+  int height() const override { return photo_.height; }
+  float At(int x, int y) const override;
+
+ private:
+  float Decode(float v) const;
+  const Image& photo_;
+  std::vector<float> table_;  // sRGB decode on [0, 1], empty for linear photos
+};
+
+// Averages F x F blocks of the photo's luminance (linear for linear photos,
+// of the encoded values for sRGB photos: good enough for finding candidates)
+// with up to `threads` threads. The result is deterministic.
+LumaPlane BlockAverageLuma(const Image& photo, int factor, int threads);
+// Averages 2 x 2 blocks.
+LumaPlane HalveLuma(const LumaPlane& plane);
+
+// Standard deviation of the pixel noise of the photo's luminance (in the
+// units At() returns), robustly from the residual of each pixel against the
+// mean of its four neighbours, on a sparse deterministic grid.
+double EstimateNoiseSigma(const LumaSampler& luma);
+
+struct ProfileSearch {
+  double search_px = 3.0;   // edge sought within +-search of the predicted outline
+  double sigma_px = 1.0;    // Gaussian smoothing along the profile
+  double step_px = 0.5;     // sample spacing along the profile
+  double prior_sigma_px = 0.0;  // > 0: prefer edges near the prediction (Gaussian weight)
+  double min_strength = 0.0;    // minimum |derivative| (luminance per px) of an edge
+};
+
+struct EdgeHit {
+  bool in_frame = false;  // the predicted outline point can be sampled
+  bool found = false;     // an edge peak was located
+  Eigen::Vector2d point_px = Eigen::Vector2d::Zero();  // the edge (level px)
+  double offset_px = 0.0;   // along the outward normal, from the prediction
+  double strength = 0.0;    // |derivative| at the peak (luminance per px)
+  double contrast = 0.0;    // step height estimated from the peak, signed (outside - inside)
+};
+
+// For each predicted point and outward unit normal (level px), the sub-pixel
+// position of the strongest (prior-weighted) edge of the profile: the peak of
+// the derivative of the Gaussian-smoothed profile, located by fitting a
+// Gaussian (a parabola to the log) through the peak sample and its
+// neighbours. Only samples inside the frame are used; a peak closer than the
+// smoothing support to the frame is not reported.
+std::vector<EdgeHit> FindEdgesAlongNormals(const LumaSampler& luma,
+                                           const std::vector<Eigen::Vector2d>& points,
+                                           const std::vector<Eigen::Vector2d>& normals,
+                                           const ProfileSearch& search);
+
+// Standard deviation of the derivative filter's response to white pixel
+// noise of standard deviation `noise_sigma`: noise / (2 pi^(1/4) sigma^(3/2)).
+double DerivativeNoiseSigma(double noise_sigma, double sigma_px);
+
+}  // namespace mb::detect_internal

@@ -1,0 +1,298 @@
+#include "capture/detect_ellipse_fit.h"
+
+#include <algorithm>
+#include <cmath>
+
+#include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
+#include <Eigen/LU>
+
+#include "core/check.h"
+
+namespace mb::detect_internal {
+namespace {
+
+constexpr double kMadToSigma = 1.4826;  // 1 / Phi^-1(3/4): MAD -> sigma for Gaussian noise
+
+// Conic parameters in normalised coordinates q = (p - origin) / unit:
+// x = (cx, cy, a11, a12, a22) with F(q) = (q - c)^T A (q - c) - 1, or, for a
+// circle, x = (cx, cy, R).
+using Vec5 = Eigen::Matrix<double, 5, 1>;
+
+struct Frame {
+  Eigen::Vector2d origin;
+  double unit;
+};
+
+Ellipse EllipseFromConic(const Vec5& x, const Frame& f, bool* ok) {
+  Eigen::Matrix2d a;
+  a << x(2), x(3), x(3), x(4);
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> eig(a);
+  const Eigen::Vector2d lambda = eig.eigenvalues();  // ascending
+  Ellipse e;
+  *ok = lambda(0) > 0.0 && std::isfinite(lambda(1));
+  if (!*ok) return e;
+  e.center_px = f.origin + f.unit * x.head<2>();
+  e.semi_major_px = f.unit / std::sqrt(lambda(0));
+  e.semi_minor_px = f.unit / std::sqrt(lambda(1));
+  const Eigen::Vector2d major = eig.eigenvectors().col(0);
+  double angle = std::atan2(major.y(), major.x()) * 180.0 / M_PI;
+  if (angle < 0.0) angle += 180.0;
+  if (angle >= 180.0) angle -= 180.0;
+  e.angle_deg = angle;
+  return e;
+}
+
+Vec5 ConicFromEllipse(const Ellipse& e, const Frame& f) {
+  const double t = e.angle_deg * M_PI / 180.0;
+  Eigen::Matrix2d r;
+  r << std::cos(t), -std::sin(t), std::sin(t), std::cos(t);
+  const double a = e.semi_major_px / f.unit;
+  const double b = e.semi_minor_px / f.unit;
+  const Eigen::Matrix2d m =
+      r * Eigen::Vector2d(1.0 / (a * a), 1.0 / (b * b)).asDiagonal() * r.transpose();
+  Vec5 x;
+  x.head<2>() = (e.center_px - f.origin) / f.unit;
+  x(2) = m(0, 0);
+  x(3) = m(0, 1);
+  x(4) = m(1, 1);
+  return x;
+}
+
+// Sampson distance and its gradient with respect to x (normalised units).
+double ConicResidual(const Vec5& x, const Eigen::Vector2d& p, Vec5* jac) {
+  const Eigen::Vector2d q = p - x.head<2>();
+  const double a11 = x(2), a12 = x(3), a22 = x(4);
+  const Eigen::Vector2d g(a11 * q.x() + a12 * q.y(), a12 * q.x() + a22 * q.y());
+  const double f = q.dot(g) - 1.0;
+  const double n = std::max(g.norm(), 1e-300);
+  const double d = f / (2.0 * n);
+  if (jac != nullptr) {
+    const Eigen::Vector2d ag(a11 * g.x() + a12 * g.y(), a12 * g.x() + a22 * g.y());
+    Vec5 df, dn;
+    df << -2.0 * g.x(), -2.0 * g.y(), q.x() * q.x(), 2.0 * q.x() * q.y(), q.y() * q.y();
+    dn << -ag.x() / n, -ag.y() / n, g.x() * q.x() / n, (g.x() * q.y() + g.y() * q.x()) / n,
+        g.y() * q.y() / n;
+    *jac = df / (2.0 * n) - f * dn / (2.0 * n * n);
+  }
+  return d;
+}
+
+double CircleResidual(const Eigen::Vector3d& x, const Eigen::Vector2d& p,
+                      Eigen::Vector3d* jac) {
+  const Eigen::Vector2d q = p - x.head<2>();
+  const double rho = std::max(q.norm(), 1e-300);
+  if (jac != nullptr) *jac << -q.x() / rho, -q.y() / rho, -1.0;
+  return rho - x(2);
+}
+
+double Median(std::vector<double> v) {
+  if (v.empty()) return 0.0;
+  const size_t mid = v.size() / 2;
+  std::nth_element(v.begin(), v.begin() + mid, v.end());
+  return v[mid];
+}
+
+// The shared IRLS/LM loop over a parameter vector of size N. `residual(x, p,
+// jac)` returns the residual of point p (normalised units) and its gradient;
+// `valid(x)` says whether x is an admissible shape.
+template <int N, typename ResidualFn, typename ValidFn>
+bool RunIrls(const std::vector<Eigen::Vector2d>& q, const EllipseFitOptions& opt, double unit,
+             ResidualFn residual, ValidFn valid, Eigen::Matrix<double, N, 1>* x,
+             std::vector<double>* res, std::vector<double>* w, double* scale, int* iterations,
+             Eigen::Matrix<double, N, N>* normal_matrix) {
+  using VecN = Eigen::Matrix<double, N, 1>;
+  using MatN = Eigen::Matrix<double, N, N>;
+  const size_t n = q.size();
+  res->assign(n, 0.0);
+  w->assign(n, 1.0);
+  const double min_scale = opt.min_scale_px / unit;
+  double lambda = 1e-6;
+  std::vector<double> abs_res(n);
+  for (int it = 0; it < opt.max_iterations; ++it) {
+    *iterations = it + 1;
+    for (size_t i = 0; i < n; ++i) {
+      (*res)[i] = residual(*x, q[i], nullptr);
+      abs_res[i] = std::abs((*res)[i]);
+    }
+    *scale = kMadToSigma * Median(abs_res);
+    const double s = std::max(*scale, min_scale);
+    const bool huber = it < opt.huber_iterations;
+    int num_weighted = 0;
+    for (size_t i = 0; i < n; ++i) {
+      const double u = abs_res[i] / s;
+      double wi;
+      if (huber) {
+        wi = u <= opt.huber_k ? 1.0 : opt.huber_k / u;
+      } else {
+        const double v = u / opt.tukey_c;
+        wi = v < 1.0 ? (1.0 - v * v) * (1.0 - v * v) : 0.0;
+      }
+      (*w)[i] = wi;
+      if (wi > 0.0) ++num_weighted;
+    }
+    if (num_weighted < N + 2) return false;
+    MatN h = MatN::Zero();
+    VecN g = VecN::Zero();
+    double cost = 0.0;
+    VecN jac;
+    for (size_t i = 0; i < n; ++i) {
+      if ((*w)[i] == 0.0) continue;
+      const double r = residual(*x, q[i], &jac);
+      h.noalias() += (*w)[i] * jac * jac.transpose();
+      g.noalias() += (*w)[i] * r * jac;
+      cost += (*w)[i] * r * r;
+    }
+    *normal_matrix = h;
+    // Levenberg-Marquardt on the weighted problem with the weights held fixed.
+    bool stepped = false;
+    VecN step = VecN::Zero();
+    for (int tries = 0; tries < 12 && !stepped; ++tries) {
+      MatN damped = h;
+      damped.diagonal() *= 1.0 + lambda;
+      step = damped.ldlt().solve(-g);
+      if (!step.allFinite()) {
+        lambda *= 10.0;
+        continue;
+      }
+      const VecN trial = *x + step;
+      if (!valid(trial)) {
+        lambda *= 10.0;
+        continue;
+      }
+      double trial_cost = 0.0;
+      for (size_t i = 0; i < n; ++i) {
+        if ((*w)[i] == 0.0) continue;
+        const double r = residual(trial, q[i], nullptr);
+        trial_cost += (*w)[i] * r * r;
+      }
+      if (trial_cost <= cost * (1.0 + 1e-12)) {
+        *x = trial;
+        lambda = std::max(lambda / 10.0, 1e-9);
+        stepped = true;
+      } else {
+        lambda *= 10.0;
+      }
+    }
+    // Converged: no improving step, or a negligible one after the Huber
+    // phase (the normalised unit is the ball radius: 1e-9 of it is far below
+    // any pixel).
+    if (!huber && (!stepped || step.norm() < 1e-9)) break;
+  }
+  for (size_t i = 0; i < n; ++i) (*res)[i] = residual(*x, q[i], nullptr);
+  return true;
+}
+
+}  // namespace
+
+double EllipsePerimeter(const Ellipse& e) {
+  const double a = e.semi_major_px, b = e.semi_minor_px;
+  if (a + b <= 0.0) return 0.0;
+  const double h = ((a - b) / (a + b)) * ((a - b) / (a + b));
+  return M_PI * (a + b) * (1.0 + 3.0 * h / (10.0 + std::sqrt(4.0 - 3.0 * h)));
+}
+
+void EllipsePointAndNormal(const Ellipse& e, double t, Eigen::Vector2d* point_px,
+                           Eigen::Vector2d* normal) {
+  const double th = e.angle_deg * M_PI / 180.0;
+  const Eigen::Vector2d u(std::cos(th), std::sin(th));
+  const Eigen::Vector2d v(-std::sin(th), std::cos(th));
+  const double ct = std::cos(t), st = std::sin(t);
+  *point_px = e.center_px + e.semi_major_px * ct * u + e.semi_minor_px * st * v;
+  *normal = ((ct / e.semi_major_px) * u + (st / e.semi_minor_px) * v).normalized();
+}
+
+std::vector<double> EllipseEvenArcParameters(const Ellipse& e, int n) {
+  MB_CHECK_GT(n, 0);
+  const int grid = std::max(4 * n, 1024);
+  std::vector<double> cumulative(grid + 1, 0.0);
+  const double a = e.semi_major_px, b = e.semi_minor_px;
+  for (int k = 0; k < grid; ++k) {
+    const double t = 2.0 * M_PI * (k + 0.5) / grid;
+    cumulative[k + 1] = cumulative[k] + std::hypot(a * std::sin(t), b * std::cos(t));
+  }
+  std::vector<double> ts(n);
+  const double total = cumulative[grid];
+  int k = 0;
+  for (int i = 0; i < n; ++i) {
+    const double target = total * i / n;
+    while (k < grid && cumulative[k + 1] < target) ++k;
+    const double span = cumulative[k + 1] - cumulative[k];
+    const double frac = span > 0.0 ? (target - cumulative[k]) / span : 0.0;
+    ts[i] = 2.0 * M_PI * (k + frac) / grid;
+  }
+  return ts;
+}
+
+double EllipseSampsonDistance(const Ellipse& ellipse, const Eigen::Vector2d& point_px) {
+  const Frame f{ellipse.center_px, std::max(ellipse.EquivalentRadius(), 1e-12)};
+  const Vec5 x = ConicFromEllipse(ellipse, f);
+  return f.unit * ConicResidual(x, (point_px - f.origin) / f.unit, nullptr);
+}
+
+EllipseFitResult FitEllipseRobust(const std::vector<Eigen::Vector2d>& points_px,
+                                  const Ellipse& initial, const EllipseFitOptions& options) {
+  EllipseFitResult out;
+  const int num_params = options.circle_only ? 3 : 5;
+  if (static_cast<int>(points_px.size()) < num_params + 2) return out;
+  MB_CHECK_GT(initial.semi_minor_px, 0.0);
+  const Frame f{initial.center_px, initial.EquivalentRadius()};
+  std::vector<Eigen::Vector2d> q(points_px.size());
+  for (size_t i = 0; i < q.size(); ++i) q[i] = (points_px[i] - f.origin) / f.unit;
+
+  double scale = 0.0;
+  if (options.circle_only) {
+    Eigen::Vector3d x((initial.center_px - f.origin).x() / f.unit,
+                      (initial.center_px - f.origin).y() / f.unit, 1.0);
+    Eigen::Matrix3d h;
+    const bool ok = RunIrls<3>(
+        q, options, f.unit, CircleResidual, [](const Eigen::Vector3d& v) { return v(2) > 0.0; },
+        &x, &out.residuals_px, &out.weights, &scale, &out.iterations, &h);
+    if (!ok) return out;
+    out.ellipse.center_px = f.origin + f.unit * x.head<2>();
+    out.ellipse.semi_major_px = out.ellipse.semi_minor_px = f.unit * x(2);
+    out.ellipse.angle_deg = 0.0;
+    out.ok = true;
+    Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
+    if (std::abs(h.determinant()) > 0.0) cov = h.inverse();
+    out.covariance = cov * f.unit * f.unit;
+  } else {
+    Vec5 x = ConicFromEllipse(initial, f);
+    Eigen::Matrix<double, 5, 5> h;
+    const auto valid = [](const Vec5& v) {
+      return v(2) > 0.0 && v(4) > 0.0 && v(2) * v(4) - v(3) * v(3) > 0.0;
+    };
+    const bool ok = RunIrls<5>(q, options, f.unit, ConicResidual, valid, &x, &out.residuals_px,
+                               &out.weights, &scale, &out.iterations, &h);
+    if (!ok) return out;
+    out.ellipse = EllipseFromConic(x, f, &out.ok);
+    if (!out.ok) return out;
+    Eigen::Matrix<double, 5, 5> cov = Eigen::Matrix<double, 5, 5>::Zero();
+    if (std::abs(h.determinant()) > 0.0) cov = h.inverse();
+    // r_eq = det(A)^(-1/4): its gradient with respect to (a11, a12, a22).
+    const double det = x(2) * x(4) - x(3) * x(3);
+    const double k = -0.25 * std::pow(det, -1.25);
+    Eigen::Matrix<double, 3, 5> jac = Eigen::Matrix<double, 3, 5>::Zero();
+    jac(0, 0) = 1.0;
+    jac(1, 1) = 1.0;
+    jac(2, 2) = k * x(4);
+    jac(2, 3) = k * -2.0 * x(3);
+    jac(2, 4) = k * x(2);
+    out.covariance = jac * cov * jac.transpose() * f.unit * f.unit;
+  }
+  // Residuals back to pixels; the weighted normal matrix gives the
+  // covariance once multiplied by the inliers' residual variance.
+  double sum_w = 0.0, sum_wr2 = 0.0;
+  for (size_t i = 0; i < q.size(); ++i) {
+    out.residuals_px[i] *= f.unit;
+    sum_w += out.weights[i];
+    sum_wr2 += out.weights[i] * out.residuals_px[i] * out.residuals_px[i];
+  }
+  const double dof = std::max(sum_w - num_params, 1.0);
+  out.covariance *= sum_wr2 / dof / (f.unit * f.unit);
+  out.scale_px = scale * f.unit;
+  out.threshold_px = options.tukey_c * std::max(out.scale_px, options.min_scale_px);
+  return out;
+}
+
+}  // namespace mb::detect_internal

@@ -1,0 +1,69 @@
+#pragma once
+// Robust geometric fit of an ellipse (or a circle) to edge points; internal to
+// the detector (capture/detect.h), exposed for its tests.
+//
+// The residual is the Sampson distance of a point p to the conic
+//     F(p) = (p - c)^T A (p - c) - 1,  A symmetric positive definite,
+//     d(p) = F(p) / |grad F(p)| = F(p) / (2 |A (p - c)|),
+// the first-order geometric (orthogonal) distance: exact for a circle up to a
+// relative error d / (2R), i.e. below 1e-3 px for the sub-pixel residuals
+// met here. Circles use the exact distance |p - c| - R.
+//
+// The solver is iteratively reweighted Gauss-Newton (Levenberg-Marquardt
+// damped): weights from Huber's function for the first iterations (a convex
+// start that tolerates a rough initial outline), then Tukey's biweight (which
+// gives zero weight to gross outliers: the stand, occluders, highlights), both
+// with the robust scale 1.4826 * median(|d|) recomputed every iteration.
+// Coordinates are shifted and scaled by the initial ellipse so that the
+// normal equations are well conditioned at any image size.
+
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "core/outline.h"
+
+namespace mb::detect_internal {
+
+struct EllipseFitOptions {
+  bool circle_only = false;  // fit (cx, cy, R) instead of five parameters
+  int max_iterations = 40;
+  int huber_iterations = 4;  // iterations with Huber weights before Tukey's
+  double huber_k = 1.345;    // in units of the robust scale
+  double tukey_c = 4.685;    // in units of the robust scale
+  // Floor of the robust scale (px): keeps clean renders (scale ~0.01 px) from
+  // down-weighting points for residuals nobody would call outliers.
+  double min_scale_px = 0.1;
+};
+
+struct EllipseFitResult {
+  bool ok = false;  // false: too few points, or the conic stopped being an ellipse
+  Ellipse ellipse;
+  std::vector<double> residuals_px;  // signed (positive outside), per point
+  std::vector<double> weights;       // final robust weights in [0, 1]
+  double scale_px = 0.0;             // final robust scale (before the floor)
+  double threshold_px = 0.0;         // |residual| above this is an outlier
+  int iterations = 0;
+  // Covariance of (cx, cy, equivalent radius) in px^2 from the weighted
+  // normal equations and the inliers' residual variance.
+  Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();
+};
+
+EllipseFitResult FitEllipseRobust(const std::vector<Eigen::Vector2d>& points_px,
+                                  const Ellipse& initial, const EllipseFitOptions& options);
+
+// The Sampson distance (px) of a point to an ellipse, signed, positive outside.
+double EllipseSampsonDistance(const Ellipse& ellipse, const Eigen::Vector2d& point_px);
+
+// Point and outward unit normal of the ellipse at eccentric anomaly t (rad).
+void EllipsePointAndNormal(const Ellipse& ellipse, double t, Eigen::Vector2d* point_px,
+                           Eigen::Vector2d* normal);
+
+// n eccentric anomalies spaced evenly in arc length, starting at t = 0.
+std::vector<double> EllipseEvenArcParameters(const Ellipse& ellipse, int n);
+
+// Perimeter (px), by Ramanujan's second approximation (relative error below
+// 1e-9 for axis ratios up to 2, 1e-5 at 10).
+double EllipsePerimeter(const Ellipse& ellipse);
+
+}  // namespace mb::detect_internal

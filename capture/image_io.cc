@@ -1,0 +1,201 @@
+#include "capture/image_io.h"
+
+#include <unistd.h>
+
+#include <cerrno>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <memory>
+
+#include <OpenImageIO/imageio.h>
+
+#include "core/error.h"
+
+namespace mb {
+namespace {
+
+namespace fs = std::filesystem;
+using OIIO::ImageInput;
+using OIIO::ImageOutput;
+using OIIO::ImageSpec;
+using OIIO::TypeDesc;
+
+std::optional<double> FloatAttribute(const ImageSpec& spec, const char* name) {
+  const OIIO::ParamValue* p = spec.find_attribute(name);
+  if (!p) return std::nullopt;
+  const double value = spec.get_float_attribute(name, NAN);
+  if (!std::isfinite(value)) return std::nullopt;
+  return value;
+}
+
+std::unique_ptr<ImageInput> OpenInput(const std::string& path, ImageSpec* spec) {
+  std::error_code ec;
+  if (!fs::exists(path, ec)) throw InputError(path + ": no such file");
+  if (fs::is_directory(path, ec)) throw InputError(path + ": is a folder, not an image");
+  if (fs::file_size(path, ec) == 0) throw InputError(path + ": the file is empty");
+  auto in = ImageInput::open(path);
+  if (!in) {
+    std::string why = OIIO::geterror();
+    if (why.empty()) why = "not an image format OpenImageIO can read";
+    throw InputError(path + ": cannot read image: " + why);
+  }
+  *spec = in->spec();
+  return in;
+}
+
+ImageMetadata MetadataFromSpec(const ImageInput& in, const ImageSpec& spec) {
+  ImageMetadata m;
+  m.exposure_time_s = FloatAttribute(spec, "ExposureTime");
+  m.f_number = FloatAttribute(spec, "FNumber");
+  m.iso = FloatAttribute(spec, "Exif:PhotographicSensitivity");
+  if (!m.iso) m.iso = FloatAttribute(spec, "Exif:ISOSpeedRatings");
+  m.focal_length_mm = FloatAttribute(spec, "Exif:FocalLength");
+  m.focal_length_35mm = FloatAttribute(spec, "Exif:FocalLengthIn35mmFilm");
+  m.camera_make = spec.get_string_attribute("Make");
+  m.camera_model = spec.get_string_attribute("Model");
+  m.file_format = in.format_name();
+  m.bits_per_sample = static_cast<int>(spec.format.size() * 8);
+  m.is_float_file = spec.format.is_floating_point();
+  m.color_space = spec.get_string_attribute("oiio:ColorSpace");
+  return m;
+}
+
+bool IsSrgbEncoded(const ImageMetadata& m) {
+  if (m.is_float_file) return false;
+  const std::string& cs = m.color_space;
+  // Integer files are display-referred unless they say they are linear.
+  return !(cs == "Linear" || cs == "linear" || cs == "scene_linear" || cs == "lin_srgb");
+}
+
+void CheckSize(const std::string& path, const ImageSpec& spec, const ReadOptions& options) {
+  if (spec.width <= 0 || spec.height <= 0 || spec.nchannels <= 0) {
+    throw InputError(path + ": the image has no pixels");
+  }
+  const double megapixels = static_cast<double>(spec.width) * spec.height / 1e6;
+  if (megapixels > options.max_megapixels) {
+    throw InputError(path + ": the image is " + std::to_string(spec.width) + " x " +
+                     std::to_string(spec.height) + " (" + std::to_string(megapixels) +
+                     " megapixels), above the limit of " +
+                     std::to_string(options.max_megapixels) +
+                     " megapixels (raise it with --max-megapixels)");
+  }
+}
+
+}  // namespace
+
+ImageMetadata ReadImageMetadata(const std::string& path, int* width, int* height,
+                                int* channels) {
+  ImageSpec spec;
+  auto in = OpenInput(path, &spec);
+  *width = spec.width;
+  *height = spec.height;
+  *channels = spec.nchannels;
+  ImageMetadata m = MetadataFromSpec(*in, spec);
+  in->close();
+  return m;
+}
+
+LoadedImage ReadImage(const std::string& path, const ReadOptions& options) {
+  if (!(options.max_megapixels > 0)) throw InputError("--max-megapixels must be positive");
+  ImageSpec spec;
+  auto in = OpenInput(path, &spec);
+  CheckSize(path, spec, options);
+  LoadedImage out;
+  out.metadata = MetadataFromSpec(*in, spec);
+  Image& image = out.image;
+  image = Image(spec.width, spec.height, spec.nchannels);
+  if (!in->read_image(0, 0, 0, spec.nchannels, TypeDesc::FLOAT, image.pixels.data())) {
+    std::string why = in->geterror();
+    if (why.empty()) why = "read failed";
+    throw InputError(path + ": the image data is damaged or truncated: " + why);
+  }
+  in->close();
+  const bool srgb = IsSrgbEncoded(out.metadata);
+  image.encoding = srgb ? Encoding::kSrgb : Encoding::kLinear;
+  if (srgb && options.to_linear) {
+    const int alpha = spec.alpha_channel;
+    for (size_t i = 0; i < image.pixels.size(); ++i) {
+      if (static_cast<int>(i % spec.nchannels) == alpha) continue;
+      image.pixels[i] = SrgbToLinear(image.pixels[i]);
+    }
+    image.encoding = Encoding::kLinear;
+  }
+  return out;
+}
+
+void WriteImage(const std::string& path, const Image& image, const WriteOptions& options) {
+  MB_CHECK(!image.empty());
+  const fs::path dest(path);
+  const fs::path dir = dest.has_parent_path() ? dest.parent_path() : fs::path(".");
+  std::error_code ec;
+  if (!fs::is_directory(dir, ec)) {
+    throw InputError(path + ": cannot write: folder " + dir.string() + " does not exist",
+                     kExitOutputError);
+  }
+  // Same folder (so rename is atomic), same extension (so OIIO picks the
+  // format), hidden name.
+  const fs::path tmp =
+      dir / ("." + dest.stem().string() + ".tmp" + std::to_string(::getpid()) +
+             dest.extension().string());
+  auto out = ImageOutput::create(tmp.string());
+  if (!out) {
+    throw InputError(path + ": cannot write: no image format for extension '" +
+                         dest.extension().string() + "'",
+                     kExitOutputError);
+  }
+  TypeDesc type = TypeDesc::HALF;
+  switch (options.format) {
+    case PixelFormat::kHalf: type = TypeDesc::HALF; break;
+    case PixelFormat::kFloat: type = TypeDesc::FLOAT; break;
+    case PixelFormat::kUint8: type = TypeDesc::UINT8; break;
+    case PixelFormat::kUint16: type = TypeDesc::UINT16; break;
+  }
+  if (!out->supports("channelformats") && (type == TypeDesc::HALF || type == TypeDesc::FLOAT) &&
+      (out->format_name() == std::string("png") || out->format_name() == std::string("jpeg"))) {
+    type = TypeDesc::UINT8;
+  }
+  const bool integer = !type.is_floating_point();
+  ImageSpec spec(image.width, image.height, image.channels, type);
+  if (!options.channel_names.empty()) {
+    MB_CHECK_EQ(static_cast<int>(options.channel_names.size()), image.channels);
+    spec.channelnames = options.channel_names;
+  }
+  for (int c = 0; c < image.channels; ++c) {
+    if (spec.channelnames[c] == "A" || spec.channelnames[c] == "alpha") spec.alpha_channel = c;
+  }
+  if (options.envmap == EnvmapKind::kLatLong) spec.attribute("textureformat", "LatLong Environment");
+  if (options.envmap == EnvmapKind::kCube) spec.attribute("textureformat", "CubeFace Environment");
+  for (const auto& [key, value] : options.attributes) spec.attribute(key, value);
+  if (options.exposure_time_s) spec.attribute("ExposureTime", float(*options.exposure_time_s));
+  spec.attribute("oiio:ColorSpace", integer ? "sRGB" : "Linear");
+  spec.attribute("Software", "mirrorball");
+
+  std::vector<float> pixels;
+  const float* data = image.pixels.data();
+  if (integer && image.encoding == Encoding::kLinear) {
+    const float gain = static_cast<float>(std::exp2(options.exposure_stops));
+    pixels.resize(image.pixels.size());
+    for (size_t i = 0; i < pixels.size(); ++i) {
+      const bool is_alpha = static_cast<int>(i % image.channels) == spec.alpha_channel;
+      const float v = is_alpha ? image.pixels[i] : LinearToSrgb(image.pixels[i] * gain);
+      pixels[i] = std::isfinite(v) ? std::min(std::max(v, 0.0f), 1.0f) : 0.0f;
+    }
+    data = pixels.data();
+  }
+  bool ok = out->open(tmp.string(), spec) && out->write_image(TypeDesc::FLOAT, data) && out->close();
+  std::string why = ok ? "" : out->geterror();
+  out.reset();
+  if (ok && std::rename(tmp.c_str(), dest.c_str()) != 0) {
+    ok = false;
+    why = std::strerror(errno);
+  }
+  if (!ok) {
+    fs::remove(tmp, ec);
+    throw InputError(path + ": cannot write: " + (why.empty() ? "write failed" : why),
+                     kExitOutputError);
+  }
+}
+
+}  // namespace mb

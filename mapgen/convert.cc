@@ -1,0 +1,126 @@
+#include "mapgen/convert.h"
+
+#include <filesystem>
+#include <sstream>
+
+#include "capture/image_io.h"
+#include "core/error.h"
+#include "mapgen/env_resample.h"
+
+namespace mb {
+namespace {
+
+namespace fs = std::filesystem;
+
+constexpr int kMaxMapSize = 32768;  // px; beyond this a map is surely a typo
+
+std::string CheckSize(const char* option, int value) {
+  if (value == 0) return "";
+  if (value < 2 || value > kMaxMapSize) {
+    std::ostringstream os;
+    os << option << " must be between 2 and " << kMaxMapSize << " (got " << value << ")";
+    return os.str();
+  }
+  return "";
+}
+
+}  // namespace
+
+std::string ConvertOptions::ValidationError() const {
+  if (input_path.empty()) return "no input environment given";
+  if (out_dir.empty()) return "no output folder given (--out)";
+  for (const std::string& e :
+       {CheckSize("--latlong", latlong_width), CheckSize("--cube", cube_size),
+        CheckSize("--angular", angular_size), CheckSize("--spheremap", sphere_size)}) {
+    if (!e.empty()) return e;
+  }
+  if (latlong_width % 2 != 0) return "--latlong width must be even (the height is width / 2)";
+  if (cube_layout != "strip" && cube_layout != "hcross" && cube_layout != "vcross" &&
+      cube_layout != "faces") {
+    return "--cube-layout must be strip, hcross, vcross or faces (got '" + cube_layout + "')";
+  }
+  if (latlong_width == 0 && cube_size == 0 && angular_size == 0 && sphere_size == 0) {
+    return "no output map requested (give --latlong, --cube, --angular or --spheremap)";
+  }
+  if (threads < 0) return "--threads must be >= 0";
+  return "";
+}
+
+ConvertResult RunConvert(const ConvertOptions& options) {
+  const std::string error = options.ValidationError();
+  if (!error.empty()) throw InputError(error);
+  std::error_code ec;
+  if (!fs::is_directory(options.out_dir, ec)) {
+    throw InputError(options.out_dir + ": output folder does not exist", kExitOutputError);
+  }
+  const LoadedImage env = ReadImage(options.input_path);
+  if (env.image.width < 2 || env.image.height < 2) {
+    throw InputError(options.input_path + ": too small for a lat-long environment");
+  }
+
+  EnvResampleOptions resample;
+  resample.rotation = options.rotation;
+  resample.threads = options.threads;
+  MapWriteOptions write;
+  write.format = options.format;
+  write.attributes["mirrorball:source"] = fs::path(options.input_path).filename().string();
+  const std::string ext = MapFileExtension(options.format);
+  const fs::path input_abs = fs::weakly_canonical(options.input_path, ec);
+
+  ConvertResult result;
+  auto emit = [&](const std::string& stem, const Image& map, MapType type) {
+    const fs::path path = fs::path(options.out_dir) / (stem + ext);
+    if (fs::weakly_canonical(path, ec) == input_abs) {
+      throw InputError(path.string() + ": refusing to overwrite the input", kExitOutputError);
+    }
+    WriteMap(path.string(), map, type, write);
+    result.written.push_back(path.string());
+    if (options.preview) {
+      const fs::path preview = fs::path(options.out_dir) / (stem + "_preview.png");
+      WritePreview(preview.string(), map, options.preview_exposure);
+      result.written.push_back(preview.string());
+    }
+  };
+
+  if (options.latlong_width > 0) {
+    const LatLongProjection proj(options.latlong_width, options.latlong_width / 2);
+    emit("latlong", ResampleLatLong(env.image, proj, resample), MapType::kLatLong);
+  }
+  if (options.cube_size > 0) {
+    const std::string& layout = options.cube_layout;
+    if (layout == "hcross") {
+      const CubeProjection proj(options.cube_size, CubeLayout::kHorizontalCross);
+      emit("cube_hcross", ResampleLatLong(env.image, proj, resample), proj.type());
+    } else if (layout == "vcross") {
+      const CubeProjection proj(options.cube_size, CubeLayout::kVerticalCross);
+      emit("cube_vcross", ResampleLatLong(env.image, proj, resample), proj.type());
+    } else {
+      const CubeProjection proj(options.cube_size, CubeLayout::kStrip);
+      const Image strip = ResampleLatLong(env.image, proj, resample);
+      if (layout == "strip") {
+        emit("cube", strip, MapType::kCube);
+      } else {
+        static const char* kFaceNames[6] = {"px", "nx", "py", "ny", "pz", "nz"};
+        const std::vector<Image> faces = SplitCubeStrip(strip);
+        // Separate faces are not an OpenEXR cube; they are labelled as faces
+        // of the strip convention.
+        for (int f = 0; f < 6; ++f) {
+          write.attributes["mirrorball:cube_face"] = kFaceNames[f];
+          emit(std::string("cube_") + kFaceNames[f], faces[f], MapType::kCube);
+        }
+        write.attributes.erase("mirrorball:cube_face");
+      }
+    }
+  }
+  if (options.angular_size > 0) {
+    const AngularProjection proj(options.angular_size);
+    emit("angular", ResampleLatLong(env.image, proj, resample), MapType::kAngular);
+  }
+  if (options.sphere_size > 0) {
+    const SphereProjection proj(options.sphere_size);
+    emit("sphere", ResampleLatLong(env.image, proj, resample), MapType::kSphere);
+  }
+  return result;
+}
+
+}  // namespace mb

@@ -1,0 +1,83 @@
+#include "mapgen/map_writer.h"
+
+#include <algorithm>
+
+#include "capture/image_io.h"
+#include "core/check.h"
+#include "mb/version.h"
+
+namespace mb {
+namespace {
+
+Image ColourOnly(const Image& map) {
+  const int colour = map.channels >= 3 ? 3 : 1;
+  if (map.channels == colour) return map;
+  Image out(map.width, map.height, colour, map.encoding);
+  for (int y = 0; y < map.height; ++y)
+    for (int x = 0; x < map.width; ++x)
+      for (int c = 0; c < colour; ++c) out.at(x, y, c) = map.at(x, y, c);
+  return out;
+}
+
+}  // namespace
+
+bool MapFileFormatFromName(const std::string& name, MapFileFormat* format) {
+  if (name == "exr" || name == "exr-half" || name == "half") {
+    *format = MapFileFormat::kExrHalf;
+  } else if (name == "exr-float" || name == "float") {
+    *format = MapFileFormat::kExrFloat;
+  } else if (name == "hdr") {
+    *format = MapFileFormat::kHdr;
+  } else {
+    return false;
+  }
+  return true;
+}
+
+std::string MapFileExtension(MapFileFormat format) {
+  return format == MapFileFormat::kHdr ? ".hdr" : ".exr";
+}
+
+void WriteMap(const std::string& path, const Image& map, MapType type,
+              const MapWriteOptions& options) {
+  WriteOptions w;
+  w.attributes = options.attributes;
+  w.attributes["mirrorball:projection"] = MapTypeName(type);
+  w.attributes["mirrorball:version"] = kVersion;
+  if (type == MapType::kLatLong) w.envmap = EnvmapKind::kLatLong;
+  // Only the N x 6N strip is an OpenEXR cube map (single faces are not).
+  if (type == MapType::kCube && map.height == 6 * map.width) w.envmap = EnvmapKind::kCube;
+  if (options.format == MapFileFormat::kHdr) {
+    w.format = PixelFormat::kFloat;
+    w.envmap = EnvmapKind::kNone;
+    WriteImage(path, ColourOnly(map), w);  // Radiance HDR holds RGB only
+    return;
+  }
+  w.format = options.format == MapFileFormat::kExrFloat ? PixelFormat::kFloat : PixelFormat::kHalf;
+  w.channel_names = options.channel_names;
+  if (w.channel_names.empty() && map.channels == 4) w.channel_names = {"R", "G", "B", "A"};
+  WriteImage(path, map, w);
+}
+
+void WritePreview(const std::string& path, const Image& map, double exposure_stops) {
+  WriteOptions w;
+  w.format = PixelFormat::kUint8;
+  w.exposure_stops = exposure_stops;
+  WriteImage(path, ColourOnly(map), w);
+}
+
+std::vector<Image> SplitCubeStrip(const Image& strip) {
+  const int n = strip.width;
+  MB_CHECK_EQ(strip.height, 6 * n);
+  std::vector<Image> faces;
+  for (int f = 0; f < 6; ++f) {
+    Image face(n, n, strip.channels, strip.encoding);
+    for (int y = 0; y < n; ++y) {
+      std::copy(strip.row(f * n + y), strip.row(f * n + y) + n * strip.channels, face.row(y));
+    }
+    faces.push_back(std::move(face));
+  }
+  return faces;
+}
+
+}  // namespace mb

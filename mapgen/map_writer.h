@@ -1,0 +1,42 @@
+#pragma once
+// Writing maps: EXR (half or float) with the OpenEXR `envmap` attribute for the
+// two layouts OpenEXR defines (lat-long, the N x 6N cube strip) and the
+// projection's name in `mirrorball:projection` for every map; Radiance HDR;
+// and sRGB previews. All writes go through mb::WriteImage (temporary file,
+// then rename).
+
+#include <map>
+#include <string>
+#include <vector>
+
+#include "core/image.h"
+#include "mapgen/projection.h"
+
+namespace mb {
+
+enum class MapFileFormat { kExrHalf, kExrFloat, kHdr };
+
+// Parses "exr" (half), "exr-float" / "float", "hdr"; false for anything else.
+bool MapFileFormatFromName(const std::string& name, MapFileFormat* format);
+std::string MapFileExtension(MapFileFormat format);
+
+struct MapWriteOptions {
+  MapFileFormat format = MapFileFormat::kExrHalf;
+  // Channel names of the image; default R, G, B, A.
+  std::vector<std::string> channel_names;
+  // Extra header attributes (how the map was made).
+  std::map<std::string, std::string> attributes;
+};
+
+// Writes one map; throws InputError(kExitOutputError) if it cannot.
+void WriteMap(const std::string& path, const Image& map, MapType type,
+              const MapWriteOptions& options);
+
+// An 8-bit sRGB preview (colour channels only) of a linear map, exposure in
+// stops applied; the extension picks PNG or JPEG.
+void WritePreview(const std::string& path, const Image& map, double exposure_stops);
+
+// The six face images of a cube strip (N x 6N), in strip (OpenEXR) order.
+std::vector<Image> SplitCubeStrip(const Image& strip);
+
+}  // namespace mb

@@ -1,0 +1,63 @@
+#!/usr/bin/env bash
+# Installs the Debian packages the build, the tests and the demo need (only
+# those missing), then configures and builds. Idempotent: a second run only
+# rebuilds what changed.
+#
+#   bash scripts/setup.sh              # release build in build/
+#   bash scripts/setup.sh --sanitize   # ASan + UBSan build in build-asan/
+#   bash scripts/setup.sh --deps-only  # packages only
+#
+# Run as root on a fresh Debian machine (or as a user with sudo).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+PACKAGES=(
+  build-essential cmake ninja-build pkg-config
+  libopencv-dev libceres-dev libopenimageio-dev openimageio-tools
+  libopenexr-dev openexr libeigen3-dev
+  libcli11-dev nlohmann-json3-dev
+  libgtest-dev libgmock-dev libbenchmark-dev
+  clang-format
+)
+
+mode=release
+for arg in "$@"; do
+  case "$arg" in
+    --sanitize) mode=sanitize ;;
+    --deps-only) mode=deps ;;
+    *) echo "setup.sh: unknown option '$arg'" >&2; exit 2 ;;
+  esac
+done
+
+missing=()
+for pkg in "${PACKAGES[@]}"; do
+  if ! dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed"; then
+    missing+=("$pkg")
+  fi
+done
+if ((${#missing[@]})); then
+  echo "setup.sh: installing ${missing[*]}"
+  SUDO=""
+  if [[ $(id -u) -ne 0 ]]; then
+    command -v sudo >/dev/null || { echo "setup.sh: run as root to install packages" >&2; exit 1; }
+    SUDO=sudo
+  fi
+  export DEBIAN_FRONTEND=noninteractive
+  $SUDO apt-get update -qq
+  $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"
+fi
+[[ $mode == deps ]] && exit 0
+
+jobs=$(nproc 2>/dev/null || echo 2)
+if [[ $mode == sanitize ]]; then
+  build_dir=build-asan
+  cmake_args=(-DCMAKE_BUILD_TYPE=Debug -DMB_SANITIZE=ON -DMB_BUILD_BENCHMARKS=OFF)
+else
+  build_dir=build
+  cmake_args=(-DCMAKE_BUILD_TYPE=RelWithDebInfo)
+fi
+if [[ ! -f $build_dir/build.ninja ]]; then
+  cmake -S . -B "$build_dir" -G Ninja "${cmake_args[@]}"
+fi
+cmake --build "$build_dir" -j "$jobs"
+echo "setup.sh: built $build_dir/app/mirrorball"
