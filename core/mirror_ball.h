@@ -30,6 +30,7 @@
 // converged to kIncidenceTolerance.
 
 #include <Eigen/Core>
+#include <Eigen/Geometry>
 
 namespace mb {
 
