@@ -1,11 +1,11 @@
 # calibrate/: Ceres fits of the ball's outline cone and (later) the camera,
-# and model selection (DESIGN.md section 4).
+# model selection, and the calibration file (DESIGN.md section 4).
 mb_add_library(mb_calibrate
-  SRCS cone_fit.cc
+  SRCS calibration.cc cone_fit.cc
   PUBLIC_DEPS mb_core
-  PRIVATE_DEPS Ceres::ceres)
+  PRIVATE_DEPS Ceres::ceres nlohmann_json::nlohmann_json ${OpenCV_LIBS})
 
 mb_add_test(calibrate_test
-  SRCS cone_fit_test.cc
-  DEPS mb_calibrate
+  SRCS calibration_test.cc cone_fit_test.cc
+  DEPS mb_calibrate ${OpenCV_LIBS}
   LABELS unit)

@@ -1,5 +1,5 @@
 mb_add_library(mb_core
-  SRCS camera.cc frames.cc image.cc mirror_ball.cc outline.cc
+  SRCS camera.cc file_util.cc frames.cc image.cc mirror_ball.cc outline.cc
   PUBLIC_DEPS Eigen3::Eigen)
 
 mb_add_test(core_test

@@ -1,0 +1,285 @@
+#include "calibrate/calibration.h"
+
+#include <cmath>
+#include <sstream>
+
+#include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
+
+#include "core/error.h"
+#include "core/file_util.h"
+#include "mb/version.h"
+
+namespace mb {
+namespace {
+
+using nlohmann::json;
+
+// The diagonal of a 36 x 24 mm frame, which defines 35 mm-equivalent focal
+// lengths.
+constexpr double kFullFrameDiagonalMm = 43.2666;
+
+double Number(const json& j, const char* key, const std::string& where) {
+  if (!j.contains(key)) throw InputError(where + ": missing field '" + key + "'");
+  const json& v = j.at(key);
+  if (!v.is_number()) throw InputError(where + ": field '" + key + "' must be a number");
+  const double d = v.get<double>();
+  if (!std::isfinite(d)) throw InputError(where + ": field '" + key + "' is not finite");
+  return d;
+}
+
+Eigen::Vector3d Vector3(const json& j, const char* key, const std::string& where) {
+  if (!j.contains(key) || !j.at(key).is_array() || j.at(key).size() != 3) {
+    throw InputError(where + ": field '" + key + "' must be an array of 3 numbers");
+  }
+  Eigen::Vector3d v;
+  for (int i = 0; i < 3; ++i) {
+    if (!j.at(key)[i].is_number()) {
+      throw InputError(where + ": field '" + key + "' must be an array of 3 numbers");
+    }
+    v[i] = j.at(key)[i].get<double>();
+  }
+  if (!v.allFinite()) throw InputError(where + ": field '" + key + "' is not finite");
+  return v;
+}
+
+Camera CameraFromJson(const json& root, const std::string& where) {
+  if (!root.contains("image") || !root.contains("camera")) {
+    throw InputError(where + ": not a calibration (needs 'image' and 'camera')");
+  }
+  const json& image = root.at("image");
+  const json& cam = root.at("camera");
+  const double w = Number(image, "width", where + " image"), h = Number(image, "height", where);
+  std::array<double, 5> dist{0, 0, 0, 0, 0};
+  if (cam.contains("distortion")) {
+    const json& d = cam.at("distortion");
+    if (!d.is_array() || d.size() > 5) {
+      throw InputError(where + ": camera.distortion must be [k1, k2, p1, p2, k3]");
+    }
+    for (size_t i = 0; i < d.size(); ++i) {
+      if (!d[i].is_number()) throw InputError(where + ": camera.distortion must be numbers");
+      dist[i] = d[i].get<double>();
+    }
+  }
+  const double fx = Number(cam, "fx", where + " camera"), fy = Number(cam, "fy", where);
+  const double cx = Number(cam, "cx", where), cy = Number(cam, "cy", where);
+  const std::string error = Camera::ValidationError(static_cast<int>(w), static_cast<int>(h), fx,
+                                                    fy, cx, cy, dist);
+  if (!error.empty()) throw InputError(where + ": " + error);
+  if (w != std::floor(w) || h != std::floor(h) || w > 1e6 || h > 1e6) {
+    throw InputError(where + ": image size must be whole numbers of pixels");
+  }
+  if (std::abs(cx - 0.5 * w) > 2.0 * w || std::abs(cy - 0.5 * h) > 2.0 * h) {
+    throw InputError(where + ": principal point (" + std::to_string(cx) + ", " +
+                     std::to_string(cy) + ") is far outside the image");
+  }
+  return Camera(static_cast<int>(w), static_cast<int>(h), fx, fy, cx, cy, dist);
+}
+
+void CheckBall(const BallCalibration& b, const std::string& where) {
+  if (!(b.eps > 0.0 && b.eps <= MirrorBall::kMaxEps)) {
+    throw InputError(where + ": eps must be in (0, " + std::to_string(MirrorBall::kMaxEps) +
+                     "] (got " + std::to_string(b.eps) + ")");
+  }
+  if (!(b.axis_in_cam.z() > 0.0)) {
+    throw InputError(where + ": the ball axis must point in front of the camera (z > 0)");
+  }
+}
+
+}  // namespace
+
+std::string CalibrationToJson(const Calibration& c) {
+  json root;
+  root["tool"] = std::string("mirrorball ") + kVersion;
+  root["image"] = {{"width", c.camera.width()}, {"height", c.camera.height()}};
+  const auto d = c.camera.distortion();
+  root["camera"] = {{"fx", c.camera.fx()},
+                    {"fy", c.camera.fy()},
+                    {"cx", c.camera.cx()},
+                    {"cy", c.camera.cy()},
+                    {"distortion", {d[0], d[1], d[2], d[3], d[4]}},
+                    {"source", c.intrinsics_source},
+                    {"focal_known", c.focal_known}};
+  root["model"] = {{"chosen", c.model_chosen}, {"reason", c.model_reason}};
+  json balls = json::array();
+  for (const BallCalibration& b : c.balls) {
+    json jb = {{"axis_in_cam", {b.axis_in_cam.x(), b.axis_in_cam.y(), b.axis_in_cam.z()}},
+               {"eps", b.eps},
+               {"distance_over_radius", 1.0 / b.eps},
+               {"rms_px", b.rms_px},
+               {"num_edge_points", b.num_edge_points},
+               {"num_inliers", b.num_inliers},
+               {"uncertainty",
+                {{"axis_deg", b.axis_sigma_deg},
+                 {"eps_rel", b.eps_sigma_rel},
+                 {"predicted_direction_error_deg", b.predicted_direction_error_deg}}}};
+    if (b.radius_mm) {
+      const Eigen::Vector3d centre = b.axis_in_cam * (*b.radius_mm / b.eps);
+      jb["radius_mm"] = *b.radius_mm;
+      jb["center_in_cam"] = {centre.x(), centre.y(), centre.z()};
+    }
+    balls.push_back(jb);
+  }
+  root["balls"] = balls;
+  return root.dump(2) + "\n";
+}
+
+Calibration CalibrationFromJson(const std::string& text, const std::string& where) {
+  json root;
+  try {
+    root = json::parse(text);
+  } catch (const json::exception& e) {
+    throw InputError(where + ": not valid JSON: " + e.what());
+  }
+  if (!root.is_object()) throw InputError(where + ": not a JSON object");
+  Calibration c;
+  c.camera = CameraFromJson(root, where);
+  if (root.at("camera").contains("source") && root.at("camera").at("source").is_string()) {
+    c.intrinsics_source = root.at("camera").at("source").get<std::string>();
+  }
+  if (root.contains("balls")) {
+    const json& balls = root.at("balls");
+    if (!balls.is_array()) throw InputError(where + ": 'balls' must be an array");
+    for (size_t i = 0; i < balls.size(); ++i) {
+      const std::string w = where + " balls[" + std::to_string(i) + "]";
+      BallCalibration b;
+      const Eigen::Vector3d axis = Vector3(balls[i], "axis_in_cam", w);
+      if (std::abs(axis.norm() - 1.0) > 1e-6) throw InputError(w + ": axis_in_cam is not a unit vector");
+      b.axis_in_cam = axis.normalized();
+      b.eps = Number(balls[i], "eps", w);
+      if (balls[i].contains("radius_mm")) b.radius_mm = Number(balls[i], "radius_mm", w);
+      CheckBall(b, w);
+      c.balls.push_back(b);
+    }
+  } else if (root.contains("ball")) {  // a render's truth JSON
+    const json& ball = root.at("ball");
+    const Eigen::Vector3d centre = Vector3(ball, "center_in_cam", where + " ball");
+    const double radius = Number(ball, "radius", where + " ball");
+    if (!(radius > 0.0) || !(centre.norm() > radius)) {
+      throw InputError(where + ": the ball must have a positive radius and not contain the camera");
+    }
+    BallCalibration b;
+    b.axis_in_cam = centre.normalized();
+    b.eps = radius / centre.norm();
+    CheckBall(b, where + " ball");
+    c.balls.push_back(b);
+    c.intrinsics_source = "render truth";
+    c.model_chosen = "truth";
+  }
+  if (c.balls.empty()) throw InputError(where + ": no ball in the calibration");
+  if (root.contains("model") && root.at("model").is_object()) {
+    const json& m = root.at("model");
+    if (m.contains("chosen") && m.at("chosen").is_string()) c.model_chosen = m.at("chosen");
+    if (m.contains("reason") && m.at("reason").is_string()) c.model_reason = m.at("reason");
+  }
+  return c;
+}
+
+Calibration ReadCalibrationFile(const std::string& path) {
+  return CalibrationFromJson(ReadTextFile(path), path);
+}
+
+std::string IntrinsicsOptions::ValidationError() const {
+  auto positive = [](const std::optional<double>& v) { return !v || (*v > 0 && std::isfinite(*v)); };
+  if (!positive(focal_px)) return "--focal-px must be positive";
+  if (!positive(focal_mm)) return "--focal-mm must be positive";
+  if (!positive(sensor_width_mm)) return "--sensor-mm must be positive";
+  if (focal_mm && !sensor_width_mm) return "--focal-mm needs --sensor-mm (the sensor width)";
+  if (fov_deg && !(*fov_deg > 0 && *fov_deg < 179)) return "--fov-deg must be in (0, 179)";
+  if (!(assumed_focal_35mm > 0)) return "the assumed focal length must be positive";
+  if (distortion) {
+    for (double d : *distortion)
+      if (!std::isfinite(d)) return "--distortion values must be finite";
+  }
+  return "";
+}
+
+ResolvedIntrinsics ResolveIntrinsics(const IntrinsicsOptions& options, int width, int height,
+                                     const ExifFocal& exif) {
+  const std::string error = options.ValidationError();
+  if (!error.empty()) throw InputError(error);
+  double fx = 0, fy = 0;
+  double cx = 0.5 * (width - 1), cy = 0.5 * (height - 1);
+  std::array<double, 5> dist{0, 0, 0, 0, 0};
+  ResolvedIntrinsics r;
+  const double diagonal_px = std::hypot(width, height);
+
+  if (!options.camera_file.empty()) {
+    cv::FileStorage fs;
+    try {
+      fs.open(options.camera_file, cv::FileStorage::READ);
+    } catch (const cv::Exception& e) {
+      throw InputError(options.camera_file + ": cannot parse the camera file: " + e.what());
+    }
+    if (!fs.isOpened()) throw InputError(options.camera_file + ": cannot open the camera file");
+    cv::Mat k, d;
+    fs["camera_matrix"] >> k;
+    fs["distortion_coefficients"] >> d;
+    if (k.empty()) fs["K"] >> k;
+    if (d.empty()) fs["D"] >> d;
+    if (k.rows != 3 || k.cols != 3) {
+      throw InputError(options.camera_file +
+                       ": no 3x3 'camera_matrix' (as cv::calibrateCamera's sample writes)");
+    }
+    k.convertTo(k, CV_64F);
+    int file_w = 0, file_h = 0;
+    fs["image_width"] >> file_w;
+    fs["image_height"] >> file_h;
+    if (file_w > 0 && file_h > 0 && (file_w != width || file_h != height)) {
+      throw InputError(options.camera_file + ": calibrated for " + std::to_string(file_w) + " x " +
+                       std::to_string(file_h) + " images, but the photo is " +
+                       std::to_string(width) + " x " + std::to_string(height));
+    }
+    fx = k.at<double>(0, 0);
+    fy = k.at<double>(1, 1);
+    cx = k.at<double>(0, 2);
+    cy = k.at<double>(1, 2);
+    if (!d.empty()) {
+      d.convertTo(d, CV_64F);
+      const int n = static_cast<int>(d.total());
+      for (int i = 0; i < std::min(n, 5); ++i) dist[i] = d.at<double>(i);
+    }
+    r.source = "camera file " + options.camera_file;
+    r.focal_known = true;
+  }
+  if (options.focal_px) {
+    fx = fy = *options.focal_px;
+    r.source = "command line (--focal-px)";
+    r.focal_known = true;
+  } else if (options.focal_mm) {
+    fx = fy = *options.focal_mm / *options.sensor_width_mm * width;
+    r.source = "command line (--focal-mm, --sensor-mm)";
+    r.focal_known = true;
+  } else if (options.fov_deg) {
+    fx = fy = 0.5 * width / std::tan(0.5 * *options.fov_deg * M_PI / 180.0);
+    r.source = "command line (--fov-deg)";
+    r.focal_known = true;
+  } else if (fx == 0 && exif.focal_35mm && *exif.focal_35mm > 0) {
+    fx = fy = *exif.focal_35mm / kFullFrameDiagonalMm * diagonal_px;
+    r.source = "EXIF (35 mm-equivalent focal length " + std::to_string(*exif.focal_35mm) + " mm)";
+    r.focal_known = true;
+  } else if (fx == 0) {
+    fx = fy = options.assumed_focal_35mm / kFullFrameDiagonalMm * diagonal_px;
+    std::ostringstream os;
+    os << "assumed (" << options.assumed_focal_35mm
+       << " mm 35 mm-equivalent: no focal length on the command line, in a camera file or in "
+          "EXIF"
+       << (exif.focal_mm ? "; EXIF has the real focal length but no sensor size" : "") << ")";
+    r.source = os.str();
+    r.focal_known = false;
+  }
+  if (options.principal_px) {
+    cx = options.principal_px->x();
+    cy = options.principal_px->y();
+  }
+  if (options.distortion) dist = *options.distortion;
+  const std::string cam_error = Camera::ValidationError(width, height, fx, fy, cx, cy, dist);
+  if (!cam_error.empty()) throw InputError("intrinsics: " + cam_error);
+  if (std::abs(cx - 0.5 * width) > 2.0 * width || std::abs(cy - 0.5 * height) > 2.0 * height) {
+    throw InputError("intrinsics: the principal point is far outside the image");
+  }
+  r.camera = Camera(width, height, fx, fy, cx, cy, dist);
+  return r;
+}
+
+}  // namespace mb

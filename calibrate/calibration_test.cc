@@ -1,0 +1,128 @@
+#include "calibrate/calibration.h"
+
+#include <filesystem>
+#include <fstream>
+
+#include <gtest/gtest.h>
+#include <opencv2/core.hpp>
+
+#include "core/error.h"
+
+namespace mb {
+namespace {
+
+constexpr double kJsonRoundTripTol = 1e-12;  // nlohmann prints 17 digits
+
+Calibration Sample() {
+  Calibration c;
+  c.camera = Camera(1920, 1080, 1500, 1500, 960, 540, {-0.1, 0.01, 0, 0, 0});
+  c.intrinsics_source = "command line";
+  c.model_chosen = "known intrinsics";
+  c.model_reason = "given";
+  BallCalibration b;
+  b.axis_in_cam = Eigen::Vector3d(0.1, -0.05, 1.0).normalized();
+  b.eps = 0.05;
+  b.radius_mm = 25.0;
+  c.balls.push_back(b);
+  return c;
+}
+
+TEST(CalibrationTest, JsonRoundTrip) {
+  const Calibration c = Sample();
+  const Calibration back = CalibrationFromJson(CalibrationToJson(c), "test");
+  EXPECT_NEAR(back.camera.fx(), 1500, kJsonRoundTripTol);
+  EXPECT_NEAR(back.camera.distortion()[0], -0.1, kJsonRoundTripTol);
+  ASSERT_EQ(back.balls.size(), 1u);
+  EXPECT_NEAR((back.balls[0].axis_in_cam - c.balls[0].axis_in_cam).norm(), 0, kJsonRoundTripTol);
+  EXPECT_NEAR(back.balls[0].eps, 0.05, kJsonRoundTripTol);
+  EXPECT_EQ(back.model_chosen, "known intrinsics");
+}
+
+TEST(CalibrationTest, AcceptsARenderTruthFile) {
+  const std::string truth = R"({"image": {"width": 640, "height": 480},
+    "camera": {"fx": 500, "fy": 500, "cx": 319.5, "cy": 239.5, "distortion": [0,0,0,0,0]},
+    "ball": {"center_in_cam": [0, 0, 10], "radius": 1}})";
+  const Calibration c = CalibrationFromJson(truth, "truth.json");
+  ASSERT_EQ(c.balls.size(), 1u);
+  EXPECT_NEAR(c.balls[0].eps, 0.1, 1e-15);
+}
+
+TEST(CalibrationTest, MalformedOrAbsurdValuesNameTheProblem) {
+  auto message = [](const std::string& text) {
+    try {
+      CalibrationFromJson(text, "calib.json");
+    } catch (const InputError& e) {
+      return std::string(e.what());
+    }
+    return std::string("no error");
+  };
+  EXPECT_NE(message("{not json").find("not valid JSON"), std::string::npos);
+  EXPECT_NE(message("{}").find("needs 'image'"), std::string::npos);
+  const std::string head =
+      R"({"image": {"width": 640, "height": 480}, "camera": {"fx": FX, "fy": 500, "cx": 320,
+          "cy": 240}, "balls": [{"axis_in_cam": [0, 0, 1], "eps": EPS}]})";
+  auto with = [&](const std::string& fx, const std::string& eps) {
+    std::string s = head;
+    s.replace(s.find("FX"), 2, fx);
+    s.replace(s.find("EPS"), 3, eps);
+    return s;
+  };
+  EXPECT_NE(message(with("-5", "0.1")).find("focal"), std::string::npos);
+  EXPECT_NE(message(with("500", "1.5")).find("eps"), std::string::npos);
+  EXPECT_NE(message(with("\"abc\"", "0.1")).find("'fx' must be a number"), std::string::npos);
+  EXPECT_EQ(message(with("500", "0.1")), "no error");
+}
+
+TEST(CalibrationTest, IntrinsicsPreferenceOrder) {
+  IntrinsicsOptions opt;
+  ExifFocal exif;
+  exif.focal_35mm = 28.0;
+  // EXIF 35 mm-equivalent: f = 28 / 43.27 * diagonal.
+  ResolvedIntrinsics r = ResolveIntrinsics(opt, 4000, 3000, exif);
+  EXPECT_TRUE(r.focal_known);
+  EXPECT_NEAR(r.camera.fx(), 28.0 / 43.2666 * 5000.0, 1e-6);
+  // The command line wins.
+  opt.focal_px = 1234.0;
+  r = ResolveIntrinsics(opt, 4000, 3000, exif);
+  EXPECT_NEAR(r.camera.fx(), 1234.0, 1e-12);
+  // Nothing known: assumed, and said so.
+  r = ResolveIntrinsics(IntrinsicsOptions{}, 4000, 3000, ExifFocal{});
+  EXPECT_FALSE(r.focal_known);
+  EXPECT_NE(r.source.find("assumed"), std::string::npos);
+  // Bad values.
+  IntrinsicsOptions bad;
+  bad.focal_mm = 50.0;  // no sensor size
+  EXPECT_THROW(ResolveIntrinsics(bad, 100, 100, {}), InputError);
+  bad = IntrinsicsOptions{};
+  bad.principal_px = Eigen::Vector2d(1e6, 0);
+  EXPECT_THROW(ResolveIntrinsics(bad, 100, 100, {}), InputError);
+}
+
+TEST(CalibrationTest, ReadsAnOpenCvCalibrationFile) {
+  const std::string path = ::testing::TempDir() + "/mb_camera.yml";
+  {
+    cv::FileStorage fs(path, cv::FileStorage::WRITE);
+    fs << "image_width" << 640 << "image_height" << 480;
+    fs << "camera_matrix" << (cv::Mat_<double>(3, 3) << 700, 0, 321, 0, 702, 241, 0, 0, 1);
+    fs << "distortion_coefficients" << (cv::Mat_<double>(1, 5) << -0.2, 0.05, 0.001, 0.002, 0);
+  }
+  IntrinsicsOptions opt;
+  opt.camera_file = path;
+  const ResolvedIntrinsics r = ResolveIntrinsics(opt, 640, 480, {});
+  EXPECT_NEAR(r.camera.fy(), 702, 1e-12);
+  EXPECT_NEAR(r.camera.cx(), 321, 1e-12);
+  EXPECT_NEAR(r.camera.distortion()[3], 0.002, 1e-15);
+  // Calibrated for another size: refused, with both sizes in the message.
+  try {
+    ResolveIntrinsics(opt, 1280, 960, {});
+    ADD_FAILURE();
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("640 x 480"), std::string::npos);
+  }
+  std::ofstream(path) << "%YAML:1.0\n: : broken [\n";
+  EXPECT_THROW(ResolveIntrinsics(opt, 640, 480, {}), InputError);
+  std::filesystem::remove(path);
+}
+
+}  // namespace
+}  // namespace mb
