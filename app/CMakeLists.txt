@@ -1,6 +1,7 @@
 # The one CLI binary; subcommands are thin layers over the libraries.
 add_executable(mirrorball
   mirrorball.cc
+  commands.cc
   cmd_convert.cc)
 target_link_libraries(mirrorball PRIVATE mb_core mb_capture mb_mapgen CLI11::CLI11)
 target_include_directories(mirrorball PRIVATE "${PROJECT_SOURCE_DIR}" "${PROJECT_BINARY_DIR}/generated")

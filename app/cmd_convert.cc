@@ -18,9 +18,8 @@ void AddConvertCommand(CLI::App& app) {
       "Convert a lat-long environment (OpenEXR convention) into cube, angular, sphere or\n"
       "lat-long maps, optionally rotated. Example:\n"
       "  mirrorball convert env.exr --out maps --cube 256 --angular 512 --preview");
-  cmd->add_option("input", opt->input_path, "Lat-long environment (EXR, HDR, ...)")
-      ->required();
-  cmd->add_option("--out", opt->out_dir, "Output folder (must exist)")->required();
+  cmd->add_option("input", opt->input_path, "Lat-long environment (EXR, HDR, ...) (required)");
+  cmd->add_option("--out", opt->out_dir, "Output folder (must exist) (required)");
   cmd->add_option("--latlong", opt->latlong_width, "Write a lat-long map of this width (px)");
   cmd->add_option("--cube", opt->cube_size, "Write a cube map with this face size (px)");
   cmd->add_option("--cube-layout", opt->cube_layout,
@@ -34,7 +33,7 @@ void AddConvertCommand(CLI::App& app) {
   cmd->add_flag("--preview", opt->preview, "Also write an sRGB PNG preview of each map");
   cmd->add_option("--preview-exposure", opt->preview_exposure, "Preview exposure in stops");
   cmd->add_option("--threads", opt->threads, "Worker threads (0 = all cores)");
-  cmd->callback([opt, rotate, format]() {
+  SetAction(cmd, [opt, rotate, format]() {
     if (!rotate->empty()) {
       opt->rotation = RotationFromYawPitchRoll((*rotate)[0], (*rotate)[1], (*rotate)[2]);
     }

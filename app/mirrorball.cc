@@ -21,8 +21,20 @@ int main(int argc, char** argv) {
   app.fallthrough(false);
   mb::app::AddConvertCommand(app);
 
+  // A first word that is neither a flag nor a command is a typo: say so
+  // (CLI11 would only say that a command is required).
+  if (argc > 1 && argv[1][0] != '-') {
+    bool known = false;
+    for (const CLI::App* sub : app.get_subcommands({})) known |= sub->get_name() == argv[1];
+    if (!known) {
+      std::cerr << "mirrorball: unknown command '" << argv[1] << "'\n"
+                << "Run 'mirrorball --help' for the list of commands.\n";
+      return mb::kExitUsage;
+    }
+  }
   try {
     app.parse(argc, argv);
+    mb::app::RunParsedAction(app);
   } catch (const CLI::CallForHelp& e) {
     return app.exit(e);  // help goes to stdout, status 0
   } catch (const CLI::CallForAllHelp& e) {

@@ -63,8 +63,8 @@ Camera CameraFromJson(const json& root, const std::string& where) {
   }
   const double fx = Number(cam, "fx", where + " camera"), fy = Number(cam, "fy", where);
   const double cx = Number(cam, "cx", where), cy = Number(cam, "cy", where);
-  const std::string error = Camera::ValidationError(static_cast<int>(w), static_cast<int>(h), fx,
-                                                    fy, cx, cy, dist);
+  const std::string error =
+      Camera::ValidationError(static_cast<int>(w), static_cast<int>(h), fx, fy, cx, cy, dist);
   if (!error.empty()) throw InputError(where + ": " + error);
   if (w != std::floor(w) || h != std::floor(h) || w > 1e6 || h > 1e6) {
     throw InputError(where + ": image size must be whole numbers of pixels");
@@ -144,7 +144,8 @@ Calibration CalibrationFromJson(const std::string& text, const std::string& wher
       const std::string w = where + " balls[" + std::to_string(i) + "]";
       BallCalibration b;
       const Eigen::Vector3d axis = Vector3(balls[i], "axis_in_cam", w);
-      if (std::abs(axis.norm() - 1.0) > 1e-6) throw InputError(w + ": axis_in_cam is not a unit vector");
+      if (std::abs(axis.norm() - 1.0) > 1e-6)
+        throw InputError(w + ": axis_in_cam is not a unit vector");
       b.axis_in_cam = axis.normalized();
       b.eps = Number(balls[i], "eps", w);
       if (balls[i].contains("radius_mm")) b.radius_mm = Number(balls[i], "radius_mm", w);
@@ -180,7 +181,9 @@ Calibration ReadCalibrationFile(const std::string& path) {
 }
 
 std::string IntrinsicsOptions::ValidationError() const {
-  auto positive = [](const std::optional<double>& v) { return !v || (*v > 0 && std::isfinite(*v)); };
+  auto positive = [](const std::optional<double>& v) {
+    return !v || (*v > 0 && std::isfinite(*v));
+  };
   if (!positive(focal_px)) return "--focal-px must be positive";
   if (!positive(focal_mm)) return "--focal-mm must be positive";
   if (!positive(sensor_width_mm)) return "--sensor-mm must be positive";

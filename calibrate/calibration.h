@@ -66,12 +66,12 @@ Calibration ReadCalibrationFile(const std::string& path);
 // Where the intrinsics come from, in order of preference: the command line,
 // an OpenCV calibration file, EXIF, an assumption (reported as such).
 struct IntrinsicsOptions {
-  std::optional<double> focal_px;         // --focal-px, px
-  std::optional<double> focal_mm;         // --focal-mm, needs sensor_width_mm
-  std::optional<double> sensor_width_mm;  // --sensor-mm, sensor width
-  std::optional<double> fov_deg;          // --fov-deg, horizontal field of view
-  std::optional<Eigen::Vector2d> principal_px;         // --principal X,Y
-  std::optional<std::array<double, 5>> distortion;     // --distortion k1,k2,p1,p2,k3
+  std::optional<double> focal_px;                   // --focal-px, px
+  std::optional<double> focal_mm;                   // --focal-mm, needs sensor_width_mm
+  std::optional<double> sensor_width_mm;            // --sensor-mm, sensor width
+  std::optional<double> fov_deg;                    // --fov-deg, horizontal field of view
+  std::optional<Eigen::Vector2d> principal_px;      // --principal X,Y
+  std::optional<std::array<double, 5>> distortion;  // --distortion k1,k2,p1,p2,k3
   std::string camera_file;  // --camera: cv::FileStorage YAML/XML from calibrateCamera
   // Used when nothing else gives a focal length: the 35 mm-equivalent focal
   // length assumed, mm. Default 50 (a normal lens).
@@ -93,7 +93,7 @@ struct ResolvedIntrinsics {
 
 // Throws InputError for an unreadable camera file, a camera file for another
 // image size, or values that make no sense.
-ResolvedIntrinsics ResolveIntrinsics(const IntrinsicsOptions& options, int width_px,
-                                     int height_px, const ExifFocal& exif);
+ResolvedIntrinsics ResolveIntrinsics(const IntrinsicsOptions& options, int width_px, int height_px,
+                                     const ExifFocal& exif);
 
 }  // namespace mb

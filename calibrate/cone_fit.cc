@@ -3,9 +3,9 @@
 #include <algorithm>
 #include <cmath>
 
-#include <Eigen/Eigenvalues>
 #include <ceres/ceres.h>
 #include <ceres/rotation.h>
+#include <Eigen/Eigenvalues>
 
 #include "core/error.h"
 
@@ -17,24 +17,22 @@ constexpr double kRadToDeg = 180.0 / M_PI;
 // s * (angle(u, a) - gamma) for one edge ray u (unit, constant), where s is
 // the image scale (px per radian) across the outline at that point.
 struct ConeResidual {
-  ConeResidual(const Eigen::Vector3d& ray, double px_per_rad)
-      : ray_(ray), focal_px_(px_per_rad) {}
+  ConeResidual(const Eigen::Vector3d& ray, double px_per_rad) : ray_(ray), focal_px_(px_per_rad) {}
 
   template <typename T>
   bool operator()(const T* const axis, const T* const gamma, T* residual) const {
     const T u[3] = {T(ray_.x()), T(ray_.y()), T(ray_.z())};
     T cross[3];
     ceres::CrossProduct(u, axis, cross);
-    const T sin_part = ceres::sqrt(cross[0] * cross[0] + cross[1] * cross[1] +
-                                   cross[2] * cross[2] + T(1e-300));
+    const T sin_part =
+        ceres::sqrt(cross[0] * cross[0] + cross[1] * cross[1] + cross[2] * cross[2] + T(1e-300));
     const T cos_part = ceres::DotProduct(u, axis);
     residual[0] = T(focal_px_) * (ceres::atan2(sin_part, cos_part) - gamma[0]);
     return true;
   }
 
   static ceres::CostFunction* Create(const Eigen::Vector3d& ray, double focal_px) {
-    return new ceres::AutoDiffCostFunction<ConeResidual, 1, 3, 1>(
-        new ConeResidual(ray, focal_px));
+    return new ceres::AutoDiffCostFunction<ConeResidual, 1, 3, 1>(new ConeResidual(ray, focal_px));
   }
 
  private:
@@ -218,9 +216,9 @@ ConeFitResult FitOutlineCone(const Camera& camera, const std::vector<Eigen::Vect
               (axis + (swap ? delta(1) * t1 + delta(0) * t2 : delta(0) * t1 + delta(1) * t2))
                   .normalized();
           const double moved_gamma = std::clamp(gamma + delta(2), 0.0, std::asin(0.999));
-          worst = std::max(worst, MaxDirectionChange(
-                                      fitted, MirrorBall(moved, std::sin(moved_gamma)),
-                                      options.rim_band_deg));
+          worst =
+              std::max(worst, MaxDirectionChange(fitted, MirrorBall(moved, std::sin(moved_gamma)),
+                                                 options.rim_band_deg));
         }
         sum_sq_change += worst * worst;
       }

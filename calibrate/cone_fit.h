@@ -54,8 +54,8 @@ struct ConeFitResult {
   double rms_px = 0.0;  // RMS residual of the inliers, pixel-equivalent
   // One-sigma uncertainties; valid when covariance_ok.
   bool covariance_ok = false;
-  double axis_sigma_deg = 0.0;   // largest axis standard deviation
-  double eps_sigma_rel = 0.0;    // sigma(eps) / eps
+  double axis_sigma_deg = 0.0;  // largest axis standard deviation
+  double eps_sigma_rel = 0.0;   // sigma(eps) / eps
   double predicted_direction_error_deg = 0.0;
   std::vector<bool> inlier;  // per input point
 

@@ -104,7 +104,8 @@ TEST(ConeFitTest, RejectsOutliersWithTheRobustLoss) {
 TEST(ConeFitTest, PartialArcStillFitsAndReportsLargerUncertainty) {
   const Camera cam(3000, 2000, 2500, 2500, 1499.5, 999.5);
   const MirrorBall truth(Eigen::Vector3d(0.05, 0.02, 1.0), 0.1);
-  const ConeFitResult full = FitOutlineCone(cam, MakeOutline(cam, truth, 360, 360, 0.2, 0, 3).points);
+  const ConeFitResult full =
+      FitOutlineCone(cam, MakeOutline(cam, truth, 360, 360, 0.2, 0, 3).points);
   const ConeFitResult quarter =
       FitOutlineCone(cam, MakeOutline(cam, truth, 360, 90, 0.2, 0, 3).points);
   ASSERT_TRUE(full.converged && quarter.converged);

@@ -1,7 +1,7 @@
 mb_add_library(mb_capture
-  SRCS image_io.cc
+  SRCS image_io.cc detect.cc detect_candidates.cc detect_edges.cc detect_ellipse_fit.cc
   PUBLIC_DEPS mb_core
-  PRIVATE_DEPS OpenImageIO::OpenImageIO)
+  PRIVATE_DEPS OpenImageIO::OpenImageIO ${OpenCV_LIBS} nlohmann_json::nlohmann_json Threads::Threads)
 
 mb_add_test(capture_test
   SRCS image_io_test.cc

@@ -77,9 +77,10 @@ struct DetectOptions {
   double max_radius_px = 0.0;
   // Balls whose confidence is below this are not reported. Default 0.35; in [0, 1].
   double min_confidence = 0.35;
-  // Long side of the coarse image the candidates are found on (px). Default
-  // 512; in [128, 4096].
-  int coarse_size_px = 512;
+  // The pyramid is halved until its long side is at most this (px); large
+  // balls are found on that coarsest level, smaller ones on finer levels.
+  // Default 192; in [64, 4096].
+  int coarse_size_px = 192;
   // Normals sampled around the outline at the photo's resolution (about one
   // per pixel of perimeter, at least 360, at most this). Default 2000; in [64, 20000].
   int max_normals = 2000;
@@ -129,11 +130,14 @@ struct DetectedBall {
   double visible_fraction = 0.0;
   // Fraction of the outline's length inside the frame, in [0, 1].
   double in_frame_fraction = 0.0;
+  // Fraction of the in-frame outline on which the outline is the strongest
+  // edge within a window of max(5 px, 1.5 % of the radius), in [0, 1].
+  double edge_dominance = 0.0;
   // Normals sampled at the final pass (all around the outline).
   int num_normals = 0;
-  // How much the outline is worth trusting, in [0, 1]: edge support inside
-  // the frame, times a penalty for the residual relative to what a clean edge
-  // gives at this size.
+  // How much the outline is worth trusting, in [0, 1]: edge_dominance, times
+  // 1 / (1 + (rms / (0.5 px + 0.003 radius))^2) for the residual, times
+  // min(1, in_frame_fraction / 0.25).
   double confidence = 0.0;
   // High-contrast reflected detail inside the outline, in [0, 1]: near 1 for a
   // chrome ball, near 0 for a smooth (grey, diffuse) ball.

@@ -82,20 +82,20 @@ LumaPlane HalveLuma(const LumaPlane& plane);
 double EstimateNoiseSigma(const LumaSampler& luma);
 
 struct ProfileSearch {
-  double search_px = 3.0;   // edge sought within +-search of the predicted outline
-  double sigma_px = 1.0;    // Gaussian smoothing along the profile
-  double step_px = 0.5;     // sample spacing along the profile
+  double search_px = 3.0;       // edge sought within +-search of the predicted outline
+  double sigma_px = 1.0;        // Gaussian smoothing along the profile
+  double step_px = 0.5;         // sample spacing along the profile
   double prior_sigma_px = 0.0;  // > 0: prefer edges near the prediction (Gaussian weight)
   double min_strength = 0.0;    // minimum |derivative| (luminance per px) of an edge
 };
 
 struct EdgeHit {
-  bool in_frame = false;  // the predicted outline point can be sampled
-  bool found = false;     // an edge peak was located
+  bool in_frame = false;                               // the predicted outline point can be sampled
+  bool found = false;                                  // an edge peak was located
   Eigen::Vector2d point_px = Eigen::Vector2d::Zero();  // the edge (level px)
-  double offset_px = 0.0;   // along the outward normal, from the prediction
-  double strength = 0.0;    // |derivative| at the peak (luminance per px)
-  double contrast = 0.0;    // step height estimated from the peak, signed (outside - inside)
+  double offset_px = 0.0;  // along the outward normal, from the prediction
+  double strength = 0.0;   // |derivative| at the peak (luminance per px)
+  double contrast = 0.0;   // step height estimated from the peak, signed (outside - inside)
 };
 
 // For each predicted point and outward unit normal (level px), the sub-pixel

@@ -78,8 +78,7 @@ double ConicResidual(const Vec5& x, const Eigen::Vector2d& p, Vec5* jac) {
   return d;
 }
 
-double CircleResidual(const Eigen::Vector3d& x, const Eigen::Vector2d& p,
-                      Eigen::Vector3d* jac) {
+double CircleResidual(const Eigen::Vector3d& x, const Eigen::Vector2d& p, Eigen::Vector3d* jac) {
   const Eigen::Vector2d q = p - x.head<2>();
   const double rho = std::max(q.norm(), 1e-300);
   if (jac != nullptr) *jac << -q.x() / rho, -q.y() / rho, -1.0;
@@ -244,10 +243,10 @@ EllipseFitResult FitEllipseRobust(const std::vector<Eigen::Vector2d>& points_px,
   if (options.circle_only) {
     Eigen::Vector3d x((initial.center_px - f.origin).x() / f.unit,
                       (initial.center_px - f.origin).y() / f.unit, 1.0);
-    Eigen::Matrix3d h;
+    Eigen::Matrix3d h = Eigen::Matrix3d::Zero();
     const bool ok = RunIrls<3>(
-        q, options, f.unit, CircleResidual, [](const Eigen::Vector3d& v) { return v(2) > 0.0; },
-        &x, &out.residuals_px, &out.weights, &scale, &out.iterations, &h);
+        q, options, f.unit, CircleResidual, [](const Eigen::Vector3d& v) { return v(2) > 0.0; }, &x,
+        &out.residuals_px, &out.weights, &scale, &out.iterations, &h);
     if (!ok) return out;
     out.ellipse.center_px = f.origin + f.unit * x.head<2>();
     out.ellipse.semi_major_px = out.ellipse.semi_minor_px = f.unit * x(2);
@@ -258,7 +257,7 @@ EllipseFitResult FitEllipseRobust(const std::vector<Eigen::Vector2d>& points_px,
     out.covariance = cov * f.unit * f.unit;
   } else {
     Vec5 x = ConicFromEllipse(initial, f);
-    Eigen::Matrix<double, 5, 5> h;
+    Eigen::Matrix<double, 5, 5> h = Eigen::Matrix<double, 5, 5>::Zero();
     const auto valid = [](const Vec5& v) {
       return v(2) > 0.0 && v(4) > 0.0 && v(2) * v(4) - v(3) * v(3) > 0.0;
     };

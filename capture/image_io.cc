@@ -77,16 +77,14 @@ void CheckSize(const std::string& path, const ImageSpec& spec, const ReadOptions
   if (megapixels > options.max_megapixels) {
     throw InputError(path + ": the image is " + std::to_string(spec.width) + " x " +
                      std::to_string(spec.height) + " (" + std::to_string(megapixels) +
-                     " megapixels), above the limit of " +
-                     std::to_string(options.max_megapixels) +
+                     " megapixels), above the limit of " + std::to_string(options.max_megapixels) +
                      " megapixels (raise it with --max-megapixels)");
   }
 }
 
 }  // namespace
 
-ImageMetadata ReadImageMetadata(const std::string& path, int* width, int* height,
-                                int* channels) {
+ImageMetadata ReadImageMetadata(const std::string& path, int* width, int* height, int* channels) {
   ImageSpec spec;
   auto in = OpenInput(path, &spec);
   *width = spec.width;
@@ -136,21 +134,28 @@ void WriteImage(const std::string& path, const Image& image, const WriteOptions&
   }
   // Same folder (so rename is atomic), same extension (so OIIO picks the
   // format), hidden name.
-  const fs::path tmp =
-      dir / ("." + dest.stem().string() + ".tmp" + std::to_string(::getpid()) +
-             dest.extension().string());
+  const fs::path tmp = dir / ("." + dest.stem().string() + ".tmp" + std::to_string(::getpid()) +
+                              dest.extension().string());
   auto out = ImageOutput::create(tmp.string());
   if (!out) {
-    throw InputError(path + ": cannot write: no image format for extension '" +
-                         dest.extension().string() + "'",
-                     kExitOutputError);
+    throw InputError(
+        path + ": cannot write: no image format for extension '" + dest.extension().string() + "'",
+        kExitOutputError);
   }
   TypeDesc type = TypeDesc::HALF;
   switch (options.format) {
-    case PixelFormat::kHalf: type = TypeDesc::HALF; break;
-    case PixelFormat::kFloat: type = TypeDesc::FLOAT; break;
-    case PixelFormat::kUint8: type = TypeDesc::UINT8; break;
-    case PixelFormat::kUint16: type = TypeDesc::UINT16; break;
+    case PixelFormat::kHalf:
+      type = TypeDesc::HALF;
+      break;
+    case PixelFormat::kFloat:
+      type = TypeDesc::FLOAT;
+      break;
+    case PixelFormat::kUint8:
+      type = TypeDesc::UINT8;
+      break;
+    case PixelFormat::kUint16:
+      type = TypeDesc::UINT16;
+      break;
   }
   if (!out->supports("channelformats") && (type == TypeDesc::HALF || type == TypeDesc::FLOAT) &&
       (out->format_name() == std::string("png") || out->format_name() == std::string("jpeg"))) {
@@ -165,7 +170,8 @@ void WriteImage(const std::string& path, const Image& image, const WriteOptions&
   for (int c = 0; c < image.channels; ++c) {
     if (spec.channelnames[c] == "A" || spec.channelnames[c] == "alpha") spec.alpha_channel = c;
   }
-  if (options.envmap == EnvmapKind::kLatLong) spec.attribute("textureformat", "LatLong Environment");
+  if (options.envmap == EnvmapKind::kLatLong)
+    spec.attribute("textureformat", "LatLong Environment");
   if (options.envmap == EnvmapKind::kCube) spec.attribute("textureformat", "CubeFace Environment");
   for (const auto& [key, value] : options.attributes) spec.attribute(key, value);
   if (options.exposure_time_s) spec.attribute("ExposureTime", float(*options.exposure_time_s));
@@ -184,7 +190,8 @@ void WriteImage(const std::string& path, const Image& image, const WriteOptions&
     }
     data = pixels.data();
   }
-  bool ok = out->open(tmp.string(), spec) && out->write_image(TypeDesc::FLOAT, data) && out->close();
+  bool ok =
+      out->open(tmp.string(), spec) && out->write_image(TypeDesc::FLOAT, data) && out->close();
   std::string why = ok ? "" : out->geterror();
   out.reset();
   if (ok && std::rename(tmp.c_str(), dest.c_str()) != 0) {

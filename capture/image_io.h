@@ -30,10 +30,10 @@ struct ImageMetadata {
   std::optional<double> focal_length_35mm;
   std::string camera_make;
   std::string camera_model;
-  std::string file_format;       // OIIO's format name, e.g. "jpeg", "openexr"
-  int bits_per_sample = 0;       // of the file, before conversion to float
-  bool is_float_file = false;    // true for half/float pixel data
-  std::string color_space;       // as the file declared it, may be empty
+  std::string file_format;     // OIIO's format name, e.g. "jpeg", "openexr"
+  int bits_per_sample = 0;     // of the file, before conversion to float
+  bool is_float_file = false;  // true for half/float pixel data
+  std::string color_space;     // as the file declared it, may be empty
 };
 
 struct ReadOptions {
@@ -54,8 +54,7 @@ struct LoadedImage {
 LoadedImage ReadImage(const std::string& path, const ReadOptions& options = {});
 
 // Only the header: size, channels, metadata. Throws InputError like ReadImage.
-ImageMetadata ReadImageMetadata(const std::string& path, int* width, int* height,
-                                int* channels);
+ImageMetadata ReadImageMetadata(const std::string& path, int* width, int* height, int* channels);
 
 enum class EnvmapKind { kNone, kLatLong, kCube };
 enum class PixelFormat { kHalf, kFloat, kUint8, kUint16 };

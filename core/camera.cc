@@ -59,8 +59,8 @@ std::string Camera::ValidationError(int width_px, int height_px, double fx_px, d
   return os.str();
 }
 
-Camera::Camera(int width_px, int height_px, double fx_px, double fy_px, double cx_px,
-               double cy_px, const std::array<double, 5>& distortion)
+Camera::Camera(int width_px, int height_px, double fx_px, double fy_px, double cx_px, double cy_px,
+               const std::array<double, 5>& distortion)
     : width_(width_px), height_(height_px) {
   const std::string error =
       ValidationError(width_px, height_px, fx_px, fy_px, cx_px, cy_px, distortion);

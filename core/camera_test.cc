@@ -115,8 +115,7 @@ TEST(CameraTest, FieldOfViewConstructor) {
 TEST(CameraTest, ValidationNamesTheProblem) {
   EXPECT_NE(Camera::ValidationError(0, 10, 1, 1, 0, 0, {}).find("size"), std::string::npos);
   EXPECT_NE(Camera::ValidationError(10, 10, -1, 1, 0, 0, {}).find("focal"), std::string::npos);
-  EXPECT_NE(Camera::ValidationError(10, 10, 1, 1, NAN, 0, {}).find("principal"),
-            std::string::npos);
+  EXPECT_NE(Camera::ValidationError(10, 10, 1, 1, NAN, 0, {}).find("principal"), std::string::npos);
   EXPECT_TRUE(Camera::ValidationError(10, 10, 1, 1, 0, 0, {}).empty());
 }
 

@@ -26,19 +26,19 @@ std::string DescribeBinary(const char* expr_a, const char* op, const char* expr_
 
 }  // namespace mb::internal
 
-#define MB_CHECK(cond)                                                             \
-  do {                                                                             \
+#define MB_CHECK(cond)                                                                   \
+  do {                                                                                   \
     if (!(cond)) ::mb::internal::CheckFailed(__FILE__, __LINE__, "MB_CHECK(" #cond ")"); \
   } while (0)
 
-#define MB_CHECK_OP_(op, a, b)                                                          \
-  do {                                                                                  \
-    const auto& mb_check_a_ = (a);                                                      \
-    const auto& mb_check_b_ = (b);                                                      \
-    if (!(mb_check_a_ op mb_check_b_))                                                  \
-      ::mb::internal::CheckFailed(                                                      \
-          __FILE__, __LINE__,                                                           \
-          ::mb::internal::DescribeBinary(#a, #op, #b, mb_check_a_, mb_check_b_));       \
+#define MB_CHECK_OP_(op, a, b)                                                    \
+  do {                                                                            \
+    const auto& mb_check_a_ = (a);                                                \
+    const auto& mb_check_b_ = (b);                                                \
+    if (!(mb_check_a_ op mb_check_b_))                                            \
+      ::mb::internal::CheckFailed(                                                \
+          __FILE__, __LINE__,                                                     \
+          ::mb::internal::DescribeBinary(#a, #op, #b, mb_check_a_, mb_check_b_)); \
   } while (0)
 
 #define MB_CHECK_EQ(a, b) MB_CHECK_OP_(==, a, b)

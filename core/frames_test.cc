@@ -1,7 +1,7 @@
 #include "core/frames.h"
 
-#include <Eigen/Geometry>
 #include <gtest/gtest.h>
+#include <Eigen/Geometry>
 
 namespace mb {
 namespace {
@@ -19,20 +19,20 @@ TEST(FramesTest, WorldFromCamMatchesDesign) {
 
 TEST(FramesTest, YawPitchRollAreRightHandedAboutOutputAxes) {
   // Yaw +90 about +Y takes +Z to +X.
-  EXPECT_NEAR((RotationFromYawPitchRoll(90, 0, 0) * Eigen::Vector3d::UnitZ() -
-               Eigen::Vector3d::UnitX())
-                  .norm(),
-              0, kRoundOff);
+  EXPECT_NEAR(
+      (RotationFromYawPitchRoll(90, 0, 0) * Eigen::Vector3d::UnitZ() - Eigen::Vector3d::UnitX())
+          .norm(),
+      0, kRoundOff);
   // Pitch +90 about +X takes +Y to +Z.
-  EXPECT_NEAR((RotationFromYawPitchRoll(0, 90, 0) * Eigen::Vector3d::UnitY() -
-               Eigen::Vector3d::UnitZ())
-                  .norm(),
-              0, kRoundOff);
+  EXPECT_NEAR(
+      (RotationFromYawPitchRoll(0, 90, 0) * Eigen::Vector3d::UnitY() - Eigen::Vector3d::UnitZ())
+          .norm(),
+      0, kRoundOff);
   // Roll +90 about +Z takes +X to +Y.
-  EXPECT_NEAR((RotationFromYawPitchRoll(0, 0, 90) * Eigen::Vector3d::UnitX() -
-               Eigen::Vector3d::UnitY())
-                  .norm(),
-              0, kRoundOff);
+  EXPECT_NEAR(
+      (RotationFromYawPitchRoll(0, 0, 90) * Eigen::Vector3d::UnitX() - Eigen::Vector3d::UnitY())
+          .norm(),
+      0, kRoundOff);
   const Eigen::Matrix3d r = RotationFromYawPitchRoll(12, -34, 56);
   EXPECT_NEAR((r * r.transpose() - Eigen::Matrix3d::Identity()).norm(), 0, kRoundOff);
 }

@@ -80,8 +80,7 @@ MirrorBall MirrorBall::FromCenter(const Eigen::Vector3d& center_in_cam, double r
   return MirrorBall(center_in_cam / distance, radius / distance);
 }
 
-Eigen::Vector3d MirrorBall::PerpendicularUnit(const Eigen::Vector3d& v,
-                                              double* sin_angle) const {
+Eigen::Vector3d MirrorBall::PerpendicularUnit(const Eigen::Vector3d& v, double* sin_angle) const {
   // |v x a| is accurate for small angles, where 1 - (v.a)^2 is not.
   *sin_angle = v.cross(axis_).norm();
   const Eigen::Vector3d perp = v - v.dot(axis_) * axis_;

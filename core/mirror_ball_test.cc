@@ -3,8 +3,8 @@
 #include <cmath>
 #include <random>
 
-#include <Eigen/Geometry>
 #include <gtest/gtest.h>
+#include <Eigen/Geometry>
 
 #include "core/camera.h"
 #include "core/outline.h"
@@ -257,8 +257,7 @@ TEST(MirrorBallTest, BlindConeBoundaryAndCentre) {
     EXPECT_NEAR(at_rim.theta_rad, M_PI_2, 1e-7);
     // Just inside the blind cone: hidden. Straight behind: hidden.
     const double inside = half * (1.0 - 1e-9);
-    EXPECT_EQ(ball.ViewDirection(std::cos(inside) * axis + std::sin(inside) * ball.e2())
-                  .visibility,
+    EXPECT_EQ(ball.ViewDirection(std::cos(inside) * axis + std::sin(inside) * ball.e2()).visibility,
               Visibility::kBlindCone);
     EXPECT_EQ(ball.ViewDirection(axis).visibility, Visibility::kBlindCone);
     // Straight back at the camera: the centre of the ball's image.
@@ -276,8 +275,7 @@ TEST(MirrorBallTest, RaysOutsideTheOutlineMiss) {
   const MirrorBall ball(Eigen::Vector3d(0.0, 0.0, 1.0), 0.1);
   const double half = std::asin(0.1);
   const double outside = half * (1.0 + 1e-12);
-  EXPECT_FALSE(
-      ball.ReflectRay({std::sin(outside), 0.0, std::cos(outside)}).hits_ball);
+  EXPECT_FALSE(ball.ReflectRay({std::sin(outside), 0.0, std::cos(outside)}).hits_ball);
   EXPECT_TRUE(ball.ReflectRay({std::sin(half), 0.0, std::cos(half)}).hits_ball);
   EXPECT_FALSE(ball.ReflectRay({0.0, 0.0, -1.0}).hits_ball);  // pointing away
 }

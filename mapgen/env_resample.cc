@@ -21,8 +21,8 @@ double AngleBetween(const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
 // cross cell's border; then the other neighbour, then the left/upper one).
 double PixelAngle(const MapProjection& map, const Eigen::Vector2d& px, const Eigen::Vector3d& dir) {
   double angle = 0.0;
-  for (const Eigen::Vector2d offset : {Eigen::Vector2d(1, 0), Eigen::Vector2d(0, 1),
-                                       Eigen::Vector2d(-1, 0), Eigen::Vector2d(0, -1)}) {
+  for (const Eigen::Vector2d& offset : {Eigen::Vector2d(1, 0), Eigen::Vector2d(0, 1),
+                                        Eigen::Vector2d(-1, 0), Eigen::Vector2d(0, -1)}) {
     Eigen::Vector3d neighbour;
     if (map.DirFromPixel(px + 0.5 * offset, &neighbour)) {
       angle = std::max(angle, 2.0 * AngleBetween(dir, neighbour));

@@ -12,6 +12,7 @@
 // rim of a disc).
 
 #include <Eigen/Core>
+#include <Eigen/Geometry>
 
 #include "core/image.h"
 #include "mapgen/projection.h"

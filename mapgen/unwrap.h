@@ -28,6 +28,7 @@
 // inputs, so the output is bit-identical for any thread count.
 
 #include <Eigen/Core>
+#include <Eigen/Geometry>
 #include <string>
 
 #include "core/camera.h"

@@ -1,0 +1,753 @@
+#include "capture/detect.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <sstream>
+
+#include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "capture/detect_candidates.h"
+#include "capture/detect_edges.h"
+#include "capture/detect_ellipse_fit.h"
+#include "core/check.h"
+#include "core/error.h"
+
+namespace mb {
+
+using detect_internal::EdgeHit;
+using detect_internal::EllipseFitOptions;
+using detect_internal::EllipseFitResult;
+using detect_internal::LumaPlane;
+using detect_internal::LumaSampler;
+using detect_internal::PhotoLuma;
+using detect_internal::ProfileSearch;
+
+namespace {
+
+// The fine level's long side (px): one pass over the photo makes it, and it
+// is the finest level searched for small balls (a 16 px ball is 4 px there on
+// a 24 MP photo).
+constexpr int kFineMaxSide = 2048;
+// The pyramid stops halving when the short side would drop below this (px).
+constexpr int kMinLevelShortSide = 24;
+// Circle voting on a level looks for radii of at least this many level px
+// (below, the gradient directions of a thinned edge are too coarse), 4 on
+// the fine level, where nothing finer can take over.
+constexpr double kMinLevelRadius = 5.0;
+constexpr double kMinFineLevelRadius = 4.0;
+// A level finer than the coarsest searches radii up to this (level px):
+// larger ones have at least kMinLevelRadius on the next coarser level.
+constexpr double kFinerLevelMaxRadius = 10.5;
+// Edge pixels of the circle voting: gradient of the encoded luminance at
+// least this (per px: a step of 2 % spread over two pixels) and this many
+// times the noise of the gradient.
+constexpr double kMinEdgeGradient = 0.01;
+constexpr double kEdgeGradientSnr = 4.0;
+// An edge peak along a normal must exceed the derivative noise by this factor...
+constexpr double kEdgeSnr = 4.0;
+// ... and this fraction of the median peak strength of its pass (which drops
+// the faint peaks where the rim's contrast vanishes).
+constexpr double kRelativeStrength = 0.08;
+// Candidates refined per requested ball (the rest are texture that the
+// circle voting ranked lower).
+constexpr int kCandidatesPerBall = 3;
+constexpr int kMinCandidates = 8;
+// Refinement on a level: the edge is sought within this many level px of the
+// outline (the previous level's fit is good to about half of its pixel,
+// i.e. one pixel here).
+constexpr double kLevelSearchPx = 3.0;
+// Passes on the candidate's level, where an outline that is far from its
+// candidate circle (a strongly elliptical one) grows into shape.
+constexpr int kCandidateLevelPasses = 4;
+// Sanity bounds on a refined outline relative to its candidate.
+constexpr double kMaxAxisRatio = 3.0;
+constexpr double kMaxRadiusChange = 1.8;
+// Residual that a clean edge leaves (px): rms below this costs little
+// confidence. Real photos at 1024 px leave about 1 px (blur, JPEG, a rim
+// that is not a perfect step), clean renders 0.1 px.
+constexpr double kRmsRefBasePx = 0.5;
+constexpr double kRmsRefPerRadius = 0.003;
+// Edge dominance is measured on the coarsest level where the ball has at
+// least this radius (level px), within +-kDominanceWindowPx, an edge counting
+// when it lies within kDominanceTolPx of the outline.
+constexpr double kDominanceLevelRadius = 60.0;
+constexpr double kDominanceWindowPx = 4.0;
+constexpr double kDominanceTolPx = 1.25;
+// Chrome score: mean absolute high-pass of the encoded luminance inside the
+// ball that maps to 0.5 (smooth shading and noise give a few thousandths,
+// reflected detail a few hundredths).
+constexpr double kChromeHalfTexture = 0.012;
+constexpr double kChromeThreshold = 0.5;
+
+double MsSince(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+
+Ellipse Circle(const Eigen::Vector2d& c, double r) {
+  Ellipse e;
+  e.center_px = c;
+  e.semi_major_px = e.semi_minor_px = r;
+  return e;
+}
+
+// The ellipse in a level's coordinates (photo = F level + (F-1)/2), and back.
+Ellipse ToLevel(const Ellipse& e, const LumaPlane* plane) {
+  if (plane == nullptr) return e;
+  Ellipse out = e;
+  out.center_px = plane->FromPhoto(e.center_px);
+  out.semi_major_px /= plane->factor;
+  out.semi_minor_px /= plane->factor;
+  return out;
+}
+Ellipse ToPhoto(const Ellipse& e, const LumaPlane* plane) {
+  if (plane == nullptr) return e;
+  Ellipse out = e;
+  out.center_px = plane->ToPhoto(e.center_px);
+  out.semi_major_px *= plane->factor;
+  out.semi_minor_px *= plane->factor;
+  return out;
+}
+
+double MedianOf(std::vector<double> v) {
+  if (v.empty()) return 0.0;
+  const size_t mid = v.size() / 2;
+  std::nth_element(v.begin(), v.begin() + mid, v.end());
+  return v[mid];
+}
+
+struct Pyramid {
+  std::vector<LumaPlane> levels;   // finest (block factor F) first, coarsest last
+  std::vector<double> noise;       // per level, of its values
+  bool encoded = false;            // values are of sRGB-encoded channels
+  double white = 1.0;              // linear luminance shown as white when encoding
+  double photo_noise = 0.0;        // of the photo's linear luminance
+};
+
+// A level as sRGB-encoded values in [0, 1] (linear levels scaled so that
+// `white` is 1): what the circle voting and the chrome score see.
+float EncodedValue(float v, const Pyramid& pyr) {
+  return std::clamp(pyr.encoded ? v : LinearToSrgb(static_cast<float>(v / pyr.white)), 0.0f,
+                    1.0f);
+}
+
+Pyramid BuildPyramid(const Image& photo, const DetectOptions& opt, int threads) {
+  Pyramid pyr;
+  pyr.encoded = photo.encoding == Encoding::kSrgb;
+  const int long_side = std::max(photo.width, photo.height);
+  int factor = 1;
+  while (long_side / factor > kFineMaxSide) factor *= 2;
+  pyr.levels.push_back(detect_internal::BlockAverageLuma(photo, factor, threads));
+  while (std::max(pyr.levels.back().w, pyr.levels.back().h) > opt.coarse_size_px &&
+         std::min(pyr.levels.back().w, pyr.levels.back().h) >= 2 * kMinLevelShortSide) {
+    pyr.levels.push_back(detect_internal::HalveLuma(pyr.levels.back()));
+  }
+  for (const LumaPlane& p : pyr.levels) pyr.noise.push_back(detect_internal::EstimateNoiseSigma(p));
+  if (!pyr.encoded) {
+    // White: the 99.5th percentile of the coarsest level, 1 for photos in
+    // display range, so that HDR highlights do not crush the rest.
+    std::vector<float> v = pyr.levels.back().values;
+    const size_t k = std::min(v.size() - 1, static_cast<size_t>(0.995 * v.size()));
+    std::nth_element(v.begin(), v.begin() + k, v.end());
+    pyr.white = std::max(static_cast<double>(v[k]), 1e-12);
+    if (pyr.white < 1.0 && v[k] > 0.05f) pyr.white = 1.0;
+  }
+  return pyr;
+}
+
+struct Candidate {
+  Eigen::Vector2d center_px = Eigen::Vector2d::Zero();
+  double radius_px = 0.0;
+  double score = 0.0;
+  int level = 0;  // pyramid level it was found on (where refinement starts)
+};
+
+bool InsideRegion(const DetectOptions& opt, const Eigen::Vector2d& c) {
+  if (!opt.region) return true;
+  const PixelRegion& r = *opt.region;
+  return c.x() >= r.x - 0.5 && c.y() >= r.y - 0.5 && c.x() < r.x + r.width - 0.5 &&
+         c.y() < r.y + r.height - 0.5;
+}
+
+bool AgreesWithHint(const DetectOptions& opt, const Eigen::Vector2d& c, double r) {
+  if (!opt.hint) return true;
+  const CircleHint& h = *opt.hint;
+  return (c - h.center_px).norm() <= 0.5 * h.radius_px && r <= 1.5 * h.radius_px &&
+         r >= h.radius_px / 1.5;
+}
+
+std::vector<Candidate> FindCandidates(const Pyramid& pyr, const DetectOptions& opt,
+                                      int photo_long_side) {
+  std::vector<Candidate> all;
+  const int num_levels = static_cast<int>(pyr.levels.size());
+  double max_r = opt.max_radius_px > 0.0 ? opt.max_radius_px : photo_long_side;
+  double min_r = opt.min_radius_px;
+  if (opt.hint) {
+    max_r = std::min(max_r, 1.5 * opt.hint->radius_px);
+    min_r = std::max(min_r, opt.hint->radius_px / 1.5);
+  }
+  // Coarsest level first; a finer level only for radii the coarser missed.
+  for (int li = num_levels - 1; li >= 0; --li) {
+    const LumaPlane& plane = pyr.levels[li];
+    const double f = plane.factor;
+    const double level_min = li == 0 ? kMinFineLevelRadius : kMinLevelRadius;
+    detect_internal::CandidateSearch cs;
+    cs.min_radius_px = std::max(level_min, min_r / f);
+    cs.max_radius_px = std::min(max_r / f, static_cast<double>(std::max(plane.w, plane.h)));
+    if (li != num_levels - 1) cs.max_radius_px = std::min(cs.max_radius_px, kFinerLevelMaxRadius);
+    if (cs.min_radius_px < cs.max_radius_px) {
+      std::vector<float> enc(plane.values.size());
+      for (size_t i = 0; i < enc.size(); ++i) enc[i] = EncodedValue(plane.values[i], pyr);
+      LumaPlane enc_plane;
+      enc_plane.w = plane.w;
+      enc_plane.h = plane.h;
+      enc_plane.values = enc;
+      // The voting's smoothed central differences have about 0.3 of the
+      // pixel noise; an edge pixel stands well above that.
+      const double noise = detect_internal::EstimateNoiseSigma(enc_plane);
+      cs.min_gradient = std::max(kMinEdgeGradient, kEdgeGradientSnr * 0.3 * noise);
+      cs.max_edge_pixels = std::max(20000, plane.w * plane.h / 8);
+      const std::vector<detect_internal::CircleCandidate> found =
+          detect_internal::FindCircleCandidates(enc, plane.w, plane.h, cs);
+      for (const detect_internal::CircleCandidate& c : found) {
+        Candidate cand;
+        cand.center_px = plane.ToPhoto(c.center_px);
+        cand.radius_px = c.radius_px * f;
+        cand.level = li;
+        cand.score = c.score;
+        if (!InsideRegion(opt, cand.center_px)) continue;
+        if (!AgreesWithHint(opt, cand.center_px, cand.radius_px)) continue;
+        all.push_back(cand);
+      }
+    }
+    if (min_r / f >= level_min) break;  // the levels so far cover the smallest radius
+  }
+  if (opt.hint) {
+    Candidate h;
+    h.center_px = opt.hint->center_px;
+    h.radius_px = opt.hint->radius_px;
+    h.score = 2.0;  // refined first
+    // The coarsest level on which the hinted ball is still >= 16 px.
+    for (int li = 0; li < num_levels; ++li) {
+      if (h.radius_px / pyr.levels[li].factor >= 16.0) h.level = li;
+    }
+    all.push_back(h);
+  }
+  std::stable_sort(all.begin(), all.end(),
+                   [](const Candidate& a, const Candidate& b) { return a.score > b.score; });
+  // Near-identical candidates from neighbouring levels: keep the better.
+  std::vector<Candidate> kept;
+  const size_t limit =
+      static_cast<size_t>(std::max(kMinCandidates, kCandidatesPerBall * opt.max_balls));
+  for (const Candidate& c : all) {
+    bool dup = false;
+    for (const Candidate& k : kept) {
+      const double rmin = std::min(c.radius_px, k.radius_px);
+      if ((c.center_px - k.center_px).norm() < 0.25 * rmin &&
+          std::abs(c.radius_px - k.radius_px) < 0.15 * rmin) {
+        dup = true;
+        break;
+      }
+    }
+    if (!dup) kept.push_back(c);
+    if (kept.size() >= limit) break;
+  }
+  return kept;
+}
+
+// Outline points and outward normals spaced evenly in arc length.
+void OutlineSamples(const Ellipse& e, int n, std::vector<Eigen::Vector2d>* pts,
+                    std::vector<Eigen::Vector2d>* nrm) {
+  const std::vector<double> ts = detect_internal::EllipseEvenArcParameters(e, n);
+  pts->resize(n);
+  nrm->resize(n);
+  for (int i = 0; i < n; ++i) {
+    detect_internal::EllipsePointAndNormal(e, ts[i], &(*pts)[i], &(*nrm)[i]);
+  }
+}
+
+// One refine -> fit pass on a level (or on the photo when plane is null).
+struct PassResult {
+  bool ok = false;
+  Ellipse ellipse;                         // photo px
+  std::vector<Eigen::Vector2d> points_px;  // edge points found (photo px)
+  std::vector<double> residuals_px;        // of points_px to the fit (photo px)
+  EllipseFitResult fit;                    // residual scale and threshold in photo px
+  int num_normals = 0;
+  int num_in_frame = 0;
+  bool circle = false;
+};
+
+PassResult RefinePass(const LumaSampler& luma, const LumaPlane* plane,
+                      const Ellipse& photo_ellipse, int min_normals, int max_normals,
+                      double search_px, double prior_px, double sigma_px, double noise,
+                      const DetectOptions& opt, DetectTimings* timings) {
+  PassResult out;
+  auto t0 = std::chrono::steady_clock::now();
+  const Ellipse e = ToLevel(photo_ellipse, plane);
+  const int n = std::clamp(static_cast<int>(std::lround(detect_internal::EllipsePerimeter(e))),
+                           min_normals, max_normals);
+  out.num_normals = n;
+  std::vector<Eigen::Vector2d> pts, nrm;
+  OutlineSamples(e, n, &pts, &nrm);
+  ProfileSearch s;
+  s.search_px = search_px;
+  s.sigma_px = sigma_px;
+  s.step_px = std::clamp(0.5 * sigma_px, 0.25, 1.0);
+  s.prior_sigma_px = prior_px;
+  s.min_strength = kEdgeSnr * detect_internal::DerivativeNoiseSigma(noise, sigma_px);
+  const std::vector<EdgeHit> hits = detect_internal::FindEdgesAlongNormals(luma, pts, nrm, s);
+  std::vector<double> strengths;
+  for (const EdgeHit& h : hits) {
+    out.num_in_frame += h.in_frame;
+    if (h.found) strengths.push_back(h.strength);
+  }
+  const double min_strength = kRelativeStrength * MedianOf(strengths);
+  std::vector<Eigen::Vector2d> level_points;
+  for (const EdgeHit& h : hits) {
+    if (h.found && h.strength >= min_strength) level_points.push_back(h.point_px);
+  }
+  timings->edges_ms += MsSince(t0);
+  t0 = std::chrono::steady_clock::now();
+  EllipseFitOptions fo;
+  const double found_fraction = static_cast<double>(level_points.size()) / n;
+  out.circle = opt.circle_only || found_fraction < opt.min_arc_for_ellipse;
+  fo.circle_only = out.circle;
+  // The scale floor: 0.1 px on the photo, 0.05 level px on a level.
+  fo.min_scale_px = plane == nullptr ? 0.1 : 0.05;
+  EllipseFitResult fit = detect_internal::FitEllipseRobust(level_points, e, fo);
+  timings->fit_ms += MsSince(t0);
+  if (!fit.ok) return out;
+  const double f = plane == nullptr ? 1.0 : plane->factor;
+  out.ok = true;
+  out.ellipse = ToPhoto(fit.ellipse, plane);
+  out.points_px.reserve(level_points.size());
+  for (size_t i = 0; i < level_points.size(); ++i) {
+    out.points_px.push_back(plane == nullptr ? level_points[i] : plane->ToPhoto(level_points[i]));
+    out.residuals_px.push_back(fit.residuals_px[i] * f);
+  }
+  fit.threshold_px *= f;
+  fit.scale_px *= f;
+  out.fit = std::move(fit);
+  return out;
+}
+
+bool Plausible(const Ellipse& e, const Candidate& c) {
+  if (!(e.semi_minor_px > 0.0) || e.semi_major_px > kMaxAxisRatio * e.semi_minor_px) return false;
+  const double r = e.EquivalentRadius();
+  if (r > kMaxRadiusChange * c.radius_px || r < c.radius_px / kMaxRadiusChange) return false;
+  return (e.center_px - c.center_px).norm() < c.radius_px;
+}
+
+// The coarsest level on which the ball has at least `radius` level px (the
+// finest if none).
+const LumaPlane& LevelForRadius(const Pyramid& pyr, double photo_radius, double radius,
+                                int* index) {
+  *index = 0;
+  for (int li = 0; li < static_cast<int>(pyr.levels.size()); ++li) {
+    if (photo_radius / pyr.levels[li].factor >= radius) *index = li;
+  }
+  return pyr.levels[*index];
+}
+
+// The fraction of in-frame normals whose strongest edge within
+// +-kDominanceWindowPx lies within kDominanceTolPx of the outline: a true
+// outline wins nearly everywhere it has contrast, a circle through texture
+// only where a peak falls near it by chance.
+double EdgeDominance(const Pyramid& pyr, const Ellipse& photo_ellipse, DetectTimings* timings) {
+  const auto t0 = std::chrono::steady_clock::now();
+  int li = 0;
+  const LumaPlane& plane =
+      LevelForRadius(pyr, photo_ellipse.EquivalentRadius(), kDominanceLevelRadius, &li);
+  const Ellipse e = ToLevel(photo_ellipse, &plane);
+  const int n = std::clamp(static_cast<int>(std::lround(detect_internal::EllipsePerimeter(e))),
+                           64, 1000);
+  std::vector<Eigen::Vector2d> pts, nrm;
+  OutlineSamples(e, n, &pts, &nrm);
+  ProfileSearch s;
+  s.search_px = kDominanceWindowPx;
+  s.sigma_px = 1.0;
+  s.step_px = 0.5;
+  s.min_strength = kEdgeSnr * detect_internal::DerivativeNoiseSigma(pyr.noise[li], 1.0);
+  const std::vector<EdgeHit> hits = detect_internal::FindEdgesAlongNormals(plane, pts, nrm, s);
+  int in = 0, near = 0;
+  for (const EdgeHit& h : hits) {
+    in += h.in_frame;
+    near += h.found && std::abs(h.offset_px) <= kDominanceTolPx;
+  }
+  timings->edges_ms += MsSince(t0);
+  return in > 0 ? static_cast<double>(near) / in : 0.0;
+}
+
+// Texture inside the outline: mean |v - mean of its 8 neighbours| of the
+// encoded luminance v over the inner 85 % of the ball, on the coarsest level
+// where the ball has at least 48 px of radius.
+double ChromeTexture(const Pyramid& pyr, const Ellipse& e) {
+  int li = 0;
+  const LumaPlane& p = LevelForRadius(pyr, e.EquivalentRadius(), 48.0, &li);
+  const Ellipse el = ToLevel(e, &p);
+  const int x0 = std::max(1, static_cast<int>(el.center_px.x() - el.semi_major_px));
+  const int x1 = std::min(p.w - 2, static_cast<int>(el.center_px.x() + el.semi_major_px) + 1);
+  const int y0 = std::max(1, static_cast<int>(el.center_px.y() - el.semi_major_px));
+  const int y1 = std::min(p.h - 2, static_cast<int>(el.center_px.y() + el.semi_major_px) + 1);
+  auto enc = [&](int x, int y) { return static_cast<double>(EncodedValue(p.At(x, y), pyr)); };
+  Ellipse inner = el;
+  inner.semi_major_px *= 0.85;
+  inner.semi_minor_px *= 0.85;
+  double sum = 0.0;
+  int count = 0;
+  const int step = std::max(1, (x1 - x0) / 128);
+  for (int y = y0; y <= y1; y += step) {
+    for (int x = x0; x <= x1; x += step) {
+      if (EllipseAlgebraicDistance(inner, Eigen::Vector2d(x, y)) > 0.0) continue;
+      double mean = 0.0;
+      for (int dy = -1; dy <= 1; ++dy)
+        for (int dx = -1; dx <= 1; ++dx)
+          if (dx != 0 || dy != 0) mean += enc(x + dx, y + dy);
+      sum += std::abs(enc(x, y) - mean / 8.0);
+      ++count;
+    }
+  }
+  return count > 0 ? sum / count : 0.0;
+}
+
+std::optional<DetectedBall> RefineCandidate(const PhotoLuma& photo_luma, const Pyramid& pyr,
+                                            const Candidate& cand, const DetectOptions& opt,
+                                            DetectTimings* timings) {
+  Ellipse e = Circle(cand.center_px, cand.radius_px);
+  PassResult pass;
+  // Stage 1, on the candidate's level: a few passes let an outline far from
+  // the candidate circle grow into shape (with a mild preference for edges
+  // near the prediction on the first).
+  {
+    const LumaPlane& level = pyr.levels[cand.level];
+    for (int i = 0; i < kCandidateLevelPasses; ++i) {
+      pass = RefinePass(level, &level, e, 64, 720, kLevelSearchPx, i == 0 ? 2.0 : 0.0, 1.0,
+                        pyr.noise[cand.level], opt, timings);
+      if (!pass.ok || !Plausible(pass.ellipse, cand)) return std::nullopt;
+      e = pass.ellipse;
+    }
+  }
+  // Stage 2, one pass on each finer level.
+  for (int li = cand.level - 1; li >= 0; --li) {
+    const LumaPlane& level = pyr.levels[li];
+    pass = RefinePass(level, &level, e, 64, 1000, kLevelSearchPx, 0.0, 1.0, pyr.noise[li], opt,
+                      timings);
+    if (!pass.ok || !Plausible(pass.ellipse, cand)) return std::nullopt;
+    e = pass.ellipse;
+  }
+  // Stage 3, on the photo's own pixels, in linear luminance.
+  const double sigma = opt.edge_sigma_px;
+  const double fine_factor = pyr.levels.front().factor;
+  for (int i = 0; i < opt.refine_iterations; ++i) {
+    const double search = i == 0 ? std::max(2.5, 1.0 * fine_factor + 1.0) : std::max(2.0, 2.0 * sigma);
+    pass = RefinePass(photo_luma, nullptr, e, 360, opt.max_normals, search, 0.0, sigma,
+                      pyr.photo_noise, opt, timings);
+    if (!pass.ok || !Plausible(pass.ellipse, cand)) return std::nullopt;
+    e = pass.ellipse;
+  }
+  DetectedBall ball;
+  ball.ellipse = e;
+  ball.equivalent_radius_px = e.EquivalentRadius();
+  ball.model = pass.circle ? "circle" : "ellipse";
+  double sum2 = 0.0;
+  for (size_t i = 0; i < pass.points_px.size(); ++i) {
+    if (std::abs(pass.residuals_px[i]) <= pass.fit.threshold_px) {
+      ball.edge_points_px.push_back(pass.points_px[i]);
+      sum2 += pass.residuals_px[i] * pass.residuals_px[i];
+    } else {
+      ball.rejected_points_px.push_back(pass.points_px[i]);
+    }
+  }
+  const size_t inliers = ball.edge_points_px.size();
+  ball.rms_px = inliers > 0 ? std::sqrt(sum2 / inliers) : 0.0;
+  ball.residual_scale_px = pass.fit.scale_px;
+  ball.center_sigma_px =
+      std::sqrt(std::max(0.0, 0.5 * (pass.fit.covariance(0, 0) + pass.fit.covariance(1, 1))));
+  ball.radius_sigma_px = std::sqrt(std::max(0.0, pass.fit.covariance(2, 2)));
+  ball.num_normals = pass.num_normals;
+  ball.visible_fraction = static_cast<double>(inliers) / pass.num_normals;
+  ball.in_frame_fraction = static_cast<double>(pass.num_in_frame) / pass.num_normals;
+  ball.edge_dominance = EdgeDominance(pyr, e, timings);
+  const double rms_ref = kRmsRefBasePx + kRmsRefPerRadius * ball.equivalent_radius_px;
+  const double residual_factor = 1.0 / (1.0 + (ball.rms_px / rms_ref) * (ball.rms_px / rms_ref));
+  const double frame_factor = std::min(1.0, ball.in_frame_fraction / 0.25);
+  ball.confidence = std::clamp(ball.edge_dominance * residual_factor * frame_factor, 0.0, 1.0);
+  return ball;
+}
+
+// True if the two outlines claim the same ball (their discs overlap by much).
+bool Overlap(const DetectedBall& a, const DetectedBall& b) {
+  const double d = (a.ellipse.center_px - b.ellipse.center_px).norm();
+  return d < 0.8 * (a.equivalent_radius_px + b.equivalent_radius_px);
+}
+
+bool Contains(const DetectedBall& outer, const DetectedBall& inner) {
+  const double d = (outer.ellipse.center_px - inner.ellipse.center_px).norm();
+  return d + inner.equivalent_radius_px <= 1.05 * outer.equivalent_radius_px;
+}
+
+}  // namespace
+
+std::string DetectOptions::ValidationError() const {
+  std::ostringstream os;
+  if (hint) {
+    if (!(hint->radius_px > 0.0) || !std::isfinite(hint->radius_px) ||
+        !hint->center_px.allFinite()) {
+      os << "hint: the radius must be > 0 px and the centre finite (got radius "
+         << hint->radius_px << ")";
+      return os.str();
+    }
+  }
+  if (region && (region->width <= 0 || region->height <= 0)) {
+    os << "region: width and height must be > 0 (got " << region->width << " x "
+       << region->height << ")";
+    return os.str();
+  }
+  if (max_balls < 1) return "max_balls must be >= 1 (got " + std::to_string(max_balls) + ")";
+  if (!(min_radius_px >= 4.0)) {
+    os << "min_radius_px must be >= 4 (got " << min_radius_px << ")";
+    return os.str();
+  }
+  if (!(max_radius_px == 0.0 || max_radius_px > min_radius_px)) {
+    os << "max_radius_px must be 0 (no limit) or > min_radius_px (got " << max_radius_px << ")";
+    return os.str();
+  }
+  if (!(min_confidence >= 0.0 && min_confidence <= 1.0)) {
+    os << "min_confidence must be in [0, 1] (got " << min_confidence << ")";
+    return os.str();
+  }
+  if (coarse_size_px < 64 || coarse_size_px > 4096) {
+    return "coarse_size_px must be in [64, 4096] (got " + std::to_string(coarse_size_px) + ")";
+  }
+  if (max_normals < 64 || max_normals > 20000) {
+    return "max_normals must be in [64, 20000] (got " + std::to_string(max_normals) + ")";
+  }
+  if (!(edge_sigma_px >= 0.3 && edge_sigma_px <= 8.0)) {
+    os << "edge_sigma_px must be in [0.3, 8] (got " << edge_sigma_px << ")";
+    return os.str();
+  }
+  if (refine_iterations < 1 || refine_iterations > 10) {
+    return "refine_iterations must be in [1, 10] (got " + std::to_string(refine_iterations) + ")";
+  }
+  if (!(min_arc_for_ellipse >= 0.0 && min_arc_for_ellipse <= 1.0)) {
+    os << "min_arc_for_ellipse must be in [0, 1] (got " << min_arc_for_ellipse << ")";
+    return os.str();
+  }
+  if (threads < 0) return "threads must be >= 0 (got " + std::to_string(threads) + ")";
+  return "";
+}
+
+DetectResult DetectBalls(const Image& photo, const DetectOptions& options) {
+  const std::string problem = options.ValidationError();
+  if (!problem.empty()) throw InputError("detect: " + problem);
+  if (photo.empty() || photo.width < 8 || photo.height < 8) {
+    throw InputError("detect: the photo is empty or smaller than 8 x 8 pixels");
+  }
+  if (options.region) {
+    const PixelRegion& r = *options.region;
+    if (r.x >= photo.width || r.y >= photo.height || r.x + r.width <= 0 || r.y + r.height <= 0) {
+      throw InputError("detect: region does not overlap the photo");
+    }
+  }
+  const auto t_start = std::chrono::steady_clock::now();
+  DetectResult result;
+  result.image_width = photo.width;
+  result.image_height = photo.height;
+  const int threads = options.threads > 0 ? options.threads : 2;
+  const bool debug = std::getenv("MB_DETECT_DEBUG") != nullptr;
+
+  auto t0 = std::chrono::steady_clock::now();
+  Pyramid pyr = BuildPyramid(photo, options, threads);
+  const PhotoLuma photo_luma(photo);
+  pyr.photo_noise = detect_internal::EstimateNoiseSigma(photo_luma);
+  result.noise_sigma = pyr.photo_noise;
+  result.timings.pyramid_ms = MsSince(t0);
+
+  t0 = std::chrono::steady_clock::now();
+  const std::vector<Candidate> candidates =
+      FindCandidates(pyr, options, std::max(photo.width, photo.height));
+  result.num_candidates = static_cast<int>(candidates.size());
+  result.timings.candidates_ms = MsSince(t0);
+  if (debug) {
+    std::fprintf(stderr, "pyramid %.1f ms, candidates %.1f ms, %zu levels (fine F=%d %dx%d, coarsest F=%d %dx%d), noise %g\n",
+                 result.timings.pyramid_ms, result.timings.candidates_ms, pyr.levels.size(),
+                 pyr.levels.front().factor, pyr.levels.front().w, pyr.levels.front().h,
+                 pyr.levels.back().factor, pyr.levels.back().w, pyr.levels.back().h, pyr.photo_noise);
+  }
+
+  std::vector<DetectedBall> balls;
+  for (const Candidate& c : candidates) {
+    std::optional<DetectedBall> b = RefineCandidate(photo_luma, pyr, c, options, &result.timings);
+    if (debug) {
+      std::fprintf(stderr,
+                   "  candidate (%.1f, %.1f) r %.1f score %.3f level %d -> %s conf %.3f dom %.3f "
+                   "(%.1f, %.1f) r %.1f rms %.3f vis %.3f\n",
+                   c.center_px.x(), c.center_px.y(), c.radius_px, c.score, c.level,
+                   b ? "ok" : "failed", b ? b->confidence : 0.0, b ? b->edge_dominance : 0.0,
+                   b ? b->ellipse.center_px.x() : 0.0, b ? b->ellipse.center_px.y() : 0.0,
+                   b ? b->equivalent_radius_px : 0.0, b ? b->rms_px : 0.0,
+                   b ? b->visible_fraction : 0.0);
+    }
+    if (!b) continue;
+    if (!InsideRegion(options, b->ellipse.center_px)) continue;
+    if (!AgreesWithHint(options, b->ellipse.center_px, b->equivalent_radius_px)) continue;
+    if (b->equivalent_radius_px < options.min_radius_px * 0.8) continue;
+    if (options.max_radius_px > 0.0 && b->equivalent_radius_px > options.max_radius_px * 1.25) {
+      continue;
+    }
+    balls.push_back(std::move(*b));
+  }
+
+  t0 = std::chrono::steady_clock::now();
+  std::stable_sort(balls.begin(), balls.end(), [](const DetectedBall& a, const DetectedBall& b) {
+    return a.confidence > b.confidence;
+  });
+  // Merge overlapping detections. A ball may contain the outline of a round
+  // reflection, so an enclosing outline of comparable confidence wins.
+  std::vector<DetectedBall> kept;
+  for (DetectedBall& b : balls) {
+    if (b.confidence < options.min_confidence) continue;
+    bool drop = false;
+    for (DetectedBall& k : kept) {
+      if (!Overlap(b, k)) continue;
+      if (Contains(b, k) && b.confidence >= 0.5 * k.confidence) k = b;
+      drop = true;
+      break;
+    }
+    if (!drop) kept.push_back(std::move(b));
+  }
+  for (DetectedBall& b : kept) {
+    const double texture = ChromeTexture(pyr, b.ellipse);
+    b.chrome_score = texture / (texture + kChromeHalfTexture);
+    b.is_chrome = b.chrome_score >= kChromeThreshold;
+  }
+  std::stable_sort(kept.begin(), kept.end(), [](const DetectedBall& a, const DetectedBall& b) {
+    if (a.is_chrome != b.is_chrome) return a.is_chrome;
+    return a.confidence > b.confidence;
+  });
+  if (static_cast<int>(kept.size()) > options.max_balls) kept.resize(options.max_balls);
+  result.balls = std::move(kept);
+  result.timings.rank_ms = MsSince(t0);
+  result.timings.total_ms = MsSince(t_start);
+  return result;
+}
+
+std::string DetectResultToJson(const DetectResult& result, const DetectJsonOptions& options) {
+  using nlohmann::json;
+  json j;
+  if (!options.photo_path.empty()) j["photo"] = options.photo_path;
+  j["image"] = {{"width", result.image_width}, {"height", result.image_height}};
+  j["conventions"] =
+      "pixels: OpenCV (centre of pixel (0,0) at (0,0), x right, y down); ellipse angle: "
+      "major axis from +x towards +y in degrees, [0, 180)";
+  json balls = json::array();
+  for (const DetectedBall& b : result.balls) {
+    json jb;
+    jb["ellipse"] = {{"center", {b.ellipse.center_px.x(), b.ellipse.center_px.y()}},
+                     {"axes", {b.ellipse.semi_major_px, b.ellipse.semi_minor_px}},
+                     {"angle_deg", b.ellipse.angle_deg}};
+    jb["circle"] = {{"center", {b.ellipse.center_px.x(), b.ellipse.center_px.y()}},
+                    {"radius", b.equivalent_radius_px}};
+    jb["model"] = b.model;
+    jb["rms_px"] = b.rms_px;
+    jb["residual_scale_px"] = b.residual_scale_px;
+    jb["center_sigma_px"] = b.center_sigma_px;
+    jb["radius_sigma_px"] = b.radius_sigma_px;
+    jb["visible_fraction"] = b.visible_fraction;
+    jb["in_frame_fraction"] = b.in_frame_fraction;
+    jb["confidence"] = b.confidence;
+    jb["chrome_score"] = b.chrome_score;
+    jb["is_chrome"] = b.is_chrome;
+    jb["num_normals"] = b.num_normals;
+    jb["num_edge_points"] = b.edge_points_px.size();
+    jb["num_rejected_points"] = b.rejected_points_px.size();
+    if (options.include_points) {
+      json pts = json::array(), rej = json::array();
+      for (const Eigen::Vector2d& p : b.edge_points_px) pts.push_back({p.x(), p.y()});
+      for (const Eigen::Vector2d& p : b.rejected_points_px) rej.push_back({p.x(), p.y()});
+      jb["edge_points_px"] = std::move(pts);
+      jb["rejected_points_px"] = std::move(rej);
+    }
+    balls.push_back(std::move(jb));
+  }
+  j["balls"] = std::move(balls);
+  j["num_candidates"] = result.num_candidates;
+  j["noise_sigma"] = result.noise_sigma;
+  const DetectTimings& t = result.timings;
+  j["timings_ms"] = {{"pyramid", t.pyramid_ms}, {"candidates", t.candidates_ms},
+                     {"edges", t.edges_ms},     {"fit", t.fit_ms},
+                     {"rank", t.rank_ms},       {"total", t.total_ms}};
+  return j.dump(1) + "\n";
+}
+
+Image DrawDetectOverlay(const Image& photo, const DetectResult& result) {
+  Image out(photo.width, photo.height, 3, Encoding::kLinear);
+  const PhotoLuma luma(photo);
+  // Linear RGB copy of the photo.
+  std::vector<float> lum;
+  lum.reserve(static_cast<size_t>(photo.width) * photo.height / 16 + 1);
+  for (int y = 0; y < photo.height; ++y) {
+    for (int x = 0; x < photo.width; ++x) {
+      const float* p = photo.pixels.data() + photo.index(x, y);
+      float* q = &out.at(x, y);
+      for (int c = 0; c < 3; ++c) {
+        float v = photo.channels >= 3 ? p[c] : p[0];
+        if (photo.encoding == Encoding::kSrgb) v = SrgbToLinear(v);
+        q[c] = v;
+      }
+      if ((x & 3) == 0 && (y & 3) == 0) lum.push_back(luma.At(x, y));
+    }
+  }
+  if (photo.encoding == Encoding::kLinear && !lum.empty()) {
+    const size_t k = std::min(lum.size() - 1, static_cast<size_t>(0.99 * lum.size()));
+    std::nth_element(lum.begin(), lum.begin() + k, lum.end());
+    if (lum[k] > 1.0f) {
+      const float s = 0.9f / lum[k];
+      for (float& v : out.pixels) v *= s;
+    }
+  }
+  cv::Mat img(out.height, out.width, CV_32FC3, out.pixels.data());
+  const int thick = std::max(1, static_cast<int>(std::lround(std::min(out.width, out.height) / 700.0)));
+  constexpr int kShift = 4;  // sub-pixel bits of the polygon vertices
+  auto pt = [](const Eigen::Vector2d& p) {
+    return cv::Point(static_cast<int>(std::lround(p.x() * (1 << kShift))),
+                     static_cast<int>(std::lround(p.y() * (1 << kShift))));
+  };
+  for (size_t bi = 0; bi < result.balls.size(); ++bi) {
+    const DetectedBall& b = result.balls[bi];
+    const cv::Scalar outline = bi == 0 ? cv::Scalar(0.0, 1.0, 0.0) : cv::Scalar(0.0, 1.0, 1.0);
+    const int n = std::clamp(static_cast<int>(detect_internal::EllipsePerimeter(b.ellipse) / 2),
+                             64, 4000);
+    std::vector<cv::Point> poly(n);
+    for (int i = 0; i < n; ++i) {
+      Eigen::Vector2d p, nrm;
+      detect_internal::EllipsePointAndNormal(b.ellipse, 2.0 * M_PI * i / n, &p, &nrm);
+      poly[i] = pt(p);
+    }
+    cv::polylines(img, poly, true, outline, thick, cv::LINE_8, kShift);
+    const double arm = std::max(4.0, 0.05 * b.equivalent_radius_px);
+    const Eigen::Vector2d c = b.ellipse.center_px;
+    cv::line(img, pt(c - Eigen::Vector2d(arm, 0)), pt(c + Eigen::Vector2d(arm, 0)), outline,
+             thick, cv::LINE_8, kShift);
+    cv::line(img, pt(c - Eigen::Vector2d(0, arm)), pt(c + Eigen::Vector2d(0, arm)), outline,
+             thick, cv::LINE_8, kShift);
+    const int dot = std::max(1, thick);
+    const size_t every = std::max<size_t>(1, b.edge_points_px.size() / 200);
+    for (size_t i = 0; i < b.edge_points_px.size(); i += every) {
+      cv::circle(img, pt(b.edge_points_px[i]), dot << kShift, cv::Scalar(1.0, 1.0, 0.0), -1,
+                 cv::LINE_8, kShift);
+    }
+    for (const Eigen::Vector2d& p : b.rejected_points_px) {
+      cv::circle(img, pt(p), (dot + 1) << kShift, cv::Scalar(1.0, 0.0, 0.0), -1, cv::LINE_8,
+                 kShift);
+    }
+  }
+  return out;
+}
+
+}  // namespace mb

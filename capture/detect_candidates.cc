@@ -1,0 +1,287 @@
+#include "capture/detect_candidates.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+
+#include <Eigen/Cholesky>
+
+#include "core/check.h"
+
+namespace mb::detect_internal {
+namespace {
+
+// A thinned edge has about 2 sqrt(2) / pi pixels per unit length (one per row
+// or per column crossed, whichever is more), averaged over directions.
+constexpr double kEdgePixelsPerLength = 0.9;
+// |cos| of the angle between an edge pixel's gradient and the line to a
+// centre above which the pixel counts for that centre (about 25 degrees).
+constexpr double kMinAlignment = 0.9;
+// Distance of an edge pixel to a circle (px) below which it supports it.
+constexpr double kSupportBand = 1.5;
+
+struct EdgePixel {
+  float x, y;    // level px
+  float ux, uy;  // unit gradient direction
+  float mag;
+};
+
+double InFrameFraction(const Eigen::Vector2d& c, double r, int w, int h) {
+  constexpr int kSamples = 90;
+  int in = 0;
+  for (int i = 0; i < kSamples; ++i) {
+    const double t = 2.0 * M_PI * (i + 0.5) / kSamples;
+    const double x = c.x() + r * std::cos(t), y = c.y() + r * std::sin(t);
+    in += x >= 0.0 && y >= 0.0 && x <= w - 1 && y <= h - 1;
+  }
+  return static_cast<double>(in) / kSamples;
+}
+
+// Kasa's algebraic circle fit, x^2 + y^2 + D x + E y + F = 0, to the edge
+// pixels within `band` of the circle (c, r) whose gradients point at c.
+bool RefineCircle(const std::vector<EdgePixel>& edges, const std::vector<int>& near,
+                  double band, Eigen::Vector2d* c, double* r, int* count) {
+  Eigen::Matrix3d ata = Eigen::Matrix3d::Zero();
+  Eigen::Vector3d atb = Eigen::Vector3d::Zero();
+  int n = 0;
+  for (int idx : near) {
+    const EdgePixel& e = edges[idx];
+    const double dx = e.x - c->x(), dy = e.y - c->y();
+    const double d = std::hypot(dx, dy);
+    if (d < 1e-9 || std::abs(d - *r) > band) continue;
+    if (std::abs(e.ux * dx + e.uy * dy) < kMinAlignment * d) continue;
+    // Centred coordinates keep the normal equations well conditioned.
+    const Eigen::Vector3d a(dx, dy, 1.0);
+    const double b = -(dx * dx + dy * dy);
+    ata += a * a.transpose();
+    atb += a * b;
+    ++n;
+  }
+  *count = n;
+  if (n < 8) return false;
+  const Eigen::Vector3d sol = ata.ldlt().solve(atb);
+  if (!sol.allFinite()) return false;
+  const Eigen::Vector2d shift(-0.5 * sol(0), -0.5 * sol(1));
+  const double r2 = shift.squaredNorm() - sol(2);
+  if (!(r2 > 0.0)) return false;
+  *c += shift;
+  *r = std::sqrt(r2);
+  return true;
+}
+
+}  // namespace
+
+std::vector<CircleCandidate> FindCircleCandidates(const std::vector<float>& values, int w, int h,
+                                                  const CandidateSearch& search) {
+  MB_CHECK_EQ(values.size(), static_cast<size_t>(w) * h);
+  std::vector<CircleCandidate> out;
+  if (w < 8 || h < 8 || search.max_radius_px < search.min_radius_px) return out;
+
+  // Binomial 3x3 smoothing, then central differences of it (a Sobel filter
+  // divided by 8: value units per px).
+  std::vector<float> s(values.size());
+  for (int y = 0; y < h; ++y) {
+    const int ym = std::max(y - 1, 0), yp = std::min(y + 1, h - 1);
+    for (int x = 0; x < w; ++x) {
+      const int xm = std::max(x - 1, 0), xp = std::min(x + 1, w - 1);
+      auto v = [&](int xx, int yy) { return values[static_cast<size_t>(yy) * w + xx]; };
+      s[static_cast<size_t>(y) * w + x] =
+          (v(xm, ym) + 2 * v(x, ym) + v(xp, ym) + 2 * v(xm, y) + 4 * v(x, y) + 2 * v(xp, y) +
+           v(xm, yp) + 2 * v(x, yp) + v(xp, yp)) /
+          16.0f;
+    }
+  }
+  std::vector<float> gx(values.size(), 0.0f), gy(values.size(), 0.0f), mag(values.size(), 0.0f);
+  for (int y = 1; y < h - 1; ++y) {
+    for (int x = 1; x < w - 1; ++x) {
+      const size_t i = static_cast<size_t>(y) * w + x;
+      gx[i] = 0.5f * (s[i + 1] - s[i - 1]);
+      gy[i] = 0.5f * (s[i + w] - s[i - w]);
+      mag[i] = std::hypot(gx[i], gy[i]);
+    }
+  }
+  // Thinned edges: gradient maxima along the (quantised) gradient direction.
+  std::vector<EdgePixel> edges;
+  for (int y = 2; y < h - 2; ++y) {
+    for (int x = 2; x < w - 2; ++x) {
+      const size_t i = static_cast<size_t>(y) * w + x;
+      const float m = mag[i];
+      if (!(m > search.min_gradient) || m <= 0.0f) continue;
+      const float ax = std::abs(gx[i]), ay = std::abs(gy[i]);
+      int dx, dy;
+      if (ax > 2.414f * ay) {
+        dx = 1, dy = 0;
+      } else if (ay > 2.414f * ax) {
+        dx = 0, dy = 1;
+      } else {
+        dx = 1, dy = (gx[i] * gy[i] > 0.0f) ? 1 : -1;
+      }
+      const float m1 = mag[i + dx + static_cast<ptrdiff_t>(dy) * w];
+      const float m2 = mag[i - dx - static_cast<ptrdiff_t>(dy) * w];
+      if (!(m >= m1 && m > m2)) continue;
+      edges.push_back({static_cast<float>(x), static_cast<float>(y), gx[i] / m, gy[i] / m, m});
+    }
+  }
+  if (static_cast<int>(edges.size()) > search.max_edge_pixels) {
+    std::nth_element(edges.begin(), edges.begin() + search.max_edge_pixels, edges.end(),
+                     [](const EdgePixel& a, const EdgePixel& b) { return a.mag > b.mag; });
+    edges.resize(search.max_edge_pixels);
+    // A fixed order whatever nth_element did, for determinism of the sums below.
+    std::sort(edges.begin(), edges.end(), [](const EdgePixel& a, const EdgePixel& b) {
+      return a.y != b.y ? a.y < b.y : a.x < b.x;
+    });
+  }
+  if (edges.size() < 8) return out;
+
+  // Centre votes, both sides of each edge pixel, in cells of dp x dp px.
+  const int dp = search.max_radius_px > 48.0 ? 2 : 1;
+  const int aw = (w + dp - 1) / dp, ah = (h + dp - 1) / dp;
+  std::vector<uint32_t> acc(static_cast<size_t>(aw) * ah, 0);
+  const double r0 = search.min_radius_px, r1 = search.max_radius_px;
+  for (const EdgePixel& e : edges) {
+    for (int sign = -1; sign <= 1; sign += 2) {
+      for (double r = r0; r <= r1; r += dp) {
+        const double cx = e.x + sign * r * e.ux, cy = e.y + sign * r * e.uy;
+        const int ix = static_cast<int>(std::floor((cx + 0.5) / dp));
+        const int iy = static_cast<int>(std::floor((cy + 0.5) / dp));
+        if (ix < 0 || iy < 0 || ix >= aw || iy >= ah) break;
+        ++acc[static_cast<size_t>(iy) * aw + ix];
+      }
+    }
+  }
+  // 3x3 sums, and their local maxima over 5x5 cells.
+  std::vector<uint32_t> sum(acc.size(), 0);
+  for (int y = 1; y < ah - 1; ++y) {
+    for (int x = 1; x < aw - 1; ++x) {
+      uint32_t t = 0;
+      for (int dy = -1; dy <= 1; ++dy)
+        for (int dx = -1; dx <= 1; ++dx) t += acc[static_cast<size_t>(y + dy) * aw + x + dx];
+      sum[static_cast<size_t>(y) * aw + x] = t;
+    }
+  }
+  struct Peak {
+    uint32_t votes;
+    int x, y;
+  };
+  std::vector<Peak> peaks;
+  for (int y = 2; y < ah - 2; ++y) {
+    for (int x = 2; x < aw - 2; ++x) {
+      const uint32_t v = sum[static_cast<size_t>(y) * aw + x];
+      if (v < 6) continue;
+      bool is_max = true;
+      for (int dy = -2; dy <= 2 && is_max; ++dy) {
+        for (int dx = -2; dx <= 2; ++dx) {
+          if (dx == 0 && dy == 0) continue;
+          const uint32_t u = sum[static_cast<size_t>(y + dy) * aw + x + dx];
+          // Ties go to the first in raster order.
+          if (u > v || (u == v && (dy < 0 || (dy == 0 && dx < 0)))) {
+            is_max = false;
+            break;
+          }
+        }
+      }
+      if (is_max) peaks.push_back({v, x, y});
+    }
+  }
+  std::stable_sort(peaks.begin(), peaks.end(),
+                   [](const Peak& a, const Peak& b) { return a.votes > b.votes; });
+  if (static_cast<int>(peaks.size()) > search.max_peaks) peaks.resize(search.max_peaks);
+
+  // Buckets of edge pixels for the per-peak look-ups.
+  const int cell = std::max(16, static_cast<int>(r1 / 2));
+  const int bw = (w + cell - 1) / cell, bh = (h + cell - 1) / cell;
+  std::vector<std::vector<int>> buckets(static_cast<size_t>(bw) * bh);
+  for (size_t i = 0; i < edges.size(); ++i) {
+    const int bx = std::clamp(static_cast<int>(edges[i].x) / cell, 0, bw - 1);
+    const int by = std::clamp(static_cast<int>(edges[i].y) / cell, 0, bh - 1);
+    buckets[static_cast<size_t>(by) * bw + bx].push_back(static_cast<int>(i));
+  }
+  const int nbins = static_cast<int>(std::ceil(r1)) + 3;
+  std::vector<double> hist(nbins);
+  std::vector<int> near;
+  for (const Peak& pk : peaks) {
+    // Sub-cell centre: the vote-weighted centroid of the 3x3 cells.
+    double sx = 0.0, sy = 0.0, sw = 0.0;
+    for (int dy = -1; dy <= 1; ++dy) {
+      for (int dx = -1; dx <= 1; ++dx) {
+        const double v = acc[static_cast<size_t>(pk.y + dy) * aw + pk.x + dx];
+        sx += v * (pk.x + dx);
+        sy += v * (pk.y + dy);
+        sw += v;
+      }
+    }
+    const Eigen::Vector2d c0(sx / sw * dp, sy / sw * dp);
+    near.clear();
+    const int bx0 = std::max(0, static_cast<int>((c0.x() - r1 - 2) / cell));
+    const int bx1 = std::min(bw - 1, static_cast<int>((c0.x() + r1 + 2) / cell));
+    const int by0 = std::max(0, static_cast<int>((c0.y() - r1 - 2) / cell));
+    const int by1 = std::min(bh - 1, static_cast<int>((c0.y() + r1 + 2) / cell));
+    for (int by = by0; by <= by1; ++by)
+      for (int bx = bx0; bx <= bx1; ++bx)
+        for (int idx : buckets[static_cast<size_t>(by) * bw + bx]) near.push_back(idx);
+    std::fill(hist.begin(), hist.end(), 0.0);
+    for (int idx : near) {
+      const EdgePixel& e = edges[idx];
+      const double dx = e.x - c0.x(), dy = e.y - c0.y();
+      const double d = std::hypot(dx, dy);
+      if (d < r0 - 2.0 || d > r1 + 1.0) continue;
+      if (std::abs(e.ux * dx + e.uy * dy) < kMinAlignment * d) continue;
+      hist[std::min(nbins - 1, static_cast<int>(d + 0.5))] += 1.0;
+    }
+    // Coverage of each radius (+-1 bin), and its two best local maxima.
+    std::vector<std::pair<double, int>> radii;
+    std::vector<double> cov(nbins, 0.0);
+    const int rb0 = std::max(1, static_cast<int>(std::floor(r0)));
+    const int rb1 = std::min(nbins - 2, static_cast<int>(std::ceil(r1)));
+    for (int r = rb0; r <= rb1; ++r) {
+      const double cnt = hist[r - 1] + hist[r] + hist[r + 1];
+      const double expected =
+          kEdgePixelsPerLength * 2.0 * M_PI * r * std::max(InFrameFraction(c0, r, w, h), 0.05);
+      cov[r] = cnt >= 8 ? std::min(1.0, cnt / expected) : 0.0;
+    }
+    for (int r = rb0; r <= rb1; ++r) {
+      const double left = r > rb0 ? cov[r - 1] : 0.0, right = r < rb1 ? cov[r + 1] : 0.0;
+      if (cov[r] >= search.min_coverage && cov[r] >= left && cov[r] > right) {
+        radii.push_back({cov[r], r});
+      }
+    }
+    std::stable_sort(radii.begin(), radii.end(),
+                     [](const auto& a, const auto& b) { return a.first > b.first; });
+    for (size_t k = 0; k < std::min<size_t>(2, radii.size()); ++k) {
+      Eigen::Vector2d c = c0;
+      double r = radii[k].second;
+      int count = 0;
+      bool ok = RefineCircle(edges, near, 2.0, &c, &r, &count);
+      if (ok) ok = RefineCircle(edges, near, kSupportBand, &c, &r, &count);
+      if (!ok || r < r0 - 1.0 || r > r1 + 1.0) continue;
+      CircleCandidate cand;
+      cand.center_px = c;
+      cand.radius_px = r;
+      cand.in_frame = InFrameFraction(c, r, w, h);
+      const double expected =
+          kEdgePixelsPerLength * 2.0 * M_PI * r * std::max(cand.in_frame, 0.05);
+      cand.coverage = std::min(1.0, count / expected);
+      cand.score = cand.coverage * std::sqrt(cand.in_frame);
+      if (cand.coverage >= search.min_coverage) out.push_back(cand);
+    }
+  }
+  std::stable_sort(out.begin(), out.end(), [](const CircleCandidate& a, const CircleCandidate& b) {
+    return a.score > b.score;
+  });
+  std::vector<CircleCandidate> kept;
+  for (const CircleCandidate& c : out) {
+    bool dup = false;
+    for (const CircleCandidate& k : kept) {
+      if ((c.center_px - k.center_px).norm() < 0.25 * std::min(c.radius_px, k.radius_px) &&
+          std::abs(c.radius_px - k.radius_px) < 0.15 * std::max(c.radius_px, k.radius_px)) {
+        dup = true;
+        break;
+      }
+    }
+    if (!dup) kept.push_back(c);
+    if (static_cast<int>(kept.size()) >= search.max_candidates) break;
+  }
+  return kept;
+}
+
+}  // namespace mb::detect_internal

@@ -1,0 +1,255 @@
+#include "capture/detect_edges.h"
+
+#include <algorithm>
+#include <cmath>
+#include <thread>
+
+#include "core/check.h"
+
+namespace mb::detect_internal {
+namespace {
+
+constexpr int kSrgbTableSize = 4096;  // intervals of the sRGB decode table on [0, 1]
+constexpr double kMadToSigma = 1.4826;
+
+// Luminance of one pixel from the photo's channels (no decoding).
+inline float RawLuma(const float* px, int channels) {
+  if (channels >= 3) return kLumaR * px[0] + kLumaG * px[1] + kLumaB * px[2];
+  return px[0];
+}
+
+}  // namespace
+
+double LumaSampler::Sample(double x, double y) const {
+  const int x0 = std::min(static_cast<int>(x), std::max(width() - 2, 0));
+  const int y0 = std::min(static_cast<int>(y), std::max(height() - 2, 0));
+  const int x1 = std::min(x0 + 1, width() - 1);
+  const int y1 = std::min(y0 + 1, height() - 1);
+  const double fx = x - x0, fy = y - y0;
+  const double top = (1.0 - fx) * At(x0, y0) + fx * At(x1, y0);
+  const double bottom = (1.0 - fx) * At(x0, y1) + fx * At(x1, y1);
+  return (1.0 - fy) * top + fy * bottom;
+}
+
+PhotoLuma::PhotoLuma(const Image& photo) : photo_(photo) {
+  if (photo.encoding == Encoding::kSrgb) {
+    table_.resize(kSrgbTableSize + 1);
+    for (int i = 0; i <= kSrgbTableSize; ++i) {
+      table_[i] = SrgbToLinear(static_cast<float>(i) / kSrgbTableSize);
+    }
+  }
+}
+
+float PhotoLuma::Decode(float v) const {
+  if (!(v > 0.0f)) return 0.0f;
+  if (v >= 1.0f) return SrgbToLinear(v);
+  const float pos = v * kSrgbTableSize;
+  const int i = static_cast<int>(pos);
+  const float f = pos - i;
+  return table_[i] + f * (table_[i + 1] - table_[i]);
+}
+
+float PhotoLuma::At(int x, int y) const {
+  const float* px = photo_.pixels.data() + photo_.index(x, y);
+  if (table_.empty()) return RawLuma(px, photo_.channels);
+  if (photo_.channels >= 3) {
+    return kLumaR * Decode(px[0]) + kLumaG * Decode(px[1]) + kLumaB * Decode(px[2]);
+  }
+  return Decode(px[0]);
+}
+
+LumaPlane BlockAverageLuma(const Image& photo, int factor, int threads) {
+  MB_CHECK_GE(factor, 1);
+  LumaPlane out;
+  out.factor = factor;
+  out.w = photo.width / factor;
+  out.h = photo.height / factor;
+  out.values.assign(static_cast<size_t>(out.w) * out.h, 0.0f);
+  if (out.w == 0 || out.h == 0) return out;
+  const int c = photo.channels;
+  const float norm = 1.0f / static_cast<float>(factor * factor);
+  // Each thread owns a band of output rows: the same sums in the same order
+  // whatever the thread count.
+  auto rows = [&](int y_begin, int y_end) {
+    std::vector<float> acc(out.w);
+    for (int y = y_begin; y < y_end; ++y) {
+      std::fill(acc.begin(), acc.end(), 0.0f);
+      for (int dy = 0; dy < factor; ++dy) {
+        const float* src = photo.row(y * factor + dy);
+        if (c >= 3) {
+          for (int x = 0; x < out.w; ++x) {
+            float s = 0.0f;
+            const float* p = src + static_cast<size_t>(x) * factor * c;
+            for (int dx = 0; dx < factor; ++dx, p += c) {
+              s += kLumaR * p[0] + kLumaG * p[1] + kLumaB * p[2];
+            }
+            acc[x] += s;
+          }
+        } else {
+          for (int x = 0; x < out.w; ++x) {
+            float s = 0.0f;
+            const float* p = src + static_cast<size_t>(x) * factor * c;
+            for (int dx = 0; dx < factor; ++dx, p += c) s += p[0];
+            acc[x] += s;
+          }
+        }
+      }
+      float* dst = out.values.data() + static_cast<size_t>(y) * out.w;
+      for (int x = 0; x < out.w; ++x) dst[x] = acc[x] * norm;
+    }
+  };
+  const int n = std::max(1, std::min(threads, out.h));
+  if (n == 1) {
+    rows(0, out.h);
+  } else {
+    std::vector<std::thread> pool;
+    for (int t = 0; t < n; ++t) {
+      pool.emplace_back(rows, out.h * t / n, out.h * (t + 1) / n);
+    }
+    for (std::thread& th : pool) th.join();
+  }
+  return out;
+}
+
+LumaPlane HalveLuma(const LumaPlane& plane) {
+  LumaPlane out;
+  out.factor = plane.factor * 2;
+  out.w = plane.w / 2;
+  out.h = plane.h / 2;
+  out.values.resize(static_cast<size_t>(out.w) * out.h);
+  for (int y = 0; y < out.h; ++y) {
+    const float* a = plane.values.data() + static_cast<size_t>(2 * y) * plane.w;
+    const float* b = a + plane.w;
+    float* dst = out.values.data() + static_cast<size_t>(y) * out.w;
+    for (int x = 0; x < out.w; ++x) {
+      dst[x] = 0.25f * (a[2 * x] + a[2 * x + 1] + b[2 * x] + b[2 * x + 1]);
+    }
+  }
+  return out;
+}
+
+double EstimateNoiseSigma(const LumaSampler& luma) {
+  const int w = luma.width(), h = luma.height();
+  if (w < 3 || h < 3) return 0.0;
+  // About 40000 samples on a grid whose step does not alias with 8x8 JPEG blocks.
+  const double cells = static_cast<double>(w - 2) * (h - 2) / 40000.0;
+  int step = std::max(1, static_cast<int>(std::sqrt(std::max(cells, 1.0))));
+  if (step > 1 && step % 8 == 0) ++step;
+  std::vector<double> r;
+  r.reserve(static_cast<size_t>((w / step + 1) * (h / step + 1)));
+  for (int y = 1; y < h - 1; y += step) {
+    for (int x = 1; x < w - 1; x += step) {
+      const double mean4 =
+          0.25 * (luma.At(x - 1, y) + luma.At(x + 1, y) + luma.At(x, y - 1) + luma.At(x, y + 1));
+      r.push_back(std::abs(luma.At(x, y) - mean4));
+    }
+  }
+  const size_t mid = r.size() / 2;
+  std::nth_element(r.begin(), r.begin() + mid, r.end());
+  // For white noise of variance s^2 the residual has variance (1 + 4/16) s^2.
+  return kMadToSigma * r[mid] / std::sqrt(1.25);
+}
+
+double DerivativeNoiseSigma(double noise_sigma, double sigma_px) {
+  return noise_sigma / (2.0 * std::pow(M_PI, 0.25) * std::pow(sigma_px, 1.5));
+}
+
+std::vector<EdgeHit> FindEdgesAlongNormals(const LumaSampler& luma,
+                                           const std::vector<Eigen::Vector2d>& points,
+                                           const std::vector<Eigen::Vector2d>& normals,
+                                           const ProfileSearch& search) {
+  MB_CHECK_EQ(points.size(), normals.size());
+  MB_CHECK_GT(search.step_px, 0.0);
+  MB_CHECK_GT(search.sigma_px, 0.0);
+  const double h = search.step_px;
+  // Derivative-of-Gaussian kernel in samples, normalised to unit response to
+  // a unit ramp (so the output is luminance per pixel).
+  const int k_radius = static_cast<int>(std::ceil(3.0 * search.sigma_px / h));
+  std::vector<double> kernel(2 * k_radius + 1);
+  double ramp = 0.0;
+  for (int i = -k_radius; i <= k_radius; ++i) {
+    const double u = i * h;
+    kernel[i + k_radius] = u * std::exp(-0.5 * u * u / (search.sigma_px * search.sigma_px));
+    ramp += kernel[i + k_radius] * u;
+  }
+  for (double& k : kernel) k /= ramp;
+  const int s_radius = static_cast<int>(std::ceil(search.search_px / h)) + 1;
+  const int m = s_radius + k_radius;  // samples each side of the prediction
+  const int len = 2 * m + 1;
+  const double prior_inv_var =
+      search.prior_sigma_px > 0.0 ? 1.0 / (search.prior_sigma_px * search.prior_sigma_px) : 0.0;
+
+  std::vector<EdgeHit> hits(points.size());
+  std::vector<double> profile(len);
+  std::vector<double> deriv(len);
+  for (size_t n = 0; n < points.size(); ++n) {
+    EdgeHit& hit = hits[n];
+    const Eigen::Vector2d& p = points[n];
+    const Eigen::Vector2d& dir = normals[n];
+    if (!luma.Inside(p.x(), p.y())) continue;
+    hit.in_frame = true;
+    // The contiguous run of samples inside the frame around the prediction.
+    int lo = m, hi = m;
+    profile[m] = luma.Sample(p.x(), p.y());
+    while (lo > 0) {
+      const Eigen::Vector2d q = p + ((lo - 1 - m) * h) * dir;
+      if (!luma.Inside(q.x(), q.y())) break;
+      --lo;
+      profile[lo] = luma.Sample(q.x(), q.y());
+    }
+    while (hi < len - 1) {
+      const Eigen::Vector2d q = p + ((hi + 1 - m) * h) * dir;
+      if (!luma.Inside(q.x(), q.y())) break;
+      ++hi;
+      profile[hi] = luma.Sample(q.x(), q.y());
+    }
+    // Derivative where the whole kernel fits, within the search window.
+    const int d_lo = std::max(lo + k_radius, m - s_radius);
+    const int d_hi = std::min(hi - k_radius, m + s_radius);
+    if (d_hi - d_lo < 2) continue;
+    for (int j = d_lo; j <= d_hi; ++j) {
+      double s = 0.0;
+      for (int i = -k_radius; i <= k_radius; ++i) s += kernel[i + k_radius] * profile[j + i];
+      deriv[j] = s;
+    }
+    int best = -1;
+    double best_score = 0.0;
+    for (int j = d_lo + 1; j < d_hi; ++j) {
+      const double a = std::abs(deriv[j]);
+      if (a < search.min_strength) continue;
+      if (!(a >= std::abs(deriv[j - 1]) && a > std::abs(deriv[j + 1]))) continue;
+      const double d = (j - m) * h;
+      if (std::abs(d) > search.search_px) continue;
+      const double score = a * std::exp(-0.5 * d * d * prior_inv_var);
+      if (score > best_score) {
+        best_score = score;
+        best = j;
+      }
+    }
+    if (best < 0) continue;
+    const double g0 = deriv[best];
+    const double gm = deriv[best - 1];
+    const double gp = deriv[best + 1];
+    double delta = 0.0;
+    if (gm * g0 > 0.0 && gp * g0 > 0.0) {
+      // Gaussian through three samples: a parabola through their logs.
+      const double lm = std::log(std::abs(gm)), l0 = std::log(std::abs(g0)),
+                   lp = std::log(std::abs(gp));
+      const double den = lm - 2.0 * l0 + lp;
+      if (den < 0.0) delta = 0.5 * (lm - lp) / den;
+    } else {
+      const double am = std::abs(gm), a0 = std::abs(g0), ap = std::abs(gp);
+      const double den = am - 2.0 * a0 + ap;
+      if (den < 0.0) delta = 0.5 * (am - ap) / den;
+    }
+    delta = std::clamp(delta, -0.5, 0.5);
+    hit.found = true;
+    hit.offset_px = (best - m + delta) * h;
+    hit.point_px = p + hit.offset_px * dir;
+    hit.strength = std::abs(g0);
+    hit.contrast = g0 * std::sqrt(2.0 * M_PI) * search.sigma_px;
+  }
+  return hits;
+}
+
+}  // namespace mb::detect_internal

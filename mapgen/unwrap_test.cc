@@ -1,0 +1,205 @@
+// Properties of the resampler. The photos here are made with the ball's own
+// backward map (photo pixel -> direction), so these tests check the
+// resampler's plumbing and filters; independence from the geometry comes from
+// the renderer-based tests (synth/), which trace rays of their own.
+
+#include "mapgen/unwrap.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <iostream>
+#include <random>
+
+#include "core/frames.h"
+#include "core/outline.h"
+
+namespace mb {
+namespace {
+
+// A constant photo comes out exactly constant: every filter is a convex
+// combination of equal values (float round-off only).
+constexpr float kConstantTol = 1e-6f;
+
+Camera TestCamera() { return Camera(640, 480, 600, 600, 319.5, 239.5); }
+
+// Photo whose pixels show a smooth function of the reflected direction
+// (world frame), anti-aliased by averaging 4x4 backward-mapped sub-samples.
+Image SmoothPhoto(const Camera& cam, const MirrorBall& ball) {
+  Image photo(cam.width(), cam.height(), 3);
+  for (int y = 0; y < cam.height(); ++y) {
+    for (int x = 0; x < cam.width(); ++x) {
+      Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+      for (int j = 0; j < 4; ++j) {
+        for (int i = 0; i < 4; ++i) {
+          Eigen::Vector3d ray;
+          if (!cam.RayFromPixel({x - 0.375 + 0.25 * i, y - 0.375 + 0.25 * j}, &ray)) continue;
+          const MirrorBall::RayHit hit = ball.ReflectRay(ray);
+          if (!hit.hits_ball) continue;
+          const Eigen::Vector3d d = WorldFromCam() * hit.dir_in_cam;
+          sum += 0.5 * (d + Eigen::Vector3d::Ones());
+        }
+      }
+      for (int c = 0; c < 3; ++c) photo.at(x, y, c) = static_cast<float>(sum[c] / 16.0);
+    }
+  }
+  return photo;
+}
+
+TEST(UnwrapTest, ConstantPhotoGivesConstantMapForEveryFilter) {
+  const Camera cam = TestCamera();
+  const MirrorBall ball(Eigen::Vector3d(0.05, -0.03, 1.0), 0.2);
+  Image photo(cam.width(), cam.height(), 3);
+  std::fill(photo.pixels.begin(), photo.pixels.end(), 0.75f);
+  const LatLongProjection latlong(256, 128);
+  for (SampleFilter filter :
+       {SampleFilter::kNearest, SampleFilter::kBilinear, SampleFilter::kAdaptive}) {
+    UnwrapOptions opt;
+    opt.filter = filter;
+    UnwrapStats stats;
+    const Image map = UnwrapBall(photo, cam, ball, latlong, opt, &stats);
+    int valid = 0;
+    for (int y = 0; y < map.height; ++y) {
+      for (int x = 0; x < map.width; ++x) {
+        if (map.at(x, y, 3) == 0.0f) continue;
+        ++valid;
+        for (int c = 0; c < 3; ++c) ASSERT_NEAR(map.at(x, y, c), 0.75f, kConstantTol);
+      }
+    }
+    EXPECT_GT(valid, map.width * map.height / 2);
+    EXPECT_GT(stats.valid_fraction, 0.9);
+    // Energy: the blind cone's share of the sphere is (1 - cos(asin eps)) / 2.
+    const double blind = (1.0 - std::cos(std::asin(0.2))) / 2.0;
+    // A lat-long of 128 rows resolves solid angles to a few texels' worth.
+    constexpr double kSolidAngleFractionTol = 3e-3;
+    EXPECT_NEAR(stats.blind_cone_fraction, blind, kSolidAngleFractionTol);
+  }
+}
+
+TEST(UnwrapTest, MapShowsTheDirectionsTheBallReflects) {
+  const Camera cam = TestCamera();
+  const MirrorBall ball(Eigen::Vector3d(0.1, 0.05, 1.0), 0.25);
+  const Image photo = SmoothPhoto(cam, ball);
+  const LatLongProjection latlong(256, 128);
+  UnwrapOptions opt;
+  // 25 degrees is the outer 3.8 px of this 155 px ball: the photo's last
+  // texels mix the ball with the background, which no filter can undo.
+  opt.rim_band_deg = 25.0;
+  const Image map = UnwrapBall(photo, cam, ball, latlong, opt);
+  double max_err_deg = 0;
+  int checked = 0;
+  for (int y = 0; y < map.height; ++y) {
+    for (int x = 0; x < map.width; ++x) {
+      if (map.at(x, y, 3) != 1.0f) continue;
+      Eigen::Vector3d dir;
+      ASSERT_TRUE(latlong.DirFromPixel({double(x), double(y)}, &dir));
+      const Eigen::Vector3d coded(2.0 * map.at(x, y, 0) - 1.0, 2.0 * map.at(x, y, 1) - 1.0,
+                                  2.0 * map.at(x, y, 2) - 1.0);
+      const double err = std::atan2(coded.normalized().cross(dir).norm(), coded.dot(dir));
+      max_err_deg = std::max(max_err_deg, err * 180.0 / M_PI);
+      ++checked;
+    }
+  }
+  EXPECT_GT(checked, 1000);
+  std::cout << "max direction error outside the rim band: " << max_err_deg << " deg\n";
+  // The coded photo is interpolated linearly across texels of a ~120 px ball:
+  // the decoded direction is off by at most about one photo texel's angle
+  // outside the 10-degree rim band (about 2 degrees at 120 px).
+  constexpr double kInterpolationTolDeg = 2.5;
+  EXPECT_LT(max_err_deg, kInterpolationTolDeg);
+}
+
+TEST(UnwrapTest, OutputIsBitIdenticalForAnyThreadCount) {
+  const Camera cam = TestCamera();
+  const MirrorBall ball(Eigen::Vector3d(-0.1, 0.05, 1.0), 0.3);
+  const Image photo = SmoothPhoto(cam, ball);
+  const CubeProjection cube(64);
+  UnwrapOptions opt;
+  opt.density_channel = true;
+  opt.threads = 1;
+  const Image one = UnwrapBall(photo, cam, ball, cube, opt);
+  opt.threads = 2;
+  const Image two = UnwrapBall(photo, cam, ball, cube, opt);
+  opt.threads = 5;
+  const Image five = UnwrapBall(photo, cam, ball, cube, opt);
+  EXPECT_EQ(one.pixels, two.pixels);
+  EXPECT_EQ(one.pixels, five.pixels);
+}
+
+TEST(UnwrapTest, BlindConeAndOutsideThePhotoHaveZeroAlpha) {
+  const Camera cam = TestCamera();
+  // Ball partly outside the right edge of the frame.
+  const MirrorBall ball(Eigen::Vector3d(0.5, 0.0, 1.0), 0.2);
+  Image photo(cam.width(), cam.height(), 3);
+  std::fill(photo.pixels.begin(), photo.pixels.end(), 1.0f);
+  const LatLongProjection latlong(128, 64);
+  UnwrapStats stats;
+  const Image map = UnwrapBall(photo, cam, ball, latlong, UnwrapOptions{}, &stats);
+  EXPECT_GT(stats.outside_photo_fraction, 0.05);
+  // The direction straight behind the ball (its axis, in world coordinates).
+  const Eigen::Vector3d behind = WorldFromCam() * ball.axis_in_cam();
+  const Eigen::Vector2d px = latlong.PixelFromDir(behind);
+  EXPECT_EQ(map.at(static_cast<int>(std::lround(px.x())), static_cast<int>(std::lround(px.y())), 3),
+            0.0f);
+  EXPECT_NEAR(stats.valid_fraction + stats.rim_band_fraction + stats.blind_cone_fraction +
+                  stats.outside_photo_fraction,
+              1.0, 1e-9);
+}
+
+TEST(UnwrapTest, RimBandWidthMatchesTheDesignsConditioning) {
+  // DESIGN.md section 3: a 0.1 px error in the outline radius moves the rim
+  // directions by 3.2 deg on a 250 px ball. Conversely the outermost 0.1 px of
+  // a 250 px ball shows about 3.2 degrees of directions.
+  const Camera cam(2000, 2000, 5000, 5000, 999.5, 999.5);
+  const double image_radius = 250.0;
+  const double eps = std::sin(std::atan(image_radius / 5000.0));
+  const MirrorBall ball(Eigen::Vector3d::UnitZ(), eps);
+  constexpr double kDesignQuotedTolPx = 0.01;  // 3.2 is quoted to 2 digits
+  EXPECT_NEAR(RimBandWidthPx(cam, ball, 3.2), 0.1, kDesignQuotedTolPx);
+}
+
+TEST(UnwrapTest, OrthographicMappingMisplacesDirectionsAsTheDesignSays) {
+  // At D/r = 10, on axis, the orthographic mapping's largest direction error is
+  // 5.7 degrees: the same photo unwrapped both ways differs by about that.
+  const Camera cam(800, 800, 2000, 2000, 399.5, 399.5);
+  const MirrorBall ball(Eigen::Vector3d::UnitZ(), 0.1);
+  const Image photo = SmoothPhoto(cam, ball);
+  const LatLongProjection latlong(256, 128);
+  UnwrapOptions opt;
+  opt.rim_band_deg = 0.0;
+  opt.filter = SampleFilter::kBilinear;
+  opt.mapping = BallMapping::kOrthographic;
+  const Image ortho = UnwrapBall(photo, cam, ball, latlong, opt);
+  double max_err_deg = 0;
+  for (int y = 0; y < ortho.height; ++y) {
+    for (int x = 0; x < ortho.width; ++x) {
+      if (ortho.at(x, y, 3) != 1.0f) continue;
+      const Eigen::Vector3d coded(2.0 * ortho.at(x, y, 0) - 1.0, 2.0 * ortho.at(x, y, 1) - 1.0,
+                                  2.0 * ortho.at(x, y, 2) - 1.0);
+      if (coded.norm() < 0.5) continue;  // outside the ball in the photo
+      Eigen::Vector3d dir;
+      ASSERT_TRUE(latlong.DirFromPixel({double(x), double(y)}, &dir));
+      // Skip the outermost 15 degrees where photo texels are too coarse.
+      if (std::acos(std::clamp(dir.z(), -1.0, 1.0)) > M_PI * (165.0 / 180.0)) continue;
+      const double err = std::atan2(coded.normalized().cross(dir).norm(), coded.dot(dir));
+      max_err_deg = std::max(max_err_deg, err * 180.0 / M_PI);
+    }
+  }
+  EXPECT_GT(max_err_deg, 4.0);
+  EXPECT_LT(max_err_deg, 7.5);
+}
+
+TEST(UnwrapTest, BadOptionsAreRejected) {
+  UnwrapOptions opt;
+  opt.rim_band_deg = -1;
+  EXPECT_FALSE(opt.ValidationError().empty());
+  opt = UnwrapOptions{};
+  opt.max_supersample = 0;
+  EXPECT_FALSE(opt.ValidationError().empty());
+  opt = UnwrapOptions{};
+  opt.rotation = 2.0 * Eigen::Matrix3d::Identity();
+  EXPECT_FALSE(opt.ValidationError().empty());
+}
+
+}  // namespace
+}  // namespace mb
