@@ -2,8 +2,9 @@
 add_executable(mirrorball
   mirrorball.cc
   commands.cc
-  cmd_convert.cc)
-target_link_libraries(mirrorball PRIVATE mb_core mb_capture mb_mapgen CLI11::CLI11)
+  cmd_convert.cc
+  cmd_unwrap.cc)
+target_link_libraries(mirrorball PRIVATE mb_core mb_capture mb_mapgen mb_pipeline CLI11::CLI11)
 target_include_directories(mirrorball PRIVATE "${PROJECT_SOURCE_DIR}" "${PROJECT_BINARY_DIR}/generated")
 target_compile_options(mirrorball PRIVATE ${MB_WARNING_FLAGS})
 # build/mirrorball, where the README says it is.

@@ -13,10 +13,10 @@ void AddConvertCommand(CLI::App& app) {
   auto opt = std::make_shared<ConvertOptions>();
   auto rotate = std::make_shared<std::vector<double>>();
   auto format = std::make_shared<std::string>("exr");
-  CLI::App* cmd = app.add_subcommand(
-      "convert",
-      "Convert a lat-long environment (OpenEXR convention) into cube, angular, sphere or\n"
-      "lat-long maps, optionally rotated. Example:\n"
+  CLI::App* cmd =
+      app.add_subcommand("convert", "Lat-long environment -> cube, angular, sphere or lat-long");
+  cmd->footer(
+      "The input is read in OpenEXR's lat-long convention. Example:\n"
       "  mirrorball convert env.exr --out maps --cube 256 --angular 512 --preview");
   cmd->add_option("input", opt->input_path, "Lat-long environment (EXR, HDR, ...) (required)");
   cmd->add_option("--out", opt->out_dir, "Output folder (must exist) (required)");

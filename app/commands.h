@@ -18,5 +18,6 @@ void SetAction(CLI::App* command, std::function<void()> action);
 bool RunParsedAction(const CLI::App& app);
 
 void AddConvertCommand(CLI::App& app);
+void AddUnwrapCommand(CLI::App& app);
 
 }  // namespace mb::app

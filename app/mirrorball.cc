@@ -19,6 +19,7 @@ int main(int argc, char** argv) {
   app.set_version_flag("--version", std::string("mirrorball ") + mb::kVersion);
   app.require_subcommand(1);
   app.fallthrough(false);
+  mb::app::AddUnwrapCommand(app);
   mb::app::AddConvertCommand(app);
 
   // A first word that is neither a flag nor a command is a typo: say so

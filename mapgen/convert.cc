@@ -5,6 +5,7 @@
 
 #include "capture/image_io.h"
 #include "core/error.h"
+#include "mapgen/cube_layout.h"
 #include "mapgen/env_resample.h"
 
 namespace mb {
@@ -101,7 +102,7 @@ ConvertResult RunConvert(const ConvertOptions& options) {
         emit("cube", strip, MapType::kCube);
       } else {
         static const char* kFaceNames[6] = {"px", "nx", "py", "ny", "pz", "nz"};
-        const std::vector<Image> faces = SplitCubeStrip(strip);
+        const auto faces = CubeFacesFromStrip(strip);
         // Separate faces are not an OpenEXR cube; they are labelled as faces
         // of the strip convention.
         for (int f = 0; f < 6; ++f) {

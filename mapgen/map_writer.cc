@@ -66,18 +66,4 @@ void WritePreview(const std::string& path, const Image& map, double exposure_sto
   WriteImage(path, ColourOnly(map), w);
 }
 
-std::vector<Image> SplitCubeStrip(const Image& strip) {
-  const int n = strip.width;
-  MB_CHECK_EQ(strip.height, 6 * n);
-  std::vector<Image> faces;
-  for (int f = 0; f < 6; ++f) {
-    Image face(n, n, strip.channels, strip.encoding);
-    for (int y = 0; y < n; ++y) {
-      std::copy(strip.row(f * n + y), strip.row(f * n + y) + n * strip.channels, face.row(y));
-    }
-    faces.push_back(std::move(face));
-  }
-  return faces;
-}
-
 }  // namespace mb

@@ -36,7 +36,4 @@ void WriteMap(const std::string& path, const Image& map, MapType type,
 // stops applied; the extension picks PNG or JPEG.
 void WritePreview(const std::string& path, const Image& map, double exposure_stops);
 
-// The six face images of a cube strip (N x 6N), in strip (OpenEXR) order.
-std::vector<Image> SplitCubeStrip(const Image& strip);
-
 }  // namespace mb

@@ -1,0 +1,5 @@
+# pipeline/: the main job over every module (`mirrorball unwrap`).
+mb_add_library(mb_pipeline
+  SRCS unwrap_job.cc
+  PUBLIC_DEPS mb_core mb_calibrate mb_mapgen
+  PRIVATE_DEPS mb_capture nlohmann_json::nlohmann_json)

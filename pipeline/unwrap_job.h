@@ -1,0 +1,50 @@
+#pragma once
+// The main job: from a mirror-ball photo to calibrated maps, a report and
+// previews in one call (`mirrorball unwrap`). It strings the modules together:
+// read the photo (capture/), take the calibration (a file from `calibrate` or
+// a render's truth, or fit one: calibrate/), resample (mapgen/), write.
+
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "calibrate/calibration.h"
+#include "mapgen/map_writer.h"
+#include "mapgen/unwrap.h"
+
+namespace mb {
+
+struct UnwrapJobOptions {
+  std::vector<std::string> photos;  // one photo for now (brackets: see README)
+  std::string calib_path;           // calibration JSON; required until detection lands
+  std::string out_dir;              // created if missing (its parent must exist)
+  // Map sizes in px; 0 = default / none. Lat-long default: 2.5 x the ball's
+  // image radius (even, in [64, 16384]); cube default: lat-long width / 4.
+  int latlong_width = 0;
+  int cube_size = 0;
+  std::string cube_layout = "strip";  // strip | hcross | vcross | faces
+  int angular_size = 0;               // 0 = none
+  int sphere_size = 0;                // 0 = none
+  bool latlong = true;                // write a lat-long
+  bool cube = true;                   // write a cube map
+  UnwrapOptions unwrap;               // filter, mapping, rotation, rim band, threads
+  MapFileFormat format = MapFileFormat::kExrHalf;
+  bool preview = true;                // sRGB PNG previews of each map
+  double preview_exposure = 0.0;      // stops
+  bool quiet = false;
+
+  std::string ValidationError() const;
+};
+
+struct UnwrapJobResult {
+  std::vector<std::string> written;
+  std::string report_path;
+};
+
+// Throws InputError for bad options or inputs (nothing is written then) and
+// for outputs that cannot be written (nothing partial is left).
+UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options);
+
+}  // namespace mb
