@@ -3,7 +3,9 @@ add_executable(mirrorball
   mirrorball.cc
   commands.cc
   cmd_convert.cc
-  cmd_unwrap.cc)
+  cmd_unwrap.cc
+  cmd_calibrate.cc
+  common_options.cc)
 target_link_libraries(mirrorball PRIVATE mb_core mb_capture mb_mapgen mb_pipeline CLI11::CLI11)
 target_include_directories(mirrorball PRIVATE "${PROJECT_SOURCE_DIR}" "${PROJECT_BINARY_DIR}/generated")
 target_compile_options(mirrorball PRIVATE ${MB_WARNING_FLAGS})

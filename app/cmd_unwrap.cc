@@ -2,6 +2,7 @@
 // (pipeline/unwrap_job.h).
 
 #include "app/commands.h"
+#include "app/common_options.h"
 #include "core/error.h"
 #include "core/frames.h"
 #include "pipeline/unwrap_job.h"
@@ -18,6 +19,7 @@ void AddUnwrapCommand(CLI::App& app) {
   auto no_preview = std::make_shared<bool>(false);
   auto no_latlong = std::make_shared<bool>(false);
   auto no_cube = std::make_shared<bool>(false);
+  auto calib_flags = std::make_shared<CalibrateFlags>();
   CLI::App* cmd = app.add_subcommand(
       "unwrap", "Mirror-ball photo -> calibrated maps, previews and report.json");
   cmd->footer(
@@ -27,7 +29,9 @@ void AddUnwrapCommand(CLI::App& app) {
       "  mirrorball unwrap photo.exr --calib calib.json --out maps --angular 1024");
   cmd->add_option("photos", opt->photos, "The photo (linear EXR/HDR, or 8/16-bit sRGB) (required)");
   cmd->add_option("--calib", opt->calib_path,
-                  "Calibration JSON ('mirrorball calibrate', or a render's truth) (required)");
+                  "Calibration JSON ('mirrorball calibrate', or a render's truth); without it "
+                  "the ball is found and fitted in the photo");
+  AddCalibrateFlags(cmd, calib_flags.get());
   cmd->add_option("--out", opt->out_dir, "Output folder (created if missing) (required)");
   cmd->add_option("--latlong", opt->latlong_width,
                   "Lat-long width in px (default 2.5 x the ball's radius in px)");
@@ -84,6 +88,7 @@ void AddUnwrapCommand(CLI::App& app) {
     opt->preview = !*no_preview;
     opt->latlong = !*no_latlong;
     opt->cube = !*no_cube;
+    ApplyCalibrateFlags(*calib_flags, &opt->calibrate);
     RunUnwrapJob(*opt);
   });
 }

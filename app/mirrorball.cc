@@ -20,6 +20,7 @@ int main(int argc, char** argv) {
   app.require_subcommand(1);
   app.fallthrough(false);
   mb::app::AddUnwrapCommand(app);
+  mb::app::AddCalibrateCommand(app);
   mb::app::AddConvertCommand(app);
 
   // A first word that is neither a flag nor a command is a typo: say so

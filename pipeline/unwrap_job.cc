@@ -51,8 +51,8 @@ std::string UnwrapJobOptions::ValidationError() const {
     return "several photos (an exposure bracket) are not supported yet: give one photo";
   }
   if (calib_path.empty()) {
-    return "no calibration given (--calib FILE from 'mirrorball calibrate' or a render's truth "
-           "JSON)";
+    const std::string e = calibrate.ValidationError();
+    if (!e.empty()) return e;
   }
   if (out_dir.empty()) return "no output folder given (--out)";
   for (const std::string& e : {SizeError("--latlong", latlong_width), SizeError("--cube", cube_size),
@@ -80,9 +80,23 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
   Clock::time_point t = Clock::now();
   const LoadedImage photo = ReadImage(photo_path);
   const double read_s = Seconds(t);
-  const Calibration calib = ReadCalibrationFile(options.calib_path);
+  Calibration calib;
+  std::optional<PhotoCalibration> fitted;
+  double calibrate_s = 0.0;
+  if (!options.calib_path.empty()) {
+    calib = ReadCalibrationFile(options.calib_path);
+  } else {
+    t = Clock::now();
+    ExifFocal exif;
+    exif.focal_mm = photo.metadata.focal_length_mm;
+    exif.focal_35mm = photo.metadata.focal_length_35mm;
+    fitted = CalibratePhoto(photo.image, photo_path, exif, options.calibrate);
+    calib = fitted->calibration;
+    calibrate_s = Seconds(t);
+  }
   if (calib.camera.width() != photo.image.width || calib.camera.height() != photo.image.height) {
-    throw InputError(options.calib_path + ": the calibration is for " +
+    throw InputError((options.calib_path.empty() ? photo_path : options.calib_path) +
+                     ": the calibration is for " +
                      std::to_string(calib.camera.width()) + " x " +
                      std::to_string(calib.camera.height()) + " photos, but " + photo_path +
                      " is " + std::to_string(photo.image.width) + " x " +
@@ -136,6 +150,11 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
        << d[4];
     write.attributes["mirrorball:camera_fx_fy_cx_cy_k1_k2_p1_p2_k3"] = os.str();
     os.str("");
+    // The output frame: dir_in_output = output_from_world * dir_in_world.
+    const Eigen::Matrix3d& r = options.unwrap.rotation;
+    for (int i = 0; i < 9; ++i) os << (i ? "," : "") << r(i / 3, i % 3);
+    write.attributes["mirrorball:output_from_world"] = os.str();
+    os.str("");
     os << options.unwrap.rim_band_deg;
     write.attributes["mirrorball:rim_band_deg"] = os.str();
   }
@@ -150,6 +169,7 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
   json maps = json::array();
   json timings;
   timings["read_s"] = read_s;
+  timings["detect_and_fit_s"] = calibrate_s;
   double resample_s = 0.0, write_s = 0.0;
   auto emit = [&](const std::string& stem, const Image& map, MapType type,
                   const UnwrapStats& stats) {
@@ -231,7 +251,27 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
                      {"bits_per_sample", photo.metadata.bits_per_sample},
                      {"decoded_from_srgb", !photo.metadata.is_float_file}};
   report["calibration"] = json::parse(CalibrationToJson(calib));
-  report["calibration"]["file"] = options.calib_path;
+  report["calibration"]["file"] = options.calib_path.empty() ? "fitted from the photo"
+                                                              : options.calib_path;
+  if (fitted) {
+    const DetectedBall& d = fitted->detection;
+    report["detection"] = {{"ellipse",
+                            {{"center", {d.ellipse.center_px.x(), d.ellipse.center_px.y()}},
+                             {"axes", {d.ellipse.semi_major_px, d.ellipse.semi_minor_px}},
+                             {"angle_deg", d.ellipse.angle_deg}}},
+                           {"rms_px", d.rms_px},
+                           {"visible_fraction", d.visible_fraction},
+                           {"confidence", d.confidence},
+                           {"edge_points_used", d.edge_points_px.size()},
+                           {"edge_points_rejected", d.rejected_points_px.size()}};
+    const fs::path overlay = fs::path(options.out_dir) / "overlay.png";
+    DetectResult one;
+    one.image_width = photo.image.width;
+    one.image_height = photo.image.height;
+    one.balls.push_back(d);
+    WritePreview(overlay.string(), DrawDetectOverlay(photo.image, one), 0.0);
+    result.written.push_back(overlay.string());
+  }
   report["ball_image"] = {{"equivalent_radius_px", radius_px}};
   if (ellipse) {
     report["ball_image"]["ellipse"] = {

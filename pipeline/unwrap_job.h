@@ -11,6 +11,7 @@
 #include <Eigen/Core>
 
 #include "calibrate/calibration.h"
+#include "pipeline/calibrate_job.h"
 #include "mapgen/map_writer.h"
 #include "mapgen/unwrap.h"
 
@@ -18,7 +19,10 @@ namespace mb {
 
 struct UnwrapJobOptions {
   std::vector<std::string> photos;  // one photo for now (brackets: see README)
-  std::string calib_path;           // calibration JSON; required until detection lands
+  // Calibration JSON (from `calibrate`, or a render's truth). Empty: detect
+  // and fit the ball in the photo itself, with `calibrate`'s options.
+  std::string calib_path;
+  CalibrateOptions calibrate;
   std::string out_dir;              // created if missing (its parent must exist)
   // Map sizes in px; 0 = default / none. Lat-long default: 2.5 x the ball's
   // image radius (even, in [64, 16384]); cube default: lat-long width / 4.

@@ -1,0 +1,55 @@
+#include "app/common_options.h"
+
+#include "core/error.h"
+
+namespace mb::app {
+
+void AddCalibrateFlags(CLI::App* cmd, CalibrateFlags* f) {
+  cmd->add_option("--focal-px", f->focal_px, "Focal length in pixels");
+  cmd->add_option("--focal-mm", f->focal_mm, "Focal length in mm (needs --sensor-mm)");
+  cmd->add_option("--sensor-mm", f->sensor_mm, "Sensor width in mm");
+  cmd->add_option("--fov-deg", f->fov_deg, "Horizontal field of view in degrees");
+  cmd->add_option("--principal", f->principal, "Principal point X,Y in pixels")
+      ->delimiter(',')
+      ->expected(2);
+  cmd->add_option("--distortion", f->distortion, "OpenCV distortion k1,k2,p1,p2,k3")
+      ->delimiter(',')
+      ->expected(5);
+  cmd->add_option("--camera", f->camera_file,
+                  "OpenCV calibration file (YAML/XML from calibrateCamera)");
+  cmd->add_option("--hint", f->hint, "Approximate ball centre and radius X,Y,R in pixels")
+      ->delimiter(',')
+      ->expected(3);
+  cmd->add_option("--ball-radius-mm", f->ball_radius_mm,
+                  "Ball radius in mm (turns the fitted eps into a distance)");
+}
+
+void ApplyCalibrateFlags(const CalibrateFlags& f, CalibrateOptions* o) {
+  auto positive = [](double v, const char* name) {
+    if (v < 0) throw InputError(std::string(name) + " must be positive");
+    return v > 0;
+  };
+  if (positive(f.focal_px, "--focal-px")) o->intrinsics.focal_px = f.focal_px;
+  if (positive(f.focal_mm, "--focal-mm")) o->intrinsics.focal_mm = f.focal_mm;
+  if (positive(f.sensor_mm, "--sensor-mm")) o->intrinsics.sensor_width_mm = f.sensor_mm;
+  if (positive(f.fov_deg, "--fov-deg")) o->intrinsics.fov_deg = f.fov_deg;
+  if (positive(f.ball_radius_mm, "--ball-radius-mm")) o->ball_radius_mm = f.ball_radius_mm;
+  if (!f.principal.empty()) {
+    o->intrinsics.principal_px = Eigen::Vector2d(f.principal[0], f.principal[1]);
+  }
+  if (!f.distortion.empty()) {
+    o->intrinsics.distortion = std::array<double, 5>{f.distortion[0], f.distortion[1],
+                                                     f.distortion[2], f.distortion[3],
+                                                     f.distortion[4]};
+  }
+  o->intrinsics.camera_file = f.camera_file;
+  if (!f.hint.empty()) {
+    if (!(f.hint[2] > 0)) throw InputError("--hint radius must be positive");
+    CircleHint hint;
+    hint.center_px = Eigen::Vector2d(f.hint[0], f.hint[1]);
+    hint.radius_px = f.hint[2];
+    o->detect.hint = hint;
+  }
+}
+
+}  // namespace mb::app

@@ -1,0 +1,29 @@
+#pragma once
+// Flags shared by several commands: intrinsics (calibrate, unwrap) and the
+// detection hints. Each Add* binds flags to raw storage; the matching Apply*
+// turns them into the library's options after a clean parse.
+
+#include <memory>
+#include <string>
+#include <vector>
+
+#include <CLI/CLI.hpp>
+
+#include "pipeline/calibrate_job.h"
+
+namespace mb::app {
+
+struct CalibrateFlags {
+  double focal_px = 0, focal_mm = 0, sensor_mm = 0, fov_deg = 0, ball_radius_mm = 0;
+  std::vector<double> principal, distortion, hint;
+  std::string camera_file;
+  int max_balls = 4;
+};
+
+// Adds --focal-px, --focal-mm, --sensor-mm, --fov-deg, --principal,
+// --distortion, --camera, --hint, --ball-radius-mm.
+void AddCalibrateFlags(CLI::App* cmd, CalibrateFlags* flags);
+// Throws InputError for values that make no sense.
+void ApplyCalibrateFlags(const CalibrateFlags& flags, CalibrateOptions* options);
+
+}  // namespace mb::app
