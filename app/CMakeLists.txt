@@ -5,6 +5,7 @@ add_executable(mirrorball
   cmd_convert.cc
   cmd_unwrap.cc
   cmd_calibrate.cc
+  cmd_detect.cc
   common_options.cc)
 target_link_libraries(mirrorball PRIVATE mb_core mb_capture mb_mapgen mb_pipeline CLI11::CLI11)
 target_include_directories(mirrorball PRIVATE "${PROJECT_SOURCE_DIR}" "${PROJECT_BINARY_DIR}/generated")

@@ -83,7 +83,7 @@ void AddDetectCommand(CLI::App& app) {
                 "Fit a circle instead of an ellipse (orthographic or centred view)");
   cmd->add_flag("--no-points", args->no_points, "Leave the edge points out of the JSON");
   cmd->add_flag("-q,--quiet", args->quiet, "No summary on stdout");
-  cmd->callback([args]() {
+  SetAction(cmd, [args]() {
     DetectOptions& opt = args->options;
     if (!args->hint.empty()) {
       CircleHint h;

@@ -58,19 +58,24 @@ struct RenderFlags {
   int threads = 0;
 };
 
+// Messages name the flag and its whole value as given, e.g. "--bracket 0.1,,0.2".
 [[noreturn]] void Bad(const std::string& flag, const std::string& value,
                       const std::string& problem) {
   throw InputError(flag + " " + value + ": " + problem);
 }
 
-double ParseNumber(const std::string& flag, const std::string& text) {
+double ParseNumber(const std::string& flag, const std::string& value, const std::string& text) {
   errno = 0;
   char* end = nullptr;
   const double v = std::strtod(text.c_str(), &end);
   if (text.empty() || end != text.c_str() + text.size() || errno == ERANGE || !std::isfinite(v)) {
-    Bad(flag, text, "'" + text + "' is not a finite number");
+    Bad(flag, value, "'" + text + "' is not a finite number");
   }
   return v;
+}
+
+double ParseNumber(const std::string& flag, const std::string& value) {
+  return ParseNumber(flag, value, value);
 }
 
 long long ParseInteger(const std::string& flag, const std::string& text) {
@@ -83,30 +88,37 @@ long long ParseInteger(const std::string& flag, const std::string& text) {
   return v;
 }
 
-// "a,b,c" with exactly one of the allowed counts of numbers.
-std::vector<double> ParseList(const std::string& flag, const std::string& text,
-                              std::vector<size_t> counts) {
+// "a,b,c" with one of the allowed counts of numbers (any count >= 1 if
+// `counts` is empty). `value` is the flag's whole value, for messages.
+std::vector<double> ParseList(const std::string& flag, const std::string& value,
+                              const std::string& text, const std::vector<size_t>& counts) {
   std::vector<double> values;
   std::stringstream ss(text);
   std::string item;
-  while (std::getline(ss, item, ',')) values.push_back(ParseNumber(flag, item));
-  if (!text.empty() && text.back() == ',') Bad(flag, text, "trailing comma");
-  bool ok = counts.empty() ? !values.empty() : false;
+  while (std::getline(ss, item, ',')) values.push_back(ParseNumber(flag, value, item));
+  if (!text.empty() && text.back() == ',') Bad(flag, value, "trailing comma");
+  bool ok = counts.empty() && !values.empty();
   std::string expected;
   for (size_t c : counts) {
     ok = ok || values.size() == c;
     expected += (expected.empty() ? "" : " or ") + std::to_string(c);
   }
   if (!ok) {
-    Bad(flag, text,
+    Bad(flag, value,
         "expected " + (expected.empty() ? std::string("a list of") : expected) +
             " comma-separated numbers");
   }
   return values;
 }
 
-Eigen::Vector3d ParseRgb(const std::string& flag, const std::string& text) {
-  const std::vector<double> v = ParseList(flag, text, {1, 3});
+std::vector<double> ParseList(const std::string& flag, const std::string& value,
+                              const std::vector<size_t>& counts) {
+  return ParseList(flag, value, value, counts);
+}
+
+Eigen::Vector3d ParseRgb(const std::string& flag, const std::string& value,
+                         const std::string& text) {
+  const std::vector<double> v = ParseList(flag, value, text, {1, 3});
   return v.size() == 1 ? Eigen::Vector3d::Constant(v[0]) : Eigen::Vector3d(v[0], v[1], v[2]);
 }
 
@@ -135,7 +147,7 @@ std::vector<double> ReadResponseTable(const std::string& path) {
     std::stringstream ss(token);
     std::string item;
     while (std::getline(ss, item, ',')) {
-      if (!item.empty()) table.push_back(ParseNumber("--response " + path, item));
+      if (!item.empty()) table.push_back(ParseNumber("--response", path, item));
     }
   }
   return table;
@@ -150,17 +162,20 @@ Scene BuildScene(const RenderFlags& f) {
     const size_t x = f.size.find_first_of("xX");
     if (x == std::string::npos) Bad("--size", f.size, "expected WIDTHxHEIGHT, e.g. 512x512");
     scene.image.width_px = static_cast<int>(
-        std::clamp<long long>(ParseInteger("--size", f.size.substr(0, x)), -1, 1 << 30));
+        std::clamp<long long>(ParseInteger("--size", f.size.substr(0, x)), -1, 1LL << 30));
     scene.image.height_px = static_cast<int>(
-        std::clamp<long long>(ParseInteger("--size", f.size.substr(x + 1)), -1, 1 << 30));
+        std::clamp<long long>(ParseInteger("--size", f.size.substr(x + 1)), -1, 1LL << 30));
     if (scene.image.width_px <= 0 || scene.image.height_px <= 0) {
       Bad("--size", f.size, "width and height must be positive");
     }
   }
   synth::Intrinsics& cam = scene.camera;
   if (!from_file) {
+    // Without a scene the camera follows the image size: centred, with the
+    // default field of view.
     cam.cx_px = 0.5 * (scene.image.width_px - 1);
     cam.cy_px = 0.5 * (scene.image.height_px - 1);
+    cam.fx_px = cam.fy_px = synth::kDefaultFocalPerWidth * scene.image.width_px;
   }
   if (!f.focal_px.empty()) cam.fx_px = cam.fy_px = ParseNumber("--focal-px", f.focal_px);
   if (!f.fov_deg.empty()) {
@@ -188,7 +203,8 @@ Scene BuildScene(const RenderFlags& f) {
     const auto [kind, args] = SplitKind(f.env_generator);
     if (kind == "constant") {
       scene.env.source = synth::EnvSource::kConstant;
-      if (!args.empty()) scene.env.constant_rgb = ParseRgb("--env-generator", args);
+      if (!args.empty())
+        scene.env.constant_rgb = ParseRgb("--env-generator", f.env_generator, args);
     } else if ((kind == "direction" || kind == "checker" || kind == "sky") && args.empty()) {
       scene.env.source = kind == "direction" ? synth::EnvSource::kDirection
                          : kind == "checker" ? synth::EnvSource::kChecker
@@ -235,7 +251,7 @@ Scene BuildScene(const RenderFlags& f) {
       scene.background.kind = synth::BackgroundKind::kEnv;
     } else if (kind == "constant") {
       scene.background.kind = synth::BackgroundKind::kConstant;
-      scene.background.rgb = ParseRgb("--background", args);
+      scene.background.rgb = ParseRgb("--background", f.background, args);
     } else {
       scene.background.kind = synth::BackgroundKind::kImage;
       scene.background.file = Absolute(f.background);
@@ -245,9 +261,9 @@ Scene BuildScene(const RenderFlags& f) {
     const auto [kind, args] = SplitKind(f.reflectance);
     if (kind == "constant") {
       scene.reflectance.model = synth::ReflectanceModel::kConstant;
-      scene.reflectance.value = ParseList("--reflectance", args, {1})[0];
+      scene.reflectance.value = ParseList("--reflectance", f.reflectance, args, {1})[0];
     } else if (kind == "fresnel") {
-      const std::vector<double> nk = ParseList("--reflectance", args, {2});
+      const std::vector<double> nk = ParseList("--reflectance", f.reflectance, args, {2});
       scene.reflectance.model = synth::ReflectanceModel::kFresnel;
       scene.reflectance.n = nk[0];
       scene.reflectance.k = nk[1];
@@ -269,7 +285,7 @@ Scene BuildScene(const RenderFlags& f) {
       r.kind = synth::ResponseKind::kSrgb;
     } else if (kind == "gamma") {
       r.kind = synth::ResponseKind::kGamma;
-      r.gamma = ParseList("--response", args, {1})[0];
+      r.gamma = ParseList("--response", f.response, args, {1})[0];
     } else {
       r.kind = synth::ResponseKind::kTable;
       r.table = ReadResponseTable(f.response);
@@ -358,9 +374,12 @@ void AddRenderCommand(CLI::App& app) {
                               "Built-in environment: constant[:V|:R,G,B], direction "
                               "(RGB = (d + 1) / 2 in the env frame), checker, sky (with sun)");
   env->excludes(gen);
-  cmd->add_option("--size", flags->size, "Image size WIDTHxHEIGHT (default 512x512)");
-  auto* focal = cmd->add_option("--focal-px", flags->focal_px,
-                                "Focal length in pixels, fx = fy (default 1000)");
+  cmd->add_option("--size", flags->size,
+                  "Image size WIDTHxHEIGHT (default 512x512). Without --scene the camera is "
+                  "centred with the default field of view; with --scene its fields are kept");
+  auto* focal =
+      cmd->add_option("--focal-px", flags->focal_px,
+                      "Focal length in pixels, fx = fy (default 1000 * width / 512: 28.7 deg)");
   auto* fov = cmd->add_option("--fov-deg", flags->fov_deg, "Horizontal field of view, degrees");
   focal->excludes(fov);
   cmd->add_option("--principal", flags->principal,
@@ -404,7 +423,7 @@ void AddRenderCommand(CLI::App& app) {
                   "Worker threads, 0 = all cores (the result does not depend on it)");
   cmd->add_option("--truth", flags->truth,
                   "Truth JSON path (default: the photo's path with .json)");
-  cmd->callback([flags]() { RunRender(*flags); });
+  SetAction(cmd, [flags]() { RunRender(*flags); });
 }
 
 }  // namespace mb::app

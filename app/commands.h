@@ -20,5 +20,6 @@ bool RunParsedAction(const CLI::App& app);
 void AddConvertCommand(CLI::App& app);
 void AddUnwrapCommand(CLI::App& app);
 void AddCalibrateCommand(CLI::App& app);
+void AddDetectCommand(CLI::App& app);
 
 }  // namespace mb::app

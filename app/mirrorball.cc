@@ -21,6 +21,7 @@ int main(int argc, char** argv) {
   app.fallthrough(false);
   mb::app::AddUnwrapCommand(app);
   mb::app::AddCalibrateCommand(app);
+  mb::app::AddDetectCommand(app);
   mb::app::AddConvertCommand(app);
 
   // A first word that is neither a flag nor a command is a typo: say so

@@ -7,3 +7,9 @@ mb_add_test(capture_test
   SRCS image_io_test.cc
   DEPS mb_capture OpenImageIO::OpenImageIO OpenEXR::OpenEXR
   LABELS unit)
+
+# Ball detection against synthetic renders (mb_synth) and annotated photos.
+mb_add_test(detect_test
+  SRCS detect_test.cc
+  DEPS mb_capture mb_synth mb_core nlohmann_json::nlohmann_json
+  LABELS unit)

@@ -3,8 +3,6 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
-#include <cstdio>
-#include <cstdlib>
 #include <sstream>
 
 #include <nlohmann/json.hpp>
@@ -52,11 +50,15 @@ constexpr double kEdgeGradientSnr = 4.0;
 constexpr double kEdgeSnr = 4.0;
 // ... and this fraction of the median peak strength of its pass (which drops
 // the faint peaks where the rim's contrast vanishes).
-constexpr double kRelativeStrength = 0.08;
+constexpr double kRelativeStrength = 0.3;
 // Candidates refined per requested ball (the rest are texture that the
 // circle voting ranked lower).
 constexpr int kCandidatesPerBall = 3;
 constexpr int kMinCandidates = 8;
+// The best kCandidatesPerLevel candidates of each level are ranked before
+// all others (scores are in [0, 1], the bonus lifts them above).
+constexpr int kCandidatesPerLevel = 3;
+constexpr double kLevelQuotaBonus = 1.0;
 // Refinement on a level: the edge is sought within this many level px of the
 // outline (the previous level's fit is good to about half of its pixel,
 // i.e. one pixel here).
@@ -78,11 +80,15 @@ constexpr double kRmsRefPerRadius = 0.003;
 constexpr double kDominanceLevelRadius = 60.0;
 constexpr double kDominanceWindowPx = 4.0;
 constexpr double kDominanceTolPx = 1.25;
-// Chrome score: mean absolute high-pass of the encoded luminance inside the
-// ball that maps to 0.5 (smooth shading and noise give a few thousandths,
-// reflected detail a few hundredths).
-constexpr double kChromeHalfTexture = 0.012;
+// Chrome score: the reflected detail (ReflectedDetail, encoded units) that
+// maps to 0.5; detail d gives d / (d + kChromeHalfDetail).
+constexpr double kChromeHalfDetail = 0.05;
 constexpr double kChromeThreshold = 0.5;
+
+// Blurs (px) tried for the rim model, and the profiles used to choose.
+// 0.5 px is a sharp render sampled bilinearly (box 1/12 + tent 1/6 px^2).
+constexpr double kBlurCandidates[] = {0.5, 0.7, 1.0, 1.4, 2.0, 3.0};
+constexpr int kBlurProfiles = 120;
 
 double MsSince(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
@@ -120,24 +126,40 @@ double MedianOf(std::vector<double> v) {
   return v[mid];
 }
 
+// The luminance pyramid, sRGB-encoded (linear photos scaled so that `white`
+// is 1): perceptual values make the voting and the level passes equally
+// sensitive in shadows and highlights. Only the passes on the photo's own
+// pixels use linear luminance.
 struct Pyramid {
-  std::vector<LumaPlane> levels;   // finest (block factor F) first, coarsest last
-  std::vector<double> noise;       // per level, of its values
-  bool encoded = false;            // values are of sRGB-encoded channels
-  double white = 1.0;              // linear luminance shown as white when encoding
-  double photo_noise = 0.0;        // of the photo's linear luminance
+  std::vector<LumaPlane> levels;  // finest (block factor F) first, coarsest last
+  std::vector<double> noise;      // per level, of its encoded values
+  double white = 1.0;             // linear luminance encoded as 1
+  double photo_noise = 0.0;       // of the photo's linear luminance
 };
 
-// A level as sRGB-encoded values in [0, 1] (linear levels scaled so that
-// `white` is 1): what the circle voting and the chrome score see.
-float EncodedValue(float v, const Pyramid& pyr) {
-  return std::clamp(pyr.encoded ? v : LinearToSrgb(static_cast<float>(v / pyr.white)), 0.0f,
-                    1.0f);
-}
+// sRGB encoding of v / white in [0, 1] through a table (linear
+// interpolation: error below 1e-4, far below the 8-bit step).
+class SrgbEncoder {
+ public:
+  static constexpr int kSize = 8192;
+  explicit SrgbEncoder(double white) : scale_(kSize / white), table_(kSize + 2) {
+    for (int i = 0; i <= kSize + 1; ++i) {
+      table_[i] = LinearToSrgb(std::min(1.0f, static_cast<float>(i) / kSize));
+    }
+  }
+  float operator()(float v) const {
+    const float pos = std::clamp(static_cast<float>(v * scale_), 0.0f, static_cast<float>(kSize));
+    const int i = static_cast<int>(pos);
+    return table_[i] + (pos - i) * (table_[i + 1] - table_[i]);
+  }
+
+ private:
+  double scale_;
+  std::vector<float> table_;
+};
 
 Pyramid BuildPyramid(const Image& photo, const DetectOptions& opt, int threads) {
   Pyramid pyr;
-  pyr.encoded = photo.encoding == Encoding::kSrgb;
   const int long_side = std::max(photo.width, photo.height);
   int factor = 1;
   while (long_side / factor > kFineMaxSide) factor *= 2;
@@ -146,8 +168,7 @@ Pyramid BuildPyramid(const Image& photo, const DetectOptions& opt, int threads) 
          std::min(pyr.levels.back().w, pyr.levels.back().h) >= 2 * kMinLevelShortSide) {
     pyr.levels.push_back(detect_internal::HalveLuma(pyr.levels.back()));
   }
-  for (const LumaPlane& p : pyr.levels) pyr.noise.push_back(detect_internal::EstimateNoiseSigma(p));
-  if (!pyr.encoded) {
+  if (photo.encoding == Encoding::kLinear) {
     // White: the 99.5th percentile of the coarsest level, 1 for photos in
     // display range, so that HDR highlights do not crush the rest.
     std::vector<float> v = pyr.levels.back().values;
@@ -155,7 +176,12 @@ Pyramid BuildPyramid(const Image& photo, const DetectOptions& opt, int threads) 
     std::nth_element(v.begin(), v.begin() + k, v.end());
     pyr.white = std::max(static_cast<double>(v[k]), 1e-12);
     if (pyr.white < 1.0 && v[k] > 0.05f) pyr.white = 1.0;
+    const SrgbEncoder encode(pyr.white);
+    for (LumaPlane& p : pyr.levels) {
+      for (float& x : p.values) x = encode(x);
+    }
   }
+  for (const LumaPlane& p : pyr.levels) pyr.noise.push_back(detect_internal::EstimateNoiseSigma(p));
   return pyr;
 }
 
@@ -200,19 +226,13 @@ std::vector<Candidate> FindCandidates(const Pyramid& pyr, const DetectOptions& o
     cs.max_radius_px = std::min(max_r / f, static_cast<double>(std::max(plane.w, plane.h)));
     if (li != num_levels - 1) cs.max_radius_px = std::min(cs.max_radius_px, kFinerLevelMaxRadius);
     if (cs.min_radius_px < cs.max_radius_px) {
-      std::vector<float> enc(plane.values.size());
-      for (size_t i = 0; i < enc.size(); ++i) enc[i] = EncodedValue(plane.values[i], pyr);
-      LumaPlane enc_plane;
-      enc_plane.w = plane.w;
-      enc_plane.h = plane.h;
-      enc_plane.values = enc;
       // The voting's smoothed central differences have about 0.3 of the
       // pixel noise; an edge pixel stands well above that.
-      const double noise = detect_internal::EstimateNoiseSigma(enc_plane);
-      cs.min_gradient = std::max(kMinEdgeGradient, kEdgeGradientSnr * 0.3 * noise);
+      cs.min_gradient = std::max(kMinEdgeGradient, kEdgeGradientSnr * 0.3 * pyr.noise[li]);
       cs.max_edge_pixels = std::max(20000, plane.w * plane.h / 8);
       const std::vector<detect_internal::CircleCandidate> found =
-          detect_internal::FindCircleCandidates(enc, plane.w, plane.h, cs);
+          detect_internal::FindCircleCandidates(plane.values, plane.w, plane.h, cs);
+      int taken = 0;
       for (const detect_internal::CircleCandidate& c : found) {
         Candidate cand;
         cand.center_px = plane.ToPhoto(c.center_px);
@@ -221,6 +241,8 @@ std::vector<Candidate> FindCandidates(const Pyramid& pyr, const DetectOptions& o
         cand.score = c.score;
         if (!InsideRegion(opt, cand.center_px)) continue;
         if (!AgreesWithHint(opt, cand.center_px, cand.radius_px)) continue;
+        // Each level's best few are refined whatever the other levels found.
+        if (taken++ < kCandidatesPerLevel) cand.score += kLevelQuotaBonus;
         all.push_back(cand);
       }
     }
@@ -230,7 +252,7 @@ std::vector<Candidate> FindCandidates(const Pyramid& pyr, const DetectOptions& o
     Candidate h;
     h.center_px = opt.hint->center_px;
     h.radius_px = opt.hint->radius_px;
-    h.score = 2.0;  // refined first
+    h.score = 3.0;  // refined first
     // The coarsest level on which the hinted ball is still >= 16 px.
     for (int li = 0; li < num_levels; ++li) {
       if (h.radius_px / pyr.levels[li].factor >= 16.0) h.level = li;
@@ -285,7 +307,7 @@ struct PassResult {
 PassResult RefinePass(const LumaSampler& luma, const LumaPlane* plane,
                       const Ellipse& photo_ellipse, int min_normals, int max_normals,
                       double search_px, double prior_px, double sigma_px, double noise,
-                      const DetectOptions& opt, DetectTimings* timings) {
+                      const DetectOptions& opt, DetectTimings* timings, double psf_sigma = 0.0) {
   PassResult out;
   auto t0 = std::chrono::steady_clock::now();
   const Ellipse e = ToLevel(photo_ellipse, plane);
@@ -300,6 +322,7 @@ PassResult RefinePass(const LumaSampler& luma, const LumaPlane* plane,
   s.step_px = std::clamp(0.5 * sigma_px, 0.25, 1.0);
   s.prior_sigma_px = prior_px;
   s.min_strength = kEdgeSnr * detect_internal::DerivativeNoiseSigma(noise, sigma_px);
+  s.model_psf_sigma_px = psf_sigma;
   const std::vector<EdgeHit> hits = detect_internal::FindEdgesAlongNormals(luma, pts, nrm, s);
   std::vector<double> strengths;
   for (const EdgeHit& h : hits) {
@@ -343,6 +366,43 @@ bool Plausible(const Ellipse& e, const Candidate& c) {
   return (e.center_px - c.center_px).norm() < c.radius_px;
 }
 
+// The blur (standard deviation of a Gaussian PSF, px) of the photo at the
+// outline: the one among kBlurCandidates under which the rim model fits a
+// subset of the profiles best.
+double EstimateRimBlur(const PhotoLuma& luma, const Ellipse& e, const Pyramid& pyr,
+                       DetectTimings* timings) {
+  const auto t0 = std::chrono::steady_clock::now();
+  std::vector<Eigen::Vector2d> pts, nrm;
+  OutlineSamples(e, kBlurProfiles, &pts, &nrm);
+  ProfileSearch s;
+  s.search_px = 2.5;
+  s.sigma_px = 1.0;
+  s.step_px = 0.25;
+  s.min_strength = kEdgeSnr * detect_internal::DerivativeNoiseSigma(pyr.photo_noise, 1.0);
+  double best_sigma = kBlurCandidates[0], best_sse = -1.0;
+  // The same profiles, peaks and samples for every candidate blur: only the
+  // model differs, so the sums compare. A profile counts if all fits worked.
+  std::vector<std::vector<EdgeHit>> all;
+  for (double b : kBlurCandidates) {
+    s.model_psf_sigma_px = b;
+    all.push_back(detect_internal::FindEdgesAlongNormals(luma, pts, nrm, s));
+  }
+  for (size_t k = 0; k < all.size(); ++k) {
+    double sum = 0.0;
+    for (size_t i = 0; i < pts.size(); ++i) {
+      bool every = true;
+      for (const auto& hits : all) every = every && hits[i].model_sse >= 0.0;
+      if (every) sum += all[k][i].model_sse;
+    }
+    if (best_sse < 0.0 || sum < best_sse) {
+      best_sse = sum;
+      best_sigma = kBlurCandidates[k];
+    }
+  }
+  timings->edges_ms += MsSince(t0);
+  return best_sigma;
+}
+
 // The coarsest level on which the ball has at least `radius` level px (the
 // finest if none).
 const LumaPlane& LevelForRadius(const Pyramid& pyr, double photo_radius, double radius,
@@ -383,36 +443,33 @@ double EdgeDominance(const Pyramid& pyr, const Ellipse& photo_ellipse, DetectTim
   return in > 0 ? static_cast<double>(near) / in : 0.0;
 }
 
-// Texture inside the outline: mean |v - mean of its 8 neighbours| of the
-// encoded luminance v over the inner 85 % of the ball, on the coarsest level
-// where the ball has at least 48 px of radius.
-double ChromeTexture(const Pyramid& pyr, const Ellipse& e) {
+// Reflected detail inside the outline: the spread (95th minus 5th
+// percentile) of the encoded luminance over the inner 85 % of the ball, less
+// what the noise spreads (4 sigma), on the coarsest level where the ball has
+// at least 48 px of radius. A mirror shows its surroundings (sky and ground,
+// a room, the photographer): tenths. A grey ball lit evenly: the noise.
+double ReflectedDetail(const Pyramid& pyr, const Ellipse& e) {
   int li = 0;
   const LumaPlane& p = LevelForRadius(pyr, e.EquivalentRadius(), 48.0, &li);
   const Ellipse el = ToLevel(e, &p);
-  const int x0 = std::max(1, static_cast<int>(el.center_px.x() - el.semi_major_px));
-  const int x1 = std::min(p.w - 2, static_cast<int>(el.center_px.x() + el.semi_major_px) + 1);
-  const int y0 = std::max(1, static_cast<int>(el.center_px.y() - el.semi_major_px));
-  const int y1 = std::min(p.h - 2, static_cast<int>(el.center_px.y() + el.semi_major_px) + 1);
-  auto enc = [&](int x, int y) { return static_cast<double>(EncodedValue(p.At(x, y), pyr)); };
   Ellipse inner = el;
   inner.semi_major_px *= 0.85;
   inner.semi_minor_px *= 0.85;
-  double sum = 0.0;
-  int count = 0;
+  const int x0 = std::max(0, static_cast<int>(el.center_px.x() - el.semi_major_px));
+  const int x1 = std::min(p.w - 1, static_cast<int>(el.center_px.x() + el.semi_major_px) + 1);
+  const int y0 = std::max(0, static_cast<int>(el.center_px.y() - el.semi_major_px));
+  const int y1 = std::min(p.h - 1, static_cast<int>(el.center_px.y() + el.semi_major_px) + 1);
   const int step = std::max(1, (x1 - x0) / 128);
+  std::vector<float> v;
   for (int y = y0; y <= y1; y += step) {
     for (int x = x0; x <= x1; x += step) {
-      if (EllipseAlgebraicDistance(inner, Eigen::Vector2d(x, y)) > 0.0) continue;
-      double mean = 0.0;
-      for (int dy = -1; dy <= 1; ++dy)
-        for (int dx = -1; dx <= 1; ++dx)
-          if (dx != 0 || dy != 0) mean += enc(x + dx, y + dy);
-      sum += std::abs(enc(x, y) - mean / 8.0);
-      ++count;
+      if (EllipseAlgebraicDistance(inner, Eigen::Vector2d(x, y)) <= 0.0) v.push_back(p.At(x, y));
     }
   }
-  return count > 0 ? sum / count : 0.0;
+  if (v.size() < 16) return 0.0;
+  std::sort(v.begin(), v.end());
+  const double spread = v[v.size() * 95 / 100] - v[v.size() * 5 / 100];
+  return std::max(0.0, spread - 4.0 * pyr.noise[li]);
 }
 
 std::optional<DetectedBall> RefineCandidate(const PhotoLuma& photo_luma, const Pyramid& pyr,
@@ -440,13 +497,19 @@ std::optional<DetectedBall> RefineCandidate(const PhotoLuma& photo_luma, const P
     if (!pass.ok || !Plausible(pass.ellipse, cand)) return std::nullopt;
     e = pass.ellipse;
   }
-  // Stage 3, on the photo's own pixels, in linear luminance.
+  // Confidence never exceeds the edge dominance: a candidate that cannot
+  // reach min_confidence is dropped before the costly passes on the photo.
+  if (EdgeDominance(pyr, e, timings) < opt.min_confidence) return std::nullopt;
+  // Stage 3, on the photo's own pixels, in linear luminance; the last pass
+  // locates the edges with the rim model and the blur that fits best.
   const double sigma = opt.edge_sigma_px;
+  const double psf = opt.edge_psf_sigma_px > 0.0 ? opt.edge_psf_sigma_px
+                                                 : EstimateRimBlur(photo_luma, e, pyr, timings);
   const double fine_factor = pyr.levels.front().factor;
   for (int i = 0; i < opt.refine_iterations; ++i) {
     const double search = i == 0 ? std::max(2.5, 1.0 * fine_factor + 1.0) : std::max(2.0, 2.0 * sigma);
     pass = RefinePass(photo_luma, nullptr, e, 360, opt.max_normals, search, 0.0, sigma,
-                      pyr.photo_noise, opt, timings);
+                      pyr.photo_noise, opt, timings, i + 1 == opt.refine_iterations ? psf : 0.0);
     if (!pass.ok || !Plausible(pass.ellipse, cand)) return std::nullopt;
     e = pass.ellipse;
   }
@@ -454,6 +517,7 @@ std::optional<DetectedBall> RefineCandidate(const PhotoLuma& photo_luma, const P
   ball.ellipse = e;
   ball.equivalent_radius_px = e.EquivalentRadius();
   ball.model = pass.circle ? "circle" : "ellipse";
+  ball.edge_blur_px = psf;
   double sum2 = 0.0;
   for (size_t i = 0; i < pass.points_px.size(); ++i) {
     if (std::abs(pass.residuals_px[i]) <= pass.fit.threshold_px) {
@@ -531,6 +595,11 @@ std::string DetectOptions::ValidationError() const {
     os << "edge_sigma_px must be in [0.3, 8] (got " << edge_sigma_px << ")";
     return os.str();
   }
+  if (!(edge_psf_sigma_px == 0.0 || (edge_psf_sigma_px >= 0.2 && edge_psf_sigma_px <= 10.0))) {
+    os << "edge_psf_sigma_px must be 0 (estimate) or in [0.2, 10] (got " << edge_psf_sigma_px
+       << ")";
+    return os.str();
+  }
   if (refine_iterations < 1 || refine_iterations > 10) {
     return "refine_iterations must be in [1, 10] (got " + std::to_string(refine_iterations) + ")";
   }
@@ -559,7 +628,6 @@ DetectResult DetectBalls(const Image& photo, const DetectOptions& options) {
   result.image_width = photo.width;
   result.image_height = photo.height;
   const int threads = options.threads > 0 ? options.threads : 2;
-  const bool debug = std::getenv("MB_DETECT_DEBUG") != nullptr;
 
   auto t0 = std::chrono::steady_clock::now();
   Pyramid pyr = BuildPyramid(photo, options, threads);
@@ -573,26 +641,9 @@ DetectResult DetectBalls(const Image& photo, const DetectOptions& options) {
       FindCandidates(pyr, options, std::max(photo.width, photo.height));
   result.num_candidates = static_cast<int>(candidates.size());
   result.timings.candidates_ms = MsSince(t0);
-  if (debug) {
-    std::fprintf(stderr, "pyramid %.1f ms, candidates %.1f ms, %zu levels (fine F=%d %dx%d, coarsest F=%d %dx%d), noise %g\n",
-                 result.timings.pyramid_ms, result.timings.candidates_ms, pyr.levels.size(),
-                 pyr.levels.front().factor, pyr.levels.front().w, pyr.levels.front().h,
-                 pyr.levels.back().factor, pyr.levels.back().w, pyr.levels.back().h, pyr.photo_noise);
-  }
-
   std::vector<DetectedBall> balls;
   for (const Candidate& c : candidates) {
     std::optional<DetectedBall> b = RefineCandidate(photo_luma, pyr, c, options, &result.timings);
-    if (debug) {
-      std::fprintf(stderr,
-                   "  candidate (%.1f, %.1f) r %.1f score %.3f level %d -> %s conf %.3f dom %.3f "
-                   "(%.1f, %.1f) r %.1f rms %.3f vis %.3f\n",
-                   c.center_px.x(), c.center_px.y(), c.radius_px, c.score, c.level,
-                   b ? "ok" : "failed", b ? b->confidence : 0.0, b ? b->edge_dominance : 0.0,
-                   b ? b->ellipse.center_px.x() : 0.0, b ? b->ellipse.center_px.y() : 0.0,
-                   b ? b->equivalent_radius_px : 0.0, b ? b->rms_px : 0.0,
-                   b ? b->visible_fraction : 0.0);
-    }
     if (!b) continue;
     if (!InsideRegion(options, b->ellipse.center_px)) continue;
     if (!AgreesWithHint(options, b->ellipse.center_px, b->equivalent_radius_px)) continue;
@@ -622,8 +673,8 @@ DetectResult DetectBalls(const Image& photo, const DetectOptions& options) {
     if (!drop) kept.push_back(std::move(b));
   }
   for (DetectedBall& b : kept) {
-    const double texture = ChromeTexture(pyr, b.ellipse);
-    b.chrome_score = texture / (texture + kChromeHalfTexture);
+    const double detail = ReflectedDetail(pyr, b.ellipse);
+    b.chrome_score = detail / (detail + kChromeHalfDetail);
     b.is_chrome = b.chrome_score >= kChromeThreshold;
   }
   std::stable_sort(kept.begin(), kept.end(), [](const DetectedBall& a, const DetectedBall& b) {

@@ -87,6 +87,10 @@ struct DetectOptions {
   // Standard deviation of the Gaussian that smooths each profile along its
   // normal before the edge is located (photo px). Default 1.0; in [0.3, 8].
   double edge_sigma_px = 1.0;
+  // Blur of the photo at the outline (standard deviation of a Gaussian
+  // point spread function, px) for the rim model that locates each edge
+  // point; 0 = estimated per ball (from 0.5 to 3 px). Default 0; 0 or in [0.2, 10].
+  double edge_psf_sigma_px = 0.0;
   // Refine -> fit iterations at the photo's resolution. Default 3; in [1, 10].
   int refine_iterations = 3;
   // Fit a circle instead of an ellipse (for an orthographic or centred view).
@@ -111,6 +115,8 @@ struct DetectedBall {
   // Circle-equivalent: the ellipse's centre and the radius of the circle with
   // the same area, sqrt(semi_major * semi_minor) (photo px).
   double equivalent_radius_px = 0.0;
+  // The blur used by the rim model (DetectOptions::edge_psf_sigma_px), px.
+  double edge_blur_px = 0.0;
   // "ellipse" or "circle": the model fitted (see DetectOptions::circle_only).
   std::string model = "ellipse";
   // Sub-pixel edge points (photo px) used by the final fit, and those rejected
@@ -139,8 +145,9 @@ struct DetectedBall {
   // 1 / (1 + (rms / (0.5 px + 0.003 radius))^2) for the residual, times
   // min(1, in_frame_fraction / 0.25).
   double confidence = 0.0;
-  // High-contrast reflected detail inside the outline, in [0, 1]: near 1 for a
-  // chrome ball, near 0 for a smooth (grey, diffuse) ball.
+  // Reflected detail inside the outline, in [0, 1]: d / (d + 0.05) for the
+  // spread d of the encoded luminance (95th - 5th percentile, less 4 noise
+  // sigma). Near 1 for a chrome ball, near 0 for an evenly lit grey ball.
   double chrome_score = 0.0;
   bool is_chrome = false;
 };

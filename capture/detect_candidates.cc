@@ -19,6 +19,9 @@ constexpr double kEdgePixelsPerLength = 0.9;
 constexpr double kMinAlignment = 0.9;
 // Distance of an edge pixel to a circle (px) below which it supports it.
 constexpr double kSupportBand = 1.5;
+// Radius offset (px) at which the coverage of texture around a centre is
+// sampled, to be subtracted from the coverage of the peak radius.
+constexpr int kBackgroundOffset = 4;
 
 struct EdgePixel {
   float x, y;    // level px
@@ -250,6 +253,14 @@ std::vector<CircleCandidate> FindCircleCandidates(const std::vector<float>& valu
     for (size_t k = 0; k < std::min<size_t>(2, radii.size()); ++k) {
       Eigen::Vector2d c = c0;
       double r = radii[k].second;
+      // The coverage that texture gives around this centre: at radii a few
+      // pixels off the peak (the smaller of the two sides, so a ball next to
+      // a concentric ring is not penalised twice).
+      const int rr = radii[k].second;
+      const double below = rr - kBackgroundOffset >= rb0 ? cov[rr - kBackgroundOffset] : 1.0;
+      const double above = rr + kBackgroundOffset <= rb1 ? cov[rr + kBackgroundOffset] : 1.0;
+      double background = std::min(below, above);
+      if (background >= 1.0) background = 0.0;
       int count = 0;
       bool ok = RefineCircle(edges, near, 2.0, &c, &r, &count);
       if (ok) ok = RefineCircle(edges, near, kSupportBand, &c, &r, &count);
@@ -261,7 +272,7 @@ std::vector<CircleCandidate> FindCircleCandidates(const std::vector<float>& valu
       const double expected =
           kEdgePixelsPerLength * 2.0 * M_PI * r * std::max(cand.in_frame, 0.05);
       cand.coverage = std::min(1.0, count / expected);
-      cand.score = cand.coverage * std::sqrt(cand.in_frame);
+      cand.score = std::max(0.0, cand.coverage - background) * std::sqrt(cand.in_frame);
       if (cand.coverage >= search.min_coverage) out.push_back(cand);
     }
   }

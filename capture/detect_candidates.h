@@ -21,7 +21,8 @@ struct CircleCandidate {
   double radius_px = 0.0;                               // level px
   double coverage = 0.0;     // fraction of the in-frame circumference with edge pixels, [0, 1]
   double in_frame = 0.0;     // fraction of the circumference inside the frame, [0, 1]
-  double score = 0.0;        // coverage * sqrt(in_frame)
+  // (coverage - the coverage texture gives 4 px off the radius) * sqrt(in_frame)
+  double score = 0.0;
 };
 
 struct CandidateSearch {

@@ -4,6 +4,8 @@
 #include <cmath>
 #include <thread>
 
+#include <Eigen/Cholesky>
+
 #include "core/check.h"
 
 namespace mb::detect_internal {
@@ -11,6 +13,11 @@ namespace {
 
 constexpr int kSrgbTableSize = 4096;  // intervals of the sRGB decode table on [0, 1]
 constexpr double kMadToSigma = 1.4826;
+// The rim model is fitted to the raw samples within kModelRange +
+// kModelMargin px of the derivative's peak, its outline sought within
+// kModelRange of the peak.
+constexpr double kModelRange = 1.2;
+constexpr double kModelMargin = 2.5;
 
 // Luminance of one pixel from the photo's channels (no decoding).
 inline float RawLuma(const float* px, int channels) {
@@ -18,7 +25,122 @@ inline float RawLuma(const float* px, int channels) {
   return px[0];
 }
 
+// Tables of the blurred rim-model basis functions in units of the blur:
+// x = t / sigma on [-kTableMax, kTableMax] with step 1 / kTableRes.
+constexpr double kTableMax = 12.0;
+constexpr int kTableRes = 100;
+
+struct RimTables {
+  std::vector<double> phi;   // Phi(x), the unit Gaussian's CDF
+  std::vector<double> ramp;  // (x H(x)) * g = x Phi(x) + phi(x)
+  std::vector<double> cusp;  // (sqrt(-x) H(-x)) * g
+  RimTables() {
+    const int n = static_cast<int>(2 * kTableMax * kTableRes) + 1;
+    phi.resize(n);
+    ramp.resize(n);
+    cusp.resize(n);
+    constexpr int kQuad = 400;  // midpoint rule over +-8 sigma for the cusp
+    for (int i = 0; i < n; ++i) {
+      const double x = -kTableMax + static_cast<double>(i) / kTableRes;
+      phi[i] = 0.5 * std::erfc(-x / std::sqrt(2.0));
+      ramp[i] = x * phi[i] + std::exp(-0.5 * x * x) / std::sqrt(2.0 * M_PI);
+      double acc = 0.0;
+      for (int k = 0; k < kQuad; ++k) {
+        const double u = -8.0 + 16.0 * (k + 0.5) / kQuad;
+        const double arg = -(x - u);
+        if (arg > 0.0) acc += std::sqrt(arg) * std::exp(-0.5 * u * u);
+      }
+      cusp[i] = acc * (16.0 / kQuad) / std::sqrt(2.0 * M_PI);
+    }
+  }
+  static double Lookup(const std::vector<double>& t, double x) {
+    const double pos = (x + kTableMax) * kTableRes;
+    const int i = std::clamp(static_cast<int>(pos), 0, static_cast<int>(t.size()) - 2);
+    const double f = std::clamp(pos - i, 0.0, 1.0);
+    return t[i] + f * (t[i + 1] - t[i]);
+  }
+};
+
+const RimTables& Tables() {
+  static const RimTables tables;
+  return tables;
+}
+
+// Residual sum of squares of the rim model with the outline at s0.
+double RimModelSse(const std::vector<double>& profile, double s_first, double step, double s0,
+                   double sigma, bool* ok) {
+  const RimTables& tb = Tables();
+  Eigen::Matrix<double, 5, 5> ata = Eigen::Matrix<double, 5, 5>::Zero();
+  Eigen::Matrix<double, 5, 1> atb = Eigen::Matrix<double, 5, 1>::Zero();
+  double btb = 0.0;
+  const double sqrt_sigma = std::sqrt(sigma);
+  Eigen::Matrix<double, 5, 1> a;
+  for (size_t j = 0; j < profile.size(); ++j) {
+    const double t = s_first + j * step - s0;
+    const double x = t / sigma;
+    double cusp;
+    if (x < -kTableMax) {
+      cusp = std::sqrt(-t);
+    } else if (x > kTableMax) {
+      cusp = 0.0;
+    } else {
+      cusp = sqrt_sigma * RimTables::Lookup(tb.cusp, x);
+    }
+    const double ph = x < -kTableMax ? 0.0 : x > kTableMax ? 1.0 : RimTables::Lookup(tb.phi, x);
+    const double rp = x < -kTableMax ? 0.0 : x > kTableMax ? t : sigma * RimTables::Lookup(tb.ramp, x);
+    a << ph, rp, 1.0 - ph, t - rp, cusp;
+    ata.noalias() += a * a.transpose();
+    atb.noalias() += a * profile[j];
+    btb += profile[j] * profile[j];
+  }
+  const Eigen::LDLT<Eigen::Matrix<double, 5, 5>> ldlt(ata);
+  *ok = ldlt.info() == Eigen::Success;
+  if (!*ok) return 0.0;
+  const Eigen::Matrix<double, 5, 1> c = ldlt.solve(atb);
+  *ok = c.allFinite();
+  return btb - c.dot(atb);
+}
+
 }  // namespace
+
+bool FitRimModel(const std::vector<double>& profile, double s_first, double step,
+                 double s_init, double range, double psf_sigma, double* s0, double* sse_out) {
+  if (profile.size() < 8 || !(psf_sigma > 0.0)) return false;
+  // A coarse grid, then a fine one around its best, then a parabola.
+  double best_s = s_init, best_sse = 0.0;
+  bool have = false;
+  auto eval = [&](double s, double* out) {
+    bool ok = false;
+    *out = RimModelSse(profile, s_first, step, s, psf_sigma, &ok);
+    return ok;
+  };
+  constexpr double kCoarse = 0.3, kFine = 0.075;
+  const int n = static_cast<int>(std::ceil(range / kCoarse));
+  for (int i = -n; i <= n; ++i) {
+    double v;
+    if (!eval(s_init + i * kCoarse, &v)) return false;
+    if (!have || v < best_sse) {
+      have = true;
+      best_sse = v;
+      best_s = s_init + i * kCoarse;
+    }
+  }
+  double sse[5];
+  for (int i = -2; i <= 2; ++i) {
+    if (!eval(best_s + i * kFine, &sse[i + 2])) return false;
+  }
+  int best = 2;
+  for (int i = 0; i < 5; ++i)
+    if (sse[i] < sse[best]) best = i;
+  double delta = 0.0;
+  if (best > 0 && best < 4) {
+    const double den = sse[best - 1] - 2.0 * sse[best] + sse[best + 1];
+    if (den > 0.0) delta = 0.5 * (sse[best - 1] - sse[best + 1]) / den;
+  }
+  *s0 = best_s + (best - 2 + std::clamp(delta, -0.5, 0.5)) * kFine;
+  if (sse_out != nullptr) *sse_out = sse[best];
+  return true;
+}
 
 double LumaSampler::Sample(double x, double y) const {
   const int x0 = std::min(static_cast<int>(x), std::max(width() - 2, 0));
@@ -182,6 +304,7 @@ std::vector<EdgeHit> FindEdgesAlongNormals(const LumaSampler& luma,
   std::vector<EdgeHit> hits(points.size());
   std::vector<double> profile(len);
   std::vector<double> deriv(len);
+  std::vector<double> model;
   for (size_t n = 0; n < points.size(); ++n) {
     EdgeHit& hit = hits[n];
     const Eigen::Vector2d& p = points[n];
@@ -245,6 +368,22 @@ std::vector<EdgeHit> FindEdgesAlongNormals(const LumaSampler& luma,
     delta = std::clamp(delta, -0.5, 0.5);
     hit.found = true;
     hit.offset_px = (best - m + delta) * h;
+    if (search.model_psf_sigma_px > 0.0) {
+      // The rim model on the raw samples around the peak.
+      const double half = kModelRange + kModelMargin;
+      const int j0 = std::max(lo, static_cast<int>(std::floor(m + (hit.offset_px - half) / h)));
+      const int j1 = std::min(hi, static_cast<int>(std::ceil(m + (hit.offset_px + half) / h)));
+      if (j1 - j0 >= 8) {
+        model.assign(profile.begin() + j0, profile.begin() + j1 + 1);
+        double s0 = 0.0, sse = 0.0;
+        if (FitRimModel(model, (j0 - m) * h, h, hit.offset_px, kModelRange,
+                        search.model_psf_sigma_px, &s0, &sse) &&
+            std::abs(s0) <= search.search_px) {
+          hit.offset_px = s0;
+          hit.model_sse = sse;
+        }
+      }
+    }
     hit.point_px = p + hit.offset_px * dir;
     hit.strength = std::abs(g0);
     hit.contrast = g0 * std::sqrt(2.0 * M_PI) * search.sigma_px;

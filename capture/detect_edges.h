@@ -87,6 +87,10 @@ struct ProfileSearch {
   double step_px = 0.5;         // sample spacing along the profile
   double prior_sigma_px = 0.0;  // > 0: prefer edges near the prediction (Gaussian weight)
   double min_strength = 0.0;    // minimum |derivative| (luminance per px) of an edge
+  // > 0: refine each edge by fitting the rim model (see FitRimModel) to the
+  // raw profile, with this standard deviation of the point spread function
+  // of the sampled image (px). 0: the peak of the smoothed derivative.
+  double model_psf_sigma_px = 0.0;
 };
 
 struct EdgeHit {
@@ -96,6 +100,7 @@ struct EdgeHit {
   double offset_px = 0.0;  // along the outward normal, from the prediction
   double strength = 0.0;   // |derivative| at the peak (luminance per px)
   double contrast = 0.0;   // step height estimated from the peak, signed (outside - inside)
+  double model_sse = -1.0;  // residual sum of squares of the rim model (< 0: not fitted)
 };
 
 // For each predicted point and outward unit normal (level px), the sub-pixel
@@ -108,6 +113,24 @@ std::vector<EdgeHit> FindEdgesAlongNormals(const LumaSampler& luma,
                                            const std::vector<Eigen::Vector2d>& points,
                                            const std::vector<Eigen::Vector2d>& normals,
                                            const ProfileSearch& search);
+
+// The sub-pixel outline position along a raw (unsmoothed) profile sampled at
+// positions s_j = s_first + j * step: the s0 that minimises the squared
+// residual of the rim model
+//   U(s) = B0 + B1 (s - s0)                          outside (s > s0)
+//   U(s) = A0 + A1 (s - s0) + K sqrt(s0 - s)         inside  (s < s0)
+// blurred by a Gaussian of standard deviation psf_sigma. The background is
+// smooth across the outline; the reflection inside ends in a step and, where
+// the ball reflects grazing rays (Fresnel reflectance rising to 1, the
+// environment compressed without bound), in a square-root cusp
+// (sin(theta) = rho, so cos(theta) ~ sqrt(2 (1 - rho))). The peak of the
+// derivative of such a profile lies up to a pixel off the outline, on the
+// side of the cusp; the model does not. s0 is sought within +-range of
+// s_init (grid of 0.1 px, then a parabola through the best three).
+// Returns false if the fit is degenerate.
+bool FitRimModel(const std::vector<double>& profile, double s_first, double step,
+                 double s_init, double range, double psf_sigma, double* s0,
+                 double* sse = nullptr);
 
 // Standard deviation of the derivative filter's response to white pixel
 // noise of standard deviation `noise_sigma`: noise / (2 pi^(1/4) sigma^(3/2)).

@@ -1,0 +1,391 @@
+#include "capture/detect.h"
+
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <functional>
+#include <random>
+
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+
+#include "capture/detect_edges.h"
+#include "capture/detect_ellipse_fit.h"
+#include "capture/image_io.h"
+#include "core/error.h"
+#include "core/mirror_ball.h"
+#include "core/outline.h"
+#include "synth/render.h"
+#include "synth/scene.h"
+#include "synth/sensor.h"
+
+namespace mb {
+namespace {
+
+namespace fs = std::filesystem;
+using detect_internal::EllipseFitOptions;
+using detect_internal::FitEllipseRobust;
+
+// Targets of the issue (photo px), on 8-bit renders with shot and read noise.
+// Full outline, radius >= 200 px: centre and semi-axes, median over seeds.
+constexpr double kFullOutlineTolPx = 0.05;
+// 20 % of the outline cut by the frame or hidden by a stand.
+constexpr double kPartialOutlineTolPx = 0.2;
+// A ball of radius 20 px.
+constexpr double kSmallBallTolPx = 0.3;
+// Axis ratio of a strongly elliptical outline: the fit must find the ellipse
+// (ratio 1.39 here), to 1 % (a circle would be 39 % off).
+constexpr double kAxisRatioTol = 0.01;
+// ... and its axes to within the partial-outline tolerance (the sun's
+// highlight sits on the rim in that view).
+constexpr double kEllipticalAxesTolPx = 0.3;
+// Real photos: the bounding square agrees with the hand annotation within 1 %
+// of the radius plus 3 px (the annotations are hand-placed on the originals).
+constexpr double kAnnotationRelTol = 0.01;
+constexpr double kAnnotationAbsTolPx = 3.0;
+// Exact synthetic points: the fit reproduces the ellipse to rounding.
+constexpr double kExactFitTolPx = 1e-6;
+
+// A chrome (Fresnel) ball reflecting a sky with a sun, in front of a dark
+// wall, seen by a pinhole camera; 8-bit sRGB with shot and read noise.
+synth::Scene ChromeScene(int w, int h, double hfov_deg, const Eigen::Vector2d& center_px,
+                         double radius_px, uint64_t seed) {
+  synth::Scene s;
+  s.image.width_px = w;
+  s.image.height_px = h;
+  const double f = synth::FocalFromHorizontalFov(w, hfov_deg);
+  s.camera.fx_px = s.camera.fy_px = f;
+  s.camera.cx_px = (w - 1) / 2.0;
+  s.camera.cy_px = (h - 1) / 2.0;
+  const double eps = std::sin(std::atan(radius_px / f));
+  s.ball.radius = 1.0;
+  s.ball.center_in_cam = synth::BallCenterFromPixel(s, center_px, 1.0 / eps, 1.0);
+  s.reflectance.model = synth::ReflectanceModel::kFresnel;
+  s.env.source = synth::EnvSource::kSky;
+  s.background.kind = synth::BackgroundKind::kConstant;
+  s.background.rgb = Eigen::Vector3d::Constant(0.05);
+  s.sensor.gain = 0.8;
+  s.sensor.noise.photons_at_full_scale = 2000.0;
+  s.sensor.noise.read_sigma = 0.002;
+  s.sensor.seed = seed;
+  s.sensor.bits = 8;
+  s.render.supersample = 4;
+  return s;
+}
+
+Ellipse TruthEllipse(const synth::Scene& s) {
+  const std::optional<Ellipse> e = OutlineEllipse(
+      synth::MakeCamera(s), MirrorBall::FromCenter(s.ball.center_in_cam, s.ball.radius));
+  EXPECT_TRUE(e.has_value());
+  return e.value_or(Ellipse{});
+}
+
+// The 8-bit photo, decoded to linear as ReadImage would.
+Image RenderPhoto(const synth::Scene& s, const std::function<void(Image*)>& edit = nullptr) {
+  synth::RenderOptions ro;
+  ro.threads = 2;
+  const synth::RenderResult r = synth::Render(s, ro);
+  Image encoded = synth::EncodeFrame(r.linear_frames[0], s.sensor.response, 8);
+  if (edit) edit(&encoded);
+  for (float& v : encoded.pixels) v = SrgbToLinear(v);
+  encoded.encoding = Encoding::kLinear;
+  return encoded;
+}
+
+struct Errors {
+  double center = 0.0;  // |centre error|, px
+  double axes = 0.0;    // max |semi-axis error|, px
+};
+
+Errors Compare(const DetectedBall& b, const Ellipse& t) {
+  Errors e;
+  e.center = (b.ellipse.center_px - t.center_px).norm();
+  e.axes = std::max(std::abs(b.ellipse.semi_major_px - t.semi_major_px),
+                    std::abs(b.ellipse.semi_minor_px - t.semi_minor_px));
+  return e;
+}
+
+double Median(std::vector<double> v) {
+  std::sort(v.begin(), v.end());
+  return v[v.size() / 2];
+}
+
+TEST(DetectEllipseFit, RecoversAnExactEllipseDespiteOutliers) {
+  Ellipse truth;
+  truth.center_px = Eigen::Vector2d(412.25, 301.5);
+  truth.semi_major_px = 180.0;
+  truth.semi_minor_px = 131.0;
+  truth.angle_deg = 33.0;
+  std::vector<Eigen::Vector2d> pts;
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> off(5.0, 40.0);
+  for (int i = 0; i < 600; ++i) {
+    Eigen::Vector2d p, n;
+    detect_internal::EllipsePointAndNormal(truth, 2.0 * M_PI * i / 600, &p, &n);
+    // A "stand": a tenth of the points pushed outwards by 5..40 px.
+    if (i % 10 == 3) p += off(rng) * n;
+    pts.push_back(p);
+  }
+  Ellipse init = truth;
+  init.center_px += Eigen::Vector2d(4.0, -3.0);
+  init.semi_major_px = init.semi_minor_px = 150.0;
+  init.angle_deg = 0.0;
+  const auto fit = FitEllipseRobust(pts, init, EllipseFitOptions{});
+  ASSERT_TRUE(fit.ok);
+  EXPECT_NEAR(fit.ellipse.center_px.x(), truth.center_px.x(), kExactFitTolPx);
+  EXPECT_NEAR(fit.ellipse.center_px.y(), truth.center_px.y(), kExactFitTolPx);
+  EXPECT_NEAR(fit.ellipse.semi_major_px, truth.semi_major_px, kExactFitTolPx);
+  EXPECT_NEAR(fit.ellipse.semi_minor_px, truth.semi_minor_px, kExactFitTolPx);
+  EXPECT_NEAR(fit.ellipse.angle_deg, truth.angle_deg, 1e-6);
+  int rejected = 0;
+  for (size_t i = 0; i < pts.size(); ++i) rejected += std::abs(fit.residuals_px[i]) > fit.threshold_px;
+  EXPECT_EQ(rejected, 60);
+}
+
+TEST(DetectEllipseFit, SampsonDistanceIsTheRadialDistanceOnACircle) {
+  Ellipse c;
+  c.center_px = Eigen::Vector2d(10.0, 20.0);
+  c.semi_major_px = c.semi_minor_px = 50.0;
+  // (rho^2 - R^2) / (2 rho): 0.2 px outside gives 0.2 * (1 + 0.1/50) / (1 + 0.2/50).
+  const double d = detect_internal::EllipseSampsonDistance(c, Eigen::Vector2d(60.2, 20.0));
+  EXPECT_NEAR(d, 0.2 * (1.0 + 0.1 / 50.0) / (1.0 + 0.2 / 50.0), 1e-12);
+}
+
+TEST(DetectEdges, RimModelFindsTheOutlineOfAStepWithACusp) {
+  // A blurred profile: background 0.2 outside s0 = 0.3, inside 0.7 with a
+  // Fresnel-like cusp rising towards the rim; the derivative's peak lies
+  // inside, the model's s0 on the outline.
+  constexpr double kS0 = 0.3, kSigma = 0.6, kStep = 0.25;
+  std::vector<double> prof;
+  for (int j = 0; j < 29; ++j) {
+    const double s = -3.5 + j * kStep;
+    double acc = 0.0, wsum = 0.0;
+    for (int k = -400; k <= 400; ++k) {
+      const double u = 4.0 * kSigma * k / 400.0;
+      const double w = std::exp(-0.5 * u * u / (kSigma * kSigma));
+      const double x = s - u;
+      const double v = x > kS0 ? 0.2 : 0.7 - 0.3 * std::sqrt(kS0 - x);
+      acc += w * v;
+      wsum += w;
+    }
+    prof.push_back(acc / wsum);
+  }
+  double s0 = 0.0;
+  ASSERT_TRUE(detect_internal::FitRimModel(prof, -3.5, kStep, 0.0, 1.2, kSigma, &s0));
+  // Tolerance: the model is exact; the grid search and parabola leave 0.01 px.
+  EXPECT_NEAR(s0, kS0, 0.01);
+}
+
+TEST(DetectBallsTest, RejectsBadOptions) {
+  Image img(64, 64, 3);
+  DetectOptions o;
+  o.max_balls = 0;
+  EXPECT_FALSE(o.ValidationError().empty());
+  EXPECT_THROW(DetectBalls(img, o), InputError);
+  o = DetectOptions{};
+  o.hint = CircleHint{Eigen::Vector2d(10, 10), -3.0};
+  EXPECT_NE(o.ValidationError().find("hint"), std::string::npos);
+  o = DetectOptions{};
+  EXPECT_EQ(o.ValidationError(), "");
+}
+
+TEST(DetectBallsTest, NoBallInNoiseGivesAnEmptyResult) {
+  Image img(640, 480, 3, Encoding::kLinear);
+  std::mt19937 rng(11);
+  std::normal_distribution<float> n(0.0f, 0.02f);
+  for (float& v : img.pixels) v = std::max(0.0f, 0.3f + n(rng));
+  const DetectResult r = DetectBalls(img);
+  EXPECT_TRUE(r.balls.empty());
+  const Image flat(320, 240, 3, Encoding::kLinear);
+  EXPECT_TRUE(DetectBalls(flat).balls.empty());
+}
+
+TEST(DetectBallsTest, FullOutlineLargeBall) {
+  std::vector<double> center_err, axes_err;
+  for (uint64_t seed = 0; seed < 3; ++seed) {
+    const synth::Scene s =
+        ChromeScene(800, 600, 40.0, Eigen::Vector2d(401.3 + 7 * seed, 297.8 - 5 * seed), 215.0, seed);
+    const Ellipse truth = TruthEllipse(s);
+    ASSERT_GE(truth.semi_minor_px, 200.0);
+    const DetectResult r = DetectBalls(RenderPhoto(s));
+    ASSERT_EQ(r.balls.size(), 1u) << "seed " << seed;
+    const Errors e = Compare(r.balls[0], truth);
+    center_err.push_back(e.center);
+    axes_err.push_back(e.axes);
+    EXPECT_GT(r.balls[0].confidence, 0.8);
+    EXPECT_TRUE(r.balls[0].is_chrome);
+    RecordProperty("seed" + std::to_string(seed) + "_center_err_px", std::to_string(e.center));
+    RecordProperty("seed" + std::to_string(seed) + "_axes_err_px", std::to_string(e.axes));
+  }
+  EXPECT_LE(Median(center_err), kFullOutlineTolPx);
+  EXPECT_LE(Median(axes_err), kFullOutlineTolPx);
+}
+
+TEST(DetectBallsTest, OutlineCutByTheFrame) {
+  // 20 % of the outline beyond the right edge: the centre 0.809 r inside.
+  const synth::Scene s = ChromeScene(800, 600, 40.0, Eigen::Vector2d(799.5 - 0.809 * 215.0, 290.4),
+                                     215.0, 5);
+  const Ellipse truth = TruthEllipse(s);
+  const DetectResult r = DetectBalls(RenderPhoto(s));
+  ASSERT_EQ(r.balls.size(), 1u);
+  const Errors e = Compare(r.balls[0], truth);
+  EXPECT_LE(e.center, kPartialOutlineTolPx);
+  EXPECT_LE(e.axes, kPartialOutlineTolPx);
+  // About 0.8: the truth places the image of the ball's centre, not the
+  // outline's centre, 0.809 radii from the edge, and "in frame" stops at the
+  // last pixel centre.
+  EXPECT_NEAR(r.balls[0].in_frame_fraction, 0.8, 0.05);
+  EXPECT_LE(r.balls[0].visible_fraction, r.balls[0].in_frame_fraction);
+}
+
+TEST(DetectBallsTest, OutlineHiddenByAStand) {
+  const synth::Scene s = ChromeScene(800, 600, 40.0, Eigen::Vector2d(395.2, 260.6), 215.0, 6);
+  const Ellipse truth = TruthEllipse(s);
+  // A dark bar from below the centre to the bottom of the frame, as wide as
+  // the chord that hides 20 % of the outline.
+  const Image photo = RenderPhoto(s, [&](Image* p) {
+    const double half = truth.semi_minor_px * std::sin(0.2 * M_PI);
+    for (int y = static_cast<int>(truth.center_px.y() + 0.5 * truth.semi_minor_px); y < p->height; ++y)
+      for (int x = 0; x < p->width; ++x)
+        if (std::abs(x - truth.center_px.x()) < half)
+          for (int c = 0; c < 3; ++c) p->at(x, y, c) = 0.35f;
+  });
+  const DetectResult r = DetectBalls(photo);
+  ASSERT_EQ(r.balls.size(), 1u);
+  const Errors e = Compare(r.balls[0], truth);
+  EXPECT_LE(e.center, kPartialOutlineTolPx);
+  EXPECT_LE(e.axes, kPartialOutlineTolPx);
+  EXPECT_LT(r.balls[0].visible_fraction, 0.85);
+}
+
+TEST(DetectBallsTest, SmallBall) {
+  const synth::Scene s = ChromeScene(480, 360, 50.0, Eigen::Vector2d(190.7, 220.2), 20.0, 8);
+  const Ellipse truth = TruthEllipse(s);
+  const DetectResult r = DetectBalls(RenderPhoto(s));
+  ASSERT_GE(r.balls.size(), 1u);
+  const Errors e = Compare(r.balls[0], truth);
+  EXPECT_LE(e.center, kSmallBallTolPx);
+  EXPECT_LE(e.axes, kSmallBallTolPx);
+}
+
+TEST(DetectBallsTest, StronglyEllipticalOutlineNearTheCornerOfAWideLens) {
+  const synth::Scene s = ChromeScene(960, 720, 90.0, Eigen::Vector2d(848.0, 632.0), 36.0, 9);
+  const Ellipse truth = TruthEllipse(s);
+  const double truth_ratio = truth.semi_major_px / truth.semi_minor_px;
+  ASSERT_GT(truth_ratio, 1.3);
+  const DetectResult r = DetectBalls(RenderPhoto(s));
+  ASSERT_GE(r.balls.size(), 1u);
+  const DetectedBall& b = r.balls[0];
+  EXPECT_EQ(b.model, "ellipse");
+  EXPECT_NEAR(b.ellipse.semi_major_px / b.ellipse.semi_minor_px, truth_ratio,
+              kAxisRatioTol * truth_ratio);
+  // The major axis points at the principal point (DESIGN.md section 4).
+  EXPECT_NEAR(b.ellipse.angle_deg, truth.angle_deg, 1.0);
+  EXPECT_LE(Compare(b, truth).axes, kEllipticalAxesTolPx);
+}
+
+TEST(DetectBallsTest, ChromeBallIsRankedBeforeAGreyBall) {
+  synth::Scene chrome = ChromeScene(800, 480, 50.0, Eigen::Vector2d(230.4, 240.3), 120.0, 3);
+  synth::Scene grey = ChromeScene(800, 480, 50.0, Eigen::Vector2d(590.6, 250.1), 110.0, 4);
+  grey.env.source = synth::EnvSource::kConstant;
+  grey.env.constant_rgb = Eigen::Vector3d::Constant(0.5);
+  synth::RenderOptions ro;
+  ro.threads = 2;
+  const synth::RenderResult a = synth::Render(chrome, ro);
+  const synth::RenderResult b = synth::Render(grey, ro);
+  // Both renders share the wall, and no pixel sees both balls: the sum minus
+  // one wall is the photo of the two.
+  Image frame = a.linear_frames[0];
+  for (size_t i = 0; i < frame.pixels.size(); ++i) {
+    frame.pixels[i] += b.linear_frames[0].pixels[i] - 0.05f * 0.8f;
+  }
+  Image photo = synth::EncodeFrame(frame, chrome.sensor.response, 8);
+  const DetectResult r = DetectBalls(photo);  // sRGB-encoded input
+  ASSERT_EQ(r.balls.size(), 2u);
+  EXPECT_TRUE(r.balls[0].is_chrome);
+  EXPECT_FALSE(r.balls[1].is_chrome);
+  EXPECT_LT((r.balls[0].ellipse.center_px - TruthEllipse(chrome).center_px).norm(), 0.5);
+  EXPECT_LT((r.balls[1].ellipse.center_px - TruthEllipse(grey).center_px).norm(), 0.5);
+  DetectOptions one;
+  one.max_balls = 1;
+  const DetectResult r1 = DetectBalls(photo, one);
+  ASSERT_EQ(r1.balls.size(), 1u);
+  EXPECT_TRUE(r1.balls[0].is_chrome);
+}
+
+TEST(DetectBallsTest, HintRestrictsTheSearch) {
+  const synth::Scene s = ChromeScene(480, 360, 50.0, Eigen::Vector2d(250.0, 170.0), 60.0, 2);
+  const Image photo = RenderPhoto(s);
+  DetectOptions o;
+  o.hint = CircleHint{Eigen::Vector2d(255.0, 165.0), 55.0};
+  const DetectResult r = DetectBalls(photo, o);
+  ASSERT_EQ(r.balls.size(), 1u);
+  EXPECT_LT((r.balls[0].ellipse.center_px - TruthEllipse(s).center_px).norm(), 0.3);
+  o.hint = CircleHint{Eigen::Vector2d(60.0, 60.0), 30.0};  // nothing there
+  EXPECT_TRUE(DetectBalls(photo, o).balls.empty());
+}
+
+TEST(DetectBallsTest, JsonAndOverlay) {
+  const synth::Scene s = ChromeScene(320, 240, 50.0, Eigen::Vector2d(160.0, 120.0), 50.0, 1);
+  const Image photo = RenderPhoto(s);
+  const DetectResult r = DetectBalls(photo);
+  ASSERT_EQ(r.balls.size(), 1u);
+  const nlohmann::json j = nlohmann::json::parse(DetectResultToJson(r));
+  ASSERT_EQ(j["balls"].size(), 1u);
+  const auto& b = j["balls"][0];
+  EXPECT_NEAR(b["ellipse"]["center"][0].get<double>(), r.balls[0].ellipse.center_px.x(), 1e-9);
+  EXPECT_EQ(b["ellipse"]["axes"].size(), 2u);
+  for (const char* key : {"rms_px", "visible_fraction", "confidence"}) {
+    EXPECT_TRUE(b.contains(key)) << key;
+  }
+  EXPECT_EQ(b["edge_points_px"].size(), r.balls[0].edge_points_px.size());
+  const Image overlay = DrawDetectOverlay(photo, r);
+  EXPECT_EQ(overlay.width, photo.width);
+  EXPECT_EQ(overlay.channels, 3);
+  // The outline (green) and the accepted points (yellow) are drawn: full
+  // green, no blue.
+  Eigen::Vector2d p, n;
+  detect_internal::EllipsePointAndNormal(r.balls[0].ellipse, 0.3, &p, &n);
+  const int x = static_cast<int>(std::lround(p.x())), y = static_cast<int>(std::lround(p.y()));
+  float green = 0.0f;
+  for (int dy = -1; dy <= 1; ++dy)
+    for (int dx = -1; dx <= 1; ++dx)
+      if (overlay.at(x + dx, y + dy, 2) < 0.1f) green = std::max(green, overlay.at(x + dx, y + dy, 1));
+  EXPECT_GT(green, 0.9f);
+}
+
+TEST(DetectBallsTest, RealPhotosAgreeWithHandAnnotations) {
+  const fs::path dir = fs::path(MB_TEST_DATA_DIR) / "photos";
+  std::ifstream in(dir / "annotations.json");
+  ASSERT_TRUE(in.good());
+  const nlohmann::json anns = nlohmann::json::parse(in);
+  ASSERT_GE(anns.size(), 3u);
+  for (const auto& a : anns) {
+    const std::string file = a["file"].get<std::string>();
+    const LoadedImage img = ReadImage((dir / file).string());
+    DetectOptions o;
+    o.max_balls = 1;
+    const DetectResult r = DetectBalls(img.image, o);
+    ASSERT_EQ(r.balls.size(), 1u) << file;
+    const Ellipse& e = r.balls[0].ellipse;
+    const double th = e.angle_deg * M_PI / 180.0;
+    const double hx = std::hypot(e.semi_major_px * std::cos(th), e.semi_minor_px * std::sin(th));
+    const double hy = std::hypot(e.semi_major_px * std::sin(th), e.semi_minor_px * std::cos(th));
+    // Distances from each image edge to the bounding square, in the same
+    // sense as crop_px: pixel edges are at -0.5 and W - 0.5.
+    const double left = e.center_px.x() - hx + 0.5;
+    const double right = img.image.width - 0.5 - (e.center_px.x() + hx);
+    const double top = e.center_px.y() - hy + 0.5;
+    const double bot = img.image.height - 0.5 - (e.center_px.y() + hy);
+    const double tol = kAnnotationRelTol * r.balls[0].equivalent_radius_px + kAnnotationAbsTolPx;
+    const auto& c = a["crop_px"];
+    EXPECT_NEAR(left, c["left"].get<double>(), tol) << file;
+    EXPECT_NEAR(right, c["right"].get<double>(), tol) << file;
+    EXPECT_NEAR(top, c["top"].get<double>(), tol) << file;
+    EXPECT_NEAR(bot, c["bot"].get<double>(), tol) << file;
+  }
+}
+
+}  // namespace
+}  // namespace mb
