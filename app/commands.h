@@ -21,5 +21,6 @@ void AddConvertCommand(CLI::App& app);
 void AddUnwrapCommand(CLI::App& app);
 void AddCalibrateCommand(CLI::App& app);
 void AddDetectCommand(CLI::App& app);
+void AddRenderCommand(CLI::App& app);
 
 }  // namespace mb::app

@@ -38,9 +38,8 @@ void ApplyCalibrateFlags(const CalibrateFlags& f, CalibrateOptions* o) {
     o->intrinsics.principal_px = Eigen::Vector2d(f.principal[0], f.principal[1]);
   }
   if (!f.distortion.empty()) {
-    o->intrinsics.distortion = std::array<double, 5>{f.distortion[0], f.distortion[1],
-                                                     f.distortion[2], f.distortion[3],
-                                                     f.distortion[4]};
+    o->intrinsics.distortion = std::array<double, 5>{
+        f.distortion[0], f.distortion[1], f.distortion[2], f.distortion[3], f.distortion[4]};
   }
   o->intrinsics.camera_file = f.camera_file;
   if (!f.hint.empty()) {

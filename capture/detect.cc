@@ -304,10 +304,10 @@ struct PassResult {
   bool circle = false;
 };
 
-PassResult RefinePass(const LumaSampler& luma, const LumaPlane* plane,
-                      const Ellipse& photo_ellipse, int min_normals, int max_normals,
-                      double search_px, double prior_px, double sigma_px, double noise,
-                      const DetectOptions& opt, DetectTimings* timings, double psf_sigma = 0.0) {
+PassResult RefinePass(const LumaSampler& luma, const LumaPlane* plane, const Ellipse& photo_ellipse,
+                      int min_normals, int max_normals, double search_px, double prior_px,
+                      double sigma_px, double noise, const DetectOptions& opt,
+                      DetectTimings* timings, double psf_sigma = 0.0) {
   PassResult out;
   auto t0 = std::chrono::steady_clock::now();
   const Ellipse e = ToLevel(photo_ellipse, plane);
@@ -424,8 +424,8 @@ double EdgeDominance(const Pyramid& pyr, const Ellipse& photo_ellipse, DetectTim
   const LumaPlane& plane =
       LevelForRadius(pyr, photo_ellipse.EquivalentRadius(), kDominanceLevelRadius, &li);
   const Ellipse e = ToLevel(photo_ellipse, &plane);
-  const int n = std::clamp(static_cast<int>(std::lround(detect_internal::EllipsePerimeter(e))),
-                           64, 1000);
+  const int n =
+      std::clamp(static_cast<int>(std::lround(detect_internal::EllipsePerimeter(e))), 64, 1000);
   std::vector<Eigen::Vector2d> pts, nrm;
   OutlineSamples(e, n, &pts, &nrm);
   ProfileSearch s;
@@ -507,7 +507,8 @@ std::optional<DetectedBall> RefineCandidate(const PhotoLuma& photo_luma, const P
                                                  : EstimateRimBlur(photo_luma, e, pyr, timings);
   const double fine_factor = pyr.levels.front().factor;
   for (int i = 0; i < opt.refine_iterations; ++i) {
-    const double search = i == 0 ? std::max(2.5, 1.0 * fine_factor + 1.0) : std::max(2.0, 2.0 * sigma);
+    const double search =
+        i == 0 ? std::max(2.5, 1.0 * fine_factor + 1.0) : std::max(2.0, 2.0 * sigma);
     pass = RefinePass(photo_luma, nullptr, e, 360, opt.max_normals, search, 0.0, sigma,
                       pyr.photo_noise, opt, timings, i + 1 == opt.refine_iterations ? psf : 0.0);
     if (!pass.ok || !Plausible(pass.ellipse, cand)) return std::nullopt;
@@ -562,14 +563,14 @@ std::string DetectOptions::ValidationError() const {
   if (hint) {
     if (!(hint->radius_px > 0.0) || !std::isfinite(hint->radius_px) ||
         !hint->center_px.allFinite()) {
-      os << "hint: the radius must be > 0 px and the centre finite (got radius "
-         << hint->radius_px << ")";
+      os << "hint: the radius must be > 0 px and the centre finite (got radius " << hint->radius_px
+         << ")";
       return os.str();
     }
   }
   if (region && (region->width <= 0 || region->height <= 0)) {
-    os << "region: width and height must be > 0 (got " << region->width << " x "
-       << region->height << ")";
+    os << "region: width and height must be > 0 (got " << region->width << " x " << region->height
+       << ")";
     return os.str();
   }
   if (max_balls < 1) return "max_balls must be >= 1 (got " + std::to_string(max_balls) + ")";
@@ -763,7 +764,8 @@ Image DrawDetectOverlay(const Image& photo, const DetectResult& result) {
     }
   }
   cv::Mat img(out.height, out.width, CV_32FC3, out.pixels.data());
-  const int thick = std::max(1, static_cast<int>(std::lround(std::min(out.width, out.height) / 700.0)));
+  const int thick =
+      std::max(1, static_cast<int>(std::lround(std::min(out.width, out.height) / 700.0)));
   constexpr int kShift = 4;  // sub-pixel bits of the polygon vertices
   auto pt = [](const Eigen::Vector2d& p) {
     return cv::Point(static_cast<int>(std::lround(p.x() * (1 << kShift))),
@@ -772,8 +774,8 @@ Image DrawDetectOverlay(const Image& photo, const DetectResult& result) {
   for (size_t bi = 0; bi < result.balls.size(); ++bi) {
     const DetectedBall& b = result.balls[bi];
     const cv::Scalar outline = bi == 0 ? cv::Scalar(0.0, 1.0, 0.0) : cv::Scalar(0.0, 1.0, 1.0);
-    const int n = std::clamp(static_cast<int>(detect_internal::EllipsePerimeter(b.ellipse) / 2),
-                             64, 4000);
+    const int n =
+        std::clamp(static_cast<int>(detect_internal::EllipsePerimeter(b.ellipse) / 2), 64, 4000);
     std::vector<cv::Point> poly(n);
     for (int i = 0; i < n; ++i) {
       Eigen::Vector2d p, nrm;
@@ -783,10 +785,10 @@ Image DrawDetectOverlay(const Image& photo, const DetectResult& result) {
     cv::polylines(img, poly, true, outline, thick, cv::LINE_8, kShift);
     const double arm = std::max(4.0, 0.05 * b.equivalent_radius_px);
     const Eigen::Vector2d c = b.ellipse.center_px;
-    cv::line(img, pt(c - Eigen::Vector2d(arm, 0)), pt(c + Eigen::Vector2d(arm, 0)), outline,
-             thick, cv::LINE_8, kShift);
-    cv::line(img, pt(c - Eigen::Vector2d(0, arm)), pt(c + Eigen::Vector2d(0, arm)), outline,
-             thick, cv::LINE_8, kShift);
+    cv::line(img, pt(c - Eigen::Vector2d(arm, 0)), pt(c + Eigen::Vector2d(arm, 0)), outline, thick,
+             cv::LINE_8, kShift);
+    cv::line(img, pt(c - Eigen::Vector2d(0, arm)), pt(c + Eigen::Vector2d(0, arm)), outline, thick,
+             cv::LINE_8, kShift);
     const int dot = std::max(1, thick);
     const size_t every = std::max<size_t>(1, b.edge_points_px.size() / 200);
     for (size_t i = 0; i < b.edge_points_px.size(); i += every) {

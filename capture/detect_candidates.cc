@@ -42,8 +42,8 @@ double InFrameFraction(const Eigen::Vector2d& c, double r, int w, int h) {
 
 // Kasa's algebraic circle fit, x^2 + y^2 + D x + E y + F = 0, to the edge
 // pixels within `band` of the circle (c, r) whose gradients point at c.
-bool RefineCircle(const std::vector<EdgePixel>& edges, const std::vector<int>& near,
-                  double band, Eigen::Vector2d* c, double* r, int* count) {
+bool RefineCircle(const std::vector<EdgePixel>& edges, const std::vector<int>& near, double band,
+                  Eigen::Vector2d* c, double* r, int* count) {
   Eigen::Matrix3d ata = Eigen::Matrix3d::Zero();
   Eigen::Vector3d atb = Eigen::Vector3d::Zero();
   int n = 0;
@@ -269,8 +269,7 @@ std::vector<CircleCandidate> FindCircleCandidates(const std::vector<float>& valu
       cand.center_px = c;
       cand.radius_px = r;
       cand.in_frame = InFrameFraction(c, r, w, h);
-      const double expected =
-          kEdgePixelsPerLength * 2.0 * M_PI * r * std::max(cand.in_frame, 0.05);
+      const double expected = kEdgePixelsPerLength * 2.0 * M_PI * r * std::max(cand.in_frame, 0.05);
       cand.coverage = std::min(1.0, count / expected);
       cand.score = std::max(0.0, cand.coverage - background) * std::sqrt(cand.in_frame);
       if (cand.coverage >= search.min_coverage) out.push_back(cand);

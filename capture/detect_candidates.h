@@ -19,22 +19,22 @@ namespace mb::detect_internal {
 struct CircleCandidate {
   Eigen::Vector2d center_px = Eigen::Vector2d::Zero();  // level px
   double radius_px = 0.0;                               // level px
-  double coverage = 0.0;     // fraction of the in-frame circumference with edge pixels, [0, 1]
-  double in_frame = 0.0;     // fraction of the circumference inside the frame, [0, 1]
+  double coverage = 0.0;  // fraction of the in-frame circumference with edge pixels, [0, 1]
+  double in_frame = 0.0;  // fraction of the circumference inside the frame, [0, 1]
   // (coverage - the coverage texture gives 4 px off the radius) * sqrt(in_frame)
   double score = 0.0;
 };
 
 struct CandidateSearch {
-  double min_radius_px = 4.0;   // level px
-  double max_radius_px = 256.0; // level px
+  double min_radius_px = 4.0;    // level px
+  double max_radius_px = 256.0;  // level px
   // Minimum gradient magnitude of an edge pixel (value units per px), e.g. a
   // multiple of the noise; edge pixels are also limited to the strongest
   // max_edge_pixels.
   double min_gradient = 0.0;
   int max_edge_pixels = 40000;
-  int max_peaks = 60;           // accumulator peaks examined
-  int max_candidates = 24;      // returned, best score first
+  int max_peaks = 60;       // accumulator peaks examined
+  int max_candidates = 24;  // returned, best score first
   double min_coverage = 0.2;
 };
 

@@ -87,7 +87,9 @@ double RimModelSse(const std::vector<double>& profile, double s_first, double st
       cusp = sqrt_sigma * RimTables::Lookup(tb.cusp, x);
     }
     const double ph = x < -kTableMax ? 0.0 : x > kTableMax ? 1.0 : RimTables::Lookup(tb.phi, x);
-    const double rp = x < -kTableMax ? 0.0 : x > kTableMax ? t : sigma * RimTables::Lookup(tb.ramp, x);
+    const double rp = x < -kTableMax  ? 0.0
+                      : x > kTableMax ? t
+                                      : sigma * RimTables::Lookup(tb.ramp, x);
     a << ph, rp, 1.0 - ph, t - rp, cusp;
     ata.noalias() += a * a.transpose();
     atb.noalias() += a * profile[j];
@@ -103,8 +105,8 @@ double RimModelSse(const std::vector<double>& profile, double s_first, double st
 
 }  // namespace
 
-bool FitRimModel(const std::vector<double>& profile, double s_first, double step,
-                 double s_init, double range, double psf_sigma, double* s0, double* sse_out) {
+bool FitRimModel(const std::vector<double>& profile, double s_first, double step, double s_init,
+                 double range, double psf_sigma, double* s0, double* sse_out) {
   if (profile.size() < 8 || !(psf_sigma > 0.0)) return false;
   // A coarse grid, then a fine one around its best, then a parabola.
   double best_s = s_init, best_sse = 0.0;

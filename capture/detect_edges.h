@@ -97,9 +97,9 @@ struct EdgeHit {
   bool in_frame = false;                               // the predicted outline point can be sampled
   bool found = false;                                  // an edge peak was located
   Eigen::Vector2d point_px = Eigen::Vector2d::Zero();  // the edge (level px)
-  double offset_px = 0.0;  // along the outward normal, from the prediction
-  double strength = 0.0;   // |derivative| at the peak (luminance per px)
-  double contrast = 0.0;   // step height estimated from the peak, signed (outside - inside)
+  double offset_px = 0.0;   // along the outward normal, from the prediction
+  double strength = 0.0;    // |derivative| at the peak (luminance per px)
+  double contrast = 0.0;    // step height estimated from the peak, signed (outside - inside)
   double model_sse = -1.0;  // residual sum of squares of the rim model (< 0: not fitted)
 };
 
@@ -128,9 +128,8 @@ std::vector<EdgeHit> FindEdgesAlongNormals(const LumaSampler& luma,
 // side of the cusp; the model does not. s0 is sought within +-range of
 // s_init (grid of 0.1 px, then a parabola through the best three).
 // Returns false if the fit is degenerate.
-bool FitRimModel(const std::vector<double>& profile, double s_first, double step,
-                 double s_init, double range, double psf_sigma, double* s0,
-                 double* sse = nullptr);
+bool FitRimModel(const std::vector<double>& profile, double s_first, double step, double s_init,
+                 double range, double psf_sigma, double* s0, double* sse = nullptr);
 
 // Standard deviation of the derivative filter's response to white pixel
 // noise of standard deviation `noise_sigma`: noise / (2 pi^(1/4) sigma^(3/2)).

@@ -139,7 +139,8 @@ TEST(DetectEllipseFit, RecoversAnExactEllipseDespiteOutliers) {
   EXPECT_NEAR(fit.ellipse.semi_minor_px, truth.semi_minor_px, kExactFitTolPx);
   EXPECT_NEAR(fit.ellipse.angle_deg, truth.angle_deg, 1e-6);
   int rejected = 0;
-  for (size_t i = 0; i < pts.size(); ++i) rejected += std::abs(fit.residuals_px[i]) > fit.threshold_px;
+  for (size_t i = 0; i < pts.size(); ++i)
+    rejected += std::abs(fit.residuals_px[i]) > fit.threshold_px;
   EXPECT_EQ(rejected, 60);
 }
 
@@ -204,8 +205,8 @@ TEST(DetectBallsTest, NoBallInNoiseGivesAnEmptyResult) {
 TEST(DetectBallsTest, FullOutlineLargeBall) {
   std::vector<double> center_err, axes_err;
   for (uint64_t seed = 0; seed < 3; ++seed) {
-    const synth::Scene s =
-        ChromeScene(800, 600, 40.0, Eigen::Vector2d(401.3 + 7 * seed, 297.8 - 5 * seed), 215.0, seed);
+    const synth::Scene s = ChromeScene(
+        800, 600, 40.0, Eigen::Vector2d(401.3 + 7 * seed, 297.8 - 5 * seed), 215.0, seed);
     const Ellipse truth = TruthEllipse(s);
     ASSERT_GE(truth.semi_minor_px, 200.0);
     const DetectResult r = DetectBalls(RenderPhoto(s));
@@ -224,8 +225,8 @@ TEST(DetectBallsTest, FullOutlineLargeBall) {
 
 TEST(DetectBallsTest, OutlineCutByTheFrame) {
   // 20 % of the outline beyond the right edge: the centre 0.809 r inside.
-  const synth::Scene s = ChromeScene(800, 600, 40.0, Eigen::Vector2d(799.5 - 0.809 * 215.0, 290.4),
-                                     215.0, 5);
+  const synth::Scene s =
+      ChromeScene(800, 600, 40.0, Eigen::Vector2d(799.5 - 0.809 * 215.0, 290.4), 215.0, 5);
   const Ellipse truth = TruthEllipse(s);
   const DetectResult r = DetectBalls(RenderPhoto(s));
   ASSERT_EQ(r.balls.size(), 1u);
@@ -246,7 +247,8 @@ TEST(DetectBallsTest, OutlineHiddenByAStand) {
   // the chord that hides 20 % of the outline.
   const Image photo = RenderPhoto(s, [&](Image* p) {
     const double half = truth.semi_minor_px * std::sin(0.2 * M_PI);
-    for (int y = static_cast<int>(truth.center_px.y() + 0.5 * truth.semi_minor_px); y < p->height; ++y)
+    for (int y = static_cast<int>(truth.center_px.y() + 0.5 * truth.semi_minor_px); y < p->height;
+         ++y)
       for (int x = 0; x < p->width; ++x)
         if (std::abs(x - truth.center_px.x()) < half)
           for (int c = 0; c < 3; ++c) p->at(x, y, c) = 0.35f;
@@ -351,7 +353,8 @@ TEST(DetectBallsTest, JsonAndOverlay) {
   float green = 0.0f;
   for (int dy = -1; dy <= 1; ++dy)
     for (int dx = -1; dx <= 1; ++dx)
-      if (overlay.at(x + dx, y + dy, 2) < 0.1f) green = std::max(green, overlay.at(x + dx, y + dy, 1));
+      if (overlay.at(x + dx, y + dy, 2) < 0.1f)
+        green = std::max(green, overlay.at(x + dx, y + dy, 1));
   EXPECT_GT(green, 0.9f);
 }
 

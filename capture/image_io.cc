@@ -173,10 +173,11 @@ void WriteImage(const std::string& path, const Image& image, const WriteOptions&
   if (options.envmap == EnvmapKind::kLatLong)
     spec.attribute("textureformat", "LatLong Environment");
   if (options.envmap == EnvmapKind::kCube) spec.attribute("textureformat", "CubeFace Environment");
-  for (const auto& [key, value] : options.attributes) spec.attribute(key, value);
   if (options.exposure_time_s) spec.attribute("ExposureTime", float(*options.exposure_time_s));
   spec.attribute("oiio:ColorSpace", integer ? "sRGB" : "Linear");
   spec.attribute("Software", "mirrorball");
+  // Last, so that callers can override the defaults (e.g. a linear 16-bit file).
+  for (const auto& [key, value] : options.attributes) spec.attribute(key, value);
 
   std::vector<float> pixels;
   const float* data = image.pixels.data();

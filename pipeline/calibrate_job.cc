@@ -55,9 +55,9 @@ PhotoCalibration CalibratePhoto(const Image& photo, const std::string& photo_nam
   c.focal_known = intrinsics.focal_known;
   c.model_chosen = "fixed intrinsics, fitted ball (axis, eps)";
   std::ostringstream reason;
-  reason << "The camera's intrinsics come from: " << intrinsics.source
-         << ". The ball's outline (" << out.fit.num_inliers << " of " << out.fit.num_points
-         << " edge points kept, RMS " << out.fit.rms_px
+  reason << "The camera's intrinsics come from: " << intrinsics.source << ". The ball's outline ("
+         << out.fit.num_inliers << " of " << out.fit.num_points << " edge points kept, RMS "
+         << out.fit.rms_px
          << " px) fixes the ball's direction and its distance in radii (3 parameters).";
   if (!intrinsics.focal_known) {
     reason << " The focal length was assumed: for a ball near the image centre a 5 % error in "

@@ -55,9 +55,9 @@ std::string UnwrapJobOptions::ValidationError() const {
     if (!e.empty()) return e;
   }
   if (out_dir.empty()) return "no output folder given (--out)";
-  for (const std::string& e : {SizeError("--latlong", latlong_width), SizeError("--cube", cube_size),
-                               SizeError("--angular", angular_size),
-                               SizeError("--spheremap", sphere_size)}) {
+  for (const std::string& e :
+       {SizeError("--latlong", latlong_width), SizeError("--cube", cube_size),
+        SizeError("--angular", angular_size), SizeError("--spheremap", sphere_size)}) {
     if (!e.empty()) return e;
   }
   if (latlong_width % 2 != 0) return "--latlong width must be even (the height is width / 2)";
@@ -96,10 +96,9 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
   }
   if (calib.camera.width() != photo.image.width || calib.camera.height() != photo.image.height) {
     throw InputError((options.calib_path.empty() ? photo_path : options.calib_path) +
-                     ": the calibration is for " +
-                     std::to_string(calib.camera.width()) + " x " +
-                     std::to_string(calib.camera.height()) + " photos, but " + photo_path +
-                     " is " + std::to_string(photo.image.width) + " x " +
+                     ": the calibration is for " + std::to_string(calib.camera.width()) + " x " +
+                     std::to_string(calib.camera.height()) + " photos, but " + photo_path + " is " +
+                     std::to_string(photo.image.width) + " x " +
                      std::to_string(photo.image.height));
   }
   const BallCalibration& ball_calib = calib.balls[0];
@@ -213,7 +212,8 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
     if (options.cube_layout == "strip") {
       emit("cube", strip, MapType::kCube, stats);
     } else if (options.cube_layout == "hcross") {
-      emit("cube_hcross", ConvertCubeLayout(strip, CubeLayout::kStrip, CubeLayout::kHorizontalCross),
+      emit("cube_hcross",
+           ConvertCubeLayout(strip, CubeLayout::kStrip, CubeLayout::kHorizontalCross),
            MapType::kCubeHorizontalCross, stats);
     } else if (options.cube_layout == "vcross") {
       emit("cube_vcross", ConvertCubeLayout(strip, CubeLayout::kStrip, CubeLayout::kVerticalCross),
@@ -251,8 +251,8 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
                      {"bits_per_sample", photo.metadata.bits_per_sample},
                      {"decoded_from_srgb", !photo.metadata.is_float_file}};
   report["calibration"] = json::parse(CalibrationToJson(calib));
-  report["calibration"]["file"] = options.calib_path.empty() ? "fitted from the photo"
-                                                              : options.calib_path;
+  report["calibration"]["file"] =
+      options.calib_path.empty() ? "fitted from the photo" : options.calib_path;
   if (fitted) {
     const DetectedBall& d = fitted->detection;
     report["detection"] = {{"ellipse",
@@ -274,15 +274,14 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
   }
   report["ball_image"] = {{"equivalent_radius_px", radius_px}};
   if (ellipse) {
-    report["ball_image"]["ellipse"] = {
-        {"center", {ellipse->center_px.x(), ellipse->center_px.y()}},
-        {"axes", {ellipse->semi_major_px, ellipse->semi_minor_px}},
-        {"angle_deg", ellipse->angle_deg}};
+    report["ball_image"]["ellipse"] = {{"center", {ellipse->center_px.x(), ellipse->center_px.y()}},
+                                       {"axes", {ellipse->semi_major_px, ellipse->semi_minor_px}},
+                                       {"angle_deg", ellipse->angle_deg}};
   }
   report["resampling"] = {
       {"filter", SampleFilterName(options.unwrap.filter)},
-      {"mapping", options.unwrap.mapping == BallMapping::kFiniteDistance ? "finite-distance"
-                                                                          : "orthographic"},
+      {"mapping",
+       options.unwrap.mapping == BallMapping::kFiniteDistance ? "finite-distance" : "orthographic"},
       {"rim_band_deg", options.unwrap.rim_band_deg},
       {"rim_band_px", RimBandWidthPx(calib.camera, ball, options.unwrap.rim_band_deg)},
       {"blind_cone_half_angle_deg", ball.angular_radius_rad() * 180.0 / M_PI}};

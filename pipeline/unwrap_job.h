@@ -11,9 +11,9 @@
 #include <Eigen/Core>
 
 #include "calibrate/calibration.h"
-#include "pipeline/calibrate_job.h"
 #include "mapgen/map_writer.h"
 #include "mapgen/unwrap.h"
+#include "pipeline/calibrate_job.h"
 
 namespace mb {
 
@@ -23,7 +23,7 @@ struct UnwrapJobOptions {
   // and fit the ball in the photo itself, with `calibrate`'s options.
   std::string calib_path;
   CalibrateOptions calibrate;
-  std::string out_dir;              // created if missing (its parent must exist)
+  std::string out_dir;  // created if missing (its parent must exist)
   // Map sizes in px; 0 = default / none. Lat-long default: 2.5 x the ball's
   // image radius (even, in [64, 16384]); cube default: lat-long width / 4.
   int latlong_width = 0;
@@ -35,8 +35,8 @@ struct UnwrapJobOptions {
   bool cube = true;                   // write a cube map
   UnwrapOptions unwrap;               // filter, mapping, rotation, rim band, threads
   MapFileFormat format = MapFileFormat::kExrHalf;
-  bool preview = true;                // sRGB PNG previews of each map
-  double preview_exposure = 0.0;      // stops
+  bool preview = true;            // sRGB PNG previews of each map
+  double preview_exposure = 0.0;  // stops
   bool quiet = false;
 
   std::string ValidationError() const;

@@ -4,3 +4,9 @@ mb_add_test(cli_test
   DEPS mb_core mb_capture
   LABELS integration)
 add_dependencies(cli_test mirrorball)
+
+# The whole geometry chain against independent renders with known truth.
+mb_add_test(accuracy_test
+  SRCS accuracy_test.cc
+  DEPS mb_mapgen mb_synth
+  LABELS integration)

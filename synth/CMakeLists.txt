@@ -1,0 +1,10 @@
+# Synthetic renders with known truth (DESIGN.md section 7).
+mb_add_library(mb_synth
+  SRCS environment.cc render.cc scene.cc scene_json.cc sensor.cc
+  PUBLIC_DEPS mb_core mb_capture
+  PRIVATE_DEPS nlohmann_json::nlohmann_json Threads::Threads)
+
+mb_add_test(synth_test
+  SRCS environment_test.cc render_test.cc scene_json_test.cc sensor_test.cc
+  DEPS mb_synth mb_capture nlohmann_json::nlohmann_json
+  LABELS unit)
