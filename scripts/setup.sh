@@ -51,7 +51,10 @@ fi
 jobs=$(nproc 2>/dev/null || echo 2)
 if [[ $mode == sanitize ]]; then
   build_dir=build-asan
-  cmake_args=(-DCMAKE_BUILD_TYPE=Debug -DMB_SANITIZE=ON -DMB_BUILD_BENCHMARKS=OFF)
+  # -O1 (as the sanitizers' authors recommend) keeps the suite fast enough to
+  # run in CI; debug info for readable reports.
+  cmake_args=(-DCMAKE_BUILD_TYPE=RelWithDebInfo "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O1 -g"
+              -DMB_SANITIZE=ON -DMB_BUILD_BENCHMARKS=OFF)
 else
   build_dir=build
   cmake_args=(-DCMAKE_BUILD_TYPE=RelWithDebInfo)
