@@ -10,3 +10,9 @@ mb_add_test(accuracy_test
   SRCS accuracy_test.cc
   DEPS mb_mapgen mb_synth
   LABELS integration)
+
+# Cross-checks with independent tools.
+mb_add_test(peer_test
+  SRCS exrenvmap_test.cc cli_runner.cc
+  DEPS mb_mapgen mb_capture
+  LABELS integration)
