@@ -22,5 +22,6 @@ void AddUnwrapCommand(CLI::App& app);
 void AddCalibrateCommand(CLI::App& app);
 void AddDetectCommand(CLI::App& app);
 void AddRenderCommand(CLI::App& app);
+void AddValidateCommand(CLI::App& app);
 
 }  // namespace mb::app

@@ -23,6 +23,7 @@ int main(int argc, char** argv) {
   mb::app::AddCalibrateCommand(app);
   mb::app::AddDetectCommand(app);
   mb::app::AddRenderCommand(app);
+  mb::app::AddValidateCommand(app);
   mb::app::AddConvertCommand(app);
 
   // A first word that is neither a flag nor a command is a typo: say so

@@ -1,0 +1,332 @@
+#pragma once
+// The validator (DESIGN.md section 7): compares what the pipeline produced (a
+// map, a detection, a calibration) with the truth of a synthetic render
+// (synth/scene.h, the truth JSON written by synth/render.h).
+//
+// ---------------------------------------------------------------------------
+// Maps. A map pixel (x, y) of projection P (mapgen/projection.h) shows the
+// direction d_out = P.DirFromPixel(x, y) in the map's output frame. With the
+// map's output_from_world M (the `mirrorball:output_from_world` attribute,
+// row-major, dir_in_output = M dir_in_world; identity if absent):
+//     d_world = M^T d_out,   d_cam = WorldFromCam()^T d_world   (core/frames.h),
+//     d_env   = env_from_world d_world                          (synth/scene.h).
+// Truth radiance (linear RGB):
+//     T(d_out) = R(theta) * Env(d_env, footprint)
+// where Env is synth::Environment::Lookup filtered over the pixel's footprint
+// (below), theta the incidence angle at which the truth ball shows d_world
+// (MirrorBall::ViewDirection of the truth axis and eps), R the truth
+// reflectance (synth::BallReflectance: constant or Fresnel). R is left out
+// when `truth_includes_reflectance` is false (maps corrected for it).
+//
+// Footprint: the pixel's footprint on the sphere is the pair of direction
+// differences across the pixel, d(x + 1/2, y) - d(x - 1/2, y) and
+// d(x, y + 1/2) - d(x, y - 1/2) (cube faces: in the face's own plane, across
+// cube edges; one-sided where the map ends, e.g. at a disc's rim). It is
+// filtered as the renderer filters its samples (synth/render.h): round(major /
+// minor) taps (at most synth::kMaxAnisotropy) along the longer axis, each a
+// square footprint of the shorter side. Generators linear in the direction
+// (constant, direction) are point-sampled (filtering does not change them).
+//
+// Each map pixel falls in exactly one class, the first that applies:
+//   no direction   the map holds none there (outside a disc, an empty cross cell)
+//   blind cone     angle(d_cam, truth axis) < asin(eps)
+//   rim band       angle(d_cam, truth axis) < asin(eps) + rim_band_deg
+//   outside photo  the truth ball shows d_cam at a photo position outside the
+//                  truth frame (Camera::Contains), or not at all (lens model)
+//   map invalid    the map's alpha channel <= 0.5 (when it has one)
+//   map non-finite a colour value is NaN or infinite
+//   compared       everything else: the directions the ball really showed
+//                  that the map claims to hold.
+// The blind cone, rim band and outside-photo masks use the truth geometry
+// (core's MirrorBall forward map and Camera at the truth values), not the
+// pipeline's fit.
+//
+// Weights: every pixel has the solid angle it stands for, computed from the
+// projection (MapPixelSolidAngles), so statistics are over the sphere of
+// directions, not over pixels. "Weighted" statistics use these weights;
+// "per pixel" statistics count pixels. Quantiles are nearest-rank: the
+// smallest value whose cumulative weight (or count) reaches q of the total.
+//
+// Coverage = (solid angle of pixels with a direction and alpha > 0.5) / 4 pi
+// (of the whole sphere, whatever the truth says). Blind cone etc. are
+// reported as fractions of the sphere and pixel counts.
+//
+// Radiometric error, over compared pixels, on the channel-averaged luminance
+// L = (R + G + B) / 3 (a grey map: its one colour channel):
+//     e = |L_map / s - L_truth| / max(L_truth, floor)
+//     floor = relative_floor_fraction * (weighted median of L_truth over the
+//             compared pixels)
+// with s = radiance_scale (or, with fit_scale, the weighted median of
+// L_map / L_truth over compared pixels whose L_truth >= floor). Reported:
+// weighted median, p95 and mean of e, per-pixel median, p95, max, and the
+// weighted median of L_map / L_truth (before s: an exposure mismatch shows
+// here). Log-radiance PSNR:
+//     l = log2(max(L, floor)),   RMSE = sqrt(weighted mean of (l_map/s - l_truth)^2)
+//     PSNR = 20 log10(psnr_range_stops / RMSE)  dB
+// (range in stops: 16 by default, about the range of an outdoor HDR map with
+// the sun; PSNR 40 dB is an RMS error of 0.16 stops, 60 dB of 0.016 stops).
+//
+// Geometric error, for a truth environment of generator "direction" (radiance
+// 0.5 (d_env + 1) * env.scale, synth/scene.h; the env rotation is applied
+// before the coding, so the code is in the env frame): over compared pixels,
+//     c = rgb_map / (s * R(theta) * env.scale)   (R left out as above)
+//     d_env' = normalize(2 c - 1),   d_out' = M env_from_world^T d_env'
+//     error = angle(d_out', d_out) in degrees
+// Reported per pixel (median, p95, max) and weighted (median, p95, mean).
+// A pixel whose 2c - 1 is (nearly) zero cannot be decoded: it counts as 180
+// degrees and is counted in `undecodable_pixels`.
+//
+// Heat map (optional): an RGB image of the map's size, linear values of a
+// false-colour scale (dark blue, blue, green, yellow, red) for compared
+// pixels: the geometric error from 0 to heatmap_max_deg when available,
+// otherwise log10 of the relative error from -3 (0.1 %) to 0 (100 %);
+// mid grey for pixels excluded by the truth (blind cone, rim band, outside
+// photo), dark magenta for map invalid / non-finite, black where the map holds
+// no direction.
+//
+// ---------------------------------------------------------------------------
+// Fits. The truth outline ellipse is BallTruth::outline_ellipse (core's
+// OutlineEllipse at the truth camera and ball; none with lens distortion);
+// the truth outline points are BallTruth::outline_points_px (360, with
+// distortion). A detection is compared by
+//   centre error (px, Euclidean and the offset detected - truth),
+//   semi-axis errors (px, detected - truth), axis angle error (deg, detected -
+//   truth folded into (-90, 90]; only when the truth is not a circle: (major -
+//   minor) / major >= kMinEllipticityForAngle),
+//   outline residual: RMS and max distance (px) from the truth outline points
+//   to the detected ellipse.
+// A calibration by
+//   axis error (deg, angle between axes), eps relative error (eps / eps_true -
+//   1), focal relative error (fx / fx_true - 1, fy likewise), principal point
+//   error (px), outline residual of the fitted model (truth outline points to
+//   the fitted cone projected with the fitted camera, px), and the direction
+//   error of the fit: for photo positions on the truth ball (an area-uniform
+//   grid of disc positions outside the rim band), the angle between the
+//   direction the fitted geometry assigns (Camera::RayFromPixel then
+//   MirrorBall::ReflectRay at the fitted values) and the truth direction.
+
+#include <cmath>
+#include <cstdint>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "core/camera.h"
+#include "core/image.h"
+#include "core/mirror_ball.h"
+#include "core/outline.h"
+#include "mapgen/projection.h"
+#include "synth/scene.h"
+
+namespace mb::synth {
+
+// A truth ellipse with (major - minor) / major below this has no
+// meaningful orientation (a circle): angle errors are not reported.
+inline constexpr double kMinEllipticityForAngle = 1e-3;
+
+struct MapValidationOptions {
+  // Directions within this angle (degrees) of the truth blind cone are not
+  // compared: the ball shows them in its outermost ring where resolution
+  // collapses (DESIGN.md section 3). In [0, 45]. Default 3.
+  double rim_band_deg = 3.0;
+  // Index of the map's validity (alpha) channel, or -1 for none (every
+  // direction the map holds is valid). RunValidate sets it from the channel
+  // named "A". Default -1.
+  int alpha_channel = -1;
+  // The map is expected to hold radiance_scale * truth radiance (e.g. the
+  // exposure time times gain of one unmerged frame). > 0. Default 1.
+  double radiance_scale = 1.0;
+  // Replace radiance_scale by the weighted median of L_map / L_truth (for maps
+  // whose absolute exposure is unknown). Default false.
+  bool fit_scale = false;
+  // Whether the truth includes the ball's reflectance (true: what a map
+  // resampled from the photo holds; false: a map corrected for it). Default true.
+  bool truth_includes_reflectance = true;
+  // Floor of the relative error's denominator, as a fraction of the median
+  // truth luminance. In (0, 1]. Default 0.01.
+  double relative_floor_fraction = 0.01;
+  // The range in the log-radiance PSNR, in stops (log2 units). > 0. Default 16.
+  double psnr_range_stops = 16.0;
+  // Produce MapValidationResult::heatmap. Default false.
+  bool make_heatmap = false;
+  // Top of the heat map's scale for the geometric error, degrees. > 0. Default 5.
+  double heatmap_max_deg = 5.0;
+  // Worker threads for the per-pixel pass; 0: hardware concurrency. In
+  // [0, 256]. Does not change the result. Default 0.
+  int threads = 0;
+
+  // Empty if usable, otherwise what is wrong (with the option's name).
+  std::string ValidationError() const;
+};
+
+// Pixels of one class and the fraction of the sphere they stand for.
+struct DirectionCount {
+  std::int64_t pixels = 0;
+  double sphere_fraction = 0.0;  // solid angle / 4 pi
+};
+
+// Statistics of a per-pixel error over the compared pixels (NaN when none).
+struct ErrorStats {
+  std::int64_t pixels = 0;
+  double median = NAN;  // per pixel
+  double p95 = NAN;
+  double max = NAN;
+  double weighted_median = NAN;  // by solid angle
+  double weighted_p95 = NAN;
+  double weighted_mean = NAN;
+};
+
+struct MapValidationResult {
+  MapType type = MapType::kLatLong;
+  int width = 0;
+  int height = 0;
+  double total_solid_angle_sr = 0.0;  // sum of the pixel weights (4 pi)
+
+  // Coverage: fraction of the sphere with a direction and alpha > 0.5.
+  double coverage_fraction = 0.0;
+  // Of the directions the ball really showed (not blind cone, rim band,
+  // outside photo), the fraction (by solid angle) the map holds as valid.
+  double shown_coverage_fraction = 0.0;
+  // Fraction of the sphere the map claims valid although the truth ball did
+  // not show it (blind cone or outside the photo; not the rim band).
+  double claimed_unseen_fraction = 0.0;
+
+  // The classes (see the header comment), each pixel in the first that applies.
+  DirectionCount no_direction;
+  DirectionCount blind_cone;
+  DirectionCount rim_band;
+  DirectionCount outside_photo;
+  DirectionCount map_invalid;
+  DirectionCount map_nonfinite;
+  DirectionCount compared;
+  double blind_cone_half_angle_deg = 0.0;  // asin(eps) of the truth
+  double rim_band_deg = 0.0;
+
+  // Radiometric.
+  double radiance_scale = 1.0;          // s used
+  double luminance_ratio_median = NAN;  // weighted median of L_map / L_truth, before s
+  double relative_error_floor = 0.0;    // luminance (truth units)
+  ErrorStats relative_error;            // fraction (0.01 = 1 %)
+  double log_rmse_stops = NAN;
+  double log_psnr_db = NAN;  // +inf for identical maps
+  double psnr_range_stops = 0.0;
+
+  // Geometric (direction-coded truth only).
+  bool geometric_available = false;
+  std::string geometric_note;  // why not, when not available
+  ErrorStats geometric_error_deg;
+  std::int64_t undecodable_pixels = 0;
+
+  Image heatmap;  // when options.make_heatmap
+};
+
+// The solid angle (sr) each pixel of the projection stands for; 0 where the
+// map holds no direction. Lat-long and cube: the exact solid angle of the
+// pixel's cell clipped to the map's parameter domain (edge-sampled texels on
+// the seam, poles and cube edges get their half or quarter cells), so the sum
+// is 4 pi to rounding. Angular and sphere maps: the projection's Jacobian
+// (pi sin(pi r) / r and 4 per unit disc area) integrated over the part of the
+// pixel inside the disc with 4 x 4 sub-samples, for pixels whose centre is in
+// the disc, then scaled to sum to 4 pi.
+std::vector<double> MapPixelSolidAngles(const MapProjection& projection);
+
+// The projection of a map of this type and size. Throws InputError when the
+// size does not fit the type (a cube strip must be N x 6N, a cross 4N x 3N or
+// 3N x 4N, angular and sphere maps square, everything at least 2 px a side).
+std::unique_ptr<MapProjection> ProjectionForMap(MapType type, int width_px, int height_px);
+
+// The truth as a map: RGB truth radiance T(d_out) (times radiance_scale) at
+// every pixel with a direction, plus A = 1 where the truth ball really showed
+// the direction (not blind cone, rim band or outside the photo), else 0.
+// Throws InputError like ValidateMap.
+Image TruthMap(const Scene& truth, MapType type, int width_px, int height_px,
+               const Eigen::Matrix3d& output_from_world, const MapValidationOptions& options);
+
+// Compares a map (linear radiance; colour in channels 0..2, or 0 for grey)
+// with the truth. Throws InputError for bad options, a truth that does not
+// validate (ValidateScene) or whose environment file cannot be read, a map
+// whose size does not fit `type`, a map without colour channels, or an
+// output_from_world that is not a rotation.
+MapValidationResult ValidateMap(const Image& map, MapType type,
+                                const Eigen::Matrix3d& output_from_world, const Scene& truth,
+                                const MapValidationOptions& options);
+
+// What a fit produced: the outline of a detection and/or the camera and ball
+// of a calibration (a ball needs its camera).
+struct FitEstimate {
+  std::optional<Ellipse> outline;  // detection: balls[0].ellipse
+  std::optional<Camera> camera;    // calibration: camera
+  std::optional<MirrorBall> ball;  // calibration: balls[0]
+};
+
+struct FitValidationResult {
+  // Detection (when FitEstimate::outline).
+  bool has_detection = false;
+  bool truth_ellipse_available = false;  // false with lens distortion
+  Ellipse truth_ellipse;
+  Ellipse detected_ellipse;
+  Eigen::Vector2d center_offset_px = Eigen::Vector2d::Constant(NAN);  // detected - truth
+  double center_error_px = NAN;
+  double semi_major_error_px = NAN;  // detected - truth
+  double semi_minor_error_px = NAN;
+  double angle_error_deg = NAN;  // NaN when the truth is a circle
+  double outline_rms_px = NAN;   // truth outline points to the detected ellipse
+  double outline_max_px = NAN;
+
+  // Calibration (when FitEstimate::camera and ball).
+  bool has_calibration = false;
+  double axis_error_deg = NAN;
+  double eps_rel_error = NAN;    // eps / eps_true - 1
+  double focal_rel_error = NAN;  // fx / fx_true - 1
+  double fy_rel_error = NAN;
+  double principal_point_error_px = NAN;
+  double calib_outline_rms_px = NAN;  // truth outline points to the fitted cone's image
+  double calib_outline_max_px = NAN;
+  // Per disc sample; the weighted fields weigh samples equally (the grid is
+  // area-uniform on the disc, which is equal-solid-angle for eps = 0).
+  ErrorStats direction_error_deg;
+  // Disc samples whose photo position the fitted ball does not cover.
+  std::int64_t direction_misses = 0;
+};
+
+// Throws InputError for a truth that does not validate, an estimate for
+// another image size, or a bad rim band.
+FitValidationResult ValidateFit(const Scene& truth, const FitEstimate& estimate,
+                                double rim_band_deg = 3.0);
+
+// ---------------------------------------------------------------------------
+// The `mirrorball validate` command.
+
+struct ValidateOptions {
+  std::string truth_path;  // the render's truth JSON (required)
+  std::string map_path;    // a recovered map (EXR, HDR, ...); optional
+  // Projection name (mapgen/projection.h MapTypeName). Empty: from the map's
+  // `mirrorball:projection` attribute, else OpenEXR's envmap attribute
+  // (latlong, or cube for the strip). Given: overrides the metadata.
+  std::string projection;
+  std::string detection_path;  // `mirrorball detect` JSON; optional
+  std::string calib_path;      // calibration JSON (calibrate/calibration.h); optional
+  std::string json_path;       // write the report here; empty: not written
+  std::string heatmap_path;    // write the heat map here (needs map_path); PNG, JPEG, TIFF, EXR
+  // rim band, scale, floor, ...; alpha_channel is taken from the map file's
+  // channel named "A" (none: -1) and make_heatmap from heatmap_path.
+  MapValidationOptions map;
+
+  std::string ValidationError() const;
+};
+
+// Reads every input and checks it before anything is written (InputError
+// naming the file and the problem: missing or unreadable files, a truth that
+// does not parse or validate, a map without a known projection, a detection
+// or calibration for another image size), computes, writes the heat map
+// (mb::WriteImage) and the JSON report (mb::WriteTextFileAtomic) and returns
+// the JSON text.
+std::string RunValidate(const ValidateOptions& options);
+
+// A short human-readable table of a RunValidate report.
+std::string ValidationTableFromJson(const std::string& json_text);
+
+}  // namespace mb::synth
