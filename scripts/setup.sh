@@ -63,4 +63,4 @@ if [[ ! -f $build_dir/build.ninja ]]; then
   cmake -S . -B "$build_dir" -G Ninja "${cmake_args[@]}"
 fi
 cmake --build "$build_dir" -j "$jobs"
-echo "setup.sh: built $build_dir/app/mirrorball"
+echo "setup.sh: built $build_dir/mirrorball"
