@@ -52,12 +52,13 @@ jobs=$(nproc 2>/dev/null || echo 2)
 if [[ $mode == sanitize ]]; then
   build_dir=build-asan
   # -O1 (as the sanitizers' authors recommend) keeps the suite fast enough to
-  # run in CI; debug info for readable reports.
-  cmake_args=(-DCMAKE_BUILD_TYPE=RelWithDebInfo "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O1 -g"
+  # run in CI.
+  # -g1 (line tables) is enough for symbolised reports and compiles faster.
+  cmake_args=(-DCMAKE_BUILD_TYPE=RelWithDebInfo "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O1 -g1"
               -DMB_SANITIZE=ON -DMB_BUILD_BENCHMARKS=OFF)
 else
   build_dir=build
-  cmake_args=(-DCMAKE_BUILD_TYPE=RelWithDebInfo)
+  cmake_args=(-DCMAKE_BUILD_TYPE=Release)
 fi
 if [[ ! -f $build_dir/build.ninja ]]; then
   cmake -S . -B "$build_dir" -G Ninja "${cmake_args[@]}"
