@@ -25,6 +25,7 @@ int main(int argc, char** argv) {
   mb::app::AddRenderCommand(app);
   mb::app::AddValidateCommand(app);
   mb::app::AddConvertCommand(app);
+  mb::app::AddBatchCommand(app);
 
   // A first word that is neither a flag nor a command is a typo: say so
   // (CLI11 would only say that a command is required).

@@ -16,3 +16,16 @@ mb_add_test(peer_test
   SRCS exrenvmap_test.cc cli_runner.cc
   DEPS mb_mapgen mb_capture
   LABELS integration)
+
+# Batch processing: manifests, shards, idempotent re-runs (in process, with
+# the CLI's own option parser), and the `batch` command.
+mb_add_test(batch_test
+  SRCS batch_test.cc cli_runner.cc
+  DEPS mb_pipeline mb_app_flags mb_synth mb_core nlohmann_json::nlohmann_json
+  LABELS integration)
+
+mb_add_test(cli_batch_test
+  SRCS cli_batch_test.cc cli_runner.cc
+  DEPS mb_synth mb_core nlohmann_json::nlohmann_json
+  LABELS integration)
+add_dependencies(cli_batch_test mirrorball)

@@ -1,0 +1,87 @@
+#include "app/unwrap_flags.h"
+
+#include <algorithm>
+
+#include "core/error.h"
+#include "core/frames.h"
+
+namespace mb::app {
+
+void AddUnwrapFlags(CLI::App* cmd, UnwrapFlags* f) {
+  UnwrapJobOptions* opt = &f->job;
+  AddCalibrateFlags(cmd, &f->calibrate);
+  cmd->add_option("--latlong", opt->latlong_width,
+                  "Lat-long width in px (default 2.5 x the ball's radius in px)");
+  cmd->add_option("--cube", opt->cube_size, "Cube face size in px (default lat-long width / 4)");
+  cmd->add_option("--cube-layout", opt->cube_layout, "strip (default), hcross, vcross or faces");
+  cmd->add_option("--angular", opt->angular_size, "Also write an angular map of this size (px)");
+  cmd->add_option("--spheremap", opt->sphere_size,
+                  "Also write an orthographic sphere map of this size (px)");
+  cmd->add_flag("--no-latlong", f->no_latlong, "Do not write the lat-long map");
+  cmd->add_flag("--no-cube", f->no_cube, "Do not write the cube map");
+  cmd->add_option("--filter", f->filter, "nearest, bilinear or adaptive (default; alias ewa)");
+  cmd->add_option("--mapping", f->mapping,
+                  "exact (finite distance, default) or orthographic (other tools' assumption, "
+                  "for comparison)");
+  cmd->add_option("--rotate", f->rotate, "Rotate the output: yaw,pitch,roll in degrees")
+      ->delimiter(',')
+      ->expected(3);
+  cmd->add_option("--up", f->up, "World vector (output frame) that becomes +Y: X,Y,Z")
+      ->delimiter(',')
+      ->expected(3);
+  cmd->add_option("--rim-band-deg", opt->unwrap.rim_band_deg,
+                  "Directions this close to the blind cone get alpha 0 (default 2)");
+  cmd->add_flag("--density", opt->unwrap.density_channel,
+                "Add a channel D: photo pixels per steradian");
+  cmd->add_option("--format", f->format, "exr (half, default), exr-float or hdr");
+  cmd->add_flag("--no-preview", f->no_preview, "Do not write sRGB PNG previews");
+  cmd->add_option("--preview-exposure", opt->preview_exposure, "Preview exposure in stops");
+}
+
+UnwrapJobOptions ApplyUnwrapFlags(const UnwrapFlags& f) {
+  UnwrapJobOptions opt = f.job;
+  if (!SampleFilterFromName(f.filter, &opt.unwrap.filter)) {
+    throw InputError("--filter must be nearest, bilinear or adaptive (got '" + f.filter + "')");
+  }
+  if (f.mapping == "exact") {
+    opt.unwrap.mapping = BallMapping::kFiniteDistance;
+  } else if (f.mapping == "orthographic") {
+    opt.unwrap.mapping = BallMapping::kOrthographic;
+  } else {
+    throw InputError("--mapping must be exact or orthographic (got '" + f.mapping + "')");
+  }
+  if (!MapFileFormatFromName(f.format, &opt.format)) {
+    throw InputError("--format must be exr, exr-float or hdr (got '" + f.format + "')");
+  }
+  Eigen::Matrix3d rotation = Eigen::Matrix3d::Identity();
+  if (!f.up.empty()) {
+    const Eigen::Vector3d v(f.up[0], f.up[1], f.up[2]);
+    if (!(v.norm() > 0) || !v.allFinite()) throw InputError("--up must be a non-zero vector");
+    rotation = RotationFromUp(v);
+  }
+  if (!f.rotate.empty()) {
+    rotation = RotationFromYawPitchRoll(f.rotate[0], f.rotate[1], f.rotate[2]) * rotation;
+  }
+  opt.unwrap.rotation = rotation;
+  opt.preview = !f.no_preview;
+  opt.latlong = !f.no_latlong;
+  opt.cube = !f.no_cube;
+  ApplyCalibrateFlags(f.calibrate, &opt.calibrate);
+  return opt;
+}
+
+UnwrapJobOptions ParseUnwrapFlags(const std::vector<std::string>& args) {
+  UnwrapFlags flags;
+  CLI::App parser{"per-capture unwrap options", "options"};
+  AddUnwrapFlags(&parser, &flags);
+  // CLI11 takes a vector of arguments last first.
+  std::vector<std::string> reversed(args.rbegin(), args.rend());
+  try {
+    parser.parse(reversed);
+  } catch (const CLI::ParseError& e) {
+    throw InputError(e.what());
+  }
+  return ApplyUnwrapFlags(flags);
+}
+
+}  // namespace mb::app

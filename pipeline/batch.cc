@@ -1,0 +1,1008 @@
+#include "pipeline/batch.h"
+
+#include <unistd.h>
+
+#include <algorithm>
+#include <atomic>
+#include <cctype>
+#include <chrono>
+#include <cmath>
+#include <condition_variable>
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <iomanip>
+#include <iostream>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <random>
+#include <set>
+#include <sstream>
+#include <thread>
+
+#include <openssl/evp.h>
+#include <nlohmann/json.hpp>
+
+#include "capture/image_io.h"
+#include "core/check.h"
+#include "core/error.h"
+#include "core/file_util.h"
+#include "mb/version.h"
+
+namespace mb {
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+using Clock = std::chrono::steady_clock;
+
+constexpr int kMaxJobs = 64;
+constexpr size_t kMaxIdLength = 128;
+constexpr const char* kBatchFile = "batch.json";
+constexpr const char* kReportFile = "report.json";
+constexpr const char* kReservedIdPrefix = "batch_summary";
+// Part of every hash: bump it when what the hash covers changes.
+constexpr const char* kHashFormat = "mirrorball-batch-hash 1";
+
+double Seconds(Clock::time_point since) {
+  return std::chrono::duration<double>(Clock::now() - since).count();
+}
+
+std::string Where(const std::string& path, int line) {
+  return path + ":" + std::to_string(line) + ": ";
+}
+
+// ---------------------------------------------------------------- manifest
+
+std::string IdError(const std::string& id) {
+  if (id.empty()) return "the id is empty";
+  if (id.size() > kMaxIdLength) {
+    return "the id '" + id + "' is longer than " + std::to_string(kMaxIdLength) + " characters";
+  }
+  if (!std::isalnum(static_cast<unsigned char>(id[0]))) {
+    return "the id '" + id + "' must start with a letter or a digit";
+  }
+  for (const char c : id) {
+    if (!std::isalnum(static_cast<unsigned char>(c)) && c != '.' && c != '_' && c != '-') {
+      return "the id '" + id +
+             "' may only hold letters, digits, '.', '_' and '-' (it names a folder)";
+    }
+  }
+  if (id.rfind(kReservedIdPrefix, 0) == 0) {
+    return "the id '" + id + "' is reserved (it would clash with the batch summaries)";
+  }
+  return "";
+}
+
+std::string Lower(std::string s) {
+  for (char& c : s) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  return s;
+}
+
+std::string Trim(const std::string& s) {
+  const size_t b = s.find_first_not_of(" \t");
+  if (b == std::string::npos) return "";
+  const size_t e = s.find_last_not_of(" \t");
+  return s.substr(b, e - b + 1);
+}
+
+// Option keys as `unwrap` flags: "--cube_layout" and "cube-layout" are the
+// same key. Empty when the key cannot be a flag; the error says why.
+std::string NormaliseOptionKey(const std::string& key, std::string* error) {
+  std::string k = key;
+  while (!k.empty() && k[0] == '-') k.erase(0, 1);
+  std::replace(k.begin(), k.end(), '_', '-');
+  bool ok = !k.empty() && std::isalnum(static_cast<unsigned char>(k[0]));
+  for (const char c : k) {
+    ok &= (std::islower(static_cast<unsigned char>(c)) ||
+           std::isdigit(static_cast<unsigned char>(c)) || c == '-');
+  }
+  if (!ok) {
+    *error = "option '" + key + "' is not a flag name (lower-case letters, digits and '-')";
+    return "";
+  }
+  static const std::map<std::string, std::string> kReserved = {
+      {"out", "the output folder is OUT/<id>, from the batch's --out"},
+      {"calib", "give the calibration in the calib field"},
+      {"photos", "give the photos in the photos field"},
+      {"threads", "the batch shares its --threads between its --jobs"},
+      {"quiet", "the batch runs its captures quietly"},
+      {"help", "not an option"}};
+  const auto it = kReserved.find(k);
+  if (it != kReserved.end()) {
+    *error = "option '" + key + "' cannot be set per capture: " + it->second;
+    return "";
+  }
+  return k;
+}
+
+void AddOption(const std::string& key, const std::string& value, ManifestEntry* entry) {
+  std::string error;
+  const std::string k = NormaliseOptionKey(key, &error);
+  if (k.empty()) throw InputError(error);
+  if (!entry->options.emplace(k, value).second) {
+    throw InputError("option '" + k + "' is given twice");
+  }
+}
+
+std::string JsonValueText(const json& v, const std::string& key) {
+  if (v.is_string()) return v.get<std::string>();
+  if (v.is_boolean()) return v.get<bool>() ? "true" : "false";
+  if (v.is_number()) return v.dump();
+  if (v.is_array()) {
+    std::string text;
+    for (const json& e : v) {
+      if (!e.is_number() && !e.is_string()) {
+        throw InputError("options." + key + ": array elements must be numbers or strings");
+      }
+      text += (text.empty() ? "" : ",") + (e.is_string() ? e.get<std::string>() : e.dump());
+    }
+    return text;
+  }
+  throw InputError("options." + key + ": must be a string, number, boolean or array");
+}
+
+ManifestEntry ParseJsonLine(const std::string& line_text) {
+  json j;
+  try {
+    j = json::parse(line_text);
+  } catch (const json::parse_error& e) {
+    throw InputError(std::string("not valid JSON: ") + e.what());
+  }
+  if (!j.is_object()) throw InputError("a line must be a JSON object");
+  ManifestEntry entry;
+  for (const auto& [key, value] : j.items()) {
+    if (key == "id") {
+      if (!value.is_string()) throw InputError("id must be a string");
+      entry.id = value.get<std::string>();
+    } else if (key == "photos") {
+      if (value.is_string()) {
+        entry.photos.push_back(value.get<std::string>());
+      } else if (value.is_array()) {
+        for (const json& p : value) {
+          if (!p.is_string()) throw InputError("photos must be strings");
+          entry.photos.push_back(p.get<std::string>());
+        }
+      } else {
+        throw InputError("photos must be an array of paths (or one path)");
+      }
+    } else if (key == "calib") {
+      if (!value.is_string() && !value.is_null()) throw InputError("calib must be a path");
+      if (value.is_string()) entry.calib = value.get<std::string>();
+    } else if (key == "options") {
+      if (!value.is_object()) throw InputError("options must be an object");
+      for (const auto& [k, v] : value.items()) AddOption(k, JsonValueText(v, k), &entry);
+    } else {
+      throw InputError("unknown field '" + key + "' (fields: id, photos, calib, options)");
+    }
+  }
+  if (!j.contains("id")) throw InputError("no id");
+  return entry;
+}
+
+// One CSV record (RFC 4180 quoting within a line).
+std::vector<std::string> SplitCsvLine(const std::string& line) {
+  std::vector<std::string> fields;
+  std::string field;
+  bool quoted = false, was_quoted = false;
+  for (size_t i = 0; i < line.size(); ++i) {
+    const char c = line[i];
+    if (quoted) {
+      if (c == '"' && i + 1 < line.size() && line[i + 1] == '"') {
+        field += '"';
+        ++i;
+      } else if (c == '"') {
+        quoted = false;
+      } else {
+        field += c;
+      }
+    } else if (c == '"' && Trim(field).empty() && !was_quoted) {
+      field.clear();
+      quoted = was_quoted = true;
+    } else if (c == ',') {
+      fields.push_back(was_quoted ? field : Trim(field));
+      field.clear();
+      was_quoted = false;
+    } else if (was_quoted && c != ' ' && c != '\t') {
+      throw InputError("text after a closing quote");
+    } else if (!was_quoted) {
+      field += c;
+    }
+  }
+  if (quoted) throw InputError("unterminated quote");
+  fields.push_back(was_quoted ? field : Trim(field));
+  return fields;
+}
+
+std::vector<std::string> SplitList(const std::string& text, char sep) {
+  std::vector<std::string> items;
+  std::string item;
+  std::istringstream is(text);
+  while (std::getline(is, item, sep)) {
+    item = Trim(item);
+    if (!item.empty()) items.push_back(item);
+  }
+  return items;
+}
+
+struct CsvColumns {
+  int id = -1, photos = -1, calib = -1, options = -1;
+  size_t count = 0;
+};
+
+CsvColumns ParseCsvHeader(const std::vector<std::string>& fields) {
+  CsvColumns cols;
+  cols.count = fields.size();
+  for (size_t i = 0; i < fields.size(); ++i) {
+    const std::string name = Lower(fields[i]);
+    int* col = name == "id"        ? &cols.id
+               : name == "photos"  ? &cols.photos
+               : name == "calib"   ? &cols.calib
+               : name == "options" ? &cols.options
+                                   : nullptr;
+    if (!col) {
+      throw InputError("unknown column '" + fields[i] +
+                       "' in the header (columns: id, photos, calib, options)");
+    }
+    if (*col >= 0) throw InputError("column '" + fields[i] + "' is named twice in the header");
+    *col = static_cast<int>(i);
+  }
+  if (cols.id < 0 || cols.photos < 0) {
+    throw InputError("the first line must be a header naming the columns, at least id,photos");
+  }
+  return cols;
+}
+
+ManifestEntry ParseCsvRecord(const std::vector<std::string>& fields, const CsvColumns& cols) {
+  if (fields.size() != cols.count) {
+    throw InputError(std::to_string(fields.size()) + " fields, but the header has " +
+                     std::to_string(cols.count) + " (quote fields that hold commas)");
+  }
+  ManifestEntry entry;
+  entry.id = fields[cols.id];
+  entry.photos = SplitList(fields[cols.photos], ';');
+  if (cols.calib >= 0) entry.calib = fields[cols.calib];
+  if (cols.options >= 0) {
+    for (const std::string& item : SplitList(fields[cols.options], ';')) {
+      const size_t eq = item.find('=');
+      if (eq == std::string::npos) {
+        AddOption(item, "true", &entry);
+      } else {
+        AddOption(Trim(item.substr(0, eq)), Trim(item.substr(eq + 1)), &entry);
+      }
+    }
+  }
+  return entry;
+}
+
+bool IsSkippedLine(const std::string& line) {
+  const std::string t = Trim(line);
+  return t.empty() || t[0] == '#';
+}
+
+// ------------------------------------------------------------------ hashing
+
+class Sha256 {
+ public:
+  Sha256() : ctx_(EVP_MD_CTX_new(), EVP_MD_CTX_free) {
+    MB_CHECK(ctx_ != nullptr);
+    MB_CHECK(EVP_DigestInit_ex(ctx_.get(), EVP_sha256(), nullptr) == 1);
+  }
+  void Update(const void* data, size_t size) {
+    MB_CHECK(EVP_DigestUpdate(ctx_.get(), data, size) == 1);
+  }
+  void Update(const std::string& text) { Update(text.data(), text.size()); }
+  // A length-prefixed field, so that no two sequences of fields hash alike.
+  void Field(const std::string& text) {
+    Update(std::to_string(text.size()) + ":");
+    Update(text);
+  }
+  void FileContents(const std::string& path, const std::string& what) {
+    std::error_code ec;
+    if (!fs::exists(path, ec)) throw InputError(path + ": the " + what + " does not exist");
+    std::ifstream in(path, std::ios::binary);
+    const auto size = fs::file_size(path, ec);
+    if (!in || ec) throw InputError(path + ": cannot read the " + what);
+    Update(std::to_string(size) + ":");
+    std::vector<char> buffer(1 << 20);
+    std::uintmax_t total = 0;
+    while (in) {
+      in.read(buffer.data(), static_cast<std::streamsize>(buffer.size()));
+      const std::streamsize n = in.gcount();
+      if (n > 0) Update(buffer.data(), static_cast<size_t>(n));
+      total += static_cast<std::uintmax_t>(n);
+    }
+    if (in.bad() || total != size) throw InputError(path + ": cannot read the " + what);
+  }
+  std::string HexDigest() {
+    unsigned char digest[EVP_MAX_MD_SIZE];
+    unsigned int length = 0;
+    MB_CHECK(EVP_DigestFinal_ex(ctx_.get(), digest, &length) == 1);
+    std::ostringstream os;
+    for (unsigned int i = 0; i < length; ++i) {
+      os << std::hex << std::setw(2) << std::setfill('0') << static_cast<int>(digest[i]);
+    }
+    return os.str();
+  }
+
+ private:
+  std::unique_ptr<EVP_MD_CTX, void (*)(EVP_MD_CTX*)> ctx_;
+};
+
+bool IsFileValued(const std::string& key) {
+  const auto& keys = FileValuedOptions();
+  return std::find(keys.begin(), keys.end(), key) != keys.end();
+}
+
+// ----------------------------------------------------------------- outputs
+
+// What a completed capture's batch.json says. Deterministic (no times, no
+// output folder) so that equal work gives equal bytes.
+std::string BatchRecordText(const ManifestEntry& entry, const std::string& hash,
+                            const fs::path& folder) {
+  json outputs = json::array();
+  std::vector<std::string> names;
+  for (const auto& e : fs::directory_iterator(folder)) {
+    if (e.is_regular_file()) names.push_back(e.path().filename().string());
+  }
+  std::sort(names.begin(), names.end());
+  for (const std::string& name : names) {
+    // The report's size varies with the timings it records; it is checked
+    // by parsing it instead.
+    if (name == kReportFile) {
+      outputs.push_back({{"file", name}});
+    } else {
+      outputs.push_back({{"file", name}, {"bytes", fs::file_size(folder / name)}});
+    }
+  }
+  json record;
+  record["id"] = entry.id;
+  record["hash"] = hash;
+  record["tool"] = std::string("mirrorball ") + kVersion;
+  record["photos"] = entry.photos;
+  record["calib"] = entry.calib;
+  record["options"] = entry.options;
+  record["outputs"] = outputs;
+  return record.dump(2) + "\n";
+}
+
+// True when `folder` holds a batch.json with this hash and all the outputs it
+// lists, with their sizes.
+bool IsComplete(const fs::path& folder, const std::string& hash) {
+  std::error_code ec;
+  const fs::path record_path = folder / kBatchFile;
+  if (!fs::is_regular_file(record_path, ec)) return false;
+  try {
+    const json record = json::parse(ReadTextFile(record_path.string()));
+    if (record.value("hash", "") != hash) return false;
+    const json& outputs = record.at("outputs");
+    if (!outputs.is_array() || outputs.empty()) return false;
+    bool has_report = false;
+    for (const json& o : outputs) {
+      const std::string name = o.at("file").get<std::string>();
+      const fs::path file = folder / name;
+      if (name == kReportFile) {
+        has_report = true;
+        // Parsing throws when it is truncated.
+        if (!json::parse(ReadTextFile(file.string())).is_object()) return false;
+        continue;
+      }
+      const auto size = fs::file_size(file, ec);
+      if (ec || size != o.at("bytes").get<std::uintmax_t>()) return false;
+    }
+    if (!has_report) return false;
+  } catch (const std::exception&) {
+    return false;  // unreadable or malformed: not complete, redo
+  }
+  return true;
+}
+
+// A new folder `parent`/`prefix`XXXXXX (random letters and digits, which
+// never hold a '-'), made with the process's umask like any other output.
+fs::path MakeTempDir(const fs::path& parent, const std::string& prefix) {
+  static const char kChars[] = "abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789";
+  thread_local std::mt19937_64 rng(std::random_device{}());
+  std::uniform_int_distribution<int> pick(0, static_cast<int>(sizeof(kChars)) - 2);
+  std::error_code ec;
+  for (int attempt = 0; attempt < 100; ++attempt) {
+    std::string name = prefix;
+    for (int i = 0; i < 6; ++i) name += kChars[pick(rng)];
+    const fs::path path = parent / name;
+    if (fs::create_directory(path, ec)) return path;
+    if (ec) break;  // not "already exists": a real error
+  }
+  throw InputError((parent / prefix).string() + "...: cannot create a temporary folder" +
+                       (ec ? ": " + ec.message() : ""),
+                   kExitOutputError);
+}
+
+std::string TempPrefix(const std::string& id) { return "." + id + ".tmp-"; }
+std::string OldPrefix(const std::string& id) { return "." + id + ".old-"; }
+
+// Moves the finished folder into place. An older folder is moved aside
+// first (a directory can only be renamed onto an empty one) and removed
+// after; in between OUT/<id> is absent, which reads as "not done".
+void Publish(const fs::path& tmp, const fs::path& dest, const std::string& id) {
+  std::error_code ec;
+  const fs::path out = dest.parent_path();
+  if (fs::exists(fs::symlink_status(dest, ec))) {
+    const fs::path old = MakeTempDir(out, OldPrefix(id));
+    if (std::rename(dest.c_str(), old.c_str()) != 0) {
+      const std::string why = std::strerror(errno);
+      fs::remove(old, ec);
+      throw InputError(dest.string() + ": cannot replace the older outputs: " + why,
+                       kExitOutputError);
+    }
+    if (std::rename(tmp.c_str(), dest.c_str()) != 0) {
+      throw InputError(
+          dest.string() + ": cannot move the outputs into place: " + std::strerror(errno),
+          kExitOutputError);
+    }
+    fs::remove_all(old, ec);
+    return;
+  }
+  if (std::rename(tmp.c_str(), dest.c_str()) != 0) {
+    throw InputError(
+        dest.string() + ": cannot move the outputs into place: " + std::strerror(errno),
+        kExitOutputError);
+  }
+}
+
+// ------------------------------------------------------------- scheduling
+
+// Memory for the captures that run at once, granted first come first served
+// (a big capture is not starved by small ones behind it). A request that
+// does not fit even alone is granted when nothing else runs.
+class MemoryBudget {
+ public:
+  explicit MemoryBudget(double budget_mb) : budget_mb_(budget_mb) {}
+  void Acquire(double mb) {
+    std::unique_lock<std::mutex> lock(mutex_);
+    const std::uint64_t ticket = next_ticket_++;
+    cv_.wait(lock,
+             [&] { return ticket == serving_ && (running_ == 0 || used_mb_ + mb <= budget_mb_); });
+    ++serving_;
+    ++running_;
+    used_mb_ += mb;
+    cv_.notify_all();
+  }
+  void Release(double mb) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    --running_;
+    used_mb_ -= mb;
+    cv_.notify_all();
+  }
+
+ private:
+  std::mutex mutex_;
+  std::condition_variable cv_;
+  const double budget_mb_;
+  double used_mb_ = 0.0;
+  int running_ = 0;
+  std::uint64_t next_ticket_ = 0, serving_ = 0;
+};
+
+class Progress {
+ public:
+  Progress(bool enabled, int total) : enabled_(enabled), total_(total), start_(Clock::now()) {}
+  void Started() {
+    std::lock_guard<std::mutex> lock(mutex_);
+    ++running_;
+  }
+  void Finished(CaptureStatus status, bool was_running) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (was_running) --running_;
+    (status == CaptureStatus::kDone      ? done_
+     : status == CaptureStatus::kSkipped ? skipped_
+                                         : failed_)++;
+    ++finished_;
+    changed_.notify_all();
+  }
+  // Redraws about once a second until every capture has finished.
+  void WaitAndDraw() {
+    std::unique_lock<std::mutex> lock(mutex_);
+    Clock::time_point drawn = Clock::now() - std::chrono::seconds(1);
+    while (finished_ < total_) {
+      // At most five times a second (thousands of skips take no time).
+      if (enabled_ && Seconds(drawn) > 0.2) {
+        Draw();
+        drawn = Clock::now();
+      }
+      changed_.wait_for(lock, std::chrono::milliseconds(250));
+    }
+    if (enabled_) {
+      Draw();
+      std::cerr << "\n";
+    }
+  }
+
+ private:
+  void Draw() const {
+    const double elapsed_s = Seconds(start_);
+    const int worked = done_ + failed_;  // skips take no time: not in the rate
+    const int remaining = total_ - finished_;
+    std::ostringstream os;
+    os << "\r\033[Kbatch: " << finished_ << "/" << total_ << "  done " << done_ << ", skipped "
+       << skipped_ << ", failed " << failed_ << ", running " << running_ << ", remaining "
+       << remaining;
+    if (worked > 0 && elapsed_s > 0) {
+      const double per_min = 60.0 * worked / elapsed_s;
+      os << std::fixed << std::setprecision(1) << "  |  " << per_min << " captures/min";
+      if (remaining > 0) {
+        const double eta_s = remaining * elapsed_s / worked;
+        if (eta_s < 120) {
+          os << ", about " << std::lround(eta_s) << " s left";
+        } else if (eta_s < 7200) {
+          os << ", about " << std::lround(eta_s / 60) << " min left";
+        } else {
+          os << ", about " << std::setprecision(1) << eta_s / 3600 << " h left";
+        }
+      }
+    }
+    std::cerr << os.str() << std::flush;
+  }
+
+  std::mutex mutex_;
+  std::condition_variable changed_;
+  const bool enabled_;
+  const int total_;
+  const Clock::time_point start_;
+  int done_ = 0, skipped_ = 0, failed_ = 0, running_ = 0, finished_ = 0;
+};
+
+std::optional<double> ReadNumberFile(const char* path) {
+  std::ifstream in(path);
+  std::string text;
+  if (!(in >> text) || text == "max") return std::nullopt;
+  try {
+    return std::stod(text);
+  } catch (const std::exception&) {
+    return std::nullopt;
+  }
+}
+
+}  // namespace
+
+// ------------------------------------------------------------------ public
+
+bool ManifestFormatFromName(const std::string& name, ManifestFormat* format) {
+  if (name == "auto") {
+    *format = ManifestFormat::kAuto;
+  } else if (name == "jsonl") {
+    *format = ManifestFormat::kJsonLines;
+  } else if (name == "csv") {
+    *format = ManifestFormat::kCsv;
+  } else {
+    return false;
+  }
+  return true;
+}
+
+Manifest ParseManifest(const std::string& text, const std::string& path, ManifestFormat format) {
+  Manifest manifest;
+  manifest.path = path;
+  std::error_code ec;
+  manifest.base_dir = fs::absolute(fs::path(path), ec).parent_path().lexically_normal().string();
+
+  std::vector<std::string> lines;
+  {
+    std::istringstream is(text);
+    std::string line;
+    while (std::getline(is, line)) {
+      if (!line.empty() && line.back() == '\r') line.pop_back();
+      lines.push_back(line);
+    }
+    // A UTF-8 byte order mark (spreadsheet exports).
+    if (!lines.empty() && lines[0].rfind("\xEF\xBB\xBF", 0) == 0) lines[0].erase(0, 3);
+  }
+  if (format == ManifestFormat::kAuto) {
+    const std::string ext = Lower(fs::path(path).extension().string());
+    if (ext == ".csv") {
+      format = ManifestFormat::kCsv;
+    } else if (ext == ".jsonl" || ext == ".ndjson" || ext == ".json") {
+      format = ManifestFormat::kJsonLines;
+    } else {
+      format = ManifestFormat::kCsv;
+      for (const std::string& line : lines) {
+        if (IsSkippedLine(line)) continue;
+        if (Trim(line)[0] == '{') format = ManifestFormat::kJsonLines;
+        break;
+      }
+    }
+  }
+
+  std::optional<CsvColumns> columns;
+  std::map<std::string, int> id_lines;  // lower-case id -> line
+  for (size_t i = 0; i < lines.size(); ++i) {
+    const int line_number = static_cast<int>(i) + 1;
+    if (IsSkippedLine(lines[i])) continue;
+    ManifestEntry entry;
+    try {
+      if (format == ManifestFormat::kJsonLines) {
+        entry = ParseJsonLine(lines[i]);
+      } else if (!columns) {
+        columns = ParseCsvHeader(SplitCsvLine(lines[i]));
+        continue;
+      } else {
+        entry = ParseCsvRecord(SplitCsvLine(lines[i]), *columns);
+      }
+      const std::string id_error = IdError(entry.id);
+      if (!id_error.empty()) throw InputError(id_error);
+      if (entry.photos.empty()) throw InputError("capture '" + entry.id + "' has no photos");
+      for (const std::string& p : entry.photos) {
+        if (p.empty()) throw InputError("capture '" + entry.id + "' has an empty photo path");
+      }
+      const auto [it, inserted] = id_lines.emplace(Lower(entry.id), line_number);
+      if (!inserted) {
+        throw InputError("the id '" + entry.id + "' is already used on line " +
+                         std::to_string(it->second) + " (ids must be unique, ignoring case)");
+      }
+    } catch (const InputError& e) {
+      throw InputError(Where(path, line_number) + e.what());
+    }
+    entry.line = line_number;
+    manifest.entries.push_back(std::move(entry));
+  }
+  if (manifest.entries.empty()) throw InputError(path + ": the manifest lists no captures");
+  return manifest;
+}
+
+Manifest ReadManifest(const std::string& path, ManifestFormat format) {
+  return ParseManifest(ReadTextFile(path), path, format);
+}
+
+std::string ResolveManifestPath(const Manifest& manifest, const std::string& path) {
+  const fs::path p(path);
+  if (p.is_absolute()) return p.lexically_normal().string();
+  return (fs::path(manifest.base_dir) / p).lexically_normal().string();
+}
+
+std::vector<std::string> UnwrapFlagArgs(const Manifest& manifest, const ManifestEntry& entry) {
+  std::vector<std::string> args;
+  for (const auto& [key, value] : entry.options) {
+    const std::string v = IsFileValued(key) ? ResolveManifestPath(manifest, value) : value;
+    args.push_back("--" + key + "=" + v);
+  }
+  return args;
+}
+
+bool ParseShard(const std::string& text, int* index, int* count) {
+  const size_t slash = text.find('/');
+  if (slash == std::string::npos || slash == 0 || slash + 1 == text.size()) return false;
+  const std::string a = text.substr(0, slash), b = text.substr(slash + 1);
+  auto digits = [](const std::string& s) {
+    return s.size() <= 9 &&
+           std::all_of(s.begin(), s.end(), [](unsigned char c) { return std::isdigit(c) != 0; });
+  };
+  if (!digits(a) || !digits(b)) return false;
+  const int i = std::stoi(a), n = std::stoi(b);
+  if (n < 1 || i >= n) return false;
+  *index = i;
+  *count = n;
+  return true;
+}
+
+std::vector<BatchCapture> PrepareCaptures(const Manifest& manifest,
+                                          const UnwrapFlagParser& parse_flags) {
+  std::vector<BatchCapture> captures;
+  captures.reserve(manifest.entries.size());
+  for (const ManifestEntry& entry : manifest.entries) {
+    BatchCapture capture;
+    capture.entry = entry;
+    try {
+      capture.job = parse_flags(UnwrapFlagArgs(manifest, entry));
+      capture.job.photos.clear();
+      for (const std::string& p : entry.photos) {
+        capture.job.photos.push_back(ResolveManifestPath(manifest, p));
+      }
+      capture.job.calib_path =
+          entry.calib.empty() ? "" : ResolveManifestPath(manifest, entry.calib);
+      capture.job.out_dir = entry.id;  // for the check only; RunBatch sets the real one
+      const std::string error = capture.job.ValidationError();
+      if (!error.empty()) throw InputError(error);
+    } catch (const InputError& e) {
+      throw InputError(Where(manifest.path, entry.line) + "capture '" + entry.id +
+                       "': " + e.what());
+    }
+    captures.push_back(std::move(capture));
+  }
+  return captures;
+}
+
+std::string BatchOptions::ValidationError() const {
+  if (out_dir.empty()) return "no output folder given (--out)";
+  if (shard_count < 1 || shard_index < 0 || shard_index >= shard_count) {
+    return "--shard must be I/N with 0 <= I < N (got " + std::to_string(shard_index) + "/" +
+           std::to_string(shard_count) + ")";
+  }
+  if (jobs < 1 || jobs > kMaxJobs) {
+    return "--jobs must be between 1 and " + std::to_string(kMaxJobs) + " (got " +
+           std::to_string(jobs) + ")";
+  }
+  if (threads < 0 || threads > 1024) return "--threads must be between 0 and 1024";
+  if (!(memory_budget_mb >= 0) || !std::isfinite(memory_budget_mb)) {
+    return "--memory-budget-mb must be positive";
+  }
+  return "";
+}
+
+const char* CaptureStatusName(CaptureStatus status) {
+  switch (status) {
+    case CaptureStatus::kDone:
+      return "done";
+    case CaptureStatus::kSkipped:
+      return "skipped";
+    case CaptureStatus::kFailed:
+      return "failed";
+  }
+  return "?";
+}
+
+int BatchResult::ExitStatus() const { return failed > 0 ? kExitFailure : kExitOk; }
+
+std::string BatchSummaryFileName(int shard_index, int shard_count) {
+  if (shard_count <= 1) return "batch_summary.json";
+  return "batch_summary.shard-" + std::to_string(shard_index) + "-of-" +
+         std::to_string(shard_count) + ".json";
+}
+
+std::string CaptureHash(const Manifest& manifest, const BatchCapture& capture) {
+  const ManifestEntry& entry = capture.entry;
+  Sha256 sha;
+  sha.Field(kHashFormat);
+  sha.Field(kVersion);
+  sha.Field("photos " + std::to_string(entry.photos.size()));
+  for (const std::string& p : entry.photos) {
+    sha.Field(p);
+    sha.FileContents(ResolveManifestPath(manifest, p), "photo");
+  }
+  sha.Field("calib");
+  sha.Field(entry.calib);
+  if (!entry.calib.empty()) {
+    sha.FileContents(ResolveManifestPath(manifest, entry.calib), "calibration");
+  }
+  sha.Field("options " + std::to_string(entry.options.size()));
+  for (const auto& [key, value] : entry.options) {  // std::map: sorted by key
+    sha.Field(key);
+    sha.Field(value);
+    if (IsFileValued(key)) sha.FileContents(ResolveManifestPath(manifest, value), key + " file");
+  }
+  return "sha256:" + sha.HexDigest();
+}
+
+// Peak memory of one capture. Measured (GNU time's maximum resident set
+// size of `mirrorball unwrap`, minus the 133 MB of a process that only
+// prints its version: code and libraries, paid once per process) on a
+// 3000 x 2000 8-bit render with default maps (lat-long 1480 x 740, cube
+// 370): 112 MB with a calibration file, 313 MB when the ball is detected and
+// fitted. The constants below overestimate both, to be safe: 142 and 346 MB
+// with the map sizes given, 227 and 431 MB when the lat-long width is left to
+// the job (the estimate then takes the largest ball the photo can hold).
+double EstimateCapturePeakMb(const UnwrapJobOptions& job) {
+  // Per photo pixel, every photo: the decoded float RGB and the file's buffer.
+  constexpr double kBytesPerPhotoPixel = 16.0;
+  // Per pixel of the largest photo, once: detection's working images.
+  constexpr double kDetectBytesPerPixel = 34.0;
+  // Per pixel of the largest photo, once, for several photos: the merged
+  // image.
+  constexpr double kMergeBytesPerPixel = 16.0;
+  // Per map pixel: float RGBA, the layout copy, the preview, the encoder.
+  constexpr double kBytesPerMapPixel = 24.0;
+  double photos_px = 0.0, largest_px = 0.0;
+  int min_side = 0;
+  for (const std::string& p : job.photos) {
+    int w = 0, h = 0, c = 0;
+    ReadImageMetadata(p, &w, &h, &c);
+    const double px = static_cast<double>(w) * h;
+    photos_px += px;
+    largest_px = std::max(largest_px, px);
+    min_side = min_side ? std::min({min_side, w, h}) : std::min(w, h);
+  }
+  double bytes = photos_px * kBytesPerPhotoPixel;
+  if (job.calib_path.empty()) bytes += largest_px * kDetectBytesPerPixel;
+  if (job.photos.size() > 1) bytes += largest_px * kMergeBytesPerPixel;
+  // Without a width, the job makes the lat-long 2.5 x the ball's radius:
+  // at most 1.25 x the photo's shorter side.
+  const double latlong_w = job.latlong_width > 0 ? job.latlong_width : 1.25 * min_side;
+  const double cube_n = job.cube_size > 0 ? job.cube_size : latlong_w / 4;
+  double map_px = 0.0;
+  if (job.latlong) map_px += latlong_w * latlong_w / 2;
+  if (job.cube) map_px += 6 * cube_n * cube_n;
+  map_px += static_cast<double>(job.angular_size) * job.angular_size;
+  map_px += static_cast<double>(job.sphere_size) * job.sphere_size;
+  bytes += map_px * kBytesPerMapPixel;
+  return bytes / 1e6;
+}
+
+double DefaultMemoryBudgetMb() {
+  const long pages = ::sysconf(_SC_PHYS_PAGES);
+  const long page_size = ::sysconf(_SC_PAGE_SIZE);
+  double bytes = pages > 0 && page_size > 0 ? static_cast<double>(pages) * page_size : 4e9;
+  // cgroup v2, then v1 (a container's limit; "max" or a huge number: none).
+  for (const char* path :
+       {"/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory/memory.limit_in_bytes"}) {
+    const std::optional<double> limit = ReadNumberFile(path);
+    if (limit && *limit > 0 && *limit < bytes) bytes = *limit;
+  }
+  return 0.5 * bytes / 1e6;
+}
+
+BatchResult RunBatch(const Manifest& manifest, const std::vector<BatchCapture>& captures,
+                     const BatchOptions& options) {
+  const Clock::time_point start = Clock::now();
+  const std::string error = options.ValidationError();
+  if (!error.empty()) throw InputError(error);
+
+  std::error_code ec;
+  const fs::path out(options.out_dir);
+  if (!fs::is_directory(out, ec)) {
+    const fs::path parent = fs::absolute(out, ec).parent_path();
+    if (!fs::is_directory(parent, ec)) {
+      throw InputError(options.out_dir + ": cannot create the output folder: " + parent.string() +
+                           " does not exist",
+                       kExitOutputError);
+    }
+    // Another shard may create it at the same moment: that is fine.
+    fs::create_directory(out, ec);
+    if (!fs::is_directory(out, ec)) {
+      throw InputError(options.out_dir + ": cannot create the output folder", kExitOutputError);
+    }
+  }
+
+  std::vector<size_t> mine;  // indices into captures
+  for (size_t k = 0; k < captures.size(); ++k) {
+    if (static_cast<int>(k % options.shard_count) == options.shard_index) mine.push_back(k);
+  }
+
+  // Temporary folders of this shard's captures, left by an interrupted run.
+  {
+    std::set<std::string> prefixes;
+    for (const size_t k : mine) {
+      prefixes.insert(TempPrefix(captures[k].entry.id));
+      prefixes.insert(OldPrefix(captures[k].entry.id));
+    }
+    std::vector<fs::path> stale;
+    for (const auto& e : fs::directory_iterator(out, ec)) {
+      const std::string name = e.path().filename().string();
+      if (name.size() < 2 || name[0] != '.') continue;
+      const size_t dash = name.rfind('-');
+      if (dash != std::string::npos && prefixes.count(name.substr(0, dash + 1))) {
+        stale.push_back(e.path());
+      }
+    }
+    for (const fs::path& p : stale) fs::remove_all(p, ec);
+  }
+
+  BatchResult result;
+  result.memory_budget_mb =
+      options.memory_budget_mb > 0 ? options.memory_budget_mb : DefaultMemoryBudgetMb();
+  const int total_threads =
+      options.threads > 0 ? options.threads
+                          : std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
+  result.threads_per_capture = std::max(1, total_threads / options.jobs);
+  result.captures.resize(mine.size());
+
+  MemoryBudget budget(result.memory_budget_mb);
+  Progress progress(options.progress, static_cast<int>(mine.size()));
+  std::atomic<size_t> next{0};
+
+  auto process = [&](const BatchCapture& capture, CaptureOutcome* outcome) {
+    const Clock::time_point t0 = Clock::now();
+    const fs::path dest = out / capture.entry.id;
+    bool running = false;
+    double reserved_mb = 0.0;
+    fs::path tmp;
+    try {
+      outcome->hash = CaptureHash(manifest, capture);
+      if (IsComplete(dest, outcome->hash)) {
+        outcome->status = CaptureStatus::kSkipped;
+      } else {
+        UnwrapJobOptions job = capture.job;
+        outcome->memory_estimate_mb = EstimateCapturePeakMb(job);
+        budget.Acquire(outcome->memory_estimate_mb);
+        reserved_mb = outcome->memory_estimate_mb;
+        progress.Started();
+        running = true;
+        tmp = MakeTempDir(out, TempPrefix(capture.entry.id));
+        job.out_dir = tmp.string();
+        job.quiet = true;
+        job.unwrap.threads = result.threads_per_capture;
+        job.calibrate.detect.threads = result.threads_per_capture;
+        RunUnwrapJob(job);
+        WriteTextFileAtomic((tmp / kBatchFile).string(),
+                            BatchRecordText(capture.entry, outcome->hash, tmp));
+        Publish(tmp, dest, capture.entry.id);
+        tmp.clear();
+        outcome->status = CaptureStatus::kDone;
+      }
+    } catch (const InputError& e) {
+      outcome->status = CaptureStatus::kFailed;
+      outcome->error = e.what();
+      outcome->exit_status = e.exit_status();
+    } catch (const std::exception& e) {
+      outcome->status = CaptureStatus::kFailed;
+      outcome->error = e.what();
+      outcome->exit_status = kExitFailure;
+    }
+    if (!tmp.empty()) fs::remove_all(tmp, ec);
+    if (reserved_mb > 0) budget.Release(reserved_mb);
+    outcome->seconds = Seconds(t0);
+    progress.Finished(outcome->status, running);
+  };
+
+  const int workers = std::min<int>(options.jobs, static_cast<int>(mine.size()));
+  std::vector<std::thread> threads;
+  for (int w = 0; w < workers; ++w) {
+    threads.emplace_back([&] {
+      for (size_t i = next++; i < mine.size(); i = next++) {
+        const BatchCapture& capture = captures[mine[i]];
+        CaptureOutcome* outcome = &result.captures[i];
+        outcome->id = capture.entry.id;
+        outcome->line = capture.entry.line;
+        process(capture, outcome);
+      }
+    });
+  }
+  progress.WaitAndDraw();
+  for (std::thread& t : threads) t.join();
+
+  json list = json::array();
+  for (const CaptureOutcome& o : result.captures) {
+    (o.status == CaptureStatus::kDone      ? result.done
+     : o.status == CaptureStatus::kSkipped ? result.skipped
+                                           : result.failed)++;
+    json c = {{"id", o.id},
+              {"line", o.line},
+              {"status", CaptureStatusName(o.status)},
+              {"seconds", o.seconds},
+              {"hash", o.hash}};
+    if (o.status == CaptureStatus::kFailed) {
+      c["error"] = o.error;
+      c["exit_status"] = o.exit_status;
+    }
+    if (o.memory_estimate_mb > 0) c["memory_estimate_mb"] = o.memory_estimate_mb;
+    list.push_back(c);
+  }
+  result.seconds = Seconds(start);
+  json summary;
+  summary["tool"] = std::string("mirrorball ") + kVersion;
+  summary["manifest"] = manifest.path;
+  summary["shard"] = {{"index", options.shard_index}, {"count", options.shard_count}};
+  summary["jobs"] = options.jobs;
+  summary["threads_per_capture"] = result.threads_per_capture;
+  summary["memory_budget_mb"] = result.memory_budget_mb;
+  summary["counts"] = {{"captures", result.captures.size()},
+                       {"done", result.done},
+                       {"skipped", result.skipped},
+                       {"failed", result.failed}};
+  summary["seconds"] = result.seconds;
+  summary["exit_status"] = result.ExitStatus();
+  summary["captures"] = list;
+  result.summary_path =
+      (out / BatchSummaryFileName(options.shard_index, options.shard_count)).string();
+  WriteTextFileAtomic(result.summary_path, summary.dump(2) + "\n");
+  return result;
+}
+
+std::string FormatBatchTable(const BatchResult& result) {
+  size_t id_width = 2;
+  for (const CaptureOutcome& o : result.captures) id_width = std::max(id_width, o.id.size());
+  std::ostringstream os;
+  os << std::left << std::setw(static_cast<int>(id_width)) << "id"
+     << "  status   seconds  error\n";
+  for (const CaptureOutcome& o : result.captures) {
+    os << std::left << std::setw(static_cast<int>(id_width)) << o.id << "  " << std::setw(7)
+       << CaptureStatusName(o.status) << "  " << std::right << std::setw(7) << std::fixed
+       << std::setprecision(2) << o.seconds;
+    if (o.status == CaptureStatus::kFailed) os << "  " << o.error;
+    os << "\n";
+  }
+  os << result.captures.size() << " captures: " << result.done << " done, " << result.skipped
+     << " skipped, " << result.failed << " failed in " << std::fixed << std::setprecision(1)
+     << result.seconds << " s; summary " << result.summary_path << "\n";
+  return os.str();
+}
+
+}  // namespace mb
