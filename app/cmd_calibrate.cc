@@ -22,6 +22,7 @@ void AddCalibrateCommand(CLI::App& app) {
   cmd->add_option("--json", opt->json_path, "Write the calibration here");
   cmd->add_option("--overlay", opt->overlay_path, "Write a PNG of the fitted outline");
   AddCalibrateFlags(cmd, flags.get());
+  AddReadFlags(cmd, &opt->read);
   SetAction(cmd, [=]() {
     ApplyCalibrateFlags(*flags, &opt->calibrate);
     std::cout << RunCalibrateJob(*opt);

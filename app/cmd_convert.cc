@@ -3,6 +3,7 @@
 #include <iostream>
 
 #include "app/commands.h"
+#include "app/common_options.h"
 #include "core/error.h"
 #include "core/frames.h"
 #include "mapgen/convert.h"
@@ -33,6 +34,7 @@ void AddConvertCommand(CLI::App& app) {
   cmd->add_flag("--preview", opt->preview, "Also write an sRGB PNG preview of each map");
   cmd->add_option("--preview-exposure", opt->preview_exposure, "Preview exposure in stops");
   cmd->add_option("--threads", opt->threads, "Worker threads (0 = all cores)");
+  AddReadFlags(cmd, &opt->read);
   SetAction(cmd, [opt, rotate, format]() {
     if (!rotate->empty()) {
       opt->rotation = RotationFromYawPitchRoll((*rotate)[0], (*rotate)[1], (*rotate)[2]);

@@ -1,9 +1,5 @@
 // mirrorball detect: find the mirror ball(s) in a photo (capture/detect.h).
 
-#include <unistd.h>
-
-#include <cstdio>
-#include <fstream>
 #include <iomanip>
 #include <iostream>
 #include <memory>
@@ -11,34 +7,13 @@
 #include <vector>
 
 #include "app/commands.h"
+#include "app/common_options.h"
 #include "capture/detect.h"
 #include "capture/image_io.h"
 #include "core/error.h"
+#include "core/file_util.h"
 
 namespace mb::app {
-namespace {
-
-// Writes `text` to `path` through a temporary file in the same folder, renamed
-// over the destination only when complete.
-void WriteTextAtomically(const std::string& path, const std::string& text) {
-  const std::string tmp = path + ".tmp" + std::to_string(::getpid());
-  {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    out << text;
-    out.close();
-    if (!out) {
-      std::remove(tmp.c_str());
-      throw InputError(path + ": cannot write the JSON file", kExitOutputError);
-    }
-  }
-  if (std::rename(tmp.c_str(), path.c_str()) != 0) {
-    std::remove(tmp.c_str());
-    throw InputError(path + ": cannot write the JSON file (rename failed)", kExitOutputError);
-  }
-}
-
-}  // namespace
-
 void AddDetectCommand(CLI::App& app) {
   struct Args {
     std::string photo;
@@ -49,6 +24,7 @@ void AddDetectCommand(CLI::App& app) {
     bool quiet = false;
     bool no_points = false;
     DetectOptions options;
+    ReadOptions read;
   };
   auto args = std::make_shared<Args>();
   CLI::App* cmd = app.add_subcommand(
@@ -82,6 +58,7 @@ void AddDetectCommand(CLI::App& app) {
   cmd->add_flag("--circle", args->options.circle_only,
                 "Fit a circle instead of an ellipse (orthographic or centred view)");
   cmd->add_flag("--no-points", args->no_points, "Leave the edge points out of the JSON");
+  AddReadFlags(cmd, &args->read);
   cmd->add_flag("-q,--quiet", args->quiet, "No summary on stdout");
   SetAction(cmd, [args]() {
     DetectOptions& opt = args->options;
@@ -97,7 +74,12 @@ void AddDetectCommand(CLI::App& app) {
     const std::string problem = opt.ValidationError();
     if (!problem.empty()) throw InputError("detect: " + problem);
 
-    const LoadedImage loaded = ReadImage(args->photo);
+    const LoadedImage loaded = ReadPhoto(args->photo, args->read);
+    const std::string repaired = loaded.repair.Summary(args->photo);
+    if (!repaired.empty()) std::cerr << "mirrorball: warning: " << repaired << "\n";
+    for (const std::string* out : {&args->json_path, &args->overlay_path}) {
+      if (!out->empty()) CheckOutputPath(*out);
+    }
     const DetectResult result = DetectBalls(loaded.image, opt);
     if (result.balls.empty()) {
       throw InputError(args->photo +
@@ -109,7 +91,7 @@ void AddDetectCommand(CLI::App& app) {
       DetectJsonOptions jo;
       jo.photo_path = args->photo;
       jo.include_points = !args->no_points;
-      WriteTextAtomically(args->json_path, DetectResultToJson(result, jo));
+      WriteTextFileAtomic(args->json_path, DetectResultToJson(result, jo));
     }
     if (!args->overlay_path.empty()) {
       WriteOptions wo;

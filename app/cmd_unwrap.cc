@@ -61,6 +61,7 @@ void AddUnwrapCommand(CLI::App& app) {
   cmd->add_option("--preview-exposure", opt->preview_exposure, "Preview exposure in stops");
   cmd->add_option("--threads", opt->unwrap.threads, "Worker threads (0 = all cores)");
   cmd->add_flag("--quiet", opt->quiet, "Print nothing but errors");
+  AddReadFlags(cmd, &opt->read);
   SetAction(cmd, [=]() {
     if (!SampleFilterFromName(*filter, &opt->unwrap.filter)) {
       throw InputError("--filter must be nearest, bilinear or adaptive (got '" + *filter + "')");

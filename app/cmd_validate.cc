@@ -49,6 +49,9 @@ void AddValidateCommand(CLI::App& app) {
   cmd->add_option("--heatmap", opt->heatmap_path,
                   "Write an error heat map in the map's projection (.png, .jpg, .tif, .exr)");
   cmd->add_option("--threads", opt->map.threads, "Worker threads (0 = all cores)");
+  cmd->add_option("--max-megapixels", opt->max_megapixels,
+                  "Refuse maps larger than this, before reading their pixels (default " +
+                      std::to_string(static_cast<int>(kDefaultMaxMegapixels)) + ")");
   cmd->add_flag("-q,--quiet", *quiet, "No table on stdout");
   SetAction(cmd, [=]() {
     if (*scale == "fit") {

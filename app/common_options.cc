@@ -24,6 +24,12 @@ void AddCalibrateFlags(CLI::App* cmd, CalibrateFlags* f) {
                   "Ball radius in mm (turns the fitted eps into a distance)");
 }
 
+void AddReadFlags(CLI::App* cmd, ReadOptions* options) {
+  cmd->add_option("--max-megapixels", options->max_megapixels,
+                  "Refuse images larger than this, before reading their pixels (default " +
+                      std::to_string(static_cast<int>(kDefaultMaxMegapixels)) + ")");
+}
+
 void ApplyCalibrateFlags(const CalibrateFlags& f, CalibrateOptions* o) {
   auto positive = [](double v, const char* name) {
     if (v < 0) throw InputError(std::string(name) + " must be positive");

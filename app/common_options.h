@@ -9,6 +9,7 @@
 
 #include <CLI/CLI.hpp>
 
+#include "capture/image_io.h"
 #include "pipeline/calibrate_job.h"
 
 namespace mb::app {
@@ -25,5 +26,9 @@ struct CalibrateFlags {
 void AddCalibrateFlags(CLI::App* cmd, CalibrateFlags* flags);
 // Throws InputError for values that make no sense.
 void ApplyCalibrateFlags(const CalibrateFlags& flags, CalibrateOptions* options);
+
+// Adds --max-megapixels (ReadOptions::max_megapixels) for commands that read
+// photos or maps; ReadImage rejects values <= 0.
+void AddReadFlags(CLI::App* cmd, ReadOptions* options);
 
 }  // namespace mb::app

@@ -8,9 +8,12 @@
 
 #include "app/commands.h"
 #include "core/error.h"
+#include "core/file_util.h"
 #include "mb/version.h"
 
 int main(int argc, char** argv) {
+  // Ctrl-C (and SIGTERM, SIGHUP) removes the temporaries of unfinished outputs.
+  mb::InstallInterruptCleanup();
   CLI::App app{
       "mirrorball: calibrated HDR environment maps from photographs of a mirror ball.\n"
       "Fits the ball at its real (finite) distance and resamples into lat-long, cube,\n"
@@ -37,9 +40,17 @@ int main(int argc, char** argv) {
       return mb::kExitUsage;
     }
   }
+  // All or nothing: a command's outputs appear only when it succeeds
+  // (core/file_util.h); its inputs are protected from being overwritten.
+  mb::OutputTransaction outputs;
+  auto discarded = [&outputs]() {
+    const size_t n = outputs.staged().size();
+    if (n > 0)
+      std::cerr << "mirrorball: nothing was written (" << n << " finished outputs discarded)\n";
+  };
   try {
     app.parse(argc, argv);
-    mb::app::RunParsedAction(app);
+    if (mb::app::RunParsedAction(app)) outputs.Commit();
   } catch (const CLI::CallForHelp& e) {
     return app.exit(e);  // help goes to stdout, status 0
   } catch (const CLI::CallForAllHelp& e) {
@@ -53,9 +64,11 @@ int main(int argc, char** argv) {
     return mb::kExitUsage;
   } catch (const mb::InputError& e) {
     std::cerr << "mirrorball: error: " << e.what() << "\n";
+    discarded();
     return e.exit_status();
   } catch (const std::exception& e) {
     std::cerr << "mirrorball: error: " << e.what() << "\n";
+    discarded();
     return mb::kExitFailure;
   }
   return mb::kExitOk;

@@ -215,6 +215,7 @@ ResolvedIntrinsics ResolveIntrinsics(const IntrinsicsOptions& options, int width
       throw InputError(options.camera_file + ": cannot parse the camera file: " + e.what());
     }
     if (!fs.isOpened()) throw InputError(options.camera_file + ": cannot open the camera file");
+    NoteInputFile(options.camera_file);
     cv::Mat k, d;
     fs["camera_matrix"] >> k;
     fs["distortion_coefficients"] >> d;

@@ -2,16 +2,20 @@
 
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
 #include <memory>
+#include <sstream>
 
+#include <OpenImageIO/filesystem.h>
 #include <OpenImageIO/imageio.h>
 
 #include "core/error.h"
+#include "core/file_util.h"
 
 namespace mb {
 namespace {
@@ -42,6 +46,17 @@ std::unique_ptr<ImageInput> OpenInput(const std::string& path, ImageSpec* spec) 
     throw InputError(path + ": cannot read image: " + why);
   }
   *spec = in->spec();
+  if (spec->deep) throw InputError(path + ": deep images are not supported");
+  if (spec->depth > 1) throw InputError(path + ": volume images are not supported");
+  // OIIO converts CMYK JPEGs to RGB, but hands TIFF's colour separations over
+  // as ink values; converting them needs the file's ICC profile.
+  if (spec->get_string_attribute("oiio:ColorSpace") == "color separated" ||
+      spec->get_int_attribute("tiff:PhotometricInterpretation", 2) == 5) {
+    throw InputError(path +
+                     ": is a CMYK (colour-separated) image, not supported: convert it to RGB "
+                     "first");
+  }
+  NoteInputFile(path);
   return in;
 }
 
@@ -59,6 +74,8 @@ ImageMetadata MetadataFromSpec(const ImageInput& in, const ImageSpec& spec) {
   m.bits_per_sample = static_cast<int>(spec.format.size() * 8);
   m.is_float_file = spec.format.is_floating_point();
   m.color_space = spec.get_string_attribute("oiio:ColorSpace");
+  m.channels = spec.nchannels;
+  m.alpha_channel = spec.alpha_channel;
   return m;
 }
 
@@ -74,15 +91,80 @@ void CheckSize(const std::string& path, const ImageSpec& spec, const ReadOptions
     throw InputError(path + ": the image has no pixels");
   }
   const double megapixels = static_cast<double>(spec.width) * spec.height / 1e6;
+  std::ostringstream os;
+  os << path << ": the image is " << spec.width << " x " << spec.height << " (" << megapixels
+     << " megapixels)";
   if (megapixels > options.max_megapixels) {
-    throw InputError(path + ": the image is " + std::to_string(spec.width) + " x " +
-                     std::to_string(spec.height) + " (" + std::to_string(megapixels) +
-                     " megapixels), above the limit of " + std::to_string(options.max_megapixels) +
-                     " megapixels (raise it with --max-megapixels)");
+    os << ", above the limit of " << options.max_megapixels
+       << " megapixels (raise it with --max-megapixels)";
+    throw InputError(os.str());
+  }
+  // The limit is stated for up to 4 channels; files with more use as much
+  // memory per pixel as more pixels would.
+  if (megapixels * spec.nchannels > 4.0 * options.max_megapixels) {
+    os << " with " << spec.nchannels << " channels, as much data as "
+       << megapixels * spec.nchannels / 4.0 << " megapixels of RGBA, above the limit of "
+       << options.max_megapixels << " (raise it with --max-megapixels)";
+    throw InputError(os.str());
   }
 }
 
+// Rows read per call: a truncated file fails after at most this many rows
+// past its end have been allocated.
+constexpr int kReadBandRows = 64;
+
+// Largest finite half-float value.
+constexpr float kHalfMax = 65504.0f;
+
 }  // namespace
+
+std::string PhotoRepair::Summary(const std::string& path) const {
+  std::ostringstream os;
+  if (masked_pixels() > 0) {
+    os << path << ": ";
+    if (nonfinite_pixels > 0) os << nonfinite_pixels << " pixels are NaN or infinite";
+    if (nonfinite_pixels > 0 && transparent_pixels > 0) os << " and ";
+    if (transparent_pixels > 0) os << transparent_pixels << " pixels are transparent";
+    os << ": masked (no map uses them)";
+  }
+  if (negative_values > 0) {
+    os << (os.tellp() > 0 ? "; " : path + ": ") << negative_values
+       << " negative values clamped to 0";
+  }
+  if (!channels_note.empty()) os << (os.tellp() > 0 ? "; " : path + ": ") << channels_note;
+  return os.str();
+}
+
+PhotoRepair RepairPhotoPixels(Image* image, int alpha_channel) {
+  MB_CHECK(image != nullptr);
+  PhotoRepair r;
+  const int channels = image->channels;
+  const size_t count = static_cast<size_t>(image->width) * image->height;
+  for (size_t i = 0; i < count; ++i) {
+    float* px = image->pixels.data() + i * channels;
+    bool nonfinite = false;
+    for (int c = 0; c < channels; ++c) {
+      if (c == alpha_channel) continue;
+      if (!std::isfinite(px[c])) {
+        nonfinite = true;
+      } else if (px[c] < 0.0f) {
+        px[c] = 0.0f;
+        ++r.negative_values;
+      }
+    }
+    const bool transparent = alpha_channel >= 0 && !(px[alpha_channel] > 0.0f);
+    if (!nonfinite && !transparent) continue;
+    if (nonfinite) {
+      ++r.nonfinite_pixels;
+    } else {
+      ++r.transparent_pixels;
+    }
+    for (int c = 0; c < channels; ++c) px[c] = c == alpha_channel ? px[c] : 0.0f;
+    if (r.invalid_mask.empty()) r.invalid_mask = Image(image->width, image->height, 1);
+    r.invalid_mask.pixels[i] = 1.0f;
+  }
+  return r;
+}
 
 ImageMetadata ReadImageMetadata(const std::string& path, int* width, int* height, int* channels) {
   ImageSpec spec;
@@ -103,8 +185,28 @@ LoadedImage ReadImage(const std::string& path, const ReadOptions& options) {
   LoadedImage out;
   out.metadata = MetadataFromSpec(*in, spec);
   Image& image = out.image;
-  image = Image(spec.width, spec.height, spec.nchannels);
-  if (!in->read_image(0, 0, 0, spec.nchannels, TypeDesc::FLOAT, image.pixels.data())) {
+  image.width = spec.width;
+  image.height = spec.height;
+  image.channels = spec.nchannels;
+  const size_t row_values = static_cast<size_t>(spec.width) * spec.nchannels;
+  const size_t total = row_values * spec.height;
+  bool ok = true;
+  if (spec.tile_width > 0) {
+    image.pixels.assign(total, 0.0f);
+    ok = in->read_image(0, 0, 0, spec.nchannels, TypeDesc::FLOAT, image.pixels.data());
+  } else {
+    // Capacity up front (untouched pages cost no memory), filled band by band.
+    image.pixels.reserve(total);
+    for (int y0 = 0; y0 < spec.height && ok; y0 += kReadBandRows) {
+      const int y1 = std::min(spec.height, y0 + kReadBandRows);
+      image.pixels.resize(static_cast<size_t>(y1) * row_values);
+      ok = in->read_scanlines(0, 0, spec.y + y0, spec.y + y1, 0, 0, spec.nchannels, TypeDesc::FLOAT,
+                              image.pixels.data() + y0 * row_values);
+    }
+  }
+  // Some decoders (libjpeg on a truncated file) report the damage but still
+  // return success, with the missing part filled in grey: refused too.
+  if (!ok || in->has_error()) {
     std::string why = in->geterror();
     if (why.empty()) why = "read failed";
     throw InputError(path + ": the image data is damaged or truncated: " + why);
@@ -123,20 +225,57 @@ LoadedImage ReadImage(const std::string& path, const ReadOptions& options) {
   return out;
 }
 
+LoadedImage ReadPhoto(const std::string& path, const ReadOptions& options) {
+  ReadOptions linear = options;
+  linear.to_linear = true;
+  LoadedImage loaded = ReadImage(path, linear);
+  Image& image = loaded.image;
+  const int alpha = loaded.metadata.alpha_channel;
+  const int channels = image.channels;
+  std::vector<int> colour;
+  for (int c = 0; c < channels; ++c)
+    if (c != alpha) colour.push_back(c);
+  if (colour.empty()) throw InputError(path + ": the image has only an alpha channel, no colour");
+  loaded.repair = RepairPhotoPixels(&image, alpha);
+  if (channels == 3 && alpha < 0) return loaded;
+
+  std::ostringstream note;
+  const size_t count = static_cast<size_t>(image.width) * image.height;
+  if (colour.size() >= 3) {
+    // In place: the destination index never passes the source index.
+    for (size_t i = 0; i < count; ++i) {
+      for (int k = 0; k < 3; ++k) image.pixels[i * 3 + k] = image.pixels[i * channels + colour[k]];
+    }
+    image.pixels.resize(count * 3);
+    image.pixels.shrink_to_fit();
+    if (alpha >= 0) note << "alpha channel used as a mask and dropped";
+    if (colour.size() > 3) {
+      note << (alpha >= 0 ? ", " : "") << "the first 3 of " << colour.size()
+           << " colour channels used";
+    }
+  } else {
+    Image rgb(image.width, image.height, 3, image.encoding);
+    for (size_t i = 0; i < count; ++i) {
+      const float v = image.pixels[i * channels + colour[0]];
+      for (int k = 0; k < 3; ++k) rgb.pixels[i * 3 + k] = v;
+    }
+    image = std::move(rgb);
+    note << "grey-scale, used as RGB";
+    if (alpha >= 0) note << "; alpha channel used as a mask and dropped";
+  }
+  image.channels = 3;
+  loaded.repair.channels_note = note.str();
+  return loaded;
+}
+
 void WriteImage(const std::string& path, const Image& image, const WriteOptions& options) {
   MB_CHECK(!image.empty());
   const fs::path dest(path);
-  const fs::path dir = dest.has_parent_path() ? dest.parent_path() : fs::path(".");
-  std::error_code ec;
-  if (!fs::is_directory(dir, ec)) {
-    throw InputError(path + ": cannot write: folder " + dir.string() + " does not exist",
-                     kExitOutputError);
-  }
   // Same folder (so rename is atomic), same extension (so OIIO picks the
-  // format), hidden name.
-  const fs::path tmp = dir / ("." + dest.stem().string() + ".tmp" + std::to_string(::getpid()) +
-                              dest.extension().string());
-  auto out = ImageOutput::create(tmp.string());
+  // format), hidden name; checks the folder and that `path` is no input.
+  // Checked before the (possibly long) encoding; WriteFileAtomic checks again.
+  CheckOutputPath(path);
+  auto out = ImageOutput::create(path);
   if (!out) {
     throw InputError(
         path + ": cannot write: no image format for extension '" + dest.extension().string() + "'",
@@ -190,20 +329,36 @@ void WriteImage(const std::string& path, const Image& image, const WriteOptions&
       pixels[i] = std::isfinite(v) ? std::min(std::max(v, 0.0f), 1.0f) : 0.0f;
     }
     data = pixels.data();
+  } else if (type == TypeDesc::HALF) {
+    // Beyond the half range a value would be stored as infinity.
+    auto outside = [](float v) { return !(std::abs(v) <= kHalfMax); };
+    if (std::any_of(image.pixels.begin(), image.pixels.end(), outside)) {
+      pixels = image.pixels;
+      for (float& v : pixels) {
+        if (std::isnan(v)) v = 0.0f;
+        v = std::clamp(v, -kHalfMax, kHalfMax);
+      }
+      data = pixels.data();
+    }
   }
-  bool ok =
-      out->open(tmp.string(), spec) && out->write_image(TypeDesc::FLOAT, data) && out->close();
-  std::string why = ok ? "" : out->geterror();
+  // Encoded in memory, then written by WriteFileAtomic, which checks every
+  // write: some of OIIO's writers do not notice a full disk (PNG), and
+  // libjpeg's default error handler calls exit() on a failed write.
+  std::vector<unsigned char> bytes;
+  OIIO::Filesystem::IOVecOutput proxy(bytes);
+  bool ok = out->supports("ioproxy") && out->set_ioproxy(&proxy);
+  std::string why =
+      ok ? "" : "the " + std::string(out->format_name()) + " writer cannot encode to memory";
+  if (ok) {
+    ok = out->open(path, spec) && out->write_image(TypeDesc::FLOAT, data) && out->close();
+    if (!ok) why = out->geterror();
+  }
   out.reset();
-  if (ok && std::rename(tmp.c_str(), dest.c_str()) != 0) {
-    ok = false;
-    why = std::strerror(errno);
-  }
   if (!ok) {
-    fs::remove(tmp, ec);
-    throw InputError(path + ": cannot write: " + (why.empty() ? "write failed" : why),
+    throw InputError(path + ": cannot write: " + (why.empty() ? "encoding failed" : why),
                      kExitOutputError);
   }
+  WriteFileAtomic(path, bytes.data(), bytes.size());
 }
 
 }  // namespace mb

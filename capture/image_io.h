@@ -8,11 +8,18 @@
 // `to_linear` they are decoded to linear values (in [0, 1]) and the image
 // says kLinear. Float files (EXR, HDR, float TIFF) are linear radiance.
 //
+// Photos (ReadPhoto) are further normalised to what the pipeline expects:
+// three linear colour channels with finite, non-negative values, and a mask
+// of the pixels that hold no usable value (see PhotoRepair).
+//
 // Writing: to a temporary file in the destination folder, renamed over the
-// destination only when complete, so a failed or interrupted write never
-// leaves a truncated file. EXR outputs can carry the OpenEXR `envmap`
-// attribute (through OIIO's "textureformat") and string attributes.
+// destination only when complete (core/file_util.h: an interrupt or a failed
+// write never leaves a truncated file; inside an OutputTransaction nothing is
+// renamed before the whole job succeeds; an input is never overwritten). EXR
+// outputs can carry the OpenEXR `envmap` attribute (through OIIO's
+// "textureformat") and string attributes.
 
+#include <cstdint>
 #include <map>
 #include <optional>
 #include <string>
@@ -34,24 +41,64 @@ struct ImageMetadata {
   int bits_per_sample = 0;     // of the file, before conversion to float
   bool is_float_file = false;  // true for half/float pixel data
   std::string color_space;     // as the file declared it, may be empty
+  int channels = 0;            // of the file
+  int alpha_channel = -1;      // index of the file's alpha channel, or -1
 };
+
+// The default pixel limit of every reader: above any single-shot camera (150
+// MP) and a 16384 x 8192 lat-long (134 MP); reading needs 12 bytes per pixel
+// for RGB floats, so the limit also bounds memory (2.4 GB).
+inline constexpr double kDefaultMaxMegapixels = 200.0;
 
 struct ReadOptions {
   // Decode sRGB-encoded integer files to linear values. Default true.
   bool to_linear = true;
-  // Refuse images above this many megapixels (decompression bombs, mistakes).
-  // Default 400 (a 20000 x 20000 pano); must be > 0.
-  double max_megapixels = 400.0;
+  // Refuse images whose declared size is above this many megapixels
+  // (decompression bombs, mistakes), before any pixel is read. Default
+  // kDefaultMaxMegapixels; must be > 0 (`--max-megapixels`).
+  double max_megapixels = kDefaultMaxMegapixels;
+};
+
+// What ReadPhoto changed so that no bad value reaches a map. A masked pixel
+// holds no data: its colour is set to 0 and it is marked in `invalid_mask`;
+// maps give every direction that samples it alpha 0 (pipeline/). Negative
+// values are clamped to 0 (radiance cannot be negative; small negative values
+// are the noise of a black-level subtraction, so they are not masked).
+struct PhotoRepair {
+  std::int64_t nonfinite_pixels = 0;    // NaN or +-Inf in a colour channel: masked
+  std::int64_t transparent_pixels = 0;  // alpha <= 0 (files with alpha): masked
+  std::int64_t negative_values = 0;     // colour values < 0: clamped to 0
+  std::string channels_note;            // how the file's channels became RGB, if they were not RGB
+  // 1 channel, 1 where masked, 0 elsewhere; empty when no pixel is masked.
+  Image invalid_mask;
+
+  std::int64_t masked_pixels() const { return nonfinite_pixels + transparent_pixels; }
+  // One line naming the file and what was repaired; empty if nothing was.
+  std::string Summary(const std::string& path) const;
 };
 
 struct LoadedImage {
   Image image;
   ImageMetadata metadata;
+  PhotoRepair repair;  // filled by ReadPhoto only
 };
 
 // Throws InputError naming the file and the problem (missing, unreadable,
-// truncated, too large, no pixels).
+// truncated, too large, no pixels). The pixels are read in bands, so a
+// truncated file fails before memory for its whole declared size is used.
 LoadedImage ReadImage(const std::string& path, const ReadOptions& options = {});
+
+// A photo for the pipeline: ReadImage, then linear RGB (grey is replicated;
+// an alpha channel is dropped after masking the transparent pixels; other
+// extra channels are dropped; CMYK files are converted to RGB by
+// OpenImageIO), finite and non-negative (RepairPhotoPixels).
+LoadedImage ReadPhoto(const std::string& path, const ReadOptions& options = {});
+
+// The repair step of ReadPhoto on an image already in memory (e.g. a merged
+// bracket): non-finite colour values set to 0 and masked, negative ones
+// clamped to 0. `alpha_channel` (or -1): pixels with alpha <= 0 are masked.
+// The image keeps its channels.
+PhotoRepair RepairPhotoPixels(Image* image, int alpha_channel = -1);
 
 // Only the header: size, channels, metadata. Throws InputError like ReadImage.
 ImageMetadata ReadImageMetadata(const std::string& path, int* width, int* height, int* channels);
@@ -73,7 +120,8 @@ struct WriteOptions {
 };
 
 // Throws InputError(kExitOutputError) naming the file when it cannot be
-// written; never leaves a partial file.
+// written; never leaves a partial file. Half-float files hold at most 65504:
+// larger values are clamped to it (not written as infinity), NaN becomes 0.
 void WriteImage(const std::string& path, const Image& image, const WriteOptions& options = {});
 
 }  // namespace mb

@@ -15,6 +15,9 @@ enum ExitStatus : int {
   kExitUsage = 2,        // bad command line, bad options, unreadable or invalid input
   kExitNoBall = 3,       // no ball was found in the photo
   kExitOutputError = 4,  // an output could not be written
+  // 128 + the signal number: interrupted (SIGINT 130, SIGTERM 143, SIGHUP
+  // 129); temporary files are removed (core/file_util.h).
+  kExitInterrupted = 130,
 };
 
 class InputError : public std::runtime_error {

@@ -7,6 +7,7 @@
 // scene-referred radiance, or sRGB-encoded display values in [0, 1].
 
 #include <cstddef>
+#include <cstdint>
 #include <string>
 #include <vector>
 
@@ -43,6 +44,13 @@ struct Image {
     return pixels.data() + static_cast<size_t>(y) * width * channels;
   }
 };
+
+// Where channel 0 of `mask` (same size as *image) is > 0, sets every channel
+// of *image to 0, so that its alpha channel says "no data" there. Used with a
+// photo's invalid-pixel mask resampled exactly like the photo: any masked
+// photo pixel that contributed to a map pixel leaves a value > 0 there.
+// Returns the number of pixels cleared.
+std::size_t ClearWhereMasked(const Image& mask, Image* image);
 
 // sRGB transfer functions (IEC 61966-2-1), for 8-bit input and previews only.
 float SrgbToLinear(float encoded);

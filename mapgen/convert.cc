@@ -1,6 +1,7 @@
 #include "mapgen/convert.h"
 
 #include <filesystem>
+#include <iostream>
 #include <sstream>
 
 #include "capture/image_io.h"
@@ -54,7 +55,9 @@ ConvertResult RunConvert(const ConvertOptions& options) {
   if (!fs::is_directory(options.out_dir, ec)) {
     throw InputError(options.out_dir + ": output folder does not exist", kExitOutputError);
   }
-  const LoadedImage env = ReadImage(options.input_path);
+  const LoadedImage env = ReadPhoto(options.input_path, options.read);
+  const std::string repaired = env.repair.Summary(options.input_path);
+  if (!repaired.empty()) std::cerr << "mirrorball: warning: " << repaired << "\n";
   if (env.image.width < 2 || env.image.height < 2) {
     throw InputError(options.input_path + ": too small for a lat-long environment");
   }
@@ -69,6 +72,15 @@ ConvertResult RunConvert(const ConvertOptions& options) {
   const fs::path input_abs = fs::weakly_canonical(options.input_path, ec);
 
   ConvertResult result;
+  // Masked input pixels: the mask is resampled like the colours, and map
+  // pixels it reaches get alpha 0.
+  auto resample_map = [&](const MapProjection& proj) {
+    Image map = ResampleLatLong(env.image, proj, resample);
+    if (!env.repair.invalid_mask.empty()) {
+      ClearWhereMasked(ResampleLatLong(env.repair.invalid_mask, proj, resample), &map);
+    }
+    return map;
+  };
   auto emit = [&](const std::string& stem, const Image& map, MapType type) {
     const fs::path path = fs::path(options.out_dir) / (stem + ext);
     if (fs::weakly_canonical(path, ec) == input_abs) {
@@ -85,19 +97,19 @@ ConvertResult RunConvert(const ConvertOptions& options) {
 
   if (options.latlong_width > 0) {
     const LatLongProjection proj(options.latlong_width, options.latlong_width / 2);
-    emit("latlong", ResampleLatLong(env.image, proj, resample), MapType::kLatLong);
+    emit("latlong", resample_map(proj), MapType::kLatLong);
   }
   if (options.cube_size > 0) {
     const std::string& layout = options.cube_layout;
     if (layout == "hcross") {
       const CubeProjection proj(options.cube_size, CubeLayout::kHorizontalCross);
-      emit("cube_hcross", ResampleLatLong(env.image, proj, resample), proj.type());
+      emit("cube_hcross", resample_map(proj), proj.type());
     } else if (layout == "vcross") {
       const CubeProjection proj(options.cube_size, CubeLayout::kVerticalCross);
-      emit("cube_vcross", ResampleLatLong(env.image, proj, resample), proj.type());
+      emit("cube_vcross", resample_map(proj), proj.type());
     } else {
       const CubeProjection proj(options.cube_size, CubeLayout::kStrip);
-      const Image strip = ResampleLatLong(env.image, proj, resample);
+      const Image strip = resample_map(proj);
       if (layout == "strip") {
         emit("cube", strip, MapType::kCube);
       } else {
@@ -115,11 +127,11 @@ ConvertResult RunConvert(const ConvertOptions& options) {
   }
   if (options.angular_size > 0) {
     const AngularProjection proj(options.angular_size);
-    emit("angular", ResampleLatLong(env.image, proj, resample), MapType::kAngular);
+    emit("angular", resample_map(proj), MapType::kAngular);
   }
   if (options.sphere_size > 0) {
     const SphereProjection proj(options.sphere_size);
-    emit("sphere", ResampleLatLong(env.image, proj, resample), MapType::kSphere);
+    emit("sphere", resample_map(proj), MapType::kSphere);
   }
   return result;
 }

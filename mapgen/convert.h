@@ -7,6 +7,7 @@
 #include <string>
 #include <vector>
 
+#include "capture/image_io.h"
 #include "mapgen/map_writer.h"
 
 namespace mb {
@@ -24,6 +25,10 @@ struct ConvertOptions {
   bool preview = false;         // also write an sRGB PNG of each map
   double preview_exposure = 0;  // stops, for previews
   int threads = 0;              // 0 = all cores
+  // The input's pixel limit. Its pixels are read as a photo (ReadPhoto: RGB,
+  // NaN / infinite / transparent pixels masked: alpha 0 in every map that
+  // samples them, negative values clamped to 0).
+  ReadOptions read;
 
   // Empty if usable, otherwise what is wrong (naming the option).
   std::string ValidationError() const;

@@ -1,6 +1,7 @@
 #include "pipeline/calibrate_job.h"
 
 #include <cmath>
+#include <iostream>
 #include <sstream>
 
 #include "capture/image_io.h"
@@ -85,7 +86,12 @@ PhotoCalibration CalibratePhoto(const Image& photo, const std::string& photo_nam
 std::string RunCalibrateJob(const CalibrateJobOptions& options) {
   const std::string error = options.ValidationError();
   if (!error.empty()) throw InputError(error);
-  const LoadedImage photo = ReadImage(options.photos[0]);
+  const LoadedImage photo = ReadPhoto(options.photos[0], options.read);
+  const std::string repaired = photo.repair.Summary(options.photos[0]);
+  if (!repaired.empty()) std::cerr << "mirrorball: warning: " << repaired << "\n";
+  for (const std::string* out : {&options.json_path, &options.overlay_path}) {
+    if (!out->empty()) CheckOutputPath(*out);
+  }
   ExifFocal exif;
   exif.focal_mm = photo.metadata.focal_length_mm;
   exif.focal_35mm = photo.metadata.focal_length_35mm;

@@ -18,6 +18,7 @@
 #include "calibrate/calibration.h"
 #include "calibrate/cone_fit.h"
 #include "capture/detect.h"
+#include "capture/image_io.h"
 #include "core/image.h"
 
 namespace mb {
@@ -47,6 +48,7 @@ struct CalibrateJobOptions {
   CalibrateOptions calibrate;
   std::string json_path;     // where to write the calibration; empty = stdout only
   std::string overlay_path;  // optional PNG of the detection
+  ReadOptions read;          // pixel limit of the photo
   std::string ValidationError() const;
 };
 

@@ -78,7 +78,9 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
   // Everything that can be wrong with the inputs is checked before anything
   // is written.
   Clock::time_point t = Clock::now();
-  const LoadedImage photo = ReadImage(photo_path);
+  const LoadedImage photo = ReadPhoto(photo_path, options.read);
+  const std::string repaired = photo.repair.Summary(photo_path);
+  if (!repaired.empty()) std::cerr << "mirrorball: warning: " << repaired << "\n";
   const double read_s = Seconds(t);
   Calibration calib;
   std::optional<PhotoCalibration> fitted;
@@ -170,6 +172,7 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
   timings["read_s"] = read_s;
   timings["detect_and_fit_s"] = calibrate_s;
   double resample_s = 0.0, write_s = 0.0;
+  std::int64_t masked_map_pixels = 0;
   auto emit = [&](const std::string& stem, const Image& map, MapType type,
                   const UnwrapStats& stats) {
     t = Clock::now();
@@ -195,6 +198,10 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
   auto unwrap_to = [&](const MapProjection& proj, UnwrapStats* stats) {
     t = Clock::now();
     Image map = UnwrapBall(photo.image, calib.camera, ball, proj, options.unwrap, stats);
+    if (!photo.repair.invalid_mask.empty()) {  // resampled like the photo: alpha 0 where it reaches
+      masked_map_pixels += ClearWhereMasked(
+          UnwrapBall(photo.repair.invalid_mask, calib.camera, ball, proj, options.unwrap), &map);
+    }
     resample_s += Seconds(t);
     return map;
   };
@@ -249,7 +256,13 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
                      {"height", photo.image.height},
                      {"format", photo.metadata.file_format},
                      {"bits_per_sample", photo.metadata.bits_per_sample},
-                     {"decoded_from_srgb", !photo.metadata.is_float_file}};
+                     {"decoded_from_srgb", !photo.metadata.is_float_file},
+                     {"repair",
+                      {{"nonfinite_pixels_masked", photo.repair.nonfinite_pixels},
+                       {"transparent_pixels_masked", photo.repair.transparent_pixels},
+                       {"negative_values_clamped", photo.repair.negative_values},
+                       {"map_pixels_masked", masked_map_pixels},
+                       {"channels", photo.repair.channels_note}}}};
   report["calibration"] = json::parse(CalibrationToJson(calib));
   report["calibration"]["file"] =
       options.calib_path.empty() ? "fitted from the photo" : options.calib_path;

@@ -11,6 +11,7 @@
 #include <Eigen/Core>
 
 #include "calibrate/calibration.h"
+#include "capture/image_io.h"
 #include "mapgen/map_writer.h"
 #include "mapgen/unwrap.h"
 #include "pipeline/calibrate_job.h"
@@ -38,6 +39,9 @@ struct UnwrapJobOptions {
   bool preview = true;            // sRGB PNG previews of each map
   double preview_exposure = 0.0;  // stops
   bool quiet = false;
+  // The photo's pixel limit. NaN / infinite / transparent photo pixels are
+  // masked (alpha 0 wherever a map samples them; capture/image_io.h ReadPhoto).
+  ReadOptions read;
 
   std::string ValidationError() const;
 };

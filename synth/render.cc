@@ -16,6 +16,7 @@
 #include "capture/image_io.h"
 #include "core/check.h"
 #include "core/error.h"
+#include "core/file_util.h"
 #include "core/frames.h"
 #include "mb/version.h"
 #include "synth/environment.h"
@@ -225,27 +226,6 @@ const char* ResponseName(ResponseKind kind) {
   return "";
 }
 
-void WriteTextFile(const std::string& path, const std::string& text) {
-  const fs::path dest(path);
-  const fs::path dir = dest.has_parent_path() ? dest.parent_path() : fs::path(".");
-  const fs::path tmp = dir / ("." + dest.filename().string() + ".tmp" + std::to_string(::getpid()));
-  bool ok;
-  {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    ok = static_cast<bool>(out);
-    if (ok) {
-      out << text;
-      out.close();
-      ok = static_cast<bool>(out);
-    }
-  }
-  std::error_code ec;
-  if (!ok || std::rename(tmp.c_str(), dest.c_str()) != 0) {
-    fs::remove(tmp, ec);
-    throw InputError(path + ": cannot write", kExitOutputError);
-  }
-}
-
 }  // namespace
 
 RenderResult Render(const Scene& scene, const RenderOptions& options) {
@@ -432,7 +412,7 @@ WrittenRender WriteRender(const Scene& scene, const RenderResult& result,
     WriteImage(plan.image_paths[i], encoded, wo);
     written.image_paths.push_back(plan.image_paths[i]);
   }
-  WriteTextFile(plan.truth_path, truth_text);
+  WriteTextFileAtomic(plan.truth_path, truth_text);
   written.truth_path = plan.truth_path;
   return written;
 }

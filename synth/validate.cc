@@ -1152,7 +1152,9 @@ std::string RunValidate(const ValidateOptions& options) {
   MapValidationOptions map_options = options.map;
   if (!options.map_path.empty()) {
     const std::string& path = options.map_path;
-    map = ReadImage(path).image;  // missing, unreadable, damaged: InputError
+    ReadOptions read;
+    read.max_megapixels = options.max_megapixels;
+    map = ReadImage(path, read).image;  // missing, unreadable, damaged: InputError
     header = ReadMapHeader(path);
     if (!options.projection.empty()) {
       MapTypeFromName(options.projection, &type);

@@ -114,6 +114,7 @@
 
 #include <Eigen/Core>
 
+#include "capture/image_io.h"
 #include "core/camera.h"
 #include "core/image.h"
 #include "core/mirror_ball.h"
@@ -311,6 +312,7 @@ struct ValidateOptions {
   std::string calib_path;      // calibration JSON (calibrate/calibration.h); optional
   std::string json_path;       // write the report here; empty: not written
   std::string heatmap_path;    // write the heat map here (needs map_path); PNG, JPEG, TIFF, EXR
+  double max_megapixels = kDefaultMaxMegapixels;  // the map's pixel limit (ReadOptions)
   // rim band, scale, floor, ...; alpha_channel is taken from the map file's
   // channel named "A" (none: -1) and make_heatmap from heatmap_path.
   MapValidationOptions map;
