@@ -26,6 +26,7 @@ void AddUnwrapCommand(CLI::App& app) {
   AddUnwrapFlags(cmd, flags.get());
   cmd->add_option("--threads", opt->unwrap.threads, "Worker threads (0 = all cores)");
   cmd->add_flag("--quiet", opt->quiet, "Print nothing but errors");
+  AddReadFlags(cmd, &opt->read);
   SetAction(cmd, [=]() { RunUnwrapJob(ApplyUnwrapFlags(*flags)); });
 }
 
