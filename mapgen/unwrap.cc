@@ -1,24 +1,37 @@
 #include "mapgen/unwrap.h"
 
 #include <algorithm>
+#include <array>
 #include <atomic>
 #include <cmath>
+#include <optional>
+#include <sstream>
 #include <thread>
 #include <vector>
+
+#if defined(__linux__)
+#include <sys/mman.h>
+#endif
 
 #include "core/check.h"
 #include "core/error.h"
 #include "core/frames.h"
 #include "core/outline.h"
+#include "mapgen/forward_map.h"
 
 namespace mb {
 namespace {
 
 constexpr double kDegToRad = M_PI / 180.0;
+constexpr double kPi = 3.14159265358979323846;  // as mapgen/projection.cc
 
-enum class Status : uint8_t { kValid, kRimBand, kBlindCone, kOutsidePhoto, kNoDirection };
+// Per-pixel classes; the first five are accumulated by solid angle.
+enum class Status : uint8_t { kValid, kRimBand, kBlindCone, kOutsidePhoto, kMasked, kNoDirection };
+constexpr int kNumCounted = 5;
 
-// Everything the per-pixel loop needs, precomputed once.
+bool HasPhotoPosition(Status s) { return s == Status::kValid || s == Status::kRimBand; }
+
+// Direction in the output frame -> photo position, precomputed once.
 class PhotoMapper {
  public:
   PhotoMapper(const Camera& camera, const MirrorBall& ball, const UnwrapOptions& options)
@@ -32,26 +45,23 @@ class PhotoMapper {
       MB_CHECK(ellipse.has_value());
       ortho_center_px_ = ellipse->center_px;
       ortho_radius_px_ = ellipse->EquivalentRadius();
+    } else {
+      table_.emplace(camera, ball);
     }
   }
 
-  // The photo position showing a direction of the output frame.
   Status PhotoPixel(const Eigen::Vector3d& dir_in_output, Eigen::Vector2d* px) const {
     const Eigen::Vector3d dir_in_cam = cam_from_output_ * dir_in_output;
     if (mapping_ == BallMapping::kOrthographic) {
       const MirrorBall::DirView view = kOrthoBall.ViewDirection(dir_in_cam);
       *px = ortho_center_px_ + ortho_radius_px_ * view.disc;
-      if (!camera_.Contains(*px)) return Status::kOutsidePhoto;
-      return Status::kValid;
+      return camera_.Contains(*px) ? Status::kValid : Status::kOutsidePhoto;
     }
-    const MirrorBall::DirView view = ball_.ViewDirection(dir_in_cam);
-    if (view.visibility != Visibility::kVisible) return Status::kBlindCone;
-    if (!camera_.PixelFromRay(view.ray_in_cam, px) || !camera_.Contains(*px)) {
-      return Status::kOutsidePhoto;
+    double alpha;
+    if (!table_->PhotoPixel(dir_in_cam, px, &alpha)) {
+      return alpha < ball_.angular_radius_rad() ? Status::kBlindCone : Status::kOutsidePhoto;
     }
-    // Angle of the direction from the blind cone's axis, vs the rim band.
-    const double alpha = std::atan2(dir_in_cam.cross(ball_.axis_in_cam()).norm(),
-                                    dir_in_cam.dot(ball_.axis_in_cam()));
+    if (!camera_.Contains(*px)) return Status::kOutsidePhoto;
     return alpha < rim_limit_rad_ ? Status::kRimBand : Status::kValid;
   }
 
@@ -62,13 +72,133 @@ class PhotoMapper {
   BallMapping mapping_;
   Eigen::Matrix3d cam_from_output_;
   double rim_limit_rad_;
+  std::optional<ForwardMapTable> table_;
   Eigen::Vector2d ortho_center_px_ = Eigen::Vector2d::Zero();
   double ortho_radius_px_ = 0.0;
 };
 
+// Directions of the map at positions (x0 + i, y), for x0 and y on the
+// half-pixel lattice. For a lat-long the trigonometry is separable and
+// tabulated once per column and row (the same expressions as
+// LatLongProjection::DirFromPixel, so the same bits); other projections are
+// asked pixel by pixel.
+class DirectionSource {
+ public:
+  explicit DirectionSource(const MapProjection& target) : target_(target) {
+    const auto* latlong = dynamic_cast<const LatLongProjection*>(&target);
+    if (!latlong) return;
+    latlong_ = true;
+    const int w = target.width(), h = target.height();
+    // Index k of the half-pixel lattice is the position k / 2 - 1/2.
+    col_sin_.resize(2 * w + 1);
+    col_cos_.resize(2 * w + 1);
+    for (int k = 0; k <= 2 * w; ++k) {
+      const double x = 0.5 * k - 0.5;
+      const double lon_rad = -2.0 * kPi * (x / (w - 1) - 0.5);
+      col_sin_[k] = std::sin(lon_rad);
+      col_cos_[k] = std::cos(lon_rad);
+    }
+    row_sin_.resize(2 * h + 1);
+    row_cos_.resize(2 * h + 1);
+    for (int k = 0; k <= 2 * h; ++k) {
+      const double y = 0.5 * k - 0.5;
+      const double lat_rad = -kPi * (y / (h - 1) - 0.5);
+      row_sin_[k] = std::sin(lat_rad);
+      row_cos_[k] = std::cos(lat_rad);
+    }
+  }
+
+  // has[i] = false where the map holds no direction.
+  void Row(double x0, double y, int n, Eigen::Vector3d* dirs, std::uint8_t* has) const {
+    if (latlong_) {
+      const int ky = static_cast<int>(std::lround(2.0 * y + 1.0));
+      const int kx0 = static_cast<int>(std::lround(2.0 * x0 + 1.0));
+      const double sin_lat = row_sin_[ky], cos_lat = row_cos_[ky];
+      for (int i = 0; i < n; ++i) {
+        const int kx = kx0 + 2 * i;
+        dirs[i] = Eigen::Vector3d(col_sin_[kx] * cos_lat, sin_lat, col_cos_[kx] * cos_lat);
+        has[i] = 1;
+      }
+      return;
+    }
+    for (int i = 0; i < n; ++i) has[i] = target_.DirFromPixel({x0 + i, y}, &dirs[i]) ? 1 : 0;
+  }
+
+ private:
+  const MapProjection& target_;
+  bool latlong_ = false;
+  std::vector<double> col_sin_, col_cos_, row_sin_, row_cos_;
+};
+
+// One row of mapping samples at positions (x0 + i, y).
+struct SampleRow {
+  std::vector<Eigen::Vector3d> dir;
+  std::vector<std::uint8_t> has_dir;
+  std::vector<Eigen::Vector2d> px;
+  std::vector<Status> status;
+
+  void Fill(const DirectionSource& dirs, const PhotoMapper& mapper, double x0, double y, int n,
+            bool map) {
+    dir.resize(n);
+    has_dir.resize(n);
+    px.resize(n);
+    status.assign(n, Status::kNoDirection);
+    dirs.Row(x0, y, n, dir.data(), has_dir.data());
+    if (!map) return;
+    for (int i = 0; i < n; ++i) {
+      if (has_dir[i]) status[i] = mapper.PhotoPixel(dir[i], &px[i]);
+    }
+  }
+};
+
 // Bilinear sample of the photo at a continuous position (clamped to the
 // border texels), colour channels only.
-void SampleBilinear(const Image& photo, int colour, const Eigen::Vector2d& px, float* out) {
+inline void SampleBilinear(const Image& photo, int colour, const Eigen::Vector2d& px, float* out) {
+  const double x = std::clamp(px.x(), 0.0, photo.width - 1.0);
+  const double y = std::clamp(px.y(), 0.0, photo.height - 1.0);
+  const int x0 = std::min(static_cast<int>(x), std::max(photo.width - 2, 0));
+  const int y0 = std::min(static_cast<int>(y), std::max(photo.height - 2, 0));
+  const int dx = x0 + 1 < photo.width ? photo.channels : 0;
+  const size_t dy = y0 + 1 < photo.height ? static_cast<size_t>(photo.width) * photo.channels : 0;
+  const float fx = static_cast<float>(x - x0), fy = static_cast<float>(y - y0);
+  const float* p = photo.pixels.data() + photo.index(x0, y0);
+  for (int c = 0; c < colour; ++c) {
+    const float p00 = p[c], p10 = p[c + dx];
+    const float p01 = p[c + dy], p11 = p[c + dy + dx];
+    const float top = p00 + fx * (p10 - p00);
+    const float bottom = p01 + fx * (p11 - p01);
+    out[c] = top + fy * (bottom - top);
+  }
+}
+
+inline void SampleNearest(const Image& photo, int colour, const Eigen::Vector2d& px, float* out) {
+  const int x = std::clamp(static_cast<int>(std::lround(px.x())), 0, photo.width - 1);
+  const int y = std::clamp(static_cast<int>(std::lround(px.y())), 0, photo.height - 1);
+  const float* p = photo.pixels.data() + photo.index(x, y);
+  for (int c = 0; c < colour; ++c) out[c] = p[c];
+}
+
+// Weighted sums over the valid taps of a footprint (photo mask given).
+struct MaskedSum {
+  float colour[3] = {0.0f, 0.0f, 0.0f};
+  float valid = 0.0f;    // total weight of valid (ok or clipped) taps
+  float clipped = 0.0f;  // weight of clipped taps
+};
+
+inline void AddTap(const Image& photo, const std::uint8_t* mask, int colour, int x, int y,
+                   float weight, MaskedSum* sum) {
+  if (weight <= 0.0f) return;
+  const size_t i = static_cast<size_t>(y) * photo.width + x;
+  const std::uint8_t m = mask[i];
+  if (m == kPhotoMaskInvalid) return;
+  const float* p = photo.pixels.data() + i * photo.channels;
+  for (int c = 0; c < colour; ++c) sum->colour[c] += weight * p[c];
+  sum->valid += weight;
+  if (m == kPhotoMaskClipped) sum->clipped += weight;
+}
+
+inline void AccumulateBilinearMasked(const Image& photo, const std::uint8_t* mask, int colour,
+                                     const Eigen::Vector2d& px, MaskedSum* sum) {
   const double x = std::clamp(px.x(), 0.0, photo.width - 1.0);
   const double y = std::clamp(px.y(), 0.0, photo.height - 1.0);
   const int x0 = std::min(static_cast<int>(x), std::max(photo.width - 2, 0));
@@ -76,22 +206,41 @@ void SampleBilinear(const Image& photo, int colour, const Eigen::Vector2d& px, f
   const int x1 = std::min(x0 + 1, photo.width - 1);
   const int y1 = std::min(y0 + 1, photo.height - 1);
   const float fx = static_cast<float>(x - x0), fy = static_cast<float>(y - y0);
-  for (int c = 0; c < colour; ++c) {
-    const float p00 = photo.at(x0, y0, c), p10 = photo.at(x1, y0, c);
-    const float p01 = photo.at(x0, y1, c), p11 = photo.at(x1, y1, c);
-    const float top = p00 + fx * (p10 - p00);
-    const float bottom = p01 + fx * (p11 - p01);
-    out[c] = top + fy * (bottom - top);
-  }
-}
-
-void SampleNearest(const Image& photo, int colour, const Eigen::Vector2d& px, float* out) {
-  const int x = std::clamp(static_cast<int>(std::lround(px.x())), 0, photo.width - 1);
-  const int y = std::clamp(static_cast<int>(std::lround(px.y())), 0, photo.height - 1);
-  for (int c = 0; c < colour; ++c) out[c] = photo.at(x, y, c);
+  AddTap(photo, mask, colour, x0, y0, (1.0f - fx) * (1.0f - fy), sum);
+  AddTap(photo, mask, colour, x1, y0, fx * (1.0f - fy), sum);
+  AddTap(photo, mask, colour, x0, y1, (1.0f - fx) * fy, sum);
+  AddTap(photo, mask, colour, x1, y1, fx * fy, sum);
 }
 
 int ColourChannels(const Image& photo) { return photo.channels >= 3 ? 3 : 1; }
+
+// A zeroed image. Large maps are tens of megabytes: allocated with 4 KB pages
+// each page fault costs more than resampling the pixels on it (measured on a
+// virtual machine: 33 MB took 100 ms of page faults), so on Linux the buffer is
+// advised for transparent huge pages before it is touched.
+Image ZeroImage(int width, int height, int channels) {
+  Image image;
+  image.width = width;
+  image.height = height;
+  image.channels = channels;
+  image.encoding = Encoding::kLinear;
+  const size_t n = static_cast<size_t>(width) * height * channels;
+  image.pixels.reserve(n);
+#if defined(__linux__) && defined(MADV_HUGEPAGE)
+  constexpr uintptr_t kPage = 4096;
+  const auto begin = reinterpret_cast<uintptr_t>(image.pixels.data());
+  const uintptr_t first = (begin + kPage - 1) & ~(kPage - 1);
+  const uintptr_t last = (begin + n * sizeof(float)) & ~(kPage - 1);
+  // Advice only: failure (no THP support) changes nothing but the speed.
+  if (last > first) madvise(reinterpret_cast<void*>(first), last - first, MADV_HUGEPAGE);
+#endif
+  image.pixels.resize(n, 0.0f);
+  return image;
+}
+
+// Rows per block handed to a worker: consecutive rows share the mapping at
+// their common edge.
+constexpr int kRowsPerBlock = 16;
 
 }  // namespace
 
@@ -157,120 +306,290 @@ double RimBandWidthPx(const Camera& camera, const MirrorBall& ball, double rim_b
   return (outer - inner).norm();
 }
 
+namespace {
+
+double AngleBetween(const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
+  return std::atan2(a.cross(b).norm(), a.dot(b));
+}
+
+// Predicted direction error (radians) of the view ray at incidence theta (in
+// the meridian of e1), or infinity when a moved ball misses the ray.
+double PredictedErrorRad(const MirrorBall& ball, double theta, double axis_sigma_rad,
+                         double eps_sigma_rel) {
+  const Eigen::Vector3d ray = ball.RayFromDisc({std::sin(theta), 0.0});
+  const MirrorBall::RayHit nominal = ball.ReflectRay(ray);
+  if (!nominal.hits_ball) return INFINITY;
+  auto change = [&](const MirrorBall& moved) {
+    const MirrorBall::RayHit hit = moved.ReflectRay(ray);
+    return hit.hits_ball ? AngleBetween(hit.dir_in_cam, nominal.dir_in_cam) : INFINITY;
+  };
+  double eps_change = 0.0;
+  if (eps_sigma_rel > 0.0) {
+    for (double sign : {-1.0, 1.0}) {
+      const double eps =
+          std::clamp(ball.eps() * (1.0 + sign * eps_sigma_rel), 0.0, MirrorBall::kMaxEps);
+      eps_change = std::max(eps_change, change(MirrorBall(ball.axis_in_cam(), eps)));
+    }
+  }
+  double axis_change = 0.0;
+  if (axis_sigma_rad > 0.0) {
+    const double s = std::tan(axis_sigma_rad);
+    for (const Eigen::Vector3d& t : {ball.e1(), Eigen::Vector3d(-ball.e1()), ball.e2()}) {
+      axis_change = std::max(
+          axis_change, change(MirrorBall((ball.axis_in_cam() + s * t).normalized(), ball.eps())));
+    }
+  }
+  return std::hypot(eps_change, axis_change);
+}
+
+// The band (degrees beyond the blind cone) of a rim at incidence theta_b.
+double BandDegFromIncidence(const MirrorBall& ball, double theta_b) {
+  return (ReflectionAngleFromIncidence(theta_b, ball.eps()) - ball.angular_radius_rad()) /
+         kDegToRad;
+}
+
+}  // namespace
+
+RimBandChoice RimBandFromFit(const Camera& camera, const MirrorBall& ball, double axis_sigma_deg,
+                             double eps_sigma_rel, const RimBandRule& rule) {
+  MB_CHECK(rule.floor_deg >= 0.0 && rule.floor_deg <= 45.0);
+  MB_CHECK(rule.floor_px >= 0.0);
+  MB_CHECK(rule.max_error_deg > 0.0);
+  constexpr double kMaxBandDeg = 45.0;
+  RimBandChoice choice;
+  // floor_px: RimBandWidthPx grows monotonically with the band; bisect.
+  if (rule.floor_px > 0.0) {
+    double lo = 0.0, hi = kMaxBandDeg;
+    if (RimBandWidthPx(camera, ball, hi) <= rule.floor_px) {
+      lo = hi;
+    } else {
+      for (int i = 0; i < 60; ++i) {
+        const double mid = 0.5 * (lo + hi);
+        (RimBandWidthPx(camera, ball, mid) < rule.floor_px ? lo : hi) = mid;
+      }
+    }
+    choice.floor_px_deg = hi;
+  }
+  // Uncertainty: scan theta from the centre outwards for the first incidence
+  // where the predicted error exceeds the threshold.
+  const double axis_sigma_rad = std::max(axis_sigma_deg, 0.0) * kDegToRad;
+  const double eps_sigma = std::max(eps_sigma_rel, 0.0);
+  if (axis_sigma_rad > 0.0 || eps_sigma > 0.0) {
+    choice.center_error_deg = PredictedErrorRad(ball, 0.0, axis_sigma_rad, eps_sigma) / kDegToRad;
+    const double threshold_rad =
+        std::max(rule.max_error_deg, 2.0 * choice.center_error_deg) * kDegToRad;
+    constexpr int kSteps = 2000;
+    double theta_b = M_PI_2;
+    for (int i = 1; i <= kSteps; ++i) {
+      const double theta = M_PI_2 * i / kSteps;
+      if (PredictedErrorRad(ball, theta, axis_sigma_rad, eps_sigma) > threshold_rad) {
+        theta_b = M_PI_2 * (i - 1) / kSteps;
+        break;
+      }
+    }
+    choice.uncertainty_deg = std::min(BandDegFromIncidence(ball, theta_b), kMaxBandDeg);
+  }
+  choice.band_deg = rule.floor_deg;
+  choice.reason = "the floor (--rim-band-deg)";
+  if (choice.floor_px_deg > choice.band_deg) {
+    choice.band_deg = choice.floor_px_deg;
+    choice.reason = "the outermost " + std::to_string(rule.floor_px) + " px of the ball's image";
+  }
+  if (choice.uncertainty_deg > choice.band_deg) {
+    choice.band_deg = choice.uncertainty_deg;
+    std::ostringstream os;
+    os << "the fit's uncertainty (predicted direction error above "
+       << std::max(rule.max_error_deg, 2.0 * choice.center_error_deg) << " deg)";
+    choice.reason = os.str();
+  }
+  choice.band_deg = std::min(choice.band_deg, kMaxBandDeg);
+  choice.band_px = RimBandWidthPx(camera, ball, choice.band_deg);
+  return choice;
+}
+
 Image UnwrapBall(const Image& photo, const Camera& camera, const MirrorBall& ball,
                  const MapProjection& target, const UnwrapOptions& options, UnwrapStats* stats) {
   const std::string error = options.ValidationError();
   if (!error.empty()) throw InputError(error);
   if (photo.empty()) throw InputError("the photo has no pixels");
+  if (static_cast<std::int64_t>(target.width()) * target.height() > kMaxUnwrapMapPixels) {
+    throw InputError("a " + std::to_string(target.width()) + " x " +
+                     std::to_string(target.height()) + " map is larger than the limit of " +
+                     std::to_string(kMaxUnwrapMapPixels) + " pixels");
+  }
   MB_CHECK_EQ(photo.width, camera.width());
   MB_CHECK_EQ(photo.height, camera.height());
+  const std::uint8_t* mask = nullptr;
+  bool any_clipped = false;
+  if (options.photo_mask) {
+    const std::vector<std::uint8_t>& m = *options.photo_mask;
+    const size_t expected = static_cast<size_t>(photo.width) * photo.height;
+    if (m.size() != expected) {
+      throw InputError("the photo mask has " + std::to_string(m.size()) + " values, the photo " +
+                       std::to_string(photo.width) + " x " + std::to_string(photo.height) +
+                       " pixels");
+    }
+    const std::uint8_t max_value = *std::max_element(m.begin(), m.end());
+    if (max_value > kPhotoMaskInvalid) {
+      throw InputError("the photo mask holds " + std::to_string(max_value) +
+                       " (0 ok, 1 clipped, 2 invalid)");
+    }
+    any_clipped = std::find(m.begin(), m.end(), kPhotoMaskClipped) != m.end();
+    mask = m.data();
+  }
   const int colour = ColourChannels(photo);
   const int alpha_channel = colour;
-  const int channels = colour + 1 + (options.density_channel ? 1 : 0);
-  Image out(target.width(), target.height(), channels, Encoding::kLinear);
+  const int density_channel = options.density_channel ? colour + 1 : -1;
+  const int clipped_channel = any_clipped ? colour + 1 + (options.density_channel ? 1 : 0) : -1;
+  const int channels = colour + 1 + (options.density_channel ? 1 : 0) + (any_clipped ? 1 : 0);
+  Image out = ZeroImage(target.width(), target.height(), channels);
   const PhotoMapper mapper(camera, ball, options);
+  const DirectionSource dirs(target);
+  const int width = out.width;
+  const bool need_jacobian = options.filter == SampleFilter::kAdaptive || options.density_channel;
 
   // Per-row accumulators (solid angle by status), summed in row order at the
   // end so that the statistics are deterministic too.
-  std::vector<std::array<double, 5>> row_solid_angle(out.height);
+  std::vector<std::array<double, kNumCounted + 1>> row_solid_angle(out.height);
   std::vector<int> row_max_k(out.height, 0);
 
-  auto do_row = [&](int y) {
-    std::array<double, 5> solid{};
-    int max_k = 0;
-    std::vector<float> sample(colour), sum(colour);
-    for (int x = 0; x < out.width; ++x) {
-      float* o = &out.pixels[out.index(x, y)];
-      const Eigen::Vector2d map_px(x, y);
-      Eigen::Vector3d dir;
-      if (!target.DirFromPixel(map_px, &dir)) continue;  // all zero
-      Eigen::Vector2d photo_px;
-      const Status status = mapper.PhotoPixel(dir, &photo_px);
+  // Samples of one row y: centres (x, y), vertical edges (x - 1/2, y) for x in
+  // [0, W], and horizontal edges (x, y -+ 1/2) above and below.
+  struct Rows {
+    SampleRow centre, vertical, above, below;
+  };
+  auto do_row = [&](int y, Rows& r, bool above_ready) {
+    r.centre.Fill(dirs, mapper, 0.0, y, width, true);
+    r.vertical.Fill(dirs, mapper, -0.5, y, width + 1, need_jacobian);
+    if (!above_ready) r.above.Fill(dirs, mapper, 0.0, y - 0.5, width, need_jacobian);
+    r.below.Fill(dirs, mapper, 0.0, y + 0.5, width, need_jacobian);
 
-      // Central differences over one output pixel, for the footprint (photo
-      // px per map px) and the pixel's solid angle.
+    std::array<double, kNumCounted + 1> solid{};
+    int max_k = 0;
+    float sample[3], sum[3];
+    for (int x = 0; x < width; ++x) {
+      if (!r.centre.has_dir[x]) continue;  // all zero
+      float* o = &out.pixels[out.index(x, y)];
+      const Eigen::Vector3d& dir = r.centre.dir[x];
+      const Eigen::Vector2d& photo_px = r.centre.px[x];
+      Status status = r.centre.status[x];
+
+      // Central differences over the pixel, for the footprint (photo px per
+      // map px) and the pixel's solid angle.
       Eigen::Vector2d j_cols[2] = {Eigen::Vector2d::Zero(), Eigen::Vector2d::Zero()};
       Eigen::Vector3d d_cols[2] = {Eigen::Vector3d::Zero(), Eigen::Vector3d::Zero()};
-      const bool need_jacobian =
-          options.filter == SampleFilter::kAdaptive || options.density_channel;
       for (int axis = 0; axis < 2; ++axis) {
-        const Eigen::Vector2d step = axis == 0 ? Eigen::Vector2d(0.5, 0) : Eigen::Vector2d(0, 0.5);
-        Eigen::Vector3d dir_a, dir_b;
-        const bool has_a = target.DirFromPixel(map_px + step, &dir_a);
-        const bool has_b = target.DirFromPixel(map_px - step, &dir_b);
+        const SampleRow& plus = axis == 0 ? r.vertical : r.below;
+        const SampleRow& minus = axis == 0 ? r.vertical : r.above;
+        const int ia = axis == 0 ? x + 1 : x, ib = x;
+        const bool has_a = plus.has_dir[ia], has_b = minus.has_dir[ib];
         if (!has_a && !has_b) continue;
-        const Eigen::Vector3d da = has_a ? dir_a : dir;
-        const Eigen::Vector3d db = has_b ? dir_b : dir;
+        const Eigen::Vector3d& da = has_a ? plus.dir[ia] : dir;
+        const Eigen::Vector3d& db = has_b ? minus.dir[ib] : dir;
         const double scale = (has_a && has_b) ? 1.0 : 2.0;
         d_cols[axis] = scale * (da - db);
-        if (!need_jacobian || (status != Status::kValid && status != Status::kRimBand)) continue;
-        Eigen::Vector2d pa = photo_px, pb = photo_px;
-        const Status sa = has_a ? mapper.PhotoPixel(da, &pa) : Status::kNoDirection;
-        const Status sb = has_b ? mapper.PhotoPixel(db, &pb) : Status::kNoDirection;
-        const bool ok_a = sa == Status::kValid || sa == Status::kRimBand;
-        const bool ok_b = sb == Status::kValid || sb == Status::kRimBand;
+        if (!need_jacobian || !HasPhotoPosition(status)) continue;
+        const bool ok_a = has_a && HasPhotoPosition(plus.status[ia]);
+        const bool ok_b = has_b && HasPhotoPosition(minus.status[ib]);
         if (ok_a && ok_b) {
-          j_cols[axis] = pa - pb;
+          j_cols[axis] = plus.px[ia] - minus.px[ib];
         } else if (ok_a) {
-          j_cols[axis] = 2.0 * (pa - photo_px);
+          j_cols[axis] = 2.0 * (plus.px[ia] - photo_px);
         } else if (ok_b) {
-          j_cols[axis] = 2.0 * (photo_px - pb);
+          j_cols[axis] = 2.0 * (photo_px - minus.px[ib]);
         }
       }
       const double pixel_solid_angle = d_cols[0].cross(d_cols[1]).norm();
-      solid[static_cast<int>(status)] += pixel_solid_angle;
-      if (status != Status::kValid && status != Status::kRimBand) continue;
+      if (!HasPhotoPosition(status)) {
+        solid[static_cast<int>(status)] += pixel_solid_angle;
+        continue;
+      }
 
-      switch (options.filter) {
-        case SampleFilter::kNearest:
+      int ku = 1, kv = 1;
+      if (options.filter == SampleFilter::kAdaptive) {
+        ku = std::clamp(static_cast<int>(std::ceil(j_cols[0].norm())), 1, options.max_supersample);
+        kv = std::clamp(static_cast<int>(std::ceil(j_cols[1].norm())), 1, options.max_supersample);
+        max_k = std::max({max_k, ku, kv});
+      }
+      float clipped_share = 0.0f;
+      if (!mask) {
+        if (options.filter == SampleFilter::kNearest) {
           SampleNearest(photo, colour, photo_px, o);
-          break;
-        case SampleFilter::kBilinear:
+        } else if (ku == 1 && kv == 1) {
           SampleBilinear(photo, colour, photo_px, o);
-          break;
-        case SampleFilter::kAdaptive: {
-          const int ku =
-              std::clamp(static_cast<int>(std::ceil(j_cols[0].norm())), 1, options.max_supersample);
-          const int kv =
-              std::clamp(static_cast<int>(std::ceil(j_cols[1].norm())), 1, options.max_supersample);
-          max_k = std::max({max_k, ku, kv});
-          if (ku == 1 && kv == 1) {
-            SampleBilinear(photo, colour, photo_px, o);
-            break;
-          }
-          std::fill(sum.begin(), sum.end(), 0.0f);
+        } else {
+          std::fill(sum, sum + colour, 0.0f);
           for (int j = 0; j < kv; ++j) {
             const double v = (j + 0.5) / kv - 0.5;
+            const Eigen::Vector2d row_px = photo_px + v * j_cols[1];
             for (int i = 0; i < ku; ++i) {
               const double u = (i + 0.5) / ku - 0.5;
-              SampleBilinear(photo, colour, photo_px + u * j_cols[0] + v * j_cols[1],
-                             sample.data());
+              SampleBilinear(photo, colour, row_px + u * j_cols[0], sample);
               for (int c = 0; c < colour; ++c) sum[c] += sample[c];
             }
           }
           const float inv = 1.0f / static_cast<float>(ku * kv);
           for (int c = 0; c < colour; ++c) o[c] = sum[c] * inv;
-          break;
+        }
+      } else {
+        MaskedSum acc;
+        if (options.filter == SampleFilter::kNearest) {
+          const int px =
+              std::clamp(static_cast<int>(std::lround(photo_px.x())), 0, photo.width - 1);
+          const int py =
+              std::clamp(static_cast<int>(std::lround(photo_px.y())), 0, photo.height - 1);
+          AddTap(photo, mask, colour, px, py, 1.0f, &acc);
+        } else {
+          for (int j = 0; j < kv; ++j) {
+            const double v = (j + 0.5) / kv - 0.5;
+            const Eigen::Vector2d row_px = photo_px + v * j_cols[1];
+            for (int i = 0; i < ku; ++i) {
+              const double u = (i + 0.5) / ku - 0.5;
+              // A single sample sits at the centre (u = v = 0): the bilinear
+              // path of the unmasked filters.
+              AccumulateBilinearMasked(photo, mask, colour, row_px + u * j_cols[0], &acc);
+            }
+          }
+        }
+        if (acc.valid > 0.0f) {
+          const float inv = 1.0f / acc.valid;
+          for (int c = 0; c < colour; ++c) o[c] = acc.colour[c] * inv;
+          clipped_share = acc.clipped * inv;
+        } else if (status == Status::kValid) {
+          status = Status::kMasked;  // colour stays 0
         }
       }
+      solid[static_cast<int>(status)] += pixel_solid_angle;
+      if (status == Status::kValid && clipped_share > 0.0f) {
+        solid[kNumCounted] += pixel_solid_angle;
+      }
       o[alpha_channel] = status == Status::kValid ? 1.0f : 0.0f;
-      if (options.density_channel) {
+      if (density_channel >= 0) {
         const double photo_area =
             std::abs(j_cols[0].x() * j_cols[1].y() - j_cols[0].y() * j_cols[1].x());
-        o[alpha_channel + 1] =
+        o[density_channel] =
             pixel_solid_angle > 0 ? static_cast<float>(photo_area / pixel_solid_angle) : 0.0f;
       }
+      if (clipped_channel >= 0) o[clipped_channel] = clipped_share;
     }
     row_solid_angle[y] = solid;
     row_max_k[y] = max_k;
+    // The edge below this row is the edge above the next one.
+    std::swap(r.above, r.below);
   };
 
   int threads =
       options.threads > 0 ? options.threads : static_cast<int>(std::thread::hardware_concurrency());
   threads = std::clamp(threads, 1, 64);
-  std::atomic<int> next_row{0};
+  const int num_blocks = (out.height + kRowsPerBlock - 1) / kRowsPerBlock;
+  threads = std::min(threads, num_blocks);
+  std::atomic<int> next_block{0};
   auto worker = [&]() {
-    for (int y = next_row++; y < out.height; y = next_row++) do_row(y);
+    Rows rows;
+    for (int b = next_block++; b < num_blocks; b = next_block++) {
+      const int y_end = std::min(out.height, (b + 1) * kRowsPerBlock);
+      for (int y = b * kRowsPerBlock; y < y_end; ++y) do_row(y, rows, y > b * kRowsPerBlock);
+    }
   };
   std::vector<std::thread> pool;
   for (int t = 1; t < threads; ++t) pool.emplace_back(worker);
@@ -278,21 +597,32 @@ Image UnwrapBall(const Image& photo, const Camera& camera, const MirrorBall& bal
   for (auto& th : pool) th.join();
 
   if (stats) {
-    std::array<double, 5> total{};
+    std::array<double, kNumCounted + 1> total{};
     for (const auto& row : row_solid_angle)
-      for (int i = 0; i < 5; ++i) total[i] += row[i];
-    const double sphere = total[0] + total[1] + total[2] + total[3];
+      for (int i = 0; i <= kNumCounted; ++i) total[i] += row[i];
+    double sphere = 0.0;
+    for (int i = 0; i < kNumCounted; ++i) sphere += total[i];
     *stats = UnwrapStats{};
     if (sphere > 0) {
       stats->valid_fraction = total[static_cast<int>(Status::kValid)] / sphere;
       stats->rim_band_fraction = total[static_cast<int>(Status::kRimBand)] / sphere;
       stats->blind_cone_fraction = total[static_cast<int>(Status::kBlindCone)] / sphere;
       stats->outside_photo_fraction = total[static_cast<int>(Status::kOutsidePhoto)] / sphere;
+      stats->masked_fraction = total[static_cast<int>(Status::kMasked)] / sphere;
+      stats->clipped_fraction = total[kNumCounted] / sphere;
     }
     stats->max_supersample_used = *std::max_element(row_max_k.begin(), row_max_k.end());
     stats->rim_band_px = options.mapping == BallMapping::kFiniteDistance
                              ? RimBandWidthPx(camera, ball, options.rim_band_deg)
                              : 0.0;
+    if (colour == 3) {
+      stats->channel_names = {"R", "G", "B"};
+    } else {
+      stats->channel_names = {"Y"};
+    }
+    stats->channel_names.push_back("A");
+    if (density_channel >= 0) stats->channel_names.push_back("D");
+    if (clipped_channel >= 0) stats->channel_names.push_back("clipped");
   }
   return out;
 }
