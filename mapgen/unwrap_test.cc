@@ -11,6 +11,7 @@
 #include <iostream>
 #include <random>
 
+#include "core/error.h"
 #include "core/frames.h"
 #include "core/outline.h"
 
@@ -22,6 +23,22 @@ namespace {
 constexpr float kConstantTol = 1e-6f;
 
 Camera TestCamera() { return Camera(640, 480, 600, 600, 319.5, 239.5); }
+
+// The photo position showing a world direction, from core's exact forward
+// map (independent of the resampler's table).
+class PhotoMapperForTest {
+ public:
+  PhotoMapperForTest(const Camera& cam, const MirrorBall& ball) : cam_(cam), ball_(ball) {}
+  bool operator()(const Eigen::Vector3d& dir_in_world, Eigen::Vector2d* px) const {
+    const MirrorBall::DirView view = ball_.ViewDirection(WorldFromCam().transpose() * dir_in_world);
+    return view.visibility == Visibility::kVisible && cam_.PixelFromRay(view.ray_in_cam, px) &&
+           cam_.Contains(*px);
+  }
+
+ private:
+  const Camera& cam_;
+  const MirrorBall& ball_;
+};
 
 // Photo whose pixels show a smooth function of the reflected direction
 // (world frame), anti-aliased by averaging 4x4 backward-mapped sub-samples.
@@ -124,6 +141,18 @@ TEST(UnwrapTest, OutputIsBitIdenticalForAnyThreadCount) {
   const Image five = UnwrapBall(photo, cam, ball, cube, opt);
   EXPECT_EQ(one.pixels, two.pixels);
   EXPECT_EQ(one.pixels, five.pixels);
+  // The same with a photo mask (invalid and clipped regions) and a lat-long,
+  // whose directions take the separable path.
+  std::vector<std::uint8_t> mask(static_cast<size_t>(cam.width()) * cam.height(), kPhotoMaskOk);
+  for (size_t i = 0; i < mask.size(); ++i) mask[i] = static_cast<std::uint8_t>((i / 7919) % 3);
+  opt.photo_mask = &mask;
+  const LatLongProjection latlong(200, 100);
+  opt.threads = 1;
+  const Image masked_one = UnwrapBall(photo, cam, ball, latlong, opt);
+  opt.threads = 2;
+  const Image masked_two = UnwrapBall(photo, cam, ball, latlong, opt);
+  EXPECT_EQ(masked_one.channels, 6);
+  EXPECT_EQ(masked_one.pixels, masked_two.pixels);
 }
 
 TEST(UnwrapTest, BlindConeAndOutsideThePhotoHaveZeroAlpha) {
@@ -187,6 +216,168 @@ TEST(UnwrapTest, OrthographicMappingMisplacesDirectionsAsTheDesignSays) {
   }
   EXPECT_GT(max_err_deg, 4.0);
   EXPECT_LT(max_err_deg, 7.5);
+}
+
+// A photo mask over the ball: pixels left of column `split` marked `value`.
+std::vector<std::uint8_t> LeftMask(const Camera& cam, double split, std::uint8_t value) {
+  std::vector<std::uint8_t> mask(static_cast<size_t>(cam.width()) * cam.height(), kPhotoMaskOk);
+  for (int y = 0; y < cam.height(); ++y)
+    for (int x = 0; x < cam.width() && x < split; ++x) mask[y * cam.width() + x] = value;
+  return mask;
+}
+
+TEST(UnwrapTest, InvalidPhotoPixelsNeverContribute) {
+  // Constant 0.75 where valid, 1000 where the mask says invalid: any weight
+  // on an invalid pixel shows as a value far from 0.75.
+  const Camera cam = TestCamera();
+  const MirrorBall ball(Eigen::Vector3d(0.05, -0.03, 1.0), 0.2);
+  const double split = 330.0;  // through the ball's image
+  Image photo(cam.width(), cam.height(), 3);
+  for (int y = 0; y < photo.height; ++y)
+    for (int x = 0; x < photo.width; ++x)
+      for (int c = 0; c < 3; ++c) photo.at(x, y, c) = x < split ? 1000.0f : 0.75f;
+  const std::vector<std::uint8_t> mask = LeftMask(cam, split, kPhotoMaskInvalid);
+  const LatLongProjection latlong(256, 128);
+  const PhotoMapperForTest photo_of(cam, ball);
+  for (SampleFilter filter :
+       {SampleFilter::kNearest, SampleFilter::kBilinear, SampleFilter::kAdaptive}) {
+    UnwrapOptions opt;
+    opt.filter = filter;
+    opt.photo_mask = &mask;
+    UnwrapStats stats;
+    const Image map = UnwrapBall(photo, cam, ball, latlong, opt, &stats);
+    ASSERT_EQ(map.channels, 4);  // no clipped pixel: no "clipped" channel
+    int valid_left = 0, masked_left = 0, valid_right = 0;
+    for (int y = 0; y < map.height; ++y) {
+      for (int x = 0; x < map.width; ++x) {
+        Eigen::Vector3d dir;
+        ASSERT_TRUE(latlong.DirFromPixel({double(x), double(y)}, &dir));
+        Eigen::Vector2d px;
+        if (!photo_of(dir, &px)) continue;
+        const bool valid = map.at(x, y, 3) == 1.0f;
+        if (valid) {
+          for (int c = 0; c < 3; ++c) ASSERT_NEAR(map.at(x, y, c), 0.75f, kConstantTol);
+        }
+        // Well inside the invalid part (more than any footprint: 8 px here)
+        // nothing is valid and the colour is 0.
+        if (px.x() < split - 8.0) {
+          EXPECT_FALSE(valid) << px.transpose();
+          EXPECT_EQ(map.at(x, y, 0), 0.0f);
+          valid_left += valid;
+          masked_left += !valid;
+        }
+        if (px.x() > split + 8.0 && valid) ++valid_right;
+      }
+    }
+    EXPECT_EQ(valid_left, 0) << SampleFilterName(filter);
+    EXPECT_GT(masked_left, 1000) << SampleFilterName(filter);
+    EXPECT_GT(valid_right, 1000) << SampleFilterName(filter);
+    EXPECT_GT(stats.masked_fraction, 0.1);
+    EXPECT_NEAR(stats.valid_fraction + stats.rim_band_fraction + stats.blind_cone_fraction +
+                    stats.outside_photo_fraction + stats.masked_fraction,
+                1.0, 1e-9);
+  }
+}
+
+TEST(UnwrapTest, ClippedPixelsAreFlaggedInTheirOwnChannel) {
+  const Camera cam = TestCamera();
+  const MirrorBall ball(Eigen::Vector3d(0.05, -0.03, 1.0), 0.2);
+  const double split = 330.0;
+  Image photo(cam.width(), cam.height(), 3);
+  std::fill(photo.pixels.begin(), photo.pixels.end(), 0.75f);
+  const std::vector<std::uint8_t> mask = LeftMask(cam, split, kPhotoMaskClipped);
+  const LatLongProjection latlong(256, 128);
+  const PhotoMapperForTest photo_of(cam, ball);
+  UnwrapOptions opt;
+  opt.photo_mask = &mask;
+  opt.density_channel = true;
+  UnwrapStats stats;
+  const Image map = UnwrapBall(photo, cam, ball, latlong, opt, &stats);
+  ASSERT_EQ(map.channels, 6);
+  EXPECT_EQ(stats.channel_names, (std::vector<std::string>{"R", "G", "B", "A", "D", "clipped"}));
+  int full = 0, none = 0, partial = 0;
+  for (int y = 0; y < map.height; ++y) {
+    for (int x = 0; x < map.width; ++x) {
+      if (map.at(x, y, 3) != 1.0f) continue;
+      // Clipped pixels are data (a lower bound): they are used.
+      for (int c = 0; c < 3; ++c) ASSERT_NEAR(map.at(x, y, c), 0.75f, kConstantTol);
+      Eigen::Vector3d dir;
+      ASSERT_TRUE(latlong.DirFromPixel({double(x), double(y)}, &dir));
+      Eigen::Vector2d px;
+      ASSERT_TRUE(photo_of(dir, &px));
+      const float share = map.at(x, y, 5);
+      ASSERT_GE(share, 0.0f);
+      ASSERT_LE(share, 1.0f + kConstantTol);
+      if (px.x() < split - 8.0) {
+        EXPECT_NEAR(share, 1.0f, kConstantTol);
+        ++full;
+      } else if (px.x() > split + 8.0) {
+        EXPECT_EQ(share, 0.0f);
+        ++none;
+      } else if (share > 0.0f && share < 1.0f) {
+        ++partial;
+      }
+    }
+  }
+  EXPECT_GT(full, 1000);
+  EXPECT_GT(none, 1000);
+  EXPECT_GT(partial, 10);
+  EXPECT_GT(stats.clipped_fraction, 0.1);
+  EXPECT_EQ(stats.masked_fraction, 0.0);
+
+  // Without any clipped pixel the channel is not there.
+  const std::vector<std::uint8_t> ok(mask.size(), kPhotoMaskOk);
+  opt.photo_mask = &ok;
+  const Image plain = UnwrapBall(photo, cam, ball, latlong, opt, &stats);
+  EXPECT_EQ(plain.channels, 5);
+  EXPECT_EQ(stats.channel_names, (std::vector<std::string>{"R", "G", "B", "A", "D"}));
+}
+
+TEST(UnwrapTest, AllOkMaskMatchesNoMask) {
+  const Camera cam = TestCamera();
+  const MirrorBall ball(Eigen::Vector3d(0.1, 0.05, 1.0), 0.25);
+  const Image photo = SmoothPhoto(cam, ball);
+  const LatLongProjection latlong(128, 64);
+  const std::vector<std::uint8_t> ok(static_cast<size_t>(cam.width()) * cam.height(),
+                                     kPhotoMaskOk);
+  for (SampleFilter filter :
+       {SampleFilter::kNearest, SampleFilter::kBilinear, SampleFilter::kAdaptive}) {
+    UnwrapOptions opt;
+    opt.filter = filter;
+    const Image plain = UnwrapBall(photo, cam, ball, latlong, opt);
+    opt.photo_mask = &ok;
+    const Image masked = UnwrapBall(photo, cam, ball, latlong, opt);
+    ASSERT_EQ(plain.pixels.size(), masked.pixels.size());
+    // The masked path weighs taps explicitly instead of lerping: the same
+    // filter, in another order of float operations.
+    constexpr float kReorderTol = 1e-6f;
+    for (size_t i = 0; i < plain.pixels.size(); ++i)
+      ASSERT_NEAR(plain.pixels[i], masked.pixels[i], kReorderTol) << SampleFilterName(filter);
+  }
+}
+
+TEST(UnwrapTest, BadPhotoMasksAreRejected) {
+  const Camera cam = TestCamera();
+  const MirrorBall ball(Eigen::Vector3d::UnitZ(), 0.2);
+  Image photo(cam.width(), cam.height(), 3);
+  const LatLongProjection latlong(64, 32);
+  UnwrapOptions opt;
+  std::vector<std::uint8_t> short_mask(100, kPhotoMaskOk);
+  opt.photo_mask = &short_mask;
+  EXPECT_THROW(UnwrapBall(photo, cam, ball, latlong, opt), InputError);
+  std::vector<std::uint8_t> bad(static_cast<size_t>(cam.width()) * cam.height(), kPhotoMaskOk);
+  bad[1234] = 3;
+  opt.photo_mask = &bad;
+  EXPECT_THROW(UnwrapBall(photo, cam, ball, latlong, opt), InputError);
+}
+
+TEST(UnwrapTest, MapsAboveTheSizeLimitAreRejected) {
+  const Camera cam = TestCamera();
+  const MirrorBall ball(Eigen::Vector3d::UnitZ(), 0.2);
+  Image photo(cam.width(), cam.height(), 3);
+  // One row more than the limit's 16384 x 8192 lat-long; nothing is allocated.
+  const LatLongProjection huge(16384, 8193);
+  EXPECT_THROW(UnwrapBall(photo, cam, ball, huge, UnwrapOptions{}), InputError);
 }
 
 TEST(UnwrapTest, BadOptionsAreRejected) {
