@@ -53,7 +53,8 @@ void AddUnwrapCommand(CLI::App& app) {
       ->delimiter(',')
       ->expected(3);
   cmd->add_option("--rim-band-deg", opt->unwrap.rim_band_deg,
-                  "Directions this close to the blind cone get alpha 0 (default 2)");
+                  "Directions this close to the blind cone get alpha 0: at least this (default 2), "
+                  "widened to the ball's outermost pixel and the fit's uncertainty");
   cmd->add_flag("--density", opt->unwrap.density_channel,
                 "Add a channel D: photo pixels per steradian");
   cmd->add_option("--format", *format, "exr (half, default), exr-float or hdr");
@@ -62,6 +63,13 @@ void AddUnwrapCommand(CLI::App& app) {
   cmd->add_option("--threads", opt->unwrap.threads, "Worker threads (0 = all cores)");
   cmd->add_flag("--quiet", opt->quiet, "Print nothing but errors");
   SetAction(cmd, [=]() {
+    // 0 means "the default" to the job; given on the command line it is a mistake.
+    for (const char* name : {"--latlong", "--cube", "--angular", "--spheremap"}) {
+      const CLI::Option* size = cmd->get_option(name);
+      if (size->count() > 0 && size->as<int>() == 0) {
+        throw InputError(std::string(name) + " must be at least 2 px (got 0)");
+      }
+    }
     if (!SampleFilterFromName(*filter, &opt->unwrap.filter)) {
       throw InputError("--filter must be nearest, bilinear or adaptive (got '" + *filter + "')");
     }

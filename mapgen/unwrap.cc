@@ -376,14 +376,13 @@ RimBandChoice RimBandFromFit(const Camera& camera, const MirrorBall& ball, doubl
   const double eps_sigma = std::max(eps_sigma_rel, 0.0);
   if (axis_sigma_rad > 0.0 || eps_sigma > 0.0) {
     choice.center_error_deg = PredictedErrorRad(ball, 0.0, axis_sigma_rad, eps_sigma) / kDegToRad;
-    const double threshold_rad =
-        std::max(rule.max_error_deg, 2.0 * choice.center_error_deg) * kDegToRad;
+    const double threshold_rad = rule.max_error_deg * kDegToRad;
     constexpr int kSteps = 2000;
     double theta_b = M_PI_2;
-    for (int i = 1; i <= kSteps; ++i) {
+    for (int i = 0; i <= kSteps; ++i) {
       const double theta = M_PI_2 * i / kSteps;
       if (PredictedErrorRad(ball, theta, axis_sigma_rad, eps_sigma) > threshold_rad) {
-        theta_b = M_PI_2 * (i - 1) / kSteps;
+        theta_b = theta;
         break;
       }
     }
@@ -393,13 +392,16 @@ RimBandChoice RimBandFromFit(const Camera& camera, const MirrorBall& ball, doubl
   choice.reason = "the floor (--rim-band-deg)";
   if (choice.floor_px_deg > choice.band_deg) {
     choice.band_deg = choice.floor_px_deg;
-    choice.reason = "the outermost " + std::to_string(rule.floor_px) + " px of the ball's image";
+    std::ostringstream os;
+    os << "the outermost " << rule.floor_px << " px of the ball's image";
+    choice.reason = os.str();
   }
   if (choice.uncertainty_deg > choice.band_deg) {
     choice.band_deg = choice.uncertainty_deg;
     std::ostringstream os;
-    os << "the fit's uncertainty (predicted direction error above "
-       << std::max(rule.max_error_deg, 2.0 * choice.center_error_deg) << " deg)";
+    os << "the fit's uncertainty (predicted direction error above " << rule.max_error_deg << " deg";
+    if (choice.center_error_deg > rule.max_error_deg) os << " even at the ball's centre";
+    os << ")";
     choice.reason = os.str();
   }
   choice.band_deg = std::min(choice.band_deg, kMaxBandDeg);

@@ -127,10 +127,10 @@ double RimBandWidthPx(const Camera& camera, const MirrorBall& ball, double rim_b
 //  - the outermost floor_px pixels of the ball's image (RimBandWidthPx), whose
 //    photo pixels mix the ball with what lies around it (the anti-aliased
 //    edge), and which bilinear taps reach into;
-//  - the directions whose predicted error exceeds max_error_deg, and twice the
-//    predicted error at the ball's centre (so that a fit that is uncertain
-//    everywhere does not mask the whole ball: the band is where the error is
-//    amplified towards the rim). The predicted error at incidence theta is
+//  - the directions whose predicted error exceeds max_error_deg (default
+//    0.25, the p95 misregistration target of the resampler; the first
+//    incidence theta, scanned from the centre outwards in steps of 0.045
+//    degrees, where it does). The predicted error at incidence theta is
 //    the root sum of squares of the largest change of the reflected
 //    direction of a fixed view ray at theta when eps moves by +-eps_sigma_rel
 //    (relative) and when the axis moves by axis_sigma_deg towards, away from
@@ -138,10 +138,13 @@ double RimBandWidthPx(const Camera& camera, const MirrorBall& ball, double rim_b
 //    parameters; a ray that misses the moved ball is in the band). Near the
 //    rim the error grows as 2 sigma_eps tan(theta) and 2 sigma_axis /
 //    (eps cos(theta)) (DESIGN.md section 3: the rim is ill-conditioned).
+// The band is capped at 45 degrees (the option's limit), which a fit whose
+// predicted error exceeds the threshold even at the ball's centre reaches;
+// RimBandChoice::reason says so.
 struct RimBandRule {
-  double floor_deg = 2.0;      // degrees, in [0, 45]
-  double floor_px = 1.0;       // photo pixels along the outline's normal, >= 0
-  double max_error_deg = 0.1;  // degrees, > 0
+  double floor_deg = 2.0;       // degrees, in [0, 45]
+  double floor_px = 1.0;        // photo pixels along the outline's normal, >= 0
+  double max_error_deg = 0.25;  // degrees, > 0
 };
 struct RimBandChoice {
   double band_deg = 0.0;          // the band used, degrees beyond the blind cone (<= 45)

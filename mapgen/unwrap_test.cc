@@ -187,6 +187,87 @@ TEST(UnwrapTest, RimBandWidthMatchesTheDesignsConditioning) {
   EXPECT_NEAR(RimBandWidthPx(cam, ball, 3.2), 0.1, kDesignQuotedTolPx);
 }
 
+// A 300 px ball at D/r = 7, on axis.
+struct RimCase {
+  Camera cam{2000, 2000, 2000, 2000, 999.5, 999.5};
+  MirrorBall ball{Eigen::Vector3d::UnitZ(), std::sin(std::atan(300.0 / 2000.0))};
+};
+
+TEST(UnwrapTest, RimBandWithoutUncertaintyIsTheWiderFloor) {
+  const RimCase c;
+  RimBandRule rule;
+  rule.floor_px = 1.0;
+  const RimBandChoice choice = RimBandFromFit(c.cam, c.ball, 0.0, 0.0, rule);
+  EXPECT_EQ(choice.uncertainty_deg, 0.0);
+  // The outermost pixel of a 300 px ball shows about sqrt(8 / 300) rad =
+  // 9.4 degrees (1 - sin(theta) ~ band^2 / 8 near the rim).
+  constexpr double kBisectionTolPx = 1e-6;
+  EXPECT_NEAR(RimBandWidthPx(c.cam, c.ball, choice.floor_px_deg), 1.0, kBisectionTolPx);
+  EXPECT_NEAR(choice.floor_px_deg, std::sqrt(8.0 / 300.0) * 180.0 / M_PI, 0.5);
+  EXPECT_EQ(choice.band_deg, choice.floor_px_deg);
+  EXPECT_NEAR(choice.band_px, 1.0, kBisectionTolPx);
+  // A wider floor in degrees wins.
+  rule.floor_deg = 20.0;
+  EXPECT_EQ(RimBandFromFit(c.cam, c.ball, 0.0, 0.0, rule).band_deg, 20.0);
+}
+
+TEST(UnwrapTest, RimBandFollowsTheEpsUncertainty) {
+  // For a fixed view ray sin(beta) = eps sin(theta), so a relative change of
+  // eps moves theta by -tan(theta) d(eps)/eps and the reflected direction
+  // (pi - 2 theta + beta) by 2 tan(theta) d(eps)/eps: the band starts where
+  // 2 tan(theta) sigma = the error threshold.
+  const RimCase c;
+  RimBandRule rule;
+  rule.floor_deg = 0.0;
+  rule.floor_px = 0.0;
+  rule.max_error_deg = 0.25;
+  double previous = 0.0;
+  // (Below 1e-5 the band is a fraction of a degree, where a moved ball misses
+  // the outermost rays and the linearisation no longer holds.)
+  for (double sigma : {5e-5, 1e-4, 3e-4}) {
+    const RimBandChoice choice = RimBandFromFit(c.cam, c.ball, 0.0, sigma, rule);
+    const double theta_b = std::atan(rule.max_error_deg * M_PI / 180.0 / (2.0 * sigma));
+    const double expected_deg =
+        (ReflectionAngleFromIncidence(theta_b, c.ball.eps()) - c.ball.angular_radius_rad()) *
+        180.0 / M_PI;
+    std::cout << "sigma(eps)/eps " << sigma << ": band " << choice.band_deg << " deg ("
+              << choice.band_px << " px), linearised " << expected_deg << " deg\n";
+    // The scan steps theta by 0.045 deg (the band by 0.09 deg), and the
+    // linearisation is a few per cent off at the largest sigma.
+    EXPECT_NEAR(choice.band_deg, expected_deg, 0.05 * expected_deg + 0.1);
+    EXPECT_EQ(choice.band_deg, choice.uncertainty_deg);
+    EXPECT_GT(choice.band_deg, previous);
+    previous = choice.band_deg;
+  }
+}
+
+TEST(UnwrapTest, RimBandFollowsTheAxisUncertainty) {
+  // An axis error delta shifts the ball's disc by delta / eps, which moves
+  // the directions by 2 delta / eps at the centre and 2 delta / (eps cos
+  // theta) radially towards the rim.
+  const RimCase c;
+  RimBandRule rule;
+  rule.floor_deg = 0.0;
+  rule.floor_px = 0.0;
+  const double sigma_deg = 0.005;
+  const RimBandChoice choice = RimBandFromFit(c.cam, c.ball, sigma_deg, 0.0, rule);
+  const double center_deg = 2.0 * sigma_deg / c.ball.eps();
+  constexpr double kLinearisationTol = 0.05;  // relative
+  EXPECT_NEAR(choice.center_error_deg, center_deg, kLinearisationTol * center_deg);
+  const double theta_b = std::acos(center_deg / rule.max_error_deg);
+  const double expected_deg =
+      (ReflectionAngleFromIncidence(theta_b, c.ball.eps()) - c.ball.angular_radius_rad()) * 180.0 /
+      M_PI;
+  std::cout << "axis sigma " << sigma_deg << " deg: band " << choice.band_deg << " deg, linearised "
+            << expected_deg << " deg\n";
+  EXPECT_NEAR(choice.band_deg, expected_deg, kLinearisationTol * expected_deg + 0.1);
+
+  // A fit whose error is above the threshold even at the centre: the cap.
+  const RimBandChoice hopeless = RimBandFromFit(c.cam, c.ball, 0.2, 0.0, rule);
+  EXPECT_EQ(hopeless.band_deg, 45.0);
+  EXPECT_NE(hopeless.reason.find("even at the ball's centre"), std::string::npos);
+}
+
 TEST(UnwrapTest, OrthographicMappingMisplacesDirectionsAsTheDesignSays) {
   // At D/r = 10, on axis, the orthographic mapping's largest direction error is
   // 5.7 degrees: the same photo unwrapped both ways differs by about that.
@@ -338,8 +419,7 @@ TEST(UnwrapTest, AllOkMaskMatchesNoMask) {
   const MirrorBall ball(Eigen::Vector3d(0.1, 0.05, 1.0), 0.25);
   const Image photo = SmoothPhoto(cam, ball);
   const LatLongProjection latlong(128, 64);
-  const std::vector<std::uint8_t> ok(static_cast<size_t>(cam.width()) * cam.height(),
-                                     kPhotoMaskOk);
+  const std::vector<std::uint8_t> ok(static_cast<size_t>(cam.width()) * cam.height(), kPhotoMaskOk);
   for (SampleFilter filter :
        {SampleFilter::kNearest, SampleFilter::kBilinear, SampleFilter::kAdaptive}) {
     UnwrapOptions opt;

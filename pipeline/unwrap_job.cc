@@ -3,8 +3,11 @@
 #include <chrono>
 #include <cmath>
 #include <filesystem>
+#include <fstream>
 #include <iostream>
 #include <sstream>
+
+#include <unistd.h>
 
 #include <nlohmann/json.hpp>
 
@@ -22,16 +25,33 @@ namespace fs = std::filesystem;
 using nlohmann::json;
 using Clock = std::chrono::steady_clock;
 
-constexpr int kMaxMapSize = 16384;  // px, per side
+// Largest sizes, px: every map stays within mapgen's kMaxUnwrapMapPixels
+// (16384 x 8192, about 2 GB of float RGBA).
+constexpr int kMaxMapSize = 16384;     // lat-long width
+constexpr int kMaxCubeFace = 4096;     // cube face (the strip is 4096 x 24576)
+constexpr int kMaxDiscMapSize = 8192;  // angular and sphere maps
 
 double Seconds(Clock::time_point since) {
   return std::chrono::duration<double>(Clock::now() - since).count();
 }
 
-std::string SizeError(const char* option, int value) {
-  if (value == 0 || (value >= 2 && value <= kMaxMapSize)) return "";
-  return std::string(option) + " must be between 2 and " + std::to_string(kMaxMapSize) +
-         " px (got " + std::to_string(value) + ")";
+std::string SizeError(const char* option, int value, int max_px) {
+  if (value == 0 || (value >= 2 && value <= max_px)) return "";
+  return std::string(option) + " must be between 2 and " + std::to_string(max_px) + " px (got " +
+         std::to_string(value) + ")";
+}
+
+// Fails early, before any work, if nothing can be written in the folder.
+void CheckWritable(const std::string& dir) {
+  const fs::path probe = fs::path(dir) / (".mirrorball_write_test_" + std::to_string(getpid()));
+  bool ok;
+  {
+    std::ofstream out(probe);
+    ok = out && (out << "x") && out.flush();
+  }
+  std::error_code ec;
+  fs::remove(probe, ec);
+  if (!ok) throw InputError(dir + ": cannot write in the output folder", kExitOutputError);
 }
 
 json StatsJson(const UnwrapStats& s) {
@@ -55,9 +75,10 @@ std::string UnwrapJobOptions::ValidationError() const {
     if (!e.empty()) return e;
   }
   if (out_dir.empty()) return "no output folder given (--out)";
-  for (const std::string& e :
-       {SizeError("--latlong", latlong_width), SizeError("--cube", cube_size),
-        SizeError("--angular", angular_size), SizeError("--spheremap", sphere_size)}) {
+  for (const std::string& e : {SizeError("--latlong", latlong_width, kMaxMapSize),
+                               SizeError("--cube", cube_size, kMaxCubeFace),
+                               SizeError("--angular", angular_size, kMaxDiscMapSize),
+                               SizeError("--spheremap", sphere_size, kMaxDiscMapSize)}) {
     if (!e.empty()) return e;
   }
   if (latlong_width % 2 != 0) return "--latlong width must be even (the height is width / 2)";
@@ -114,10 +135,27 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
     latlong_width = 2 * static_cast<int>(std::lround(1.25 * radius_px));
     latlong_width = std::clamp(latlong_width, 64, kMaxMapSize);
   }
-  const int cube_size = options.cube_size ? options.cube_size : std::max(16, latlong_width / 4);
+  const int cube_size =
+      options.cube_size ? options.cube_size : std::clamp(latlong_width / 4, 16, kMaxCubeFace);
+
+  // The rim band: at least --rim-band-deg, widened to the ball's outermost
+  // pixel and to where the fit's uncertainty predicts errors above 0.25 deg
+  // (mapgen/unwrap.h RimBandFromFit).
+  UnwrapOptions unwrap = options.unwrap;
+  RimBandChoice rim;
+  rim.band_deg = unwrap.rim_band_deg;
+  rim.reason = "the orthographic mapping has no rim band";
+  if (unwrap.mapping == BallMapping::kFiniteDistance) {
+    RimBandRule rule;
+    rule.floor_deg = unwrap.rim_band_deg;
+    rim = RimBandFromFit(calib.camera, ball, ball_calib.axis_sigma_deg, ball_calib.eps_sigma_rel,
+                         rule);
+    unwrap.rim_band_deg = rim.band_deg;
+  }
 
   std::error_code ec;
-  if (!fs::is_directory(options.out_dir, ec)) {
+  const bool created_out_dir = !fs::is_directory(options.out_dir, ec);
+  if (created_out_dir) {
     const fs::path parent = fs::absolute(options.out_dir, ec).parent_path();
     if (!fs::is_directory(parent, ec)) {
       throw InputError(options.out_dir + ": cannot create the output folder: " + parent.string() +
@@ -129,6 +167,7 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
                        kExitOutputError);
     }
   }
+  CheckWritable(options.out_dir);
   const fs::path photo_abs = fs::weakly_canonical(photo_path, ec);
 
   MapWriteOptions write;
@@ -150,11 +189,11 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
     write.attributes["mirrorball:camera_fx_fy_cx_cy_k1_k2_p1_p2_k3"] = os.str();
     os.str("");
     // The output frame: dir_in_output = output_from_world * dir_in_world.
-    const Eigen::Matrix3d& r = options.unwrap.rotation;
+    const Eigen::Matrix3d& r = unwrap.rotation;
     for (int i = 0; i < 9; ++i) os << (i ? "," : "") << r(i / 3, i % 3);
     write.attributes["mirrorball:output_from_world"] = os.str();
     os.str("");
-    os << options.unwrap.rim_band_deg;
+    os << unwrap.rim_band_deg;
     write.attributes["mirrorball:rim_band_deg"] = os.str();
   }
   write.attributes["mirrorball:model"] = calib.model_chosen;
@@ -165,6 +204,18 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
   const std::string ext = MapFileExtension(options.format);
 
   UnwrapJobResult result;
+  // Nothing partial: if anything below throws, the files written so far go.
+  struct RemoveOnFailure {
+    const std::vector<std::string>& files;
+    std::string created_dir;  // removed too if this run made it (and it is empty)
+    bool done = false;
+    ~RemoveOnFailure() {
+      if (done) return;
+      std::error_code ignored;
+      for (const std::string& f : files) fs::remove(f, ignored);
+      if (!created_dir.empty()) fs::remove(created_dir, ignored);
+    }
+  } cleanup{result.written, created_out_dir ? options.out_dir : std::string()};
   json maps = json::array();
   json timings;
   timings["read_s"] = read_s;
@@ -177,6 +228,7 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
     if (fs::weakly_canonical(path, ec) == photo_abs) {
       throw InputError(path.string() + ": refusing to overwrite the input", kExitOutputError);
     }
+    write.channel_names = stats.channel_names;
     WriteMap(path.string(), map, type, write);
     result.written.push_back(path.string());
     if (options.preview) {
@@ -194,7 +246,7 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
   };
   auto unwrap_to = [&](const MapProjection& proj, UnwrapStats* stats) {
     t = Clock::now();
-    Image map = UnwrapBall(photo.image, calib.camera, ball, proj, options.unwrap, stats);
+    Image map = UnwrapBall(photo.image, calib.camera, ball, proj, unwrap, stats);
     resample_s += Seconds(t);
     return map;
   };
@@ -282,14 +334,21 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
       {"filter", SampleFilterName(options.unwrap.filter)},
       {"mapping",
        options.unwrap.mapping == BallMapping::kFiniteDistance ? "finite-distance" : "orthographic"},
-      {"rim_band_deg", options.unwrap.rim_band_deg},
-      {"rim_band_px", RimBandWidthPx(calib.camera, ball, options.unwrap.rim_band_deg)},
+      {"rim_band_deg", unwrap.rim_band_deg},
+      {"rim_band_px", RimBandWidthPx(calib.camera, ball, unwrap.rim_band_deg)},
+      {"rim_band_rule",
+       {{"floor_deg", options.unwrap.rim_band_deg},
+        {"outermost_pixel_deg", rim.floor_px_deg},
+        {"uncertainty_deg", rim.uncertainty_deg},
+        {"predicted_error_at_center_deg", rim.center_error_deg},
+        {"decided_by", rim.reason}}},
       {"blind_cone_half_angle_deg", ball.angular_radius_rad() * 180.0 / M_PI}};
   report["maps"] = maps;
   report["timings"] = timings;
   result.report_path = (fs::path(options.out_dir) / "report.json").string();
   WriteTextFileAtomic(result.report_path, report.dump(2) + "\n");
   result.written.push_back(result.report_path);
+  cleanup.done = true;
   if (!options.quiet) {
     std::cerr << "mirrorball: " << result.written.size() << " files in " << options.out_dir
               << " (read " << read_s << " s, resample " << resample_s << " s, write " << write_s

@@ -16,3 +16,10 @@ mb_add_test(peer_test
   SRCS exrenvmap_test.cc cli_runner.cc
   DEPS mb_mapgen mb_capture
   LABELS integration)
+
+# `unwrap` on bad input: messages, exit statuses, nothing partial.
+mb_add_test(cli_unwrap_test
+  SRCS cli_unwrap_test.cc cli_runner.cc
+  DEPS mb_core mb_pipeline OpenEXR::OpenEXR nlohmann_json::nlohmann_json
+  LABELS integration)
+add_dependencies(cli_unwrap_test mirrorball)

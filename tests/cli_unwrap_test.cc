@@ -1,0 +1,206 @@
+// `mirrorball unwrap` on bad input, as a user meets it: a clear message naming
+// the file or option, the documented exit status, and nothing (partial) left
+// behind. Plus the channels and the rim band rule of a good run.
+
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <tuple>
+#include <utility>
+#include <vector>
+
+#include <OpenEXR/ImfChannelList.h>
+#include <OpenEXR/ImfHeader.h>
+#include <OpenEXR/ImfInputFile.h>
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+
+#include "core/error.h"
+#include "pipeline/unwrap_job.h"
+#include "tests/cli_runner.h"
+
+namespace mb {
+namespace {
+
+namespace fs = std::filesystem;
+using ::mb::testing::FreshTempDir;
+using ::mb::testing::RunMirrorball;
+
+bool Contains(const std::string& haystack, const std::string& needle) {
+  return haystack.find(needle) != std::string::npos;
+}
+
+std::vector<std::string> FilesIn(const fs::path& dir) {
+  std::vector<std::string> names;
+  if (!fs::is_directory(dir)) return names;
+  for (const auto& entry : fs::directory_iterator(dir)) names.push_back(entry.path().filename());
+  std::sort(names.begin(), names.end());
+  return names;
+}
+
+std::string Slurp(const fs::path& path) {
+  std::ifstream in(path);
+  std::ostringstream os;
+  os << in.rdbuf();
+  return os.str();
+}
+
+// A small float render (photo.exr) with its truth (photo.json), shared by the
+// tests of this file.
+class CliUnwrapTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    dir_ = new std::string(FreshTempDir("render"));
+    const testing::RunResult r =
+        RunMirrorball({"render", "--out", *dir_ + "/photo.exr", "--env-generator", "checker",
+                       "--size", "160x120", "--supersample", "1", "--ball-center", "0,0,6"});
+    ASSERT_EQ(r.exit_status, 0) << r.err;
+  }
+  static void TearDownTestSuite() {
+    fs::remove_all(*dir_);
+    delete dir_;
+  }
+  static std::string Photo() { return *dir_ + "/photo.exr"; }
+  static std::string Truth() { return *dir_ + "/photo.json"; }
+
+  static std::string* dir_;
+};
+std::string* CliUnwrapTest::dir_ = nullptr;
+
+TEST_F(CliUnwrapTest, CalibrationForAnotherPhotoSizeIsRejectedBeforeAnythingIsWritten) {
+  // The truth of the render, edited to be a calibration for 200 x 100 photos.
+  const std::string tmp = FreshTempDir("other");
+  nlohmann::json truth = nlohmann::json::parse(Slurp(Truth()));
+  truth["image"]["width"] = 200;
+  truth["image"]["height"] = 100;
+  const std::string calib = tmp + "/other.json";
+  std::ofstream(calib) << truth.dump(2);
+  const std::string out = tmp + "/maps";
+  const testing::RunResult r =
+      RunMirrorball({"unwrap", Photo(), "--calib", calib, "--out", out, "--quiet"});
+  EXPECT_EQ(r.exit_status, kExitUsage) << r.err;
+  EXPECT_TRUE(Contains(r.err, "other.json")) << r.err;
+  EXPECT_TRUE(Contains(r.err, "200 x 100")) << r.err;
+  EXPECT_TRUE(Contains(r.err, "160 x 120")) << r.err;
+  EXPECT_FALSE(fs::exists(out));
+  fs::remove_all(tmp);
+}
+
+TEST_F(CliUnwrapTest, SizesOfZeroOrAboveTheLimitsAreRejected) {
+  const std::string tmp = FreshTempDir("sizes");
+  const std::string out = tmp + "/maps";
+  // On the command line (each run costs a process start: two cases here, the
+  // limits of every option in-process below).
+  for (const auto& [option, value, message] :
+       {std::tuple<std::string, std::string, std::string>{
+            "--spheremap", "0", "--spheremap must be at least 2 px (got 0)"},
+        {"--cube", "4097", "--cube must be between 2 and 4096 px (got 4097)"}}) {
+    const testing::RunResult r =
+        RunMirrorball({"unwrap", Photo(), "--calib", Truth(), "--out", out, option, value});
+    EXPECT_EQ(r.exit_status, kExitUsage) << option << " " << value << ": " << r.err;
+    EXPECT_TRUE(Contains(r.err, message)) << r.err;
+    EXPECT_FALSE(fs::exists(out)) << option << " " << value;
+  }
+  // The job's own checks (0 means "the default" there).
+  UnwrapJobOptions job;
+  job.photos = {Photo()};
+  job.calib_path = Truth();
+  job.out_dir = out;
+  EXPECT_EQ(job.ValidationError(), "");
+  const std::vector<std::pair<int UnwrapJobOptions::*, std::pair<int, std::string>>> cases = {
+      {&UnwrapJobOptions::latlong_width, {1, "--latlong must be between 2 and 16384 px (got 1)"}},
+      {&UnwrapJobOptions::latlong_width, {-8, "--latlong must be between 2 and 16384 px (got -8)"}},
+      {&UnwrapJobOptions::latlong_width,
+       {16386, "--latlong must be between 2 and 16384 px (got 16386)"}},
+      {&UnwrapJobOptions::cube_size, {4098, "--cube must be between 2 and 4096 px (got 4098)"}},
+      {&UnwrapJobOptions::angular_size,
+       {8193, "--angular must be between 2 and 8192 px (got 8193)"}},
+      {&UnwrapJobOptions::sphere_size,
+       {100000, "--spheremap must be between 2 and 8192 px (got 100000)"}},
+  };
+  for (const auto& [field, c] : cases) {
+    UnwrapJobOptions bad = job;
+    bad.*field = c.first;
+    EXPECT_EQ(bad.ValidationError(), c.second);
+  }
+  for (int ok : {16384, 2}) {
+    UnwrapJobOptions good = job;
+    good.latlong_width = ok;
+    good.cube_size = 4096;
+    good.angular_size = good.sphere_size = 8192;
+    EXPECT_EQ(good.ValidationError(), "") << ok;
+  }
+  fs::remove_all(tmp);
+}
+
+TEST_F(CliUnwrapTest, OutputFolderThatCannotBeMadeOrWritten) {
+  const std::string tmp = FreshTempDir("unwritable");
+  // A file where the folder should be.
+  const std::string file = tmp + "/not_a_folder";
+  std::ofstream(file) << "x";
+  {
+    const testing::RunResult r =
+        RunMirrorball({"unwrap", Photo(), "--calib", Truth(), "--out", file, "--quiet"});
+    EXPECT_EQ(r.exit_status, kExitOutputError) << r.err;
+    EXPECT_TRUE(Contains(r.err, file + ": cannot create the output folder")) << r.err;
+  }
+  EXPECT_EQ(Slurp(file), "x");
+  // An existing folder nobody can write in (even root): /proc.
+  if (fs::is_directory("/proc")) {
+    const testing::RunResult r =
+        RunMirrorball({"unwrap", Photo(), "--calib", Truth(), "--out", "/proc", "--quiet"});
+    EXPECT_EQ(r.exit_status, kExitOutputError) << r.err;
+    EXPECT_TRUE(Contains(r.err, "/proc: cannot write in the output folder")) << r.err;
+  }
+  fs::remove_all(tmp);
+}
+
+TEST_F(CliUnwrapTest, AFailureAfterTheFirstMapLeavesNothingPartial) {
+  // The photo sits in the output folder under the name of the second map:
+  // the lat-long is written, then the cube would overwrite the input, which
+  // is refused; the lat-long and its preview must go again, the input stay.
+  const std::string tmp = FreshTempDir("partial");
+  const fs::path out = fs::path(tmp) / "maps";
+  fs::create_directories(out);
+  const fs::path input = out / "cube.exr";
+  fs::copy_file(Photo(), input);
+  const std::string before = Slurp(input);
+  const testing::RunResult r =
+      RunMirrorball({"unwrap", input.string(), "--calib", Truth(), "--out", out.string()});
+  EXPECT_EQ(r.exit_status, kExitOutputError) << r.err;
+  EXPECT_TRUE(Contains(r.err, "refusing to overwrite the input")) << r.err;
+  EXPECT_TRUE(Contains(r.err, "wrote")) << "the lat-long should have been written first: " << r.err;
+  EXPECT_EQ(FilesIn(out), std::vector<std::string>{"cube.exr"});
+  EXPECT_EQ(Slurp(input), before);
+  fs::remove_all(tmp);
+}
+
+TEST_F(CliUnwrapTest, ChannelsAreNamedAndTheRimBandRuleIsReported) {
+  const std::string tmp = FreshTempDir("good");
+  const std::string out = tmp + "/maps";
+  const testing::RunResult r = RunMirrorball({"unwrap", Photo(), "--calib", Truth(), "--out", out,
+                                              "--density", "--no-cube", "--no-preview", "--quiet"});
+  ASSERT_EQ(r.exit_status, 0) << r.err;
+  EXPECT_EQ(FilesIn(out), (std::vector<std::string>{"latlong.exr", "report.json"}));
+  Imf::InputFile file((out + "/latlong.exr").c_str());
+  std::vector<std::string> names;
+  for (auto it = file.header().channels().begin(); it != file.header().channels().end(); ++it)
+    names.push_back(it.name());
+  // OpenEXR lists channels alphabetically.
+  EXPECT_EQ(names, (std::vector<std::string>{"A", "B", "D", "G", "R"}));
+
+  const nlohmann::json report = nlohmann::json::parse(Slurp(out + "/report.json"));
+  const nlohmann::json& rim = report["resampling"];
+  // A render's truth has no uncertainty: the band is the wider of the 2 deg
+  // floor and the ball's outermost pixel.
+  EXPECT_EQ(rim["rim_band_rule"]["floor_deg"].get<double>(), 2.0);
+  EXPECT_EQ(rim["rim_band_rule"]["uncertainty_deg"].get<double>(), 0.0);
+  const double band = rim["rim_band_deg"].get<double>();
+  EXPECT_EQ(band, std::max(2.0, rim["rim_band_rule"]["outermost_pixel_deg"].get<double>()));
+  EXPECT_GE(rim["rim_band_px"].get<double>(), 1.0 - 1e-6);
+  fs::remove_all(tmp);
+}
+
+}  // namespace
+}  // namespace mb
