@@ -7,16 +7,38 @@
 
 namespace mb::app {
 
+namespace {
+
+// 0 means "the default" to the job; given as a flag's value it is a mistake.
+CLI::Validator NotZeroPx(const std::string& name) {
+  return CLI::Validator(
+      [name](std::string& value) -> std::string {
+        try {
+          if (std::stoi(value) == 0) return name + " must be at least 2 px (got 0)";
+        } catch (const std::exception&) {
+          // Not a number: CLI11's own conversion reports it.
+        }
+        return {};
+      },
+      "", "not 0");
+}
+
+}  // namespace
+
 void AddUnwrapFlags(CLI::App* cmd, UnwrapFlags* f) {
   UnwrapJobOptions* opt = &f->job;
   AddCalibrateFlags(cmd, &f->calibrate);
   cmd->add_option("--latlong", opt->latlong_width,
-                  "Lat-long width in px (default 2.5 x the ball's radius in px)");
-  cmd->add_option("--cube", opt->cube_size, "Cube face size in px (default lat-long width / 4)");
+                  "Lat-long width in px (default 2.5 x the ball's radius in px)")
+      ->check(NotZeroPx("--latlong"));
+  cmd->add_option("--cube", opt->cube_size, "Cube face size in px (default lat-long width / 4)")
+      ->check(NotZeroPx("--cube"));
   cmd->add_option("--cube-layout", opt->cube_layout, "strip (default), hcross, vcross or faces");
-  cmd->add_option("--angular", opt->angular_size, "Also write an angular map of this size (px)");
+  cmd->add_option("--angular", opt->angular_size, "Also write an angular map of this size (px)")
+      ->check(NotZeroPx("--angular"));
   cmd->add_option("--spheremap", opt->sphere_size,
-                  "Also write an orthographic sphere map of this size (px)");
+                  "Also write an orthographic sphere map of this size (px)")
+      ->check(NotZeroPx("--spheremap"));
   cmd->add_flag("--no-latlong", f->no_latlong, "Do not write the lat-long map");
   cmd->add_flag("--no-cube", f->no_cube, "Do not write the cube map");
   cmd->add_option("--filter", f->filter, "nearest, bilinear or adaptive (default; alias ewa)");
@@ -30,7 +52,8 @@ void AddUnwrapFlags(CLI::App* cmd, UnwrapFlags* f) {
       ->delimiter(',')
       ->expected(3);
   cmd->add_option("--rim-band-deg", opt->unwrap.rim_band_deg,
-                  "Directions this close to the blind cone get alpha 0 (default 2)");
+                  "Directions this close to the blind cone get alpha 0: at least this (default 2), "
+                  "widened to the ball's outermost pixel and the fit's uncertainty");
   cmd->add_flag("--density", opt->unwrap.density_channel,
                 "Add a channel D: photo pixels per steradian");
   cmd->add_option("--format", f->format, "exr (half, default), exr-float or hdr");

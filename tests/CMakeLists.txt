@@ -29,3 +29,10 @@ mb_add_test(cli_batch_test
   DEPS mb_synth mb_core nlohmann_json::nlohmann_json
   LABELS integration)
 add_dependencies(cli_batch_test mirrorball)
+
+# `unwrap` on bad input: messages, exit statuses, nothing partial.
+mb_add_test(cli_unwrap_test
+  SRCS cli_unwrap_test.cc cli_runner.cc
+  DEPS mb_core mb_pipeline OpenEXR::OpenEXR nlohmann_json::nlohmann_json
+  LABELS integration)
+add_dependencies(cli_unwrap_test mirrorball)
