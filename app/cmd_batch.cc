@@ -9,6 +9,7 @@
 #include "app/commands.h"
 #include "app/unwrap_flags.h"
 #include "core/error.h"
+#include "core/file_util.h"
 #include "pipeline/batch.h"
 
 namespace mb::app {
@@ -60,7 +61,12 @@ void AddBatchCommand(CLI::App& app) {
     const Manifest manifest = ReadManifest(*manifest_path, format);
     const std::vector<BatchCapture> captures = PrepareCaptures(manifest, ParseUnwrapFlags);
     opt->progress = !*quiet && ::isatty(STDERR_FILENO);
+    // A failed capture must not discard the others' results or the summary:
+    // they are committed here, before the failure is reported (the outer
+    // transaction of main() would drop them).
+    OutputTransaction outputs;
     const BatchResult result = RunBatch(manifest, captures, *opt);
+    outputs.Commit();
     if (!*quiet) std::cout << FormatBatchTable(result) << std::flush;
     if (result.failed > 0) {
       std::string ids;
