@@ -999,9 +999,10 @@ std::string FormatBatchTable(const BatchResult& result) {
     if (o.status == CaptureStatus::kFailed) os << "  " << o.error;
     os << "\n";
   }
-  os << result.captures.size() << " captures: " << result.done << " done, " << result.skipped
-     << " skipped, " << result.failed << " failed in " << std::fixed << std::setprecision(1)
-     << result.seconds << " s; summary " << result.summary_path << "\n";
+  os << result.captures.size() << (result.captures.size() == 1 ? " capture: " : " captures: ")
+     << result.done << " done, " << result.skipped << " skipped, " << result.failed << " failed in "
+     << std::fixed << std::setprecision(1) << result.seconds << " s; summary "
+     << result.summary_path << "\n";
   return os.str();
 }
 

@@ -131,10 +131,12 @@ std::map<std::string, std::string> ReadTree(const fs::path& out) {
   return tree;
 }
 
-void ExpectSameTrees(const fs::path& a, const fs::path& b) {
+// kManifest's four captures write 6, 6, 8 and 4 files (batch.json included).
+constexpr size_t kManifestFiles = 24;
+
+void ExpectSameTrees(const fs::path& a, const fs::path& b, size_t files = kManifestFiles) {
   const auto ta = ReadTree(a), tb = ReadTree(b);
-  // kManifest's four captures write 6, 6, 8 and 4 files (batch.json included).
-  EXPECT_EQ(ta.size(), 24u);
+  EXPECT_EQ(ta.size(), files);
   std::vector<std::string> na, nb;
   for (const auto& [k, v] : ta) na.push_back(k);
   for (const auto& [k, v] : tb) nb.push_back(k);
@@ -201,6 +203,23 @@ TEST(ManifestTest, ParsesCsv) {
   EXPECT_EQ(m.entries[2].photos, std::vector<std::string>{"e, f.jpg"});
   // A file-valued option resolves like the photos.
   EXPECT_EQ(UnwrapFlagArgs(m, m.entries[2]), std::vector<std::string>{"--camera=/data/cam.yml"});
+}
+
+// The README's and docs/batch/'s two sample manifests say the same thing.
+TEST(ManifestTest, DocumentedSamplesParseAlike) {
+  const std::string docs = std::string(MB_TEST_DATA_DIR) + "/../../docs/batch/";
+  const Manifest jsonl = ReadManifest(docs + "captures.jsonl");
+  const Manifest csv = ReadManifest(docs + "captures.csv");
+  ASSERT_EQ(jsonl.entries.size(), 3u);
+  ASSERT_EQ(csv.entries.size(), jsonl.entries.size());
+  for (size_t i = 0; i < jsonl.entries.size(); ++i) {
+    const ManifestEntry &a = jsonl.entries[i], &b = csv.entries[i];
+    EXPECT_EQ(a.id, b.id);
+    EXPECT_EQ(a.photos, b.photos);
+    EXPECT_EQ(a.calib, b.calib);
+    EXPECT_EQ(a.options, b.options) << a.id;
+  }
+  EXPECT_EQ(jsonl.entries[2].options.at("hint"), "1510,980,420");
 }
 
 TEST(ManifestTest, FormatFromTheFirstLineWithoutAKnownExtension) {
@@ -493,15 +512,24 @@ TEST_F(BatchTest, FailureInsideTheJobIsRecordedWithItsStatus) {
 }
 
 TEST_F(BatchTest, JobsTwoGivesTheSameBytesAsJobsOne) {
+  // With a fifth capture whose ball is detected and fitted (no calibration;
+  // it adds overlay.png): detection too must not depend on the threads.
+  WriteFile(manifest_, std::string(kManifest) +
+                           R"({"id": "e", "photos": ["b.png"], "options": {"latlong": 64}})"
+                           "\n");
   const BatchResult one = Run("one", 0, 1, 1);
   const BatchResult two = Run("two", 0, 1, 2);
-  EXPECT_EQ(one.done, 4);
-  EXPECT_EQ(two.done, 4);
+  EXPECT_EQ(one.done, 5);
+  EXPECT_EQ(two.done, 5);
+  EXPECT_EQ(one.threads_per_capture, 2);
   EXPECT_EQ(two.threads_per_capture, 1);  // 2 threads shared by 2 jobs
-  ExpectSameTrees(dir_ / "one", dir_ / "two");
+  EXPECT_TRUE(fs::exists(dir_ / "two/e/overlay.png"));
+  ExpectSameTrees(dir_ / "one", dir_ / "two", kManifestFiles + 7);
   // A budget too small for two at once serialises them; the bytes stay the same.
+  WriteFile(manifest_, kManifest);
   const BatchResult tight = Run("tight", 0, 1, 2, 0.001);
   EXPECT_EQ(tight.done, 4);
+  fs::remove_all(dir_ / "one/e");
   ExpectSameTrees(dir_ / "one", dir_ / "tight");
 }
 
