@@ -47,6 +47,7 @@ struct RenderFlags {
   std::string reflectance;
   std::string exposure;
   std::string bracket;
+  std::string frame_offsets;
   std::string gain;
   std::string response;
   std::string noise;
@@ -275,6 +276,16 @@ Scene BuildScene(const RenderFlags& f) {
   synth::SensorSpec& sensor = scene.sensor;
   if (!f.exposure.empty()) sensor.exposure_times_s = {ParseNumber("--exposure", f.exposure)};
   if (!f.bracket.empty()) sensor.exposure_times_s = ParseList("--bracket", f.bracket, {});
+  if (!f.frame_offsets.empty()) {
+    const std::vector<double> d = ParseList("--frame-offsets", f.frame_offsets, {});
+    if (d.size() != 2 * sensor.exposure_times_s.size()) {
+      Bad("--frame-offsets", f.frame_offsets,
+          "expected DX,DY per exposure (" + std::to_string(2 * sensor.exposure_times_s.size()) +
+              " numbers for " + std::to_string(sensor.exposure_times_s.size()) + " exposures)");
+    }
+    sensor.frame_offsets_px.clear();
+    for (size_t i = 0; i < d.size(); i += 2) sensor.frame_offsets_px.emplace_back(d[i], d[i + 1]);
+  }
   if (!f.gain.empty()) sensor.gain = ParseNumber("--gain", f.gain);
   if (!f.response.empty()) {
     const auto [kind, args] = SplitKind(f.response);
@@ -406,6 +417,9 @@ void AddRenderCommand(CLI::App& app) {
   auto* bracket =
       cmd->add_option("--bracket", flags->bracket, "Exposure times T1,T2,... in s: one file each");
   exposure->excludes(bracket);
+  cmd->add_option("--frame-offsets", flags->frame_offsets,
+                  "Camera shake: DX0,DY0,DX1,DY1,... pixels, the translation of each frame's "
+                  "image (rendered exactly, as a shift of the principal point)");
   cmd->add_option("--gain", flags->gain, "Sensor value per radiance * second (default 1)");
   cmd->add_option("--response", flags->response,
                   "Camera response for 8/16-bit outputs: linear, srgb (default), gamma:G, or a "

@@ -246,34 +246,17 @@ void WriteTextFile(const std::string& path, const std::string& text) {
   }
 }
 
-}  // namespace
-
-RenderResult Render(const Scene& scene, const RenderOptions& options) {
-  const auto start = std::chrono::steady_clock::now();
-  if (options.threads < 0 || options.threads > kMaxThreads) {
-    throw InputError("threads: must be in [0, " + std::to_string(kMaxThreads) + "] (got " +
-                     std::to_string(options.threads) + ")");
-  }
-  ValidateScene(scene);
-  const Camera camera = MakeCamera(scene);
-  const Environment env = Environment::Create(scene.env);
-  Image background;
-  if (scene.background.kind == BackgroundKind::kImage) background = LoadBackground(scene);
-
+// Renders the radiance and coverage of `scene` seen by `camera` (the scene's
+// camera, or a frame's shifted copy) on `threads` threads.
+void RenderRadiance(const Scene& scene, const Camera& camera, const Environment& env,
+                    const Image& background, int threads, Image* radiance, Image* coverage) {
   const int w = scene.image.width_px, h = scene.image.height_px;
-  RenderResult result;
-  result.radiance = Image(w, h, 3, Encoding::kLinear);
-  result.coverage = Image(w, h, 1, Encoding::kLinear);
-  int threads = options.threads;
-  if (threads == 0) threads = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
-  threads = std::min(threads, h);
-
+  *radiance = Image(w, h, 3, Encoding::kLinear);
+  *coverage = Image(w, h, 1, Encoding::kLinear);
   std::atomic<int> next_row{0};
   auto work = [&]() {
     RowRenderer row(scene, camera, env, &background);
-    for (int y = next_row++; y < h; y = next_row++) {
-      row.Render(y, &result.radiance, &result.coverage);
-    }
+    for (int y = next_row++; y < h; y = next_row++) row.Render(y, radiance, coverage);
   };
   if (threads == 1) {
     work();
@@ -283,16 +266,64 @@ RenderResult Render(const Scene& scene, const RenderOptions& options) {
     for (int t = 0; t < threads; ++t) pool.emplace_back(work);
     for (auto& t : pool) t.join();
   }
+}
+
+}  // namespace
+
+RenderResult Render(const Scene& scene, const RenderOptions& options) {
+  const auto start = std::chrono::steady_clock::now();
+  if (options.threads < 0 || options.threads > kMaxThreads) {
+    throw InputError("threads: must be in [0, " + std::to_string(kMaxThreads) + "] (got " +
+                     std::to_string(options.threads) + ")");
+  }
+  ValidateScene(scene);
+  const Environment env = Environment::Create(scene.env);
+  Image background;
+  if (scene.background.kind == BackgroundKind::kImage) background = LoadBackground(scene);
+
+  const int w = scene.image.width_px, h = scene.image.height_px;
+  RenderResult result;
+  int threads = options.threads;
+  if (threads == 0) threads = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  threads = std::min(threads, h);
+  RenderRadiance(scene, MakeCamera(scene), env, background, threads, &result.radiance,
+                 &result.coverage);
+  int renders = 1;
+
+  const std::vector<Eigen::Vector2d>& offsets = scene.sensor.frame_offsets_px;
+  for (size_t i = 0; i < offsets.size(); ++i) {
+    // Frames with the same offset share one render (a zero offset is `radiance`).
+    size_t same = i;
+    for (size_t k = 0; k < i; ++k) {
+      if (offsets[k] == offsets[i]) {
+        same = k;
+        break;
+      }
+    }
+    if (offsets[i].isZero()) {
+      result.frame_radiance.push_back(result.radiance);
+    } else if (same < i) {
+      result.frame_radiance.push_back(result.frame_radiance[same]);
+    } else {
+      const Scene frame_scene = SceneOfFrame(scene, static_cast<int>(i));
+      Image radiance, coverage;
+      RenderRadiance(frame_scene, MakeCamera(frame_scene), env, background, threads, &radiance,
+                     &coverage);
+      result.frame_radiance.push_back(std::move(radiance));
+      ++renders;
+    }
+  }
 
   for (size_t i = 0; i < scene.sensor.exposure_times_s.size(); ++i) {
-    result.linear_frames.push_back(ExposeFrame(result.radiance, scene.sensor, static_cast<int>(i)));
+    const Image& radiance = offsets.empty() ? result.radiance : result.frame_radiance[i];
+    result.linear_frames.push_back(ExposeFrame(radiance, scene.sensor, static_cast<int>(i)));
   }
   double area = 0.0;
   for (float c : result.coverage.pixels) area += c;
   result.stats.ball_area_px = area;
   result.stats.threads = threads;
-  result.stats.samples =
-      static_cast<std::int64_t>(w) * h * scene.render.supersample * scene.render.supersample;
+  result.stats.samples = static_cast<std::int64_t>(renders) * w * h * scene.render.supersample *
+                         scene.render.supersample;
   result.stats.seconds =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   return result;
@@ -387,6 +418,17 @@ std::string TruthJsonText(const Scene& truth_scene, const OutputPlan& plan) {
     o["exposure_time_s"] = truth_scene.sensor.exposure_times_s[i];
     o["bits"] = plan.bits;
     o["encoding"] = plan.bits == 32 ? "linear" : ResponseName(truth_scene.sensor.response.kind);
+    if (!truth_scene.sensor.frame_offsets_px.empty()) {
+      // The frame's own truth: where its camera's principal point and the
+      // image of the ball's centre are.
+      const Scene frame = SceneOfFrame(truth_scene, static_cast<int>(i));
+      const Eigen::Vector2d d = truth_scene.sensor.frame_offsets_px[i];
+      o["offset_px"] = Json::array({d.x(), d.y()});
+      o["principal_px"] = Json::array({frame.camera.cx_px, frame.camera.cy_px});
+      const BallTruth truth = ComputeBallTruth(frame, 0);
+      o["ball_center_px"] =
+          truth.center_px ? Json::array({truth.center_px->x(), truth.center_px->y()}) : Json();
+    }
     outputs.push_back(o);
   }
   j["outputs"] = outputs;

@@ -51,7 +51,7 @@ struct RenderOptions {
 struct RenderStats {
   double seconds = 0.0;       // wall-clock time of Render
   int threads = 0;            // threads used
-  std::int64_t samples = 0;   // primary samples shaded (W * H * S^2)
+  std::int64_t samples = 0;   // primary samples shaded (W * H * S^2 per distinct offset)
   double ball_area_px = 0.0;  // sum of coverage: the ball's area in pixels
 };
 
@@ -61,8 +61,14 @@ struct RenderResult {
   Image radiance;
   // Fraction of each pixel's samples that hit the ball (1 channel, in [0, 1]).
   Image coverage;
-  // One per exposure time: radiance * t * gain plus noise (ExposeFrame),
-  // linear and unclipped. What WriteRender encodes and writes.
+  // With sensor.frame_offsets_px: one per exposure time, the radiance of
+  // that frame (rendered by the camera of SceneOfFrame, so shifted by the
+  // frame's offset); what its linear frame was exposed from. Empty without
+  // offsets (every frame is `radiance`, which is always the scene's own,
+  // unshifted camera).
+  std::vector<Image> frame_radiance;
+  // One per exposure time: the frame's radiance * t * gain plus noise
+  // (ExposeFrame), linear and unclipped. What WriteRender encodes and writes.
   std::vector<Image> linear_frames;
   RenderStats stats;
 };
@@ -115,7 +121,10 @@ struct WrittenRender {
 //   "generated_by": "mirrorball <version> render",
 //   "outputs": [{ "file" (relative to the truth file's folder),
 //                 "exposure_time_s", "bits", "encoding" ("linear" for float
-//                 outputs, else the response type) }].
+//                 outputs, else the response type), and with frame offsets
+//                 "offset_px", "principal_px" (the frame's principal point)
+//                 and "ball_center_px" (the image of the ball's centre in
+//                 that frame) }].
 // Every check happens before the first byte is written (PlanOutputs); each
 // file is written to a temporary name and renamed.
 WrittenRender WriteRender(const Scene& scene, const RenderResult& result,

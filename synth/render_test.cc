@@ -643,6 +643,84 @@ TEST(RenderTest, BracketWritesOneFilePerExposureWithItsTime) {
   }
 }
 
+// Camera shake: a frame offset d moves the whole image by d, exactly (it is a
+// shift of the principal point), with and without distortion; the truth file
+// says where each frame's principal point and ball centre are.
+TEST(RenderTest, FrameOffsetsTranslateEachFrameExactly) {
+  // The same rays in double arithmetic reached through two different pixel
+  // positions: equal to rounding, far below any radiometric tolerance.
+  constexpr double kShiftRelTolerance = 1e-5;
+  const std::string dir = TestDir();
+  for (const bool distorted : {false, true}) {
+    Scene s = BaseScene(64);
+    if (distorted) s.camera.distortion = {-0.1, 0.02, 0.0, 0.0, 0.0};
+    s.env.source = EnvSource::kChecker;
+    s.render.supersample = 2;
+    s.sensor.exposure_times_s = {0.5, 1.0, 2.0};
+    s.sensor.frame_offsets_px = {Eigen::Vector2d(3, -2), Eigen::Vector2d(0, 0),
+                                 Eigen::Vector2d(3, -2)};
+    const RenderResult r = Render(s);
+    ASSERT_EQ(r.frame_radiance.size(), 3u);
+    EXPECT_TRUE(BitIdentical(r.frame_radiance[1], r.radiance));
+    EXPECT_TRUE(BitIdentical(r.frame_radiance[0], r.frame_radiance[2]));
+    EXPECT_EQ(r.stats.samples, 2 * 64 * 64 * 4);  // two distinct offsets rendered
+    double max_rel = 0.0;
+    int compared = 0;
+    for (int y = 0; y < 64; ++y) {
+      for (int x = 0; x < 64; ++x) {
+        const int xs = x + 3, ys = y - 2;
+        if (xs >= 64 || ys < 0) continue;
+        for (int c = 0; c < 3; ++c) {
+          const double a = r.radiance.at(x, y, c), b = r.frame_radiance[0].at(xs, ys, c);
+          max_rel = std::max(max_rel, std::abs(a - b) / std::max(1e-3, std::abs(a)));
+          ++compared;
+        }
+      }
+    }
+    EXPECT_GT(compared, 3 * 55 * 55);
+    EXPECT_LT(max_rel, kShiftRelTolerance) << "distorted " << distorted;
+    // Frames are exposed from their own radiance.
+    EXPECT_NEAR(r.linear_frames[0].at(40, 10, 1), 0.5 * r.frame_radiance[0].at(40, 10, 1), 1e-6);
+  }
+
+  Scene s = BaseScene(64);
+  s.sensor.exposure_times_s = {0.5, 1.0};
+  s.sensor.frame_offsets_px = {Eigen::Vector2d(1.25, -0.5), Eigen::Vector2d(0, 0)};
+  const RenderResult r = Render(s);
+  const WrittenRender w = WriteRender(s, r, dir + "/shake.png");
+  std::ifstream in(w.truth_path);
+  const Json truth = Json::parse(in);
+  ASSERT_EQ(truth["sensor"]["frame_offsets_px"].size(), 2u);
+  EXPECT_EQ(truth["sensor"]["frame_offsets_px"][0][0].get<double>(), 1.25);
+  const Json& o = truth["outputs"][0];
+  EXPECT_EQ(o["offset_px"][1].get<double>(), -0.5);
+  EXPECT_EQ(o["principal_px"][0].get<double>(), s.camera.cx_px + 1.25);
+  const BallTruth t = ComputeBallTruth(s, 0);
+  EXPECT_NEAR(o["ball_center_px"][0].get<double>(), t.center_px->x() + 1.25, 1e-9);
+  EXPECT_NEAR(o["ball_center_px"][1].get<double>(), t.center_px->y() - 0.5, 1e-9);
+  // The truth re-renders the same frames.
+  const Scene again = ReadSceneFile(w.truth_path);
+  ASSERT_EQ(again.sensor.frame_offsets_px.size(), 2u);
+  EXPECT_EQ(again.sensor.frame_offsets_px[0], s.sensor.frame_offsets_px[0]);
+
+  // Bad offsets name the field.
+  Scene bad = s;
+  bad.sensor.frame_offsets_px.pop_back();
+  EXPECT_THROW(ValidateScene(bad), InputError);
+  bad = s;
+  bad.sensor.frame_offsets_px[0].x() = NAN;
+  EXPECT_THROW(ValidateScene(bad), InputError);
+  bad = s;
+  bad.background.kind = BackgroundKind::kImage;
+  bad.background.file = "backdrop.exr";
+  try {
+    ValidateScene(bad);
+    ADD_FAILURE() << "an image background with frame offsets was accepted";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("sensor.frame_offsets_px"), std::string::npos);
+  }
+}
+
 TEST(RenderTest, SixteenBitAndJpegOutputs) {
   const std::string dir = TestDir();
   Scene s = BaseScene(64);

@@ -275,6 +275,21 @@ void ValidateSensor(const SensorSpec& s) {
   if (s.jpeg_quality < 1 || s.jpeg_quality > 100) {
     Fail("sensor.jpeg_quality", "must be in [1, 100] (got " + std::to_string(s.jpeg_quality) + ")");
   }
+  if (!s.frame_offsets_px.empty()) {
+    if (s.frame_offsets_px.size() != s.exposure_times_s.size()) {
+      Fail("sensor.frame_offsets_px", "needs one [dx, dy] per exposure time (got " +
+                                          std::to_string(s.frame_offsets_px.size()) + " for " +
+                                          std::to_string(s.exposure_times_s.size()) +
+                                          " exposures)");
+    }
+    for (const Eigen::Vector2d& d : s.frame_offsets_px) {
+      if (!d.allFinite() || d.cwiseAbs().maxCoeff() > kMaxFrameOffsetPx) {
+        Fail("sensor.frame_offsets_px", "offsets must be finite and at most " +
+                                            Num(kMaxFrameOffsetPx) + " px (got [" + Num(d.x()) +
+                                            ", " + Num(d.y()) + "])");
+      }
+    }
+  }
 }
 
 }  // namespace
@@ -295,6 +310,11 @@ void ValidateScene(const Scene& scene) {
     Fail("background.file", "is empty");
   }
   ValidateSensor(scene.sensor);
+  if (!scene.sensor.frame_offsets_px.empty() && scene.background.kind == BackgroundKind::kImage) {
+    Fail("sensor.frame_offsets_px",
+         "cannot move the frames over an image background (it is fixed to the pixel grid); use "
+         "the env or a constant background");
+  }
   if (scene.render.supersample < 1 || scene.render.supersample > kMaxSupersample) {
     Fail("render.supersample", "must be in [1, " + std::to_string(kMaxSupersample) + "] (got " +
                                    std::to_string(scene.render.supersample) + ")");
@@ -306,6 +326,25 @@ Camera MakeCamera(const Scene& scene) {
   const Intrinsics& c = scene.camera;
   return Camera(scene.image.width_px, scene.image.height_px, c.fx_px, c.fy_px, c.cx_px, c.cy_px,
                 c.distortion);
+}
+
+Eigen::Vector2d FrameOffsetPx(const SensorSpec& sensor, int frame_index) {
+  if (sensor.frame_offsets_px.empty()) return Eigen::Vector2d::Zero();
+  MB_CHECK_GE(frame_index, 0);
+  MB_CHECK_LT(frame_index, static_cast<int>(sensor.frame_offsets_px.size()));
+  return sensor.frame_offsets_px[frame_index];
+}
+
+Scene SceneOfFrame(const Scene& scene, int frame_index) {
+  MB_CHECK_GE(frame_index, 0);
+  MB_CHECK_LT(frame_index, static_cast<int>(scene.sensor.exposure_times_s.size()));
+  Scene s = scene;
+  const Eigen::Vector2d d = FrameOffsetPx(scene.sensor, frame_index);
+  s.camera.cx_px += d.x();
+  s.camera.cy_px += d.y();
+  s.sensor.exposure_times_s = {scene.sensor.exposure_times_s[frame_index]};
+  s.sensor.frame_offsets_px.clear();
+  return s;
 }
 
 double FocalFromHorizontalFov(int width_px, double hfov_deg) {

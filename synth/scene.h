@@ -191,6 +191,15 @@ struct SensorSpec {
   // WriteRender (.exr, .hdr: 32; others: 8). Default 0.
   int bits = 0;
   int jpeg_quality = 95;  // JPEG outputs only, in [1, 100]. Default 95.
+  // Camera shake of a hand-held bracket: a translation of each frame's image,
+  // [dx, dy] pixels per exposure time. Frame i is rendered with the principal
+  // point moved by frame_offsets_px[i], so whatever the scene's camera images
+  // at pixel p, frame i images at p + frame_offsets_px[i], exactly (with or
+  // without distortion); SceneOfFrame gives that frame's camera and truth.
+  // Empty (default): no offsets. Otherwise one per exposure time, each
+  // component finite and at most kMaxFrameOffsetPx in magnitude; not with an
+  // image background (it is fixed to the pixel grid and would not move).
+  std::vector<Eigen::Vector2d> frame_offsets_px;
 };
 
 struct RenderSettings {
@@ -215,6 +224,7 @@ inline constexpr int kMaxImageSide = 32768;           // pixels
 inline constexpr double kMaxImageMegapixels = 256.0;  // width * height / 1e6
 inline constexpr int kMaxSupersample = 16;
 inline constexpr int kMaxExposures = 64;
+inline constexpr double kMaxFrameOffsetPx = 1000.0;  // per component of sensor.frame_offsets_px
 
 // Throws InputError naming the field (as in the JSON: "ball.center_in_cam")
 // and the problem: nonsensical intrinsics or sizes, a ball behind the camera,
@@ -225,6 +235,15 @@ void ValidateScene(const Scene& scene);
 
 // The camera of the scene. ValidateScene first (a bad camera is a CHECK here).
 Camera MakeCamera(const Scene& scene);
+
+// The offset of frame `frame_index` (zero without sensor.frame_offsets_px).
+Eigen::Vector2d FrameOffsetPx(const SensorSpec& sensor, int frame_index);
+
+// The single-exposure scene of one frame of a bracket: the principal point
+// moved by the frame's offset, that frame's exposure time, no offsets. Its
+// camera and ComputeBallTruth are the frame's truth. (Its noise differs from
+// the bracket's frame: the noise depends on the frame index.)
+Scene SceneOfFrame(const Scene& scene, int frame_index);
 
 // Focal length in pixels for a horizontal field of view (degrees, in (0, 180)).
 double FocalFromHorizontalFov(int width_px, double hfov_deg);

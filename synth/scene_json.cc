@@ -398,7 +398,8 @@ void ReadBackground(const Reader& rd, const Json& j, BackgroundSpec* b) {
 
 void ReadSensor(const Reader& rd, const Json& j, SensorSpec* s) {
   rd.CheckKeys(j, "sensor",
-               {"exposure_times_s", "gain", "response", "noise", "seed", "bits", "jpeg_quality"});
+               {"exposure_times_s", "gain", "response", "noise", "seed", "bits", "jpeg_quality",
+                "frame_offsets_px"});
   if (auto* v = Find(j, "exposure_times_s")) {
     s->exposure_times_s = rd.Numbers(*v, "sensor.exposure_times_s");
   }
@@ -406,6 +407,15 @@ void ReadSensor(const Reader& rd, const Json& j, SensorSpec* s) {
   if (auto* v = Find(j, "seed")) s->seed = rd.Unsigned(*v, "sensor.seed");
   if (auto* v = Find(j, "bits")) s->bits = rd.Int(*v, "sensor.bits");
   if (auto* v = Find(j, "jpeg_quality")) s->jpeg_quality = rd.Int(*v, "sensor.jpeg_quality");
+  if (auto* v = Find(j, "frame_offsets_px")) {
+    const std::string path = "sensor.frame_offsets_px";
+    if (!v->is_array())
+      rd.Fail(path, std::string("must be an array of [dx, dy] (got ") + v->type_name() + ")");
+    s->frame_offsets_px.clear();
+    for (size_t i = 0; i < v->size(); ++i) {
+      s->frame_offsets_px.push_back(rd.Vec2((*v)[i], path + "[" + std::to_string(i) + "]"));
+    }
+  }
   if (auto* v = Find(j, "response")) {
     const std::string path = "sensor.response";
     rd.CheckObject(*v, path);
@@ -664,6 +674,12 @@ Json SceneToJson(const Scene& s) {
   sensor["seed"] = s.sensor.seed;
   sensor["bits"] = s.sensor.bits;
   sensor["jpeg_quality"] = s.sensor.jpeg_quality;
+  // Only when given, so that files without camera shake stay as they were.
+  if (!s.sensor.frame_offsets_px.empty()) {
+    Json offsets = Json::array();
+    for (const Eigen::Vector2d& d : s.sensor.frame_offsets_px) offsets.push_back(Vec2Json(d));
+    sensor["frame_offsets_px"] = offsets;
+  }
   j["sensor"] = sensor;
   j["render"] = {{"supersample", s.render.supersample}};
   return j;

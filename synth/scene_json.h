@@ -39,10 +39,12 @@
 //   background: { type: "env" } | { type: "constant", value } | { type: "image", file }
 //   sensor: { exposure_times_s: [..], gain, response: { type: "linear" | "srgb" |
 //             "gamma" | "table", gamma, table: [..] }, noise: {
-//             photons_at_full_scale, read_sigma }, seed, bits, jpeg_quality }
+//             photons_at_full_scale, read_sigma }, seed, bits, jpeg_quality,
+//             frame_offsets_px: [[dx, dy], ...] (one per exposure; optional) }
 //   render: { supersample }
 //   outputs: written by WriteRender, ignored on input: [{ file, exposure_time_s,
-//             bits, encoding }]
+//             bits, encoding, and with frame offsets: offset_px, principal_px,
+//             ball_center_px }]
 //
 // Derived values, when present on input, must agree with the ones computed
 // from the scene (to 1e-9, pixels to 1e-6 px), so a hand-edited truth file

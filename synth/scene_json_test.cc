@@ -46,6 +46,8 @@ Scene FullScene() {
   s.sensor.seed = 18446744073709551557ULL;  // needs all 64 bits
   s.sensor.bits = 16;
   s.sensor.jpeg_quality = 80;
+  s.sensor.frame_offsets_px = {Eigen::Vector2d(0.25, -1.5), Eigen::Vector2d(0, 0),
+                               Eigen::Vector2d(-2, 3.125)};
   s.render.supersample = 3;
   return s;
 }
@@ -137,6 +139,9 @@ TEST(SceneJsonTest, RejectsUnknownFieldsAndWrongTypes) {
   ExpectJsonError(R"({"env": {"file": "a.exr", "generator": "sky"}})", "not both");
   ExpectJsonError(R"({"sensor": {"seed": -1}})", "sensor.seed: must be a non-negative integer");
   ExpectJsonError(R"({"sensor": {"response": {"type": "log"}}})", "sensor.response.type");
+  ExpectJsonError(R"({"sensor": {"frame_offsets_px": [[1, 2, 3]]}})",
+                  "sensor.frame_offsets_px[0]: must have 2 numbers");
+  ExpectJsonError(R"({"sensor": {"frame_offsets_px": 3}})", "sensor.frame_offsets_px: must be");
   ExpectJsonError(R"({"format": "something-else"})", "format: must be");
   ExpectJsonError(R"({"version": 2})", "version: this program reads version 1");
   ExpectJsonError(R"({"camera": {"fx": 100,)", "scene.json: not valid JSON");
