@@ -24,7 +24,7 @@ if(MB_SANITIZE)
 endif()
 
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
-find_package(OpenCV REQUIRED COMPONENTS core imgproc photo calib3d)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc photo calib3d video)
 find_package(Ceres REQUIRED)
 find_package(OpenImageIO REQUIRED)
 find_package(OpenEXR REQUIRED)

@@ -1,7 +1,8 @@
+# nlohmann_json is public: MergedBracket::ToJson (bracket.h) returns a json.
 mb_add_library(mb_capture
-  SRCS image_io.cc detect.cc detect_candidates.cc detect_edges.cc detect_ellipse_fit.cc
-  PUBLIC_DEPS mb_core
-  PRIVATE_DEPS OpenImageIO::OpenImageIO ${OpenCV_LIBS} nlohmann_json::nlohmann_json Threads::Threads)
+  SRCS image_io.cc bracket.cc detect.cc detect_candidates.cc detect_edges.cc detect_ellipse_fit.cc
+  PUBLIC_DEPS mb_core nlohmann_json::nlohmann_json
+  PRIVATE_DEPS OpenImageIO::OpenImageIO ${OpenCV_LIBS} Threads::Threads)
 
 mb_add_test(capture_test
   SRCS image_io_test.cc
@@ -12,4 +13,10 @@ mb_add_test(capture_test
 mb_add_test(detect_test
   SRCS detect_test.cc
   DEPS mb_capture mb_synth mb_core nlohmann_json::nlohmann_json
+  LABELS unit)
+
+# Exposure-bracket merging: properties, and rendered 8-bit brackets (mb_synth).
+mb_add_test(bracket_test
+  SRCS bracket_test.cc
+  DEPS mb_capture mb_synth mb_core ${OpenCV_LIBS}
   LABELS unit)

@@ -7,6 +7,8 @@
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
+#include <fstream>
+#include <iterator>
 #include <memory>
 
 #include <OpenImageIO/imageio.h>
@@ -80,6 +82,100 @@ void CheckSize(const std::string& path, const ImageSpec& spec, const ReadOptions
                      " megapixels), above the limit of " + std::to_string(options.max_megapixels) +
                      " megapixels (raise it with --max-megapixels)");
   }
+}
+
+// The best rational approximation num / den of x > 0 (continued fractions,
+// both below 2^32), for EXIF RATIONAL values.
+void BestRational(double x, std::uint32_t* num, std::uint32_t* den) {
+  constexpr double kMax = 4294967295.0;
+  double p0 = 0, q0 = 1, p1 = 1, q1 = 0;  // convergents
+  double rest = x;
+  for (int i = 0; i < 64; ++i) {
+    const double a = std::floor(rest);
+    const double p2 = a * p1 + p0, q2 = a * q1 + q0;
+    if (p2 > kMax || q2 > kMax) break;
+    p0 = p1;
+    q0 = q1;
+    p1 = p2;
+    q1 = q2;
+    if (std::abs(p1 / q1 - x) <= 1e-12 * x || rest - a < 1e-12) break;
+    rest = 1.0 / (rest - a);
+  }
+  if (q1 == 0) {  // x beyond the range of the first convergent
+    p1 = std::min(std::round(x), kMax);
+    q1 = 1;
+  }
+  *num = static_cast<std::uint32_t>(p1);
+  *den = static_cast<std::uint32_t>(q1);
+}
+
+// OIIO 2.4 turns a float ExposureTime into an EXIF rational badly: 1 / 2^k s
+// becomes 1/0 (read back as infinity) and others are truncated to six
+// decimals (1e-4 s becomes 99/1000000). After OIIO has written a JPEG, this
+// rewrites the rational in its EXIF block (APP1: TIFF header, IFD0, the
+// Exif IFD, tag 0x829A) with the best one. False when the file has no such
+// tag (nothing is changed then).
+bool PatchJpegExposureTime(const fs::path& path, double exposure_s) {
+  std::vector<unsigned char> b;
+  {
+    std::ifstream in(path, std::ios::binary);
+    b.assign(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
+  }
+  const size_t n = b.size();
+  if (n < 4 || b[0] != 0xFF || b[1] != 0xD8) return false;
+  size_t pos = 2;
+  while (pos + 4 <= n && b[pos] == 0xFF) {
+    const int marker = b[pos + 1];
+    if (marker == 0xDA || marker == 0xD9) break;  // image data: no more headers
+    const size_t len = (static_cast<size_t>(b[pos + 2]) << 8) | b[pos + 3];
+    const size_t seg = pos + 4;
+    if (marker == 0xE1 && len >= 16 && seg + 6 <= n && std::memcmp(&b[seg], "Exif\0\0", 6) == 0) {
+      const size_t tiff = seg + 6, end = std::min(n, pos + 2 + len);
+      if (tiff + 8 > end) return false;
+      const bool little = b[tiff] == 'I';
+      auto u16 = [&](size_t at) -> std::uint32_t {
+        if (at + 2 > end) return 0;
+        return little ? b[at] | (b[at + 1] << 8) : (b[at] << 8) | b[at + 1];
+      };
+      auto u32 = [&](size_t at) -> std::uint32_t {
+        if (at + 4 > end) return 0;
+        return little ? u16(at) | (u16(at + 2) << 16) : (u16(at) << 16) | u16(at + 2);
+      };
+      auto put32 = [&](size_t at, std::uint32_t v) {
+        for (int k = 0; k < 4; ++k) {
+          b[at + (little ? k : 3 - k)] = static_cast<unsigned char>((v >> (8 * k)) & 0xFF);
+        }
+      };
+      // The entry of `tag` in the IFD at `ifd` (offsets from the TIFF header).
+      auto find = [&](std::uint32_t ifd, std::uint32_t tag) -> size_t {
+        const size_t count = u16(tiff + ifd);
+        for (size_t i = 0; i < count; ++i) {
+          const size_t e = tiff + ifd + 2 + 12 * i;
+          if (e + 12 > end) return 0;
+          if (u16(e) == tag) return e;
+        }
+        return 0;
+      };
+      const std::uint32_t ifd0 = u32(tiff + 4);
+      size_t entry = find(ifd0, 0x829A);
+      if (entry == 0) {
+        const size_t exif = find(ifd0, 0x8769);
+        if (exif != 0) entry = find(u32(exif + 8), 0x829A);
+      }
+      if (entry == 0 || u16(entry + 2) != 5 || u32(entry + 4) != 1) return false;
+      const size_t value = tiff + u32(entry + 8);
+      if (value + 8 > end) return false;
+      std::uint32_t num = 0, den = 1;
+      BestRational(exposure_s, &num, &den);
+      put32(value, num);
+      put32(value + 4, den);
+      std::ofstream out(path, std::ios::binary | std::ios::trunc);
+      out.write(reinterpret_cast<const char*>(b.data()), static_cast<std::streamsize>(n));
+      return static_cast<bool>(out);
+    }
+    pos += 2 + len;
+  }
+  return false;
 }
 
 }  // namespace
@@ -194,7 +290,13 @@ void WriteImage(const std::string& path, const Image& image, const WriteOptions&
   bool ok =
       out->open(tmp.string(), spec) && out->write_image(TypeDesc::FLOAT, data) && out->close();
   std::string why = ok ? "" : out->geterror();
+  const bool jpeg = out->format_name() == std::string("jpeg");
   out.reset();
+  if (ok && jpeg && options.exposure_time_s &&
+      !PatchJpegExposureTime(tmp, *options.exposure_time_s)) {
+    ok = false;
+    why = "could not record the exposure time in the EXIF block";
+  }
   if (ok && std::rename(tmp.c_str(), dest.c_str()) != 0) {
     ok = false;
     why = std::strerror(errno);

@@ -154,5 +154,20 @@ TEST_F(ImageIoTest, ExposureTimeRoundTrips) {
   EXPECT_NEAR(*back.metadata.exposure_time_s, 1.0 / 125, 1e-7);
 }
 
+// JPEG EXIF stores a rational: short brackets (1 / 2^k s, which OIIO 2.4
+// alone writes as 1/0) and times that are not 1 / n come back to float
+// precision.
+TEST_F(ImageIoTest, JpegExposureTimeRoundTripsAsAnExactRational) {
+  for (const double t : {1.0 / 16384, 1.0 / 8000, 1e-4, 0.3, 1.0 / 3, 2.5, 30.0}) {
+    WriteOptions opt;
+    opt.format = PixelFormat::kUint8;
+    opt.exposure_time_s = t;
+    WriteImage(Path("e.jpg"), Gradient(8, 8, 3), opt);
+    const LoadedImage back = ReadImage(Path("e.jpg"));
+    ASSERT_TRUE(back.metadata.exposure_time_s.has_value()) << t;
+    EXPECT_NEAR(*back.metadata.exposure_time_s, t, 1e-6 * t);
+  }
+}
+
 }  // namespace
 }  // namespace mb

@@ -1,0 +1,1345 @@
+#include "capture/bracket.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <numeric>
+#include <sstream>
+
+#include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
+#include <opencv2/imgproc.hpp>
+#include <opencv2/photo.hpp>
+#include <opencv2/video/tracking.hpp>
+
+#include "capture/image_io.h"
+#include "core/check.h"
+#include "core/error.h"
+
+namespace mb {
+namespace {
+
+constexpr int kCodes = 256;  // codes of the response curve (8-bit)
+constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
+
+// Two exposure times closer than this (relative) are the same exposure.
+constexpr double kSameExposureRel = 1e-3;
+// Response recovery is ill-posed below this exposure ratio (longest /
+// shortest): the frames hardly differ.
+constexpr double kMinExposureRatio = 1.5;
+// Alignment works on the region downscaled by an integer factor to at most
+// this many pixels (ECC cost is linear in it; 1 MP keeps a 24 MP frame's
+// shift error under 0.1 px) ...
+constexpr double kAlignMaxPixels = 1.0e6;
+// ... with a pyramid whose coarsest level has at most this many pixels
+// (phase correlation there gives the starting shift).
+constexpr double kAlignCoarsePixels = 160.0 * 160.0;
+// A frame pair needs this many pixels usable in both to be aligned.
+constexpr int kAlignMinPixels = 100;
+// ... of which this many must be above the noise floor in both (a sun of
+// two pixels still aligns to a few tenths of a pixel) ...
+constexpr int kAlignMinInformative = 2;
+// ... and below this many the result is flagged as weak.
+constexpr int kAlignWeakPixels = 50;
+// Shifts below this are not resampled (OpenCV's bilinear warp resolves 1/32
+// px, so these round to no shift anyway; an unmoved frame stays exact).
+constexpr double kMinWarpPx = 1.0 / 64;
+// Rows per band of the final merge (bands are processed in parallel).
+constexpr int kMergeBandRows = 64;
+// Response recovery: n x n samples for Debevec (OpenCV solves its system by
+// a dense SVD whose cost grows with the cube of the sample count: 100
+// samples x 5 frames take ~0.1 s per channel), more for Robertson (it
+// iterates over the sample image, cheap).
+constexpr int kDebevecSamplesSide = 10;
+constexpr int kRobertsonSamplesSide = 64;
+// Debevec's smoothness weight. With a constant exposure ratio r (as every
+// camera brackets) the data determine the curve only up to a perturbation
+// periodic in log exposure with period log r; only the smoothness term
+// removes it, and OpenCV's default (10) leaves a +-8 % wobble at 3 EV steps.
+// 150 for 100 samples x 5 frames (measured on rendered sRGB brackets: median
+// merge error 2.4 %, against 2.2 % with the exact curve and 4.4 % with 10);
+// scaled with the square root of the number of data equations so that the
+// balance stays the same.
+constexpr double kDebevecLambdaAt500 = 150.0;
+float DebevecLambda(int samples, int frames) {
+  return static_cast<float>(kDebevecLambdaAt500 * std::sqrt(samples * frames / 500.0));
+}
+// ECC's own Gaussian pre-filter (1 = none): the pyramid levels are already
+// area-averaged, and at the finest level blurring costs accuracy on JPEG
+// brackets (0.05 px shift error unblurred, 0.1 px with OpenCV's default 5).
+constexpr int kEccBlurPx = 1;
+// Candidate positions for the samples (a grid over the image).
+constexpr int kSampleCandidates = 40000;
+// The mid-grey codes over which a recovered curve is scaled to the sRGB
+// decoding (see the header).
+constexpr int kMidGreyLo = 96, kMidGreyHi = 160;
+// Recovery is ill-posed when the samples cover less than this fraction of
+// the usable codes.
+constexpr double kMinCodeCoverage = 0.5;
+
+struct Frame {
+  cv::Mat data;         // CV_8UC3, CV_16UC3 or CV_32FC3, rows of RGB
+  bool linear = false;  // stored values are linear (else display-encoded)
+  double exposure_s = 0;
+  std::string name;
+};
+
+int Bits(const Frame& f) {
+  return f.data.depth() == CV_8U ? 8 : f.data.depth() == CV_16U ? 16 : 32;
+}
+double FullScale(int depth) { return depth == CV_8U ? 255.0 : depth == CV_16U ? 65535.0 : 1.0; }
+
+std::string Num(double v, int precision = 6) {
+  std::ostringstream os;
+  os.precision(precision);
+  os << v;
+  return os.str();
+}
+
+// A response curve: the linear value of each 8-bit code, per channel.
+using Curve = std::vector<std::array<double, 3>>;
+
+// The hat weight of a stored value x in [0, 1] (see the header).
+double Hat(double x) {
+  const double u = 2.0 * x - 1.0;
+  const double u2 = u * u, u4 = u2 * u2;
+  return std::max(0.0, 1.0 - u4 * u4 * u4);
+}
+
+// How stored values become linear sensor values: a function of the stored
+// value x in [0, 1] per channel.
+struct Linearization {
+  enum Kind { kIdentity, kSrgb, kCurve } kind = kIdentity;
+  Curve curve;  // kCurve: linear value at x = code / 255, interpolated between codes
+
+  double operator()(double x, int c) const {
+    switch (kind) {
+      case kIdentity:
+        return x;
+      case kSrgb:
+        return SrgbToLinear(static_cast<float>(x));
+      case kCurve: {
+        const double pos = std::clamp(x, 0.0, 1.0) * (kCodes - 1);
+        const int i = std::min(static_cast<int>(pos), kCodes - 2);
+        const double f = pos - i;
+        return (1.0 - f) * curve[i][c] + f * curve[i + 1][c];
+      }
+    }
+    return x;
+  }
+};
+
+struct MergeParams {
+  double clip_level = 0.98;
+  double noise_floor = 0.002;
+  int clip_grow_px = 2;
+};
+
+// Per-code tables for integer frames: linear value, unit weight (hat, or 0
+// for clipped and dark codes) and the clip flag.
+struct SampleTables {
+  bool integer = false;
+  std::array<std::vector<float>, 3> value;
+  std::array<std::vector<float>, 3> weight;
+  std::vector<std::uint8_t> clip;
+};
+
+SampleTables MakeTables(const Frame& f, const Linearization& lin, const MergeParams& p) {
+  SampleTables t;
+  if (f.data.depth() == CV_32F) return t;
+  t.integer = true;
+  const int n = f.data.depth() == CV_8U ? 256 : 65536;
+  const double scale = 1.0 / (n - 1);
+  t.clip.resize(n);
+  for (int c = 0; c < 3; ++c) {
+    t.value[c].resize(n);
+    t.weight[c].resize(n);
+  }
+  for (int z = 0; z < n; ++z) {
+    const double x = z * scale;
+    const bool clipped = x >= p.clip_level;
+    t.clip[z] = clipped ? 1 : 0;
+    for (int c = 0; c < 3; ++c) {
+      const double v = lin(x, c);
+      t.value[c][z] = static_cast<float>(v);
+      t.weight[c][z] = (clipped || v <= p.noise_floor) ? 0.0f : static_cast<float>(Hat(x));
+    }
+  }
+  return t;
+}
+
+// The samples of rows [y0, y1) of a frame: value = linear / t (NaN where the
+// input is NaN, infinite or negative), weight = t * hat (0 where unusable:
+// clipped, grown clip, dark, invalid), clip = 255 where the stored value is
+// clipped (before growing). Rows beyond the band are read for the growing.
+struct Samples {
+  cv::Mat value;   // CV_32FC3
+  cv::Mat weight;  // CV_32FC3
+  cv::Mat clip;    // CV_8UC3
+};
+
+Samples ClassifyRows(const Frame& f, const SampleTables& tables, const Linearization& lin,
+                     const MergeParams& p, int y0, int y1) {
+  const int h = f.data.rows, w = f.data.cols;
+  const int g = p.clip_grow_px;
+  const int r0 = std::max(0, y0 - g), r1 = std::min(h, y1 + g);
+  const int rows = r1 - r0;
+  Samples s;
+  s.value.create(rows, w, CV_32FC3);
+  s.weight.create(rows, w, CV_32FC3);
+  s.clip.create(rows, w, CV_8UC3);
+  const float inv_t = static_cast<float>(1.0 / f.exposure_s);
+  const float t = static_cast<float>(f.exposure_s);
+  const double clip_level = p.clip_level;
+  for (int y = 0; y < rows; ++y) {
+    float* value = s.value.ptr<float>(y);
+    float* weight = s.weight.ptr<float>(y);
+    std::uint8_t* clip = s.clip.ptr<std::uint8_t>(y);
+    const int n = w * 3;
+    if (tables.integer) {
+      auto fill = [&](auto* in) {
+        for (int i = 0; i < n; ++i) {
+          const int c = i % 3;
+          const int z = in[i];
+          value[i] = tables.value[c][z] * inv_t;
+          weight[i] = tables.weight[c][z] * t;
+          clip[i] = tables.clip[z] ? 255 : 0;
+        }
+      };
+      if (f.data.depth() == CV_8U) {
+        fill(f.data.ptr<std::uint8_t>(r0 + y));
+      } else {
+        fill(f.data.ptr<std::uint16_t>(r0 + y));
+      }
+    } else {
+      const float* in = f.data.ptr<float>(r0 + y);
+      for (int i = 0; i < n; ++i) {
+        const float x = in[i];
+        if (!std::isfinite(x) || x < 0.0f) {
+          value[i] = kNaN;
+          weight[i] = 0.0f;
+          clip[i] = 0;
+          continue;
+        }
+        if (f.linear) {
+          // Float linear data (EXR, HDR): unclipped radiance, no noise floor.
+          value[i] = x * inv_t;
+          weight[i] = t;
+          clip[i] = 0;
+        } else {
+          // Display-encoded floats (MergeFrames with 8/16-bit values).
+          const double v = lin(x, i % 3);
+          const bool clipped = x >= clip_level;
+          value[i] = static_cast<float>(v) * inv_t;
+          weight[i] = (clipped || v <= p.noise_floor) ? 0.0f : static_cast<float>(Hat(x)) * t;
+          clip[i] = clipped ? 255 : 0;
+        }
+      }
+    }
+  }
+  // A pixel with one clipped channel gets no weight in any: its other
+  // channels are not to be trusted either (JPEG shares chroma between 2 x 2
+  // pixels, so a clipped white sun next to orange sky comes back with a blue
+  // channel that looks unclipped but is not the sun's; in-camera colour
+  // processing mixes the channels of a saturated pixel too). The area is
+  // grown by clip_grow_px. `clip` itself stays per channel (the fallbacks).
+  cv::Mat any_clip(rows, w, CV_8U);
+  for (int y = 0; y < rows; ++y) {
+    const std::uint8_t* clip = s.clip.ptr<std::uint8_t>(y);
+    std::uint8_t* any = any_clip.ptr<std::uint8_t>(y);
+    for (int x = 0; x < w; ++x) any[x] = clip[3 * x] | clip[3 * x + 1] | clip[3 * x + 2];
+  }
+  if (g > 0) {
+    cv::dilate(any_clip, any_clip,
+               cv::getStructuringElement(cv::MORPH_RECT, {2 * g + 1, 2 * g + 1}));
+  }
+  for (int y = 0; y < rows; ++y) {
+    float* weight = s.weight.ptr<float>(y);
+    const std::uint8_t* any = any_clip.ptr<std::uint8_t>(y);
+    for (int x = 0; x < w; ++x) {
+      if (any[x]) weight[3 * x] = weight[3 * x + 1] = weight[3 * x + 2] = 0.0f;
+    }
+  }
+  const cv::Range keep(y0 - r0, y1 - r0);
+  s.value = s.value.rowRange(keep);
+  s.weight = s.weight.rowRange(keep);
+  s.clip = s.clip.rowRange(keep);
+  return s;
+}
+
+// ----------------------------------------------------------------- input
+
+cv::Mat ToMat3(const Image& image, int depth, const std::string& name) {
+  if (image.channels < 1 || image.channels > 4) {
+    throw InputError(name + ": has " + std::to_string(image.channels) +
+                     " channels (a bracket needs grey, RGB or RGBA frames)");
+  }
+  // Grey (and grey + alpha) is repeated into R, G, B; alpha is ignored.
+  const int src_c = image.channels;
+  const int map[3] = {0, src_c >= 3 ? 1 : 0, src_c >= 3 ? 2 : 0};
+  cv::Mat out(image.height, image.width, CV_MAKETYPE(depth, 3));
+  const double scale = FullScale(depth);
+  for (int y = 0; y < image.height; ++y) {
+    const float* in = image.row(y);
+    for (int x = 0; x < image.width; ++x) {
+      for (int c = 0; c < 3; ++c) {
+        const float v = in[x * src_c + map[c]];
+        if (depth == CV_32F) {
+          out.ptr<float>(y)[x * 3 + c] = v;
+        } else {
+          const double q = std::round(std::clamp(static_cast<double>(v), 0.0, 1.0) * scale);
+          if (depth == CV_8U) {
+            out.ptr<std::uint8_t>(y)[x * 3 + c] = static_cast<std::uint8_t>(q);
+          } else {
+            out.ptr<std::uint16_t>(y)[x * 3 + c] = static_cast<std::uint16_t>(q);
+          }
+        }
+      }
+    }
+  }
+  return out;
+}
+
+void CheckExposures(const std::vector<Frame>& frames) {
+  for (const Frame& f : frames) {
+    if (!std::isfinite(f.exposure_s) || f.exposure_s <= 0.0) {
+      throw InputError(f.name + ": exposure time " + Num(f.exposure_s) + " s is not positive");
+    }
+  }
+  for (size_t i = 0; i < frames.size(); ++i) {
+    for (size_t k = i + 1; k < frames.size(); ++k) {
+      const double a = frames[i].exposure_s, b = frames[k].exposure_s;
+      if (std::abs(a - b) <= kSameExposureRel * std::max(a, b)) {
+        throw InputError(frames[k].name + ": has the same exposure time (" + Num(b) + " s) as " +
+                         frames[i].name +
+                         "; a bracket needs distinct exposures (give the right ones with "
+                         "--exposures, or leave the duplicate out)");
+      }
+    }
+  }
+}
+
+void CheckSameFormat(const std::vector<Frame>& frames) {
+  const Frame& a = frames[0];
+  for (const Frame& f : frames) {
+    if (f.data.cols != a.data.cols || f.data.rows != a.data.rows) {
+      throw InputError(f.name + ": is " + std::to_string(f.data.cols) + " x " +
+                       std::to_string(f.data.rows) + " but " + a.name + " is " +
+                       std::to_string(a.data.cols) + " x " + std::to_string(a.data.rows) +
+                       " (the frames of a bracket must have the same size)");
+    }
+    if (f.data.depth() != a.data.depth() || f.linear != a.linear) {
+      auto describe = [](const Frame& x) {
+        return std::to_string(Bits(x)) + "-bit " + (x.linear ? "linear" : "display-encoded");
+      };
+      throw InputError(f.name + ": is " + describe(f) + " but " + a.name + " is " + describe(a) +
+                       " (the frames of a bracket must have the same bit depth and encoding)");
+    }
+  }
+}
+
+// ------------------------------------------------------------ statistics
+
+struct FrameStats {
+  double clipped = 0, dark = 0, invalid = 0;
+};
+
+FrameStats ComputeStats(const Frame& f, const SampleTables& tables, const Linearization& lin,
+                        const MergeParams& p) {
+  const double n = 3.0 * f.data.total();
+  FrameStats st;
+  if (tables.integer) {
+    const int codes = f.data.depth() == CV_8U ? 256 : 65536;
+    std::vector<std::array<double, 3>> hist(codes, {0, 0, 0});
+    for (int y = 0; y < f.data.rows; ++y) {
+      for (int i = 0; i < f.data.cols * 3; ++i) {
+        const int z = f.data.depth() == CV_8U ? f.data.ptr<std::uint8_t>(y)[i]
+                                              : f.data.ptr<std::uint16_t>(y)[i];
+        hist[z][i % 3] += 1;
+      }
+    }
+    for (int z = 0; z < codes; ++z) {
+      for (int c = 0; c < 3; ++c) {
+        if (tables.clip[z]) {
+          st.clipped += hist[z][c];
+        } else if (tables.value[c][z] <= p.noise_floor) {
+          st.dark += hist[z][c];
+        }
+      }
+    }
+  } else {
+    for (int y = 0; y < f.data.rows; ++y) {
+      const float* in = f.data.ptr<float>(y);
+      for (int i = 0; i < f.data.cols * 3; ++i) {
+        const float x = in[i];
+        if (!std::isfinite(x) || x < 0.0f) {
+          st.invalid += 1;
+        } else if (!f.linear) {
+          if (x >= p.clip_level) {
+            st.clipped += 1;
+          } else if (lin(x, i % 3) <= p.noise_floor) {
+            st.dark += 1;
+          }
+        }
+      }
+    }
+  }
+  st.clipped /= n;
+  st.dark /= n;
+  st.invalid /= n;
+  return st;
+}
+
+// ------------------------------------------------------------- alignment
+
+// What a frame shows for alignment, over a crop, downscaled by `scale`: the
+// log of the exposure-normalised maximum channel, where clipped pixels hold
+// the log of their clipping level (a lower bound of the truth) and dark ones
+// that of the noise floor (an upper bound). Two frames are compared after
+// clamping both to the range that both resolve (EstimateShift): then a sun
+// clipped in the brighter frame is a plateau of the same value in both, and
+// its outline and the unclipped ring around it align the frames even when
+// the darker one shows nothing else.
+struct AlignImage {
+  cv::Mat log_max;         // CV_32F
+  cv::Mat valid;           // CV_8U, 255 where the frame has data (and inside the disc)
+  double log_floor = 0.0;  // log(noise floor / t)
+  double log_clip = 0.0;   // log(clip level / t); +inf for float linear input
+  double exposure_s = 1.0;
+  bool float_linear = false;
+};
+
+// For float linear input (no clipping, no noise floor): values below this
+// (fraction of 1) are taken as the floor, so that log stays finite.
+constexpr double kFloatFloor = 1e-12;
+
+AlignImage MakeAlignImage(const Frame& f, const SampleTables& tables, const Linearization& lin,
+                          const MergeParams& p, const cv::Rect& crop, int scale,
+                          const std::optional<Eigen::Vector3d>& disc) {
+  AlignImage a;
+  const double t = f.exposure_s;
+  const bool float_linear = f.linear && f.data.depth() == CV_32F;
+  // The clip level and the floor as linear sensor values (the channels share
+  // the response's scale closely enough for bounds).
+  const double clip_v = float_linear ? INFINITY : std::max(lin(p.clip_level, 1), 1e-12);
+  const double floor_v = float_linear ? kFloatFloor : std::max(p.noise_floor, kFloatFloor);
+  a.log_floor = std::log(floor_v / t);
+  a.log_clip = float_linear ? INFINITY : std::log(clip_v / t);
+  a.exposure_s = t;
+  a.float_linear = float_linear;
+  const float log_floor = static_cast<float>(a.log_floor);
+  const float log_clip = static_cast<float>(float_linear ? 1e30 : a.log_clip);
+  cv::Mat log_sum(crop.height / scale, crop.width / scale, CV_32F);
+  cv::Mat count(log_sum.size(), CV_32F);
+  const int band = std::max(1, 64 / scale) * scale;
+  cv::parallel_for_(cv::Range(0, (crop.height + band - 1) / band), [&](const cv::Range& r) {
+    for (int b = r.start; b < r.end; ++b) {
+      const int y0 = crop.y + b * band, y1 = std::min(crop.y + crop.height, y0 + band);
+      const Samples s = ClassifyRows(f, tables, lin, p, y0, y1);
+      cv::Mat lum(y1 - y0, crop.width, CV_32F), ok(y1 - y0, crop.width, CV_32F);
+      for (int y = 0; y < y1 - y0; ++y) {
+        const float* v = s.value.ptr<float>(y) + 3 * crop.x;
+        const std::uint8_t* cl = s.clip.ptr<std::uint8_t>(y) + 3 * crop.x;
+        float* l = lum.ptr<float>(y);
+        float* o = ok.ptr<float>(y);
+        for (int x = 0; x < crop.width; ++x) {
+          const float* vx = v + 3 * x;
+          const float m = std::max({vx[0], vx[1], vx[2]});
+          bool usable = std::isfinite(vx[0]) && std::isfinite(vx[1]) && std::isfinite(vx[2]);
+          if (usable && disc) {
+            const double dx = crop.x + x - disc->x(), dy = y0 + y - disc->y();
+            usable = dx * dx + dy * dy <= disc->z() * disc->z();
+          }
+          float value = 0.0f;
+          if (usable) {
+            if (cl[3 * x] | cl[3 * x + 1] | cl[3 * x + 2]) {
+              value = log_clip;
+            } else if (!(m * t > floor_v)) {
+              value = log_floor;
+            } else {
+              value = std::min(std::log(m), log_clip);
+            }
+          }
+          l[x] = value;
+          o[x] = usable ? 1.0f : 0.0f;
+        }
+      }
+      const int rows_out = (y1 - y0) / scale;
+      if (rows_out == 0) continue;
+      const cv::Rect in_rect(0, 0, (crop.width / scale) * scale, rows_out * scale);
+      cv::Mat l_small, o_small;
+      cv::resize(lum(in_rect), l_small, {crop.width / scale, rows_out}, 0, 0, cv::INTER_AREA);
+      cv::resize(ok(in_rect), o_small, {crop.width / scale, rows_out}, 0, 0, cv::INTER_AREA);
+      const int out_y = b * band / scale;
+      const int take = std::min(rows_out, log_sum.rows - out_y);
+      if (take <= 0) continue;
+      l_small.rowRange(0, take).copyTo(log_sum.rowRange(out_y, out_y + take));
+      o_small.rowRange(0, take).copyTo(count.rowRange(out_y, out_y + take));
+    }
+  });
+  // INTER_AREA averaged value * ok and ok: a pixel has data when all of its
+  // block had.
+  a.valid = count >= 0.999f;
+  cv::divide(log_sum, cv::max(count, 1e-6f), a.log_max);
+  a.log_max.setTo(0.0f, ~a.valid);
+  return a;
+}
+
+// Fills unusable pixels with a smooth continuation of the usable ones
+// (normalised box filtering), so that blurring and gradients near the mask
+// edge do not see a step.
+cv::Mat FillInvalid(const cv::Mat& image, const cv::Mat& valid) {
+  cv::Mat m, num, den;
+  valid.convertTo(m, CV_32F, 1.0 / 255.0);
+  cv::Mat masked = image.mul(m);
+  const int k = 2 * std::max(3, std::min(image.cols, image.rows) / 16) + 1;
+  cv::boxFilter(masked, num, CV_32F, {k, k});
+  cv::boxFilter(m, den, CV_32F, {k, k});
+  double mean = 0.0;
+  const int n = cv::countNonZero(valid);
+  if (n > 0) mean = cv::sum(masked)[0] / n;
+  cv::Mat fill = num / cv::max(den, 1e-6);
+  fill.setTo(mean, den < 1e-3);
+  cv::Mat out = fill.clone();
+  image.copyTo(out, valid);
+  return out;
+}
+
+struct PairShift {
+  bool ok = false;
+  Eigen::Vector2d shift = Eigen::Vector2d::Zero();  // content of a at x is at x + shift in b
+  double correlation = 0.0;
+  int pixels = 0;  // pixels above the noise floor in both frames
+  std::string problem;
+};
+
+// `valid` (CV_8U) moved by `shift`: out(x + shift) = valid(x).
+cv::Mat ShiftMask(const cv::Mat& valid, const Eigen::Vector2d& shift) {
+  cv::Mat out;
+  const cv::Mat m = (cv::Mat_<double>(2, 3) << 1, 0, shift.x(), 0, 1, shift.y());
+  cv::warpAffine(valid, out, m, valid.size(), cv::INTER_NEAREST, cv::BORDER_CONSTANT, 0);
+  return out;
+}
+
+// Half the size (INTER_AREA); a mask pixel stays usable when its whole block was.
+void Halve(const cv::Mat& image, const cv::Mat& valid, cv::Mat* image_half, cv::Mat* valid_half) {
+  const cv::Size half(image.cols / 2, image.rows / 2);
+  const cv::Rect even(0, 0, half.width * 2, half.height * 2);
+  cv::resize(image(even), *image_half, half, 0, 0, cv::INTER_AREA);
+  cv::Mat vf, vh;
+  valid(even).convertTo(vf, CV_32F, 1.0 / 255.0);
+  cv::resize(vf, vh, half, 0, 0, cv::INTER_AREA);
+  *valid_half = vh >= 0.999f;
+}
+
+// The translation between two alignment images (same crop and scale).
+PairShift EstimateShift(const AlignImage& a, const AlignImage& b, double max_shift) {
+  PairShift result;
+  // The range both frames resolve (log radiance).
+  const double lo = std::max(a.log_floor, b.log_floor), hi = std::min(a.log_clip, b.log_clip);
+  if (!(hi > lo)) {
+    result.problem = "the two exposures resolve no common range of radiance";
+    return result;
+  }
+  // Compared in the darker frame's display encoding (sRGB of its sensor
+  // value): there the noise of an 8-bit frame is nearly uniform, where in log
+  // it explodes towards the noise floor. Float linear input stays in log.
+  const double t_dark = std::min(a.exposure_s, b.exposure_s);
+  auto clamp = [&](const AlignImage& x) {
+    cv::Mat c = cv::max(cv::min(x.log_max, hi), lo);
+    if (!x.float_linear) {
+      cv::Mat e;
+      cv::exp(c + std::log(t_dark), e);
+      for (int y = 0; y < e.rows; ++y) {
+        float* row = e.ptr<float>(y);
+        for (int i = 0; i < e.cols; ++i) row[i] = LinearToSrgb(row[i]);
+      }
+      c = e;
+    }
+    c.setTo(0.0f, ~x.valid);
+    return c;
+  };
+  const cv::Mat ca = clamp(a), cb = clamp(b);
+  // Pixels above the floor in both carry the information (the outline of a
+  // plateau clipped in one of them too).
+  const float floor_value = a.float_linear
+                                ? static_cast<float>(lo)
+                                : LinearToSrgb(static_cast<float>(std::exp(lo) * t_dark));
+  const cv::Mat lit =
+      (ca > floor_value * 1.0001f) & (cb > floor_value * 1.0001f) & a.valid & b.valid;
+  const int usable = cv::countNonZero(lit);
+  result.pixels = usable;
+  if (usable < kAlignMinInformative) {
+    result.problem = "only " + std::to_string(usable) + " pixels show more than noise in both";
+    return result;
+  }
+  // Pyramid: level 0 = the alignment images, each next level half the size.
+  std::vector<cv::Mat> ia{FillInvalid(ca, a.valid)}, ib{FillInvalid(cb, b.valid)};
+  std::vector<cv::Mat> va{a.valid}, vb{b.valid};
+  while (static_cast<double>(ia.back().total()) > kAlignCoarsePixels && ia.back().cols >= 64 &&
+         ia.back().rows >= 64) {
+    cv::Mat x, vx, y, vy;
+    Halve(ia.back(), va.back(), &x, &vx);
+    Halve(ib.back(), vb.back(), &y, &vy);
+    // A level is only worth it while it keeps enough usable pixels.
+    if (cv::countNonZero(vx & vy) < kAlignMinPixels) break;
+    ia.push_back(x);
+    va.push_back(vx);
+    ib.push_back(y);
+    vb.push_back(vy);
+  }
+  const int levels = static_cast<int>(ia.size());
+  const double coarse_scale = std::ldexp(1.0, levels - 1);
+  // Coarse: phase correlation (a global search) on the coarsest level.
+  cv::Mat window;
+  cv::createHanningWindow(window, ia.back().size(), CV_32F);
+  const cv::Point2d pc = cv::phaseCorrelate(ia.back(), ib.back(), window);
+  Eigen::Vector2d shift(pc.x, pc.y);  // in coarsest-level pixels
+  if (!(shift.norm() * coarse_scale <= max_shift)) shift.setZero();
+  // Fine: ECC from the coarsest level down. A coarse level that fails only
+  // loses its refinement; the finest must succeed.
+  for (int level = levels - 1; level >= 0; --level) {
+    // ECC's mask is in b's grid: usable in b, and in a where b's pixel came
+    // from; eroded so that its blur and gradients stay off unusable pixels.
+    cv::Mat mask = vb[level] & ShiftMask(va[level], shift);
+    cv::erode(mask, mask, cv::Mat());
+    const int usable_here = cv::countNonZero(mask);
+    cv::Mat warp = (cv::Mat_<float>(2, 3) << 1, 0, shift.x(), 0, 1, shift.y());
+    std::string problem;
+    if (usable_here < kAlignMinPixels / 2) {
+      problem = "only " + std::to_string(usable_here) + " pixels usable in both frames";
+    } else {
+      try {
+        result.correlation = cv::findTransformECC(
+            ia[level], ib[level], warp, cv::MOTION_TRANSLATION,
+            cv::TermCriteria(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, 50, 1e-6), mask,
+            kEccBlurPx);
+      } catch (const cv::Exception& e) {
+        problem = std::string("ECC did not converge (") + e.err + ")";
+      }
+    }
+    if (!problem.empty()) {
+      if (level == 0) {
+        result.problem = problem;
+        return result;
+      }
+    } else {
+      shift = Eigen::Vector2d(warp.at<float>(0, 2), warp.at<float>(1, 2));
+    }
+    if (level > 0) shift *= 2.0;
+  }
+  result.ok = true;
+  result.shift = shift;
+  return result;
+}
+
+// ------------------------------------------------------ response recovery
+
+struct ResponseSamples {
+  std::vector<cv::Point> points;  // in the reference grid
+  double code_coverage = 0.0;     // fraction of the usable codes seen
+};
+
+// 8-bit code of a stored value.
+int Code8(const Frame& f, int x, int y, int c) {
+  switch (f.data.depth()) {
+    case CV_8U:
+      return f.data.ptr<std::uint8_t>(y)[3 * x + c];
+    case CV_16U:
+      return (f.data.ptr<std::uint16_t>(y)[3 * x + c] * 255 + 32767) / 65535;
+    default: {
+      const float v = f.data.ptr<float>(y)[3 * x + c];
+      return static_cast<int>(
+          std::lround(std::clamp(std::isfinite(v) ? v : 0.0f, 0.0f, 1.0f) * 255));
+    }
+  }
+}
+
+// The 8-bit code at a sub-pixel position (bilinear; inside the frame).
+double CodeAt(const Frame& f, double x, double y, int c) {
+  const int x0 = std::clamp(static_cast<int>(std::floor(x)), 0, f.data.cols - 2);
+  const int y0 = std::clamp(static_cast<int>(std::floor(y)), 0, f.data.rows - 2);
+  const double fx = x - x0, fy = y - y0;
+  return (1 - fy) * ((1 - fx) * Code8(f, x0, y0, c) + fx * Code8(f, x0 + 1, y0, c)) +
+         fy * ((1 - fx) * Code8(f, x0, y0 + 1, c) + fx * Code8(f, x0 + 1, y0 + 1, c));
+}
+
+// Pixels for the response recovery: smooth in every frame (so that a
+// residual sub-pixel misalignment does not matter), spread evenly over the
+// log radiance range (so that every code is seen).
+ResponseSamples ChooseSamples(const std::vector<Frame>& frames, const std::vector<int>& order,
+                              const std::vector<Eigen::Vector2d>& shifts, int count,
+                              const MergeParams& p) {
+  const int w = frames[0].data.cols, h = frames[0].data.rows;
+  const double step = std::max(1.0, std::sqrt(static_cast<double>(w) * h / kSampleCandidates));
+  struct Candidate {
+    cv::Point p;
+    double log_e;
+  };
+  std::vector<Candidate> candidates;
+  const int clip_code = static_cast<int>(std::ceil(p.clip_level * 255.0));
+  for (double yf = 1.0; yf < h - 1; yf += step) {
+    for (double xf = 1.0; xf < w - 1; xf += step) {
+      const int x = static_cast<int>(xf), y = static_cast<int>(yf);
+      bool smooth = true;
+      double sum = 0.0, weight = 0.0;
+      for (int i : order) {
+        const int fx = x + static_cast<int>(std::lround(shifts[i].x()));
+        const int fy = y + static_cast<int>(std::lround(shifts[i].y()));
+        if (fx < 1 || fy < 1 || fx >= w - 1 || fy >= h - 1) {
+          smooth = false;
+          break;
+        }
+        // Smooth: the samples are interpolated at the aligned position,
+        // which is exact only where the image is nearly linear.
+        for (int c = 0; c < 3 && smooth; ++c) {
+          int lo = 255, hi = 0;
+          for (int dy = -1; dy <= 1; ++dy) {
+            for (int dx = -1; dx <= 1; ++dx) {
+              const int z = Code8(frames[i], fx + dx, fy + dy, c);
+              lo = std::min(lo, z);
+              hi = std::max(hi, z);
+            }
+          }
+          smooth = hi - lo <= std::max(4, hi / 10);
+        }
+        const int z = Code8(frames[i], fx, fy, 1);
+        if (z >= 16 && z < std::min(clip_code, 240)) {
+          sum += std::log(SrgbToLinear(z / 255.0f) / frames[i].exposure_s);
+          weight += 1.0;
+        }
+      }
+      if (smooth && weight > 0) candidates.push_back({cv::Point(x, y), sum / weight});
+    }
+  }
+  ResponseSamples out;
+  if (candidates.empty()) return out;
+  std::sort(candidates.begin(), candidates.end(),
+            [](const Candidate& a, const Candidate& b) { return a.log_e < b.log_e; });
+  const double lo = candidates.front().log_e, hi = candidates.back().log_e;
+  std::vector<bool> used(candidates.size(), false);
+  const int n = static_cast<int>(candidates.size());
+  for (int k = 0; k < count && static_cast<int>(out.points.size()) < n; ++k) {
+    const double target = count == 1 ? lo : lo + (hi - lo) * k / (count - 1);
+    int i = static_cast<int>(
+        std::lower_bound(candidates.begin(), candidates.end(), target,
+                         [](const Candidate& c, double t) { return c.log_e < t; }) -
+        candidates.begin());
+    // The nearest unused candidate on either side.
+    int below = std::min(i, n - 1), above = i;
+    while (below >= 0 && used[below]) --below;
+    while (above < n && used[above]) ++above;
+    int pick = -1;
+    if (below >= 0 && above < n) {
+      pick = target - candidates[below].log_e <= candidates[above].log_e - target ? below : above;
+    } else if (below >= 0) {
+      pick = below;
+    } else if (above < n) {
+      pick = above;
+    }
+    if (pick < 0) break;
+    used[pick] = true;
+    out.points.push_back(candidates[pick].p);
+  }
+  // Which usable codes the samples show (in any frame, any channel).
+  std::vector<bool> seen(256, false);
+  for (const cv::Point& q : out.points) {
+    for (int i : order) {
+      for (int c = 0; c < 3; ++c) {
+        const double z = CodeAt(frames[i], q.x + shifts[i].x(), q.y + shifts[i].y(), c);
+        seen[static_cast<int>(std::lround(z))] = true;
+      }
+    }
+  }
+  const int floor_code = 6;
+  int usable = 0, covered = 0;
+  for (int z = floor_code; z < clip_code; ++z) {
+    ++usable;
+    covered += seen[z] ? 1 : 0;
+  }
+  out.code_coverage = usable > 0 ? static_cast<double>(covered) / usable : 0.0;
+  return out;
+}
+
+// The samples of every frame as an image for OpenCV's calibration. Debevec
+// picks its points on a regular grid: an n x n set of samples is laid out in
+// 2 x 2 blocks of a (2n + 1)^2 image (the last row and column wrap around),
+// so that its grid for n^2 points (step 2, in any of OpenCV's versions)
+// lands on each sample exactly once. Robertson uses every pixel: a plain
+// n x n image (`blocks` false).
+std::vector<cv::Mat> SampleImages(const std::vector<Frame>& frames, const std::vector<int>& order,
+                                  const std::vector<Eigen::Vector2d>& shifts,
+                                  const std::vector<cv::Point>& points, int n, bool blocks) {
+  std::vector<cv::Mat> images;
+  const int side = blocks ? 2 * n + 1 : n;
+  for (int i : order) {
+    cv::Mat img(side, side, CV_8UC3);
+    for (int y = 0; y < side; ++y) {
+      for (int x = 0; x < side; ++x) {
+        const int sx = blocks ? (x / 2) % n : x, sy = blocks ? (y / 2) % n : y;
+        const cv::Point& q = points[(sy * n + sx) % points.size()];
+        for (int c = 0; c < 3; ++c) {
+          const double z = CodeAt(frames[i], q.x + shifts[i].x(), q.y + shifts[i].y(), c);
+          img.ptr<std::uint8_t>(y)[3 * x + c] = static_cast<std::uint8_t>(std::lround(z));
+        }
+      }
+    }
+    images.push_back(img);
+  }
+  return images;
+}
+
+// Cleans a recovered curve (non-finite or non-positive entries, from codes
+// never seen, are interpolated in log; small dips are flattened), checks it,
+// and scales it to the sRGB decoding at mid-grey. Empty problem when fine.
+std::string FinishCurve(const cv::Mat& raw, Curve* curve) {
+  curve->assign(kCodes, {0, 0, 0});
+  for (int c = 0; c < 3; ++c) {
+    std::vector<double> g(kCodes, NAN);  // log response
+    for (int z = 0; z < kCodes; ++z) {
+      const double v = raw.at<cv::Vec3f>(z, 0)[c];
+      if (std::isfinite(v) && v > 0.0) g[z] = std::log(v);
+    }
+    std::vector<int> known;
+    for (int z = 0; z < kCodes; ++z) {
+      if (std::isfinite(g[z])) known.push_back(z);
+    }
+    if (static_cast<int>(known.size()) < kCodes / 2)
+      return "the recovered curve is undefined for most codes";
+    for (int z = 0; z < kCodes; ++z) {
+      if (std::isfinite(g[z])) continue;
+      const auto hi = std::upper_bound(known.begin(), known.end(), z);
+      if (hi == known.begin()) {
+        g[z] = g[known[0]] - (known[0] - z) * (g[known[1]] - g[known[0]]) / (known[1] - known[0]);
+      } else if (hi == known.end()) {
+        const int a = known[known.size() - 2], b = known.back();
+        g[z] = g[b] + (z - b) * (g[b] - g[a]) / (b - a);
+      } else {
+        const int a = *(hi - 1), b = *hi;
+        g[z] = g[a] + (g[b] - g[a]) * (z - a) / (b - a);
+      }
+    }
+    // Monotonic over the mid-tones (a real response is): count the dips.
+    int dips = 0;
+    for (int z = 16; z < 240; ++z) {
+      if (g[z + 1] < g[z] - 0.02) ++dips;
+    }
+    if (dips > 4) {
+      return "the recovered curve is not monotonic (" + std::to_string(dips) + " dips in channel " +
+             std::to_string(c) + ")";
+    }
+    for (int z = 1; z < kCodes; ++z) g[z] = std::max(g[z], g[z - 1]);
+    double offset = 0.0;
+    for (int z = kMidGreyLo; z <= kMidGreyHi; ++z) {
+      offset += std::log(SrgbToLinear(z / 255.0f)) - g[z];
+    }
+    offset /= (kMidGreyHi - kMidGreyLo + 1);
+    for (int z = 0; z < kCodes; ++z) (*curve)[z][c] = std::exp(g[z] + offset);
+  }
+  return "";
+}
+
+// --------------------------------------------------------------- the merge
+
+struct Plan {
+  std::vector<Frame> frames;                 // input order
+  std::vector<std::string> exposure_source;  // per frame
+  std::vector<std::string> warnings;
+};
+
+MergedBracket Merge(Plan plan, const BracketOptions& options) {
+  const auto start = std::chrono::steady_clock::now();
+  std::vector<Frame>& frames = plan.frames;
+  const int count = static_cast<int>(frames.size());
+  const int w = frames[0].data.cols, h = frames[0].data.rows;
+  MergeParams params;
+  params.clip_level = options.clip_level;
+  params.noise_floor = options.noise_floor;
+  params.clip_grow_px = options.clip_grow_px;
+
+  MergedBracket out;
+  out.warnings = plan.warnings;
+  std::vector<int> order(count);  // by exposure, shortest first
+  std::iota(order.begin(), order.end(), 0);
+  std::sort(order.begin(), order.end(),
+            [&](int a, int b) { return frames[a].exposure_s < frames[b].exposure_s; });
+  const int ref = order[(count - 1) / 2];
+  out.reference_index = ref;
+
+  // Response.
+  const bool linear_input = frames[0].linear;
+  const bool float_input = frames[0].data.depth() == CV_32F && linear_input;
+  ResponseMethod method = options.response;
+  if (linear_input && method != ResponseMethod::kAuto && method != ResponseMethod::kLinear) {
+    throw InputError(frames[0].name + ": is " + (float_input ? "float" : "declared") +
+                     " linear data; --response " + ResponseMethodName(method) +
+                     " applies to 8/16-bit display-encoded input (use linear or auto)");
+  }
+  const bool recover = method == ResponseMethod::kDebevec || method == ResponseMethod::kRobertson ||
+                       (method == ResponseMethod::kAuto && !linear_input);
+  const double ratio = frames[order.back()].exposure_s / frames[order.front()].exposure_s;
+  if ((method == ResponseMethod::kDebevec || method == ResponseMethod::kRobertson) && count < 2) {
+    throw InputError(frames[0].name + ": --response " + ResponseMethodName(method) +
+                     " recovers the camera response from at least 2 exposures; got 1 photo "
+                     "(use --response srgb or linear for a single photo)");
+  }
+  Linearization lin;
+  lin.kind = linear_input || method == ResponseMethod::kLinear ? Linearization::kIdentity
+                                                               : Linearization::kSrgb;
+  if (linear_input) {
+    out.response_used = float_input ? "linear (float input)" : "linear (the files say linear)";
+  } else if (method == ResponseMethod::kLinear) {
+    out.response_used = "linear (requested)";
+  } else {
+    out.response_used = "srgb" + std::string(method == ResponseMethod::kSrgb ? " (requested)" : "");
+  }
+
+  // Provisional tables (the final response may differ): statistics,
+  // alignment and the choice of samples use them.
+  std::vector<SampleTables> tables(count);
+  for (int i = 0; i < count; ++i) tables[i] = MakeTables(frames[i], lin, params);
+  out.frames.resize(count);
+  std::vector<FrameStats> stats(count);
+  for (int i = 0; i < count; ++i) {
+    stats[i] = ComputeStats(frames[i], tables[i], lin, params);
+    BracketFrameInfo& info = out.frames[i];
+    info.path = frames[i].name;
+    info.exposure_s = frames[i].exposure_s;
+    info.exposure_source = plan.exposure_source[i];
+    info.clipped_fraction = stats[i].clipped;
+    info.dark_fraction = stats[i].dark;
+    info.invalid_fraction = stats[i].invalid;
+  }
+  {
+    bool any_usable = false;
+    std::string list;
+    for (int i = 0; i < count; ++i) {
+      const double unusable = stats[i].clipped + stats[i].dark + stats[i].invalid;
+      any_usable = any_usable || unusable < 0.999;
+      list += "\n  " + frames[i].name + ": " + Num(100 * stats[i].clipped, 4) + " % clipped, " +
+              Num(100 * stats[i].dark, 4) + " % dark, " + Num(100 * stats[i].invalid, 4) +
+              " % invalid";
+    }
+    if (!any_usable) {
+      throw InputError(
+          "no frame of the bracket has usable pixels (every one is clipped, dark "
+          "or invalid):" +
+          list);
+    }
+  }
+
+  // Alignment, chained from the reference outwards in exposure order.
+  std::vector<Eigen::Vector2d> shifts(count, Eigen::Vector2d::Zero());
+  if (options.align && count > 1) {
+    cv::Rect crop(0, 0, w, h);
+    if (options.align_region) {
+      const Eigen::Vector3d& d = *options.align_region;
+      const double m = d.z() + options.max_shift_px + 4;
+      const int x0 = std::max(0, static_cast<int>(std::floor(d.x() - m)));
+      const int y0 = std::max(0, static_cast<int>(std::floor(d.y() - m)));
+      const int x1 = std::min(w, static_cast<int>(std::ceil(d.x() + m)) + 1);
+      const int y1 = std::min(h, static_cast<int>(std::ceil(d.y() + m)) + 1);
+      if (x1 - x0 < 16 || y1 - y0 < 16) {
+        throw InputError("align region (" + Num(d.x()) + ", " + Num(d.y()) + ", " + Num(d.z()) +
+                         ") does not overlap the " + std::to_string(w) + " x " + std::to_string(h) +
+                         " frames");
+      }
+      crop = cv::Rect(x0, y0, x1 - x0, y1 - y0);
+    }
+    const int scale = std::max(
+        1,
+        static_cast<int>(std::ceil(std::sqrt(static_cast<double>(crop.area()) / kAlignMaxPixels))));
+    crop.width -= crop.width % scale;
+    crop.height -= crop.height % scale;
+    std::vector<AlignImage> images(count);
+    for (int i = 0; i < count; ++i) {
+      images[i] =
+          MakeAlignImage(frames[i], tables[i], lin, params, crop, scale, options.align_region);
+    }
+    const int ref_pos = (count - 1) / 2;
+    for (int dir : {-1, 1}) {
+      for (int pos = ref_pos + dir; pos >= 0 && pos < count; pos += dir) {
+        const int i = order[pos], prev = order[pos - dir];
+        const PairShift s = EstimateShift(images[prev], images[i], options.max_shift_px / scale);
+        BracketFrameInfo& info = out.frames[i];
+        const Eigen::Vector2d total = shifts[prev] + s.shift * scale;
+        if (!s.ok) {
+          out.warnings.push_back(frames[i].name + ": not aligned (" + s.problem + ")");
+          shifts[i] = shifts[prev];
+        } else if (total.norm() > options.max_shift_px) {
+          out.warnings.push_back(frames[i].name + ": not aligned (the estimated shift of " +
+                                 Num(total.norm(), 3) + " px exceeds max_shift_px " +
+                                 Num(options.max_shift_px) + ")");
+          shifts[i] = shifts[prev];
+        } else {
+          shifts[i] = total;
+          info.aligned = true;
+          info.align_correlation = s.correlation;
+          if (s.pixels < kAlignWeakPixels) {
+            out.warnings.push_back(frames[i].name + ": its alignment rests on only " +
+                                   std::to_string(s.pixels) +
+                                   " pixels that show more than noise in it and its neighbour "
+                                   "(e.g. a frame that shows only the sun): the shift may be off "
+                                   "by a few tenths of a pixel");
+          }
+        }
+        info.align_pixels = s.pixels;
+        info.shift_px = shifts[i];
+      }
+    }
+  }
+
+  // Response recovery.
+  if (recover) {
+    std::string problem;
+    const bool robertson = method == ResponseMethod::kRobertson;
+    const int n = robertson ? kRobertsonSamplesSide : kDebevecSamplesSide;
+    if (count < 2) {
+      problem = "a single photo";
+    } else if (ratio < kMinExposureRatio) {
+      problem = "the exposures differ by only a factor " + Num(ratio, 3);
+    }
+    ResponseSamples samples;
+    if (problem.empty()) {
+      samples = ChooseSamples(frames, order, shifts, n * n, params);
+      if (static_cast<int>(samples.points.size()) < n * n / 2) {
+        problem = "only " + std::to_string(samples.points.size()) +
+                  " smooth, aligned sample pixels were found";
+      } else if (samples.code_coverage < kMinCodeCoverage) {
+        problem =
+            "the samples show only " + Num(100 * samples.code_coverage, 3) + " % of the codes";
+      }
+    }
+    Curve curve;
+    if (problem.empty()) {
+      std::vector<float> times;
+      for (int i : order) times.push_back(static_cast<float>(frames[i].exposure_s));
+      const std::vector<cv::Mat> images =
+          SampleImages(frames, order, shifts, samples.points, n, !robertson);
+      cv::Mat raw;
+      if (robertson) {
+        cv::createCalibrateRobertson()->process(images, raw, times);
+      } else {
+        cv::createCalibrateDebevec(n * n, DebevecLambda(n * n, count), false)
+            ->process(images, raw, times);
+      }
+      problem = FinishCurve(raw, &curve);
+    }
+    const std::string name = robertson ? "robertson" : "debevec";
+    if (problem.empty()) {
+      lin.kind = Linearization::kCurve;
+      lin.curve = curve;
+      out.response_used = name + " (recovered)";
+    } else {
+      out.response_used = "srgb (fallback: " + name + " recovery is ill-posed: " + problem + ")";
+      if (method != ResponseMethod::kAuto) {
+        out.warnings.push_back("--response " + name + ": " + problem +
+                               "; used the sRGB decoding instead");
+      }
+    }
+    for (int i = 0; i < count; ++i) tables[i] = MakeTables(frames[i], lin, params);
+  }
+  if (!linear_input || frames[0].data.depth() != CV_32F) {
+    out.response_curve.resize(kCodes);
+    for (int z = 0; z < kCodes; ++z) {
+      for (int c = 0; c < 3; ++c) out.response_curve[z][c] = static_cast<float>(lin(z / 255.0, c));
+    }
+  }
+
+  // The merge, in bands of rows.
+  out.radiance = Image(w, h, 3, Encoding::kLinear);
+  out.mask.assign(static_cast<size_t>(w) * h, kMaskOk);
+  const int bands = (h + kMergeBandRows - 1) / kMergeBandRows;
+  std::vector<std::int64_t> band_clipped(bands, 0), band_invalid(bands, 0);
+  cv::parallel_for_(cv::Range(0, bands), [&](const cv::Range& r) {
+    for (int b = r.start; b < r.end; ++b) {
+      const int y0 = b * kMergeBandRows, y1 = std::min(h, y0 + kMergeBandRows);
+      const int rows = y1 - y0;
+      cv::Mat num = cv::Mat::zeros(rows, w, CV_32FC3), den = cv::Mat::zeros(rows, w, CV_32FC3);
+      cv::Mat dark(rows, w, CV_32FC3, cv::Scalar::all(kNaN));     // darkest finite sample
+      cv::Mat dark_clipped = cv::Mat::zeros(rows, w, CV_8UC3);    // ... and whether it clipped
+      cv::Mat longest(rows, w, CV_32FC3, cv::Scalar::all(kNaN));  // longest unclipped sample
+      for (int i : order) {
+        const Eigen::Vector2d& s = shifts[i];
+        Samples warped;
+        const bool shifted = s.cwiseAbs().maxCoeff() >= kMinWarpPx;
+        if (!shifted) {
+          warped = ClassifyRows(frames[i], tables[i], lin, params, y0, y1);
+        } else {
+          const int s0 = std::clamp(y0 + static_cast<int>(std::floor(s.y())) - 1, 0, h);
+          const int s1 = std::clamp(y1 + static_cast<int>(std::ceil(s.y())) + 1, 0, h);
+          if (s1 <= s0) {
+            warped.value = cv::Mat(rows, w, CV_32FC3, cv::Scalar::all(kNaN));
+            warped.weight = cv::Mat::zeros(rows, w, CV_32FC3);
+            warped.clip = cv::Mat::zeros(rows, w, CV_8UC3);
+          } else {
+            const Samples src = ClassifyRows(frames[i], tables[i], lin, params, s0, s1);
+            // dst(x, y) = src(x + s.x, y + s.y) in full-frame rows.
+            const cv::Mat m = (cv::Mat_<double>(2, 3) << 1, 0, s.x(), 0, 1, s.y() + y0 - s0);
+            const int flags = cv::INTER_LINEAR | cv::WARP_INVERSE_MAP;
+            cv::warpAffine(src.value, warped.value, m, {w, rows}, flags, cv::BORDER_CONSTANT,
+                           cv::Scalar::all(kNaN));
+            cv::warpAffine(src.weight, warped.weight, m, {w, rows}, flags, cv::BORDER_CONSTANT,
+                           cv::Scalar::all(0));
+            cv::warpAffine(src.clip, warped.clip, m, {w, rows}, flags, cv::BORDER_CONSTANT,
+                           cv::Scalar::all(0));
+          }
+        }
+        for (int y = 0; y < rows; ++y) {
+          const float* v = warped.value.ptr<float>(y);
+          const float* wt = warped.weight.ptr<float>(y);
+          const std::uint8_t* cl = warped.clip.ptr<std::uint8_t>(y);
+          float* nu = num.ptr<float>(y);
+          float* de = den.ptr<float>(y);
+          float* dk = dark.ptr<float>(y);
+          std::uint8_t* dc = dark_clipped.ptr<std::uint8_t>(y);
+          float* lo = longest.ptr<float>(y);
+          for (int k = 0; k < 3 * w; ++k) {
+            if (!std::isfinite(v[k])) continue;
+            // A resampled sample next to a clipped one mixes them: unusable.
+            const float weight = shifted && cl[k] != 0 ? 0.0f : wt[k];
+            if (weight > 0.0f) {
+              nu[k] += weight * v[k];
+              de[k] += weight;
+            }
+            const bool clipped = cl[k] >= 128;
+            if (std::isnan(dk[k])) {
+              dk[k] = v[k];
+              dc[k] = clipped ? 1 : 0;
+            }
+            if (!clipped) lo[k] = v[k];
+          }
+        }
+      }
+      for (int y = 0; y < rows; ++y) {
+        const float* nu = num.ptr<float>(y);
+        const float* de = den.ptr<float>(y);
+        const float* dk = dark.ptr<float>(y);
+        const std::uint8_t* dc = dark_clipped.ptr<std::uint8_t>(y);
+        const float* lo = longest.ptr<float>(y);
+        float* rad = out.radiance.row(y0 + y);
+        std::uint8_t* mask = out.mask.data() + static_cast<size_t>(y0 + y) * w;
+        for (int x = 0; x < w; ++x) {
+          std::uint8_t m = kMaskOk;
+          for (int c = 0; c < 3; ++c) {
+            const int k = 3 * x + c;
+            float value = 0.0f;
+            if (de[k] > 0.0f) {
+              value = nu[k] / de[k];
+            } else if (!std::isnan(dk[k]) && dc[k]) {
+              value = dk[k];
+              m = std::max(m, kMaskClipped);
+            } else if (!std::isnan(lo[k])) {
+              value = lo[k];
+            } else {
+              m = kMaskInvalid;
+            }
+            rad[k] = value;
+          }
+          if (m == kMaskInvalid) {
+            for (int c = 0; c < 3; ++c) rad[3 * x + c] = 0.0f;
+            ++band_invalid[b];
+          } else if (m == kMaskClipped) {
+            ++band_clipped[b];
+          }
+          mask[x] = m;
+        }
+      }
+    }
+  });
+  const double pixels = static_cast<double>(w) * h;
+  out.clipped_fraction =
+      std::accumulate(band_clipped.begin(), band_clipped.end(), std::int64_t{0}) / pixels;
+  out.invalid_fraction =
+      std::accumulate(band_invalid.begin(), band_invalid.end(), std::int64_t{0}) / pixels;
+  out.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  return out;
+}
+
+}  // namespace
+
+bool ResponseMethodFromName(const std::string& name, ResponseMethod* method) {
+  for (ResponseMethod m : {ResponseMethod::kAuto, ResponseMethod::kLinear, ResponseMethod::kSrgb,
+                           ResponseMethod::kDebevec, ResponseMethod::kRobertson}) {
+    if (name == ResponseMethodName(m)) {
+      *method = m;
+      return true;
+    }
+  }
+  return false;
+}
+
+std::string ResponseMethodName(ResponseMethod method) {
+  switch (method) {
+    case ResponseMethod::kAuto:
+      return "auto";
+    case ResponseMethod::kLinear:
+      return "linear";
+    case ResponseMethod::kSrgb:
+      return "srgb";
+    case ResponseMethod::kDebevec:
+      return "debevec";
+    case ResponseMethod::kRobertson:
+      return "robertson";
+  }
+  return "";
+}
+
+std::string BracketOptions::ValidationError() const {
+  for (double t : exposures_s) {
+    if (!std::isfinite(t) || t <= 0.0) {
+      return "--exposures: every exposure time must be a positive number of seconds (got " +
+             Num(t) + ")";
+    }
+  }
+  if (align_region) {
+    const Eigen::Vector3d& d = *align_region;
+    if (!d.allFinite() || !(d.z() > 0.0)) {
+      return "align region (" + Num(d.x()) + ", " + Num(d.y()) + ", " + Num(d.z()) +
+             "): needs a finite centre and a positive radius";
+    }
+  }
+  if (!std::isfinite(max_shift_px) || max_shift_px <= 0.0) {
+    return "max_shift_px must be positive (got " + Num(max_shift_px) + ")";
+  }
+  if (!std::isfinite(max_megapixels) || max_megapixels <= 0.0) {
+    return "--max-megapixels must be positive (got " + Num(max_megapixels) + ")";
+  }
+  if (!(clip_level > 0.5 && clip_level <= 1.0)) {
+    return "clip_level must be in (0.5, 1] (got " + Num(clip_level) + ")";
+  }
+  if (!(noise_floor >= 0.0 && noise_floor <= 0.1)) {
+    return "noise_floor must be in [0, 0.1] (got " + Num(noise_floor) + ")";
+  }
+  if (clip_grow_px < 0 || clip_grow_px > 16) {
+    return "clip_grow_px must be in [0, 16] (got " + std::to_string(clip_grow_px) + ")";
+  }
+  return "";
+}
+
+nlohmann::json MergedBracket::ToJson() const {
+  nlohmann::json j;
+  j["width"] = radiance.width;
+  j["height"] = radiance.height;
+  j["reference_index"] = reference_index;
+  j["response_used"] = response_used;
+  j["clipped_fraction"] = clipped_fraction;
+  j["invalid_fraction"] = invalid_fraction;
+  nlohmann::json fr = nlohmann::json::array();
+  for (const BracketFrameInfo& f : frames) {
+    fr.push_back({{"path", f.path},
+                  {"exposure_s", f.exposure_s},
+                  {"exposure_source", f.exposure_source},
+                  {"shift_px", {f.shift_px.x(), f.shift_px.y()}},
+                  {"aligned", f.aligned},
+                  {"align_correlation", f.align_correlation},
+                  {"align_pixels", f.align_pixels},
+                  {"clipped_fraction", f.clipped_fraction},
+                  {"dark_fraction", f.dark_fraction},
+                  {"invalid_fraction", f.invalid_fraction}});
+  }
+  j["frames"] = fr;
+  nlohmann::json curve = nlohmann::json::array();
+  for (const auto& rgb : response_curve) curve.push_back({rgb[0], rgb[1], rgb[2]});
+  j["response_curve"] = curve;
+  j["warnings"] = warnings;
+  j["seconds"] = seconds;
+  return j;
+}
+
+MergedBracket MergeFrames(const std::vector<Image>& images, const std::vector<double>& exposures_s,
+                          const std::vector<std::string>& names, const BracketOptions& options) {
+  const std::string error = options.ValidationError();
+  if (!error.empty()) throw InputError(error);
+  if (images.empty()) throw InputError("a bracket needs at least one frame");
+  if (!names.empty() && names.size() != images.size()) {
+    throw InputError("got " + std::to_string(names.size()) + " names for " +
+                     std::to_string(images.size()) + " frames");
+  }
+  const std::vector<double>& times =
+      options.exposures_s.empty() ? exposures_s : options.exposures_s;
+  if (times.size() != images.size()) {
+    throw InputError("got " + std::to_string(times.size()) + " exposure times for " +
+                     std::to_string(images.size()) + " frames");
+  }
+  Plan plan;
+  for (size_t i = 0; i < images.size(); ++i) {
+    Frame f;
+    f.name = names.empty() ? "frame " + std::to_string(i) : names[i];
+    if (images[i].empty()) throw InputError(f.name + ": has no pixels");
+    f.linear = images[i].encoding == Encoding::kLinear;
+    f.data = ToMat3(images[i], CV_32F, f.name);
+    f.exposure_s = times[i];
+    plan.frames.push_back(std::move(f));
+    plan.exposure_source.push_back("given");
+  }
+  CheckSameFormat(plan.frames);
+  CheckExposures(plan.frames);
+  return Merge(std::move(plan), options);
+}
+
+MergedBracket MergeBracket(const std::vector<std::string>& paths, const BracketOptions& options) {
+  const std::string error = options.ValidationError();
+  if (!error.empty()) throw InputError(error);
+  if (paths.empty()) throw InputError("no photos given");
+  if (!options.exposures_s.empty() && options.exposures_s.size() != paths.size()) {
+    throw InputError("--exposures: got " + std::to_string(options.exposures_s.size()) +
+                     " exposure times for " + std::to_string(paths.size()) +
+                     " photos (give one per photo, in the same order)");
+  }
+  ReadOptions read;
+  read.to_linear = false;
+  read.max_megapixels = options.max_megapixels;
+  Plan plan;
+  std::vector<ImageMetadata> metadata;
+  for (size_t i = 0; i < paths.size(); ++i) {
+    LoadedImage loaded = ReadImage(paths[i], read);
+    const ImageMetadata& m = loaded.metadata;
+    Frame f;
+    f.name = paths[i];
+    f.linear = loaded.image.encoding == Encoding::kLinear;
+    const int depth = m.is_float_file ? CV_32F : m.bits_per_sample <= 8 ? CV_8U : CV_16U;
+    if (!m.is_float_file && m.bits_per_sample > 16) {
+      // 32-bit integer files: keep as float values in [0, 1].
+      f.data = ToMat3(loaded.image, CV_32F, f.name);
+    } else {
+      f.data = ToMat3(loaded.image, depth, f.name);
+    }
+    loaded.image = Image();  // the float copy is no longer needed
+    if (!options.exposures_s.empty()) {
+      f.exposure_s = options.exposures_s[i];
+      plan.exposure_source.push_back("given");
+    } else if (m.exposure_time_s) {
+      f.exposure_s = *m.exposure_time_s;
+      plan.exposure_source.push_back("exif");
+    } else if (paths.size() == 1) {
+      f.exposure_s = 1.0;
+      plan.exposure_source.push_back("assumed");
+      plan.warnings.push_back(f.name + ": no exposure time in its metadata; assumed 1 s");
+    } else {
+      throw InputError(f.name +
+                       ": has no exposure time in its metadata (EXIF ExposureTime); give the "
+                       "times of all photos with --exposures T1,T2,... (seconds, in the order "
+                       "of the photos)");
+    }
+    metadata.push_back(m);
+    plan.frames.push_back(std::move(f));
+  }
+  for (size_t i = 1; i < plan.frames.size(); ++i) {
+    if (metadata[i].bits_per_sample != metadata[0].bits_per_sample ||
+        metadata[i].is_float_file != metadata[0].is_float_file) {
+      auto describe = [](const ImageMetadata& m) {
+        return std::to_string(m.bits_per_sample) + "-bit" + (m.is_float_file ? " float" : "");
+      };
+      throw InputError(paths[i] + ": is " + describe(metadata[i]) + " but " + paths[0] + " is " +
+                       describe(metadata[0]) +
+                       " (the frames of a bracket must have the same bit depth)");
+    }
+  }
+  CheckSameFormat(plan.frames);
+  CheckExposures(plan.frames);
+  return Merge(std::move(plan), options);
+}
+
+}  // namespace mb

@@ -1,0 +1,486 @@
+#include "capture/bracket.h"
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <functional>
+#include <iostream>
+#include <random>
+
+#include <nlohmann/json.hpp>
+
+#include <opencv2/imgproc.hpp>
+
+#include "capture/image_io.h"
+#include "core/error.h"
+#include "synth/render.h"
+#include "synth/sensor.h"
+
+namespace mb {
+namespace {
+
+namespace fs = std::filesystem;
+
+// Float rounding of v = E t, then v / t and a weighted mean of a few frames.
+constexpr double kFloatRel = 1e-6;
+// Float sRGB encoding and decoding (std::pow in float) on top of that.
+constexpr double kSrgbRoundTripRel = 2e-5;
+
+std::string TestDir() {
+  const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
+  const fs::path dir = fs::path(::testing::TempDir()) /
+                       (std::string("bracket_") + info->test_suite_name() + "_" + info->name());
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  return dir.string();
+}
+
+// Radiance, log-uniform in [lo, hi], independent per pixel and channel.
+Image RandomRadiance(int w, int h, double lo, double hi, unsigned seed) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<double> u(std::log(lo), std::log(hi));
+  Image e(w, h, 3);
+  for (float& v : e.pixels) v = static_cast<float>(std::exp(u(rng)));
+  return e;
+}
+
+Image ExposeLinear(const Image& e, double t) {
+  Image f = e;
+  for (float& v : f.pixels) v = static_cast<float>(v * t);
+  return f;
+}
+
+// What an sRGB camera stores (not quantised): encode(min(E t, 1)).
+Image ExposeSrgb(const Image& e, double t) {
+  Image f = e;
+  f.encoding = Encoding::kSrgb;
+  for (float& v : f.pixels) v = LinearToSrgb(std::min(static_cast<float>(v * t), 1.0f));
+  return f;
+}
+
+double MaxRelError(const Image& a, const Image& truth) {
+  double worst = 0.0;
+  for (size_t i = 0; i < truth.pixels.size(); ++i) {
+    const double err = std::abs(a.pixels[i] - truth.pixels[i]) / std::abs(truth.pixels[i]);
+    worst = std::max(worst, err);
+  }
+  return worst;
+}
+
+bool AllFinite(const Image& image) {
+  return std::all_of(image.pixels.begin(), image.pixels.end(),
+                     [](float v) { return std::isfinite(v); });
+}
+
+BracketOptions NoAlign() {
+  BracketOptions o;
+  o.align = false;
+  return o;
+}
+
+TEST(BracketTest, ResponseNamesRoundTrip) {
+  for (ResponseMethod m : {ResponseMethod::kAuto, ResponseMethod::kLinear, ResponseMethod::kSrgb,
+                           ResponseMethod::kDebevec, ResponseMethod::kRobertson}) {
+    ResponseMethod back = ResponseMethod::kAuto;
+    ASSERT_TRUE(ResponseMethodFromName(ResponseMethodName(m), &back));
+    EXPECT_EQ(back, m);
+  }
+  ResponseMethod m;
+  EXPECT_FALSE(ResponseMethodFromName("gamma", &m));
+}
+
+TEST(BracketTest, OptionsAreValidated) {
+  EXPECT_EQ(BracketOptions().ValidationError(), "");
+  BracketOptions o;
+  o.exposures_s = {0.1, -1};
+  EXPECT_NE(o.ValidationError().find("--exposures"), std::string::npos);
+  o = BracketOptions();
+  o.align_region = Eigen::Vector3d(10, 10, 0);
+  EXPECT_NE(o.ValidationError(), "");
+  o = BracketOptions();
+  o.max_shift_px = 0;
+  EXPECT_NE(o.ValidationError().find("max_shift_px"), std::string::npos);
+  o = BracketOptions();
+  o.clip_level = 0.3;
+  EXPECT_NE(o.ValidationError().find("clip_level"), std::string::npos);
+  o = BracketOptions();
+  o.noise_floor = -1;
+  EXPECT_NE(o.ValidationError().find("noise_floor"), std::string::npos);
+}
+
+// A noise-free linear bracket merges to the radiance itself, in any input
+// order, with the middle exposure as the reference.
+TEST(BracketTest, LinearFloatBracketMergesExactly) {
+  const Image e = RandomRadiance(64, 48, 1e-3, 1e3, 1);
+  const std::vector<double> t = {0.1, 0.001, 0.01};
+  std::vector<Image> frames;
+  for (double ti : t) frames.push_back(ExposeLinear(e, ti));
+  const MergedBracket m = MergeFrames(frames, t, {"a", "b", "c"}, NoAlign());
+  EXPECT_EQ(m.response_used, "linear (float input)");
+  EXPECT_EQ(m.reference_index, 2);  // 0.01 s
+  EXPECT_TRUE(m.response_curve.empty());
+  EXPECT_LT(MaxRelError(m.radiance, e), kFloatRel);
+  EXPECT_EQ(std::count(m.mask.begin(), m.mask.end(), kMaskOk), 64 * 48);
+  ASSERT_EQ(m.frames.size(), 3u);
+  EXPECT_EQ(m.frames[1].path, "b");
+  EXPECT_EQ(m.frames[1].exposure_s, 0.001);
+  EXPECT_EQ(m.frames[0].clipped_fraction, 0.0);
+
+  // With alignment: identical content is found unmoved, and not resampled.
+  const MergedBracket a = MergeFrames(frames, t, {}, BracketOptions());
+  for (const BracketFrameInfo& f : a.frames) EXPECT_LT(f.shift_px.norm(), 0.01) << f.path;
+  EXPECT_LT(MaxRelError(a.radiance, e), kFloatRel);
+  EXPECT_TRUE(a.warnings.empty());
+}
+
+// Clipped samples and samples under the noise floor get no weight: making
+// them wrong does not change the result, which is exact from the others.
+TEST(BracketTest, WeightsIgnoreClippedAndNoiseFloorSamples) {
+  const Image e = RandomRadiance(64, 48, 0.01, 100, 2);
+  const std::vector<double> t = {0.005, 0.05, 0.5};
+  BracketOptions o = NoAlign();
+  o.response = ResponseMethod::kSrgb;
+  std::vector<Image> frames;
+  for (double ti : t) frames.push_back(ExposeSrgb(e, ti));
+  // Dark samples of the shortest exposure made black, clipped ones already 1.
+  int dark = 0, clipped = 0;
+  for (float& x : frames[0].pixels) {
+    if (SrgbToLinear(x) <= o.noise_floor) {
+      x = 0.0f;
+      ++dark;
+    }
+  }
+  for (float x : frames[2].pixels) clipped += x >= o.clip_level ? 1 : 0;
+  ASSERT_GT(dark, 64 * 48 * 3 / 10);  // the test needs plenty of both
+  ASSERT_GT(clipped, 64 * 48 * 3 / 10);
+  const MergedBracket m = MergeFrames(frames, t, {}, o);
+  EXPECT_EQ(m.response_used, "srgb (requested)");
+  EXPECT_LT(MaxRelError(m.radiance, e), kSrgbRoundTripRel);
+  EXPECT_NEAR(m.frames[2].clipped_fraction, clipped / (64.0 * 48 * 3), 1e-12);
+  EXPECT_NEAR(m.frames[0].dark_fraction, dark / (64.0 * 48 * 3), 1e-12);
+  EXPECT_EQ(m.clipped_fraction, 0.0);
+  ASSERT_EQ(m.response_curve.size(), 256u);
+  EXPECT_NEAR(m.response_curve[128][1], SrgbToLinear(128 / 255.0f), 1e-6);
+}
+
+TEST(BracketTest, NonFiniteAndNegativeSamplesAreMaskedNotPropagated) {
+  const int w = 40, h = 30;
+  const Image e = RandomRadiance(w, h, 0.1, 10, 3);
+  const std::vector<double> t = {0.01, 0.1, 1.0};
+  std::vector<Image> frames;
+  for (double ti : t) frames.push_back(ExposeLinear(e, ti));
+  frames[1].at(3, 4, 0) = frames[1].at(3, 4, 1) = frames[1].at(3, 4, 2) = NAN;
+  frames[1].at(5, 6, 1) = INFINITY;
+  frames[2].at(7, 8, 2) = -0.5f;
+  for (Image& f : frames) f.at(10, 10, 0) = NAN;  // no usable sample at all
+  const MergedBracket m = MergeFrames(frames, t, {}, NoAlign());
+  EXPECT_TRUE(AllFinite(m.radiance));
+  EXPECT_EQ(m.mask[10 * w + 10], kMaskInvalid);
+  EXPECT_EQ(m.radiance.at(10, 10, 0), 0.0f);
+  EXPECT_EQ(std::count(m.mask.begin(), m.mask.end(), kMaskInvalid), 1);
+  EXPECT_NEAR(m.invalid_fraction, 1.0 / (w * h), 1e-12);
+  Image expected = e;
+  expected.at(10, 10, 0) = expected.at(10, 10, 1) = expected.at(10, 10, 2) = 0.0f;
+  for (int y = 0; y < h; ++y) {
+    for (int x = 0; x < w; ++x) {
+      for (int c = 0; c < 3; ++c) {
+        if (x == 10 && y == 10) continue;
+        EXPECT_NEAR(m.radiance.at(x, y, c), e.at(x, y, c), kFloatRel * e.at(x, y, c))
+            << x << "," << y << "," << c;
+      }
+    }
+  }
+  EXPECT_NEAR(m.frames[1].invalid_fraction, 4.0 / (w * h * 3) + 1.0 / (w * h * 3), 1e-12);
+}
+
+// A sun clipped in every exposure: flagged, with the darkest frame's value
+// (a lower bound); its neighbours, whose samples near it are not trusted,
+// still get their own unclipped value.
+TEST(BracketTest, PixelsClippedInEveryFrameAreFlaggedWithALowerBound) {
+  const int w = 48, h = 32;
+  Image e(w, h, 3);
+  for (float& v : e.pixels) v = 0.5f;
+  for (int y = 10; y < 15; ++y) {
+    for (int x = 20; x < 25; ++x) {
+      for (int c = 0; c < 3; ++c) e.at(x, y, c) = 1e4f;
+    }
+  }
+  const std::vector<double> t = {0.01, 0.1, 1.0};
+  std::vector<Image> frames;
+  for (double ti : t) frames.push_back(ExposeSrgb(e, ti));
+  BracketOptions o = NoAlign();
+  o.response = ResponseMethod::kSrgb;
+  const MergedBracket m = MergeFrames(frames, t, {}, o);
+  for (int y = 0; y < h; ++y) {
+    for (int x = 0; x < w; ++x) {
+      const bool sun = x >= 20 && x < 25 && y >= 10 && y < 15;
+      EXPECT_EQ(m.mask[y * w + x], sun ? kMaskClipped : kMaskOk) << x << "," << y;
+      const double expected = sun ? 1.0 / t[0] : 0.5;
+      EXPECT_NEAR(m.radiance.at(x, y, 1), expected, kSrgbRoundTripRel * expected) << x << "," << y;
+    }
+  }
+  EXPECT_NEAR(m.clipped_fraction, 25.0 / (w * h), 1e-12);
+}
+
+// A smooth, textured radiance pattern sampled exactly at shifted positions:
+// the alignment finds the sub-pixel shifts, and the merge of the resampled
+// frames matches the reference frame.
+TEST(BracketTest, AlignmentFindsSubPixelShifts) {
+  constexpr double kShiftTolerancePx = 0.05;
+  // Bilinear resampling of a pattern with features a few pixels wide.
+  constexpr double kResampledMedianRel = 0.01;
+  const int w = 160, h = 120;
+  auto radiance = [](double x, double y) {
+    return std::exp(1.5 * std::sin(0.21 * x + 0.4) * std::cos(0.17 * y) +
+                    0.8 * std::sin(0.07 * (x + 2 * y)) + 0.4 * std::cos(0.5 * x - 0.3 * y));
+  };
+  const std::vector<double> t = {0.02, 0.1, 0.5};
+  const std::vector<Eigen::Vector2d> shift = {{1.35, -0.8}, {0, 0}, {-2.6, 1.15}};
+  std::vector<Image> frames;
+  for (size_t i = 0; i < t.size(); ++i) {
+    Image f(w, h, 3);
+    for (int y = 0; y < h; ++y) {
+      for (int x = 0; x < w; ++x) {
+        // The content at x in the reference is at x + shift here.
+        const double v = radiance(x - shift[i].x(), y - shift[i].y()) * t[i];
+        for (int c = 0; c < 3; ++c) f.at(x, y, c) = static_cast<float>(v * (0.8 + 0.2 * c));
+      }
+    }
+    frames.push_back(f);
+  }
+  const MergedBracket m = MergeFrames(frames, t, {}, BracketOptions());
+  EXPECT_EQ(m.reference_index, 1);
+  for (size_t i = 0; i < t.size(); ++i) {
+    EXPECT_NEAR(m.frames[i].shift_px.x(), shift[i].x(), kShiftTolerancePx) << i;
+    EXPECT_NEAR(m.frames[i].shift_px.y(), shift[i].y(), kShiftTolerancePx) << i;
+    EXPECT_EQ(m.frames[i].aligned, i != 1);
+  }
+  std::vector<double> rel;
+  for (int y = 4; y < h - 4; ++y) {
+    for (int x = 4; x < w - 4; ++x) {
+      const double truth = radiance(x, y) * 0.8;
+      rel.push_back(std::abs(m.radiance.at(x, y, 0) - truth) / truth);
+    }
+  }
+  std::nth_element(rel.begin(), rel.begin() + rel.size() / 2, rel.end());
+  EXPECT_LT(rel[rel.size() / 2], kResampledMedianRel);
+  // Pixels that some frame does not cover are still merged from the others.
+  EXPECT_EQ(std::count(m.mask.begin(), m.mask.end(), kMaskInvalid), 0);
+}
+
+TEST(BracketTest, BadBracketsAreRefusedNamingTheFrame) {
+  const Image e = RandomRadiance(16, 12, 0.1, 10, 4);
+  const std::vector<double> t = {0.01, 0.1};
+  auto expect_error = [](const std::function<void()>& f, const std::string& needle) {
+    try {
+      f();
+      ADD_FAILURE() << "no error; expected one containing '" << needle << "'";
+    } catch (const InputError& err) {
+      EXPECT_NE(std::string(err.what()).find(needle), std::string::npos) << err.what();
+    }
+  };
+  const std::vector<Image> good = {ExposeLinear(e, t[0]), ExposeLinear(e, t[1])};
+  expect_error(
+      [&] {
+        MergeFrames({good[0], RandomRadiance(16, 13, 0.1, 10, 5)}, t, {"a.exr", "b.exr"}, {});
+      },
+      "b.exr: is 16 x 13 but a.exr is 16 x 12");
+  expect_error(
+      [&] {
+        MergeFrames({good[0], ExposeSrgb(e, 0.1)}, t, {"a", "b"}, {});
+      },
+      "b: is 32-bit display-encoded but a is 32-bit linear");
+  expect_error(
+      [&] {
+        MergeFrames(good, {0.1, 0.1}, {"a", "b"}, {});
+      },
+      "b: has the same exposure time");
+  expect_error([&] { MergeFrames(good, {0.1}, {}, {}); }, "1 exposure times for 2 frames");
+  BracketOptions debevec;
+  debevec.response = ResponseMethod::kDebevec;
+  expect_error([&] { MergeFrames(good, t, {"a", "b"}, debevec); }, "a: is float linear data");
+  expect_error([&] { MergeFrames({ExposeSrgb(e, 0.1)}, {0.1}, {"a"}, debevec); },
+               "at least 2 exposures");
+  // Every frame clipped (all codes 1) or black.
+  Image white = ExposeSrgb(e, 100.0), black = ExposeSrgb(e, 1e-6);
+  expect_error(
+      [&] {
+        MergeFrames({white, black}, {100.0, 1e-6}, {"w", "k"}, {});
+      },
+      "no frame of the bracket has usable pixels");
+}
+
+// The merge of a rendered sky bracket whose sun is clipped in every frame:
+// exactly the pixels clipped in the darkest frame are flagged, with a lower
+// bound; the rest is right.
+TEST(BracketTest, RenderedSunClippedEverywhereIsFlagged) {
+  synth::Scene s;
+  s.image = {160, 160};
+  s.camera.fx_px = s.camera.fy_px = 560;
+  s.camera.cx_px = s.camera.cy_px = 79.5;
+  s.env.source = synth::EnvSource::kSky;
+  s.env.sky.sun_diameter_deg = 5.0;  // a few pixels on the ball
+  s.render.supersample = 2;
+  s.sensor.exposure_times_s = {1.0 / 64, 1.0 / 16, 1.0 / 4};
+  const synth::RenderResult r = synth::Render(s);
+  std::vector<Image> frames;
+  for (const Image& f : r.linear_frames) {
+    frames.push_back(synth::EncodeFrame(f, s.sensor.response, 8));
+  }
+  BracketOptions o = NoAlign();
+  o.response = ResponseMethod::kSrgb;
+  const MergedBracket m = MergeFrames(frames, s.sensor.exposure_times_s, {}, o);
+  const double t0 = s.sensor.exposure_times_s[0];
+  // 8-bit clipping starts at code 250 (o.clip_level), linear 0.955.
+  const double clip_linear = SrgbToLinear(static_cast<float>(o.clip_level - 0.5 / 255));
+  int flagged = 0;
+  for (int y = 0; y < 160; ++y) {
+    for (int x = 0; x < 160; ++x) {
+      const double truth_g = r.radiance.at(x, y, 1);
+      const bool flag = m.mask[y * 160 + x] == kMaskClipped;
+      if (truth_g * t0 >= 1.0) {
+        EXPECT_TRUE(flag) << x << "," << y;
+      }
+      if (flag) {
+        ++flagged;
+        EXPECT_GE(truth_g * t0, clip_linear * 0.99) << x << "," << y;
+        EXPECT_LE(m.radiance.at(x, y, 1), truth_g * 1.01) << "a lower bound";
+        EXPECT_NEAR(m.radiance.at(x, y, 1), 1.0 / t0, 0.01 / t0);
+      }
+    }
+  }
+  EXPECT_GT(flagged, 4);
+  EXPECT_NEAR(m.clipped_fraction, flagged / (160.0 * 160.0), 1e-12);
+}
+
+// ---------------------------------------------------------------------------
+// The target of issue 7: a rendered 5-exposure, 8-bit JPEG bracket of a real
+// HDR environment with a sun, sRGB response, noise, and a camera that moves
+// by up to 3 px between frames, merged with the recovered response.
+
+// Median over unclipped pixels and channels (issue 7: 3 %).
+constexpr double kMedianRelTarget = 0.03;
+// Energy of the sun, unclipped in the darkest frame only (issue 7: 10 %).
+constexpr double kSunEnergyRelTarget = 0.10;
+constexpr double kShiftTargetPx = 0.1;
+// A frame that shows only a two-pixel sun: its position is all there is to
+// align it by (measured 0.22 px).
+constexpr double kSunOnlyShiftTolerancePx = 0.3;
+
+TEST(BracketTest, RenderedJpegBracketMergesToTheTruth) {
+  const std::string dir = TestDir();
+  synth::Scene s;
+  s.image = {320, 320};
+  s.camera.fx_px = s.camera.fy_px = 1100;
+  s.camera.cx_px = s.camera.cy_px = 159.5;
+  s.ball.center_in_cam = Eigen::Vector3d(0.0, 0.0, 10.0);  // about 110 px in radius
+  s.env.source = synth::EnvSource::kFile;
+  s.env.file = std::string(MB_TEST_DATA_DIR) + "/hdri/sunrise.exr";
+  s.sensor.exposure_times_s = {1.0 / 16384, 1.0 / 2048, 1.0 / 256, 1.0 / 32, 1.0 / 4};  // 3 EV
+  s.sensor.frame_offsets_px = {{-1.4, 0.8}, {0.9, -1.1}, {0, 0}, {2.2, 1.3}, {0.6, -1.2}};
+  s.sensor.noise.photons_at_full_scale = 20000;
+  s.sensor.noise.read_sigma = 0.0005;
+  s.sensor.seed = 7;
+  s.sensor.jpeg_quality = 95;
+  s.render.supersample = 2;
+  const synth::RenderResult r = synth::Render(s);
+  const synth::WrittenRender written = synth::WriteRender(s, r, dir + "/bracket.jpg");
+  const Image& truth = r.radiance;  // frame 2, the reference, has no offset
+
+  // The sun: unclipped in the darkest frame only.
+  double peak = 0.0;
+  for (float v : truth.pixels) peak = std::max(peak, static_cast<double>(v));
+  const std::vector<double>& t = s.sensor.exposure_times_s;
+  ASSERT_LT(peak * t[0], 0.9);
+  ASSERT_GT(peak * t[1], 2.0);
+
+  const synth::BallTruth ball = synth::ComputeBallTruth(s, 0);
+  BracketOptions o;
+  o.align_region =
+      Eigen::Vector3d(ball.outline_ellipse->center_px.x(), ball.outline_ellipse->center_px.y(),
+                      ball.outline_ellipse->semi_major_px);
+  const MergedBracket m = MergeBracket(written.image_paths, o);
+  EXPECT_EQ(m.response_used, "debevec (recovered)");
+  EXPECT_EQ(m.reference_index, 2);
+  ASSERT_EQ(m.frames.size(), 5u);
+  double worst_shift = 0.0, sun_frame_shift = 0.0;
+  for (int i = 0; i < 5; ++i) {
+    EXPECT_EQ(m.frames[i].exposure_source, "exif");
+    EXPECT_NEAR(m.frames[i].exposure_s, t[i], 1e-6 * t[i]);
+    EXPECT_EQ(m.frames[i].aligned, i != 2);
+    const Eigen::Vector2d err = m.frames[i].shift_px - s.sensor.frame_offsets_px[i];
+    // The darkest frame shows nothing but the sun, two pixels: its shift
+    // rests on them alone (and is flagged as weak).
+    if (i == 2) continue;  // the reference
+    if (i == 0) {
+      EXPECT_LT(m.frames[i].align_pixels, 50);
+      sun_frame_shift = err.cwiseAbs().maxCoeff();
+    } else {
+      EXPECT_GE(m.frames[i].align_pixels, 50) << i;
+      worst_shift = std::max(worst_shift, err.cwiseAbs().maxCoeff());
+    }
+  }
+  EXPECT_LT(worst_shift, kShiftTargetPx);
+  EXPECT_LT(sun_frame_shift, kSunOnlyShiftTolerancePx);
+  EXPECT_EQ(m.warnings.size(), 1u);  // the weak alignment of the sun-only frame
+
+  std::vector<double> rel;
+  // The sun: what the darkest frame shows, and 2 px around it (resampling
+  // spreads a two-pixel sun; the energy is what must be kept).
+  const double sun_threshold = 0.02 / t[0];
+  cv::Mat sun = cv::Mat::zeros(320, 320, CV_8U);
+  for (int y = 0; y < 320; ++y) {
+    for (int x = 0; x < 320; ++x) {
+      for (int c = 0; c < 3; ++c) {
+        if (truth.at(x, y, c) > sun_threshold) sun.at<std::uint8_t>(y, x) = 255;
+      }
+    }
+  }
+  ASSERT_GT(cv::countNonZero(sun), 0);
+  cv::dilate(sun, sun, cv::getStructuringElement(cv::MORPH_RECT, {5, 5}));
+  // Energy as luminance (Rec. 709 weights): JPEG keeps luma at full
+  // resolution but shares chroma between 2 x 2 pixels, so the colour of a
+  // two-pixel sun is not recoverable from a JPEG (its blue comes out ~+25 %);
+  // per channel it is printed below.
+  const double kLuma[3] = {0.2126, 0.7152, 0.0722};
+  double sun_truth = 0.0, sun_merged = 0.0;
+  Eigen::Vector3d sun_truth_rgb = Eigen::Vector3d::Zero(), sun_merged_rgb = Eigen::Vector3d::Zero();
+  for (int y = 0; y < 320; ++y) {
+    for (int x = 0; x < 320; ++x) {
+      if (m.mask[y * 320 + x] != kMaskOk) continue;
+      for (int c = 0; c < 3; ++c) {
+        const double tv = truth.at(x, y, c), mv = m.radiance.at(x, y, c);
+        if (tv > 1e-3) rel.push_back(std::abs(mv - tv) / tv);
+        if (sun.at<std::uint8_t>(y, x)) {
+          sun_truth += kLuma[c] * tv;
+          sun_merged += kLuma[c] * mv;
+          sun_truth_rgb[c] += tv;
+          sun_merged_rgb[c] += mv;
+        }
+      }
+    }
+  }
+  ASSERT_GT(rel.size(), 320u * 320u * 2);
+  std::sort(rel.begin(), rel.end());
+  const double median = rel[rel.size() / 2], p90 = rel[rel.size() * 9 / 10];
+  const double sun_rel = std::abs(sun_merged - sun_truth) / sun_truth;
+  std::cout << "rendered JPEG bracket: median relative error " << median << ", p90 " << p90
+            << ", sun energy error " << sun_rel << ", worst shift error " << worst_shift
+            << " px (sun-only frame " << sun_frame_shift << " px), merge " << m.seconds
+            << " s; sun energy per channel (merged / truth - 1): "
+            << (sun_merged_rgb.cwiseQuotient(sun_truth_rgb).array() - 1).transpose() << "\n";
+  EXPECT_LT(median, kMedianRelTarget);
+  EXPECT_LT(sun_rel, kSunEnergyRelTarget);
+  EXPECT_GT(sun_truth, 0.0);
+  EXPECT_EQ(m.clipped_fraction, 0.0);  // nothing is clipped in every frame
+  // The report has everything but the pixels.
+  const nlohmann::json j = m.ToJson();
+  EXPECT_EQ(j["frames"].size(), 5u);
+  EXPECT_EQ(j["response_curve"].size(), 256u);
+  EXPECT_EQ(j["response_used"], "debevec (recovered)");
+}
+
+}  // namespace
+}  // namespace mb
