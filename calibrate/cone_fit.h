@@ -13,11 +13,13 @@
 // loss's scale reads in pixels: f * (angle(u_i, a) - gamma), f the mean focal
 // length. Loss: Cauchy with the given scale.
 //
-// Uncertainties come from Ceres' covariance at the solution, scaled by the
-// residuals' variance (the loss's inliers), and are turned into the predicted
-// direction error of the map: the largest change of the reflected direction
-// over the ball's disc (outside the rim band) when the parameters move by one
-// standard deviation along each principal axis of the covariance.
+// Uncertainties come from the Gauss-Newton covariance at the solution, scaled
+// by the residuals' variance (the loss's inliers), and are turned into the
+// predicted direction error of the map: the largest one-sigma change of the
+// direction a photo pixel of the disc shows (outside the rim band).
+//
+// This is the one-ball, fixed-intrinsics case of calibrate/camera_fit.h
+// (FitCameraAndBalls), which also fits the camera and several balls.
 
 #include <string>
 #include <vector>
