@@ -1,5 +1,7 @@
 #include "calibrate/camera_fit.h"
 
+#include "calibrate/cone_residual.h"
+
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -16,11 +18,12 @@
 namespace mb {
 namespace {
 
+using internal::DistortionJacobian;
+using internal::PixelConeResidual;
+using internal::RayConeResidual;
+using internal::UndistortNormalized;
+
 constexpr double kRadToDeg = 180.0 / M_PI;
-// Newton undistortion stops when the distortion of the estimate reproduces
-// the distorted point to this (normalised units: 1e-10 px at f = 1e4 px).
-constexpr double kUndistortTol = 1e-14;
-constexpr int kUndistortMaxIter = 30;
 // Relative ridge added to the Jacobi-scaled normal matrix before inverting:
 // far below any real parameter's information, so it only bounds the variance
 // of directions the data do not determine (at ~1e6 times the residual scale).
@@ -29,154 +32,21 @@ constexpr double kRidge = 1e-12;
 constexpr int kRings = 6;
 constexpr int kAzimuths = 12;
 
-double Scalar(double v) { return v; }
-template <typename T, int N>
-double Scalar(const ceres::Jet<T, N>& v) {
-  return v.a;
-}
-
-// Jacobian of DistortNormalized with respect to (x, y).
-Eigen::Matrix2d DistortionJacobian(const double* d, double x, double y) {
-  const double k1 = d[0], k2 = d[1], p1 = d[2], p2 = d[3], k3 = d[4];
-  const double r2 = x * x + y * y;
-  const double radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
-  const double dradial_dr2 = k1 + r2 * (2.0 * k2 + r2 * 3.0 * k3);
-  Eigen::Matrix2d j;
-  j(0, 0) = radial + 2.0 * x * x * dradial_dr2 + 2.0 * p1 * y + 6.0 * p2 * x;
-  j(0, 1) = 2.0 * x * y * dradial_dr2 + 2.0 * p1 * x + 2.0 * p2 * y;
-  j(1, 0) = j(0, 1);
-  j(1, 1) = radial + 2.0 * y * y * dradial_dr2 + 6.0 * p1 * y + 2.0 * p2 * x;
-  return j;
-}
-
-// Slope of the radial distortion r (1 + k1 r^2 + k2 r^4 + k3 r^6) in r.
-double RadialSlope(const double* d, double r2) {
-  return 1.0 + r2 * (3.0 * d[0] + r2 * (5.0 * d[1] + r2 * 7.0 * d[4]));
-}
-
-// Undistorted normalised (x, y) of distorted (xd, yd), by Newton's method.
-// False when it does not converge or the point lies past the fold-over
-// radius (where the radial distortion stops increasing, checked at the
-// point and at three smaller radii).
-bool UndistortNormalized(const double* d, double xd, double yd, double* x, double* y) {
-  double px = xd, py = yd;
-  for (int iter = 0; iter < kUndistortMaxIter; ++iter) {
-    double ex, ey;
-    DistortNormalized(d, px, py, &ex, &ey);
-    ex -= xd;
-    ey -= yd;
-    if (std::hypot(ex, ey) <= kUndistortTol * std::max(1.0, std::hypot(xd, yd))) {
-      const double r2 = px * px + py * py;
-      for (double s : {1.0, 0.5625, 0.25, 0.0625}) {
-        if (!(RadialSlope(d, s * r2) > 0.0)) return false;
-      }
-      *x = px;
-      *y = py;
-      return true;
-    }
-    const Eigen::Matrix2d j = DistortionJacobian(d, px, py);
-    const double det = j.determinant();
-    if (!(std::abs(det) > 1e-12)) return false;
-    Eigen::Vector2d step = j.inverse() * Eigen::Vector2d(ex, ey);
-    const double max_step = 0.25 * std::max(1.0, std::hypot(px, py));
-    if (step.norm() > max_step) step *= max_step / step.norm();
-    px -= step.x();
-    py -= step.y();
-  }
-  return false;
-}
-
-// Angle between u (any length) and the unit axis a.
-template <typename T>
-T AngleToAxis(const T* u, const T* axis) {
-  T cross[3];
-  ceres::CrossProduct(u, axis, cross);
-  const T sin_part =
-      ceres::sqrt(cross[0] * cross[0] + cross[1] * cross[1] + cross[2] * cross[2] + T(1e-300));
-  return ceres::atan2(sin_part, ceres::DotProduct(u, axis));
-}
-
-// Intrinsics fixed: weight * (angle(u, a) - gamma) for a precomputed ray u.
-struct RayConeResidual {
-  RayConeResidual(const Eigen::Vector3d& ray, double weight_px_per_rad)
-      : ray_(ray), weight_(weight_px_per_rad) {}
-
-  template <typename T>
-  bool operator()(const T* const axis, const T* const gamma, T* residual) const {
-    const T u[3] = {T(ray_.x()), T(ray_.y()), T(ray_.z())};
-    residual[0] = T(weight_) * (AngleToAxis(u, axis) - gamma[0]);
-    return true;
-  }
-
-  static ceres::CostFunction* Create(const Eigen::Vector3d& ray, double weight) {
-    return new ceres::AutoDiffCostFunction<RayConeResidual, 1, 3, 1>(
-        new RayConeResidual(ray, weight));
-  }
-
- private:
-  const Eigen::Vector3d ray_;
-  const double weight_;
-};
-
-// Intrinsics as parameters: f * g * (angle(u(p; f, c, k1, k2), a) - gamma).
-struct PixelConeResidual {
-  PixelConeResidual(const Eigen::Vector2d& pixel, double g, double aspect,
-                    const std::array<double, 3>& p1_p2_k3)
-      : pixel_(pixel), g_(g), aspect_(aspect), fixed_(p1_p2_k3) {}
-
-  template <typename T>
-  bool operator()(const T* const focal, const T* const principal, const T* const k1,
-                  const T* const k2, const T* const axis, const T* const gamma, T* residual) const {
-    const T fx = focal[0];
-    const T fy = focal[0] * T(aspect_);
-    const T xd = (T(pixel_.x()) - principal[0]) / fx;
-    const T yd = (T(pixel_.y()) - principal[1]) / fy;
-    const double d0[5] = {Scalar(k1[0]), Scalar(k2[0]), fixed_[0], fixed_[1], fixed_[2]};
-    double x0, y0;
-    if (!UndistortNormalized(d0, Scalar(xd), Scalar(yd), &x0, &y0)) return false;
-    // One Newton step in T from the converged point: the value stays x0, the
-    // derivative is the implicit function theorem's (see the header).
-    const T d[5] = {k1[0], k2[0], T(fixed_[0]), T(fixed_[1]), T(fixed_[2])};
-    T ex, ey;
-    DistortNormalized(d, T(x0), T(y0), &ex, &ey);
-    ex -= xd;
-    ey -= yd;
-    const Eigen::Matrix2d jinv = DistortionJacobian(d0, x0, y0).inverse();
-    const T u[3] = {T(x0) - (jinv(0, 0) * ex + jinv(0, 1) * ey),
-                    T(y0) - (jinv(1, 0) * ex + jinv(1, 1) * ey), T(1.0)};
-    residual[0] = fx * T(g_) * (AngleToAxis(u, axis) - gamma[0]);
-    return true;
-  }
-
-  static ceres::CostFunction* Create(const Eigen::Vector2d& pixel, double g, double aspect,
-                                     const std::array<double, 3>& fixed) {
-    return new ceres::AutoDiffCostFunction<PixelConeResidual, 1, 1, 2, 1, 1, 3, 1>(
-        new PixelConeResidual(pixel, g, aspect, fixed));
-  }
-
- private:
-  const Eigen::Vector2d pixel_;
-  const double g_;
-  const double aspect_;
-  const std::array<double, 3> fixed_;
-};
-
 double Angle(const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
   return std::atan2(a.cross(b).norm(), a.dot(b));
 }
 
-// The image scale across the outline at ray u of a cone (px per radian of
-// angle from the axis), from the camera's projection.
-double PxPerRadAcross(const Camera& camera, const Eigen::Vector3d& u, const Eigen::Vector3d& axis) {
-  Eigen::Vector3d t = u - u.dot(axis) * axis;
-  t = t.norm() > 0 ? Eigen::Vector3d(t.normalized()) : axis.unitOrthogonal();
-  constexpr double kStepRad = 1e-6;
-  const double angle = Angle(u, axis);
-  const Eigen::Vector3d plus = std::cos(angle + kStepRad) * axis + std::sin(angle + kStepRad) * t;
-  const Eigen::Vector3d minus = std::cos(angle - kStepRad) * axis + std::sin(angle - kStepRad) * t;
-  Eigen::Vector2d p0, p1;
-  if (!camera.PixelFromRay(minus, &p0) || !camera.PixelFromRay(plus, &p1)) return camera.fx();
-  return (p1 - p0).norm() / (2.0 * kStepRad);
+// The residual (px) of one edge pixel against a cone under a camera: the
+// fit's own functor, evaluated in double.
+bool ResidualPx(const Camera& camera, const OutlineCone& cone, const Eigen::Vector2d& pixel,
+                double* residual) {
+  const auto d = camera.distortion();
+  const PixelConeResidual functor(pixel, camera.fy() / camera.fx(), {d[2], d[3], d[4]});
+  const double focal = camera.fx(), principal[2] = {camera.cx(), camera.cy()};
+  const double k1 = d[0], k2 = d[1];
+  const double gamma = std::asin(cone.eps);
+  return functor(&focal, principal, &k1, &k2, cone.axis_in_cam.data(), &gamma, residual) &&
+         std::isfinite(*residual);
 }
 
 // Parameters of a fit, in the blocks Ceres sees.
@@ -275,17 +145,15 @@ OutlineCone MeanRayCone(const std::vector<Eigen::Vector3d>& rays) {
 // residuals, without the loss, at `state`.
 bool EvaluateJacobian(const Setup& s, State state,
                       const std::vector<std::vector<Eigen::Vector2d>>& edges,
-                      const std::vector<std::vector<double>>& g, Eigen::MatrixXd* jacobian,
-                      Eigen::VectorXd* residuals) {
+                      Eigen::MatrixXd* jacobian, Eigen::VectorXd* residuals) {
   ceres::Problem::Options problem_options;
   ceres::Problem problem(problem_options);
   std::vector<double*> blocks = {&state.focal, state.principal, &state.k1, &state.k2};
   for (size_t b = 0; b < edges.size(); ++b) {
     for (size_t i = 0; i < edges[b].size(); ++i) {
-      problem.AddResidualBlock(
-          PixelConeResidual::Create(edges[b][i], g[b][i], s.aspect, s.fixed_p1_p2_k3), nullptr,
-          &state.focal, state.principal, &state.k1, &state.k2, state.axes[b].data(),
-          &state.gammas[b]);
+      problem.AddResidualBlock(PixelConeResidual::Create(edges[b][i], s.aspect, s.fixed_p1_p2_k3),
+                               nullptr, &state.focal, state.principal, &state.k1, &state.k2,
+                               state.axes[b].data(), &state.gammas[b]);
     }
     problem.SetManifold(state.axes[b].data(), new ceres::SphereManifold<3>());
     blocks.push_back(state.axes[b].data());
@@ -333,17 +201,11 @@ std::string CameraFitOptions::ValidationError() const {
 
 std::vector<double> ConeResidualsPx(const Camera& camera, const OutlineCone& cone,
                                     const std::vector<Eigen::Vector2d>& edge_px) {
-  const double gamma = std::asin(cone.eps);
   std::vector<double> out;
   out.reserve(edge_px.size());
   for (const Eigen::Vector2d& p : edge_px) {
-    Eigen::Vector3d ray;
-    if (!camera.RayFromPixel(p, &ray)) {
-      out.push_back(std::numeric_limits<double>::quiet_NaN());
-      continue;
-    }
-    out.push_back(PxPerRadAcross(camera, ray, cone.axis_in_cam) *
-                  (Angle(ray, cone.axis_in_cam) - gamma));
+    double r;
+    out.push_back(ResidualPx(camera, cone, p, &r) ? r : std::numeric_limits<double>::quiet_NaN());
   }
   return out;
 }
@@ -363,13 +225,16 @@ double MaxDirectionChangeDeg(const Camera& camera_a, const OutlineCone& cone_a,
   return worst * kRadToDeg;
 }
 
-CameraFitResult FitCameraAndBalls(const Camera& start, const FreeIntrinsics& free,
-                                  const std::vector<std::vector<Eigen::Vector2d>>& edges,
-                                  const std::vector<OutlineCone>& start_cones,
-                                  const CameraFitOptions& options) {
+namespace {
+
+CameraFitResult Run(const Camera& start, const FreeIntrinsics& free,
+                    const std::vector<std::vector<Eigen::Vector2d>>& edges,
+                    const std::vector<OutlineCone>& start_cones, const CameraFitOptions& options,
+                    bool solve) {
   const std::string error = options.ValidationError();
   if (!error.empty()) throw InputError(error);
   MB_CHECK(start_cones.empty() || start_cones.size() == edges.size());
+  MB_CHECK(solve || !start_cones.empty());
   CameraFitResult result;
   result.free = free;
   result.camera = start;
@@ -393,16 +258,24 @@ CameraFitResult FitCameraAndBalls(const Camera& start, const FreeIntrinsics& fre
   const auto dist = start.distortion();
   setup.fixed_p1_p2_k3 = {dist[2], dist[3], dist[4]};
 
-  // Rays under the starting camera: start cones and the weights g_i.
+  // Rays under the starting camera (for the start cones and, with fixed
+  // intrinsics, the residuals).
   std::vector<std::vector<Eigen::Vector3d>> rays(num_balls);
+  std::vector<std::vector<Eigen::Vector2d>> normalized(num_balls);
+  std::vector<std::vector<std::array<double, 4>>> maps(num_balls);
   for (int b = 0; b < num_balls; ++b) {
     for (const Eigen::Vector2d& px : edges[b]) {
-      Eigen::Vector3d ray;
-      if (!start.RayFromPixel(px, &ray)) {
+      double x, y;
+      if (!UndistortNormalized(dist.data(), (px.x() - start.cx()) / start.fx(),
+                               (px.y() - start.cy()) / start.fy(), &x, &y)) {
         result.message = "an edge point lies beyond the lens model's valid radius";
         return result;
       }
-      rays[b].push_back(ray);
+      std::array<double, 4> m;
+      internal::NormalizedFromPixelJacobian(dist.data(), x, y, start.fx(), start.fy(), m.data());
+      rays[b].push_back(Eigen::Vector3d(x, y, 1.0).normalized());
+      normalized[b].push_back({x, y});
+      maps[b].push_back(m);
     }
   }
   State state;
@@ -411,15 +284,11 @@ CameraFitResult FitCameraAndBalls(const Camera& start, const FreeIntrinsics& fre
   state.principal[1] = start.cy();
   state.k1 = dist[0];
   state.k2 = dist[1];
-  std::vector<std::vector<double>> g(num_balls);
   for (int b = 0; b < num_balls; ++b) {
     const OutlineCone cone = start_cones.empty() ? MeanRayCone(rays[b]) : start_cones[b];
     const Eigen::Vector3d axis = cone.axis_in_cam.normalized();
     state.axes.push_back({axis.x(), axis.y(), axis.z()});
     state.gammas.push_back(std::asin(std::clamp(cone.eps, 1e-300, MirrorBall::kMaxEps)));
-    for (const Eigen::Vector3d& u : rays[b]) {
-      g[b].push_back(PxPerRadAcross(start, u, axis) / start.fx());
-    }
   }
 
   ceres::Problem problem;
@@ -431,11 +300,11 @@ CameraFitResult FitCameraAndBalls(const Camera& start, const FreeIntrinsics& fre
       ceres::LossFunction* loss = new ceres::CauchyLoss(options.loss_scale_px);
       if (any_free) {
         problem.AddResidualBlock(
-            PixelConeResidual::Create(edges[b][i], g[b][i], setup.aspect, setup.fixed_p1_p2_k3),
-            loss, &state.focal, state.principal, &state.k1, &state.k2, axis, gamma);
+            PixelConeResidual::Create(edges[b][i], setup.aspect, setup.fixed_p1_p2_k3), loss,
+            &state.focal, state.principal, &state.k1, &state.k2, axis, gamma);
       } else {
-        problem.AddResidualBlock(RayConeResidual::Create(rays[b][i], start.fx() * g[b][i]), loss,
-                                 axis, gamma);
+        problem.AddResidualBlock(RayConeResidual::Create(normalized[b][i], maps[b][i]), loss, axis,
+                                 gamma);
       }
     }
     problem.SetManifold(axis, new ceres::SphereManifold<3>());
@@ -469,15 +338,25 @@ CameraFitResult FitCameraAndBalls(const Camera& start, const FreeIntrinsics& fre
   ceres::Solver::Options solver;
   solver.linear_solver_type = ceres::DENSE_QR;
   solver.max_num_iterations = options.max_iterations;
-  solver.function_tolerance = 1e-12;
-  solver.gradient_tolerance = 1e-14;
-  solver.parameter_tolerance = 1e-12;
+  // Steps of 1e-10 relative are far below every target (1e-10 rad of axis
+  // is 6e-9 deg); tighter tolerances only add the slow linear tail of the
+  // robust loss on a model that does not fit.
+  solver.function_tolerance = 1e-10;
+  solver.gradient_tolerance = 1e-12;
+  solver.parameter_tolerance = 1e-10;
   solver.num_threads = 1;
-  ceres::Solver::Summary summary;
-  ceres::Solve(solver, &problem, &summary);
-  result.message = summary.BriefReport();
-  result.converged = summary.IsSolutionUsable() && summary.termination_type == ceres::CONVERGENCE;
-  if (!result.converged) return result;
+  if (solve) {
+    ceres::Solver::Summary summary;
+    ceres::Solve(solver, &problem, &summary);
+    result.message = summary.BriefReport();
+    // A usable solution that has not converged (a flat direction the data
+    // do not determine) is still evaluated: its covariance says which one.
+    result.converged = summary.IsSolutionUsable() && summary.termination_type == ceres::CONVERGENCE;
+    if (!summary.IsSolutionUsable()) return result;
+  } else {
+    result.converged = true;
+    result.message = "evaluated at the given parameters";
+  }
   const std::string cam_error = CameraError(setup, state);
   if (!cam_error.empty()) {
     result.converged = false;
@@ -488,7 +367,6 @@ CameraFitResult FitCameraAndBalls(const Camera& start, const FreeIntrinsics& fre
   result.num_params = free.NumParams() + 3 * num_balls;
 
   // Residuals with the weights of the solution, inliers per ball.
-  std::vector<std::vector<double>> g_final(num_balls);
   for (int b = 0; b < num_balls; ++b) {
     BallFit ball;
     Eigen::Map<Eigen::Vector3d> axis(state.axes[b].data());
@@ -502,15 +380,14 @@ CameraFitResult FitCameraAndBalls(const Camera& start, const FreeIntrinsics& fre
     }
     ball.num_points = static_cast<int>(edges[b].size());
     for (const Eigen::Vector2d& px : edges[b]) {
+      double r;
       Eigen::Vector3d ray;
-      if (!result.camera.RayFromPixel(px, &ray)) {
+      if (!result.camera.RayFromPixel(px, &ray) || !ResidualPx(result.camera, ball.cone, px, &r)) {
         result.converged = false;
         result.message = "the fitted lens model folds over at an edge point";
         return result;
       }
-      g_final[b].push_back(PxPerRadAcross(result.camera, ray, axis) / result.camera.fx());
-      ball.residuals_px.push_back(g_final[b].back() * result.camera.fx() *
-                                  (Angle(ray, axis) - state.gammas[b]));
+      ball.residuals_px.push_back(r);
     }
     std::vector<double> abs_res;
     for (double r : ball.residuals_px) abs_res.push_back(std::abs(r));
@@ -534,7 +411,7 @@ CameraFitResult FitCameraAndBalls(const Camera& start, const FreeIntrinsics& fre
   // from the Jacobian of all parameters at the solution (inlier rows).
   Eigen::MatrixXd jac;
   Eigen::VectorXd res;
-  if (!EvaluateJacobian(setup, state, edges, g_final, &jac, &res)) return result;
+  if (!EvaluateJacobian(setup, state, edges, &jac, &res)) return result;
   std::vector<int> inlier_rows;
   {
     int row = 0;
@@ -685,6 +562,22 @@ CameraFitResult FitCameraAndBalls(const Camera& start, const FreeIntrinsics& fre
     }
   }
   return result;
+}
+
+}  // namespace
+
+CameraFitResult FitCameraAndBalls(const Camera& start, const FreeIntrinsics& free,
+                                  const std::vector<std::vector<Eigen::Vector2d>>& edges,
+                                  const std::vector<OutlineCone>& start_cones,
+                                  const CameraFitOptions& options) {
+  return Run(start, free, edges, start_cones, options, true);
+}
+
+CameraFitResult AssessCameraAndBalls(const Camera& camera, const FreeIntrinsics& free,
+                                     const std::vector<std::vector<Eigen::Vector2d>>& edges,
+                                     const std::vector<OutlineCone>& cones,
+                                     const CameraFitOptions& options) {
+  return Run(camera, free, edges, cones, options, false);
 }
 
 }  // namespace mb

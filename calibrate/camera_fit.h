@@ -11,15 +11,17 @@
 // intrinsics are fitted is a FreeIntrinsics; the rest are held constant.
 //
 // Residual per edge pixel p_i of ball b: the angle between the undistorted
-// ray u_i(p_i; intrinsics) and the cone, in pixel-equivalent units:
-//   r_i = f * g_i * (angle(u_i, a_b) - gamma_b),
-// g_i the image scale across the outline at p_i per unit focal length
-// (1 / cos^2 of the view angle for a pinhole, computed once from the starting
-// camera and cone). Multiplying by f (a parameter) keeps residuals in pixels
-// when f is fitted: angular residuals alone would shrink as f grows and
-// drive f to infinity on a ball that does not determine it. gamma (not eps,
-// nor a distance and a radius) keeps the problem equally conditioned from
-// eps = 1e-5 to 0.7, because the residual is linear in it.
+// ray u_i(p_i; intrinsics) and the cone, converted to pixels by the local
+// image scale across the outline:
+//   r_i = (angle(u_i, a_b) - gamma_b) / |d angle(u_i, a_b) / d p_i|,
+// the first-order pixel distance from the edge point to the image of the
+// cone (cone_residual.h), with the scale evaluated at the current parameters.
+// The scale must move with the parameters: with a fixed per-point weight the
+// pixel noise carries a weight that changes along the flat focal length /
+// distortion valley, and the fit slides along it (a 4 % bias of f at 0.1 px
+// of noise on three balls, measured). gamma (not eps, nor a distance and a
+// radius) keeps the problem equally conditioned from eps = 1e-5 to 0.7,
+// because the residual is linear in it.
 //
 // Rays from pixels inside Ceres: the distortion has no closed-form inverse.
 // Each residual undistorts in double precision (Newton's method on the 2 x 2
@@ -150,7 +152,17 @@ CameraFitResult FitCameraAndBalls(const Camera& start, const FreeIntrinsics& fre
                                   const std::vector<OutlineCone>& start_cones,
                                   const CameraFitOptions& options = {});
 
-// The residuals (px-equivalent, as in the fit) of edge points against a cone
+// The same evaluation at the given camera and cones, without solving:
+// residuals, inliers, and the linearised covariance and sensitivities as if
+// `free` were fitted from there. Tells whether the data determine a
+// parameter before fitting it (a parameter they do not determine leaves the
+// solver wandering along a flat valley). `cones`: one per ball.
+CameraFitResult AssessCameraAndBalls(
+    const Camera& camera, const FreeIntrinsics& free,
+    const std::vector<std::vector<Eigen::Vector2d>>& edge_px_per_ball,
+    const std::vector<OutlineCone>& cones, const CameraFitOptions& options = {});
+
+// The residuals (px, as in the fit) of edge points against a cone
 // under a camera. NaN for a point the camera cannot unproject.
 std::vector<double> ConeResidualsPx(const Camera& camera, const OutlineCone& cone,
                                     const std::vector<Eigen::Vector2d>& edge_px);
