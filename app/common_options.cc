@@ -17,6 +17,9 @@ void AddCalibrateFlags(CLI::App* cmd, CalibrateFlags* f) {
       ->expected(5);
   cmd->add_option("--camera", f->camera_file,
                   "OpenCV calibration file (YAML/XML from calibrateCamera)");
+  cmd->add_option("--model", f->model,
+                  "Intrinsics to fit: auto (what the data determine, default), fixed, focal, "
+                  "focal+principal, full (focal+principal+k1)");
   cmd->add_option("--hint", f->hint, "Approximate ball centre and radius X,Y,R in pixels")
       ->delimiter(',')
       ->expected(3);
@@ -42,6 +45,12 @@ void ApplyCalibrateFlags(const CalibrateFlags& f, CalibrateOptions* o) {
         f.distortion[0], f.distortion[1], f.distortion[2], f.distortion[3], f.distortion[4]};
   }
   o->intrinsics.camera_file = f.camera_file;
+  const std::optional<ModelChoice> model = ParseModelChoice(f.model);
+  if (!model) {
+    throw InputError("--model must be auto, fixed, focal, focal+principal or full (got '" +
+                     f.model + "')");
+  }
+  o->model = *model;
   if (!f.hint.empty()) {
     if (!(f.hint[2] > 0)) throw InputError("--hint radius must be positive");
     CircleHint hint;

@@ -17,11 +17,12 @@ struct CalibrateFlags {
   double focal_px = 0, focal_mm = 0, sensor_mm = 0, fov_deg = 0, ball_radius_mm = 0;
   std::vector<double> principal, distortion, hint;
   std::string camera_file;
+  std::string model = "auto";
   int max_balls = 4;
 };
 
 // Adds --focal-px, --focal-mm, --sensor-mm, --fov-deg, --principal,
-// --distortion, --camera, --hint, --ball-radius-mm.
+// --distortion, --camera, --model, --hint, --ball-radius-mm.
 void AddCalibrateFlags(CLI::App* cmd, CalibrateFlags* flags);
 // Throws InputError for values that make no sense.
 void ApplyCalibrateFlags(const CalibrateFlags& flags, CalibrateOptions* options);

@@ -1,6 +1,7 @@
 #include "calibrate/calibration.h"
 
 #include <cmath>
+#include <filesystem>
 #include <sstream>
 
 #include <nlohmann/json.hpp>
@@ -99,13 +100,36 @@ std::string CalibrationToJson(const Calibration& c) {
                     {"cy", c.camera.cy()},
                     {"distortion", {d[0], d[1], d[2], d[3], d[4]}},
                     {"source", c.intrinsics_source},
-                    {"focal_known", c.focal_known}};
-  root["model"] = {{"chosen", c.model_chosen}, {"reason", c.model_reason}};
+                    {"focal_known", c.focal_known},
+                    {"fitted", c.fitted_intrinsics}};
+  json sigma = json::object();
+  if (c.fx_sigma_px > 0) {
+    sigma["fx_px"] = c.fx_sigma_px;
+    sigma["fy_px"] = c.fx_sigma_px * c.camera.fy() / c.camera.fx();
+  }
+  if (c.cx_sigma_px > 0) sigma["cx_px"] = c.cx_sigma_px;
+  if (c.cy_sigma_px > 0) sigma["cy_px"] = c.cy_sigma_px;
+  if (c.k1_sigma > 0) sigma["k1"] = c.k1_sigma;
+  if (c.k2_sigma > 0) sigma["k2"] = c.k2_sigma;
+  root["camera"]["uncertainty"] = sigma;
+  json steps = json::array();
+  for (const ModelStep& step : c.model_steps) {
+    steps.push_back({{"model", step.model},
+                     {"adds", step.adds},
+                     {"accepted", step.accepted},
+                     {"verdict", step.verdict}});
+  }
+  root["model"] = {{"chosen", c.model_chosen},
+                   {"reason", c.model_reason},
+                   {"forced", c.model_forced},
+                   {"kept_intrinsics_direction_error_deg", c.kept_intrinsics_direction_error_deg},
+                   {"steps", steps}};
   json balls = json::array();
   for (const BallCalibration& b : c.balls) {
     json jb = {{"axis_in_cam", {b.axis_in_cam.x(), b.axis_in_cam.y(), b.axis_in_cam.z()}},
                {"eps", b.eps},
                {"distance_over_radius", 1.0 / b.eps},
+               {"off_axis_deg", b.off_axis_deg},
                {"rms_px", b.rms_px},
                {"num_edge_points", b.num_edge_points},
                {"num_inliers", b.num_inliers},
@@ -113,6 +137,7 @@ std::string CalibrationToJson(const Calibration& c) {
                 {{"axis_deg", b.axis_sigma_deg},
                  {"eps_rel", b.eps_sigma_rel},
                  {"predicted_direction_error_deg", b.predicted_direction_error_deg}}}};
+    if (!b.photo.empty()) jb["photo"] = b.photo;
     if (b.radius_mm) {
       const Eigen::Vector3d centre = b.axis_in_cam * (*b.radius_mm / b.eps);
       jb["radius_mm"] = *b.radius_mm;
@@ -149,6 +174,10 @@ Calibration CalibrationFromJson(const std::string& text, const std::string& wher
       b.axis_in_cam = axis.normalized();
       b.eps = Number(balls[i], "eps", w);
       if (balls[i].contains("radius_mm")) b.radius_mm = Number(balls[i], "radius_mm", w);
+      if (balls[i].contains("photo")) {
+        if (!balls[i].at("photo").is_string()) throw InputError(w + ": 'photo' must be a string");
+        b.photo = balls[i].at("photo").get<std::string>();
+      }
       CheckBall(b, w);
       c.balls.push_back(b);
     }
@@ -173,7 +202,47 @@ Calibration CalibrationFromJson(const std::string& text, const std::string& wher
     if (m.contains("chosen") && m.at("chosen").is_string()) c.model_chosen = m.at("chosen");
     if (m.contains("reason") && m.at("reason").is_string()) c.model_reason = m.at("reason");
   }
+  const json& cam = root.at("camera");
+  if (cam.contains("fitted") && cam.at("fitted").is_array()) {
+    for (const json& f : cam.at("fitted")) {
+      if (f.is_string()) c.fitted_intrinsics.push_back(f.get<std::string>());
+    }
+  }
+  if (cam.contains("uncertainty") && cam.at("uncertainty").is_object()) {
+    const json& u = cam.at("uncertainty");
+    const std::string w = where + " camera.uncertainty";
+    if (u.contains("fx_px")) c.fx_sigma_px = Number(u, "fx_px", w);
+    if (u.contains("cx_px")) c.cx_sigma_px = Number(u, "cx_px", w);
+    if (u.contains("cy_px")) c.cy_sigma_px = Number(u, "cy_px", w);
+    if (u.contains("k1")) c.k1_sigma = Number(u, "k1", w);
+    if (u.contains("k2")) c.k2_sigma = Number(u, "k2", w);
+  }
   return c;
+}
+
+const BallCalibration& BallForPhoto(const Calibration& calibration, const std::string& photo_path,
+                                    const std::string& calibration_name) {
+  namespace fs = std::filesystem;
+  if (calibration.balls.size() == 1) return calibration.balls[0];
+  const std::string name = fs::path(photo_path).filename().string();
+  const BallCalibration* found = nullptr;
+  std::string names;
+  for (const BallCalibration& b : calibration.balls) {
+    const std::string ball_name = fs::path(b.photo).filename().string();
+    names +=
+        (names.empty() ? "" : ", ") + (ball_name.empty() ? std::string("(unnamed)") : ball_name);
+    if (ball_name != name) continue;
+    if (found) {
+      throw InputError(calibration_name + ": several balls belong to photos named '" + name +
+                       "'; calibrate photos with distinct file names");
+    }
+    found = &b;
+  }
+  if (!found) {
+    throw InputError(calibration_name + ": holds balls for the photos " + names + ", not for '" +
+                     name + "' (balls are matched to photos by file name)");
+  }
+  return *found;
 }
 
 Calibration ReadCalibrationFile(const std::string& path) {
@@ -244,23 +313,39 @@ ResolvedIntrinsics ResolveIntrinsics(const IntrinsicsOptions& options, int width
     }
     r.source = "camera file " + options.camera_file;
     r.focal_known = true;
+    r.focal_source = FocalSource::kCameraFile;
+    r.principal_given = r.distortion_given = true;
+    const std::string file_error = Camera::ValidationError(width, height, fx, fy, cx, cy, dist);
+    if (!file_error.empty()) throw InputError(options.camera_file + ": " + file_error);
+    if (std::abs(cx - 0.5 * width) > 2.0 * width || std::abs(cy - 0.5 * height) > 2.0 * height) {
+      throw InputError(options.camera_file + ": the principal point (" + std::to_string(cx) + ", " +
+                       std::to_string(cy) + ") is far outside the " + std::to_string(width) +
+                       " x " + std::to_string(height) + " image");
+    }
   }
   if (options.focal_px) {
     fx = fy = *options.focal_px;
     r.source = "command line (--focal-px)";
     r.focal_known = true;
+    r.focal_source = FocalSource::kCommandLine;
   } else if (options.focal_mm) {
     fx = fy = *options.focal_mm / *options.sensor_width_mm * width;
     r.source = "command line (--focal-mm, --sensor-mm)";
     r.focal_known = true;
+    r.focal_source = FocalSource::kCommandLine;
   } else if (options.fov_deg) {
     fx = fy = 0.5 * width / std::tan(0.5 * *options.fov_deg * M_PI / 180.0);
     r.source = "command line (--fov-deg)";
     r.focal_known = true;
+    r.focal_source = FocalSource::kCommandLine;
   } else if (fx == 0 && exif.focal_35mm && *exif.focal_35mm > 0) {
     fx = fy = *exif.focal_35mm / kFullFrameDiagonalMm * diagonal_px;
-    r.source = "EXIF (35 mm-equivalent focal length " + std::to_string(*exif.focal_35mm) + " mm)";
+    std::ostringstream os;
+    os << "EXIF (35 mm-equivalent focal length " << *exif.focal_35mm << " mm)";
+    r.source = os.str();
     r.focal_known = true;
+    r.focal_source = FocalSource::kExif;
+    r.focal_35mm = *exif.focal_35mm;
   } else if (fx == 0) {
     fx = fy = options.assumed_focal_35mm / kFullFrameDiagonalMm * diagonal_px;
     std::ostringstream os;
@@ -270,16 +355,25 @@ ResolvedIntrinsics ResolveIntrinsics(const IntrinsicsOptions& options, int width
        << (exif.focal_mm ? "; EXIF has the real focal length but no sensor size" : "") << ")";
     r.source = os.str();
     r.focal_known = false;
+    r.focal_source = FocalSource::kAssumed;
+    r.focal_35mm = options.assumed_focal_35mm;
   }
   if (options.principal_px) {
     cx = options.principal_px->x();
     cy = options.principal_px->y();
+    r.principal_given = true;
   }
-  if (options.distortion) dist = *options.distortion;
+  if (options.distortion) {
+    dist = *options.distortion;
+    r.distortion_given = true;
+  }
   const std::string cam_error = Camera::ValidationError(width, height, fx, fy, cx, cy, dist);
   if (!cam_error.empty()) throw InputError("intrinsics: " + cam_error);
   if (std::abs(cx - 0.5 * width) > 2.0 * width || std::abs(cy - 0.5 * height) > 2.0 * height) {
-    throw InputError("intrinsics: the principal point is far outside the image");
+    std::ostringstream os;
+    os << (options.principal_px ? "--principal" : "intrinsics") << ": the principal point (" << cx
+       << ", " << cy << ") is far outside the " << width << " x " << height << " image";
+    throw InputError(os.str());
   }
   r.camera = Camera(width, height, fx, fy, cx, cy, dist);
   return r;

@@ -1,18 +1,28 @@
 #pragma once
-// A calibration: the camera and the fitted balls of one photo (or of a rig
-// shot), as `mirrorball calibrate` writes it and `unwrap` reads it.
+// A calibration: the camera and the fitted balls of one photo, or of several
+// photos of one camera that share its intrinsics (one ball per photo), as
+// `mirrorball calibrate` writes it and `unwrap` reads it.
 //
 // JSON schema (all angles in degrees unless the name says otherwise; frames as
-// in core/camera.h and core/frames.h):
+// in core/camera.h and core/frames.h; fields marked * are reports, not read
+// back):
 //   {
 //     "tool": "mirrorball 0.1.0",
 //     "image": {"width": W, "height": H},
 //     "camera": {"fx": .., "fy": .., "cx": .., "cy": ..,
 //                "distortion": [k1, k2, p1, p2, k3],
 //                "source": "command line" | "camera file F" | "EXIF ..." | "assumed ...",
-//                "focal_known": true | false},
-//     "model": {"chosen": "...", "reason": "..."},
-//     "balls": [{"axis_in_cam": [x, y, z], "eps": r / D, "distance_over_radius": D / r,
+//                "focal_known": true | false,
+//                "fitted": ["focal", "principal", "k1", "k2"]   (those fitted),
+//                "uncertainty": {"fx_px", "fy_px", "cx_px", "cy_px", "k1", "k2"}
+//                               (one sigma, fitted ones only)},
+//     "model": {"chosen": "fixed" | "focal" | "focal+principal" | "focal+principal+k1" | ...,
+//               "reason": "...", "forced": bool*,
+//               "kept_intrinsics_direction_error_deg": ..*,
+//               "steps": [{"model", "adds", "accepted", "verdict"}]*},
+//     "balls": [{"photo": "IMG_0001.jpg"  (file name of the photo; optional),
+//                "axis_in_cam": [x, y, z], "eps": r / D, "distance_over_radius": D / r,
+//                "off_axis_deg": ..*,
 //                "center_in_cam": [x, y, z]   (only with a metric radius),
 //                "radius_mm": r               (only when given),
 //                "rms_px": .., "num_edge_points": n, "num_inliers": m,
@@ -21,6 +31,12 @@
 //   }
 // A render's truth JSON (synth/) is accepted too: its "ball" with
 // "center_in_cam" and "radius" becomes the single ball.
+//
+// Which ball a photo uses (BallForPhoto): the only ball of a one-ball
+// calibration, whatever its photo name (so a rig calibrated on one photo
+// serves a whole shoot); in a calibration of several photos, the ball whose
+// "photo" has the same file name (the last path component, compared exactly)
+// as the photo being unwrapped.
 
 #include <array>
 #include <optional>
@@ -35,6 +51,7 @@
 namespace mb {
 
 struct BallCalibration {
+  std::string photo;  // the photo's path or file name; may be empty
   Eigen::Vector3d axis_in_cam = Eigen::Vector3d::UnitZ();
   double eps = 0.0;
   std::optional<double> radius_mm;  // metric radius when the user gave one
@@ -44,18 +61,39 @@ struct BallCalibration {
   double axis_sigma_deg = 0.0;
   double eps_sigma_rel = 0.0;
   double predicted_direction_error_deg = 0.0;
+  double off_axis_deg = 0.0;  // angle of the axis from the optical axis
 
   MirrorBall ball() const { return MirrorBall(axis_in_cam, eps); }
+};
+
+// One model tried by the model selection (calibrate/model_selection.h).
+struct ModelStep {
+  std::string model;  // e.g. "focal+principal"
+  std::string adds;   // "focal", "principal", "k1", "k2"
+  bool accepted = false;
+  std::string verdict;
 };
 
 struct Calibration {
   Camera camera;
   std::string intrinsics_source;
   bool focal_known = true;
+  // One-sigma uncertainty of fitted intrinsics (0: not fitted): fx (px),
+  // cx, cy (px), k1, k2; fy's is fx's times fy / fx.
+  double fx_sigma_px = 0.0, cx_sigma_px = 0.0, cy_sigma_px = 0.0, k1_sigma = 0.0, k2_sigma = 0.0;
+  std::vector<std::string> fitted_intrinsics;  // "focal", "principal", "k1", "k2"
   std::string model_chosen;
   std::string model_reason;
+  bool model_forced = false;
+  double kept_intrinsics_direction_error_deg = 0.0;
+  std::vector<ModelStep> model_steps;
   std::vector<BallCalibration> balls;
 };
+
+// The ball for a photo (see the rule above). Throws InputError naming
+// `calibration_name` and the photos it holds when none or several match.
+const BallCalibration& BallForPhoto(const Calibration& calibration, const std::string& photo_path,
+                                    const std::string& calibration_name);
 
 std::string CalibrationToJson(const Calibration& calibration);
 // Throws InputError naming the file and the field for anything malformed or
@@ -85,10 +123,22 @@ struct ExifFocal {
   std::optional<double> focal_35mm;
 };
 
+enum class FocalSource {
+  kCommandLine,  // --focal-px, --focal-mm with --sensor-mm, --fov-deg
+  kCameraFile,   // --camera
+  kExif,         // the 35 mm-equivalent focal length in EXIF
+  kAssumed,      // IntrinsicsOptions::assumed_focal_35mm
+};
+
 struct ResolvedIntrinsics {
   Camera camera;
-  std::string source;  // in words, for the report
-  bool focal_known = false;
+  std::string source;        // in words, for the report
+  bool focal_known = false;  // true unless assumed
+  FocalSource focal_source = FocalSource::kAssumed;
+  // The 35 mm-equivalent focal length used (EXIF or assumed), mm.
+  std::optional<double> focal_35mm;
+  bool principal_given = false;   // --principal or the camera file
+  bool distortion_given = false;  // --distortion or the camera file
 };
 
 // Throws InputError for an unreadable camera file, a camera file for another

@@ -31,6 +31,9 @@ constexpr double kRidge = 1e-12;
 // Disc sampled for direction errors: rings x azimuths.
 constexpr int kRings = 6;
 constexpr int kAzimuths = 12;
+// Adaptive loss: scale in robust standard deviations, rounds of re-estimation.
+constexpr double kLossSigmas = 3.0;
+constexpr int kMaxLossRounds = 4;
 
 double Angle(const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
   return std::atan2(a.cross(b).norm(), a.dot(b));
@@ -291,19 +294,23 @@ CameraFitResult Run(const Camera& start, const FreeIntrinsics& free,
     state.gammas.push_back(std::asin(std::clamp(cone.eps, 1e-300, MirrorBall::kMaxEps)));
   }
 
-  ceres::Problem problem;
+  // One loss for all residuals, whose scale adapts to them (camera_fit.h).
+  ceres::LossFunctionWrapper loss(new ceres::CauchyLoss(options.loss_scale_px),
+                                  ceres::TAKE_OWNERSHIP);
+  ceres::Problem::Options problem_options;
+  problem_options.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
+  ceres::Problem problem(problem_options);
   const bool any_free = free.NumParams() > 0;
   for (int b = 0; b < num_balls; ++b) {
     double* axis = state.axes[b].data();
     double* gamma = &state.gammas[b];
     for (size_t i = 0; i < edges[b].size(); ++i) {
-      ceres::LossFunction* loss = new ceres::CauchyLoss(options.loss_scale_px);
       if (any_free) {
         problem.AddResidualBlock(
-            PixelConeResidual::Create(edges[b][i], setup.aspect, setup.fixed_p1_p2_k3), loss,
+            PixelConeResidual::Create(edges[b][i], setup.aspect, setup.fixed_p1_p2_k3), &loss,
             &state.focal, state.principal, &state.k1, &state.k2, axis, gamma);
       } else {
-        problem.AddResidualBlock(RayConeResidual::Create(normalized[b][i], maps[b][i]), loss, axis,
+        problem.AddResidualBlock(RayConeResidual::Create(normalized[b][i], maps[b][i]), &loss, axis,
                                  gamma);
       }
     }
@@ -345,10 +352,33 @@ CameraFitResult Run(const Camera& start, const FreeIntrinsics& free,
   solver.gradient_tolerance = 1e-12;
   solver.parameter_tolerance = 1e-10;
   solver.num_threads = 1;
+  solver.minimizer_progress_to_stdout = getenv("MB_DEBUG_FIT") != nullptr;
   if (solve) {
+    // The loss scale: the option, or kLossSigmas robust standard deviations
+    // of the residuals if larger, re-estimated after each solve until it
+    // settles.
+    auto adapted_scale = [&]() {
+      ceres::Problem::EvaluateOptions eval;
+      eval.apply_loss_function = false;
+      std::vector<double> r;
+      if (!problem.Evaluate(eval, nullptr, &r, nullptr, nullptr)) return options.loss_scale_px;
+      for (double& v : r) v = std::abs(v);
+      return std::max(options.loss_scale_px, kLossSigmas * 1.4826 * Median(r));
+    };
+    double scale = adapted_scale();
+    int iterations = 0;
     ceres::Solver::Summary summary;
-    ceres::Solve(solver, &problem, &summary);
-    result.message = summary.BriefReport();
+    for (int round = 0; round < kMaxLossRounds; ++round) {
+      loss.Reset(new ceres::CauchyLoss(scale), ceres::TAKE_OWNERSHIP);
+      ceres::Solve(solver, &problem, &summary);
+      iterations += static_cast<int>(summary.iterations.size());
+      if (!summary.IsSolutionUsable()) break;
+      const double next = adapted_scale();
+      if (next > scale / 1.5) break;
+      scale = next;
+    }
+    result.message = summary.BriefReport() + " (" + std::to_string(iterations) +
+                     " iterations in all, loss scale " + std::to_string(scale) + " px)";
     // A usable solution that has not converged (a flat direction the data
     // do not determine) is still evaluated: its covariance says which one.
     result.converged = summary.IsSolutionUsable() && summary.termination_type == ceres::CONVERGENCE;
@@ -433,10 +463,8 @@ CameraFitResult Run(const Camera& start, const FreeIntrinsics& free,
   const int n = static_cast<int>(inlier_rows.size());
   if (n <= p) return result;
   Eigen::MatrixXd jf(n, p);
-  Eigen::MatrixXd jall(n, jac.cols());
   double sum_sq = 0.0;
   for (int i = 0; i < n; ++i) {
-    jall.row(i) = jac.row(inlier_rows[i]);
     for (int c = 0; c < p; ++c) jf(i, c) = jac(inlier_rows[i], cols[c]);
     sum_sq += res(inlier_rows[i]) * res(inlier_rows[i]);
   }
@@ -472,15 +500,7 @@ CameraFitResult Run(const Camera& start, const FreeIntrinsics& free,
     }
     result.max_abs_correlation[k] = worst;
   }
-  // Free parameters' first-order response to a unit change of each kept
-  // intrinsic: -(J_F^T J_F)^-1 J_F^T J_k.
-  std::array<Eigen::VectorXd, kNumFitIntrinsics> response;
-  for (int k = 0; k < kNumFitIntrinsics; ++k) {
-    if (col_of_intrinsic[k] >= 0) continue;
-    response[k] = -normal_inv * (jf.transpose() * jall.col(k));
-  }
-
-  // Per ball: cone sigmas, predicted direction error, kept sensitivities.
+  // Per ball: cone sigmas and predicted direction error.
   const double intr0[kNumFitIntrinsics] = {state.focal, state.principal[0], state.principal[1],
                                            state.k1, state.k2};
   const ceres::SphereManifold<3> sphere;
@@ -515,12 +535,13 @@ CameraFitResult Run(const Camera& start, const FreeIntrinsics& free,
     const double steps[kNumFitIntrinsics + 3] = {
         1e-6 * state.focal, 1e-3, 1e-3, 1e-6, 1e-6, 1e-4 * gamma, 1e-4 * gamma, 1e-4 * gamma};
     double worst_sigma = 0.0;
-    std::array<double, kNumFitIntrinsics> worst_kept{};
     for (const Eigen::Vector2d& px :
          DiscSamplePixels(result.camera, ball.ball(), options.rim_band_deg)) {
-      Eigen::Matrix<double, 3, kNumFitIntrinsics + 3> gd;
+      Eigen::Matrix<double, 3, kNumFitIntrinsics + 3> gd =
+          Eigen::Matrix<double, 3, kNumFitIntrinsics + 3>::Zero();
       bool ok = true;
-      for (int j = 0; j < kNumFitIntrinsics + 3 && ok; ++j) {
+      for (size_t jj = 0; jj < sel_g.size() && ok; ++jj) {
+        const int j = sel_g[jj];
         Eigen::Vector3d dir[2];
         for (int side = 0; side < 2 && ok; ++side) {
           const double h = side ? steps[j] : -steps[j];
@@ -547,19 +568,8 @@ CameraFitResult Run(const Camera& start, const FreeIntrinsics& free,
       const Eigen::Matrix3d dir_cov = gsel * cov_sel * gsel.transpose();
       const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> dir_eig(dir_cov);
       worst_sigma = std::max(worst_sigma, std::sqrt(std::max(dir_eig.eigenvalues()(2), 0.0)));
-      for (int k = 0; k < kNumFitIntrinsics; ++k) {
-        if (col_of_intrinsic[k] >= 0) continue;
-        Eigen::VectorXd resp_sel(sel.size());
-        for (size_t i = 0; i < sel.size(); ++i) resp_sel(i) = response[k](sel[i]);
-        const Eigen::Vector3d change = gd.col(k) + gsel * resp_sel;
-        worst_kept[k] = std::max(worst_kept[k], change.norm());
-      }
     }
     ball.predicted_direction_error_deg = worst_sigma * kRadToDeg;
-    for (int k = 0; k < kNumFitIntrinsics; ++k) {
-      result.kept_direction_deg_per_unit[k] =
-          std::max(result.kept_direction_deg_per_unit[k], worst_kept[k] * kRadToDeg);
-    }
   }
   return result;
 }

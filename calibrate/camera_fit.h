@@ -33,7 +33,12 @@
 // the distortion's fold-over radius make the evaluation fail, so Ceres
 // rejects steps that would fold the lens model over the data.
 //
-// Loss: Cauchy with the given scale (px). Inliers: residuals within
+// Loss: Cauchy, with scale max(loss_scale_px, 3 robust standard deviations
+// of the residuals), re-estimated after each solve until it settles: with
+// the fixed 1 px scale alone, a model that does not fit (residuals of a few
+// px everywhere) has most points in the loss's non-convex tail and the solver
+// crawls (100 iterations measured). Outliers of the stand or a highlight lie
+// far beyond 3 sigma of a good fit either way. Inliers: residuals within
 // outlier_sigmas robust standard deviations (1.4826 MAD per ball, at least
 // 1 px). Uncertainties: the Gauss-Newton covariance of the inliers,
 // sigma^2 (J^T J)^-1 with sigma^2 the inliers' residual variance, computed with
@@ -134,11 +139,6 @@ struct CameraFitResult {
   Eigen::Matrix<double, kNumFitIntrinsics, kNumFitIntrinsics> correlation =
       Eigen::Matrix<double, kNumFitIntrinsics, kNumFitIntrinsics>::Identity();
   std::array<double, kNumFitIntrinsics> max_abs_correlation{};
-  // For an intrinsic that was NOT fitted: the largest change of a direction
-  // of the map (deg, over all balls' discs outside the rim band) per unit
-  // error of its value (per px of fx, of cx, of cy; per unit of k1, k2), with
-  // the fitted parameters adjusting to it (to first order). 0 for fitted ones.
-  std::array<double, kNumFitIntrinsics> kept_direction_deg_per_unit{};
 };
 
 // Fits the free intrinsics of `start` and one cone per entry of

@@ -140,9 +140,6 @@ TEST(CameraFitTest, OneOffAxisBallDeterminesTheFocalLength) {
   EXPECT_NEAR(fit.balls[0].rms_px, 0.1, 0.02);
   // The wrong focal length is visible in the residuals of the fixed fit.
   EXPECT_GT(fixed.balls[0].rms_px, 2.0 * fit.balls[0].rms_px);
-  // And kept, it would have cost directions: the sensitivity is reported.
-  EXPECT_GT(fixed.kept_direction_deg_per_unit[kFocal], 0.0);
-  EXPECT_EQ(fit.kept_direction_deg_per_unit[kFocal], 0.0);
 }
 
 TEST(CameraFitTest, ACentredBallDoesNotDetermineTheFocalLength) {

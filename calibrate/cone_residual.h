@@ -79,12 +79,13 @@ inline double RadialSlope(const double* d, double r2) {
 // point and at three smaller radii).
 inline bool UndistortNormalized(const double* d, double xd, double yd, double* x, double* y) {
   double px = xd, py = yd;
+  const double tol = kUndistortTol * std::max(1.0, std::sqrt(xd * xd + yd * yd));
   for (int iter = 0; iter < kUndistortMaxIter; ++iter) {
     double ex, ey;
     DistortNormalized(d, px, py, &ex, &ey);
     ex -= xd;
     ey -= yd;
-    if (std::hypot(ex, ey) <= kUndistortTol * std::max(1.0, std::hypot(xd, yd))) {
+    if (ex * ex + ey * ey <= tol * tol) {
       const double r2 = px * px + py * py;
       for (double s : {1.0, 0.5625, 0.25, 0.0625}) {
         if (!(RadialSlope(d, s * r2) > 0.0)) return false;
@@ -97,7 +98,7 @@ inline bool UndistortNormalized(const double* d, double xd, double yd, double* x
     const double det = j.determinant();
     if (!(std::abs(det) > 1e-12)) return false;
     Eigen::Vector2d step = j.inverse() * Eigen::Vector2d(ex, ey);
-    const double max_step = 0.25 * std::max(1.0, std::hypot(px, py));
+    const double max_step = 0.25 * std::max(1.0, std::sqrt(px * px + py * py));
     if (step.norm() > max_step) step *= max_step / step.norm();
     px -= step.x();
     py -= step.y();

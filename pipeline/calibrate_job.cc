@@ -1,6 +1,8 @@
 #include "pipeline/calibrate_job.h"
 
 #include <cmath>
+#include <filesystem>
+#include <set>
 #include <sstream>
 
 #include "capture/image_io.h"
@@ -9,6 +11,34 @@
 #include "mapgen/map_writer.h"
 
 namespace mb {
+namespace {
+
+namespace fs = std::filesystem;
+
+// EXIF focal lengths of the photos of one calibration may differ by this
+// (relative) before they count as different lenses or zoom settings.
+constexpr double kExifFocalTolerance = 0.005;
+
+std::string OverlayPath(const std::string& path, size_t index, size_t count) {
+  if (count == 1) return path;
+  const fs::path p(path);
+  return (p.parent_path() /
+          (p.stem().string() + "_" + std::to_string(index) + p.extension().string()))
+      .string();
+}
+
+// Throws InputError(kExitOutputError) if the file's folder does not exist.
+void CheckOutputFolder(const std::string& path) {
+  std::error_code ec;
+  const fs::path parent = fs::absolute(path, ec).parent_path();
+  if (!fs::is_directory(parent, ec)) {
+    throw InputError(
+        path + ": cannot write there: the folder " + parent.string() + " does not exist",
+        kExitOutputError);
+  }
+}
+
+}  // namespace
 
 std::string CalibrateOptions::ValidationError() const {
   std::string e = intrinsics.ValidationError();
@@ -22,84 +52,182 @@ std::string CalibrateOptions::ValidationError() const {
 
 std::string CalibrateJobOptions::ValidationError() const {
   if (photos.empty()) return "no photo given";
-  if (photos.size() > 1) {
-    return "several photos in one calibration (a shared rig calibration) are not supported yet: "
-           "calibrate one photo";
+  std::set<std::string> names;
+  for (const std::string& p : photos) {
+    const std::string name = fs::path(p).filename().string();
+    if (!names.insert(name).second) {
+      return "two photos are named '" + name +
+             "': the balls of a calibration are matched to photos by file name, so the names "
+             "must differ";
+    }
   }
   return calibrate.ValidationError();
 }
 
-PhotoCalibration CalibratePhoto(const Image& photo, const std::string& photo_name,
-                                const ExifFocal& exif, const CalibrateOptions& options) {
+MultiPhotoCalibration CalibratePhotos(const std::vector<CalibrationPhoto>& photos,
+                                      const CalibrateOptions& options) {
   const std::string error = options.ValidationError();
   if (!error.empty()) throw InputError(error);
-  const ResolvedIntrinsics intrinsics =
-      ResolveIntrinsics(options.intrinsics, photo.width, photo.height, exif);
-  const DetectResult detected = DetectBalls(photo, options.detect);
-  if (detected.balls.empty()) {
-    throw InputError(photo_name +
-                         ": no mirror ball found (try --hint X,Y,R with its approximate centre "
-                         "and radius in pixels)",
-                     kExitNoBall);
+  if (photos.empty()) throw InputError("no photo given");
+  const Image& first = *photos[0].image;
+  ExifFocal exif;
+  std::string exif_photo;
+  for (const CalibrationPhoto& p : photos) {
+    if (p.image->width != first.width || p.image->height != first.height) {
+      throw InputError(p.name + ": is " + std::to_string(p.image->width) + " x " +
+                       std::to_string(p.image->height) + " but " + photos[0].name + " is " +
+                       std::to_string(first.width) + " x " + std::to_string(first.height) +
+                       ": the photos of one calibration must come from one camera at one size");
+    }
+    if (p.exif.focal_35mm) {
+      if (exif.focal_35mm &&
+          std::abs(*p.exif.focal_35mm / *exif.focal_35mm - 1.0) > kExifFocalTolerance) {
+        std::ostringstream os;
+        os << p.name << ": its EXIF focal length (" << *p.exif.focal_35mm
+           << " mm 35 mm-equivalent) differs from " << exif_photo << "'s (" << *exif.focal_35mm
+           << " mm): the photos of one calibration must share the lens and zoom setting";
+        throw InputError(os.str());
+      }
+      if (!exif.focal_35mm) {
+        exif = p.exif;
+        exif_photo = p.name;
+      }
+    } else if (!exif.focal_mm && !exif.focal_35mm) {
+      exif.focal_mm = p.exif.focal_mm;
+    }
   }
-  PhotoCalibration out;
-  out.detection = detected.balls[0];
-  out.fit = FitOutlineCone(intrinsics.camera, out.detection.edge_points_px, options.fit);
-  if (!out.fit.converged) {
-    throw InputError(photo_name + ": the ball's outline could not be fitted: " + out.fit.message,
+  const ResolvedIntrinsics intrinsics =
+      ResolveIntrinsics(options.intrinsics, first.width, first.height, exif);
+
+  MultiPhotoCalibration out;
+  std::vector<std::vector<Eigen::Vector2d>> edges;
+  for (const CalibrationPhoto& p : photos) {
+    const DetectResult detected = DetectBalls(*p.image, options.detect);
+    if (detected.balls.empty()) {
+      throw InputError(p.name +
+                           ": no mirror ball found (try --hint X,Y,R with its approximate centre "
+                           "and radius in pixels)",
+                       kExitNoBall);
+    }
+    out.detections.push_back(detected.balls[0]);
+    edges.push_back(detected.balls[0].edge_points_px);
+  }
+
+  ModelSelectionOptions selection;
+  selection.choice = options.model;
+  selection.fit.loss_scale_px = options.fit.loss_scale_px;
+  selection.fit.outlier_sigmas = options.fit.outlier_sigmas;
+  selection.fit.max_iterations = options.fit.max_iterations;
+  selection.fit.rim_band_deg = options.fit.rim_band_deg;
+  out.selection = SelectCameraModel(PriorFromResolved(intrinsics), edges, selection);
+  if (!out.selection.ok) {
+    std::string names;
+    for (const CalibrationPhoto& p : photos) names += (names.empty() ? "" : ", ") + p.name;
+    throw InputError(names + ": the ball's outline could not be fitted: " + out.selection.message,
                      kExitFailure);
   }
+
+  const CameraFitResult& fit = out.selection.fit;
   Calibration& c = out.calibration;
-  c.camera = intrinsics.camera;
-  c.intrinsics_source = intrinsics.source;
-  c.focal_known = intrinsics.focal_known;
-  c.model_chosen = "fixed intrinsics, fitted ball (axis, eps)";
-  std::ostringstream reason;
-  reason << "The camera's intrinsics come from: " << intrinsics.source << ". The ball's outline ("
-         << out.fit.num_inliers << " of " << out.fit.num_points << " edge points kept, RMS "
-         << out.fit.rms_px
-         << " px) fixes the ball's direction and its distance in radii (3 parameters).";
-  if (!intrinsics.focal_known) {
-    reason << " The focal length was assumed: for a ball near the image centre a 5 % error in "
-              "it costs at most about 0.26 deg at 10 radii, but off-axis balls and close "
-              "distances are more sensitive. Give --focal-px, --focal-mm with --sensor-mm, or "
-              "--camera for an exact result.";
+  c.camera = fit.camera;
+  const FreeIntrinsics& free = fit.free;
+  if (free.focal) c.fitted_intrinsics.push_back("focal");
+  if (free.principal) c.fitted_intrinsics.push_back("principal");
+  if (free.k1) c.fitted_intrinsics.push_back("k1");
+  if (free.k2) c.fitted_intrinsics.push_back("k2");
+  if (c.fitted_intrinsics.empty()) {
+    c.intrinsics_source = intrinsics.source;
+  } else {
+    c.intrinsics_source = "fitted to the ball outline" + std::string(photos.size() > 1 ? "s" : "") +
+                          " (" + free.Name() + "); starting values: " + intrinsics.source;
   }
-  reason << " Focal length, principal point and distortion are not fitted from one outline: "
-            "they are not separable from it without a prior.";
-  c.model_reason = reason.str();
-  BallCalibration b;
-  b.axis_in_cam = out.fit.axis_in_cam;
-  b.eps = out.fit.eps;
-  b.radius_mm = options.ball_radius_mm;
-  b.rms_px = out.fit.rms_px;
-  b.num_edge_points = out.fit.num_points;
-  b.num_inliers = out.fit.num_inliers;
-  b.axis_sigma_deg = out.fit.axis_sigma_deg;
-  b.eps_sigma_rel = out.fit.eps_sigma_rel;
-  b.predicted_direction_error_deg = out.fit.predicted_direction_error_deg;
-  c.balls.push_back(b);
+  c.focal_known = intrinsics.focal_known || free.focal;
+  c.fx_sigma_px = fit.sigma[kFocal];
+  c.cx_sigma_px = fit.sigma[kCx];
+  c.cy_sigma_px = fit.sigma[kCy];
+  c.k1_sigma = fit.sigma[kK1];
+  c.k2_sigma = fit.sigma[kK2];
+  c.model_chosen = out.selection.chosen;
+  c.model_reason = out.selection.reason;
+  c.model_forced = out.selection.forced;
+  c.kept_intrinsics_direction_error_deg = out.selection.kept_direction_error_deg;
+  for (const ModelCandidate& cand : out.selection.candidates) {
+    c.model_steps.push_back({cand.name, cand.adds, cand.accepted, cand.verdict});
+  }
+  for (size_t i = 0; i < photos.size(); ++i) {
+    const BallFit& ball = fit.balls[i];
+    BallCalibration b;
+    b.photo = photos[i].name;
+    b.axis_in_cam = ball.cone.axis_in_cam;
+    b.eps = ball.cone.eps;
+    b.radius_mm = options.ball_radius_mm;
+    b.rms_px = ball.rms_px;
+    b.num_edge_points = ball.num_points;
+    b.num_inliers = ball.num_inliers;
+    b.axis_sigma_deg = ball.axis_sigma_deg;
+    b.eps_sigma_rel = ball.eps_sigma_rel;
+    b.predicted_direction_error_deg = ball.predicted_direction_error_deg;
+    b.off_axis_deg = out.selection.off_axis_deg[i];
+    c.balls.push_back(b);
+  }
+  return out;
+}
+
+PhotoCalibration CalibratePhoto(const Image& photo, const std::string& photo_name,
+                                const ExifFocal& exif, const CalibrateOptions& options) {
+  const MultiPhotoCalibration multi = CalibratePhotos({{photo_name, &photo, exif}}, options);
+  PhotoCalibration out;
+  out.calibration = multi.calibration;
+  out.detection = multi.detections[0];
+  const CameraFitResult& fit = multi.selection.fit;
+  const BallFit& ball = fit.balls[0];
+  out.fit.converged = fit.converged;
+  out.fit.message = fit.message;
+  out.fit.axis_in_cam = ball.cone.axis_in_cam;
+  out.fit.eps = ball.cone.eps;
+  out.fit.num_points = ball.num_points;
+  out.fit.num_inliers = ball.num_inliers;
+  out.fit.rms_px = ball.rms_px;
+  out.fit.covariance_ok = fit.covariance_ok;
+  out.fit.axis_sigma_deg = ball.axis_sigma_deg;
+  out.fit.eps_sigma_rel = ball.eps_sigma_rel;
+  out.fit.predicted_direction_error_deg = ball.predicted_direction_error_deg;
+  out.fit.inlier = ball.inlier;
   return out;
 }
 
 std::string RunCalibrateJob(const CalibrateJobOptions& options) {
   const std::string error = options.ValidationError();
   if (!error.empty()) throw InputError(error);
-  const LoadedImage photo = ReadImage(options.photos[0]);
-  ExifFocal exif;
-  exif.focal_mm = photo.metadata.focal_length_mm;
-  exif.focal_35mm = photo.metadata.focal_length_35mm;
-  const PhotoCalibration pc =
-      CalibratePhoto(photo.image, options.photos[0], exif, options.calibrate);
-  const std::string json = CalibrationToJson(pc.calibration);
-  if (!options.json_path.empty()) WriteTextFileAtomic(options.json_path, json);
-  if (!options.overlay_path.empty()) {
-    DetectResult result;
-    result.image_width = photo.image.width;
-    result.image_height = photo.image.height;
-    result.balls.push_back(pc.detection);
-    WritePreview(options.overlay_path, DrawDetectOverlay(photo.image, result), 0.0);
+  // Everything that can be wrong with the inputs and outputs is checked
+  // before anything is written.
+  if (!options.json_path.empty()) CheckOutputFolder(options.json_path);
+  if (!options.overlay_path.empty()) CheckOutputFolder(options.overlay_path);
+  std::vector<LoadedImage> loaded;
+  loaded.reserve(options.photos.size());
+  for (const std::string& path : options.photos) loaded.push_back(ReadImage(path));
+  std::vector<CalibrationPhoto> photos;
+  for (size_t i = 0; i < loaded.size(); ++i) {
+    CalibrationPhoto p;
+    p.name = options.photos[i];
+    p.image = &loaded[i].image;
+    p.exif.focal_mm = loaded[i].metadata.focal_length_mm;
+    p.exif.focal_35mm = loaded[i].metadata.focal_length_35mm;
+    photos.push_back(p);
   }
+  const MultiPhotoCalibration result = CalibratePhotos(photos, options.calibrate);
+  const std::string json = CalibrationToJson(result.calibration);
+  if (!options.overlay_path.empty()) {
+    for (size_t i = 0; i < photos.size(); ++i) {
+      DetectResult one;
+      one.image_width = photos[i].image->width;
+      one.image_height = photos[i].image->height;
+      one.balls.push_back(result.detections[i]);
+      WritePreview(OverlayPath(options.overlay_path, i, photos.size()),
+                   DrawDetectOverlay(*photos[i].image, one), 0.0);
+    }
+  }
+  if (!options.json_path.empty()) WriteTextFileAtomic(options.json_path, json);
   return json;
 }
 

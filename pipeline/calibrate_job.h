@@ -1,15 +1,17 @@
 #pragma once
 // From photos to a calibration (`mirrorball calibrate`, and the first step of
-// `unwrap` when no calibration is given): detect the ball (capture/detect.h),
-// take the intrinsics (calibrate/calibration.h: command line, camera file,
-// EXIF, or a stated assumption) and fit the outline cone (calibrate/
-// cone_fit.h).
+// `unwrap` when no calibration is given): detect the ball in each photo
+// (capture/detect.h), take the starting intrinsics (calibrate/calibration.h:
+// command line, camera file, EXIF, or a stated assumption), then fit the
+// balls' cones and as much of the camera as the data determine
+// (calibrate/model_selection.h): one focal length, the principal point,
+// radial distortion, chosen by identifiability, an information criterion and
+// held-out arcs, or as forced by ModelChoice.
 //
-// Model: the intrinsics are fixed to their source and the ball's axis and eps
-// are fitted (3 parameters). The report says where the intrinsics came from
-// and what an assumed focal length costs. Fitting the focal length, principal
-// point and distortion from the data (with model selection) is planned work
-// (see the calibration issue); until then they are never fitted to noise.
+// Several photos of one camera (the ball at different places in the frame)
+// share the intrinsics; each photo contributes its best ball, with its own
+// axis and eps. The photos must have the same size and agree on the EXIF
+// focal length.
 
 #include <optional>
 #include <string>
@@ -17,6 +19,7 @@
 
 #include "calibrate/calibration.h"
 #include "calibrate/cone_fit.h"
+#include "calibrate/model_selection.h"
 #include "capture/detect.h"
 #include "core/image.h"
 
@@ -25,33 +28,57 @@ namespace mb {
 struct PhotoCalibration {
   Calibration calibration;  // camera + the fitted ball (balls[0])
   DetectedBall detection;   // the ball that was fitted (the best one)
-  ConeFitResult fit;
+  ConeFitResult fit;        // that ball's cone fit (with the chosen camera)
 };
 
 struct CalibrateOptions {
   IntrinsicsOptions intrinsics;
   DetectOptions detect;
-  ConeFitOptions fit;
+  ConeFitOptions fit;  // loss, outlier threshold, iterations, rim band
+  // Which intrinsics to fit: auto (the data decide) or a forced model.
+  // Default auto.
+  ModelChoice model = ModelChoice::kAuto;
   std::optional<double> ball_radius_mm;  // turns eps into a distance; > 0
   std::string ValidationError() const;
 };
 
-// Throws InputError(kExitNoBall) naming the photo when no ball is found, and
-// InputError(kExitFailure) when the fit does not converge (never a silently
+// One photo of a multi-photo calibration.
+struct CalibrationPhoto {
+  std::string name;              // path as given (for messages and the ball's "photo")
+  const Image* image = nullptr;  // linear; not owned
+  ExifFocal exif;
+};
+
+struct MultiPhotoCalibration {
+  Calibration calibration;               // balls[i] belongs to photos[i]
+  std::vector<DetectedBall> detections;  // per photo
+  ModelSelectionResult selection;
+};
+
+// Throws InputError naming the photo: kExitNoBall when a photo has no ball,
+// kExitUsage for photos of different sizes or EXIF focal lengths and bad
+// intrinsics, kExitFailure when the fit does not converge (never a silently
 // wrong calibration).
+MultiPhotoCalibration CalibratePhotos(const std::vector<CalibrationPhoto>& photos,
+                                      const CalibrateOptions& options);
+
+// One photo (CalibratePhotos with one photo).
 PhotoCalibration CalibratePhoto(const Image& photo_linear, const std::string& photo_name,
                                 const ExifFocal& exif, const CalibrateOptions& options);
 
 struct CalibrateJobOptions {
   std::vector<std::string> photos;
   CalibrateOptions calibrate;
-  std::string json_path;     // where to write the calibration; empty = stdout only
-  std::string overlay_path;  // optional PNG of the detection
+  std::string json_path;  // where to write the calibration; empty = stdout only
+  // Optional PNG of the detection: for several photos, one per photo with
+  // "_<i>" before the extension (fit.png -> fit_0.png, fit_1.png, ...).
+  std::string overlay_path;
   std::string ValidationError() const;
 };
 
-// Calibrates the first photo (one photo per calibration for now) and writes
-// the calibration JSON; returns its text.
+// Reads and calibrates the photos and writes the calibration JSON (and
+// overlays); returns the JSON text. Everything is checked before anything is
+// written.
 std::string RunCalibrateJob(const CalibrateJobOptions& options);
 
 }  // namespace mb

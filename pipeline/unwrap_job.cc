@@ -101,7 +101,8 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
                      std::to_string(photo.image.width) + " x " +
                      std::to_string(photo.image.height));
   }
-  const BallCalibration& ball_calib = calib.balls[0];
+  const BallCalibration& ball_calib =
+      BallForPhoto(calib, photo_path, options.calib_path.empty() ? photo_path : options.calib_path);
   const MirrorBall ball = ball_calib.ball();
   const auto ellipse = OutlineEllipse(calib.camera, ball);
   const double radius_px = ellipse ? ellipse->EquivalentRadius() : 0.5 * photo.image.width;
