@@ -122,7 +122,9 @@ std::string CalibrationToJson(const Calibration& c) {
   root["model"] = {{"chosen", c.model_chosen},
                    {"reason", c.model_reason},
                    {"forced", c.model_forced},
-                   {"kept_intrinsics_direction_error_deg", c.kept_intrinsics_direction_error_deg},
+                   {"kept_intrinsics_direction_error_deg",
+                    {{"median", c.kept_intrinsics_direction_error_median_deg},
+                     {"max", c.kept_intrinsics_direction_error_deg}}},
                    {"steps", steps}};
   json balls = json::array();
   for (const BallCalibration& b : c.balls) {

@@ -18,7 +18,7 @@
 //                               (one sigma, fitted ones only)},
 //     "model": {"chosen": "fixed" | "focal" | "focal+principal" | "focal+principal+k1" | ...,
 //               "reason": "...", "forced": bool*,
-//               "kept_intrinsics_direction_error_deg": ..*,
+//               "kept_intrinsics_direction_error_deg": {"median": .., "max": ..}*,
 //               "steps": [{"model", "adds", "accepted", "verdict"}]*},
 //     "balls": [{"photo": "IMG_0001.jpg"  (file name of the photo; optional),
 //                "axis_in_cam": [x, y, z], "eps": r / D, "distance_over_radius": D / r,
@@ -85,7 +85,8 @@ struct Calibration {
   std::string model_chosen;
   std::string model_reason;
   bool model_forced = false;
-  double kept_intrinsics_direction_error_deg = 0.0;
+  double kept_intrinsics_direction_error_deg = 0.0;         // largest
+  double kept_intrinsics_direction_error_median_deg = 0.0;  // median over the ball
   std::vector<ModelStep> model_steps;
   std::vector<BallCalibration> balls;
 };

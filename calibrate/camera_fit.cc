@@ -214,18 +214,19 @@ std::vector<double> ConeResidualsPx(const Camera& camera, const OutlineCone& con
 }
 
 double MaxDirectionChangeDeg(const Camera& camera_a, const OutlineCone& cone_a,
-                             const Camera& camera_b, const OutlineCone& cone_b,
-                             double rim_band_deg) {
+                             const Camera& camera_b, const OutlineCone& cone_b, double rim_band_deg,
+                             double* median_deg) {
   const MirrorBall a(cone_a.axis_in_cam, cone_a.eps), b(cone_b.axis_in_cam, cone_b.eps);
-  double worst = 0.0;
+  std::vector<double> changes;
   for (const Eigen::Vector2d& px : DiscSamplePixels(camera_a, a, rim_band_deg)) {
     Eigen::Vector3d ray_a, ray_b;
     if (!camera_a.RayFromPixel(px, &ray_a) || !camera_b.RayFromPixel(px, &ray_b)) continue;
     const MirrorBall::RayHit ha = a.ReflectRay(ray_a), hb = b.ReflectRay(ray_b);
     if (!ha.hits_ball || !hb.hits_ball) continue;
-    worst = std::max(worst, Angle(ha.dir_in_cam, hb.dir_in_cam));
+    changes.push_back(Angle(ha.dir_in_cam, hb.dir_in_cam) * kRadToDeg);
   }
-  return worst * kRadToDeg;
+  if (median_deg) *median_deg = Median(changes);
+  return changes.empty() ? 0.0 : *std::max_element(changes.begin(), changes.end());
 }
 
 namespace {

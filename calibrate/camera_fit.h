@@ -169,9 +169,10 @@ std::vector<double> ConeResidualsPx(const Camera& camera, const OutlineCone& con
 
 // Largest angle (deg) between the directions that the same photo pixel shows
 // under two calibrations of a ball (camera + cone), over pixels of the first
-// ball's disc outside the rim band.
+// ball's disc outside the rim band (rings of equal steps in the disc radius);
+// `median_deg`, if given, receives the median over those pixels.
 double MaxDirectionChangeDeg(const Camera& camera_a, const OutlineCone& cone_a,
-                             const Camera& camera_b, const OutlineCone& cone_b,
-                             double rim_band_deg);
+                             const Camera& camera_b, const OutlineCone& cone_b, double rim_band_deg,
+                             double* median_deg = nullptr);
 
 }  // namespace mb

@@ -18,6 +18,9 @@ constexpr double kPrincipalSigmaDiagonal = 0.015;
 constexpr double kDistortionSigma = 0.1;
 // The pre-check rejects only parameters this many times worse than allowed.
 constexpr double kPreCheckSlack = 20.0;
+const char* const kOneOutlineVerdict =
+    "needs outlines at several places in the frame (one outline cannot separate it from the "
+    "focal length and from systematic edge errors)";
 // Iterations of the refits that estimate what a kept value costs.
 constexpr int kMaxKeptCostIterations = 30;
 
@@ -197,12 +200,18 @@ double HeldOutCost(const FoldFits& fits, const Scales& scales) {
   return cost;
 }
 
-double MaxChangeDeg(const CameraFitResult& a, const CameraFitResult& b, double rim_band_deg) {
-  double worst = 0.0;
+// The largest direction change over all balls; `median_deg`, if given,
+// receives the largest of the balls' medians.
+double MaxChangeDeg(const CameraFitResult& a, const CameraFitResult& b, double rim_band_deg,
+                    double* median_deg = nullptr) {
+  double worst = 0.0, worst_median = 0.0;
   for (size_t i = 0; i < a.balls.size(); ++i) {
+    double median = 0.0;
     worst = std::max(worst, MaxDirectionChangeDeg(a.camera, a.balls[i].cone, b.camera,
-                                                  b.balls[i].cone, rim_band_deg));
+                                                  b.balls[i].cone, rim_band_deg, &median));
+    worst_median = std::max(worst_median, median);
   }
+  if (median_deg) *median_deg = worst_median;
   return worst;
 }
 
@@ -494,6 +503,10 @@ ModelSelectionResult SelectCameraModel(const IntrinsicsPrior& prior,
         reject("k2 is only tried after k1");
         continue;
       }
+      if ((g == kGroupK1 || g == kGroupK2) && edges.size() < 2) {
+        reject(kOneOutlineVerdict);
+        continue;
+      }
       // Pre-check, linearised at the current solution: skip the fit of a
       // parameter that is hopelessly undetermined (the solver would wander
       // along a flat valley).
@@ -607,13 +620,14 @@ ModelSelectionResult SelectCameraModel(const IntrinsicsPrior& prior,
                                      ? cand.verdict.substr(std::string("not determined: ").size())
                                      : cand.verdict;
       if (cand.verdict == "given: kept") {
-        reason << " " << Capitalized(KeptWords(g, prior)) << " (given).";
+        reason << " " << Capitalized(KeptWords(g, prior)) << ", as given.";
       } else if (g == kGroupFocal && not_determined && max_off_axis < 10.0) {
         reason << " That is too close to the centre to tell the focal length (" << detail << "); "
                << KeptWords(g, prior) << ".";
-      } else if (g == kGroupK1 && edges.size() == 1 && not_determined) {
-        reason << " One outline cannot separate lens distortion from the focal length (" << detail
-               << "): " << KeptWords(g, prior)
+      } else if (g == kGroupK1 && cand.verdict == kOneOutlineVerdict) {
+        reason << " One outline cannot separate lens distortion from the focal length and from "
+                  "systematic edge errors: "
+               << KeptWords(g, prior)
                << "; if the lens distorts, calibrate with several photos of the ball at "
                   "different places in the frame, or give --distortion or --camera.";
       } else {
@@ -634,7 +648,7 @@ ModelSelectionResult SelectCameraModel(const IntrinsicsPrior& prior,
   const auto prior_sigma = PriorSigmas(prior);
   CameraFitOptions kept_cost_fit = options.fit;
   kept_cost_fit.max_iterations = std::min(options.fit.max_iterations, kMaxKeptCostIterations);
-  double sum_sq = 0.0;
+  double sum_sq = 0.0, sum_sq_median = 0.0;
   std::vector<std::string> kept;
   for (int k = kFocal; k <= kK1; ++k) {  // k2 is a second-order term
     if (IsFitted(fit.free, k) || prior_sigma[k] == 0.0) continue;
@@ -659,22 +673,27 @@ ModelSelectionResult SelectCameraModel(const IntrinsicsPrior& prior,
     const CameraFitResult refit =
         FitCameraAndBalls(moved, current.free, sub, ConesOf(current), kept_cost_fit);
     if (refit.balls.size() != current.balls.size()) continue;
-    const double change = MaxChangeDeg(current, refit, options.fit.rim_band_deg);
+    double median = 0.0;
+    const double change = MaxChangeDeg(current, refit, options.fit.rim_band_deg, &median);
     sum_sq += change * change;
+    sum_sq_median += median * median;
   }
   out.kept_direction_error_deg = std::sqrt(sum_sq);
+  out.kept_direction_error_median_deg = std::sqrt(sum_sq_median);
   if (!kept.empty()) {
     reason << " If the kept values are off by their typical uncertainty (";
     for (size_t i = 0; i < kept.size(); ++i) reason << (i ? ", " : "") << kept[i];
-    reason << "), the map's directions move by up to " << Sig(out.kept_direction_error_deg)
-           << " deg.";
+    reason << "), the map's directions move by " << Sig(out.kept_direction_error_median_deg)
+           << " deg (median over the ball), up to " << Sig(out.kept_direction_error_deg)
+           << " deg next to the rim band.";
   }
   double worst_fit = 0.0;
   for (const BallFit& b : fit.balls) {
     worst_fit = std::max(worst_fit, b.predicted_direction_error_deg);
   }
-  reason << " The fit's own uncertainty moves them by up to " << Sig(worst_fit)
-         << " deg (1 sigma, outside the " << Sig(options.fit.rim_band_deg) << "-degree rim band).";
+  reason << " The fit's own uncertainty moves the map's directions by up to " << Sig(worst_fit)
+         << " deg (1 sigma, at worst next to the " << Sig(options.fit.rim_band_deg)
+         << "-degree rim band).";
   out.ok = true;
   out.chosen = fit.free.Name();
   out.off_axis_deg = OffAxisDeg(fit);

@@ -12,7 +12,11 @@
 //
 // A group is accepted (auto mode) only if all of these hold, checked in order:
 //  1. It was not given: intrinsics from the command line or a camera file are
-//     a real calibration, better than any outline; they are kept.
+//     a real calibration, better than any outline; they are kept. Radial
+//     distortion is tried only with two or more outlines: on one outline it
+//     trades off with the focal length and absorbs systematic edge errors
+//     (a half-visible ball at the frame's edge gave k1 = 0.003 +- 0.001 for
+//     a lens without distortion, measured).
 //  2. Identifiable: at the current model's solution, with the group freed, the
 //     linearised covariance (calibrate/camera_fit.h AssessCameraAndBalls) gives
 //     each new parameter a standard deviation at most 1 / min_gain of its
@@ -141,6 +145,8 @@ struct ModelSelectionResult {
   // largest direction change of the map (deg, root sum of squares over the
   // kept focal length, principal point and k1; given ones excluded).
   double kept_direction_error_deg = 0.0;
+  // The same, median over each ball's disc (largest over the balls).
+  double kept_direction_error_median_deg = 0.0;
 };
 
 // Fits the fixed model, then chooses (or fits the forced model). Throws

@@ -151,6 +151,7 @@ MultiPhotoCalibration CalibratePhotos(const std::vector<CalibrationPhoto>& photo
   c.model_reason = out.selection.reason;
   c.model_forced = out.selection.forced;
   c.kept_intrinsics_direction_error_deg = out.selection.kept_direction_error_deg;
+  c.kept_intrinsics_direction_error_median_deg = out.selection.kept_direction_error_median_deg;
   for (const ModelCandidate& cand : out.selection.candidates) {
     c.model_steps.push_back({cand.name, cand.adds, cand.accepted, cand.verdict});
   }
