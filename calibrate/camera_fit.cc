@@ -1,0 +1,594 @@
+#include "calibrate/camera_fit.h"
+
+#include "calibrate/cone_residual.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <memory>
+
+#include <ceres/ceres.h>
+#include <ceres/rotation.h>
+#include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
+
+#include "core/check.h"
+#include "core/error.h"
+
+namespace mb {
+namespace {
+
+using internal::DistortionJacobian;
+using internal::PixelConeResidual;
+using internal::RayConeResidual;
+using internal::UndistortNormalized;
+
+constexpr double kRadToDeg = 180.0 / M_PI;
+// Relative ridge added to the Jacobi-scaled normal matrix before inverting:
+// far below any real parameter's information, so it only bounds the variance
+// of directions the data do not determine (at ~1e6 times the residual scale).
+constexpr double kRidge = 1e-12;
+// Disc sampled for direction errors: rings x azimuths.
+constexpr int kRings = 6;
+constexpr int kAzimuths = 12;
+// Adaptive loss: scale in robust standard deviations, rounds of re-estimation.
+constexpr double kLossSigmas = 3.0;
+constexpr int kMaxLossRounds = 4;
+
+double Angle(const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
+  return std::atan2(a.cross(b).norm(), a.dot(b));
+}
+
+// The residual (px) of one edge pixel against a cone under a camera: the
+// fit's own functor, evaluated in double.
+bool ResidualPx(const Camera& camera, const OutlineCone& cone, const Eigen::Vector2d& pixel,
+                double* residual) {
+  const auto d = camera.distortion();
+  const PixelConeResidual functor(pixel, camera.fy() / camera.fx(), {d[2], d[3], d[4]});
+  const double focal = camera.fx(), principal[2] = {camera.cx(), camera.cy()};
+  const double k1 = d[0], k2 = d[1];
+  const double gamma = std::asin(cone.eps);
+  return functor(&focal, principal, &k1, &k2, cone.axis_in_cam.data(), &gamma, residual) &&
+         std::isfinite(*residual);
+}
+
+// Parameters of a fit, in the blocks Ceres sees.
+struct State {
+  double focal = 0.0;
+  double principal[2] = {0.0, 0.0};
+  double k1 = 0.0;
+  double k2 = 0.0;
+  std::vector<std::array<double, 3>> axes;
+  std::vector<double> gammas;
+};
+
+struct Setup {
+  int width = 0, height = 0;
+  double aspect = 1.0;
+  std::array<double, 3> fixed_p1_p2_k3{};
+};
+
+std::string CameraError(const Setup& s, const State& st) {
+  return Camera::ValidationError(
+      s.width, s.height, st.focal, st.focal * s.aspect, st.principal[0], st.principal[1],
+      {st.k1, st.k2, s.fixed_p1_p2_k3[0], s.fixed_p1_p2_k3[1], s.fixed_p1_p2_k3[2]});
+}
+
+Camera CameraOf(const Setup& s, const State& st) {
+  return Camera(s.width, s.height, st.focal, st.focal * s.aspect, st.principal[0], st.principal[1],
+                {st.k1, st.k2, s.fixed_p1_p2_k3[0], s.fixed_p1_p2_k3[1], s.fixed_p1_p2_k3[2]});
+}
+
+double Median(std::vector<double> v) {
+  if (v.empty()) return 0.0;
+  std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+  return v[v.size() / 2];
+}
+
+// The direction (camera frame) a photo pixel shows under intrinsics
+// (f, cx, cy, k1, k2) and a cone; false if the pixel misses the ball or
+// cannot be unprojected.
+bool DirectionOfPixel(const Setup& s, const double* intr, const Eigen::Vector3d& axis, double gamma,
+                      const Eigen::Vector2d& pixel, Eigen::Vector3d* dir) {
+  const double d[5] = {intr[kK1], intr[kK2], s.fixed_p1_p2_k3[0], s.fixed_p1_p2_k3[1],
+                       s.fixed_p1_p2_k3[2]};
+  double x, y;
+  const double f = intr[kFocal];
+  if (!UndistortNormalized(d, (pixel.x() - intr[kCx]) / f, (pixel.y() - intr[kCy]) / (f * s.aspect),
+                           &x, &y)) {
+    return false;
+  }
+  if (!(gamma > 0.0) || gamma >= std::asin(MirrorBall::kMaxEps)) return false;
+  const MirrorBall ball(axis, std::sin(gamma));
+  const MirrorBall::RayHit hit = ball.ReflectRay(Eigen::Vector3d(x, y, 1.0));
+  if (!hit.hits_ball) return false;
+  *dir = hit.dir_in_cam;
+  return true;
+}
+
+// Photo pixels of a ball's disc outside the rim band (rings x azimuths and
+// the centre), under a camera.
+std::vector<Eigen::Vector2d> DiscSamplePixels(const Camera& camera, const MirrorBall& ball,
+                                              double rim_band_deg) {
+  double theta_max = M_PI_2;
+  IncidenceFromReflectionAngle(ball.angular_radius_rad() + rim_band_deg / kRadToDeg, ball.eps(),
+                               &theta_max);
+  const double rho_max = std::sin(theta_max);
+  std::vector<Eigen::Vector2d> pixels;
+  for (int ring = 0; ring <= kRings; ++ring) {
+    const double rho = rho_max * ring / kRings;
+    for (int k = 0; k < (ring == 0 ? 1 : kAzimuths); ++k) {
+      const double phi = 2.0 * M_PI * k / kAzimuths;
+      Eigen::Vector2d px;
+      if (camera.PixelFromRay(ball.RayFromDisc({rho * std::cos(phi), rho * std::sin(phi)}), &px)) {
+        pixels.push_back(px);
+      }
+    }
+  }
+  return pixels;
+}
+
+// Start cone of an outline: the mean ray as axis, the mean angle to it as
+// gamma (exact for a full, evenly sampled outline).
+OutlineCone MeanRayCone(const std::vector<Eigen::Vector3d>& rays) {
+  Eigen::Vector3d axis = Eigen::Vector3d::Zero();
+  for (const auto& r : rays) axis += r;
+  axis.normalize();
+  double gamma = 0.0;
+  for (const auto& r : rays) gamma += Angle(r, axis);
+  gamma /= static_cast<double>(rays.size());
+  OutlineCone cone;
+  cone.axis_in_cam = axis;
+  cone.eps = std::sin(gamma);
+  return cone;
+}
+
+// Dense Jacobian (rows: points of all balls in order; columns: the 5
+// intrinsics, then per ball the axis' 2 tangent coordinates and gamma) and
+// residuals, without the loss, at `state`.
+bool EvaluateJacobian(const Setup& s, State state,
+                      const std::vector<std::vector<Eigen::Vector2d>>& edges,
+                      Eigen::MatrixXd* jacobian, Eigen::VectorXd* residuals) {
+  ceres::Problem::Options problem_options;
+  ceres::Problem problem(problem_options);
+  std::vector<double*> blocks = {&state.focal, state.principal, &state.k1, &state.k2};
+  for (size_t b = 0; b < edges.size(); ++b) {
+    for (size_t i = 0; i < edges[b].size(); ++i) {
+      problem.AddResidualBlock(PixelConeResidual::Create(edges[b][i], s.aspect, s.fixed_p1_p2_k3),
+                               nullptr, &state.focal, state.principal, &state.k1, &state.k2,
+                               state.axes[b].data(), &state.gammas[b]);
+    }
+    problem.SetManifold(state.axes[b].data(), new ceres::SphereManifold<3>());
+    blocks.push_back(state.axes[b].data());
+    blocks.push_back(&state.gammas[b]);
+  }
+  ceres::Problem::EvaluateOptions eval;
+  eval.parameter_blocks = blocks;
+  eval.apply_loss_function = false;
+  ceres::CRSMatrix crs;
+  std::vector<double> r;
+  if (!problem.Evaluate(eval, nullptr, &r, nullptr, &crs)) return false;
+  jacobian->setZero(crs.num_rows, crs.num_cols);
+  for (int row = 0; row < crs.num_rows; ++row) {
+    for (int k = crs.rows[row]; k < crs.rows[row + 1]; ++k) {
+      (*jacobian)(row, crs.cols[k]) = crs.values[k];
+    }
+  }
+  *residuals = Eigen::Map<Eigen::VectorXd>(r.data(), static_cast<Eigen::Index>(r.size()));
+  return jacobian->allFinite() && residuals->allFinite();
+}
+
+}  // namespace
+
+std::string FreeIntrinsics::Name() const {
+  std::string name;
+  auto add = [&](bool on, const char* part) {
+    if (!on) return;
+    if (!name.empty()) name += "+";
+    name += part;
+  };
+  add(focal, "focal");
+  add(principal, "principal");
+  add(k1, "k1");
+  add(k2, "k2");
+  return name.empty() ? "fixed" : name;
+}
+
+std::string CameraFitOptions::ValidationError() const {
+  if (!(loss_scale_px > 0)) return "the loss scale must be positive";
+  if (!(outlier_sigmas > 0)) return "the outlier threshold must be positive";
+  if (max_iterations < 1) return "max_iterations must be >= 1";
+  if (!(rim_band_deg >= 0)) return "the rim band must be >= 0 degrees";
+  return "";
+}
+
+std::vector<double> ConeResidualsPx(const Camera& camera, const OutlineCone& cone,
+                                    const std::vector<Eigen::Vector2d>& edge_px) {
+  std::vector<double> out;
+  out.reserve(edge_px.size());
+  for (const Eigen::Vector2d& p : edge_px) {
+    double r;
+    out.push_back(ResidualPx(camera, cone, p, &r) ? r : std::numeric_limits<double>::quiet_NaN());
+  }
+  return out;
+}
+
+double MaxDirectionChangeDeg(const Camera& camera_a, const OutlineCone& cone_a,
+                             const Camera& camera_b, const OutlineCone& cone_b, double rim_band_deg,
+                             double* median_deg) {
+  const MirrorBall a(cone_a.axis_in_cam, cone_a.eps), b(cone_b.axis_in_cam, cone_b.eps);
+  std::vector<double> changes;
+  for (const Eigen::Vector2d& px : DiscSamplePixels(camera_a, a, rim_band_deg)) {
+    Eigen::Vector3d ray_a, ray_b;
+    if (!camera_a.RayFromPixel(px, &ray_a) || !camera_b.RayFromPixel(px, &ray_b)) continue;
+    const MirrorBall::RayHit ha = a.ReflectRay(ray_a), hb = b.ReflectRay(ray_b);
+    if (!ha.hits_ball || !hb.hits_ball) continue;
+    changes.push_back(Angle(ha.dir_in_cam, hb.dir_in_cam) * kRadToDeg);
+  }
+  if (median_deg) *median_deg = Median(changes);
+  return changes.empty() ? 0.0 : *std::max_element(changes.begin(), changes.end());
+}
+
+namespace {
+
+CameraFitResult Run(const Camera& start, const FreeIntrinsics& free,
+                    const std::vector<std::vector<Eigen::Vector2d>>& edges,
+                    const std::vector<OutlineCone>& start_cones, const CameraFitOptions& options,
+                    bool solve) {
+  const std::string error = options.ValidationError();
+  if (!error.empty()) throw InputError(error);
+  MB_CHECK(start_cones.empty() || start_cones.size() == edges.size());
+  MB_CHECK(solve || !start_cones.empty());
+  CameraFitResult result;
+  result.free = free;
+  result.camera = start;
+  const int num_balls = static_cast<int>(edges.size());
+  if (num_balls == 0) {
+    result.message = "no ball to fit";
+    return result;
+  }
+  for (const auto& e : edges) {
+    result.num_points += static_cast<int>(e.size());
+    if (e.size() < 5) {
+      result.message = "too few edge points (" + std::to_string(e.size()) + ") for a fit";
+      return result;
+    }
+  }
+
+  Setup setup;
+  setup.width = start.width();
+  setup.height = start.height();
+  setup.aspect = start.fy() / start.fx();
+  const auto dist = start.distortion();
+  setup.fixed_p1_p2_k3 = {dist[2], dist[3], dist[4]};
+
+  // Rays under the starting camera (for the start cones and, with fixed
+  // intrinsics, the residuals).
+  std::vector<std::vector<Eigen::Vector3d>> rays(num_balls);
+  std::vector<std::vector<Eigen::Vector2d>> normalized(num_balls);
+  std::vector<std::vector<std::array<double, 4>>> maps(num_balls);
+  for (int b = 0; b < num_balls; ++b) {
+    for (const Eigen::Vector2d& px : edges[b]) {
+      double x, y;
+      if (!UndistortNormalized(dist.data(), (px.x() - start.cx()) / start.fx(),
+                               (px.y() - start.cy()) / start.fy(), &x, &y)) {
+        result.message = "an edge point lies beyond the lens model's valid radius";
+        return result;
+      }
+      std::array<double, 4> m;
+      internal::NormalizedFromPixelJacobian(dist.data(), x, y, start.fx(), start.fy(), m.data());
+      rays[b].push_back(Eigen::Vector3d(x, y, 1.0).normalized());
+      normalized[b].push_back({x, y});
+      maps[b].push_back(m);
+    }
+  }
+  State state;
+  state.focal = start.fx();
+  state.principal[0] = start.cx();
+  state.principal[1] = start.cy();
+  state.k1 = dist[0];
+  state.k2 = dist[1];
+  for (int b = 0; b < num_balls; ++b) {
+    const OutlineCone cone = start_cones.empty() ? MeanRayCone(rays[b]) : start_cones[b];
+    const Eigen::Vector3d axis = cone.axis_in_cam.normalized();
+    state.axes.push_back({axis.x(), axis.y(), axis.z()});
+    state.gammas.push_back(std::asin(std::clamp(cone.eps, 1e-300, MirrorBall::kMaxEps)));
+  }
+
+  // One loss for all residuals, whose scale adapts to them (camera_fit.h).
+  ceres::LossFunctionWrapper loss(new ceres::CauchyLoss(options.loss_scale_px),
+                                  ceres::TAKE_OWNERSHIP);
+  ceres::Problem::Options problem_options;
+  problem_options.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
+  ceres::Problem problem(problem_options);
+  const bool any_free = free.NumParams() > 0;
+  for (int b = 0; b < num_balls; ++b) {
+    double* axis = state.axes[b].data();
+    double* gamma = &state.gammas[b];
+    for (size_t i = 0; i < edges[b].size(); ++i) {
+      if (any_free) {
+        problem.AddResidualBlock(
+            PixelConeResidual::Create(edges[b][i], setup.aspect, setup.fixed_p1_p2_k3), &loss,
+            &state.focal, state.principal, &state.k1, &state.k2, axis, gamma);
+      } else {
+        problem.AddResidualBlock(RayConeResidual::Create(normalized[b][i], maps[b][i]), &loss, axis,
+                                 gamma);
+      }
+    }
+    problem.SetManifold(axis, new ceres::SphereManifold<3>());
+    problem.SetParameterLowerBound(gamma, 0, 0.0);
+    problem.SetParameterUpperBound(gamma, 0, std::asin(MirrorBall::kMaxEps));
+  }
+  if (any_free) {
+    if (!free.focal) problem.SetParameterBlockConstant(&state.focal);
+    if (!free.principal) problem.SetParameterBlockConstant(state.principal);
+    if (!free.k1) problem.SetParameterBlockConstant(&state.k1);
+    if (!free.k2) problem.SetParameterBlockConstant(&state.k2);
+    // Generous bounds that keep the solver in the physical range.
+    if (free.focal) {
+      problem.SetParameterLowerBound(&state.focal, 0, start.fx() / 20.0);
+      problem.SetParameterUpperBound(&state.focal, 0, start.fx() * 20.0);
+    }
+    if (free.principal) {
+      problem.SetParameterLowerBound(state.principal, 0, -1.0 * start.width());
+      problem.SetParameterUpperBound(state.principal, 0, 2.0 * start.width());
+      problem.SetParameterLowerBound(state.principal, 1, -1.0 * start.height());
+      problem.SetParameterUpperBound(state.principal, 1, 2.0 * start.height());
+    }
+    for (double* k : {&state.k1, &state.k2}) {
+      if ((k == &state.k1 && free.k1) || (k == &state.k2 && free.k2)) {
+        problem.SetParameterLowerBound(k, 0, -2.0);
+        problem.SetParameterUpperBound(k, 0, 2.0);
+      }
+    }
+  }
+
+  ceres::Solver::Options solver;
+  solver.linear_solver_type = ceres::DENSE_QR;
+  solver.max_num_iterations = options.max_iterations;
+  // Steps of 1e-10 relative are far below every target (1e-10 rad of axis
+  // is 6e-9 deg); tighter tolerances only add the slow linear tail of the
+  // robust loss on a model that does not fit.
+  solver.function_tolerance = 1e-10;
+  solver.gradient_tolerance = 1e-12;
+  solver.parameter_tolerance = 1e-10;
+  solver.num_threads = 1;
+  solver.minimizer_progress_to_stdout = getenv("MB_DEBUG_FIT") != nullptr;
+  if (solve) {
+    // The loss scale: the option, or kLossSigmas robust standard deviations
+    // of the residuals if larger, re-estimated after each solve until it
+    // settles.
+    auto adapted_scale = [&]() {
+      ceres::Problem::EvaluateOptions eval;
+      eval.apply_loss_function = false;
+      std::vector<double> r;
+      if (!problem.Evaluate(eval, nullptr, &r, nullptr, nullptr)) return options.loss_scale_px;
+      for (double& v : r) v = std::abs(v);
+      return std::max(options.loss_scale_px, kLossSigmas * 1.4826 * Median(r));
+    };
+    double scale = adapted_scale();
+    int iterations = 0;
+    ceres::Solver::Summary summary;
+    for (int round = 0; round < kMaxLossRounds; ++round) {
+      loss.Reset(new ceres::CauchyLoss(scale), ceres::TAKE_OWNERSHIP);
+      ceres::Solve(solver, &problem, &summary);
+      iterations += static_cast<int>(summary.iterations.size());
+      if (!summary.IsSolutionUsable()) break;
+      const double next = adapted_scale();
+      if (next > scale / 1.5) break;
+      scale = next;
+    }
+    result.message = summary.BriefReport() + " (" + std::to_string(iterations) +
+                     " iterations in all, loss scale " + std::to_string(scale) + " px)";
+    // A usable solution that has not converged (a flat direction the data
+    // do not determine) is still evaluated: its covariance says which one.
+    result.converged = summary.IsSolutionUsable() && summary.termination_type == ceres::CONVERGENCE;
+    if (!summary.IsSolutionUsable()) return result;
+  } else {
+    result.converged = true;
+    result.message = "evaluated at the given parameters";
+  }
+  const std::string cam_error = CameraError(setup, state);
+  if (!cam_error.empty()) {
+    result.converged = false;
+    result.message = "the fitted camera is not valid: " + cam_error;
+    return result;
+  }
+  result.camera = CameraOf(setup, state);
+  result.num_params = free.NumParams() + 3 * num_balls;
+
+  // Residuals with the weights of the solution, inliers per ball.
+  for (int b = 0; b < num_balls; ++b) {
+    BallFit ball;
+    Eigen::Map<Eigen::Vector3d> axis(state.axes[b].data());
+    axis.normalize();
+    ball.cone.axis_in_cam = axis;
+    ball.cone.eps = std::sin(state.gammas[b]);
+    if (!(ball.cone.eps > 0.0)) {
+      result.converged = false;
+      result.message = "the fitted outline has zero size";
+      return result;
+    }
+    ball.num_points = static_cast<int>(edges[b].size());
+    for (const Eigen::Vector2d& px : edges[b]) {
+      double r;
+      Eigen::Vector3d ray;
+      if (!result.camera.RayFromPixel(px, &ray) || !ResidualPx(result.camera, ball.cone, px, &r)) {
+        result.converged = false;
+        result.message = "the fitted lens model folds over at an edge point";
+        return result;
+      }
+      ball.residuals_px.push_back(r);
+    }
+    std::vector<double> abs_res;
+    for (double r : ball.residuals_px) abs_res.push_back(std::abs(r));
+    ball.robust_scale_px = 1.4826 * Median(abs_res);
+    const double threshold = std::max(options.outlier_sigmas * ball.robust_scale_px, 1.0);
+    double sum_sq = 0.0;
+    for (double r : ball.residuals_px) {
+      const bool in = std::abs(r) <= threshold;
+      ball.inlier.push_back(in);
+      if (in) {
+        ++ball.num_inliers;
+        sum_sq += r * r;
+      }
+    }
+    ball.rms_px = ball.num_inliers ? std::sqrt(sum_sq / ball.num_inliers) : 0.0;
+    result.num_inliers += ball.num_inliers;
+    result.balls.push_back(ball);
+  }
+
+  // Covariance of the free parameters and sensitivities of the kept ones,
+  // from the Jacobian of all parameters at the solution (inlier rows).
+  Eigen::MatrixXd jac;
+  Eigen::VectorXd res;
+  if (!EvaluateJacobian(setup, state, edges, &jac, &res)) return result;
+  std::vector<int> inlier_rows;
+  {
+    int row = 0;
+    for (const BallFit& ball : result.balls) {
+      for (bool in : ball.inlier) {
+        if (in) inlier_rows.push_back(row);
+        ++row;
+      }
+    }
+  }
+  const bool intrinsic_free[kNumFitIntrinsics] = {free.focal, free.principal, free.principal,
+                                                  free.k1, free.k2};
+  std::vector<int> cols;  // the free columns of jac
+  for (int k = 0; k < kNumFitIntrinsics; ++k) {
+    if (intrinsic_free[k]) cols.push_back(k);
+  }
+  for (int c = kNumFitIntrinsics; c < jac.cols(); ++c) cols.push_back(c);
+  const int p = static_cast<int>(cols.size());
+  const int n = static_cast<int>(inlier_rows.size());
+  if (n <= p) return result;
+  Eigen::MatrixXd jf(n, p);
+  double sum_sq = 0.0;
+  for (int i = 0; i < n; ++i) {
+    for (int c = 0; c < p; ++c) jf(i, c) = jac(inlier_rows[i], cols[c]);
+    sum_sq += res(inlier_rows[i]) * res(inlier_rows[i]);
+  }
+  const double variance = sum_sq / (n - p);
+  const Eigen::MatrixXd normal = jf.transpose() * jf;
+  Eigen::VectorXd scale(p);
+  for (int c = 0; c < p; ++c) scale(c) = normal(c, c) > 0 ? 1.0 / std::sqrt(normal(c, c)) : 1.0;
+  Eigen::MatrixXd scaled = scale.asDiagonal() * normal * scale.asDiagonal();
+  scaled.diagonal().array() += kRidge;
+  const Eigen::LDLT<Eigen::MatrixXd> ldlt(scaled);
+  if (ldlt.info() != Eigen::Success) return result;
+  // (J^T J)^-1 and the covariance.
+  const Eigen::MatrixXd normal_inv =
+      scale.asDiagonal() * ldlt.solve(Eigen::MatrixXd::Identity(p, p)) * scale.asDiagonal();
+  const Eigen::MatrixXd cov = variance * normal_inv;
+  if (!cov.allFinite()) return result;
+  result.covariance_ok = true;
+
+  std::vector<int> col_of_intrinsic(kNumFitIntrinsics, -1);
+  for (int c = 0; c < p; ++c) {
+    if (cols[c] < kNumFitIntrinsics) col_of_intrinsic[cols[c]] = c;
+  }
+  for (int k = 0; k < kNumFitIntrinsics; ++k) {
+    const int c = col_of_intrinsic[k];
+    if (c < 0) continue;
+    result.sigma[k] = std::sqrt(std::max(cov(c, c), 0.0));
+    double worst = 0.0;
+    for (int c2 = 0; c2 < p; ++c2) {
+      if (c2 == c) continue;
+      const double rho = cov(c, c2) / std::sqrt(cov(c, c) * cov(c2, c2));
+      worst = std::max(worst, std::abs(rho));
+      if (cols[c2] < kNumFitIntrinsics) result.correlation(k, cols[c2]) = rho;
+    }
+    result.max_abs_correlation[k] = worst;
+  }
+  // Per ball: cone sigmas and predicted direction error.
+  const double intr0[kNumFitIntrinsics] = {state.focal, state.principal[0], state.principal[1],
+                                           state.k1, state.k2};
+  const ceres::SphereManifold<3> sphere;
+  for (int b = 0; b < num_balls; ++b) {
+    BallFit& ball = result.balls[b];
+    const int base = p - 3 * (num_balls - b);  // this ball's columns in cov
+    Eigen::Matrix2d axis_cov = cov.block<2, 2>(base, base);
+    Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> axis_eig(axis_cov);
+    ball.axis_sigma_deg = std::sqrt(std::max(axis_eig.eigenvalues()(1), 0.0)) * kRadToDeg;
+    const double gamma = state.gammas[b];
+    ball.eps_sigma_rel =
+        std::cos(gamma) * std::sqrt(std::max(cov(base + 2, base + 2), 0.0)) / ball.cone.eps;
+
+    // Columns of this ball's direction Jacobian: 5 intrinsics, 3 cone.
+    std::vector<int> sel;    // indices into cov of [free intrinsics..., cone 3]
+    std::vector<int> sel_g;  // matching columns of the direction Jacobian
+    for (int k = 0; k < kNumFitIntrinsics; ++k) {
+      if (col_of_intrinsic[k] >= 0) {
+        sel.push_back(col_of_intrinsic[k]);
+        sel_g.push_back(k);
+      }
+    }
+    for (int j = 0; j < 3; ++j) {
+      sel.push_back(base + j);
+      sel_g.push_back(kNumFitIntrinsics + j);
+    }
+    Eigen::MatrixXd cov_sel(sel.size(), sel.size());
+    for (size_t i = 0; i < sel.size(); ++i) {
+      for (size_t j = 0; j < sel.size(); ++j) cov_sel(i, j) = cov(sel[i], sel[j]);
+    }
+    const Eigen::Vector3d axis = ball.cone.axis_in_cam;
+    const double steps[kNumFitIntrinsics + 3] = {
+        1e-6 * state.focal, 1e-3, 1e-3, 1e-6, 1e-6, 1e-4 * gamma, 1e-4 * gamma, 1e-4 * gamma};
+    double worst_sigma = 0.0;
+    for (const Eigen::Vector2d& px :
+         DiscSamplePixels(result.camera, ball.ball(), options.rim_band_deg)) {
+      Eigen::Matrix<double, 3, kNumFitIntrinsics + 3> gd =
+          Eigen::Matrix<double, 3, kNumFitIntrinsics + 3>::Zero();
+      bool ok = true;
+      for (size_t jj = 0; jj < sel_g.size() && ok; ++jj) {
+        const int j = sel_g[jj];
+        Eigen::Vector3d dir[2];
+        for (int side = 0; side < 2 && ok; ++side) {
+          const double h = side ? steps[j] : -steps[j];
+          double intr[kNumFitIntrinsics];
+          std::copy(intr0, intr0 + kNumFitIntrinsics, intr);
+          Eigen::Vector3d moved_axis = axis;
+          double moved_gamma = gamma;
+          if (j < kNumFitIntrinsics) {
+            intr[j] += h;
+          } else if (j < kNumFitIntrinsics + 2) {
+            const double delta[2] = {j == kNumFitIntrinsics ? h : 0.0,
+                                     j == kNumFitIntrinsics + 1 ? h : 0.0};
+            sphere.Plus(axis.data(), delta, moved_axis.data());
+          } else {
+            moved_gamma += h;
+          }
+          ok = DirectionOfPixel(setup, intr, moved_axis, moved_gamma, px, &dir[side]);
+        }
+        if (ok) gd.col(j) = (dir[1] - dir[0]) / (2.0 * steps[j]);
+      }
+      if (!ok) continue;
+      Eigen::MatrixXd gsel(3, sel.size());
+      for (size_t i = 0; i < sel.size(); ++i) gsel.col(i) = gd.col(sel_g[i]);
+      const Eigen::Matrix3d dir_cov = gsel * cov_sel * gsel.transpose();
+      const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> dir_eig(dir_cov);
+      worst_sigma = std::max(worst_sigma, std::sqrt(std::max(dir_eig.eigenvalues()(2), 0.0)));
+    }
+    ball.predicted_direction_error_deg = worst_sigma * kRadToDeg;
+  }
+  return result;
+}
+
+}  // namespace
+
+CameraFitResult FitCameraAndBalls(const Camera& start, const FreeIntrinsics& free,
+                                  const std::vector<std::vector<Eigen::Vector2d>>& edges,
+                                  const std::vector<OutlineCone>& start_cones,
+                                  const CameraFitOptions& options) {
+  return Run(start, free, edges, start_cones, options, true);
+}
+
+CameraFitResult AssessCameraAndBalls(const Camera& camera, const FreeIntrinsics& free,
+                                     const std::vector<std::vector<Eigen::Vector2d>>& edges,
+                                     const std::vector<OutlineCone>& cones,
+                                     const CameraFitOptions& options) {
+  return Run(camera, free, edges, cones, options, false);
+}
+
+}  // namespace mb
