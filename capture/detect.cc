@@ -4,6 +4,8 @@
 #include <chrono>
 #include <cmath>
 #include <sstream>
+#include <cstdio>
+#include <cstdlib>
 
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
@@ -66,6 +68,17 @@ constexpr double kLevelSearchPx = 3.0;
 // Passes on the candidate's level, where an outline that is far from its
 // candidate circle (a strongly elliptical one) grows into shape.
 constexpr int kCandidateLevelPasses = 4;
+// The consensus search runs on the coarsest level where the candidate has at
+// least this radius (level px): enough rays and pixels to tell the outline
+// from concentric rings, few enough samples to stay cheap.
+constexpr double kConsensusLevelRadius = 96.0;
+// Candidates refined on the photo's pixels beyond the balls requested (the
+// ranking before that stage is on coarse measures).
+constexpr int kExtraRefined = 2;
+// Candidates whose coarse score (an upper bound of the confidence, up to the
+// change of the edge dominance in the last passes) is below this fraction of
+// min_confidence are dropped before the finer passes.
+constexpr double kCoarseScoreMargin = 0.8;
 // Sanity bounds on a refined outline relative to its candidate.
 constexpr double kMaxAxisRatio = 3.0;
 constexpr double kMaxRadiusChange = 1.8;
@@ -472,24 +485,60 @@ double ReflectedDetail(const Pyramid& pyr, const Ellipse& e) {
   return std::max(0.0, spread - 4.0 * pyr.noise[li]);
 }
 
-std::optional<DetectedBall> RefineCandidate(const PhotoLuma& photo_luma, const Pyramid& pyr,
-                                            const Candidate& cand, const DetectOptions& opt,
-                                            DetectTimings* timings) {
-  Ellipse e = Circle(cand.center_px, cand.radius_px);
+// A candidate after the consensus search and the passes on its level: the
+// outline to refine, and what ranks it before the costly passes.
+struct CoarseBall {
+  Candidate cand;  // the consensus circle (photo px) and its level
+  Ellipse ellipse;  // after the passes on the level (photo px)
+  double dominance = 0.0;
+  double in_frame = 0.0;
+  double score = 0.0;  // dominance, less for balls mostly outside the frame
+  double detail = 0.0;  // ReflectedDetail
+  bool is_chrome = false;
+};
+
+std::optional<CoarseBall> CoarseStage(const Pyramid& pyr, const Candidate& cand,
+                                      const DetectOptions& opt, DetectTimings* timings) {
+  auto t0 = std::chrono::steady_clock::now();
+  int li = 0;
+  const LumaPlane& plane = LevelForRadius(pyr, cand.radius_px, kConsensusLevelRadius, &li);
+  detect_internal::ConsensusSearch cs;
+  const double level_r = cand.radius_px / plane.factor;
+  cs.num_rays = std::clamp(static_cast<int>(std::lround(2.0 * M_PI * level_r)), 90, 360);
+  cs.min_strength = kEdgeSnr * detect_internal::DerivativeNoiseSigma(pyr.noise[li], 1.0);
+  const detect_internal::ConsensusCircle cc =
+      detect_internal::FindConsensusCircle(plane, plane.FromPhoto(cand.center_px), level_r, cs);
+  timings->edges_ms += MsSince(t0);
+  if (!cc.ok) return std::nullopt;
+  CoarseBall out;
+  out.cand = cand;
+  out.cand.center_px = plane.ToPhoto(cc.center_px);
+  out.cand.radius_px = cc.radius_px * plane.factor;
+  out.cand.level = li;
+  Ellipse e = Circle(out.cand.center_px, out.cand.radius_px);
+  // A few passes on the level let an outline far from its circle (a
+  // strongly elliptical one) grow into shape.
   PassResult pass;
-  // Stage 1, on the candidate's level: a few passes let an outline far from
-  // the candidate circle grow into shape (with a mild preference for edges
-  // near the prediction on the first).
-  {
-    const LumaPlane& level = pyr.levels[cand.level];
-    for (int i = 0; i < kCandidateLevelPasses; ++i) {
-      pass = RefinePass(level, &level, e, 64, 720, kLevelSearchPx, i == 0 ? 2.0 : 0.0, 1.0,
-                        pyr.noise[cand.level], opt, timings);
-      if (!pass.ok || !Plausible(pass.ellipse, cand)) return std::nullopt;
-      e = pass.ellipse;
-    }
+  for (int i = 0; i < kCandidateLevelPasses; ++i) {
+    pass = RefinePass(plane, &plane, e, 64, 720, kLevelSearchPx, i == 0 ? 2.0 : 0.0, 1.0,
+                      pyr.noise[li], opt, timings);
+    if (!pass.ok || !Plausible(pass.ellipse, out.cand)) return std::nullopt;
+    e = pass.ellipse;
   }
-  // Stage 2, one pass on each finer level.
+  out.ellipse = e;
+  out.in_frame = pass.num_normals > 0 ? static_cast<double>(pass.num_in_frame) / pass.num_normals : 0.0;
+  out.dominance = EdgeDominance(pyr, e, timings);
+  out.score = out.dominance * std::min(1.0, out.in_frame / 0.25);
+  return out;
+}
+
+std::optional<DetectedBall> RefineCandidate(const PhotoLuma& photo_luma, const Pyramid& pyr,
+                                            const CoarseBall& coarse, const DetectOptions& opt,
+                                            DetectTimings* timings) {
+  const Candidate& cand = coarse.cand;
+  Ellipse e = coarse.ellipse;
+  PassResult pass;
+  // One pass on each finer level.
   for (int li = cand.level - 1; li >= 0; --li) {
     const LumaPlane& level = pyr.levels[li];
     pass = RefinePass(level, &level, e, 64, 1000, kLevelSearchPx, 0.0, 1.0, pyr.noise[li], opt,
@@ -546,14 +595,17 @@ std::optional<DetectedBall> RefineCandidate(const PhotoLuma& photo_luma, const P
 }
 
 // True if the two outlines claim the same ball (their discs overlap by much).
-bool Overlap(const DetectedBall& a, const DetectedBall& b) {
-  const double d = (a.ellipse.center_px - b.ellipse.center_px).norm();
-  return d < 0.8 * (a.equivalent_radius_px + b.equivalent_radius_px);
+bool Overlap(const Ellipse& a, const Ellipse& b) {
+  const double d = (a.center_px - b.center_px).norm();
+  return d < 0.8 * (a.EquivalentRadius() + b.EquivalentRadius());
 }
 
-bool Contains(const DetectedBall& outer, const DetectedBall& inner) {
-  const double d = (outer.ellipse.center_px - inner.ellipse.center_px).norm();
-  return d + inner.equivalent_radius_px <= 1.05 * outer.equivalent_radius_px;
+// True if `outer` encloses `inner` and is clearly larger (near-identical
+// outlines of one ball are left to the score).
+bool Contains(const Ellipse& outer, const Ellipse& inner) {
+  const double d = (outer.center_px - inner.center_px).norm();
+  return d + inner.EquivalentRadius() <= 1.05 * outer.EquivalentRadius() &&
+         inner.EquivalentRadius() < 0.95 * outer.EquivalentRadius();
 }
 
 }  // namespace
@@ -642,9 +694,53 @@ DetectResult DetectBalls(const Image& photo, const DetectOptions& options) {
       FindCandidates(pyr, options, std::max(photo.width, photo.height));
   result.num_candidates = static_cast<int>(candidates.size());
   result.timings.candidates_ms = MsSince(t0);
-  std::vector<DetectedBall> balls;
+  // Consensus outlines and passes on the candidates' levels; ranked, merged
+  // (a ball may contain the outline of a round reflection, so an enclosing
+  // outline of comparable score wins) and only the best few refined on the
+  // finer levels and the photo.
+  std::vector<CoarseBall> coarse;
   for (const Candidate& c : candidates) {
+    std::optional<CoarseBall> b = CoarseStage(pyr, c, options, &result.timings);
+    if (getenv("MB_DEBUG")) {
+      fprintf(stderr, "cand L%d c=(%.1f,%.1f) r=%.1f s=%.3f -> ", c.level, c.center_px.x(), c.center_px.y(), c.radius_px, c.score);
+      if (b) fprintf(stderr, "L%d c=(%.1f,%.1f) ax=%.1f,%.1f dom=%.3f score=%.3f\n", b->cand.level, b->ellipse.center_px.x(), b->ellipse.center_px.y(), b->ellipse.semi_major_px, b->ellipse.semi_minor_px, b->dominance, b->score);
+      else fprintf(stderr, "none\n");
+    }
+    if (!b || b->score < kCoarseScoreMargin * options.min_confidence) continue;
+    if (!InsideRegion(options, b->ellipse.center_px)) continue;
+    if (!AgreesWithHint(options, b->ellipse.center_px, b->ellipse.EquivalentRadius())) continue;
+    coarse.push_back(std::move(*b));
+  }
+  std::stable_sort(coarse.begin(), coarse.end(),
+                   [](const CoarseBall& a, const CoarseBall& b) { return a.score > b.score; });
+  std::vector<CoarseBall> coarse_kept;
+  for (CoarseBall& b : coarse) {
+    bool drop = false;
+    for (CoarseBall& k : coarse_kept) {
+      if (!Overlap(b.ellipse, k.ellipse)) continue;
+      if (Contains(b.ellipse, k.ellipse) && b.score >= 0.5 * k.score) k = b;
+      drop = true;
+      break;
+    }
+    if (!drop) coarse_kept.push_back(std::move(b));
+  }
+  for (CoarseBall& b : coarse_kept) {
+    b.detail = ReflectedDetail(pyr, b.ellipse);
+    b.is_chrome = b.detail / (b.detail + kChromeHalfDetail) >= kChromeThreshold;
+  }
+  std::stable_sort(coarse_kept.begin(), coarse_kept.end(), [](const CoarseBall& a, const CoarseBall& b) {
+    if (a.is_chrome != b.is_chrome) return a.is_chrome;
+    return a.score > b.score;
+  });
+  const size_t refine_limit = static_cast<size_t>(options.max_balls + kExtraRefined);
+  if (coarse_kept.size() > refine_limit) coarse_kept.resize(refine_limit);
+  std::vector<DetectedBall> balls;
+  for (const CoarseBall& c : coarse_kept) {
     std::optional<DetectedBall> b = RefineCandidate(photo_luma, pyr, c, options, &result.timings);
+    if (getenv("MB_DEBUG")) {
+      if (b) fprintf(stderr, "fine c=(%.1f,%.1f) ax=%.1f,%.1f conf=%.3f dom=%.3f rms=%.2f vis=%.2f\n", b->ellipse.center_px.x(), b->ellipse.center_px.y(), b->ellipse.semi_major_px, b->ellipse.semi_minor_px, b->confidence, b->edge_dominance, b->rms_px, b->visible_fraction);
+      else fprintf(stderr, "fine none\n");
+    }
     if (!b) continue;
     if (!InsideRegion(options, b->ellipse.center_px)) continue;
     if (!AgreesWithHint(options, b->ellipse.center_px, b->equivalent_radius_px)) continue;
@@ -666,8 +762,8 @@ DetectResult DetectBalls(const Image& photo, const DetectOptions& options) {
     if (b.confidence < options.min_confidence) continue;
     bool drop = false;
     for (DetectedBall& k : kept) {
-      if (!Overlap(b, k)) continue;
-      if (Contains(b, k) && b.confidence >= 0.5 * k.confidence) k = b;
+      if (!Overlap(b.ellipse, k.ellipse)) continue;
+      if (Contains(b.ellipse, k.ellipse) && b.confidence >= 0.5 * k.confidence) k = b;
       drop = true;
       break;
     }

@@ -4,8 +4,13 @@
 #include <cmath>
 #include <cstdint>
 
+#include <random>
+#include <cstdio>
+#include <cstdlib>
+
 #include <Eigen/Cholesky>
 
+#include "capture/detect_ellipse_fit.h"
 #include "core/check.h"
 
 namespace mb::detect_internal {
@@ -22,6 +27,9 @@ constexpr double kSupportBand = 1.5;
 // Radius offset (px) at which the coverage of texture around a centre is
 // sampled, to be subtracted from the coverage of the peak radius.
 constexpr int kBackgroundOffset = 4;
+// Consensus circles with at least this fraction of the best one's support
+// compete by size (the outermost is the ball).
+constexpr double kOuterSupportRatio = 0.7;
 
 struct EdgePixel {
   float x, y;    // level px
@@ -292,6 +300,206 @@ std::vector<CircleCandidate> FindCircleCandidates(const std::vector<float>& valu
     if (static_cast<int>(kept.size()) >= search.max_candidates) break;
   }
   return kept;
+}
+
+namespace {
+
+struct RayPeak {
+  Eigen::Vector2d p;  // level px
+  float strength;
+};
+
+// Circle through three points; false if they are (nearly) collinear.
+bool CircleThrough(const Eigen::Vector2d& a, const Eigen::Vector2d& b, const Eigen::Vector2d& c,
+                   Eigen::Vector2d* center, double* radius) {
+  const Eigen::Vector2d ab = b - a, ac = c - a;
+  const double d = 2.0 * (ab.x() * ac.y() - ab.y() * ac.x());
+  const double scale = ab.squaredNorm() * ac.squaredNorm();
+  if (!(std::abs(d) * std::abs(d) > 1e-6 * scale)) return false;
+  const double ux = (ac.y() * ab.squaredNorm() - ab.y() * ac.squaredNorm()) / d;
+  const double uy = (ab.x() * ac.squaredNorm() - ac.x() * ab.squaredNorm()) / d;
+  *center = a + Eigen::Vector2d(ux, uy);
+  *radius = std::hypot(ux, uy);
+  return true;
+}
+
+}  // namespace
+
+ConsensusCircle FindConsensusCircle(const LumaSampler& luma, const Eigen::Vector2d& center_px,
+                                    double radius_px, const ConsensusSearch& search) {
+  MB_CHECK_GT(radius_px, 0.0);
+  MB_CHECK_GT(search.step_px, 0.0);
+  ConsensusCircle out;
+  const double h = search.step_px;
+  const int k_radius = static_cast<int>(std::ceil(3.0 * search.sigma_px / h));
+  std::vector<double> kernel(2 * k_radius + 1);
+  double ramp = 0.0;
+  for (int i = -k_radius; i <= k_radius; ++i) {
+    const double u = i * h;
+    kernel[i + k_radius] = u * std::exp(-0.5 * u * u / (search.sigma_px * search.sigma_px));
+    ramp += kernel[i + k_radius] * u;
+  }
+  for (double& k : kernel) k /= ramp;
+  const double s0 = search.inner * radius_px - k_radius * h;
+  const double s1 = search.outer * radius_px + k_radius * h;
+  const int len = static_cast<int>(std::ceil((s1 - s0) / h)) + 1;
+  const int n = search.num_rays;
+  std::vector<std::vector<RayPeak>> peaks(n);
+  std::vector<double> prof(len), deriv(len);
+  std::vector<std::pair<float, int>> local;
+  for (int i = 0; i < n; ++i) {
+    const double t = 2.0 * M_PI * i / n;
+    const Eigen::Vector2d dir(std::cos(t), std::sin(t));
+    // The run of in-frame samples (a ray leaves the frame at most once
+    // outwards; inwards the candidate's centre is in the frame or the run
+    // starts later).
+    int lo = -1, hi = -2;
+    for (int j = 0; j < len; ++j) {
+      const Eigen::Vector2d q = center_px + (s0 + j * h) * dir;
+      if (!luma.Inside(q.x(), q.y())) {
+        if (lo >= 0) break;
+        continue;
+      }
+      if (lo < 0) lo = j;
+      hi = j;
+      prof[j] = luma.Sample(q.x(), q.y());
+    }
+    if (lo < 0 || hi - lo < 2 * k_radius + 3) continue;
+    for (int j = lo + k_radius; j <= hi - k_radius; ++j) {
+      double acc = 0.0;
+      for (int k = -k_radius; k <= k_radius; ++k) acc += kernel[k + k_radius] * prof[j + k];
+      deriv[j] = std::abs(acc);
+    }
+    local.clear();
+    for (int j = lo + k_radius + 1; j < hi - k_radius; ++j) {
+      const double a = deriv[j];
+      if (a < search.min_strength || !(a >= deriv[j - 1] && a > deriv[j + 1])) continue;
+      local.push_back({static_cast<float>(a), j});
+    }
+    std::sort(local.begin(), local.end(), [](const auto& a, const auto& b) {
+      return a.first != b.first ? a.first > b.first : a.second < b.second;
+    });
+    if (static_cast<int>(local.size()) > search.peaks_per_ray) local.resize(search.peaks_per_ray);
+    for (const auto& [a, j] : local) {
+      // Sub-sample position: a parabola through the peak and its neighbours.
+      const double den = deriv[j - 1] - 2.0 * deriv[j] + deriv[j + 1];
+      const double delta = den < 0.0 ? std::clamp(0.5 * (deriv[j - 1] - deriv[j + 1]) / den, -0.5, 0.5) : 0.0;
+      peaks[i].push_back({center_px + (s0 + (j + delta) * h) * dir, a});
+    }
+  }
+  std::vector<int> rays_with_peaks;
+  for (int i = 0; i < n; ++i)
+    if (!peaks[i].empty()) rays_with_peaks.push_back(i);
+  if (rays_with_peaks.size() < 8) return out;
+
+  auto tolerance = [&](double r) { return std::max(search.tolerance_px, search.tolerance_rel * r); };
+  // Rays with an edge within the tolerance of the circle, and those edges.
+  auto support = [&](const Eigen::Vector2d& c, double r, std::vector<Eigen::Vector2d>* pts) {
+    const double tol = tolerance(r);
+    int count = 0;
+    for (int i : rays_with_peaks) {
+      double best = tol;
+      const RayPeak* hit = nullptr;
+      for (const RayPeak& pk : peaks[i]) {
+        const double d = std::abs((pk.p - c).norm() - r);
+        if (d <= best) {
+          best = d;
+          hit = &pk;
+        }
+      }
+      if (hit != nullptr) {
+        ++count;
+        if (pts != nullptr) pts->push_back(hit->p);
+      }
+    }
+    return count;
+  };
+  std::mt19937 rng(search.seed);
+  std::uniform_int_distribution<int> pick_ray(0, n - 1);
+  std::uniform_int_distribution<int> jitter(-n / 12, n / 12);
+  struct Hypothesis {
+    int count;
+    Eigen::Vector2d c;
+    double r;
+  };
+  std::vector<Hypothesis> hyps;
+  for (int it = 0; it < search.hypotheses; ++it) {
+    const int i0 = pick_ray(rng);
+    const int rays[3] = {i0, (i0 + n / 3 + jitter(rng) + n) % n,
+                         (i0 + 2 * n / 3 + jitter(rng) + n) % n};
+    Eigen::Vector2d p[3];
+    bool ok = true;
+    for (int k = 0; k < 3 && ok; ++k) {
+      const std::vector<RayPeak>& pk = peaks[rays[k]];
+      if (pk.empty()) {
+        ok = false;
+        break;
+      }
+      p[k] = pk[std::uniform_int_distribution<int>(0, static_cast<int>(pk.size()) - 1)(rng)].p;
+    }
+    if (!ok) continue;
+    Eigen::Vector2d c;
+    double r;
+    if (!CircleThrough(p[0], p[1], p[2], &c, &r)) continue;
+    if (r < search.inner * radius_px || r > search.outer * radius_px) continue;
+    if ((c - center_px).norm() > (1.0 - search.inner) * radius_px) continue;
+    hyps.push_back({support(c, r, nullptr), c, r});
+  }
+  if (hyps.empty()) return out;
+  std::stable_sort(hyps.begin(), hyps.end(),
+                   [](const Hypothesis& a, const Hypothesis& b) { return a.count > b.count; });
+  // Distinct circles, best first; of those with nearly the best support the
+  // outermost is the ball (the rings inside a mirror ball are concentric
+  // with its outline and can have as much support).
+  std::vector<Hypothesis> distinct;
+  for (const Hypothesis& h : hyps) {
+    if (h.count < kOuterSupportRatio * hyps.front().count) break;
+    bool dup = false;
+    for (const Hypothesis& d : distinct) {
+      dup = dup || ((h.c - d.c).norm() + std::abs(h.r - d.r) < 3.0 * tolerance(d.r));
+    }
+    if (!dup) distinct.push_back(h);
+    if (distinct.size() >= 6) break;
+  }
+  if (getenv("MB_DEBUG")) {
+    for (const Hypothesis& d : distinct) fprintf(stderr, "   hyp c=(%.1f,%.1f) r=%.1f count=%d/%zu\n", d.c.x(), d.c.y(), d.r, d.count, rays_with_peaks.size());
+  }
+  const Hypothesis* chosen = &distinct.front();
+  for (const Hypothesis& d : distinct) {
+    if (d.r > chosen->r + 3.0 * tolerance(chosen->r)) chosen = &d;
+  }
+  const int best_count = chosen->count;
+  Eigen::Vector2d best_c = chosen->c;
+  double best_r = chosen->r;
+  if (best_count < 8) return out;
+  // Least-squares refinement on the supporting edges, twice (the support
+  // set moves with the circle).
+  EllipseFitOptions fo;
+  fo.circle_only = true;
+  fo.min_scale_px = 0.25;
+  for (int pass = 0; pass < 2; ++pass) {
+    std::vector<Eigen::Vector2d> pts;
+    support(best_c, best_r, &pts);
+    Ellipse init;
+    init.center_px = best_c;
+    init.semi_major_px = init.semi_minor_px = best_r;
+    const EllipseFitResult fit = FitEllipseRobust(pts, init, fo);
+    if (!fit.ok) break;
+    best_c = fit.ellipse.center_px;
+    best_r = fit.ellipse.semi_major_px;
+  }
+  int in = 0;
+  for (int i = 0; i < n; ++i) {
+    const double t = 2.0 * M_PI * i / n;
+    const Eigen::Vector2d q = best_c + best_r * Eigen::Vector2d(std::cos(t), std::sin(t));
+    in += luma.Inside(q.x(), q.y());
+  }
+  out.ok = in > 0;
+  out.center_px = best_c;
+  out.radius_px = best_r;
+  out.in_frame = static_cast<double>(in) / n;
+  out.support = in > 0 ? std::min(1.0, static_cast<double>(support(best_c, best_r, nullptr)) / in) : 0.0;
+  return out;
 }
 
 }  // namespace mb::detect_internal

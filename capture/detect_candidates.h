@@ -10,9 +10,12 @@
 // points at it, scored by the fraction of the in-frame circumference they
 // cover, and is refined by a least-squares circle through those pixels.
 
+#include <cstdint>
 #include <vector>
 
 #include <Eigen/Core>
+
+#include "capture/detect_edges.h"
 
 namespace mb::detect_internal {
 
@@ -42,5 +45,45 @@ struct CandidateSearch {
 // sRGB-encoded values in [0, 1] work best).
 std::vector<CircleCandidate> FindCircleCandidates(const std::vector<float>& values, int w, int h,
                                                   const CandidateSearch& search);
+
+// The outline of a ball near a rough candidate circle, by consensus: along
+// rays from the candidate's centre, every edge (a local maximum of the
+// derivative of the Gaussian-smoothed profile) between inner and outer times
+// its radius is a possible outline point; circles through three of them on
+// rays far apart are scored by the number of rays with an edge within the
+// tolerance, and the best is refined by a robust fit to its supporting edges.
+// A ball's outline is the one closed curve that has an edge on nearly every
+// ray; the concentric rings inside a mirror ball (the rim of a reflected
+// room, the ball's own flange), the stand and texture have fewer. This copes
+// with candidates whose centre is off by a tenth of the radius and whose
+// radius by a quarter, which a local search along normals does not.
+struct ConsensusSearch {
+  double inner = 0.65;       // radial search range, times the candidate radius
+  double outer = 1.35;
+  double sigma_px = 1.0;     // Gaussian smoothing along the rays (level px)
+  double step_px = 0.5;      // sample spacing along the rays (level px)
+  double min_strength = 0.0; // minimum |derivative| (value per px) of an edge
+  int num_rays = 360;
+  int peaks_per_ray = 4;     // the strongest edges kept on each ray
+  int hypotheses = 600;      // circles tried
+  uint32_t seed = 1;         // of the deterministic hypothesis sampler
+  // Distance (level px) within which an edge supports a circle: the larger
+  // of this and tolerance_rel times the radius.
+  double tolerance_px = 1.0;
+  double tolerance_rel = 0.01;
+};
+
+struct ConsensusCircle {
+  bool ok = false;
+  Eigen::Vector2d center_px = Eigen::Vector2d::Zero();  // level px
+  double radius_px = 0.0;                               // level px
+  // Fraction of the in-frame rays with an edge on the circle, [0, 1].
+  double support = 0.0;
+  // Fraction of the rays whose candidate-circle point lies inside the frame.
+  double in_frame = 0.0;
+};
+
+ConsensusCircle FindConsensusCircle(const LumaSampler& luma, const Eigen::Vector2d& center_px,
+                                    double radius_px, const ConsensusSearch& search);
 
 }  // namespace mb::detect_internal
