@@ -29,10 +29,12 @@ using detect_internal::ProfileSearch;
 
 namespace {
 
-// The fine level's long side (px): one pass over the photo makes it, and it
-// is the finest level searched for small balls (a 16 px ball is 4 px there on
-// a 24 MP photo).
-constexpr int kFineMaxSide = 2048;
+// The fine level's long side (px): one pass over the photo averages it into
+// F x F blocks, F = ceil(long side / this), and it is the finest level
+// searched for candidates (a ball of 4 F photo px is 4 px there: 24 px on a
+// 24 MP photo). Every photo of a scene, whatever its resolution, is searched
+// on about the same levels.
+constexpr int kFineMaxSide = 1024;
 // The pyramid stops halving when the short side would drop below this (px).
 constexpr int kMinLevelShortSide = 24;
 // Circle voting on a level looks for radii of at least this many level px
@@ -174,8 +176,7 @@ class SrgbEncoder {
 Pyramid BuildPyramid(const Image& photo, const DetectOptions& opt, int threads) {
   Pyramid pyr;
   const int long_side = std::max(photo.width, photo.height);
-  int factor = 1;
-  while (long_side / factor > kFineMaxSide) factor *= 2;
+  const int factor = std::max(1, (long_side + kFineMaxSide - 1) / kFineMaxSide);
   pyr.levels.push_back(detect_internal::BlockAverageLuma(photo, factor, threads));
   while (std::max(pyr.levels.back().w, pyr.levels.back().h) > opt.coarse_size_px &&
          std::min(pyr.levels.back().w, pyr.levels.back().h) >= 2 * kMinLevelShortSide) {
@@ -288,8 +289,9 @@ std::vector<Candidate> FindCandidates(const Pyramid& pyr, const DetectOptions& o
         break;
       }
     }
+    // The levels' quotas are always kept: the voting scores of levels do not compare.
+    if (kept.size() >= limit && c.score < kLevelQuotaBonus) break;
     if (!dup) kept.push_back(c);
-    if (kept.size() >= limit) break;
   }
   return kept;
 }
