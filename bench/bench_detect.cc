@@ -2,9 +2,12 @@
 // float, as ReadImage returns it): a textured ball of radius 1200 px on a
 // shaded, noisy background. Not a test: see capture/detect_test.cc.
 //
-// The counters report the median stage times of the runs (ms): pyramid (the
-// one pass over the photo), candidates (circle voting), edges (profiles on
-// all levels and the photo), fit (robust ellipse fits), rank.
+// The counters report the median stage times of the runs (ms), in order:
+// pyramid (the one pass over the photo), candidates (circle voting), coarse
+// (consensus outlines and passes on the candidates' levels), fine (finer
+// levels and the photo's pixels for the best candidates), rank; and, across
+// coarse and fine, edges (profiles) and fit (robust ellipse fits), summed
+// over threads.
 
 #include <algorithm>
 #include <cmath>
@@ -67,12 +70,21 @@ void BM_DetectBalls24Mp(benchmark::State& state) {
   };
   state.counters["pyramid_ms"] = median(&mb::DetectTimings::pyramid_ms);
   state.counters["candidates_ms"] = median(&mb::DetectTimings::candidates_ms);
+  state.counters["coarse_ms"] = median(&mb::DetectTimings::coarse_ms);
+  state.counters["fine_ms"] = median(&mb::DetectTimings::fine_ms);
   state.counters["edges_ms"] = median(&mb::DetectTimings::edges_ms);
   state.counters["fit_ms"] = median(&mb::DetectTimings::fit_ms);
   state.counters["rank_ms"] = median(&mb::DetectTimings::rank_ms);
   state.counters["total_ms"] = median(&mb::DetectTimings::total_ms);
 }
-BENCHMARK(BM_DetectBalls24Mp)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
+// CPU time is that of the whole process (all threads): on a shared machine
+// it is the steadier figure, real time the one the target is about.
+BENCHMARK(BM_DetectBalls24Mp)
+    ->Arg(1)
+    ->Arg(2)
+    ->Unit(benchmark::kMillisecond)
+    ->MeasureProcessCPUTime()
+    ->UseRealTime();
 
 }  // namespace
 

@@ -3,9 +3,10 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
-#include <sstream>
 #include <cstdio>
 #include <cstdlib>
+#include <sstream>
+#include <thread>
 
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
@@ -105,6 +106,9 @@ constexpr double kChromeThreshold = 0.5;
 constexpr double kBlurCandidates[] = {0.5, 0.7, 1.0, 1.4, 2.0, 3.0};
 constexpr int kBlurProfiles = 120;
 
+// DetectOptions::threads, 0 meaning 2 (this project's target machine).
+int WorkerThreads(const DetectOptions& opt) { return opt.threads > 0 ? opt.threads : 2; }
+
 double MsSince(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
 }
@@ -203,7 +207,8 @@ struct Candidate {
   Eigen::Vector2d center_px = Eigen::Vector2d::Zero();
   double radius_px = 0.0;
   double score = 0.0;
-  int level = 0;  // pyramid level it was found on (where refinement starts)
+  int level = 0;       // pyramid level it was found on (where refinement starts)
+  bool quota = false;  // one of its level's best few
 };
 
 bool InsideRegion(const DetectOptions& opt, const Eigen::Vector2d& c) {
@@ -221,7 +226,7 @@ bool AgreesWithHint(const DetectOptions& opt, const Eigen::Vector2d& c, double r
 }
 
 std::vector<Candidate> FindCandidates(const Pyramid& pyr, const DetectOptions& opt,
-                                      int photo_long_side) {
+                                      int photo_long_side, int threads) {
   std::vector<Candidate> all;
   const int num_levels = static_cast<int>(pyr.levels.size());
   double max_r = opt.max_radius_px > 0.0 ? opt.max_radius_px : photo_long_side;
@@ -231,6 +236,8 @@ std::vector<Candidate> FindCandidates(const Pyramid& pyr, const DetectOptions& o
     min_r = std::max(min_r, opt.hint->radius_px / 1.5);
   }
   // Coarsest level first; a finer level only for radii the coarser missed.
+  std::vector<int> search_levels;
+  std::vector<detect_internal::CandidateSearch> searches;
   for (int li = num_levels - 1; li >= 0; --li) {
     const LumaPlane& plane = pyr.levels[li];
     const double f = plane.factor;
@@ -244,23 +251,57 @@ std::vector<Candidate> FindCandidates(const Pyramid& pyr, const DetectOptions& o
       // pixel noise; an edge pixel stands well above that.
       cs.min_gradient = std::max(kMinEdgeGradient, kEdgeGradientSnr * 0.3 * pyr.noise[li]);
       cs.max_edge_pixels = std::max(20000, plane.w * plane.h / 8);
-      const std::vector<detect_internal::CircleCandidate> found =
-          detect_internal::FindCircleCandidates(plane.values, plane.w, plane.h, cs);
-      int taken = 0;
-      for (const detect_internal::CircleCandidate& c : found) {
-        Candidate cand;
-        cand.center_px = plane.ToPhoto(c.center_px);
-        cand.radius_px = c.radius_px * f;
-        cand.level = li;
-        cand.score = c.score;
-        if (!InsideRegion(opt, cand.center_px)) continue;
-        if (!AgreesWithHint(opt, cand.center_px, cand.radius_px)) continue;
-        // Each level's best few are refined whatever the other levels found.
-        if (taken++ < kCandidatesPerLevel) cand.score += kLevelQuotaBonus;
-        all.push_back(cand);
-      }
+      search_levels.push_back(li);
+      searches.push_back(cs);
     }
     if (min_r / f >= level_min) break;  // the levels so far cover the smallest radius
+  }
+  // The levels are independent; the finest (the largest) on one thread, the
+  // others on the rest.
+  std::vector<std::vector<detect_internal::CircleCandidate>> found(search_levels.size());
+  auto search = [&](size_t b, size_t e) {
+    for (size_t k = b; k < e; ++k) {
+      const LumaPlane& plane = pyr.levels[search_levels[k]];
+      const auto tt = std::chrono::steady_clock::now();
+      found[k] = detect_internal::FindCircleCandidates(plane.values, plane.w, plane.h, searches[k]);
+      if (getenv("MB_DEBUG"))
+        fprintf(stderr, "level %d %dx%d r %.1f-%.1f: %.1f ms\n", search_levels[k], plane.w, plane.h,
+                searches[k].min_radius_px, searches[k].max_radius_px, MsSince(tt));
+    }
+  };
+  // Two tasks: the finest level (the largest) and all the others.
+  const size_t n_levels = search_levels.size();
+  if (threads > 1 && n_levels > 1) {
+    detect_internal::ParallelFor(2, 2, [&](size_t b, size_t e) {
+      for (size_t task = b; task < e; ++task) {
+        if (task == 0)
+          search(n_levels - 1, n_levels);
+        else
+          search(0, n_levels - 1);
+      }
+    });
+  } else {
+    search(0, n_levels);
+  }
+  for (size_t k = 0; k < search_levels.size(); ++k) {
+    const int li = search_levels[k];
+    const LumaPlane& plane = pyr.levels[li];
+    int taken = 0;
+    for (const detect_internal::CircleCandidate& c : found[k]) {
+      Candidate cand;
+      cand.center_px = plane.ToPhoto(c.center_px);
+      cand.radius_px = c.radius_px * plane.factor;
+      cand.level = li;
+      cand.score = c.score;
+      if (!InsideRegion(opt, cand.center_px)) continue;
+      if (!AgreesWithHint(opt, cand.center_px, cand.radius_px)) continue;
+      // Each level's best few are refined whatever the other levels found.
+      if (taken++ < kCandidatesPerLevel) {
+        cand.score += kLevelQuotaBonus;
+        cand.quota = true;
+      }
+      all.push_back(cand);
+    }
   }
   if (opt.hint) {
     Candidate h;
@@ -290,7 +331,7 @@ std::vector<Candidate> FindCandidates(const Pyramid& pyr, const DetectOptions& o
       }
     }
     // The levels' quotas are always kept: the voting scores of levels do not compare.
-    if (kept.size() >= limit && c.score < kLevelQuotaBonus) break;
+    if (kept.size() >= limit && !c.quota) break;
     if (!dup) kept.push_back(c);
   }
   return kept;
@@ -338,6 +379,8 @@ PassResult RefinePass(const LumaSampler& luma, const LumaPlane* plane, const Ell
   s.prior_sigma_px = prior_px;
   s.min_strength = kEdgeSnr * detect_internal::DerivativeNoiseSigma(noise, sigma_px);
   s.model_psf_sigma_px = psf_sigma;
+  // Threads pay off for the long profiles on the photo's pixels only.
+  s.threads = plane == nullptr ? WorkerThreads(opt) : 1;
   const std::vector<EdgeHit> hits = detect_internal::FindEdgesAlongNormals(luma, pts, nrm, s);
   std::vector<double> strengths;
   for (const EdgeHit& h : hits) {
@@ -384,7 +427,7 @@ bool Plausible(const Ellipse& e, const Candidate& c) {
 // The blur (standard deviation of a Gaussian PSF, px) of the photo at the
 // outline: the one among kBlurCandidates under which the rim model fits a
 // subset of the profiles best.
-double EstimateRimBlur(const PhotoLuma& luma, const Ellipse& e, const Pyramid& pyr,
+double EstimateRimBlur(const PhotoLuma& luma, const Ellipse& e, const Pyramid& pyr, int threads,
                        DetectTimings* timings) {
   const auto t0 = std::chrono::steady_clock::now();
   std::vector<Eigen::Vector2d> pts, nrm;
@@ -400,6 +443,7 @@ double EstimateRimBlur(const PhotoLuma& luma, const Ellipse& e, const Pyramid& p
   std::vector<std::vector<EdgeHit>> all;
   for (double b : kBlurCandidates) {
     s.model_psf_sigma_px = b;
+    s.threads = threads;
     all.push_back(detect_internal::FindEdgesAlongNormals(luma, pts, nrm, s));
   }
   for (size_t k = 0; k < all.size(); ++k) {
@@ -490,11 +534,11 @@ double ReflectedDetail(const Pyramid& pyr, const Ellipse& e) {
 // A candidate after the consensus search and the passes on its level: the
 // outline to refine, and what ranks it before the costly passes.
 struct CoarseBall {
-  Candidate cand;  // the consensus circle (photo px) and its level
+  Candidate cand;   // the consensus circle (photo px) and its level
   Ellipse ellipse;  // after the passes on the level (photo px)
   double dominance = 0.0;
   double in_frame = 0.0;
-  double score = 0.0;  // dominance, less for balls mostly outside the frame
+  double score = 0.0;   // dominance, less for balls mostly outside the frame
   double detail = 0.0;  // ReflectedDetail
   bool is_chrome = false;
 };
@@ -528,7 +572,8 @@ std::optional<CoarseBall> CoarseStage(const Pyramid& pyr, const Candidate& cand,
     e = pass.ellipse;
   }
   out.ellipse = e;
-  out.in_frame = pass.num_normals > 0 ? static_cast<double>(pass.num_in_frame) / pass.num_normals : 0.0;
+  out.in_frame =
+      pass.num_normals > 0 ? static_cast<double>(pass.num_in_frame) / pass.num_normals : 0.0;
   out.dominance = EdgeDominance(pyr, e, timings);
   out.score = out.dominance * std::min(1.0, out.in_frame / 0.25);
   return out;
@@ -554,8 +599,9 @@ std::optional<DetectedBall> RefineCandidate(const PhotoLuma& photo_luma, const P
   // Stage 3, on the photo's own pixels, in linear luminance; the last pass
   // locates the edges with the rim model and the blur that fits best.
   const double sigma = opt.edge_sigma_px;
-  const double psf = opt.edge_psf_sigma_px > 0.0 ? opt.edge_psf_sigma_px
-                                                 : EstimateRimBlur(photo_luma, e, pyr, timings);
+  const double psf = opt.edge_psf_sigma_px > 0.0
+                         ? opt.edge_psf_sigma_px
+                         : EstimateRimBlur(photo_luma, e, pyr, WorkerThreads(opt), timings);
   const double fine_factor = pyr.levels.front().factor;
   for (int i = 0; i < opt.refine_iterations; ++i) {
     const double search =
@@ -596,18 +642,49 @@ std::optional<DetectedBall> RefineCandidate(const PhotoLuma& photo_luma, const P
   return ball;
 }
 
-// True if the two outlines claim the same ball (their discs overlap by much).
-bool Overlap(const Ellipse& a, const Ellipse& b) {
-  const double d = (a.center_px - b.center_px).norm();
-  return d < 0.8 * (a.EquivalentRadius() + b.EquivalentRadius());
-}
-
 // True if `outer` encloses `inner` and is clearly larger (near-identical
 // outlines of one ball are left to the score).
 bool Contains(const Ellipse& outer, const Ellipse& inner) {
   const double d = (outer.center_px - inner.center_px).norm();
   return d + inner.EquivalentRadius() <= 1.05 * outer.EquivalentRadius() &&
          inner.EquivalentRadius() < 0.95 * outer.EquivalentRadius();
+}
+
+// True if the two outlines claim the same ball: their discs overlap by much,
+// or one lies inside the other.
+bool Overlap(const Ellipse& a, const Ellipse& b) {
+  const double d = (a.center_px - b.center_px).norm();
+  return d < 0.8 * (a.EquivalentRadius() + b.EquivalentRadius()) || Contains(a, b) ||
+         Contains(b, a);
+}
+
+// Merges detections of one ball, best first (`items` sorted by score,
+// descending): an item overlapping kept ones is dropped, unless it encloses
+// all of them with at least half the best one's score (a ball may contain the
+// outlines of round reflections), when it replaces them.
+template <typename T, typename EllipseOf, typename ScoreOf>
+std::vector<T> MergeOverlapping(std::vector<T> items, EllipseOf ellipse_of, ScoreOf score_of) {
+  std::vector<T> kept;
+  for (T& b : items) {
+    std::vector<size_t> overlapping;
+    bool encloses_all = true;
+    double best = 0.0;
+    for (size_t i = 0; i < kept.size(); ++i) {
+      if (!Overlap(ellipse_of(b), ellipse_of(kept[i]))) continue;
+      overlapping.push_back(i);
+      encloses_all = encloses_all && Contains(ellipse_of(b), ellipse_of(kept[i]));
+      best = std::max(best, score_of(kept[i]));
+    }
+    if (overlapping.empty()) {
+      kept.push_back(std::move(b));
+    } else if (encloses_all && score_of(b) >= 0.5 * best) {
+      // In the place of the first one it replaces (the order stays by score).
+      const size_t first = overlapping.front();
+      for (size_t k = overlapping.size(); k-- > 1;) kept.erase(kept.begin() + overlapping[k]);
+      kept[first] = std::move(b);
+    }
+  }
+  return kept;
 }
 
 }  // namespace
@@ -693,20 +770,42 @@ DetectResult DetectBalls(const Image& photo, const DetectOptions& options) {
 
   t0 = std::chrono::steady_clock::now();
   const std::vector<Candidate> candidates =
-      FindCandidates(pyr, options, std::max(photo.width, photo.height));
+      FindCandidates(pyr, options, std::max(photo.width, photo.height), threads);
   result.num_candidates = static_cast<int>(candidates.size());
   result.timings.candidates_ms = MsSince(t0);
   // Consensus outlines and passes on the candidates' levels; ranked, merged
   // (a ball may contain the outline of a round reflection, so an enclosing
   // outline of comparable score wins) and only the best few refined on the
   // finer levels and the photo.
+  const auto t_coarse = std::chrono::steady_clock::now();
+  // Candidates are independent: each keeps its own stage times (summed
+  // below, so they are CPU times).
+  std::vector<std::optional<CoarseBall>> coarse_all(candidates.size());
+  {
+    std::vector<DetectTimings> cand_timings(candidates.size());
+    detect_internal::ParallelFor(candidates.size(), threads, [&](size_t b, size_t e) {
+      for (size_t i = b; i < e; ++i) {
+        coarse_all[i] = CoarseStage(pyr, candidates[i], options, &cand_timings[i]);
+      }
+    });
+    for (const DetectTimings& tt : cand_timings) {
+      result.timings.edges_ms += tt.edges_ms;
+      result.timings.fit_ms += tt.fit_ms;
+    }
+  }
   std::vector<CoarseBall> coarse;
-  for (const Candidate& c : candidates) {
-    std::optional<CoarseBall> b = CoarseStage(pyr, c, options, &result.timings);
+  for (size_t ci = 0; ci < candidates.size(); ++ci) {
+    const Candidate& c = candidates[ci];
+    std::optional<CoarseBall>& b = coarse_all[ci];
     if (getenv("MB_DEBUG")) {
-      fprintf(stderr, "cand L%d c=(%.1f,%.1f) r=%.1f s=%.3f -> ", c.level, c.center_px.x(), c.center_px.y(), c.radius_px, c.score);
-      if (b) fprintf(stderr, "L%d c=(%.1f,%.1f) ax=%.1f,%.1f dom=%.3f score=%.3f\n", b->cand.level, b->ellipse.center_px.x(), b->ellipse.center_px.y(), b->ellipse.semi_major_px, b->ellipse.semi_minor_px, b->dominance, b->score);
-      else fprintf(stderr, "none\n");
+      fprintf(stderr, "cand L%d c=(%.1f,%.1f) r=%.1f s=%.3f -> ", c.level, c.center_px.x(),
+              c.center_px.y(), c.radius_px, c.score);
+      if (b)
+        fprintf(stderr, "L%d c=(%.1f,%.1f) ax=%.1f,%.1f dom=%.3f score=%.3f\n", b->cand.level,
+                b->ellipse.center_px.x(), b->ellipse.center_px.y(), b->ellipse.semi_major_px,
+                b->ellipse.semi_minor_px, b->dominance, b->score);
+      else
+        fprintf(stderr, "none\n");
     }
     if (!b || b->score < kCoarseScoreMargin * options.min_confidence) continue;
     if (!InsideRegion(options, b->ellipse.center_px)) continue;
@@ -715,33 +814,38 @@ DetectResult DetectBalls(const Image& photo, const DetectOptions& options) {
   }
   std::stable_sort(coarse.begin(), coarse.end(),
                    [](const CoarseBall& a, const CoarseBall& b) { return a.score > b.score; });
-  std::vector<CoarseBall> coarse_kept;
-  for (CoarseBall& b : coarse) {
-    bool drop = false;
-    for (CoarseBall& k : coarse_kept) {
-      if (!Overlap(b.ellipse, k.ellipse)) continue;
-      if (Contains(b.ellipse, k.ellipse) && b.score >= 0.5 * k.score) k = b;
-      drop = true;
-      break;
-    }
-    if (!drop) coarse_kept.push_back(std::move(b));
-  }
+  std::vector<CoarseBall> coarse_kept = MergeOverlapping(
+      std::move(coarse), [](const CoarseBall& b) -> const Ellipse& { return b.ellipse; },
+      [](const CoarseBall& b) { return b.score; });
   for (CoarseBall& b : coarse_kept) {
     b.detail = ReflectedDetail(pyr, b.ellipse);
     b.is_chrome = b.detail / (b.detail + kChromeHalfDetail) >= kChromeThreshold;
   }
-  std::stable_sort(coarse_kept.begin(), coarse_kept.end(), [](const CoarseBall& a, const CoarseBall& b) {
-    if (a.is_chrome != b.is_chrome) return a.is_chrome;
-    return a.score > b.score;
-  });
+  std::stable_sort(coarse_kept.begin(), coarse_kept.end(),
+                   [](const CoarseBall& a, const CoarseBall& b) {
+                     if (a.is_chrome != b.is_chrome) return a.is_chrome;
+                     return a.score > b.score;
+                   });
+  if (getenv("MB_DEBUG"))
+    for (const CoarseBall& b : coarse_kept)
+      fprintf(stderr, "kept c=(%.1f,%.1f) r=%.1f score=%.3f chrome=%d detail=%.3f\n",
+              b.ellipse.center_px.x(), b.ellipse.center_px.y(), b.ellipse.EquivalentRadius(),
+              b.score, b.is_chrome, b.detail);
   const size_t refine_limit = static_cast<size_t>(options.max_balls + kExtraRefined);
   if (coarse_kept.size() > refine_limit) coarse_kept.resize(refine_limit);
+  result.timings.coarse_ms = MsSince(t_coarse);
+  const auto t_fine = std::chrono::steady_clock::now();
   std::vector<DetectedBall> balls;
   for (const CoarseBall& c : coarse_kept) {
     std::optional<DetectedBall> b = RefineCandidate(photo_luma, pyr, c, options, &result.timings);
     if (getenv("MB_DEBUG")) {
-      if (b) fprintf(stderr, "fine c=(%.1f,%.1f) ax=%.1f,%.1f conf=%.3f dom=%.3f rms=%.2f vis=%.2f\n", b->ellipse.center_px.x(), b->ellipse.center_px.y(), b->ellipse.semi_major_px, b->ellipse.semi_minor_px, b->confidence, b->edge_dominance, b->rms_px, b->visible_fraction);
-      else fprintf(stderr, "fine none\n");
+      if (b)
+        fprintf(stderr, "fine c=(%.1f,%.1f) ax=%.1f,%.1f conf=%.3f dom=%.3f rms=%.2f vis=%.2f\n",
+                b->ellipse.center_px.x(), b->ellipse.center_px.y(), b->ellipse.semi_major_px,
+                b->ellipse.semi_minor_px, b->confidence, b->edge_dominance, b->rms_px,
+                b->visible_fraction);
+      else
+        fprintf(stderr, "fine none\n");
     }
     if (!b) continue;
     if (!InsideRegion(options, b->ellipse.center_px)) continue;
@@ -753,24 +857,20 @@ DetectResult DetectBalls(const Image& photo, const DetectOptions& options) {
     balls.push_back(std::move(*b));
   }
 
+  result.timings.fine_ms = MsSince(t_fine);
   t0 = std::chrono::steady_clock::now();
   std::stable_sort(balls.begin(), balls.end(), [](const DetectedBall& a, const DetectedBall& b) {
     return a.confidence > b.confidence;
   });
   // Merge overlapping detections. A ball may contain the outline of a round
   // reflection, so an enclosing outline of comparable confidence wins.
-  std::vector<DetectedBall> kept;
-  for (DetectedBall& b : balls) {
-    if (b.confidence < options.min_confidence) continue;
-    bool drop = false;
-    for (DetectedBall& k : kept) {
-      if (!Overlap(b.ellipse, k.ellipse)) continue;
-      if (Contains(b.ellipse, k.ellipse) && b.confidence >= 0.5 * k.confidence) k = b;
-      drop = true;
-      break;
-    }
-    if (!drop) kept.push_back(std::move(b));
-  }
+  balls.erase(
+      std::remove_if(balls.begin(), balls.end(),
+                     [&](const DetectedBall& b) { return b.confidence < options.min_confidence; }),
+      balls.end());
+  std::vector<DetectedBall> kept = MergeOverlapping(
+      std::move(balls), [](const DetectedBall& b) -> const Ellipse& { return b.ellipse; },
+      [](const DetectedBall& b) { return b.confidence; });
   for (DetectedBall& b : kept) {
     const double detail = ReflectedDetail(pyr, b.ellipse);
     b.chrome_score = detail / (detail + kChromeHalfDetail);
@@ -830,6 +930,7 @@ std::string DetectResultToJson(const DetectResult& result, const DetectJsonOptio
   j["noise_sigma"] = result.noise_sigma;
   const DetectTimings& t = result.timings;
   j["timings_ms"] = {{"pyramid", t.pyramid_ms}, {"candidates", t.candidates_ms},
+                     {"coarse", t.coarse_ms},   {"fine", t.fine_ms},
                      {"edges", t.edges_ms},     {"fit", t.fit_ms},
                      {"rank", t.rank_ms},       {"total", t.total_ms}};
   return j.dump(1) + "\n";

@@ -152,10 +152,15 @@ struct DetectedBall {
   bool is_chrome = false;
 };
 
-// Wall-clock time of each stage (milliseconds).
+// Time of each stage (milliseconds). The stages in order (wall clock):
+// pyramid, candidates, coarse, fine, rank; they sum to about total. Across
+// the coarse and fine stages, edges and fit split the work by kind (summed
+// over threads, so CPU time).
 struct DetectTimings {
   double pyramid_ms = 0.0;     // luminance pyramid and noise estimate
-  double candidates_ms = 0.0;  // coarse circle candidates and their scoring
+  double candidates_ms = 0.0;  // circle voting on the levels
+  double coarse_ms = 0.0;      // consensus outlines and passes on the candidates' levels, ranking
+  double fine_ms = 0.0;        // passes on the finer levels and the photo's pixels, best candidates
   double edges_ms = 0.0;       // sampling profiles and locating edges, all levels
   double fit_ms = 0.0;         // robust ellipse fits, all levels
   double rank_ms = 0.0;        // chrome score, merging, ranking

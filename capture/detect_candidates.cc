@@ -4,9 +4,9 @@
 #include <cmath>
 #include <cstdint>
 
-#include <random>
 #include <cstdio>
 #include <cstdlib>
+#include <random>
 
 #include <Eigen/Cholesky>
 
@@ -31,6 +31,11 @@ constexpr int kBackgroundOffset = 4;
 // compete by size (the outermost is the ball).
 constexpr double kOuterSupportRatio = 0.7;
 
+struct Scratch {
+  std::vector<float> smooth, gx, gy, mag;
+  std::vector<uint32_t> acc, sum;
+};
+
 struct EdgePixel {
   float x, y;    // level px
   float ux, uy;  // unit gradient direction
@@ -39,10 +44,19 @@ struct EdgePixel {
 
 double InFrameFraction(const Eigen::Vector2d& c, double r, int w, int h) {
   constexpr int kSamples = 90;
+  static const std::vector<Eigen::Vector2d> kDirs = [] {
+    std::vector<Eigen::Vector2d> d(kSamples);
+    for (int i = 0; i < kSamples; ++i) {
+      const double t = 2.0 * M_PI * (i + 0.5) / kSamples;
+      d[i] = Eigen::Vector2d(std::cos(t), std::sin(t));
+    }
+    return d;
+  }();
+  // Whole circle inside: the common case, without the samples.
+  if (c.x() - r >= 0.0 && c.y() - r >= 0.0 && c.x() + r <= w - 1 && c.y() + r <= h - 1) return 1.0;
   int in = 0;
-  for (int i = 0; i < kSamples; ++i) {
-    const double t = 2.0 * M_PI * (i + 0.5) / kSamples;
-    const double x = c.x() + r * std::cos(t), y = c.y() + r * std::sin(t);
+  for (const Eigen::Vector2d& d : kDirs) {
+    const double x = c.x() + r * d.x(), y = c.y() + r * d.y();
     in += x >= 0.0 && y >= 0.0 && x <= w - 1 && y <= h - 1;
   }
   return static_cast<double>(in) / kSamples;
@@ -90,7 +104,11 @@ std::vector<CircleCandidate> FindCircleCandidates(const std::vector<float>& valu
 
   // Binomial 3x3 smoothing, then central differences of it (a Sobel filter
   // divided by 8: value units per px).
-  std::vector<float> s(values.size());
+  // Scratch planes kept per thread between calls: fresh multi-megabyte
+  // allocations cost page faults that outweigh the filtering itself.
+  static thread_local Scratch scratch;
+  std::vector<float>& s = scratch.smooth;
+  s.resize(values.size());
   for (int y = 0; y < h; ++y) {
     const int ym = std::max(y - 1, 0), yp = std::min(y + 1, h - 1);
     for (int x = 0; x < w; ++x) {
@@ -102,13 +120,18 @@ std::vector<CircleCandidate> FindCircleCandidates(const std::vector<float>& valu
           16.0f;
     }
   }
-  std::vector<float> gx(values.size(), 0.0f), gy(values.size(), 0.0f), mag(values.size(), 0.0f);
+  std::vector<float>& gx = scratch.gx;
+  std::vector<float>& gy = scratch.gy;
+  std::vector<float>& mag = scratch.mag;
+  gx.assign(values.size(), 0.0f);
+  gy.assign(values.size(), 0.0f);
+  mag.assign(values.size(), 0.0f);
   for (int y = 1; y < h - 1; ++y) {
     for (int x = 1; x < w - 1; ++x) {
       const size_t i = static_cast<size_t>(y) * w + x;
       gx[i] = 0.5f * (s[i + 1] - s[i - 1]);
       gy[i] = 0.5f * (s[i + w] - s[i - w]);
-      mag[i] = std::hypot(gx[i], gy[i]);
+      mag[i] = std::sqrt(gx[i] * gx[i] + gy[i] * gy[i]);
     }
   }
   // Thinned edges: gradient maxima along the (quantised) gradient direction.
@@ -147,7 +170,8 @@ std::vector<CircleCandidate> FindCircleCandidates(const std::vector<float>& valu
   // Centre votes, both sides of each edge pixel, in cells of dp x dp px.
   const int dp = search.max_radius_px > 48.0 ? 2 : 1;
   const int aw = (w + dp - 1) / dp, ah = (h + dp - 1) / dp;
-  std::vector<uint32_t> acc(static_cast<size_t>(aw) * ah, 0);
+  std::vector<uint32_t>& acc = scratch.acc;
+  acc.assign(static_cast<size_t>(aw) * ah, 0);
   const double r0 = search.min_radius_px, r1 = search.max_radius_px;
   for (const EdgePixel& e : edges) {
     for (int sign = -1; sign <= 1; sign += 2) {
@@ -161,7 +185,8 @@ std::vector<CircleCandidate> FindCircleCandidates(const std::vector<float>& valu
     }
   }
   // 3x3 sums, and their local maxima over 5x5 cells.
-  std::vector<uint32_t> sum(acc.size(), 0);
+  std::vector<uint32_t>& sum = scratch.sum;
+  sum.assign(acc.size(), 0);
   for (int y = 1; y < ah - 1; ++y) {
     for (int x = 1; x < aw - 1; ++x) {
       uint32_t t = 0;
@@ -383,7 +408,8 @@ ConsensusCircle FindConsensusCircle(const LumaSampler& luma, const Eigen::Vector
     for (const auto& [a, j] : local) {
       // Sub-sample position: a parabola through the peak and its neighbours.
       const double den = deriv[j - 1] - 2.0 * deriv[j] + deriv[j + 1];
-      const double delta = den < 0.0 ? std::clamp(0.5 * (deriv[j - 1] - deriv[j + 1]) / den, -0.5, 0.5) : 0.0;
+      const double delta =
+          den < 0.0 ? std::clamp(0.5 * (deriv[j - 1] - deriv[j + 1]) / den, -0.5, 0.5) : 0.0;
       peaks[i].push_back({center_px + (s0 + (j + delta) * h) * dir, a});
     }
   }
@@ -392,17 +418,28 @@ ConsensusCircle FindConsensusCircle(const LumaSampler& luma, const Eigen::Vector
     if (!peaks[i].empty()) rays_with_peaks.push_back(i);
   if (rays_with_peaks.size() < 8) return out;
 
-  auto tolerance = [&](double r) { return std::max(search.tolerance_px, search.tolerance_rel * r); };
+  auto tolerance = [&](double r) {
+    return std::max(search.tolerance_px, search.tolerance_rel * r);
+  };
   // Rays with an edge within the tolerance of the circle, and those edges.
   auto support = [&](const Eigen::Vector2d& c, double r, std::vector<Eigen::Vector2d>* pts) {
     const double tol = tolerance(r);
+    // |dist - r| <= tol without square roots: dist^2 within [(r-tol)^2, (r+tol)^2].
+    const double lo2 = std::max(0.0, r - tol) * std::max(0.0, r - tol);
+    const double hi2 = (r + tol) * (r + tol);
     int count = 0;
     for (int i : rays_with_peaks) {
-      double best = tol;
       const RayPeak* hit = nullptr;
+      double best = 0.0;
       for (const RayPeak& pk : peaks[i]) {
-        const double d = std::abs((pk.p - c).norm() - r);
-        if (d <= best) {
+        const double d2 = (pk.p - c).squaredNorm();
+        if (d2 < lo2 || d2 > hi2) continue;
+        if (pts == nullptr) {
+          hit = &pk;
+          break;
+        }
+        const double d = std::abs(std::sqrt(d2) - r);
+        if (hit == nullptr || d < best) {
           best = d;
           hit = &pk;
         }
@@ -462,7 +499,9 @@ ConsensusCircle FindConsensusCircle(const LumaSampler& luma, const Eigen::Vector
     if (distinct.size() >= 6) break;
   }
   if (getenv("MB_DEBUG")) {
-    for (const Hypothesis& d : distinct) fprintf(stderr, "   hyp c=(%.1f,%.1f) r=%.1f count=%d/%zu\n", d.c.x(), d.c.y(), d.r, d.count, rays_with_peaks.size());
+    for (const Hypothesis& d : distinct)
+      fprintf(stderr, "   hyp c=(%.1f,%.1f) r=%.1f count=%d/%zu\n", d.c.x(), d.c.y(), d.r, d.count,
+              rays_with_peaks.size());
   }
   const Hypothesis* chosen = &distinct.front();
   for (const Hypothesis& d : distinct) {
@@ -498,7 +537,8 @@ ConsensusCircle FindConsensusCircle(const LumaSampler& luma, const Eigen::Vector
   out.center_px = best_c;
   out.radius_px = best_r;
   out.in_frame = static_cast<double>(in) / n;
-  out.support = in > 0 ? std::min(1.0, static_cast<double>(support(best_c, best_r, nullptr)) / in) : 0.0;
+  out.support =
+      in > 0 ? std::min(1.0, static_cast<double>(support(best_c, best_r, nullptr)) / in) : 0.0;
   return out;
 }
 

@@ -58,15 +58,15 @@ std::vector<CircleCandidate> FindCircleCandidates(const std::vector<float>& valu
 // with candidates whose centre is off by a tenth of the radius and whose
 // radius by a quarter, which a local search along normals does not.
 struct ConsensusSearch {
-  double inner = 0.65;       // radial search range, times the candidate radius
+  double inner = 0.65;  // radial search range, times the candidate radius
   double outer = 1.35;
-  double sigma_px = 1.0;     // Gaussian smoothing along the rays (level px)
-  double step_px = 0.5;      // sample spacing along the rays (level px)
-  double min_strength = 0.0; // minimum |derivative| (value per px) of an edge
+  double sigma_px = 1.0;      // Gaussian smoothing along the rays (level px)
+  double step_px = 0.5;       // sample spacing along the rays (level px)
+  double min_strength = 0.0;  // minimum |derivative| (value per px) of an edge
   int num_rays = 360;
-  int peaks_per_ray = 4;     // the strongest edges kept on each ray
-  int hypotheses = 600;      // circles tried
-  uint32_t seed = 1;         // of the deterministic hypothesis sampler
+  int peaks_per_ray = 4;  // the strongest edges kept on each ray
+  int hypotheses = 600;   // circles tried
+  uint32_t seed = 1;      // of the deterministic hypothesis sampler
   // Distance (level px) within which an edge supports a circle: the larger
   // of this and tolerance_rel times the radius.
   double tolerance_px = 1.0;

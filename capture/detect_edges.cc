@@ -5,6 +5,7 @@
 #include <thread>
 
 #include <Eigen/Cholesky>
+#include <opencv2/core.hpp>
 
 #include "core/check.h"
 
@@ -18,6 +19,9 @@ constexpr double kMadToSigma = 1.4826;
 // kModelRange of the peak.
 constexpr double kModelRange = 1.2;
 constexpr double kModelMargin = 2.5;
+// ParallelFor gives each thread at least this many items (fewer do not pay
+// for starting a thread).
+constexpr size_t kMinItemsPerThread = 64;
 
 // Luminance of one pixel from the photo's channels (no decoding).
 inline float RawLuma(const float* px, int channels) {
@@ -66,41 +70,57 @@ const RimTables& Tables() {
   return tables;
 }
 
-// Residual sum of squares of the rim model with the outline at s0.
+// Residual sum of squares of the rim model with the outline at s0: the
+// least-squares fit of the blurred basis {1, t, Phi, ramp, cusp} (the span of
+// the model's two sides, t = s - s0) to the profile.
 double RimModelSse(const std::vector<double>& profile, double s_first, double step, double s0,
                    double sigma, bool* ok) {
   const RimTables& tb = Tables();
-  Eigen::Matrix<double, 5, 5> ata = Eigen::Matrix<double, 5, 5>::Zero();
-  Eigen::Matrix<double, 5, 1> atb = Eigen::Matrix<double, 5, 1>::Zero();
+  // The upper triangle of A^T A, A^T b and b^T b, accumulated by hand (this
+  // is the detector's innermost loop).
+  double m[5][5] = {};
+  double atb[5] = {};
   double btb = 0.0;
   const double sqrt_sigma = std::sqrt(sigma);
-  Eigen::Matrix<double, 5, 1> a;
+  const double inv_sigma = 1.0 / sigma;
   for (size_t j = 0; j < profile.size(); ++j) {
     const double t = s_first + j * step - s0;
-    const double x = t / sigma;
-    double cusp;
+    const double x = t * inv_sigma;
+    double ph, rp, cusp;
     if (x < -kTableMax) {
+      ph = 0.0;
+      rp = 0.0;
       cusp = std::sqrt(-t);
     } else if (x > kTableMax) {
+      ph = 1.0;
+      rp = t;
       cusp = 0.0;
     } else {
-      cusp = sqrt_sigma * RimTables::Lookup(tb.cusp, x);
+      const double pos = (x + kTableMax) * kTableRes;
+      const int i = std::min(static_cast<int>(pos), static_cast<int>(tb.phi.size()) - 2);
+      const double f = pos - i;
+      ph = tb.phi[i] + f * (tb.phi[i + 1] - tb.phi[i]);
+      rp = sigma * (tb.ramp[i] + f * (tb.ramp[i + 1] - tb.ramp[i]));
+      cusp = sqrt_sigma * (tb.cusp[i] + f * (tb.cusp[i + 1] - tb.cusp[i]));
     }
-    const double ph = x < -kTableMax ? 0.0 : x > kTableMax ? 1.0 : RimTables::Lookup(tb.phi, x);
-    const double rp = x < -kTableMax  ? 0.0
-                      : x > kTableMax ? t
-                                      : sigma * RimTables::Lookup(tb.ramp, x);
-    a << ph, rp, 1.0 - ph, t - rp, cusp;
-    ata.noalias() += a * a.transpose();
-    atb.noalias() += a * profile[j];
-    btb += profile[j] * profile[j];
+    const double a[5] = {1.0, t, ph, rp, cusp};
+    const double y = profile[j];
+    for (int r = 0; r < 5; ++r) {
+      for (int c = r; c < 5; ++c) m[r][c] += a[r] * a[c];
+      atb[r] += a[r] * y;
+    }
+    btb += y * y;
   }
+  Eigen::Matrix<double, 5, 5> ata;
+  for (int r = 0; r < 5; ++r)
+    for (int c = r; c < 5; ++c) ata(r, c) = ata(c, r) = m[r][c];
+  const Eigen::Map<const Eigen::Matrix<double, 5, 1>> atb_v(atb);
   const Eigen::LDLT<Eigen::Matrix<double, 5, 5>> ldlt(ata);
   *ok = ldlt.info() == Eigen::Success;
   if (!*ok) return 0.0;
-  const Eigen::Matrix<double, 5, 1> c = ldlt.solve(atb);
+  const Eigen::Matrix<double, 5, 1> c = ldlt.solve(atb_v);
   *ok = c.allFinite();
-  return btb - c.dot(atb);
+  return btb - c.dot(atb_v);
 }
 
 }  // namespace
@@ -142,6 +162,25 @@ bool FitRimModel(const std::vector<double>& profile, double s_first, double step
   *s0 = best_s + (best - 2 + std::clamp(delta, -0.5, 0.5)) * kFine;
   if (sse_out != nullptr) *sse_out = sse[best];
   return true;
+}
+
+void ParallelFor(size_t n, int threads, const std::function<void(size_t, size_t)>& fn,
+                 size_t min_items_per_thread) {
+  if (n == 0) return;
+  const size_t t = std::min<size_t>(
+      std::max(threads, 1), std::max<size_t>(1, n / std::max<size_t>(1, min_items_per_thread)));
+  if (t <= 1) {
+    fn(0, n);
+    return;
+  }
+  // OpenCV's pool keeps its threads (and their scratch memory) between
+  // calls; each stripe is one contiguous range whatever thread runs it.
+  cv::parallel_for_(
+      cv::Range(0, static_cast<int>(t)),
+      [&](const cv::Range& r) {
+        for (int i = r.start; i < r.end; ++i) fn(n * i / t, n * (i + 1) / t);
+      },
+      static_cast<double>(t));
 }
 
 double LumaSampler::Sample(double x, double y) const {
@@ -222,16 +261,8 @@ LumaPlane BlockAverageLuma(const Image& photo, int factor, int threads) {
       for (int x = 0; x < out.w; ++x) dst[x] = acc[x] * norm;
     }
   };
-  const int n = std::max(1, std::min(threads, out.h));
-  if (n == 1) {
-    rows(0, out.h);
-  } else {
-    std::vector<std::thread> pool;
-    for (int t = 0; t < n; ++t) {
-      pool.emplace_back(rows, out.h * t / n, out.h * (t + 1) / n);
-    }
-    for (std::thread& th : pool) th.join();
-  }
+  ParallelFor(static_cast<size_t>(out.h), threads,
+              [&](size_t b, size_t e) { rows(static_cast<int>(b), static_cast<int>(e)); });
   return out;
 }
 
@@ -304,92 +335,97 @@ std::vector<EdgeHit> FindEdgesAlongNormals(const LumaSampler& luma,
       search.prior_sigma_px > 0.0 ? 1.0 / (search.prior_sigma_px * search.prior_sigma_px) : 0.0;
 
   std::vector<EdgeHit> hits(points.size());
-  std::vector<double> profile(len);
-  std::vector<double> deriv(len);
-  std::vector<double> model;
-  for (size_t n = 0; n < points.size(); ++n) {
-    EdgeHit& hit = hits[n];
-    const Eigen::Vector2d& p = points[n];
-    const Eigen::Vector2d& dir = normals[n];
-    if (!luma.Inside(p.x(), p.y())) continue;
-    hit.in_frame = true;
-    // The contiguous run of samples inside the frame around the prediction.
-    int lo = m, hi = m;
-    profile[m] = luma.Sample(p.x(), p.y());
-    while (lo > 0) {
-      const Eigen::Vector2d q = p + ((lo - 1 - m) * h) * dir;
-      if (!luma.Inside(q.x(), q.y())) break;
-      --lo;
-      profile[lo] = luma.Sample(q.x(), q.y());
-    }
-    while (hi < len - 1) {
-      const Eigen::Vector2d q = p + ((hi + 1 - m) * h) * dir;
-      if (!luma.Inside(q.x(), q.y())) break;
-      ++hi;
-      profile[hi] = luma.Sample(q.x(), q.y());
-    }
-    // Derivative where the whole kernel fits, within the search window.
-    const int d_lo = std::max(lo + k_radius, m - s_radius);
-    const int d_hi = std::min(hi - k_radius, m + s_radius);
-    if (d_hi - d_lo < 2) continue;
-    for (int j = d_lo; j <= d_hi; ++j) {
-      double s = 0.0;
-      for (int i = -k_radius; i <= k_radius; ++i) s += kernel[i + k_radius] * profile[j + i];
-      deriv[j] = s;
-    }
-    int best = -1;
-    double best_score = 0.0;
-    for (int j = d_lo + 1; j < d_hi; ++j) {
-      const double a = std::abs(deriv[j]);
-      if (a < search.min_strength) continue;
-      if (!(a >= std::abs(deriv[j - 1]) && a > std::abs(deriv[j + 1]))) continue;
-      const double d = (j - m) * h;
-      if (std::abs(d) > search.search_px) continue;
-      const double score = a * std::exp(-0.5 * d * d * prior_inv_var);
-      if (score > best_score) {
-        best_score = score;
-        best = j;
+  // Each normal is independent: contiguous ranges per thread, the same
+  // result for any thread count.
+  auto range = [&](size_t n_begin, size_t n_end) {
+    std::vector<double> profile(len);
+    std::vector<double> deriv(len);
+    std::vector<double> model;
+    for (size_t n = n_begin; n < n_end; ++n) {
+      EdgeHit& hit = hits[n];
+      const Eigen::Vector2d& p = points[n];
+      const Eigen::Vector2d& dir = normals[n];
+      if (!luma.Inside(p.x(), p.y())) continue;
+      hit.in_frame = true;
+      // The contiguous run of samples inside the frame around the prediction.
+      int lo = m, hi = m;
+      profile[m] = luma.Sample(p.x(), p.y());
+      while (lo > 0) {
+        const Eigen::Vector2d q = p + ((lo - 1 - m) * h) * dir;
+        if (!luma.Inside(q.x(), q.y())) break;
+        --lo;
+        profile[lo] = luma.Sample(q.x(), q.y());
       }
-    }
-    if (best < 0) continue;
-    const double g0 = deriv[best];
-    const double gm = deriv[best - 1];
-    const double gp = deriv[best + 1];
-    double delta = 0.0;
-    if (gm * g0 > 0.0 && gp * g0 > 0.0) {
-      // Gaussian through three samples: a parabola through their logs.
-      const double lm = std::log(std::abs(gm)), l0 = std::log(std::abs(g0)),
-                   lp = std::log(std::abs(gp));
-      const double den = lm - 2.0 * l0 + lp;
-      if (den < 0.0) delta = 0.5 * (lm - lp) / den;
-    } else {
-      const double am = std::abs(gm), a0 = std::abs(g0), ap = std::abs(gp);
-      const double den = am - 2.0 * a0 + ap;
-      if (den < 0.0) delta = 0.5 * (am - ap) / den;
-    }
-    delta = std::clamp(delta, -0.5, 0.5);
-    hit.found = true;
-    hit.offset_px = (best - m + delta) * h;
-    if (search.model_psf_sigma_px > 0.0) {
-      // The rim model on the raw samples around the peak.
-      const double half = kModelRange + kModelMargin;
-      const int j0 = std::max(lo, static_cast<int>(std::floor(m + (hit.offset_px - half) / h)));
-      const int j1 = std::min(hi, static_cast<int>(std::ceil(m + (hit.offset_px + half) / h)));
-      if (j1 - j0 >= 8) {
-        model.assign(profile.begin() + j0, profile.begin() + j1 + 1);
-        double s0 = 0.0, sse = 0.0;
-        if (FitRimModel(model, (j0 - m) * h, h, hit.offset_px, kModelRange,
-                        search.model_psf_sigma_px, &s0, &sse) &&
-            std::abs(s0) <= search.search_px) {
-          hit.offset_px = s0;
-          hit.model_sse = sse;
+      while (hi < len - 1) {
+        const Eigen::Vector2d q = p + ((hi + 1 - m) * h) * dir;
+        if (!luma.Inside(q.x(), q.y())) break;
+        ++hi;
+        profile[hi] = luma.Sample(q.x(), q.y());
+      }
+      // Derivative where the whole kernel fits, within the search window.
+      const int d_lo = std::max(lo + k_radius, m - s_radius);
+      const int d_hi = std::min(hi - k_radius, m + s_radius);
+      if (d_hi - d_lo < 2) continue;
+      for (int j = d_lo; j <= d_hi; ++j) {
+        double s = 0.0;
+        for (int i = -k_radius; i <= k_radius; ++i) s += kernel[i + k_radius] * profile[j + i];
+        deriv[j] = s;
+      }
+      int best = -1;
+      double best_score = 0.0;
+      for (int j = d_lo + 1; j < d_hi; ++j) {
+        const double a = std::abs(deriv[j]);
+        if (a < search.min_strength) continue;
+        if (!(a >= std::abs(deriv[j - 1]) && a > std::abs(deriv[j + 1]))) continue;
+        const double d = (j - m) * h;
+        if (std::abs(d) > search.search_px) continue;
+        const double score = a * std::exp(-0.5 * d * d * prior_inv_var);
+        if (score > best_score) {
+          best_score = score;
+          best = j;
         }
       }
+      if (best < 0) continue;
+      const double g0 = deriv[best];
+      const double gm = deriv[best - 1];
+      const double gp = deriv[best + 1];
+      double delta = 0.0;
+      if (gm * g0 > 0.0 && gp * g0 > 0.0) {
+        // Gaussian through three samples: a parabola through their logs.
+        const double lm = std::log(std::abs(gm)), l0 = std::log(std::abs(g0)),
+                     lp = std::log(std::abs(gp));
+        const double den = lm - 2.0 * l0 + lp;
+        if (den < 0.0) delta = 0.5 * (lm - lp) / den;
+      } else {
+        const double am = std::abs(gm), a0 = std::abs(g0), ap = std::abs(gp);
+        const double den = am - 2.0 * a0 + ap;
+        if (den < 0.0) delta = 0.5 * (am - ap) / den;
+      }
+      delta = std::clamp(delta, -0.5, 0.5);
+      hit.found = true;
+      hit.offset_px = (best - m + delta) * h;
+      if (search.model_psf_sigma_px > 0.0) {
+        // The rim model on the raw samples around the peak.
+        const double half = kModelRange + kModelMargin;
+        const int j0 = std::max(lo, static_cast<int>(std::floor(m + (hit.offset_px - half) / h)));
+        const int j1 = std::min(hi, static_cast<int>(std::ceil(m + (hit.offset_px + half) / h)));
+        if (j1 - j0 >= 8) {
+          model.assign(profile.begin() + j0, profile.begin() + j1 + 1);
+          double s0 = 0.0, sse = 0.0;
+          if (FitRimModel(model, (j0 - m) * h, h, hit.offset_px, kModelRange,
+                          search.model_psf_sigma_px, &s0, &sse) &&
+              std::abs(s0) <= search.search_px) {
+            hit.offset_px = s0;
+            hit.model_sse = sse;
+          }
+        }
+      }
+      hit.point_px = p + hit.offset_px * dir;
+      hit.strength = std::abs(g0);
+      hit.contrast = g0 * std::sqrt(2.0 * M_PI) * search.sigma_px;
     }
-    hit.point_px = p + hit.offset_px * dir;
-    hit.strength = std::abs(g0);
-    hit.contrast = g0 * std::sqrt(2.0 * M_PI) * search.sigma_px;
-  }
+  };
+  ParallelFor(points.size(), search.threads, range, kMinItemsPerThread);
   return hits;
 }
 

@@ -7,6 +7,7 @@
 // (F - 1) / 2), so photo = F * level + (F - 1) / 2 on both axes (F = 1 is the
 // photo itself).
 
+#include <functional>
 #include <memory>
 #include <vector>
 
@@ -91,7 +92,14 @@ struct ProfileSearch {
   // raw profile, with this standard deviation of the point spread function
   // of the sampled image (px). 0: the peak of the smoothed derivative.
   double model_psf_sigma_px = 0.0;
+  int threads = 1;  // normals are split among this many threads
 };
+
+// Calls fn(begin, end) on contiguous ranges covering [0, n), on up to
+// `threads` threads (the calling one included) with at least
+// min_items_per_thread items each, and waits for them.
+void ParallelFor(size_t n, int threads, const std::function<void(size_t, size_t)>& fn,
+                 size_t min_items_per_thread = 1);
 
 struct EdgeHit {
   bool in_frame = false;                               // the predicted outline point can be sampled
