@@ -82,6 +82,16 @@ constexpr int kExtraRefined = 2;
 // change of the edge dominance in the last passes) is below this fraction of
 // min_confidence are dropped before the finer passes.
 constexpr double kCoarseScoreMargin = 0.8;
+// Passes on the photo's pixels prefer edges near the prediction: a Gaussian
+// weight of this many fine-level pixels (the coarser fit is good to half of
+// one).
+constexpr double kPhotoPriorPerFactor = 1.0;
+// Edge points with a clipped pixel within this many px along their normal
+// are dropped (the edge of the clipping, blurred by about a pixel).
+constexpr int kClipReachPx = 2;
+// A photo is clipped at its largest channel value if at least this fraction
+// of a sparse sample of its pixels reach it (8- and 16-bit photos decoded).
+constexpr double kMinClippedFraction = 1e-3;
 // Sanity bounds on a refined outline relative to its candidate.
 constexpr double kMaxAxisRatio = 3.0;
 constexpr double kMaxRadiusChange = 1.8;
@@ -154,6 +164,7 @@ struct Pyramid {
   std::vector<double> noise;      // per level, of its encoded values
   double white = 1.0;             // linear luminance encoded as 1
   double photo_noise = 0.0;       // of the photo's linear luminance
+  float clip_value = 0.0f;        // channel value of clipped pixels (0: none, HDR)
 };
 
 // sRGB encoding of v / white in [0, 1] through a table (linear
@@ -201,6 +212,32 @@ Pyramid BuildPyramid(const Image& photo, const DetectOptions& opt, int threads) 
   }
   for (const LumaPlane& p : pyr.levels) pyr.noise.push_back(detect_internal::EstimateNoiseSigma(p));
   return pyr;
+}
+
+// The value at which the photo's channels clip: the largest value found on a
+// sparse grid if enough pixels sit at it, else 0 (a linear HDR photo).
+float ClipValue(const Image& photo) {
+  const int step = std::max(
+      1, static_cast<int>(std::sqrt(static_cast<double>(photo.width) * photo.height / 250000.0)));
+  float max_v = 0.0f;
+  size_t at_max = 0, total = 0;
+  const int ch = std::min(photo.channels, 3);
+  for (int y = 0; y < photo.height; y += step) {
+    for (int x = 0; x < photo.width; x += step) {
+      const float* px = photo.pixels.data() + photo.index(x, y);
+      for (int c = 0; c < ch; ++c) {
+        ++total;
+        if (px[c] > max_v) {
+          max_v = px[c];
+          at_max = 1;
+        } else if (px[c] == max_v) {
+          ++at_max;
+        }
+      }
+    }
+  }
+  if (max_v <= 0.0f || static_cast<double>(at_max) < kMinClippedFraction * total) return 0.0f;
+  return max_v;
 }
 
 struct Candidate {
@@ -360,10 +397,27 @@ struct PassResult {
   bool circle = false;
 };
 
+// True if a pixel within kClipReachPx of p along the normal has a channel at
+// or above the clipping level.
+bool NearClipped(const Image& photo, const Eigen::Vector2d& p, const Eigen::Vector2d& normal,
+                 float clip_value) {
+  for (int k = -kClipReachPx; k <= kClipReachPx; ++k) {
+    const Eigen::Vector2d q = p + k * normal;
+    const int x = static_cast<int>(std::lround(q.x())), y = static_cast<int>(std::lround(q.y()));
+    if (x < 0 || y < 0 || x >= photo.width || y >= photo.height) continue;
+    const float* px = photo.pixels.data() + photo.index(x, y);
+    for (int c = 0; c < std::min(photo.channels, 3); ++c) {
+      if (px[c] >= clip_value) return true;
+    }
+  }
+  return false;
+}
+
 PassResult RefinePass(const LumaSampler& luma, const LumaPlane* plane, const Ellipse& photo_ellipse,
                       int min_normals, int max_normals, double search_px, double prior_px,
                       double sigma_px, double noise, const DetectOptions& opt,
-                      DetectTimings* timings, double psf_sigma = 0.0) {
+                      DetectTimings* timings, double psf_sigma = 0.0, const Image* photo = nullptr,
+                      float clip_value = 0.0f) {
   PassResult out;
   auto t0 = std::chrono::steady_clock::now();
   const Ellipse e = ToLevel(photo_ellipse, plane);
@@ -389,8 +443,17 @@ PassResult RefinePass(const LumaSampler& luma, const LumaPlane* plane, const Ell
   }
   const double min_strength = kRelativeStrength * MedianOf(strengths);
   std::vector<Eigen::Vector2d> level_points;
-  for (const EdgeHit& h : hits) {
-    if (h.found && h.strength >= min_strength) level_points.push_back(h.point_px);
+  for (size_t i = 0; i < hits.size(); ++i) {
+    const EdgeHit& h = hits[i];
+    if (!h.found || h.strength < min_strength) continue;
+    // An edge against clipped pixels is where the clipping ends, not the rim
+    // (which, reflecting what lies just behind the ball, is clipped too
+    // where the background is).
+    if (plane == nullptr && clip_value > 0.0f &&
+        NearClipped(*photo, h.point_px, nrm[i], clip_value)) {
+      continue;
+    }
+    level_points.push_back(h.point_px);
   }
   timings->edges_ms += MsSince(t0);
   t0 = std::chrono::steady_clock::now();
@@ -401,6 +464,33 @@ PassResult RefinePass(const LumaSampler& luma, const LumaPlane* plane, const Ell
   // The scale floor: 0.1 px on the photo, 0.05 level px on a level.
   fo.min_scale_px = plane == nullptr ? 0.1 : 0.05;
   EllipseFitResult fit = detect_internal::FitEllipseRobust(level_points, e, fo);
+  if (fit.ok && !out.circle) {
+    // Model choice on the ellipse's inliers: the ellipse's two extra
+    // parameters must pay for themselves by the Bayesian information
+    // criterion (n ln(RSS / n) + k ln n). On a short or noisy arc a free
+    // ellipse fits noise, and the circle is the better outline.
+    EllipseFitOptions co = fo;
+    co.circle_only = true;
+    EllipseFitResult cfit = detect_internal::FitEllipseRobust(level_points, e, co);
+    if (cfit.ok) {
+      double rss_e = 0.0, rss_c = 0.0;
+      int n_in = 0;
+      for (size_t i = 0; i < level_points.size(); ++i) {
+        if (std::abs(fit.residuals_px[i]) > fit.threshold_px) continue;
+        ++n_in;
+        rss_e += fit.residuals_px[i] * fit.residuals_px[i];
+        rss_c += cfit.residuals_px[i] * cfit.residuals_px[i];
+      }
+      if (n_in > 8) {
+        const double bic_e = n_in * std::log(std::max(rss_e, 1e-300) / n_in) + 5.0 * std::log(n_in);
+        const double bic_c = n_in * std::log(std::max(rss_c, 1e-300) / n_in) + 3.0 * std::log(n_in);
+        if (bic_c <= bic_e) {
+          fit = std::move(cfit);
+          out.circle = true;
+        }
+      }
+    }
+  }
   timings->fit_ms += MsSince(t0);
   if (!fit.ok) return out;
   const double f = plane == nullptr ? 1.0 : plane->factor;
@@ -606,8 +696,12 @@ std::optional<DetectedBall> RefineCandidate(const PhotoLuma& photo_luma, const P
   for (int i = 0; i < opt.refine_iterations; ++i) {
     const double search =
         i == 0 ? std::max(2.5, 1.0 * fine_factor + 1.0) : std::max(2.0, 2.0 * sigma);
-    pass = RefinePass(photo_luma, nullptr, e, 360, opt.max_normals, search, 0.0, sigma,
-                      pyr.photo_noise, opt, timings, i + 1 == opt.refine_iterations ? psf : 0.0);
+    // The prior keeps a pass where the rim has little contrast (it reflects
+    // what lies just behind the ball) from following texture inside.
+    pass =
+        RefinePass(photo_luma, nullptr, e, 360, opt.max_normals, search,
+                   kPhotoPriorPerFactor * fine_factor, sigma, pyr.photo_noise, opt, timings,
+                   i + 1 == opt.refine_iterations ? psf : 0.0, &photo_luma.photo(), pyr.clip_value);
     if (!pass.ok || !Plausible(pass.ellipse, cand)) return std::nullopt;
     e = pass.ellipse;
   }
@@ -766,6 +860,7 @@ DetectResult DetectBalls(const Image& photo, const DetectOptions& options) {
   const PhotoLuma photo_luma(photo);
   pyr.photo_noise = detect_internal::EstimateNoiseSigma(photo_luma);
   result.noise_sigma = pyr.photo_noise;
+  pyr.clip_value = ClipValue(photo);
   result.timings.pyramid_ms = MsSince(t0);
 
   t0 = std::chrono::steady_clock::now();

@@ -79,8 +79,8 @@ struct DetectOptions {
   double min_confidence = 0.35;
   // The pyramid is halved until its long side is at most this (px); large
   // balls are found on that coarsest level, smaller ones on finer levels.
-  // Default 192; in [64, 4096].
-  int coarse_size_px = 192;
+  // Default 128; in [64, 4096].
+  int coarse_size_px = 128;
   // Normals sampled around the outline at the photo's resolution (about one
   // per pixel of perimeter, at least 360, at most this). Default 2000; in [64, 20000].
   int max_normals = 2000;

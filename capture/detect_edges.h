@@ -63,6 +63,7 @@ class PhotoLuma final : public LumaSampler {
   int width() const override { return photo_.width; }
   int height() const override { return photo_.height; }
   float At(int x, int y) const override;
+  const Image& photo() const { return photo_; }
 
  private:
   float Decode(float v) const;
