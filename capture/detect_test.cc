@@ -44,6 +44,13 @@ constexpr double kEllipticalAxesTolPx = 0.3;
 // of the radius plus 3 px (the annotations are hand-placed on the originals).
 constexpr double kAnnotationRelTol = 0.01;
 constexpr double kAnnotationAbsTolPx = 3.0;
+// The environment itself seen behind the ball: the rim reflects what lies
+// just behind the ball, so it has little contrast against a plain wall and
+// none where both sides clip. Measured 0.18 px (centre) and 0.28 px (axes)
+// on the scene below; the 0.2 px target for partial outlines is not
+// met on such scenes (about 0.7 px on larger balls against the same wall),
+// so this guards the figure reached, not the target.
+constexpr double kLowContrastRimTolPx = 0.5;
 // Exact synthetic points: the fit reproduces the ellipse to rounding.
 constexpr double kExactFitTolPx = 1e-6;
 
@@ -285,6 +292,31 @@ TEST(DetectBallsTest, StronglyEllipticalOutlineNearTheCornerOfAWideLens) {
   // The major axis points at the principal point (DESIGN.md section 4).
   EXPECT_NEAR(b.ellipse.angle_deg, truth.angle_deg, 1.0);
   EXPECT_LE(Compare(b, truth).axes, kEllipticalAxesTolPx);
+}
+
+TEST(DetectBallsTest, EnvironmentBehindTheBall) {
+  // A real environment (samples/hdri/courtyard.exr, CC0) both reflected and
+  // seen directly around the ball; 8-bit, noisy, sun-lit wall behind it.
+  synth::Scene s = ChromeScene(480, 360, 40.0, Eigen::Vector2d(240.3, 180.6), 1.0, 1);
+  s.ball.center_in_cam = synth::BallCenterFromPixel(s, Eigen::Vector2d(240.3, 180.6), 4.0, 1.0);
+  s.env.source = synth::EnvSource::kFile;
+  s.env.file = (fs::path(MB_TEST_DATA_DIR).parent_path().parent_path() / "samples" / "hdri" /
+                "courtyard.exr")
+                   .string();
+  s.env.rotation.yaw_deg = 30.0;
+  s.background.kind = synth::BackgroundKind::kEnv;
+  s.sensor.gain = 1.0;
+  s.sensor.exposure_times_s = {0.5};
+  s.render.supersample = 2;
+  const Ellipse truth = TruthEllipse(s);
+  ASSERT_GT(truth.semi_minor_px, 150.0);
+  const DetectResult r = DetectBalls(RenderPhoto(s));
+  ASSERT_GE(r.balls.size(), 1u);
+  const Errors e = Compare(r.balls[0], truth);
+  RecordProperty("center_err_px", std::to_string(e.center));
+  RecordProperty("axes_err_px", std::to_string(e.axes));
+  EXPECT_LE(e.center, kLowContrastRimTolPx);
+  EXPECT_LE(e.axes, kLowContrastRimTolPx);
 }
 
 TEST(DetectBallsTest, ChromeBallIsRankedBeforeAGreyBall) {
