@@ -3,7 +3,10 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdio>
+#include <cstdlib>
 #include <sstream>
+#include <thread>
 
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
@@ -27,10 +30,12 @@ using detect_internal::ProfileSearch;
 
 namespace {
 
-// The fine level's long side (px): one pass over the photo makes it, and it
-// is the finest level searched for small balls (a 16 px ball is 4 px there on
-// a 24 MP photo).
-constexpr int kFineMaxSide = 2048;
+// The fine level's long side (px): one pass over the photo averages it into
+// F x F blocks, F = ceil(long side / this), and it is the finest level
+// searched for candidates (a ball of 4 F photo px is 4 px there: 24 px on a
+// 24 MP photo). Every photo of a scene, whatever its resolution, is searched
+// on about the same levels.
+constexpr int kFineMaxSide = 1024;
 // The pyramid stops halving when the short side would drop below this (px).
 constexpr int kMinLevelShortSide = 24;
 // Circle voting on a level looks for radii of at least this many level px
@@ -66,6 +71,27 @@ constexpr double kLevelSearchPx = 3.0;
 // Passes on the candidate's level, where an outline that is far from its
 // candidate circle (a strongly elliptical one) grows into shape.
 constexpr int kCandidateLevelPasses = 4;
+// The consensus search runs on the coarsest level where the candidate has at
+// least this radius (level px): enough rays and pixels to tell the outline
+// from concentric rings, few enough samples to stay cheap.
+constexpr double kConsensusLevelRadius = 96.0;
+// Candidates refined on the photo's pixels beyond the balls requested (the
+// ranking before that stage is on coarse measures).
+constexpr int kExtraRefined = 2;
+// Candidates whose coarse score (an upper bound of the confidence, up to the
+// change of the edge dominance in the last passes) is below this fraction of
+// min_confidence are dropped before the finer passes.
+constexpr double kCoarseScoreMargin = 0.8;
+// Passes on the photo's pixels prefer edges near the prediction: a Gaussian
+// weight of this many fine-level pixels (the coarser fit is good to half of
+// one).
+constexpr double kPhotoPriorPerFactor = 1.0;
+// Edge points with a clipped pixel within this many px along their normal
+// are dropped (the edge of the clipping, blurred by about a pixel).
+constexpr int kClipReachPx = 2;
+// A photo is clipped at its largest channel value if at least this fraction
+// of a sparse sample of its pixels reach it (8- and 16-bit photos decoded).
+constexpr double kMinClippedFraction = 1e-3;
 // Sanity bounds on a refined outline relative to its candidate.
 constexpr double kMaxAxisRatio = 3.0;
 constexpr double kMaxRadiusChange = 1.8;
@@ -89,6 +115,9 @@ constexpr double kChromeThreshold = 0.5;
 // 0.5 px is a sharp render sampled bilinearly (box 1/12 + tent 1/6 px^2).
 constexpr double kBlurCandidates[] = {0.5, 0.7, 1.0, 1.4, 2.0, 3.0};
 constexpr int kBlurProfiles = 120;
+
+// DetectOptions::threads, 0 meaning 2 (this project's target machine).
+int WorkerThreads(const DetectOptions& opt) { return opt.threads > 0 ? opt.threads : 2; }
 
 double MsSince(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
@@ -135,6 +164,7 @@ struct Pyramid {
   std::vector<double> noise;      // per level, of its encoded values
   double white = 1.0;             // linear luminance encoded as 1
   double photo_noise = 0.0;       // of the photo's linear luminance
+  float clip_value = 0.0f;        // channel value of clipped pixels (0: none, HDR)
 };
 
 // sRGB encoding of v / white in [0, 1] through a table (linear
@@ -161,8 +191,7 @@ class SrgbEncoder {
 Pyramid BuildPyramid(const Image& photo, const DetectOptions& opt, int threads) {
   Pyramid pyr;
   const int long_side = std::max(photo.width, photo.height);
-  int factor = 1;
-  while (long_side / factor > kFineMaxSide) factor *= 2;
+  const int factor = std::max(1, (long_side + kFineMaxSide - 1) / kFineMaxSide);
   pyr.levels.push_back(detect_internal::BlockAverageLuma(photo, factor, threads));
   while (std::max(pyr.levels.back().w, pyr.levels.back().h) > opt.coarse_size_px &&
          std::min(pyr.levels.back().w, pyr.levels.back().h) >= 2 * kMinLevelShortSide) {
@@ -185,11 +214,38 @@ Pyramid BuildPyramid(const Image& photo, const DetectOptions& opt, int threads) 
   return pyr;
 }
 
+// The value at which the photo's channels clip: the largest value found on a
+// sparse grid if enough pixels sit at it, else 0 (a linear HDR photo).
+float ClipValue(const Image& photo) {
+  const int step = std::max(
+      1, static_cast<int>(std::sqrt(static_cast<double>(photo.width) * photo.height / 250000.0)));
+  float max_v = 0.0f;
+  size_t at_max = 0, total = 0;
+  const int ch = std::min(photo.channels, 3);
+  for (int y = 0; y < photo.height; y += step) {
+    for (int x = 0; x < photo.width; x += step) {
+      const float* px = photo.pixels.data() + photo.index(x, y);
+      for (int c = 0; c < ch; ++c) {
+        ++total;
+        if (px[c] > max_v) {
+          max_v = px[c];
+          at_max = 1;
+        } else if (px[c] == max_v) {
+          ++at_max;
+        }
+      }
+    }
+  }
+  if (max_v <= 0.0f || static_cast<double>(at_max) < kMinClippedFraction * total) return 0.0f;
+  return max_v;
+}
+
 struct Candidate {
   Eigen::Vector2d center_px = Eigen::Vector2d::Zero();
   double radius_px = 0.0;
   double score = 0.0;
-  int level = 0;  // pyramid level it was found on (where refinement starts)
+  int level = 0;       // pyramid level it was found on (where refinement starts)
+  bool quota = false;  // one of its level's best few
 };
 
 bool InsideRegion(const DetectOptions& opt, const Eigen::Vector2d& c) {
@@ -207,7 +263,7 @@ bool AgreesWithHint(const DetectOptions& opt, const Eigen::Vector2d& c, double r
 }
 
 std::vector<Candidate> FindCandidates(const Pyramid& pyr, const DetectOptions& opt,
-                                      int photo_long_side) {
+                                      int photo_long_side, int threads) {
   std::vector<Candidate> all;
   const int num_levels = static_cast<int>(pyr.levels.size());
   double max_r = opt.max_radius_px > 0.0 ? opt.max_radius_px : photo_long_side;
@@ -217,6 +273,8 @@ std::vector<Candidate> FindCandidates(const Pyramid& pyr, const DetectOptions& o
     min_r = std::max(min_r, opt.hint->radius_px / 1.5);
   }
   // Coarsest level first; a finer level only for radii the coarser missed.
+  std::vector<int> search_levels;
+  std::vector<detect_internal::CandidateSearch> searches;
   for (int li = num_levels - 1; li >= 0; --li) {
     const LumaPlane& plane = pyr.levels[li];
     const double f = plane.factor;
@@ -230,23 +288,57 @@ std::vector<Candidate> FindCandidates(const Pyramid& pyr, const DetectOptions& o
       // pixel noise; an edge pixel stands well above that.
       cs.min_gradient = std::max(kMinEdgeGradient, kEdgeGradientSnr * 0.3 * pyr.noise[li]);
       cs.max_edge_pixels = std::max(20000, plane.w * plane.h / 8);
-      const std::vector<detect_internal::CircleCandidate> found =
-          detect_internal::FindCircleCandidates(plane.values, plane.w, plane.h, cs);
-      int taken = 0;
-      for (const detect_internal::CircleCandidate& c : found) {
-        Candidate cand;
-        cand.center_px = plane.ToPhoto(c.center_px);
-        cand.radius_px = c.radius_px * f;
-        cand.level = li;
-        cand.score = c.score;
-        if (!InsideRegion(opt, cand.center_px)) continue;
-        if (!AgreesWithHint(opt, cand.center_px, cand.radius_px)) continue;
-        // Each level's best few are refined whatever the other levels found.
-        if (taken++ < kCandidatesPerLevel) cand.score += kLevelQuotaBonus;
-        all.push_back(cand);
-      }
+      search_levels.push_back(li);
+      searches.push_back(cs);
     }
     if (min_r / f >= level_min) break;  // the levels so far cover the smallest radius
+  }
+  // The levels are independent; the finest (the largest) on one thread, the
+  // others on the rest.
+  std::vector<std::vector<detect_internal::CircleCandidate>> found(search_levels.size());
+  auto search = [&](size_t b, size_t e) {
+    for (size_t k = b; k < e; ++k) {
+      const LumaPlane& plane = pyr.levels[search_levels[k]];
+      const auto tt = std::chrono::steady_clock::now();
+      found[k] = detect_internal::FindCircleCandidates(plane.values, plane.w, plane.h, searches[k]);
+      if (getenv("MB_DEBUG"))
+        fprintf(stderr, "level %d %dx%d r %.1f-%.1f: %.1f ms\n", search_levels[k], plane.w, plane.h,
+                searches[k].min_radius_px, searches[k].max_radius_px, MsSince(tt));
+    }
+  };
+  // Two tasks: the finest level (the largest) and all the others.
+  const size_t n_levels = search_levels.size();
+  if (threads > 1 && n_levels > 1) {
+    detect_internal::ParallelFor(2, 2, [&](size_t b, size_t e) {
+      for (size_t task = b; task < e; ++task) {
+        if (task == 0)
+          search(n_levels - 1, n_levels);
+        else
+          search(0, n_levels - 1);
+      }
+    });
+  } else {
+    search(0, n_levels);
+  }
+  for (size_t k = 0; k < search_levels.size(); ++k) {
+    const int li = search_levels[k];
+    const LumaPlane& plane = pyr.levels[li];
+    int taken = 0;
+    for (const detect_internal::CircleCandidate& c : found[k]) {
+      Candidate cand;
+      cand.center_px = plane.ToPhoto(c.center_px);
+      cand.radius_px = c.radius_px * plane.factor;
+      cand.level = li;
+      cand.score = c.score;
+      if (!InsideRegion(opt, cand.center_px)) continue;
+      if (!AgreesWithHint(opt, cand.center_px, cand.radius_px)) continue;
+      // Each level's best few are refined whatever the other levels found.
+      if (taken++ < kCandidatesPerLevel) {
+        cand.score += kLevelQuotaBonus;
+        cand.quota = true;
+      }
+      all.push_back(cand);
+    }
   }
   if (opt.hint) {
     Candidate h;
@@ -275,8 +367,9 @@ std::vector<Candidate> FindCandidates(const Pyramid& pyr, const DetectOptions& o
         break;
       }
     }
+    // The levels' quotas are always kept: the voting scores of levels do not compare.
+    if (kept.size() >= limit && !c.quota) break;
     if (!dup) kept.push_back(c);
-    if (kept.size() >= limit) break;
   }
   return kept;
 }
@@ -304,10 +397,27 @@ struct PassResult {
   bool circle = false;
 };
 
+// True if a pixel within kClipReachPx of p along the normal has a channel at
+// or above the clipping level.
+bool NearClipped(const Image& photo, const Eigen::Vector2d& p, const Eigen::Vector2d& normal,
+                 float clip_value) {
+  for (int k = -kClipReachPx; k <= kClipReachPx; ++k) {
+    const Eigen::Vector2d q = p + k * normal;
+    const int x = static_cast<int>(std::lround(q.x())), y = static_cast<int>(std::lround(q.y()));
+    if (x < 0 || y < 0 || x >= photo.width || y >= photo.height) continue;
+    const float* px = photo.pixels.data() + photo.index(x, y);
+    for (int c = 0; c < std::min(photo.channels, 3); ++c) {
+      if (px[c] >= clip_value) return true;
+    }
+  }
+  return false;
+}
+
 PassResult RefinePass(const LumaSampler& luma, const LumaPlane* plane, const Ellipse& photo_ellipse,
                       int min_normals, int max_normals, double search_px, double prior_px,
                       double sigma_px, double noise, const DetectOptions& opt,
-                      DetectTimings* timings, double psf_sigma = 0.0) {
+                      DetectTimings* timings, double psf_sigma = 0.0, const Image* photo = nullptr,
+                      float clip_value = 0.0f) {
   PassResult out;
   auto t0 = std::chrono::steady_clock::now();
   const Ellipse e = ToLevel(photo_ellipse, plane);
@@ -323,6 +433,8 @@ PassResult RefinePass(const LumaSampler& luma, const LumaPlane* plane, const Ell
   s.prior_sigma_px = prior_px;
   s.min_strength = kEdgeSnr * detect_internal::DerivativeNoiseSigma(noise, sigma_px);
   s.model_psf_sigma_px = psf_sigma;
+  // Threads pay off for the long profiles on the photo's pixels only.
+  s.threads = plane == nullptr ? WorkerThreads(opt) : 1;
   const std::vector<EdgeHit> hits = detect_internal::FindEdgesAlongNormals(luma, pts, nrm, s);
   std::vector<double> strengths;
   for (const EdgeHit& h : hits) {
@@ -331,8 +443,17 @@ PassResult RefinePass(const LumaSampler& luma, const LumaPlane* plane, const Ell
   }
   const double min_strength = kRelativeStrength * MedianOf(strengths);
   std::vector<Eigen::Vector2d> level_points;
-  for (const EdgeHit& h : hits) {
-    if (h.found && h.strength >= min_strength) level_points.push_back(h.point_px);
+  for (size_t i = 0; i < hits.size(); ++i) {
+    const EdgeHit& h = hits[i];
+    if (!h.found || h.strength < min_strength) continue;
+    // An edge against clipped pixels is where the clipping ends, not the rim
+    // (which, reflecting what lies just behind the ball, is clipped too
+    // where the background is).
+    if (plane == nullptr && clip_value > 0.0f &&
+        NearClipped(*photo, h.point_px, nrm[i], clip_value)) {
+      continue;
+    }
+    level_points.push_back(h.point_px);
   }
   timings->edges_ms += MsSince(t0);
   t0 = std::chrono::steady_clock::now();
@@ -343,6 +464,33 @@ PassResult RefinePass(const LumaSampler& luma, const LumaPlane* plane, const Ell
   // The scale floor: 0.1 px on the photo, 0.05 level px on a level.
   fo.min_scale_px = plane == nullptr ? 0.1 : 0.05;
   EllipseFitResult fit = detect_internal::FitEllipseRobust(level_points, e, fo);
+  if (fit.ok && !out.circle) {
+    // Model choice on the ellipse's inliers: the ellipse's two extra
+    // parameters must pay for themselves by the Bayesian information
+    // criterion (n ln(RSS / n) + k ln n). On a short or noisy arc a free
+    // ellipse fits noise, and the circle is the better outline.
+    EllipseFitOptions co = fo;
+    co.circle_only = true;
+    EllipseFitResult cfit = detect_internal::FitEllipseRobust(level_points, e, co);
+    if (cfit.ok) {
+      double rss_e = 0.0, rss_c = 0.0;
+      int n_in = 0;
+      for (size_t i = 0; i < level_points.size(); ++i) {
+        if (std::abs(fit.residuals_px[i]) > fit.threshold_px) continue;
+        ++n_in;
+        rss_e += fit.residuals_px[i] * fit.residuals_px[i];
+        rss_c += cfit.residuals_px[i] * cfit.residuals_px[i];
+      }
+      if (n_in > 8) {
+        const double bic_e = n_in * std::log(std::max(rss_e, 1e-300) / n_in) + 5.0 * std::log(n_in);
+        const double bic_c = n_in * std::log(std::max(rss_c, 1e-300) / n_in) + 3.0 * std::log(n_in);
+        if (bic_c <= bic_e) {
+          fit = std::move(cfit);
+          out.circle = true;
+        }
+      }
+    }
+  }
   timings->fit_ms += MsSince(t0);
   if (!fit.ok) return out;
   const double f = plane == nullptr ? 1.0 : plane->factor;
@@ -369,7 +517,7 @@ bool Plausible(const Ellipse& e, const Candidate& c) {
 // The blur (standard deviation of a Gaussian PSF, px) of the photo at the
 // outline: the one among kBlurCandidates under which the rim model fits a
 // subset of the profiles best.
-double EstimateRimBlur(const PhotoLuma& luma, const Ellipse& e, const Pyramid& pyr,
+double EstimateRimBlur(const PhotoLuma& luma, const Ellipse& e, const Pyramid& pyr, int threads,
                        DetectTimings* timings) {
   const auto t0 = std::chrono::steady_clock::now();
   std::vector<Eigen::Vector2d> pts, nrm;
@@ -385,6 +533,7 @@ double EstimateRimBlur(const PhotoLuma& luma, const Ellipse& e, const Pyramid& p
   std::vector<std::vector<EdgeHit>> all;
   for (double b : kBlurCandidates) {
     s.model_psf_sigma_px = b;
+    s.threads = threads;
     all.push_back(detect_internal::FindEdgesAlongNormals(luma, pts, nrm, s));
   }
   for (size_t k = 0; k < all.size(); ++k) {
@@ -472,24 +621,61 @@ double ReflectedDetail(const Pyramid& pyr, const Ellipse& e) {
   return std::max(0.0, spread - 4.0 * pyr.noise[li]);
 }
 
-std::optional<DetectedBall> RefineCandidate(const PhotoLuma& photo_luma, const Pyramid& pyr,
-                                            const Candidate& cand, const DetectOptions& opt,
-                                            DetectTimings* timings) {
-  Ellipse e = Circle(cand.center_px, cand.radius_px);
+// A candidate after the consensus search and the passes on its level: the
+// outline to refine, and what ranks it before the costly passes.
+struct CoarseBall {
+  Candidate cand;   // the consensus circle (photo px) and its level
+  Ellipse ellipse;  // after the passes on the level (photo px)
+  double dominance = 0.0;
+  double in_frame = 0.0;
+  double score = 0.0;   // dominance, less for balls mostly outside the frame
+  double detail = 0.0;  // ReflectedDetail
+  bool is_chrome = false;
+};
+
+std::optional<CoarseBall> CoarseStage(const Pyramid& pyr, const Candidate& cand,
+                                      const DetectOptions& opt, DetectTimings* timings) {
+  auto t0 = std::chrono::steady_clock::now();
+  int li = 0;
+  const LumaPlane& plane = LevelForRadius(pyr, cand.radius_px, kConsensusLevelRadius, &li);
+  detect_internal::ConsensusSearch cs;
+  const double level_r = cand.radius_px / plane.factor;
+  cs.num_rays = std::clamp(static_cast<int>(std::lround(2.0 * M_PI * level_r)), 90, 360);
+  cs.min_strength = kEdgeSnr * detect_internal::DerivativeNoiseSigma(pyr.noise[li], 1.0);
+  const detect_internal::ConsensusCircle cc =
+      detect_internal::FindConsensusCircle(plane, plane.FromPhoto(cand.center_px), level_r, cs);
+  timings->edges_ms += MsSince(t0);
+  if (!cc.ok) return std::nullopt;
+  CoarseBall out;
+  out.cand = cand;
+  out.cand.center_px = plane.ToPhoto(cc.center_px);
+  out.cand.radius_px = cc.radius_px * plane.factor;
+  out.cand.level = li;
+  Ellipse e = Circle(out.cand.center_px, out.cand.radius_px);
+  // A few passes on the level let an outline far from its circle (a
+  // strongly elliptical one) grow into shape.
   PassResult pass;
-  // Stage 1, on the candidate's level: a few passes let an outline far from
-  // the candidate circle grow into shape (with a mild preference for edges
-  // near the prediction on the first).
-  {
-    const LumaPlane& level = pyr.levels[cand.level];
-    for (int i = 0; i < kCandidateLevelPasses; ++i) {
-      pass = RefinePass(level, &level, e, 64, 720, kLevelSearchPx, i == 0 ? 2.0 : 0.0, 1.0,
-                        pyr.noise[cand.level], opt, timings);
-      if (!pass.ok || !Plausible(pass.ellipse, cand)) return std::nullopt;
-      e = pass.ellipse;
-    }
+  for (int i = 0; i < kCandidateLevelPasses; ++i) {
+    pass = RefinePass(plane, &plane, e, 64, 720, kLevelSearchPx, i == 0 ? 2.0 : 0.0, 1.0,
+                      pyr.noise[li], opt, timings);
+    if (!pass.ok || !Plausible(pass.ellipse, out.cand)) return std::nullopt;
+    e = pass.ellipse;
   }
-  // Stage 2, one pass on each finer level.
+  out.ellipse = e;
+  out.in_frame =
+      pass.num_normals > 0 ? static_cast<double>(pass.num_in_frame) / pass.num_normals : 0.0;
+  out.dominance = EdgeDominance(pyr, e, timings);
+  out.score = out.dominance * std::min(1.0, out.in_frame / 0.25);
+  return out;
+}
+
+std::optional<DetectedBall> RefineCandidate(const PhotoLuma& photo_luma, const Pyramid& pyr,
+                                            const CoarseBall& coarse, const DetectOptions& opt,
+                                            DetectTimings* timings) {
+  const Candidate& cand = coarse.cand;
+  Ellipse e = coarse.ellipse;
+  PassResult pass;
+  // One pass on each finer level.
   for (int li = cand.level - 1; li >= 0; --li) {
     const LumaPlane& level = pyr.levels[li];
     pass = RefinePass(level, &level, e, 64, 1000, kLevelSearchPx, 0.0, 1.0, pyr.noise[li], opt,
@@ -503,14 +689,19 @@ std::optional<DetectedBall> RefineCandidate(const PhotoLuma& photo_luma, const P
   // Stage 3, on the photo's own pixels, in linear luminance; the last pass
   // locates the edges with the rim model and the blur that fits best.
   const double sigma = opt.edge_sigma_px;
-  const double psf = opt.edge_psf_sigma_px > 0.0 ? opt.edge_psf_sigma_px
-                                                 : EstimateRimBlur(photo_luma, e, pyr, timings);
+  const double psf = opt.edge_psf_sigma_px > 0.0
+                         ? opt.edge_psf_sigma_px
+                         : EstimateRimBlur(photo_luma, e, pyr, WorkerThreads(opt), timings);
   const double fine_factor = pyr.levels.front().factor;
   for (int i = 0; i < opt.refine_iterations; ++i) {
     const double search =
         i == 0 ? std::max(2.5, 1.0 * fine_factor + 1.0) : std::max(2.0, 2.0 * sigma);
-    pass = RefinePass(photo_luma, nullptr, e, 360, opt.max_normals, search, 0.0, sigma,
-                      pyr.photo_noise, opt, timings, i + 1 == opt.refine_iterations ? psf : 0.0);
+    // The prior keeps a pass where the rim has little contrast (it reflects
+    // what lies just behind the ball) from following texture inside.
+    pass =
+        RefinePass(photo_luma, nullptr, e, 360, opt.max_normals, search,
+                   kPhotoPriorPerFactor * fine_factor, sigma, pyr.photo_noise, opt, timings,
+                   i + 1 == opt.refine_iterations ? psf : 0.0, &photo_luma.photo(), pyr.clip_value);
     if (!pass.ok || !Plausible(pass.ellipse, cand)) return std::nullopt;
     e = pass.ellipse;
   }
@@ -545,15 +736,49 @@ std::optional<DetectedBall> RefineCandidate(const PhotoLuma& photo_luma, const P
   return ball;
 }
 
-// True if the two outlines claim the same ball (their discs overlap by much).
-bool Overlap(const DetectedBall& a, const DetectedBall& b) {
-  const double d = (a.ellipse.center_px - b.ellipse.center_px).norm();
-  return d < 0.8 * (a.equivalent_radius_px + b.equivalent_radius_px);
+// True if `outer` encloses `inner` and is clearly larger (near-identical
+// outlines of one ball are left to the score).
+bool Contains(const Ellipse& outer, const Ellipse& inner) {
+  const double d = (outer.center_px - inner.center_px).norm();
+  return d + inner.EquivalentRadius() <= 1.05 * outer.EquivalentRadius() &&
+         inner.EquivalentRadius() < 0.95 * outer.EquivalentRadius();
 }
 
-bool Contains(const DetectedBall& outer, const DetectedBall& inner) {
-  const double d = (outer.ellipse.center_px - inner.ellipse.center_px).norm();
-  return d + inner.equivalent_radius_px <= 1.05 * outer.equivalent_radius_px;
+// True if the two outlines claim the same ball: their discs overlap by much,
+// or one lies inside the other.
+bool Overlap(const Ellipse& a, const Ellipse& b) {
+  const double d = (a.center_px - b.center_px).norm();
+  return d < 0.8 * (a.EquivalentRadius() + b.EquivalentRadius()) || Contains(a, b) ||
+         Contains(b, a);
+}
+
+// Merges detections of one ball, best first (`items` sorted by score,
+// descending): an item overlapping kept ones is dropped, unless it encloses
+// all of them with at least half the best one's score (a ball may contain the
+// outlines of round reflections), when it replaces them.
+template <typename T, typename EllipseOf, typename ScoreOf>
+std::vector<T> MergeOverlapping(std::vector<T> items, EllipseOf ellipse_of, ScoreOf score_of) {
+  std::vector<T> kept;
+  for (T& b : items) {
+    std::vector<size_t> overlapping;
+    bool encloses_all = true;
+    double best = 0.0;
+    for (size_t i = 0; i < kept.size(); ++i) {
+      if (!Overlap(ellipse_of(b), ellipse_of(kept[i]))) continue;
+      overlapping.push_back(i);
+      encloses_all = encloses_all && Contains(ellipse_of(b), ellipse_of(kept[i]));
+      best = std::max(best, score_of(kept[i]));
+    }
+    if (overlapping.empty()) {
+      kept.push_back(std::move(b));
+    } else if (encloses_all && score_of(b) >= 0.5 * best) {
+      // In the place of the first one it replaces (the order stays by score).
+      const size_t first = overlapping.front();
+      for (size_t k = overlapping.size(); k-- > 1;) kept.erase(kept.begin() + overlapping[k]);
+      kept[first] = std::move(b);
+    }
+  }
+  return kept;
 }
 
 }  // namespace
@@ -635,16 +860,88 @@ DetectResult DetectBalls(const Image& photo, const DetectOptions& options) {
   const PhotoLuma photo_luma(photo);
   pyr.photo_noise = detect_internal::EstimateNoiseSigma(photo_luma);
   result.noise_sigma = pyr.photo_noise;
+  pyr.clip_value = ClipValue(photo);
   result.timings.pyramid_ms = MsSince(t0);
 
   t0 = std::chrono::steady_clock::now();
   const std::vector<Candidate> candidates =
-      FindCandidates(pyr, options, std::max(photo.width, photo.height));
+      FindCandidates(pyr, options, std::max(photo.width, photo.height), threads);
   result.num_candidates = static_cast<int>(candidates.size());
   result.timings.candidates_ms = MsSince(t0);
+  // Consensus outlines and passes on the candidates' levels; ranked, merged
+  // (a ball may contain the outline of a round reflection, so an enclosing
+  // outline of comparable score wins) and only the best few refined on the
+  // finer levels and the photo.
+  const auto t_coarse = std::chrono::steady_clock::now();
+  // Candidates are independent: each keeps its own stage times (summed
+  // below, so they are CPU times).
+  std::vector<std::optional<CoarseBall>> coarse_all(candidates.size());
+  {
+    std::vector<DetectTimings> cand_timings(candidates.size());
+    detect_internal::ParallelFor(candidates.size(), threads, [&](size_t b, size_t e) {
+      for (size_t i = b; i < e; ++i) {
+        coarse_all[i] = CoarseStage(pyr, candidates[i], options, &cand_timings[i]);
+      }
+    });
+    for (const DetectTimings& tt : cand_timings) {
+      result.timings.edges_ms += tt.edges_ms;
+      result.timings.fit_ms += tt.fit_ms;
+    }
+  }
+  std::vector<CoarseBall> coarse;
+  for (size_t ci = 0; ci < candidates.size(); ++ci) {
+    const Candidate& c = candidates[ci];
+    std::optional<CoarseBall>& b = coarse_all[ci];
+    if (getenv("MB_DEBUG")) {
+      fprintf(stderr, "cand L%d c=(%.1f,%.1f) r=%.1f s=%.3f -> ", c.level, c.center_px.x(),
+              c.center_px.y(), c.radius_px, c.score);
+      if (b)
+        fprintf(stderr, "L%d c=(%.1f,%.1f) ax=%.1f,%.1f dom=%.3f score=%.3f\n", b->cand.level,
+                b->ellipse.center_px.x(), b->ellipse.center_px.y(), b->ellipse.semi_major_px,
+                b->ellipse.semi_minor_px, b->dominance, b->score);
+      else
+        fprintf(stderr, "none\n");
+    }
+    if (!b || b->score < kCoarseScoreMargin * options.min_confidence) continue;
+    if (!InsideRegion(options, b->ellipse.center_px)) continue;
+    if (!AgreesWithHint(options, b->ellipse.center_px, b->ellipse.EquivalentRadius())) continue;
+    coarse.push_back(std::move(*b));
+  }
+  std::stable_sort(coarse.begin(), coarse.end(),
+                   [](const CoarseBall& a, const CoarseBall& b) { return a.score > b.score; });
+  std::vector<CoarseBall> coarse_kept = MergeOverlapping(
+      std::move(coarse), [](const CoarseBall& b) -> const Ellipse& { return b.ellipse; },
+      [](const CoarseBall& b) { return b.score; });
+  for (CoarseBall& b : coarse_kept) {
+    b.detail = ReflectedDetail(pyr, b.ellipse);
+    b.is_chrome = b.detail / (b.detail + kChromeHalfDetail) >= kChromeThreshold;
+  }
+  std::stable_sort(coarse_kept.begin(), coarse_kept.end(),
+                   [](const CoarseBall& a, const CoarseBall& b) {
+                     if (a.is_chrome != b.is_chrome) return a.is_chrome;
+                     return a.score > b.score;
+                   });
+  if (getenv("MB_DEBUG"))
+    for (const CoarseBall& b : coarse_kept)
+      fprintf(stderr, "kept c=(%.1f,%.1f) r=%.1f score=%.3f chrome=%d detail=%.3f\n",
+              b.ellipse.center_px.x(), b.ellipse.center_px.y(), b.ellipse.EquivalentRadius(),
+              b.score, b.is_chrome, b.detail);
+  const size_t refine_limit = static_cast<size_t>(options.max_balls + kExtraRefined);
+  if (coarse_kept.size() > refine_limit) coarse_kept.resize(refine_limit);
+  result.timings.coarse_ms = MsSince(t_coarse);
+  const auto t_fine = std::chrono::steady_clock::now();
   std::vector<DetectedBall> balls;
-  for (const Candidate& c : candidates) {
+  for (const CoarseBall& c : coarse_kept) {
     std::optional<DetectedBall> b = RefineCandidate(photo_luma, pyr, c, options, &result.timings);
+    if (getenv("MB_DEBUG")) {
+      if (b)
+        fprintf(stderr, "fine c=(%.1f,%.1f) ax=%.1f,%.1f conf=%.3f dom=%.3f rms=%.2f vis=%.2f\n",
+                b->ellipse.center_px.x(), b->ellipse.center_px.y(), b->ellipse.semi_major_px,
+                b->ellipse.semi_minor_px, b->confidence, b->edge_dominance, b->rms_px,
+                b->visible_fraction);
+      else
+        fprintf(stderr, "fine none\n");
+    }
     if (!b) continue;
     if (!InsideRegion(options, b->ellipse.center_px)) continue;
     if (!AgreesWithHint(options, b->ellipse.center_px, b->equivalent_radius_px)) continue;
@@ -655,24 +952,20 @@ DetectResult DetectBalls(const Image& photo, const DetectOptions& options) {
     balls.push_back(std::move(*b));
   }
 
+  result.timings.fine_ms = MsSince(t_fine);
   t0 = std::chrono::steady_clock::now();
   std::stable_sort(balls.begin(), balls.end(), [](const DetectedBall& a, const DetectedBall& b) {
     return a.confidence > b.confidence;
   });
   // Merge overlapping detections. A ball may contain the outline of a round
   // reflection, so an enclosing outline of comparable confidence wins.
-  std::vector<DetectedBall> kept;
-  for (DetectedBall& b : balls) {
-    if (b.confidence < options.min_confidence) continue;
-    bool drop = false;
-    for (DetectedBall& k : kept) {
-      if (!Overlap(b, k)) continue;
-      if (Contains(b, k) && b.confidence >= 0.5 * k.confidence) k = b;
-      drop = true;
-      break;
-    }
-    if (!drop) kept.push_back(std::move(b));
-  }
+  balls.erase(
+      std::remove_if(balls.begin(), balls.end(),
+                     [&](const DetectedBall& b) { return b.confidence < options.min_confidence; }),
+      balls.end());
+  std::vector<DetectedBall> kept = MergeOverlapping(
+      std::move(balls), [](const DetectedBall& b) -> const Ellipse& { return b.ellipse; },
+      [](const DetectedBall& b) { return b.confidence; });
   for (DetectedBall& b : kept) {
     const double detail = ReflectedDetail(pyr, b.ellipse);
     b.chrome_score = detail / (detail + kChromeHalfDetail);
@@ -732,6 +1025,7 @@ std::string DetectResultToJson(const DetectResult& result, const DetectJsonOptio
   j["noise_sigma"] = result.noise_sigma;
   const DetectTimings& t = result.timings;
   j["timings_ms"] = {{"pyramid", t.pyramid_ms}, {"candidates", t.candidates_ms},
+                     {"coarse", t.coarse_ms},   {"fine", t.fine_ms},
                      {"edges", t.edges_ms},     {"fit", t.fit_ms},
                      {"rank", t.rank_ms},       {"total", t.total_ms}};
   return j.dump(1) + "\n";

@@ -79,8 +79,8 @@ struct DetectOptions {
   double min_confidence = 0.35;
   // The pyramid is halved until its long side is at most this (px); large
   // balls are found on that coarsest level, smaller ones on finer levels.
-  // Default 192; in [64, 4096].
-  int coarse_size_px = 192;
+  // Default 128; in [64, 4096].
+  int coarse_size_px = 128;
   // Normals sampled around the outline at the photo's resolution (about one
   // per pixel of perimeter, at least 360, at most this). Default 2000; in [64, 20000].
   int max_normals = 2000;
@@ -152,10 +152,15 @@ struct DetectedBall {
   bool is_chrome = false;
 };
 
-// Wall-clock time of each stage (milliseconds).
+// Time of each stage (milliseconds). The stages in order (wall clock):
+// pyramid, candidates, coarse, fine, rank; they sum to about total. Across
+// the coarse and fine stages, edges and fit split the work by kind (summed
+// over threads, so CPU time).
 struct DetectTimings {
   double pyramid_ms = 0.0;     // luminance pyramid and noise estimate
-  double candidates_ms = 0.0;  // coarse circle candidates and their scoring
+  double candidates_ms = 0.0;  // circle voting on the levels
+  double coarse_ms = 0.0;      // consensus outlines and passes on the candidates' levels, ranking
+  double fine_ms = 0.0;        // passes on the finer levels and the photo's pixels, best candidates
   double edges_ms = 0.0;       // sampling profiles and locating edges, all levels
   double fit_ms = 0.0;         // robust ellipse fits, all levels
   double rank_ms = 0.0;        // chrome score, merging, ranking

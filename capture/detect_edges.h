@@ -7,6 +7,7 @@
 // (F - 1) / 2), so photo = F * level + (F - 1) / 2 on both axes (F = 1 is the
 // photo itself).
 
+#include <functional>
 #include <memory>
 #include <vector>
 
@@ -62,6 +63,7 @@ class PhotoLuma final : public LumaSampler {
   int width() const override { return photo_.width; }
   int height() const override { return photo_.height; }
   float At(int x, int y) const override;
+  const Image& photo() const { return photo_; }
 
  private:
   float Decode(float v) const;
@@ -91,7 +93,14 @@ struct ProfileSearch {
   // raw profile, with this standard deviation of the point spread function
   // of the sampled image (px). 0: the peak of the smoothed derivative.
   double model_psf_sigma_px = 0.0;
+  int threads = 1;  // normals are split among this many threads
 };
+
+// Calls fn(begin, end) on contiguous ranges covering [0, n), on up to
+// `threads` threads (the calling one included) with at least
+// min_items_per_thread items each, and waits for them.
+void ParallelFor(size_t n, int threads, const std::function<void(size_t, size_t)>& fn,
+                 size_t min_items_per_thread = 1);
 
 struct EdgeHit {
   bool in_frame = false;                               // the predicted outline point can be sampled
