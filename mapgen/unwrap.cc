@@ -238,6 +238,15 @@ Image ZeroImage(int width, int height, int channels) {
   return image;
 }
 
+// Blur every bilinear sample of the photo carries, as 12 x its variance in
+// px^2 (12 x the variance of a box of width w is w^2): the photo pixel's own
+// box (1/12: the sensor integrates over the pixel) and the bilinear tent
+// (1/6). The adaptive filter's box over the footprint is shrunk by it, so that
+// the total filter has the second moment of a box over the texel's footprint,
+// the mean radiance the texel stands for; below sqrt(3) px a single bilinear
+// sample is already as wide.
+constexpr double kSampleBlurVariance12 = 12.0 * (1.0 / 12.0 + 1.0 / 6.0);
+
 // Rows per block handed to a worker: consecutive rows share the mapping at
 // their common edge.
 constexpr int kRowsPerBlock = 16;
@@ -508,9 +517,17 @@ Image UnwrapBall(const Image& photo, const Camera& camera, const MirrorBall& bal
       }
 
       int ku = 1, kv = 1;
+      Eigen::Vector2d box[2] = {Eigen::Vector2d::Zero(), Eigen::Vector2d::Zero()};
       if (options.filter == SampleFilter::kAdaptive) {
-        ku = std::clamp(static_cast<int>(std::ceil(j_cols[0].norm())), 1, options.max_supersample);
-        kv = std::clamp(static_cast<int>(std::ceil(j_cols[1].norm())), 1, options.max_supersample);
+        // The box sampled along each footprint axis, shrunk so that with the
+        // blur already in the samples it has the footprint's second moment.
+        for (int axis = 0; axis < 2; ++axis) {
+          const double length = j_cols[axis].norm();
+          const double shrunk = std::sqrt(std::max(length * length - kSampleBlurVariance12, 0.0));
+          if (length > 0.0) box[axis] = (shrunk / length) * j_cols[axis];
+        }
+        ku = std::clamp(static_cast<int>(std::ceil(box[0].norm())), 1, options.max_supersample);
+        kv = std::clamp(static_cast<int>(std::ceil(box[1].norm())), 1, options.max_supersample);
         max_k = std::max({max_k, ku, kv});
       }
       float clipped_share = 0.0f;
@@ -523,10 +540,10 @@ Image UnwrapBall(const Image& photo, const Camera& camera, const MirrorBall& bal
           std::fill(sum, sum + colour, 0.0f);
           for (int j = 0; j < kv; ++j) {
             const double v = (j + 0.5) / kv - 0.5;
-            const Eigen::Vector2d row_px = photo_px + v * j_cols[1];
+            const Eigen::Vector2d row_px = photo_px + v * box[1];
             for (int i = 0; i < ku; ++i) {
               const double u = (i + 0.5) / ku - 0.5;
-              SampleBilinear(photo, colour, row_px + u * j_cols[0], sample);
+              SampleBilinear(photo, colour, row_px + u * box[0], sample);
               for (int c = 0; c < colour; ++c) sum[c] += sample[c];
             }
           }
@@ -544,12 +561,12 @@ Image UnwrapBall(const Image& photo, const Camera& camera, const MirrorBall& bal
         } else {
           for (int j = 0; j < kv; ++j) {
             const double v = (j + 0.5) / kv - 0.5;
-            const Eigen::Vector2d row_px = photo_px + v * j_cols[1];
+            const Eigen::Vector2d row_px = photo_px + v * box[1];
             for (int i = 0; i < ku; ++i) {
               const double u = (i + 0.5) / ku - 0.5;
               // A single sample sits at the centre (u = v = 0): the bilinear
               // path of the unmasked filters.
-              AccumulateBilinearMasked(photo, mask, colour, row_px + u * j_cols[0], &acc);
+              AccumulateBilinearMasked(photo, mask, colour, row_px + u * box[0], &acc);
             }
           }
         }

@@ -261,6 +261,26 @@ Eigen::Vector3d FilteredEnv(const Environment& env, const Eigen::Vector3d& dir, 
   dx -= dx.dot(dir) * dir;
   dy -= dy.dot(dir) * dir;
   const double lx = dx.norm(), ly = dy.norm();
+  if (env.num_levels() > 0) {
+    // A file: box filter over the footprint (see the header).
+    const double spacing0 = M_PI / (env.level(0).height - 1);
+    const int nx = std::clamp(static_cast<int>(std::ceil(lx / spacing0)), 1, kMaxTruthTapsPerAxis);
+    const int ny = std::clamp(static_cast<int>(std::ceil(ly / spacing0)), 1, kMaxTruthTapsPerAxis);
+    if (nx == 1 && ny == 1) {
+      const double major = std::max(lx, ly);
+      return env.Lookup(dir, major > 0.0 ? major : iso_rad).cast<double>();
+    }
+    const double tap_rad = std::max(lx / nx, ly / ny);
+    Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+    for (int j = 0; j < ny; ++j) {
+      const double v = (j + 0.5) / ny - 0.5;
+      for (int i = 0; i < nx; ++i) {
+        const double u = (i + 0.5) / nx - 0.5;
+        sum += env.Lookup((dir + u * dx + v * dy).normalized(), tap_rad).cast<double>();
+      }
+    }
+    return sum / (nx * ny);
+  }
   const Eigen::Vector3d& major_vec = lx >= ly ? dx : dy;
   const double major = std::max(lx, ly);
   const double minor = std::min(lx, ly);

@@ -21,11 +21,21 @@
 // Footprint: the pixel's footprint on the sphere is the pair of direction
 // differences across the pixel, d(x + 1/2, y) - d(x - 1/2, y) and
 // d(x, y + 1/2) - d(x, y - 1/2) (cube faces: in the face's own plane, across
-// cube edges; one-sided where the map ends, e.g. at a disc's rim). It is
-// filtered as the renderer filters its samples (synth/render.h): round(major /
-// minor) taps (at most synth::kMaxAnisotropy) along the longer axis, each a
-// square footprint of the shorter side. Generators linear in the direction
-// (constant, direction) are point-sampled (filtering does not change them).
+// cube edges; one-sided where the map ends, e.g. at a disc's rim).
+// Environment files: the truth is the mean radiance over the footprint, a box
+// filter over the parallelogram (what an energy-preserving map texel holds):
+// n_x x n_y taps on a regular grid, n = ceil(side / the file's latitude
+// spacing) per side (at most kMaxTruthTapsPerAxis), each a Lookup with the tap
+// spacing as its footprint (bilinear at the finest level while the tap
+// spacing is below the file's). A single Lookup at the footprint's size would
+// not do: its mip-trilinear filter has about three times the variance of the
+// box (the level's own box plus the bilinear tent), which made the truth of
+// coarse maps blurrier than the maps. Generators are filtered as the renderer
+// filters its samples (synth/render.h): round(major / minor) taps (at most
+// synth::kMaxAnisotropy) along the longer axis, each a square footprint of the
+// shorter side (closed forms that are box-like, synth/environment.h);
+// generators linear in the direction (constant, direction) are point-sampled
+// (filtering does not change them).
 //
 // Each map pixel falls in exactly one class, the first that applies:
 //   no direction   the map holds none there (outside a disc, an empty cross cell)
@@ -126,6 +136,8 @@ namespace mb::synth {
 // A truth ellipse with (major - minor) / major below this has no
 // meaningful orientation (a circle): angle errors are not reported.
 inline constexpr double kMinEllipticityForAngle = 1e-3;
+// Taps per footprint side of the truth's box filter over environment files.
+inline constexpr int kMaxTruthTapsPerAxis = 16;
 
 struct MapValidationOptions {
   // Directions within this angle (degrees) of the truth blind cone are not

@@ -353,6 +353,56 @@ TEST(ValidateMapTest, BlurredMapErrorGrowsWithBlur) {
   EXPECT_GT(last_mean, 0.05);  // a 9 px box on 7 px cells: a large error
 }
 
+TEST(ValidateMapTest, FileTruthIsTheMeanOverTheTexelFootprint) {
+  // On a coarse lat-long (5.6 deg texels, 16 file texels each) the truth of a
+  // texel is the mean radiance over its cell: brute force here with 32 x 32
+  // point lookups per cell weighted by cos(latitude). The single mip lookup at
+  // the footprint's size the validator used before is about three times
+  // wider in variance, and off by more.
+  Scene s = OnAxisScene();
+  s.env.source = EnvSource::kFile;
+  s.env.file = std::string(MB_TEST_DATA_DIR) + "/hdri/studio.exr";
+  const Environment env = Environment::Create(s.env);
+  const int w = 64, h = 32;
+  const LatLongProjection proj(w, h);
+  const Image truth = TruthMap(s, MapType::kLatLong, w, h, Eigen::Matrix3d::Identity(), {});
+  std::vector<double> box_error, mip_error;
+  for (int y = 2; y < h - 2; ++y) {
+    for (int x = 1; x < w - 1; x += 3) {
+      double sum = 0.0, weight = 0.0;
+      for (int j = 0; j < 32; ++j) {
+        for (int i = 0; i < 32; ++i) {
+          Eigen::Vector3d d;
+          ASSERT_TRUE(proj.DirFromPixel({x - 0.5 + (i + 0.5) / 32, y - 0.5 + (j + 0.5) / 32}, &d));
+          const double cos_lat = std::hypot(d.x(), d.z());
+          sum += cos_lat * env.Lookup(d, 0.0).cast<double>().mean();
+          weight += cos_lat;
+        }
+      }
+      const double mean = sum / weight;
+      Eigen::Vector3d d, plus, minus;
+      proj.DirFromPixel({double(x), double(y)}, &d);
+      proj.DirFromPixel({x + 0.5, double(y)}, &plus);
+      proj.DirFromPixel({x - 0.5, double(y)}, &minus);
+      const double mip = env.Lookup(d, (plus - minus).norm()).cast<double>().mean();
+      const double box = (truth.at(x, y, 0) + truth.at(x, y, 1) + truth.at(x, y, 2)) / 3.0;
+      box_error.push_back(std::abs(box / mean - 1.0));
+      mip_error.push_back(std::abs(mip / mean - 1.0));
+    }
+  }
+  auto median = [](std::vector<double> v) {
+    std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+    return v[v.size() / 2];
+  };
+  std::cout << "texel mean vs truth: median relative difference " << median(box_error)
+            << " (single mip lookup: " << median(mip_error) << ")\n";
+  // The truth's parallelogram (tangent plane, central differences) is not
+  // exactly the lat-long cell, and 16 taps a side sample 16 file texels.
+  constexpr double kCellMeanTol = 0.005;
+  EXPECT_LT(median(box_error), kCellMeanTol);
+  EXPECT_LT(median(box_error), 0.5 * median(mip_error));
+}
+
 // A hole (alpha 0, colour 0) of a 20 deg cap: the coverage drops by the
 // cap's solid angle, on every projection, and the hole is not compared.
 TEST(ValidateMapTest, HoleReducesCoverageByItsSolidAngle) {

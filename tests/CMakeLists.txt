@@ -23,3 +23,9 @@ mb_add_test(cli_unwrap_test
   DEPS mb_core mb_pipeline OpenEXR::OpenEXR nlohmann_json::nlohmann_json
   LABELS integration)
 add_dependencies(cli_unwrap_test mirrorball)
+
+# Radiance of real environments (tests/data/hdri) through render -> unwrap.
+mb_add_test(radiometric_test
+  SRCS radiometric_test.cc
+  DEPS mb_mapgen mb_synth mb_validate
+  LABELS integration)

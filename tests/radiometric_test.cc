@@ -1,0 +1,155 @@
+// Radiometric accuracy on real environments: a mirror ball rendered in a real
+// HDRI (synth/, its own ray tracer, float linear output) is unwrapped with the
+// true calibration and compared with the truth environment by the validator
+// (synth/validate.h ValidateMap: relative luminance error, weighted by solid
+// angle, truth filtered over each map texel's footprint).
+//
+// Compared directions: those the map holds validly (A = 1: not the blind
+// cone, not outside the photo, not in the rim band of mapgen's rule) and
+// that are not under-sampled, i.e. whose texel's footprint covers at least
+// one photo pixel (density channel D times the texel's solid angle >= 1).
+// Elsewhere the map interpolates between photo pixels and cannot hold the
+// texel-filtered truth (the photo is softer than the map there).
+//
+// The orthographic mapping (what other tools assume) is measured on the same
+// input and the same directions, to show the gain.
+
+#include <cmath>
+#include <iostream>
+#include <string>
+#include <vector>
+
+#include <gtest/gtest.h>
+
+#include "core/mirror_ball.h"
+#include "mapgen/projection.h"
+#include "mapgen/unwrap.h"
+#include "synth/render.h"
+#include "synth/scene.h"
+#include "synth/validate.h"
+
+namespace mb {
+namespace {
+
+// Issue target (mapgen): median relative radiance error <= 2 % where the map
+// is not under-sampled.
+constexpr double kMedianTarget = 0.02;
+// Texels whose footprint holds fewer photo pixels are under-sampled.
+constexpr double kMinPhotoPixelsPerTexel = 1.0;
+
+struct Case {
+  std::string env;  // file in tests/data/hdri
+  double image_radius_px;
+  double distance_over_radius;
+  double off_axis_deg;
+  int supersample = 3;  // of the render
+};
+
+struct Measured {
+  double exact_median = NAN, exact_p95 = NAN;
+  double ortho_median = NAN, ortho_p95 = NAN;
+  double compared_fraction = 0.0;  // of the sphere
+  double rim_band_deg = 0.0;
+};
+
+Measured Measure(const Case& c) {
+  const double eps = 1.0 / c.distance_over_radius;
+  const double gamma = std::asin(eps);
+  const double f = c.image_radius_px / std::tan(gamma);
+  const double off = c.off_axis_deg * M_PI / 180.0;
+  const int margin = static_cast<int>(0.1 * c.image_radius_px) + 4;
+  synth::Scene scene;
+  scene.image.width_px =
+      (static_cast<int>(2.0 * c.image_radius_px + 2.0 * f * std::tan(off)) + 2 * margin) / 2 * 2;
+  scene.image.height_px = static_cast<int>(2.0 * c.image_radius_px) + 2 * margin;
+  scene.camera.fx_px = scene.camera.fy_px = f;
+  scene.camera.cx_px =
+      c.off_axis_deg > 0 ? c.image_radius_px + margin : 0.5 * (scene.image.width_px - 1);
+  scene.camera.cy_px = 0.5 * (scene.image.height_px - 1);
+  scene.ball.center_in_cam =
+      c.distance_over_radius * Eigen::Vector3d(std::sin(off), 0.0, std::cos(off));
+  scene.ball.radius = 1.0;
+  scene.env.source = synth::EnvSource::kFile;
+  scene.env.file = std::string(MB_TEST_DATA_DIR) + "/hdri/" + c.env;
+  scene.background.kind = synth::BackgroundKind::kEnv;  // what a real photo shows
+  scene.sensor.exposure_times_s = {1.0};
+  scene.sensor.bits = 32;  // float, linear
+  scene.render.supersample = c.supersample;
+  const synth::RenderResult render = synth::Render(scene);
+
+  const Camera camera = synth::MakeCamera(scene);
+  const MirrorBall ball = MirrorBall::FromCenter(scene.ball.center_in_cam, 1.0);
+  // The default lat-long size of `unwrap`: 2.5 x the ball's image radius.
+  const int width = 2 * static_cast<int>(std::lround(1.25 * c.image_radius_px));
+  const LatLongProjection latlong(width, width / 2);
+  // The rim band `unwrap` uses for a calibration without uncertainty.
+  const RimBandChoice rim = RimBandFromFit(camera, ball, 0.0, 0.0);
+  UnwrapOptions options;
+  options.rim_band_deg = rim.band_deg;
+  options.density_channel = true;
+  Image exact = UnwrapBall(render.radiance, camera, ball, latlong, options);
+  options.mapping = BallMapping::kOrthographic;
+  Image ortho = UnwrapBall(render.radiance, camera, ball, latlong, options);
+
+  // Under-sampled texels of the exact map get A = 0 in both maps.
+  const std::vector<double> texel_sr = synth::MapPixelSolidAngles(latlong);
+  for (int y = 0; y < exact.height; ++y) {
+    for (int x = 0; x < exact.width; ++x) {
+      const double photo_px = exact.at(x, y, 4) * texel_sr[static_cast<size_t>(y) * width + x];
+      const bool keep = exact.at(x, y, 3) == 1.0f && photo_px >= kMinPhotoPixelsPerTexel;
+      exact.at(x, y, 3) = keep ? 1.0f : 0.0f;
+      ortho.at(x, y, 3) = keep ? 1.0f : 0.0f;
+    }
+  }
+  synth::MapValidationOptions v;
+  v.alpha_channel = 3;
+  v.rim_band_deg = rim.band_deg;
+  const synth::MapValidationResult e =
+      synth::ValidateMap(exact, MapType::kLatLong, Eigen::Matrix3d::Identity(), scene, v);
+  const synth::MapValidationResult o =
+      synth::ValidateMap(ortho, MapType::kLatLong, Eigen::Matrix3d::Identity(), scene, v);
+  Measured m;
+  m.exact_median = e.relative_error.weighted_median;
+  m.exact_p95 = e.relative_error.weighted_p95;
+  m.ortho_median = o.relative_error.weighted_median;
+  m.ortho_p95 = o.relative_error.weighted_p95;
+  m.compared_fraction = e.compared.sphere_fraction;
+  m.rim_band_deg = rim.band_deg;
+  std::cout << c.env << ", ball radius " << c.image_radius_px << " px, D/r "
+            << c.distance_over_radius << ", " << c.off_axis_deg << " deg off axis, lat-long "
+            << width << " x " << width / 2 << ", rim band " << rim.band_deg << " deg: compared "
+            << 100.0 * m.compared_fraction << " % of the sphere (" << e.compared.pixels
+            << " texels); relative error exact median " << 100.0 * m.exact_median << " % (p95 "
+            << 100.0 * m.exact_p95 << " %), orthographic median " << 100.0 * m.ortho_median
+            << " % (p95 " << 100.0 * m.ortho_p95 << " %); render " << render.stats.seconds
+            << " s\n";
+  return m;
+}
+
+class RadiometricTest : public ::testing::TestWithParam<Case> {};
+
+TEST_P(RadiometricTest, RealEnvironmentUnwrapsToTheTrueRadiance) {
+  const Measured m = Measure(GetParam());
+  // Enough of the sphere to mean something: the ball's front half, roughly.
+  EXPECT_GT(m.compared_fraction, 0.1);
+  EXPECT_LE(m.exact_median, kMedianTarget);
+  // The orthographic mapping misplaces directions by degrees (DESIGN.md
+  // section 1): on textured environments that is far more radiance error.
+  EXPECT_GT(m.ortho_median, 2.0 * m.exact_median);
+}
+
+// Small balls keep the test fast (the render dominates); the issue's setting
+// (ball radius >= 300 px) is the disabled case below, run once for the report
+// with --gtest_also_run_disabled_tests.
+INSTANTIATE_TEST_SUITE_P(Hdri, RadiometricTest,
+                         ::testing::Values(Case{"studio.exr", 300, 10, 0, 2},
+                                           Case{"courtyard.exr", 200, 10, 20, 2}));
+INSTANTIATE_TEST_SUITE_P(DISABLED_FullSetting, RadiometricTest,
+                         ::testing::Values(Case{"studio.exr", 300, 10, 0},
+                                           Case{"courtyard.exr", 300, 10, 0},
+                                           Case{"studio.exr", 300, 10, 20},
+                                           Case{"courtyard.exr", 300, 10, 20},
+                                           Case{"courtyard.exr", 300, 3, 0}));
+
+}  // namespace
+}  // namespace mb
