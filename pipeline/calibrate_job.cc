@@ -28,7 +28,6 @@ std::string OverlayPath(const std::string& path, size_t index, size_t count) {
       .string();
 }
 
-// Throws InputError(kExitOutputError) if the file's folder does not exist.
 }  // namespace
 
 std::string CalibrateOptions::ValidationError() const {
