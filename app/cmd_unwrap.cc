@@ -18,14 +18,17 @@ void AddUnwrapCommand(CLI::App& app) {
       "each with an alpha channel (0: blind cone, outside the photo, rim band).\n"
       "Example:\n"
       "  mirrorball unwrap photo.exr --calib calib.json --out maps --angular 1024");
-  cmd->add_option("photos", opt->photos, "The photo (linear EXR/HDR, or 8/16-bit sRGB) (required)");
+  cmd->add_option("photos", opt->photos,
+                  "The photo (linear EXR/HDR, or 8/16-bit sRGB), or the photos of one exposure "
+                  "bracket, merged to HDR first (required)");
   cmd->add_option("--calib", opt->calib_path,
                   "Calibration JSON ('mirrorball calibrate', or a render's truth); without it "
                   "the ball is found and fitted in the photo");
   cmd->add_option("--out", opt->out_dir, "Output folder (created if missing) (required)");
   AddUnwrapFlags(cmd, flags.get());
   cmd->add_option("--threads", opt->unwrap.threads, "Worker threads (0 = all cores)");
-  cmd->add_flag("--quiet", opt->quiet, "Print nothing but errors");
+  cmd->add_flag("-q,--quiet", opt->quiet,
+                "No progress bar (drawn only on a terminal) and no summary line");
   AddReadFlags(cmd, &opt->read);
   SetAction(cmd, [=]() { RunUnwrapJob(ApplyUnwrapFlags(*flags)); });
 }

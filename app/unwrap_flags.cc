@@ -54,6 +54,16 @@ void AddUnwrapFlags(CLI::App* cmd, UnwrapFlags* f) {
   cmd->add_option("--rim-band-deg", opt->unwrap.rim_band_deg,
                   "Directions this close to the blind cone get alpha 0: at least this (default 2), "
                   "widened to the ball's outermost pixel and the fit's uncertainty");
+  cmd->add_option("--reflectance", f->reflectance,
+                  "Divide the ball's reflectance out of the maps: none (default), constant:R "
+                  "or fresnel:n,k (chrome at 550 nm: fresnel:3.17,3.3)");
+  cmd->add_option("--exposures", opt->bracket.exposures_s,
+                  "Bracket: exposure times in s, one per photo in order (default: EXIF)")
+      ->delimiter(',');
+  cmd->add_option("--response", f->response,
+                  "Bracket: auto (default: linear for float files, else recovered with "
+                  "Debevec-Malik), linear, srgb, debevec or robertson");
+  cmd->add_flag("--no-align", f->no_align, "Bracket: do not align the frames (tripod)");
   cmd->add_flag("--density", opt->unwrap.density_channel,
                 "Add a channel D: photo pixels per steradian");
   cmd->add_option("--format", f->format, "exr (half, default), exr-float or hdr");
@@ -63,6 +73,15 @@ void AddUnwrapFlags(CLI::App* cmd, UnwrapFlags* f) {
 
 UnwrapJobOptions ApplyUnwrapFlags(const UnwrapFlags& f) {
   UnwrapJobOptions opt = f.job;
+  std::string reflectance_error;
+  if (!Reflectance::Parse(f.reflectance, &opt.reflectance, &reflectance_error)) {
+    throw InputError("--reflectance: " + reflectance_error);
+  }
+  if (!ResponseMethodFromName(f.response, &opt.bracket.response)) {
+    throw InputError("--response must be auto, linear, srgb, debevec or robertson (got '" +
+                     f.response + "')");
+  }
+  opt.bracket.align = !f.no_align;
   if (!SampleFilterFromName(f.filter, &opt.unwrap.filter)) {
     throw InputError("--filter must be nearest, bilinear or adaptive (got '" + f.filter + "')");
   }

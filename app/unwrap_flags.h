@@ -24,6 +24,9 @@ struct UnwrapFlags {
   std::string filter = "adaptive";
   std::string mapping = "exact";
   std::string format = "exr";
+  std::string reflectance = "none";
+  std::string response = "auto";
+  bool no_align = false;
   bool no_preview = false, no_latlong = false, no_cube = false;
   CalibrateFlags calibrate;
 };

@@ -1,8 +1,10 @@
 #include "pipeline/unwrap_job.h"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <filesystem>
+#include <iomanip>
 #include <fstream>
 #include <iostream>
 #include <sstream>
@@ -15,7 +17,9 @@
 #include "core/error.h"
 #include "core/file_util.h"
 #include "core/outline.h"
+#include "core/progress.h"
 #include "mapgen/cube_layout.h"
+#include "mapgen/reflectance_correction.h"
 #include "mb/version.h"
 
 namespace mb {
@@ -63,12 +67,66 @@ json StatsJson(const UnwrapStats& s) {
           {"max_supersample_used", s.max_supersample_used}};
 }
 
+// Merges the bracket, aligned on the ball: the hint when given, else the ball
+// found in the reference frame (the middle exposure), else the whole frame.
+// The reference frame's metadata (EXIF focal length) goes to *metadata.
+MergedBracket MergeBracketOnBall(const UnwrapJobOptions& options, ImageMetadata* metadata,
+                                 StageTimes* times) {
+  BracketOptions bracket = options.bracket;
+  bracket.max_megapixels = options.read.max_megapixels;
+  Clock::time_point t = Clock::now();
+  // The reference frame is the middle exposure (as in MergeBracket); a time
+  // missing here is reported by MergeBracket.
+  std::vector<std::pair<double, int>> by_time;
+  for (size_t i = 0; i < options.photos.size(); ++i) {
+    double time_s = 0.0;
+    if (!bracket.exposures_s.empty()) {
+      time_s = bracket.exposures_s[i];
+    } else {
+      int w = 0, h = 0, c = 0;
+      time_s = ReadImageMetadata(options.photos[i], &w, &h, &c).exposure_time_s.value_or(0.0);
+    }
+    by_time.emplace_back(time_s, static_cast<int>(i));
+  }
+  std::sort(by_time.begin(), by_time.end());
+  const int reference = by_time[by_time.size() / 2].second;
+  const auto& hint = options.calibrate.detect.hint;
+  if (bracket.align && !bracket.align_region && hint) {
+    bracket.align_region =
+        Eigen::Vector3d(hint->center_px.x(), hint->center_px.y(), 1.1 * hint->radius_px);
+  }
+  const LoadedImage ref = ReadPhoto(options.photos[reference], options.read);
+  *metadata = ref.metadata;
+  times->Add("read", t);
+  if (bracket.align && !bracket.align_region) {
+    t = Clock::now();
+    DetectOptions detect = options.calibrate.detect;
+    detect.max_balls = 1;
+    const DetectResult found = DetectBalls(ref.image, detect);
+    if (!found.balls.empty()) {
+      const DetectedBall& b = found.balls[0];
+      bracket.align_region = Eigen::Vector3d(b.ellipse.center_px.x(), b.ellipse.center_px.y(),
+                                             1.1 * b.ellipse.semi_major_px);
+    }
+    times->Add("align_detect", t);
+  }
+  t = Clock::now();
+  MergedBracket merged = MergeBracket(options.photos, bracket);
+  times->Add("merge", t);
+  return merged;
+}
+
 }  // namespace
 
 std::string UnwrapJobOptions::ValidationError() const {
   if (photos.empty()) return "no photo given";
+  if (!bracket.exposures_s.empty() && bracket.exposures_s.size() != photos.size()) {
+    return "--exposures gives " + std::to_string(bracket.exposures_s.size()) +
+           " exposure times for " + std::to_string(photos.size()) + " photos";
+  }
   if (photos.size() > 1) {
-    return "several photos (an exposure bracket) are not supported yet: give one photo";
+    const std::string e = bracket.ValidationError();
+    if (!e.empty()) return e;
   }
   if (calib_path.empty()) {
     const std::string e = calibrate.ValidationError();
@@ -94,18 +152,43 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
   const Clock::time_point start = Clock::now();
   const std::string error = options.ValidationError();
   if (!error.empty()) throw InputError(error);
-  const std::string& photo_path = options.photos[0];
+  const bool is_bracket = options.photos.size() > 1;
+  const int map_count = (options.latlong ? 1 : 0) + (options.cube ? 1 : 0) +
+                        (options.angular_size > 0 ? 1 : 0) + (options.sphere_size > 0 ? 1 : 0);
+  Progress progress("unwrap", 2 + map_count, StderrIsTerminal() && !options.quiet);
+  int steps_done = 0;
+  StageTimes times;
 
   // Everything that can be wrong with the inputs is checked before anything
   // is written.
   Clock::time_point t = Clock::now();
-  const LoadedImage photo = ReadPhoto(photo_path, options.read);
-  const std::string repaired = photo.repair.Summary(photo_path);
-  if (!repaired.empty()) std::cerr << "mirrorball: warning: " << repaired << "\n";
-  const double read_s = Seconds(t);
+  LoadedImage photo;
+  std::optional<MergedBracket> merged;
+  if (!is_bracket) {
+    progress.Step(steps_done, "reading " + fs::path(options.photos[0]).filename().string());
+    photo = ReadPhoto(options.photos[0], options.read);
+    times.Add("read", t);
+    const std::string repaired = photo.repair.Summary(options.photos[0]);
+    if (!repaired.empty()) std::cerr << "mirrorball: warning: " << repaired << "\n";
+  } else {
+    progress.Step(steps_done, "merging " + std::to_string(options.photos.size()) + " exposures");
+    merged = MergeBracketOnBall(options, &photo.metadata, &times);
+    photo.image = merged->radiance;
+    if (!options.quiet) {
+      for (const std::string& w : merged->warnings) {
+        std::cerr << "mirrorball: warning: " << w << "\n";
+      }
+    }
+  }
+  // The photo the calibration is matched to: the single photo, or the
+  // bracket's reference frame (the merge is on its pixel grid).
+  const std::string& photo_path =
+      is_bracket ? options.photos[merged->reference_index] : options.photos[0];
+  ++steps_done;
   Calibration calib;
   std::optional<PhotoCalibration> fitted;
-  double calibrate_s = 0.0;
+  progress.Step(steps_done, options.calib_path.empty() ? "finding and fitting the ball"
+                                                       : "reading the calibration");
   if (!options.calib_path.empty()) {
     calib = ReadCalibrationFile(options.calib_path);
   } else {
@@ -113,10 +196,12 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
     ExifFocal exif;
     exif.focal_mm = photo.metadata.focal_length_mm;
     exif.focal_35mm = photo.metadata.focal_length_35mm;
-    fitted = CalibratePhoto(photo.image, photo_path, exif, options.calibrate);
+    fitted = CalibratePhoto(photo.image, is_bracket ? "the merged bracket" : photo_path, exif,
+                            options.calibrate);
     calib = fitted->calibration;
-    calibrate_s = Seconds(t);
+    times.Add("detect_and_fit", t);
   }
+  ++steps_done;
   if (calib.camera.width() != photo.image.width || calib.camera.height() != photo.image.height) {
     throw InputError((options.calib_path.empty() ? photo_path : options.calib_path) +
                      ": the calibration is for " + std::to_string(calib.camera.width()) + " x " +
@@ -159,6 +244,10 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
     }
     unwrap.photo_mask = &photo_mask;
   }
+  if (merged) {  // clipped in every exposure (a lower bound), or no usable sample
+    photo_mask = merged->mask;
+    unwrap.photo_mask = &photo_mask;
+  }
   RimBandChoice rim;
   rim.band_deg = unwrap.rim_band_deg;
   rim.reason = "the orthographic mapping has no rim band";
@@ -185,7 +274,8 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
     }
   }
   CheckWritable(options.out_dir);
-  const fs::path photo_abs = fs::weakly_canonical(photo_path, ec);
+  std::vector<fs::path> inputs_abs;
+  for (const std::string& p : options.photos) inputs_abs.push_back(fs::weakly_canonical(p, ec));
 
   MapWriteOptions write;
   write.format = options.format;
@@ -217,7 +307,19 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
   write.attributes["mirrorball:filter"] = SampleFilterName(options.unwrap.filter);
   write.attributes["mirrorball:mapping"] =
       options.unwrap.mapping == BallMapping::kFiniteDistance ? "finite-distance" : "orthographic";
-  write.attributes["mirrorball:source_photo"] = fs::path(photo_path).filename().string();
+  {
+    std::string sources;
+    for (const std::string& p : options.photos) {
+      sources += (sources.empty() ? "" : ",") + fs::path(p).filename().string();
+    }
+    write.attributes["mirrorball:source_photo"] = sources;
+  }
+  write.attributes["mirrorball:reflectance"] = options.reflectance.ToString();
+  // The ball whose incidence angles the reflectance correction uses: the
+  // mapping's own (eps = 0 for the orthographic mapping).
+  const MirrorBall mapping_ball = options.unwrap.mapping == BallMapping::kFiniteDistance
+                                      ? ball
+                                      : MirrorBall(ball.axis_in_cam(), 0.0);
   const std::string ext = MapFileExtension(options.format);
 
   UnwrapJobResult result;
@@ -234,16 +336,13 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
     }
   } cleanup{result.written, created_out_dir ? options.out_dir : std::string()};
   json maps = json::array();
-  json timings;
-  timings["read_s"] = read_s;
-  timings["detect_and_fit_s"] = calibrate_s;
-  double resample_s = 0.0, write_s = 0.0;
   std::int64_t masked_map_pixels = 0;
   auto emit = [&](const std::string& stem, const Image& map, MapType type,
                   const UnwrapStats& stats) {
     t = Clock::now();
     const fs::path path = fs::path(options.out_dir) / (stem + ext);
-    if (fs::weakly_canonical(path, ec) == photo_abs) {
+    const fs::path path_abs = fs::weakly_canonical(path, ec);
+    if (std::find(inputs_abs.begin(), inputs_abs.end(), path_abs) != inputs_abs.end()) {
       throw InputError(path.string() + ": refusing to overwrite the input", kExitOutputError);
     }
     write.channel_names = stats.channel_names;
@@ -254,20 +353,26 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
       WritePreview(preview.string(), map, options.preview_exposure);
       result.written.push_back(preview.string());
     }
-    write_s += Seconds(t);
+    times.Add("write", t);
     maps.push_back({{"file", path.filename().string()},
                     {"projection", MapTypeName(type)},
                     {"width", map.width},
                     {"height", map.height},
                     {"coverage", StatsJson(stats)}});
-    if (!options.quiet) std::cerr << "wrote " << path.string() << "\n";
+    if (!options.quiet && !progress.enabled()) std::cerr << "wrote " << path.string() << "\n";
   };
   auto unwrap_to = [&](const MapProjection& proj, UnwrapStats* stats) {
+    progress.Step(steps_done++, proj.name() + " map");
     t = Clock::now();
     Image map = UnwrapBall(photo.image, calib.camera, ball, proj, unwrap, stats);
     masked_map_pixels +=
         static_cast<std::int64_t>(std::llround(stats->masked_fraction * map.width * map.height));
-    resample_s += Seconds(t);
+    times.Add("resample", t);
+    if (options.reflectance.model != Reflectance::Model::kNone) {
+      t = Clock::now();
+      CorrectReflectance(proj, unwrap.rotation, mapping_ball, options.reflectance, &map);
+      times.Add("reflectance", t);
+    }
     return map;
   };
 
@@ -310,9 +415,6 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
     const SphereProjection proj(options.sphere_size);
     emit("sphere", unwrap_to(proj, &stats), MapType::kSphere, stats);
   }
-  timings["resample_s"] = resample_s;
-  timings["write_s"] = write_s;
-  timings["total_s"] = Seconds(start);
 
   json report;
   report["tool"] = std::string("mirrorball ") + kVersion;
@@ -321,13 +423,17 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
                      {"height", photo.image.height},
                      {"format", photo.metadata.file_format},
                      {"bits_per_sample", photo.metadata.bits_per_sample},
-                     {"decoded_from_srgb", !photo.metadata.is_float_file},
+                     {"decoded_from_srgb", !is_bracket && !photo.metadata.is_float_file},
                      {"repair",
                       {{"nonfinite_pixels_masked", photo.repair.nonfinite_pixels},
                        {"transparent_pixels_masked", photo.repair.transparent_pixels},
                        {"negative_values_clamped", photo.repair.negative_values},
                        {"map_pixels_masked", masked_map_pixels},
                        {"channels", photo.repair.channels_note}}}};
+  if (merged) {
+    report["photo"]["note"] = "the reference frame of the bracket; the maps come from the merge";
+    report["bracket"] = merged->ToJson();
+  }
   report["calibration"] = json::parse(CalibrationToJson(calib));
   report["calibration"]["file"] =
       options.calib_path.empty() ? "fitted from the photo" : options.calib_path;
@@ -369,16 +475,26 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
         {"predicted_error_at_center_deg", rim.center_error_deg},
         {"decided_by", rim.reason}}},
       {"blind_cone_half_angle_deg", ball.angular_radius_rad() * 180.0 / M_PI}};
+  report["reflectance"] = {
+      {"model", options.reflectance.ToString()},
+      {"note", options.reflectance.model == Reflectance::Model::kNone
+                   ? "not corrected: the maps hold what the ball reflects (real chrome reflects "
+                     "about 0.5-0.7 of the light; use --reflectance to divide it out)"
+                   : "divided out of the maps at each texel's incidence angle"}};
   report["maps"] = maps;
+  json timings = json::object();
+  for (const auto& [name, seconds] : times.stages()) timings[name + "_s"] = seconds;
+  timings["total_s"] = Seconds(start);
   report["timings"] = timings;
   result.report_path = (fs::path(options.out_dir) / "report.json").string();
   WriteTextFileAtomic(result.report_path, report.dump(2) + "\n");
   result.written.push_back(result.report_path);
   cleanup.done = true;
+  progress.Finish();
   if (!options.quiet) {
     std::cerr << "mirrorball: " << result.written.size() << " files in " << options.out_dir
-              << " (read " << read_s << " s, resample " << resample_s << " s, write " << write_s
-              << " s, total " << Seconds(start) << " s)\n";
+              << " (" << times.Summary() << ", total " << std::setprecision(3)
+              << Seconds(start) << " s)\n";
   }
   return result;
 }

@@ -12,6 +12,8 @@
 
 #include "calibrate/calibration.h"
 #include "capture/image_io.h"
+#include "capture/bracket.h"
+#include "core/reflectance.h"
 #include "mapgen/map_writer.h"
 #include "mapgen/unwrap.h"
 #include "pipeline/calibrate_job.h"
@@ -19,7 +21,13 @@
 namespace mb {
 
 struct UnwrapJobOptions {
-  std::vector<std::string> photos;  // one photo for now (brackets: see README)
+  // One photo, or the photos of one exposure bracket (merged to linear HDR
+  // first: capture/bracket.h; the maps are on the reference frame's grid).
+  std::vector<std::string> photos;
+  // How a bracket is merged (exposure times, response, alignment). The
+  // frames are aligned on the ball: options.calibrate.detect.hint when given,
+  // else the ball found in the reference frame.
+  BracketOptions bracket;
   // Calibration JSON (from `calibrate`, or a render's truth). Empty: detect
   // and fit the ball in the photo itself, with `calibrate`'s options.
   std::string calib_path;
@@ -35,9 +43,14 @@ struct UnwrapJobOptions {
   bool latlong = true;                // write a lat-long
   bool cube = true;                   // write a cube map
   UnwrapOptions unwrap;               // filter, mapping, rotation, rim band, threads
+  // The ball's reflectance, divided out of every map (core/reflectance.h).
+  // Default none: the maps hold what the ball reflects.
+  Reflectance reflectance;
   MapFileFormat format = MapFileFormat::kExrHalf;
   bool preview = true;            // sRGB PNG previews of each map
   double preview_exposure = 0.0;  // stops
+  // No progress bar (drawn on stderr only when it is a terminal) and no
+  // summary line; errors still reach the caller as exceptions.
   bool quiet = false;
   // The photo's pixel limit. NaN / infinite / transparent photo pixels are
   // masked (alpha 0 wherever a map samples them; capture/image_io.h ReadPhoto).

@@ -17,7 +17,7 @@ PACKAGES=(
   libopenexr-dev openexr libeigen3-dev
   libcli11-dev nlohmann-json3-dev libssl-dev
   libgtest-dev libgmock-dev libbenchmark-dev
-  clang-format
+  clang-format ccache
 )
 
 mode=release
@@ -59,6 +59,12 @@ if [[ $mode == sanitize ]]; then
 else
   build_dir=build
   cmake_args=(-DCMAKE_BUILD_TYPE=Release)
+fi
+# ccache makes rebuilds after a fresh clone cheap; paths are hashed relative
+# to the checkout, so clones in other folders share the cache.
+if command -v ccache >/dev/null; then
+  cmake_args+=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache -DCMAKE_C_COMPILER_LAUNCHER=ccache)
+  export CCACHE_BASEDIR="$PWD"
 fi
 if [[ ! -f $build_dir/build.ninja ]]; then
   cmake -S . -B "$build_dir" -G Ninja "${cmake_args[@]}"

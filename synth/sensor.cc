@@ -2,9 +2,9 @@
 
 #include <algorithm>
 #include <cmath>
-#include <complex>
 
 #include "core/check.h"
+#include "core/reflectance.h"
 
 namespace mb::synth {
 namespace {
@@ -31,14 +31,7 @@ std::uint64_t Key(std::uint64_t seed, std::uint64_t frame, std::uint64_t sample,
 }  // namespace
 
 double ConductorFresnel(double cos_incidence, double n, double k) {
-  const double cos_i = std::clamp(cos_incidence, 0.0, 1.0);
-  const double sin2_i = (1.0 - cos_i) * (1.0 + cos_i);
-  const std::complex<double> eta(n, k);
-  // Snell's law with a complex index: cos_t = sqrt(1 - sin^2_i / eta^2).
-  const std::complex<double> cos_t = std::sqrt(1.0 - sin2_i / (eta * eta));
-  const std::complex<double> rs = (cos_i - eta * cos_t) / (cos_i + eta * cos_t);
-  const std::complex<double> rp = (eta * cos_i - cos_t) / (eta * cos_i + cos_t);
-  return 0.5 * (std::norm(rs) + std::norm(rp));
+  return mb::ConductorFresnel(cos_incidence, n, k);
 }
 
 double BallReflectance(const ReflectanceSpec& spec, double cos_incidence) {

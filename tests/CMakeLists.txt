@@ -11,6 +11,19 @@ mb_add_test(accuracy_test
   DEPS mb_mapgen mb_synth
   LABELS integration)
 
+# The main job end to end on small renders.
+mb_add_test(unwrap_job_test
+  SRCS unwrap_job_test.cc cli_runner.cc
+  DEPS mb_pipeline mb_synth mb_capture
+  LABELS integration)
+add_dependencies(unwrap_job_test mirrorball)
+
+# The ball's reflectance divided out of a render of known reflectance.
+mb_add_test(reflectance_test
+  SRCS reflectance_correction_test.cc
+  DEPS mb_mapgen mb_synth
+  LABELS integration)
+
 # Cross-checks with independent tools.
 mb_add_test(peer_test
   SRCS exrenvmap_test.cc cli_runner.cc

@@ -1,0 +1,70 @@
+#include "core/progress.h"
+
+#include <unistd.h>
+
+#include <algorithm>
+#include <cstdio>
+#include <sstream>
+
+namespace mb {
+
+bool StderrIsTerminal() { return isatty(STDERR_FILENO) == 1; }
+
+Progress::Progress(std::string label, int total, bool enabled)
+    : label_(std::move(label)), total_(std::max(total, 1)), enabled_(enabled) {}
+
+Progress::~Progress() { Finish(); }
+
+void Progress::Step(int done, const std::string& what) {
+  if (!enabled_) return;
+  constexpr int kWidth = 24;
+  const int d = std::clamp(done, 0, total_);
+  const int filled = d * kWidth / total_;
+  std::string bar(static_cast<size_t>(filled), '#');
+  bar.resize(kWidth, ' ');
+  // \r and the erase-line code redraw the same line; the text is short enough
+  // not to wrap on a normal terminal.
+  std::fprintf(stderr, "\r\033[K%s [%s] %d/%d %s", label_.c_str(), bar.c_str(), d, total_,
+               what.c_str());
+  std::fflush(stderr);
+  drawn_ = true;
+}
+
+void Progress::Finish() {
+  if (!drawn_) return;
+  std::fprintf(stderr, "\r\033[K");
+  std::fflush(stderr);
+  drawn_ = false;
+}
+
+void StageTimes::Add(const std::string& name, Clock::time_point since) {
+  AddSeconds(name, std::chrono::duration<double>(Clock::now() - since).count());
+}
+
+void StageTimes::AddSeconds(const std::string& name, double seconds) {
+  for (auto& [n, s] : stages_) {
+    if (n == name) {
+      s += seconds;
+      return;
+    }
+  }
+  stages_.emplace_back(name, seconds);
+}
+
+double StageTimes::Seconds(const std::string& name) const {
+  for (const auto& [n, s] : stages_) {
+    if (n == name) return s;
+  }
+  return 0.0;
+}
+
+std::string StageTimes::Summary() const {
+  std::ostringstream os;
+  os.precision(3);
+  for (size_t i = 0; i < stages_.size(); ++i) {
+    os << (i ? ", " : "") << stages_[i].first << " " << stages_[i].second << " s";
+  }
+  return os.str();
+}
+
+}  // namespace mb

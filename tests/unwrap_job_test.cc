@@ -1,0 +1,186 @@
+// The main job (pipeline/unwrap_job.h) end to end on small renders with known
+// truth: photo -> (calibration) -> maps, previews, report.json.
+
+#include "pipeline/unwrap_job.h"
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <set>
+
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+
+#include "capture/image_io.h"
+#include "cli_runner.h"
+#include "core/error.h"
+#include "core/file_util.h"
+#include "synth/render.h"
+#include "synth/scene.h"
+
+namespace mb {
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+// A chrome ball at 6 radii in a constant world of radiance 0.5, on a darker
+// background: linear EXR photo and its truth JSON.
+struct Rendered {
+  std::string photo;
+  std::string truth;
+};
+
+Rendered RenderPhoto(const std::string& dir, const std::string& ext, double reflectance) {
+  synth::Scene scene;
+  scene.image.width_px = scene.image.height_px = 240;
+  scene.camera.fx_px = scene.camera.fy_px = 600.0;
+  scene.camera.cx_px = scene.camera.cy_px = 119.5;
+  scene.ball.center_in_cam = Eigen::Vector3d(0.0, 0.0, 6.0);
+  scene.env.source = synth::EnvSource::kConstant;
+  scene.env.constant_rgb = Eigen::Vector3d(0.5, 0.5, 0.5);
+  scene.background.kind = synth::BackgroundKind::kConstant;
+  scene.background.rgb = Eigen::Vector3d(0.02, 0.02, 0.02);
+  scene.reflectance.model = synth::ReflectanceModel::kConstant;
+  scene.reflectance.value = reflectance;
+  scene.render.supersample = 2;
+  const synth::RenderResult render = synth::Render(scene);
+  const synth::WrittenRender written = synth::WriteRender(scene, render, dir + "/photo" + ext);
+  return {written.image_paths[0], written.truth_path};
+}
+
+std::set<std::string> Files(const std::string& dir) {
+  std::set<std::string> names;
+  for (const auto& e : fs::directory_iterator(dir)) names.insert(e.path().filename().string());
+  return names;
+}
+
+TEST(UnwrapJob, WithTheTrueCalibrationWritesMapsPreviewsAndReport) {
+  const std::string dir = testing::FreshTempDir("unwrap_job_truth");
+  const Rendered r = RenderPhoto(dir, ".exr", 1.0);
+  UnwrapJobOptions o;
+  o.photos = {r.photo};
+  o.calib_path = r.truth;
+  o.out_dir = dir + "/out";
+  o.latlong_width = 128;
+  o.angular_size = 64;
+  o.quiet = true;
+  const UnwrapJobResult result = RunUnwrapJob(o);
+  EXPECT_EQ(Files(o.out_dir),
+            (std::set<std::string>{"latlong.exr", "latlong_preview.png", "cube.exr",
+                                   "cube_preview.png", "angular.exr", "angular_preview.png",
+                                   "report.json"}));
+  EXPECT_EQ(result.written.size(), 7u);
+  const json report = json::parse(ReadTextFile(result.report_path));
+  EXPECT_EQ(report["maps"].size(), 3u);
+  EXPECT_EQ(report["maps"][0]["width"], 128);
+  EXPECT_EQ(report["maps"][1]["width"], 32);  // cube default: lat-long width / 4
+  EXPECT_EQ(report["reflectance"]["model"], "none");
+  for (const char* stage : {"read_s", "resample_s", "write_s", "total_s"}) {
+    EXPECT_TRUE(report["timings"].contains(stage)) << stage;
+  }
+  const LoadedImage map = ReadImage(o.out_dir + "/latlong.exr");
+  EXPECT_EQ(map.image.width, 128);
+  EXPECT_EQ(map.image.channels, 4);
+}
+
+TEST(UnwrapJob, FitsTheBallWhenNoCalibrationIsGiven) {
+  const std::string dir = testing::FreshTempDir("unwrap_job_fit");
+  const Rendered r = RenderPhoto(dir, ".png", 1.0);
+  UnwrapJobOptions o;
+  o.photos = {r.photo};
+  o.out_dir = dir + "/out";
+  o.latlong_width = 64;
+  o.cube = false;
+  o.preview = false;
+  o.quiet = true;
+  o.calibrate.intrinsics.focal_px = 600.0;
+  const UnwrapJobResult result = RunUnwrapJob(o);
+  EXPECT_EQ(Files(o.out_dir),
+            (std::set<std::string>{"latlong.exr", "overlay.png", "report.json"}));
+  const json report = json::parse(ReadTextFile(result.report_path));
+  ASSERT_TRUE(report.contains("detection"));
+  // The ball's image radius: 600 tan(asin(1/6)) = 101.4 px.
+  const double radius = 600.0 * std::tan(std::asin(1.0 / 6.0));
+  EXPECT_NEAR(report["ball_image"]["equivalent_radius_px"].get<double>(), radius, 0.5);
+  EXPECT_TRUE(report["timings"].contains("detect_and_fit_s"));
+}
+
+TEST(UnwrapJob, ReflectanceIsDividedOut) {
+  // A ball of reflectance 0.5: the corrected map is twice the uncorrected one.
+  const std::string dir = testing::FreshTempDir("unwrap_job_reflectance");
+  const Rendered r = RenderPhoto(dir, ".exr", 0.5);
+  UnwrapJobOptions o;
+  o.photos = {r.photo};
+  o.calib_path = r.truth;
+  o.latlong_width = 64;
+  o.cube = false;
+  o.preview = false;
+  o.quiet = true;
+  o.format = MapFileFormat::kExrFloat;
+  o.out_dir = dir + "/plain";
+  RunUnwrapJob(o);
+  o.out_dir = dir + "/corrected";
+  ASSERT_TRUE(Reflectance::Parse("constant:0.5", &o.reflectance, nullptr));
+  const UnwrapJobResult result = RunUnwrapJob(o);
+  const Image plain = ReadImage(dir + "/plain/latlong.exr").image;
+  const Image corrected = ReadImage(dir + "/corrected/latlong.exr").image;
+  int compared = 0;
+  for (int y = 0; y < plain.height; ++y) {
+    for (int x = 0; x < plain.width; ++x) {
+      if (plain.at(x, y, 3) == 0.0f) continue;
+      for (int c = 0; c < 3; ++c) {
+        EXPECT_NEAR(corrected.at(x, y, c), 2.0f * plain.at(x, y, c), 1e-5f) << x << "," << y;
+        ++compared;
+      }
+    }
+  }
+  EXPECT_GT(compared, 1000);
+  const json report = json::parse(ReadTextFile(result.report_path));
+  EXPECT_EQ(report["reflectance"]["model"], "constant:0.5");
+}
+
+TEST(UnwrapJob, BadInputsWriteNothing) {
+  const std::string dir = testing::FreshTempDir("unwrap_job_bad");
+  const Rendered r = RenderPhoto(dir, ".exr", 1.0);
+  UnwrapJobOptions o;
+  o.photos = {r.photo};
+  o.calib_path = dir + "/missing.json";
+  o.out_dir = dir + "/out";
+  o.quiet = true;
+  EXPECT_THROW(RunUnwrapJob(o), InputError);
+  EXPECT_FALSE(fs::exists(o.out_dir));
+  o.calib_path = r.truth;
+  o.latlong_width = 63;  // odd
+  EXPECT_THROW(RunUnwrapJob(o), InputError);
+  EXPECT_FALSE(fs::exists(o.out_dir));
+}
+
+TEST(UnwrapJobCli, BadReflectanceIsAUsageErrorNamingTheOption) {
+  const std::string dir = testing::FreshTempDir("unwrap_job_cli");
+  const Rendered r = RenderPhoto(dir, ".exr", 1.0);
+  const auto run = testing::RunMirrorball({"unwrap", r.photo, "--calib", r.truth, "--out",
+                                           dir + "/out", "--reflectance", "constant:2"});
+  EXPECT_EQ(run.exit_status, kExitUsage);
+  EXPECT_NE(run.err.find("--reflectance"), std::string::npos) << run.err;
+  EXPECT_FALSE(fs::exists(dir + "/out"));
+}
+
+TEST(UnwrapJobCli, SummaryLineNamesTheStages) {
+  const std::string dir = testing::FreshTempDir("unwrap_job_summary");
+  const Rendered r = RenderPhoto(dir, ".exr", 1.0);
+  const auto run = testing::RunMirrorball({"unwrap", r.photo, "--calib", r.truth, "--out",
+                                           dir + "/out", "--latlong", "64", "--no-preview"});
+  ASSERT_EQ(run.exit_status, 0) << run.err;
+  EXPECT_NE(run.err.find("resample"), std::string::npos) << run.err;
+  EXPECT_NE(run.err.find("total"), std::string::npos) << run.err;
+  // Not a terminal: no progress bar (no carriage returns).
+  EXPECT_EQ(run.err.find('\r'), std::string::npos) << run.err;
+  const auto quiet = testing::RunMirrorball({"unwrap", r.photo, "--calib", r.truth, "--out",
+                                             dir + "/out2", "--latlong", "64", "--quiet"});
+  ASSERT_EQ(quiet.exit_status, 0) << quiet.err;
+  EXPECT_EQ(quiet.err, "");
+}
+
+}  // namespace
+}  // namespace mb
