@@ -13,3 +13,12 @@ mb_add_test(detect_test
   SRCS detect_test.cc
   DEPS mb_capture mb_synth mb_core nlohmann_json::nlohmann_json
   LABELS unit)
+
+# The `mirrorball detect` command: options, JSON fields, exit status.
+mb_add_test(detect_cli_test
+  SRCS detect_cli_test.cc ${PROJECT_SOURCE_DIR}/tests/cli_runner.cc
+  DEPS mb_core mb_capture nlohmann_json::nlohmann_json
+  LABELS integration)
+if(TARGET detect_cli_test)
+  add_dependencies(detect_cli_test mirrorball)
+endif()

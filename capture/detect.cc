@@ -3,8 +3,6 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
-#include <cstdio>
-#include <cstdlib>
 #include <sstream>
 #include <thread>
 
@@ -299,11 +297,7 @@ std::vector<Candidate> FindCandidates(const Pyramid& pyr, const DetectOptions& o
   auto search = [&](size_t b, size_t e) {
     for (size_t k = b; k < e; ++k) {
       const LumaPlane& plane = pyr.levels[search_levels[k]];
-      const auto tt = std::chrono::steady_clock::now();
       found[k] = detect_internal::FindCircleCandidates(plane.values, plane.w, plane.h, searches[k]);
-      if (getenv("MB_DEBUG"))
-        fprintf(stderr, "level %d %dx%d r %.1f-%.1f: %.1f ms\n", search_levels[k], plane.w, plane.h,
-                searches[k].min_radius_px, searches[k].max_radius_px, MsSince(tt));
     }
   };
   // Two tasks: the finest level (the largest) and all the others.
@@ -890,18 +884,7 @@ DetectResult DetectBalls(const Image& photo, const DetectOptions& options) {
   }
   std::vector<CoarseBall> coarse;
   for (size_t ci = 0; ci < candidates.size(); ++ci) {
-    const Candidate& c = candidates[ci];
     std::optional<CoarseBall>& b = coarse_all[ci];
-    if (getenv("MB_DEBUG")) {
-      fprintf(stderr, "cand L%d c=(%.1f,%.1f) r=%.1f s=%.3f -> ", c.level, c.center_px.x(),
-              c.center_px.y(), c.radius_px, c.score);
-      if (b)
-        fprintf(stderr, "L%d c=(%.1f,%.1f) ax=%.1f,%.1f dom=%.3f score=%.3f\n", b->cand.level,
-                b->ellipse.center_px.x(), b->ellipse.center_px.y(), b->ellipse.semi_major_px,
-                b->ellipse.semi_minor_px, b->dominance, b->score);
-      else
-        fprintf(stderr, "none\n");
-    }
     if (!b || b->score < kCoarseScoreMargin * options.min_confidence) continue;
     if (!InsideRegion(options, b->ellipse.center_px)) continue;
     if (!AgreesWithHint(options, b->ellipse.center_px, b->ellipse.EquivalentRadius())) continue;
@@ -921,11 +904,6 @@ DetectResult DetectBalls(const Image& photo, const DetectOptions& options) {
                      if (a.is_chrome != b.is_chrome) return a.is_chrome;
                      return a.score > b.score;
                    });
-  if (getenv("MB_DEBUG"))
-    for (const CoarseBall& b : coarse_kept)
-      fprintf(stderr, "kept c=(%.1f,%.1f) r=%.1f score=%.3f chrome=%d detail=%.3f\n",
-              b.ellipse.center_px.x(), b.ellipse.center_px.y(), b.ellipse.EquivalentRadius(),
-              b.score, b.is_chrome, b.detail);
   const size_t refine_limit = static_cast<size_t>(options.max_balls + kExtraRefined);
   if (coarse_kept.size() > refine_limit) coarse_kept.resize(refine_limit);
   result.timings.coarse_ms = MsSince(t_coarse);
@@ -933,15 +911,6 @@ DetectResult DetectBalls(const Image& photo, const DetectOptions& options) {
   std::vector<DetectedBall> balls;
   for (const CoarseBall& c : coarse_kept) {
     std::optional<DetectedBall> b = RefineCandidate(photo_luma, pyr, c, options, &result.timings);
-    if (getenv("MB_DEBUG")) {
-      if (b)
-        fprintf(stderr, "fine c=(%.1f,%.1f) ax=%.1f,%.1f conf=%.3f dom=%.3f rms=%.2f vis=%.2f\n",
-                b->ellipse.center_px.x(), b->ellipse.center_px.y(), b->ellipse.semi_major_px,
-                b->ellipse.semi_minor_px, b->confidence, b->edge_dominance, b->rms_px,
-                b->visible_fraction);
-      else
-        fprintf(stderr, "fine none\n");
-    }
     if (!b) continue;
     if (!InsideRegion(options, b->ellipse.center_px)) continue;
     if (!AgreesWithHint(options, b->ellipse.center_px, b->equivalent_radius_px)) continue;

@@ -4,8 +4,6 @@
 #include <cmath>
 #include <cstdint>
 
-#include <cstdio>
-#include <cstdlib>
 #include <random>
 
 #include <Eigen/Cholesky>
@@ -489,19 +487,14 @@ ConsensusCircle FindConsensusCircle(const LumaSampler& luma, const Eigen::Vector
   // outermost is the ball (the rings inside a mirror ball are concentric
   // with its outline and can have as much support).
   std::vector<Hypothesis> distinct;
-  for (const Hypothesis& h : hyps) {
-    if (h.count < kOuterSupportRatio * hyps.front().count) break;
+  for (const Hypothesis& hyp : hyps) {
+    if (hyp.count < kOuterSupportRatio * hyps.front().count) break;
     bool dup = false;
     for (const Hypothesis& d : distinct) {
-      dup = dup || ((h.c - d.c).norm() + std::abs(h.r - d.r) < 3.0 * tolerance(d.r));
+      dup = dup || ((hyp.c - d.c).norm() + std::abs(hyp.r - d.r) < 3.0 * tolerance(d.r));
     }
-    if (!dup) distinct.push_back(h);
+    if (!dup) distinct.push_back(hyp);
     if (distinct.size() >= 6) break;
-  }
-  if (getenv("MB_DEBUG")) {
-    for (const Hypothesis& d : distinct)
-      fprintf(stderr, "   hyp c=(%.1f,%.1f) r=%.1f count=%d/%zu\n", d.c.x(), d.c.y(), d.r, d.count,
-              rays_with_peaks.size());
   }
   const Hypothesis* chosen = &distinct.front();
   for (const Hypothesis& d : distinct) {
