@@ -238,6 +238,8 @@ TEST(DetectBallsTest, OutlineCutByTheFrame) {
   const DetectResult r = DetectBalls(RenderPhoto(s));
   ASSERT_EQ(r.balls.size(), 1u);
   const Errors e = Compare(r.balls[0], truth);
+  RecordProperty("center_err_px", std::to_string(e.center));
+  RecordProperty("axes_err_px", std::to_string(e.axes));
   EXPECT_LE(e.center, kPartialOutlineTolPx);
   EXPECT_LE(e.axes, kPartialOutlineTolPx);
   // About 0.8: the truth places the image of the ball's centre, not the
@@ -263,6 +265,8 @@ TEST(DetectBallsTest, OutlineHiddenByAStand) {
   const DetectResult r = DetectBalls(photo);
   ASSERT_EQ(r.balls.size(), 1u);
   const Errors e = Compare(r.balls[0], truth);
+  RecordProperty("center_err_px", std::to_string(e.center));
+  RecordProperty("axes_err_px", std::to_string(e.axes));
   EXPECT_LE(e.center, kPartialOutlineTolPx);
   EXPECT_LE(e.axes, kPartialOutlineTolPx);
   EXPECT_LT(r.balls[0].visible_fraction, 0.85);
@@ -274,6 +278,8 @@ TEST(DetectBallsTest, SmallBall) {
   const DetectResult r = DetectBalls(RenderPhoto(s));
   ASSERT_GE(r.balls.size(), 1u);
   const Errors e = Compare(r.balls[0], truth);
+  RecordProperty("center_err_px", std::to_string(e.center));
+  RecordProperty("axes_err_px", std::to_string(e.axes));
   EXPECT_LE(e.center, kSmallBallTolPx);
   EXPECT_LE(e.axes, kSmallBallTolPx);
 }
@@ -291,6 +297,10 @@ TEST(DetectBallsTest, StronglyEllipticalOutlineNearTheCornerOfAWideLens) {
               kAxisRatioTol * truth_ratio);
   // The major axis points at the principal point (DESIGN.md section 4).
   EXPECT_NEAR(b.ellipse.angle_deg, truth.angle_deg, 1.0);
+  RecordProperty("axis_ratio", std::to_string(b.ellipse.semi_major_px / b.ellipse.semi_minor_px));
+  RecordProperty("truth_axis_ratio", std::to_string(truth_ratio));
+  RecordProperty("center_err_px", std::to_string(Compare(b, truth).center));
+  RecordProperty("axes_err_px", std::to_string(Compare(b, truth).axes));
   EXPECT_LE(Compare(b, truth).axes, kEllipticalAxesTolPx);
 }
 
