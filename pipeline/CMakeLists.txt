@@ -1,6 +1,6 @@
 # pipeline/: the jobs over every module (`mirrorball unwrap`, `calibrate`,
 # `batch`).
 mb_add_library(mb_pipeline
-  SRCS calibrate_job.cc unwrap_job.cc batch.cc
+  SRCS calibrate_job.cc unwrap_job.cc batch.cc batch_manifest.cc
   PUBLIC_DEPS mb_core mb_calibrate mb_capture mb_mapgen
   PRIVATE_DEPS mb_capture nlohmann_json::nlohmann_json OpenSSL::Crypto Threads::Threads)
