@@ -3,8 +3,10 @@
 //
 // The targets (median on 2 cores): bilinear <= 100 ms, adaptive (the
 // anti-aliased quality default) <= 1 s. items_per_second is output pixels per
-// second (2.1 Mpixel per iteration); the time is wall-clock (UseRealTime), so
-// the 2-thread runs show the parallel speed-up.
+// second (2.1 Mpixel per iteration, from the wall-clock time); "Time" is
+// wall-clock, "CPU" the CPU time of all threads together. On a loaded machine
+// the wall-clock time grows with the load; CPU / threads is what an idle
+// machine would take (when the threads scale).
 //
 // The photo is synthetic and made in memory (a smooth gradient with a fine
 // ripple, cheap to compute): the resampler's cost does not depend on what the
@@ -103,7 +105,8 @@ void Args(benchmark::internal::Benchmark* b) {
   b->ArgNames({"radius_px", "threads"});
   for (int radius : {820, 1900})
     for (int threads : {1, 2}) b->Args({radius, threads});
-  b->Unit(benchmark::kMillisecond)->UseRealTime();
+  // Wall-clock time, and the CPU time of all threads (the process's).
+  b->Unit(benchmark::kMillisecond)->UseRealTime()->MeasureProcessCPUTime();
 }
 
 BENCHMARK_CAPTURE(BM_UnwrapLatLong, nearest, SampleFilter::kNearest)->Apply(Args);

@@ -15,8 +15,8 @@ ForwardMapTable::ForwardMapTable(const Camera& camera, const MirrorBall& ball)
       step_((M_PI - alpha0_) / kTableIntervals),
       inv_step_(1.0 / step_),
       distortion_(camera.has_distortion()),
-      value_(kTableIntervals + 1),
-      slope_(kTableIntervals + 1) {
+      poly_(4 * kTableIntervals) {
+  std::vector<double> value(kTableIntervals + 1), slope(kTableIntervals + 1);
   for (int i = 0; i <= kTableIntervals; ++i) {
     const double alpha = i == kTableIntervals ? M_PI : alpha0_ + i * step_;
     double theta;
@@ -25,8 +25,17 @@ ForwardMapTable::ForwardMapTable(const Camera& camera, const MirrorBall& ball)
     const double sin_beta = eps_ * std::sin(theta);
     const double cos_beta = std::sqrt((1.0 - sin_beta) * (1.0 + sin_beta));
     const double g_slope = 2.0 - eps_ * std::cos(theta) / cos_beta;
-    value_[i] = sin_beta;
-    slope_[i] = -eps_ * std::cos(theta) / g_slope * step_;
+    value[i] = sin_beta;
+    slope[i] = -eps_ * std::cos(theta) / g_slope * step_;
+  }
+  // The cubic Hermite segment through (value, slope) at both ends, as a
+  // polynomial in t in [0, 1] (Horner's form: three multiply-adds).
+  for (int i = 0; i < kTableIntervals; ++i) {
+    const double v0 = value[i], v1 = value[i + 1], m0 = slope[i], m1 = slope[i + 1];
+    poly_[4 * i + 0] = v0;
+    poly_[4 * i + 1] = m0;
+    poly_[4 * i + 2] = 3.0 * (v1 - v0) - 2.0 * m0 - m1;
+    poly_[4 * i + 3] = 2.0 * (v0 - v1) + m0 + m1;
   }
 }
 
@@ -34,13 +43,8 @@ double ForwardMapTable::SinViewAngle(double alpha_rad) const {
   const double u = std::clamp((alpha_rad - alpha0_) * inv_step_, 0.0, double(kTableIntervals));
   const int i = std::min(static_cast<int>(u), kTableIntervals - 1);
   const double t = u - i;
-  const double s = 1.0 - t;
-  // Cubic Hermite basis.
-  const double h00 = (1.0 + 2.0 * t) * s * s;
-  const double h10 = t * s * s;
-  const double h01 = t * t * (3.0 - 2.0 * t);
-  const double h11 = -t * t * s;
-  return h00 * value_[i] + h10 * slope_[i] + h01 * value_[i + 1] + h11 * slope_[i + 1];
+  const double* c = &poly_[4 * i];
+  return c[0] + t * (c[1] + t * (c[2] + t * c[3]));
 }
 
 bool ForwardMapTable::PhotoPixel(const Eigen::Vector3d& dir_in_cam, Eigen::Vector2d* px,

@@ -62,9 +62,8 @@ class ForwardMapTable {
   double step_;    // table spacing in alpha
   double inv_step_;
   bool distortion_;
-  // Per node: sin(beta) and its derivative times the step.
-  std::vector<double> value_;
-  std::vector<double> slope_;
+  // Per interval: the cubic in t = (alpha - node) / step, lowest power first.
+  std::vector<double> poly_;
 };
 
 }  // namespace mb

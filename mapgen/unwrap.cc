@@ -108,6 +108,8 @@ class DirectionSource {
     }
   }
 
+  bool latlong() const { return latlong_; }
+
   // has[i] = false where the map holds no direction.
   void Row(double x0, double y, int n, Eigen::Vector3d* dirs, std::uint8_t* has) const {
     if (latlong_) {
@@ -246,6 +248,26 @@ Image ZeroImage(int width, int height, int channels) {
 // the mean radiance the texel stands for; below sqrt(3) px a single bilinear
 // sample is already as wide.
 constexpr double kSampleBlurVariance12 = 12.0 * (1.0 / 12.0 + 1.0 / 6.0);
+
+// The photo rows a sample at the centre of pixel x will read, fetched ahead:
+// consecutive map pixels jump between photo rows tens of kilobytes apart, and
+// their positions are known a row in advance.
+constexpr int kPrefetchDistance = 8;  // map pixels
+inline void PrefetchPhoto(const Image& photo, const SampleRow& row, int x) {
+#if defined(__GNUC__)
+  if (x >= static_cast<int>(row.status.size()) || !HasPhotoPosition(row.status[x])) return;
+  if (photo.height < 2) return;
+  const int px = std::clamp(static_cast<int>(row.px[x].x()), 0, photo.width - 1);
+  const int py = std::clamp(static_cast<int>(row.px[x].y()), 0, photo.height - 2);
+  const float* p = photo.pixels.data() + photo.index(px, py);
+  __builtin_prefetch(p);
+  __builtin_prefetch(p + static_cast<size_t>(photo.width) * photo.channels);
+#else
+  (void)photo;
+  (void)row;
+  (void)x;
+#endif
+}
 
 // Rows per block handed to a worker: consecutive rows share the mapping at
 // their common edge.
@@ -469,16 +491,35 @@ Image UnwrapBall(const Image& photo, const Camera& camera, const MirrorBall& bal
   struct Rows {
     SampleRow centre, vertical, above, below;
   };
+  // A lat-long texel's solid angle depends on its row only (the map is
+  // symmetric about +Y): computed once per row, at x = 0, with the formula of
+  // the general case below. Then the pixel edges are needed only for the
+  // footprint.
+  const bool latlong = dirs.latlong();
+  const bool need_edges = need_jacobian || !latlong;
+  auto latlong_row_solid_angle = [&](int y) {
+    Eigen::Vector3d h[2], v[2];
+    std::uint8_t has[2];
+    dirs.Row(-0.5, y, 2, h, has);
+    dirs.Row(0.0, y - 0.5, 1, &v[0], has);
+    dirs.Row(0.0, y + 0.5, 1, &v[1], has);
+    return (h[1] - h[0]).cross(v[1] - v[0]).norm();
+  };
+
   auto do_row = [&](int y, Rows& r, bool above_ready) {
     r.centre.Fill(dirs, mapper, 0.0, y, width, true);
-    r.vertical.Fill(dirs, mapper, -0.5, y, width + 1, need_jacobian);
-    if (!above_ready) r.above.Fill(dirs, mapper, 0.0, y - 0.5, width, need_jacobian);
-    r.below.Fill(dirs, mapper, 0.0, y + 0.5, width, need_jacobian);
+    if (need_edges) {
+      r.vertical.Fill(dirs, mapper, -0.5, y, width + 1, need_jacobian);
+      if (!above_ready) r.above.Fill(dirs, mapper, 0.0, y - 0.5, width, need_jacobian);
+      r.below.Fill(dirs, mapper, 0.0, y + 0.5, width, need_jacobian);
+    }
+    const double latlong_solid_angle = latlong ? latlong_row_solid_angle(y) : 0.0;
 
     std::array<double, kNumCounted + 1> solid{};
     int max_k = 0;
     float sample[3], sum[3];
     for (int x = 0; x < width; ++x) {
+      PrefetchPhoto(photo, r.centre, x + kPrefetchDistance);
       if (!r.centre.has_dir[x]) continue;  // all zero
       float* o = &out.pixels[out.index(x, y)];
       const Eigen::Vector3d& dir = r.centre.dir[x];
@@ -489,7 +530,7 @@ Image UnwrapBall(const Image& photo, const Camera& camera, const MirrorBall& bal
       // map px) and the pixel's solid angle.
       Eigen::Vector2d j_cols[2] = {Eigen::Vector2d::Zero(), Eigen::Vector2d::Zero()};
       Eigen::Vector3d d_cols[2] = {Eigen::Vector3d::Zero(), Eigen::Vector3d::Zero()};
-      for (int axis = 0; axis < 2; ++axis) {
+      for (int axis = 0; axis < (need_edges ? 2 : 0); ++axis) {
         const SampleRow& plus = axis == 0 ? r.vertical : r.below;
         const SampleRow& minus = axis == 0 ? r.vertical : r.above;
         const int ia = axis == 0 ? x + 1 : x, ib = x;
@@ -510,7 +551,8 @@ Image UnwrapBall(const Image& photo, const Camera& camera, const MirrorBall& bal
           j_cols[axis] = 2.0 * (photo_px - minus.px[ib]);
         }
       }
-      const double pixel_solid_angle = d_cols[0].cross(d_cols[1]).norm();
+      const double pixel_solid_angle =
+          latlong ? latlong_solid_angle : d_cols[0].cross(d_cols[1]).norm();
       if (!HasPhotoPosition(status)) {
         solid[static_cast<int>(status)] += pixel_solid_angle;
         continue;
@@ -594,7 +636,7 @@ Image UnwrapBall(const Image& photo, const Camera& camera, const MirrorBall& bal
     row_solid_angle[y] = solid;
     row_max_k[y] = max_k;
     // The edge below this row is the edge above the next one.
-    std::swap(r.above, r.below);
+    if (need_edges) std::swap(r.above, r.below);
   };
 
   int threads =

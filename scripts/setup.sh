@@ -15,6 +15,7 @@ PACKAGES=(
   build-essential cmake ninja-build pkg-config
   libopencv-dev libceres-dev libopenimageio-dev openimageio-tools
   libopenexr-dev openexr libeigen3-dev
+  pfstools python3  # bench/compare_pfspanoramic.sh
   libcli11-dev nlohmann-json3-dev
   libgtest-dev libgmock-dev libbenchmark-dev
   clang-format

@@ -128,6 +128,12 @@ Measured Measure(const Case& c) {
 
 class RadiometricTest : public ::testing::TestWithParam<Case> {};
 
+std::string CaseName(const ::testing::TestParamInfo<Case>& info) {
+  const Case& c = info.param;
+  return c.env.substr(0, c.env.find('.')) + "_r" + std::to_string(int(c.image_radius_px)) + "_d" +
+         std::to_string(int(c.distance_over_radius)) + "_off" + std::to_string(int(c.off_axis_deg));
+}
+
 TEST_P(RadiometricTest, RealEnvironmentUnwrapsToTheTrueRadiance) {
   const Measured m = Measure(GetParam());
   // Enough of the sphere to mean something: the ball's front half, roughly.
@@ -143,13 +149,15 @@ TEST_P(RadiometricTest, RealEnvironmentUnwrapsToTheTrueRadiance) {
 // with --gtest_also_run_disabled_tests.
 INSTANTIATE_TEST_SUITE_P(Hdri, RadiometricTest,
                          ::testing::Values(Case{"studio.exr", 300, 10, 0, 2},
-                                           Case{"courtyard.exr", 200, 10, 20, 2}));
+                                           Case{"courtyard.exr", 200, 10, 20, 2}),
+                         CaseName);
 INSTANTIATE_TEST_SUITE_P(DISABLED_FullSetting, RadiometricTest,
                          ::testing::Values(Case{"studio.exr", 300, 10, 0},
                                            Case{"courtyard.exr", 300, 10, 0},
                                            Case{"studio.exr", 300, 10, 20},
                                            Case{"courtyard.exr", 300, 10, 20},
-                                           Case{"courtyard.exr", 300, 3, 0}));
+                                           Case{"courtyard.exr", 300, 3, 0}),
+                         CaseName);
 
 }  // namespace
 }  // namespace mb
