@@ -16,3 +16,13 @@ mb_add_test(peer_test
   SRCS exrenvmap_test.cc cli_runner.cc
   DEPS mb_mapgen mb_capture
   LABELS integration)
+
+# Numerical stability on the hard cases (issue 8): extreme distances, tiny and
+# huge balls, special directions, hard photos, far starts, bad photos,
+# determinism.
+mb_add_test(hard_cases_test
+  SRCS hard_cases_test.cc cli_runner.cc
+  DEPS mb_pipeline mb_mapgen mb_synth mb_capture mb_calibrate mb_core
+       nlohmann_json::nlohmann_json
+  LABELS integration)
+add_dependencies(hard_cases_test mirrorball)
