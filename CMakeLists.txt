@@ -13,12 +13,23 @@ option(MB_BUILD_TESTS "Build the unit and integration tests" ON)
 option(MB_BUILD_BENCHMARKS "Build the Google Benchmark programs in bench/" ON)
 option(MB_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 option(MB_WERROR "Treat compiler warnings as errors" OFF)
+option(MB_BUILD_FUZZERS "Build the libFuzzer harnesses in fuzz/ (clang; ASan + UBSan)" OFF)
 
 list(APPEND CMAKE_MODULE_PATH "${CMAKE_CURRENT_SOURCE_DIR}/cmake")
 include(MbHelpers)
 
 if(MB_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer
+                      -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+if(MB_BUILD_FUZZERS)
+  if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+    message(FATAL_ERROR "MB_BUILD_FUZZERS needs clang (libFuzzer): -DCMAKE_CXX_COMPILER=clang++")
+  endif()
+  # Everything instrumented for coverage and the sanitizers; only the fuzz
+  # executables link libFuzzer's main (fuzz/CMakeLists.txt).
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-omit-frame-pointer
                       -fno-sanitize-recover=undefined)
   add_link_options(-fsanitize=address,undefined)
 endif()
@@ -56,6 +67,7 @@ add_subdirectory(mapgen)
 add_subdirectory(synth)
 add_subdirectory(pipeline)
 add_subdirectory(app)
+add_subdirectory(fuzz)
 if(MB_BUILD_TESTS)
   add_subdirectory(tests)
 endif()

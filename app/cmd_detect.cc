@@ -80,7 +80,12 @@ void AddDetectCommand(CLI::App& app) {
     for (const std::string* out : {&args->json_path, &args->overlay_path}) {
       if (!out->empty()) CheckOutputPath(*out);
     }
-    const DetectResult result = DetectBalls(loaded.image, opt);
+    DetectResult result;
+    try {
+      result = DetectBalls(loaded.image, opt);
+    } catch (const InputError& e) {  // e.g. a photo too small to search
+      throw InputError(args->photo + ": " + e.what(), e.exit_status());
+    }
     if (result.balls.empty()) {
       throw InputError(args->photo +
                            ": no mirror ball found (try --hint X,Y,R, --region X,Y,W,H or "

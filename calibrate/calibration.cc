@@ -63,12 +63,13 @@ Camera CameraFromJson(const json& root, const std::string& where) {
   }
   const double fx = Number(cam, "fx", where + " camera"), fy = Number(cam, "fy", where);
   const double cx = Number(cam, "cx", where), cy = Number(cam, "cy", where);
+  // Before any conversion to int (out of range it is undefined behaviour).
+  if (!(w >= 1 && h >= 1 && w <= 1e6 && h <= 1e6) || w != std::floor(w) || h != std::floor(h)) {
+    throw InputError(where + ": image size must be whole numbers of pixels, 1 to 1000000");
+  }
   const std::string error =
       Camera::ValidationError(static_cast<int>(w), static_cast<int>(h), fx, fy, cx, cy, dist);
   if (!error.empty()) throw InputError(where + ": " + error);
-  if (w != std::floor(w) || h != std::floor(h) || w > 1e6 || h > 1e6) {
-    throw InputError(where + ": image size must be whole numbers of pixels");
-  }
   if (std::abs(cx - 0.5 * w) > 2.0 * w || std::abs(cy - 0.5 * h) > 2.0 * h) {
     throw InputError(where + ": principal point (" + std::to_string(cx) + ", " +
                      std::to_string(cy) + ") is far outside the image");

@@ -341,24 +341,39 @@ void WriteImage(const std::string& path, const Image& image, const WriteOptions&
       data = pixels.data();
     }
   }
-  // Encoded in memory, then written by WriteFileAtomic, which checks every
-  // write: some of OIIO's writers do not notice a full disk (PNG), and
-  // libjpeg's default error handler calls exit() on a failed write.
+  // OpenEXR, PNG, JPEG and Radiance HDR are encoded in memory, then written
+  // by WriteFileAtomic, which checks every write: OIIO's PNG writer does not
+  // notice a full disk, and libjpeg's default error handler calls exit() on a
+  // failed write. Other formats (TIFF: OIIO 2.4 writes a broken directory to
+  // memory) are written to the temporary file by OIIO itself.
+  const std::string format = out->format_name();
+  const bool in_memory =
+      (format == "openexr" || format == "png" || format == "jpeg" || format == "hdr") &&
+      out->supports("ioproxy");
   std::vector<unsigned char> bytes;
   OIIO::Filesystem::IOVecOutput proxy(bytes);
-  bool ok = out->supports("ioproxy") && out->set_ioproxy(&proxy);
-  std::string why =
-      ok ? "" : "the " + std::string(out->format_name()) + " writer cannot encode to memory";
-  if (ok) {
-    ok = out->open(path, spec) && out->write_image(TypeDesc::FLOAT, data) && out->close();
-    if (!ok) why = out->geterror();
+  std::string tmp;
+  bool ok = true;
+  if (in_memory) {
+    ok = out->set_ioproxy(&proxy) && out->open(path, spec);
+  } else {
+    tmp = MakeTempPath(path);
+    RegisterTempFile(tmp);
+    ok = out->open(tmp, spec);
   }
+  ok = ok && out->write_image(TypeDesc::FLOAT, data) && out->close();
+  const std::string why = ok ? "" : out->geterror();
   out.reset();
   if (!ok) {
-    throw InputError(path + ": cannot write: " + (why.empty() ? "encoding failed" : why),
+    if (!tmp.empty()) DiscardTempFile(tmp);
+    throw InputError(path + ": cannot write: " + (why.empty() ? "write failed" : why),
                      kExitOutputError);
   }
-  WriteFileAtomic(path, bytes.data(), bytes.size());
+  if (in_memory) {
+    WriteFileAtomic(path, bytes.data(), bytes.size());
+  } else {
+    FinishTempFile(tmp, path);
+  }
 }
 
 }  // namespace mb

@@ -53,7 +53,10 @@ ConvertResult RunConvert(const ConvertOptions& options) {
   if (!error.empty()) throw InputError(error);
   std::error_code ec;
   if (!fs::is_directory(options.out_dir, ec)) {
-    throw InputError(options.out_dir + ": output folder does not exist", kExitOutputError);
+    throw InputError(options.out_dir + (fs::exists(options.out_dir, ec)
+                                            ? ": cannot write: it is not a folder"
+                                            : ": cannot write: the output folder does not exist"),
+                     kExitOutputError);
   }
   const LoadedImage env = ReadPhoto(options.input_path, options.read);
   const std::string repaired = env.repair.Summary(options.input_path);

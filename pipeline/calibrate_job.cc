@@ -36,7 +36,12 @@ PhotoCalibration CalibratePhoto(const Image& photo, const std::string& photo_nam
   if (!error.empty()) throw InputError(error);
   const ResolvedIntrinsics intrinsics =
       ResolveIntrinsics(options.intrinsics, photo.width, photo.height, exif);
-  const DetectResult detected = DetectBalls(photo, options.detect);
+  DetectResult detected;
+  try {
+    detected = DetectBalls(photo, options.detect);
+  } catch (const InputError& e) {  // e.g. a photo too small to search
+    throw InputError(photo_name + ": " + e.what(), e.exit_status());
+  }
   if (detected.balls.empty()) {
     throw InputError(photo_name +
                          ": no mirror ball found (try --hint X,Y,R with its approximate centre "

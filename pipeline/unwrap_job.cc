@@ -123,7 +123,7 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
     const fs::path parent = fs::absolute(options.out_dir, ec).parent_path();
     if (!fs::is_directory(parent, ec)) {
       throw InputError(options.out_dir + ": cannot create the output folder: " + parent.string() +
-                           " does not exist",
+                           (fs::exists(parent, ec) ? " is not a folder" : " does not exist"),
                        kExitOutputError);
     }
     if (!fs::create_directory(options.out_dir, ec)) {

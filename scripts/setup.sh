@@ -5,6 +5,7 @@
 #
 #   bash scripts/setup.sh              # release build in build/
 #   bash scripts/setup.sh --sanitize   # ASan + UBSan build in build-asan/
+#   bash scripts/setup.sh --fuzz       # + clang and libFuzzer: harnesses in build-fuzz/
 #   bash scripts/setup.sh --deps-only  # packages only
 #
 # Run as root on a fresh Debian machine (or as a user with sudo).
@@ -17,18 +18,22 @@ PACKAGES=(
   libopenexr-dev openexr libeigen3-dev
   libcli11-dev nlohmann-json3-dev
   libgtest-dev libgmock-dev libbenchmark-dev
-  clang-format
+  clang-format time
 )
+# Only for --fuzz (scripts/fuzz.sh): clang and its libFuzzer runtime.
+FUZZ_PACKAGES=(clang libclang-rt-14-dev)
 
 mode=release
 for arg in "$@"; do
   case "$arg" in
     --sanitize) mode=sanitize ;;
+    --fuzz) mode=fuzz ;;
     --deps-only) mode=deps ;;
     *) echo "setup.sh: unknown option '$arg'" >&2; exit 2 ;;
   esac
 done
 
+[[ $mode == fuzz ]] && PACKAGES+=("${FUZZ_PACKAGES[@]}")
 missing=()
 for pkg in "${PACKAGES[@]}"; do
   if ! dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed"; then
@@ -49,7 +54,19 @@ fi
 [[ $mode == deps ]] && exit 0
 
 jobs=$(nproc 2>/dev/null || echo 2)
-if [[ $mode == sanitize ]]; then
+if [[ $mode == fuzz ]]; then
+  build_dir=build-fuzz
+  # Every module instrumented (MB_BUILD_FUZZERS); only the harnesses are built.
+  cmake_args=(-DCMAKE_BUILD_TYPE=RelWithDebInfo "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O1 -g1"
+              -DCMAKE_CXX_COMPILER=clang++ -DMB_BUILD_FUZZERS=ON
+              -DMB_BUILD_TESTS=OFF -DMB_BUILD_BENCHMARKS=OFF)
+  if [[ ! -f $build_dir/build.ninja ]]; then
+    cmake -S . -B "$build_dir" -G Ninja "${cmake_args[@]}"
+  fi
+  cmake --build "$build_dir" -j "$jobs" --target fuzz_image_detect fuzz_json fuzz_geometry
+  echo "setup.sh: built the fuzz harnesses in $build_dir/fuzz/"
+  exit 0
+elif [[ $mode == sanitize ]]; then
   build_dir=build-asan
   # -O1 (as the sanitizers' authors recommend) keeps the suite fast enough to
   # run in CI.

@@ -325,16 +325,8 @@ OutputPlan PlanOutputs(const Scene& scene, const std::string& out_path,
   std::error_code ec;
   std::vector<std::string> all = plan.image_paths;
   all.push_back(plan.truth_path);
-  for (const std::string& p : all) {
-    const fs::path parent = fs::path(p).has_parent_path() ? fs::path(p).parent_path() : ".";
-    if (!fs::is_directory(parent, ec)) {
-      throw InputError(p + ": cannot write: folder " + parent.string() + " does not exist",
-                       kExitOutputError);
-    }
-    if (fs::is_directory(p, ec)) {
-      throw InputError(p + ": cannot write: is a folder", kExitOutputError);
-    }
-  }
+  // Folder missing, not a folder, not writable; the path a folder or an input.
+  for (const std::string& p : all) CheckOutputPath(p);
   for (size_t i = 0; i < all.size(); ++i) {
     for (size_t k = i + 1; k < all.size(); ++k) {
       if (SamePath(all[i], all[k])) {
@@ -348,7 +340,8 @@ OutputPlan PlanOutputs(const Scene& scene, const std::string& out_path,
   for (const std::string& p : all) {
     for (const std::string& in : inputs) {
       if (!in.empty() && SamePath(p, in)) {
-        throw InputError(p + ": would overwrite an input file; choose another output name");
+        throw InputError(p + ": would overwrite an input file; choose another output name",
+                         kExitOutputError);
       }
     }
   }

@@ -590,7 +590,8 @@ void CheckOutputPath(const std::string& path, const std::string& flag,
   const fs::path dir = p.has_parent_path() ? p.parent_path() : fs::path(".");
   std::error_code ec;
   if (!fs::is_directory(dir, ec)) {
-    throw InputError(flag + " " + path + ": folder " + dir.string() + " does not exist",
+    throw InputError(flag + " " + path + ": folder " + dir.string() +
+                         (fs::exists(dir, ec) ? " is not a folder" : " does not exist"),
                      kExitOutputError);
   }
   if (fs::is_directory(p, ec)) {

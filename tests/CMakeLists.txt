@@ -16,3 +16,10 @@ mb_add_test(peer_test
   SRCS exrenvmap_test.cc cli_runner.cc
   DEPS mb_mapgen mb_capture
   LABELS integration)
+
+# The catalogue of bad input, interrupts and determinism (README "Robustness").
+mb_add_test(bad_input_test
+  SRCS bad_input_test.cc cli_runner.cc
+  DEPS mb_synth mb_capture mb_core nlohmann_json::nlohmann_json
+  LABELS integration)
+add_dependencies(bad_input_test mirrorball)

@@ -1,0 +1,1038 @@
+// The catalogue of bad input (README "Robustness"): every command as a user
+// runs it, fed what real users and hostile files throw at it. Each case checks
+// the exit status (core/error.h), that the message names the file and the
+// problem, and that nothing is left behind: no output, no temporary, no
+// change to an input.
+//
+// Table-driven: a new command (e.g. `merge`) joins the catalogue by adding a
+// row to kCommands; a new kind of bad file by adding a row to kBadFiles. All
+// bad files are made at run time in the test's own folder.
+
+#include <signal.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cmath>
+#include <cstdint>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <functional>
+#include <map>
+#include <set>
+#include <sstream>
+#include <thread>
+
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+
+#include "capture/image_io.h"
+#include "core/error.h"
+#include "synth/render.h"
+#include "synth/scene.h"
+#include "tests/cli_runner.h"
+
+namespace mb {
+namespace {
+
+namespace fs = std::filesystem;
+using ::mb::testing::FreshTempDir;
+using ::mb::testing::RunMirrorball;
+using ::mb::testing::RunOptions;
+using ::mb::testing::RunResult;
+
+// --- Files -----------------------------------------------------------------
+
+bool Contains(const std::string& haystack, const std::string& needle) {
+  return haystack.find(needle) != std::string::npos;
+}
+
+std::string ReadBytes(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::ostringstream os;
+  os << in.rdbuf();
+  return os.str();
+}
+
+void WriteBytes(const std::string& path, const std::string& bytes) {
+  std::ofstream out(path, std::ios::binary | std::ios::trunc);
+  out << bytes;
+  ASSERT_TRUE(out.good()) << path;
+}
+
+// Every file and folder under `dir`, relative to it ("" if dir is missing).
+std::set<std::string> Tree(const std::string& dir) {
+  std::set<std::string> out;
+  std::error_code ec;
+  if (!fs::is_directory(dir, ec)) return out;
+  for (const auto& e : fs::recursive_directory_iterator(dir)) {
+    out.insert(fs::relative(e.path(), dir).string());
+  }
+  return out;
+}
+
+std::string Join(const std::set<std::string>& names) {
+  std::string s;
+  for (const auto& n : names) s += (s.empty() ? "" : ", ") + n;
+  return s;
+}
+
+// The chrome ball of every photo here: a Fresnel ball reflecting a sky with a
+// sun, in front of a dark wall, centred, at 8 radii (59 px radius at 240 x
+// 180). Detectable, and small enough to keep each run fast.
+synth::Scene BallScene(int width, int height) {
+  synth::Scene s;
+  s.image.width_px = width;
+  s.image.height_px = height;
+  s.camera.fx_px = s.camera.fy_px = synth::kDefaultFocalPerWidth * width;
+  s.camera.cx_px = 0.5 * (width - 1);
+  s.camera.cy_px = 0.5 * (height - 1);
+  s.ball.radius = 1.0;
+  s.ball.center_in_cam = synth::BallCenterFromPixel(
+      s, Eigen::Vector2d(0.5 * (width - 1), 0.5 * (height - 1)), 8.0, 1.0);
+  s.reflectance.model = synth::ReflectanceModel::kFresnel;
+  s.env.source = synth::EnvSource::kSky;
+  s.background.kind = synth::BackgroundKind::kConstant;
+  s.background.rgb = Eigen::Vector3d::Constant(0.05);
+  s.render.supersample = 1;
+  return s;
+}
+
+// Renders the ball to `path` (format from the extension; .exr is float) with
+// its truth JSON beside it; returns the truth's path.
+std::string RenderBall(const std::string& path, int width = 240, int height = 180) {
+  const synth::Scene scene = BallScene(width, height);
+  synth::RenderOptions ro;
+  ro.threads = 2;
+  return synth::WriteRender(scene, synth::Render(scene, ro), path).truth_path;
+}
+
+// The linear RGB frame of the ball photo, for writing variants of it.
+Image BallFrame(int width = 240, int height = 180) {
+  const synth::Scene scene = BallScene(width, height);
+  synth::RenderOptions ro;
+  ro.threads = 2;
+  return synth::Render(scene, ro).linear_frames[0];
+}
+
+// The ball photo `dir`/good<ext> (with good.json, its truth), rendered once.
+std::string Good(const std::string& dir, const std::string& ext) {
+  const std::string path = dir + "/good" + ext;
+  if (!fs::exists(path)) RenderBall(path);
+  return path;
+}
+
+std::string Truncated(const std::string& source, const std::string& dest) {
+  const std::string bytes = ReadBytes(source);
+  WriteBytes(dest, bytes.substr(0, bytes.size() / 2));
+  return dest;
+}
+
+uint32_t Crc32(const std::string& bytes) {
+  uint32_t crc = 0xffffffffu;
+  for (unsigned char b : bytes) {
+    crc ^= b;
+    for (int k = 0; k < 8; ++k) crc = (crc >> 1) ^ (0xedb88320u & (0u - (crc & 1u)));
+  }
+  return ~crc;
+}
+
+std::string BigEndian32(uint32_t v) {
+  return std::string{static_cast<char>(v >> 24), static_cast<char>(v >> 16),
+                     static_cast<char>(v >> 8), static_cast<char>(v)};
+}
+
+std::string PngChunk(const std::string& type, const std::string& data) {
+  return BigEndian32(static_cast<uint32_t>(data.size())) + type + data +
+         BigEndian32(Crc32(type + data));
+}
+
+// A 67-byte PNG that declares 100000 x 100000 RGB pixels (a decompression
+// bomb: 30 GB of pixels, or 120 GB as floats).
+std::string PngBomb(const std::string& path) {
+  const std::string ihdr =
+      BigEndian32(100000) + BigEndian32(100000) + std::string("\x08\x02\0\0\0", 5);
+  const std::string idat("\x78\x9c\x03\x00\x00\x00\x00\x01", 8);  // zlib of nothing
+  WriteBytes(path, std::string("\x89PNG\r\n\x1a\n", 8) + PngChunk("IHDR", ihdr) +
+                       PngChunk("IDAT", idat) + PngChunk("IEND", ""));
+  return path;
+}
+
+// A small valid EXR whose header is then made to declare 100000 x 100000
+// pixels (the dataWindow attribute: box2i xMin, yMin, xMax, yMax).
+// DWAB compression keeps the table of line offsets small (one per 256 lines),
+// so the header is complete in a 5 KB file.
+std::string ExrBomb(const std::string& path) {
+  WriteOptions wo;
+  wo.attributes["compression"] = "dwab";
+  WriteImage(path, Image(8, 8, 3), wo);
+  std::string bytes = ReadBytes(path);
+  const std::string key("dataWindow\0box2i\0", 17);
+  const size_t at = bytes.find(key);
+  EXPECT_NE(at, std::string::npos);
+  const int32_t window[4] = {0, 0, 99999, 99999};  // little-endian on every Linux we run
+  bytes.replace(at + key.size() + 4, 16, reinterpret_cast<const char*>(window), 16);
+  WriteBytes(path, bytes + std::string(4096, '\0'));
+  return path;
+}
+
+std::string CmykTiff(const std::string& path) {
+  WriteOptions wo;
+  wo.format = PixelFormat::kUint8;
+  wo.channel_names = {"C", "M", "Y", "K"};
+  wo.attributes["tiff:ColorSpace"] = "CMYK";
+  Image img(16, 16, 4, Encoding::kSrgb);
+  for (float& v : img.pixels) v = 0.5f;
+  WriteImage(path, img, wo);
+  return path;
+}
+
+// --- The commands ----------------------------------------------------------
+
+// Each command reading `input` (a photo, or a map / environment where the
+// command reads those), with every output under `out_dir`. `good_truth` is a
+// valid render truth for commands that need one.
+struct Command {
+  const char* name;
+  bool has_pixel_limit_flag;  // --max-megapixels
+  bool needs_truth;
+  std::function<std::vector<std::string>(const std::string& input, const std::string& out_dir,
+                                         const std::string& good_truth)>
+      args;
+};
+
+const std::vector<Command>& Commands() {
+  static const std::vector<Command> commands = {
+      {"detect", true, false,
+       [](const std::string& in, const std::string& out, const std::string&) {
+         return std::vector<std::string>{
+             "detect", in, "--json", out + "/balls.json", "--overlay", out + "/overlay.png"};
+       }},
+      {"calibrate", true, false,
+       [](const std::string& in, const std::string& out, const std::string&) {
+         return std::vector<std::string>{"calibrate",         in,          "--json",
+                                         out + "/calib.json", "--overlay", out + "/overlay.png"};
+       }},
+      {"unwrap", true, false,
+       [](const std::string& in, const std::string& out, const std::string&) {
+         return std::vector<std::string>{"unwrap", in, "--out", out + "/maps", "--latlong", "64"};
+       }},
+      {"convert", true, false,
+       [](const std::string& in, const std::string& out, const std::string&) {
+         return std::vector<std::string>{"convert", in, "--out", out, "--latlong", "64"};
+       }},
+      {"validate", true, true,
+       [](const std::string& in, const std::string& out, const std::string& truth) {
+         return std::vector<std::string>{"validate", "--truth",           truth, "--map", in,
+                                         "--json",   out + "/errors.json"};
+       }},
+      {"render", false, false,
+       [](const std::string& in, const std::string& out, const std::string&) {
+         return std::vector<std::string>{"render", "--env",         in,
+                                         "--out",  out + "/r.png",  "--size",
+                                         "64x48",  "--supersample", "1"};
+       }},
+      // merge: {"merge", true, false, ...} with `in` as one frame of a bracket.
+  };
+  return commands;
+}
+
+// --- The bad files ---------------------------------------------------------
+
+struct BadFile {
+  const char* name;
+  // Makes the file in `dir` from the good photos there; returns its path.
+  std::function<std::string(const std::string& dir)> make;
+  // The message must contain one of these.
+  std::vector<std::string> problems;
+  std::vector<std::string> extra_args;  // e.g. a pixel limit
+  bool everywhere;                      // run with every command, not only detect and unwrap
+};
+
+const std::vector<BadFile>& BadFiles() {
+  static const std::vector<BadFile> files = {
+      {"Missing",
+       [](const std::string& d) { return d + "/missing.png"; },
+       {"no such file"},
+       {},
+       true},
+      {"Empty",
+       [](const std::string& d) {
+         WriteBytes(d + "/empty.png", "");
+         return d + "/empty.png";
+       },
+       {"the file is empty"},
+       {},
+       false},
+      {"Folder",
+       [](const std::string& d) {
+         fs::create_directory(d + "/folder.png");
+         return d + "/folder.png";
+       },
+       {"is a folder"},
+       {},
+       false},
+      {"TextFile",
+       [](const std::string& d) {
+         WriteBytes(d + "/notes.png", "these are my notes, not an image\n");
+         return d + "/notes.png";
+       },
+       {"cannot read image"},
+       {},
+       false},
+      {"TruncatedJpeg",
+       [](const std::string& d) { return Truncated(Good(d, ".jpg"), d + "/cut.jpg"); },
+       {"damaged or truncated", "cannot read image"},
+       {},
+       false},
+      {"TruncatedPng",
+       [](const std::string& d) { return Truncated(Good(d, ".png"), d + "/cut.png"); },
+       {"damaged or truncated", "cannot read image"},
+       {},
+       true},
+      {"TruncatedExr",
+       [](const std::string& d) { return Truncated(Good(d, ".exr"), d + "/cut.exr"); },
+       {"damaged or truncated", "cannot read image"},
+       {},
+       false},
+      {"TruncatedHdr",
+       [](const std::string& d) { return Truncated(Good(d, ".hdr"), d + "/cut.hdr"); },
+       {"damaged or truncated", "cannot read image"},
+       {},
+       false},
+      {"PngBomb",
+       [](const std::string& d) { return PngBomb(d + "/bomb.png"); },
+       {"100000 x 100000", "above the limit"},
+       {},
+       true},
+      {"ExrBomb",
+       [](const std::string& d) { return ExrBomb(d + "/bomb.exr"); },
+       {"100000 x 100000", "above the limit"},
+       {},
+       false},
+      {"OverPixelLimit",
+       [](const std::string& d) { return Good(d, ".png"); },
+       {"above the limit of 0.01 megapixels"},
+       {"--max-megapixels", "0.01"},
+       true},
+      {"CmykTiff",
+       [](const std::string& d) { return CmykTiff(d + "/cmyk.tif"); },
+       {"CMYK"},
+       {},
+       false},
+  };
+  return files;
+}
+
+// Runs one command on one bad file and checks the outcome.
+void ExpectRefused(const Command& command, const BadFile& bad) {
+  const std::string dir = FreshTempDir(std::string(command.name) + "_" + bad.name);
+  const std::string in_dir = dir + "/in", out_dir = dir + "/out";
+  fs::create_directories(in_dir);
+  fs::create_directories(out_dir);
+  const std::string input = bad.make(in_dir);
+  // The truth of a good render, for the commands that need one.
+  const std::string truth = command.needs_truth ? Good(in_dir, ".png") : "";
+  const std::set<std::string> inputs_before = Tree(in_dir);
+  std::string input_bytes_before;
+  if (fs::is_regular_file(input)) input_bytes_before = ReadBytes(input);
+
+  std::vector<std::string> args =
+      command.args(input, out_dir, fs::path(truth).replace_extension(".json").string());
+  args.insert(args.end(), bad.extra_args.begin(), bad.extra_args.end());
+  const RunResult r = RunMirrorball(args);
+
+  EXPECT_EQ(r.exit_status, kExitUsage) << r.err;
+  EXPECT_TRUE(Contains(r.err, input)) << "the message does not name " << input << ":\n" << r.err;
+  bool named_problem = false;
+  for (const std::string& p : bad.problems) named_problem |= Contains(r.err, p);
+  EXPECT_TRUE(named_problem) << "the message does not say what is wrong:\n" << r.err;
+  EXPECT_TRUE(Tree(out_dir).empty()) << "left behind: " << Join(Tree(out_dir));
+  EXPECT_EQ(Tree(in_dir), inputs_before) << "the input folder changed";
+  if (!input_bytes_before.empty()) {
+    EXPECT_TRUE(ReadBytes(input) == input_bytes_before) << input << " was changed";
+  }
+  fs::remove_all(dir);
+}
+
+struct Case {
+  size_t command;
+  size_t bad_file;
+};
+
+void PrintTo(const Case& c, std::ostream* os) {
+  *os << Commands()[c.command].name << " on " << BadFiles()[c.bad_file].name;
+}
+
+std::vector<Case> AllCases() {
+  std::vector<Case> cases;
+  for (size_t b = 0; b < BadFiles().size(); ++b) {
+    for (size_t c = 0; c < Commands().size(); ++c) {
+      const Command& cmd = Commands()[c];
+      const BadFile& bad = BadFiles()[b];
+      const std::string name = cmd.name;
+      if (!bad.everywhere && name != "detect" && name != "unwrap") continue;
+      if (!bad.extra_args.empty() && !cmd.has_pixel_limit_flag) continue;
+      cases.push_back({c, b});
+    }
+  }
+  return cases;
+}
+
+class BadFileTest : public ::testing::TestWithParam<Case> {};
+
+TEST_P(BadFileTest, IsRefusedWithItsNameAndNothingIsWritten) {
+  ExpectRefused(Commands()[GetParam().command], BadFiles()[GetParam().bad_file]);
+}
+
+INSTANTIATE_TEST_SUITE_P(Catalogue, BadFileTest, ::testing::ValuesIn(AllCases()),
+                         [](const ::testing::TestParamInfo<Case>& param_info) {
+                           const Case& c = param_info.param;
+                           return std::string(Commands()[c.command].name) + "_" +
+                                  BadFiles()[c.bad_file].name;
+                         });
+
+// --- Scenarios: one command line each, checked the same way ----------------------
+
+// "@" in a message or argument stands for the test's folder.
+std::string Expand(const std::string& text, const std::string& dir) {
+  std::string out;
+  for (char c : text) out += c == '@' ? dir : std::string(1, c);
+  return out;
+}
+
+// The truth JSON beside a rendered photo.
+std::string TruthOf(const std::string& photo) {
+  return fs::path(photo).replace_extension(".json").string();
+}
+
+struct Scenario {
+  std::string name;
+  // Makes the inputs in the folder (argument) and returns the command line.
+  std::function<std::vector<std::string>(const std::string& dir)> make;
+  int exit_status;
+  std::vector<std::string> messages;  // each must appear on stderr ("@" = the folder)
+  RunOptions options = {};
+};
+
+void PrintTo(const Scenario& s, std::ostream* os) { *os << s.name; }
+
+// Runs the scenario in a fresh folder: outputs go under @/out (made before the
+// run, may be asked for in a sub-folder). Afterwards every file outside @/out
+// must be exactly as before, and, unless the run is to succeed, no regular
+// file may exist under @/out.
+void RunScenario(const Scenario& s) {
+  const std::string dir = FreshTempDir(s.name);
+  fs::create_directories(dir + "/out");
+  const std::vector<std::string> args = s.make(dir);
+  std::map<std::string, std::string> before;
+  for (const std::string& f : Tree(dir)) {
+    if (fs::is_regular_file(dir + "/" + f)) before[f] = ReadBytes(dir + "/" + f);
+  }
+  const RunResult r = RunMirrorball(args, s.options);
+  EXPECT_EQ(r.exit_status, s.exit_status) << r.err;
+  EXPECT_EQ(r.term_signal, 0) << "killed by a signal";
+  for (const std::string& m : s.messages) {
+    EXPECT_TRUE(Contains(r.err, Expand(m, dir))) << "missing '" << Expand(m, dir) << "' in:\n"
+                                                 << r.err;
+  }
+  std::map<std::string, std::string> after;
+  for (const std::string& f : Tree(dir)) {
+    if (!fs::is_regular_file(dir + "/" + f)) continue;
+    if (f.rfind("out/", 0) == 0) {
+      if (s.exit_status != kExitOk) ADD_FAILURE() << "left behind: " << f;
+      continue;
+    }
+    after[f] = ReadBytes(dir + "/" + f);
+  }
+  for (const auto& [name, bytes] : before) {
+    EXPECT_TRUE(after.count(name) && after[name] == bytes) << name << " was changed or removed";
+  }
+  EXPECT_EQ(after.size(), before.size()) << "files appeared or vanished";
+  if (!::testing::Test::HasFailure()) fs::remove_all(dir);
+}
+
+class ScenarioTest : public ::testing::TestWithParam<Scenario> {};
+
+TEST_P(ScenarioTest, EndsAsDocumented) { RunScenario(GetParam()); }
+
+std::string ScenarioName(const ::testing::TestParamInfo<Scenario>& param_info) {
+  return param_info.param.name;
+}
+
+// Grey images for the no-ball cases.
+std::string Flat(const std::string& path, float value) {
+  WriteOptions byte;
+  byte.format = PixelFormat::kUint8;
+  Image img(240, 180, 3);
+  for (float& v : img.pixels) v = value;
+  WriteImage(path, img, byte);
+  return path;
+}
+
+std::string Texture(const std::string& path) {
+  WriteOptions byte;
+  byte.format = PixelFormat::kUint8;
+  Image img(240, 180, 3);
+  uint32_t state = 12345;
+  for (float& v : img.pixels) {  // noise: many weak edges, no ball
+    state = state * 1664525u + 1013904223u;
+    v = 0.2f + 0.1f * static_cast<float>(state >> 8) / 16777216.0f;
+  }
+  WriteImage(path, img, byte);
+  return path;
+}
+
+std::vector<Scenario> NoBallScenarios() {
+  return {
+      {"DetectAllBlack",
+       [](const std::string& d) {
+         return std::vector<std::string>{"detect", Flat(d + "/black.png", 0.0f), "--json",
+                                         d + "/out/b.json"};
+       },
+       kExitNoBall,
+       {"@/black.png", "no mirror ball found"}},
+      {"DetectAllWhite",
+       [](const std::string& d) {
+         return std::vector<std::string>{"detect", Flat(d + "/white.png", 1.0f), "--overlay",
+                                         d + "/out/o.png"};
+       },
+       kExitNoBall,
+       {"@/white.png", "no mirror ball found"}},
+      {"DetectNoBall",
+       [](const std::string& d) {
+         return std::vector<std::string>{"detect", Texture(d + "/texture.png"), "--json",
+                                         d + "/out/b.json"};
+       },
+       kExitNoBall,
+       {"@/texture.png", "no mirror ball found"}},
+      {"CalibrateAllWhite",
+       [](const std::string& d) {
+         return std::vector<std::string>{"calibrate", Flat(d + "/white.png", 1.0f), "--json",
+                                         d + "/out/c.json"};
+       },
+       kExitNoBall,
+       {"@/white.png", "no mirror ball found"}},
+      {"UnwrapAllBlack",
+       [](const std::string& d) {
+         return std::vector<std::string>{"unwrap", Flat(d + "/black.png", 0.0f), "--out",
+                                         d + "/out/maps"};
+       },
+       kExitNoBall,
+       {"@/black.png", "no mirror ball found"}},
+      {"DetectOnePixel",
+       [](const std::string& d) {
+         WriteOptions byte;
+         byte.format = PixelFormat::kUint8;
+         WriteImage(d + "/one.png", Image(1, 1, 3), byte);
+         return std::vector<std::string>{"detect", d + "/one.png", "--json", d + "/out/b.json"};
+       },
+       kExitUsage,
+       {"@/one.png", "smaller than"}},
+      {"ConvertOnePixel",
+       [](const std::string& d) {
+         WriteOptions byte;
+         byte.format = PixelFormat::kUint8;
+         WriteImage(d + "/one.png", Image(1, 1, 3), byte);
+         return std::vector<std::string>{"convert",  d + "/one.png", "--out",
+                                         d + "/out", "--latlong",    "64"};
+       },
+       kExitUsage,
+       {"@/one.png", "too small"}},
+  };
+}
+
+INSTANTIATE_TEST_SUITE_P(NoBall, ScenarioTest, ::testing::ValuesIn(NoBallScenarios()),
+                         ScenarioName);
+
+// A calibration for the ball photo, as `calibrate` writes it; `edit` breaks it.
+std::vector<std::string> UnwrapWithCalibration(const std::string& d,
+                                               const std::function<void(nlohmann::json*)>& edit,
+                                               const std::string& text = "") {
+  const std::string photo = Good(d, ".exr");
+  const auto truth = nlohmann::json::parse(ReadBytes(TruthOf(photo)));
+  nlohmann::json calib = {
+      {"image", {{"width", 240}, {"height", 180}}},
+      {"camera",
+       {{"fx", truth["camera"]["fx"]},
+        {"fy", truth["camera"]["fy"]},
+        {"cx", truth["camera"]["cx"]},
+        {"cy", truth["camera"]["cy"]},
+        {"distortion", {0, 0, 0, 0, 0}}}},
+      {"balls", {{{"axis_in_cam", truth["ball"]["axis_in_cam"]}, {"eps", truth["ball"]["eps"]}}}}};
+  if (edit) edit(&calib);
+  WriteBytes(d + "/calib.json", text.empty() ? calib.dump() : text);
+  return {"unwrap",        photo,       "--calib", d + "/calib.json", "--out",
+          d + "/out/maps", "--latlong", "64",      "--no-preview"};
+}
+
+std::vector<Scenario> CalibrationScenarios() {
+  using nlohmann::json;
+  return {
+      // The unbroken file works (so that each broken one fails for its own reason).
+      {"Unbroken",
+       [](const std::string& d) { return UnwrapWithCalibration(d, nullptr); },
+       kExitOk,
+       {"wrote @/out/maps/latlong.exr"}},
+      {"Malformed",
+       [](const std::string& d) {
+         return UnwrapWithCalibration(d, nullptr, "{\"image\": {\"width\": 240,");
+       },
+       kExitUsage,
+       {"@/calib.json", "not valid JSON"}},
+      {"NotAnObject",
+       [](const std::string& d) { return UnwrapWithCalibration(d, nullptr, "[1, 2, 3]"); },
+       kExitUsage,
+       {"@/calib.json", "not a JSON object"}},
+      {"OtherImageSize",
+       [](const std::string& d) {
+         return UnwrapWithCalibration(d, [](json* j) {
+           (*j)["image"] = {{"width", 480}, {"height", 360}};
+           (*j)["camera"]["cx"] = 239.5;
+           (*j)["camera"]["cy"] = 179.5;
+         });
+       },
+       kExitUsage,
+       {"@/calib.json", "the calibration is for 480 x 360 photos"}},
+      {"EpsAboveOne",
+       [](const std::string& d) {
+         return UnwrapWithCalibration(d, [](json* j) { (*j)["balls"][0]["eps"] = 2.5; });
+       },
+       kExitUsage,
+       {"@/calib.json", "eps must be in"}},
+      {"NegativeFocalLength",
+       [](const std::string& d) {
+         return UnwrapWithCalibration(d, [](json* j) { (*j)["camera"]["fx"] = -100; });
+       },
+       kExitUsage,
+       {"@/calib.json", "fx"}},
+      {"AbsurdImageSize",
+       [](const std::string& d) {
+         return UnwrapWithCalibration(d, [](json* j) { (*j)["image"]["width"] = 1e12; });
+       },
+       kExitUsage,
+       {"@/calib.json", "image size"}},
+      {"BallBehindTheCamera",
+       [](const std::string& d) {
+         return UnwrapWithCalibration(d, [](json* j) {
+           (*j)["balls"][0]["axis_in_cam"] = {0, 0, -1};
+         });
+       },
+       kExitUsage,
+       {"@/calib.json", "in front of the camera"}},
+      {"ValidateMalformed",
+       [](const std::string& d) {
+         WriteBytes(d + "/calib.json", "{\"balls\": [");
+         return std::vector<std::string>{
+             "validate",        "--truth", TruthOf(Good(d, ".png")), "--calib",
+             d + "/calib.json", "--json",  d + "/out/v.json"};
+       },
+       kExitUsage,
+       {"@/calib.json", "not valid JSON"}},
+  };
+}
+
+INSTANTIATE_TEST_SUITE_P(Calibration, ScenarioTest, ::testing::ValuesIn(CalibrationScenarios()),
+                         ScenarioName);
+
+// --- Outputs that cannot be written ---------------------------------------------
+
+// Each command writing into folder `f` (its inputs made in `d`).
+struct OutputCommand {
+  const char* name;
+  std::function<std::vector<std::string>(const std::string& d, const std::string& f)> args;
+};
+
+const std::vector<OutputCommand>& OutputCommands() {
+  static const std::vector<OutputCommand> commands = {
+      {"Detect",
+       [](const std::string& d, const std::string& f) {
+         return std::vector<std::string>{"detect", Good(d, ".png"), "--json", f + "/balls.json"};
+       }},
+      {"Calibrate",
+       [](const std::string& d, const std::string& f) {
+         return std::vector<std::string>{"calibrate", Good(d, ".png"), "--json", f + "/calib.json"};
+       }},
+      {"Unwrap",
+       [](const std::string& d, const std::string& f) {
+         const std::string photo = Good(d, ".exr");
+         return std::vector<std::string>{"unwrap",       photo,   "--calib",
+                                         TruthOf(photo), "--out", f + "/maps"};
+       }},
+      {"Convert",
+       [](const std::string& d, const std::string& f) {
+         return std::vector<std::string>{"convert", Good(d, ".exr"), "--out",
+                                         f,         "--latlong",     "256"};
+       }},
+      {"Render",
+       [](const std::string&, const std::string& f) {
+         return std::vector<std::string>{"render", "--out",         f + "/r.png", "--size",
+                                         "64x48",  "--supersample", "1"};
+       }},
+      {"Validate",
+       [](const std::string& d, const std::string& f) {
+         const std::string truth = TruthOf(Good(d, ".png"));
+         return std::vector<std::string>{"validate", "--truth",         truth, "--calib", truth,
+                                         "--json",   f + "/errors.json"};
+       }},
+      // Merge: {"Merge", ...}.
+  };
+  return commands;
+}
+
+// A folder nobody can write into. chmod does not stop root, so as root a
+// path under a regular file is used: a folder that cannot exist.
+std::pair<std::string, std::string> UnwritableFolder(const std::string& d) {
+  if (geteuid() != 0) {
+    fs::create_directory(d + "/locked");
+    fs::permissions(d + "/locked", fs::perms::owner_read | fs::perms::owner_exec);
+    return {d + "/locked", "not writable"};
+  }
+  WriteBytes(d + "/a_file", "x");
+  return {d + "/a_file", "not a folder"};
+}
+
+std::vector<Scenario> OutputScenarios() {
+  std::vector<Scenario> out;
+  for (const OutputCommand& c : OutputCommands()) {
+    const auto args = c.args;
+    out.push_back({std::string(c.name) + "IntoMissingFolder",
+                   [args](const std::string& d) { return args(d, d + "/out/no/such"); },
+                   kExitOutputError,
+                   {"@/out/no/such", "does not exist"}});
+    const std::string problem = geteuid() != 0 ? "not writable" : "not a folder";
+    out.push_back({std::string(c.name) + "IntoUnwritableFolder",
+                   [args](const std::string& d) { return args(d, UnwritableFolder(d).first); },
+                   kExitOutputError,
+                   {"@/", problem}});
+    // A file size limit (ulimit -f) makes the first write past 500 bytes
+    // fail inside the writer, as a full disk does.
+    Scenario full{std::string(c.name) + "OntoAFullDisk",
+                  [args](const std::string& d) { return args(d, d + "/out"); },
+                  kExitOutputError,
+                  {"@/out/", "cannot write"}};
+    full.options.file_size_limit_bytes = 500;
+    out.push_back(full);
+  }
+  return out;
+}
+
+INSTANTIATE_TEST_SUITE_P(Outputs, ScenarioTest, ::testing::ValuesIn(OutputScenarios()),
+                         ScenarioName);
+
+std::vector<Scenario> OverwriteScenarios() {
+  return {
+      {"DetectOverlayOverThePhoto",
+       [](const std::string& d) {
+         const std::string photo = Good(d, ".png");
+         return std::vector<std::string>{"detect", photo, "--overlay", photo};
+       },
+       kExitOutputError,
+       {"@/good.png", "overwrite"}},
+      {"CalibrateJsonOverThePhoto",
+       [](const std::string& d) {
+         const std::string photo = Good(d, ".png");
+         return std::vector<std::string>{"calibrate", photo, "--json", photo};
+       },
+       kExitOutputError,
+       {"@/good.png", "overwrite"}},
+      {"UnwrapMapOverThePhoto",
+       [](const std::string& d) {
+         fs::create_directory(d + "/maps");
+         RenderBall(d + "/maps/latlong.exr");  // a photo named like unwrap's output
+         return std::vector<std::string>{"unwrap",  d + "/maps/latlong.exr",
+                                         "--calib", d + "/maps/latlong.json",
+                                         "--out",   d + "/maps"};
+       },
+       kExitOutputError,
+       {"@/maps/latlong.exr", "overwrite"}},
+      {"ConvertMapOverTheInput",
+       [](const std::string& d) {
+         WriteImage(d + "/latlong.exr", Image(64, 32, 3));
+         return std::vector<std::string>{"convert", d + "/latlong.exr", "--out",
+                                         d,         "--latlong",        "64"};
+       },
+       kExitOutputError,
+       {"@/latlong.exr", "overwrite"}},
+      {"RenderOverTheEnvironment",
+       [](const std::string& d) {
+         WriteImage(d + "/env.exr", Image(64, 32, 3));
+         return std::vector<std::string>{"render",       "--env",  d + "/env.exr", "--out",
+                                         d + "/env.exr", "--size", "64x48"};
+       },
+       kExitOutputError,
+       {"@/env.exr", "overwrite"}},
+      {"ValidateJsonOverTheTruth",
+       [](const std::string& d) {
+         const std::string truth = TruthOf(Good(d, ".png"));
+         return std::vector<std::string>{"validate", "--truth", truth, "--calib",
+                                         truth,      "--json",  truth};
+       },
+       kExitOutputError,
+       {"@/good.json", "overwrite"}},
+  };
+}
+
+INSTANTIATE_TEST_SUITE_P(Overwrite, ScenarioTest, ::testing::ValuesIn(OverwriteScenarios()),
+                         ScenarioName);
+
+// --- Inputs that are unusual but valid -------------------------------------------
+
+class UnusualInputTest : public ::testing::Test {
+ protected:
+  void SetUp() override { dir_ = FreshTempDir("unusual"); }
+  void TearDown() override {
+    if (!HasFailure()) fs::remove_all(dir_);
+  }
+  std::string dir_;
+};
+
+// Photos that must be read and searched (exit 0, a ball found).
+struct AcceptedPhoto {
+  const char* name;
+  std::function<std::string(const std::string& dir)> make;
+};
+
+void PrintTo(const AcceptedPhoto& p, std::ostream* os) { *os << p.name; }
+
+std::string WriteVariant(const std::string& path, int channels, PixelFormat format,
+                         const std::vector<std::string>& names = {}) {
+  const Image rgb = BallFrame();
+  Image img(rgb.width, rgb.height, channels);
+  for (int y = 0; y < rgb.height; ++y) {
+    for (int x = 0; x < rgb.width; ++x) {
+      const float luma = (rgb.at(x, y, 0) + rgb.at(x, y, 1) + rgb.at(x, y, 2)) / 3.0f;
+      const float alpha = x < 8 ? 0.0f : 1.0f;  // a transparent strip at the left
+      if (channels <= 2) img.at(x, y, 0) = luma;
+      if (channels >= 3) {
+        for (int c = 0; c < 3; ++c) img.at(x, y, c) = rgb.at(x, y, c);
+      }
+      if (channels == 2 || channels == 4) img.at(x, y, channels - 1) = alpha;
+    }
+  }
+  WriteOptions wo;
+  wo.format = format;
+  wo.channel_names = names;
+  WriteImage(path, img, wo);
+  return path;
+}
+
+const std::vector<AcceptedPhoto>& AcceptedPhotos() {
+  static const std::vector<AcceptedPhoto> photos = {
+      {"PngNamedJpg",
+       [](const std::string& d) {
+         fs::copy_file(Good(d, ".png"), d + "/really_a_png.jpg");
+         return d + "/really_a_png.jpg";
+       }},
+      {"ExrNamedPng",
+       [](const std::string& d) {
+         fs::copy_file(Good(d, ".exr"), d + "/really_an_exr.png");
+         return d + "/really_an_exr.png";
+       }},
+      {"Grey",
+       [](const std::string& d) { return WriteVariant(d + "/g.png", 1, PixelFormat::kUint8); }},
+      {"GreyAlpha",
+       [](const std::string& d) {
+         return WriteVariant(d + "/ga.png", 2, PixelFormat::kUint8, {"Y", "A"});
+       }},
+      {"Rgba",
+       [](const std::string& d) {
+         return WriteVariant(d + "/rgba.png", 4, PixelFormat::kUint8, {"R", "G", "B", "A"});
+       }},
+      {"SixteenBit",
+       [](const std::string& d) {
+         return WriteVariant(d + "/rgb16.png", 3, PixelFormat::kUint16);
+       }},
+  };
+  return photos;
+}
+
+class AcceptedPhotoTest : public ::testing::TestWithParam<AcceptedPhoto> {};
+
+TEST_P(AcceptedPhotoTest, IsReadAndTheBallFound) {
+  const std::string dir = FreshTempDir(GetParam().name);
+  const std::string photo = GetParam().make(dir);
+  const RunResult r = RunMirrorball({"detect", photo});
+  EXPECT_EQ(r.exit_status, kExitOk) << r.err;
+  EXPECT_TRUE(Contains(r.out, "ball 0")) << r.out;
+  if (!HasFailure()) fs::remove_all(dir);
+}
+
+INSTANTIATE_TEST_SUITE_P(Photos, AcceptedPhotoTest, ::testing::ValuesIn(AcceptedPhotos()),
+                         [](const ::testing::TestParamInfo<AcceptedPhoto>& param_info) {
+                           return std::string(param_info.param.name);
+                         });
+
+TEST_F(UnusualInputTest, GreyPhotoGivesRgbaMapsAndTransparentPixelsAreMasked) {
+  // Not a grey channel that a reader would take for red, and an alpha taken
+  // for green.
+  const std::string photo = WriteVariant(dir_ + "/ga.png", 2, PixelFormat::kUint8, {"Y", "A"});
+  const RunResult r = RunMirrorball(
+      {"unwrap", photo, "--out", dir_ + "/maps", "--latlong", "64", "--no-cube", "--no-preview"});
+  ASSERT_EQ(r.exit_status, kExitOk) << r.err;
+  EXPECT_TRUE(Contains(r.err, "grey-scale")) << r.err;
+  EXPECT_TRUE(Contains(r.err, std::to_string(8 * 180) + " pixels are transparent")) << r.err;
+  const LoadedImage map = ReadImage(dir_ + "/maps/latlong.exr");
+  EXPECT_EQ(map.metadata.channels, 4);
+  EXPECT_EQ(map.metadata.alpha_channel, 3);
+}
+
+TEST_F(UnusualInputTest, CmykJpegIsConvertedToRgb) {
+  // 64 x 32 Adobe CMYK JPEG (tests/data/bad_input): left half cyan, right
+  // half yellow.
+  const std::string cmyk = std::string(MB_TEST_DATA_DIR) + "/bad_input/cmyk_cyan_yellow.jpg";
+  const RunResult r = RunMirrorball({"convert", cmyk, "--out", dir_, "--latlong", "64"});
+  ASSERT_EQ(r.exit_status, kExitOk) << r.err;
+  const Image map = ReadImage(dir_ + "/latlong.exr").image;
+  const int y = map.height / 2;
+  EXPECT_LT(map.at(8, y, 0), 0.1f);  // cyan: no red
+  EXPECT_GT(map.at(8, y, 2), 0.5f);
+  EXPECT_LT(map.at(56, y, 2), 0.1f);  // yellow: no blue
+  EXPECT_GT(map.at(56, y, 0), 0.5f);
+}
+
+// --- NaN, infinite and negative pixels ---------------------------------------
+
+TEST_F(UnusualInputTest, NonFiniteAndNegativePixelsAreMaskedAndReported) {
+  const std::string truth = RenderBall(dir_ + "/clean.exr");
+  Image photo = ReadImage(dir_ + "/clean.exr").image;
+  // On the ball (centre (119.5, 89.5), radius 59): a 6 x 6 block of NaN and a
+  // row of infinities; negative values in a corner.
+  int nonfinite = 0, negative = 0;
+  for (int y = 80; y < 86; ++y) {
+    for (int x = 100; x < 106; ++x, ++nonfinite) photo.at(x, y, 1) = NAN;
+  }
+  for (int x = 130; x < 140; ++x, ++nonfinite) photo.at(x, 95, 0) = INFINITY;
+  for (int x = 0; x < 5; ++x, ++negative) photo.at(x, 0, 2) = -0.01f;
+  WriteOptions flt;
+  flt.format = PixelFormat::kFloat;
+  WriteImage(dir_ + "/dirty.exr", photo, flt);
+
+  for (const char* name : {"clean", "dirty"}) {
+    const RunResult r =
+        RunMirrorball({"unwrap", dir_ + "/" + name + ".exr", "--calib", truth, "--out",
+                       dir_ + "/" + name, "--latlong", "128", "--cube", "32", "--no-preview"});
+    ASSERT_EQ(r.exit_status, kExitOk) << r.err;
+    if (std::string(name) == "dirty") {
+      EXPECT_TRUE(Contains(r.err, dir_ + "/dirty.exr")) << r.err;
+      EXPECT_TRUE(
+          Contains(r.err, std::to_string(nonfinite) + " pixels are NaN or infinite: masked"))
+          << r.err;
+      EXPECT_TRUE(Contains(r.err, std::to_string(negative) + " negative values clamped")) << r.err;
+    }
+  }
+  const auto report =
+      nlohmann::json::parse(ReadBytes(dir_ + "/dirty/report.json"))["photo"]["repair"];
+  EXPECT_EQ(report["nonfinite_pixels_masked"], nonfinite);
+  EXPECT_EQ(report["negative_values_clamped"], negative);
+  EXPECT_GT(report["map_pixels_masked"].get<int>(), 0);
+
+  for (const char* map : {"latlong.exr", "cube.exr"}) {
+    const Image clean = ReadImage(dir_ + "/clean/" + map).image;
+    const Image dirty = ReadImage(dir_ + "/dirty/" + map).image;
+    ASSERT_EQ(dirty.channels, 4);
+    int valid_clean = 0, valid_dirty = 0;
+    for (size_t i = 0; i < dirty.pixels.size(); ++i) {
+      ASSERT_TRUE(std::isfinite(dirty.pixels[i])) << map << " value " << i;
+      if (i % 4 != 3) continue;
+      valid_clean += clean.pixels[i] > 0.5f;
+      valid_dirty += dirty.pixels[i] > 0.5f;
+      // Where the map still claims data, no bad pixel contributed: it equals
+      // the clean map (the clamped corner is not on the ball).
+      if (dirty.pixels[i] > 0.5f) {
+        for (int c = 1; c <= 3; ++c) {
+          EXPECT_EQ(dirty.pixels[i - c], clean.pixels[i - c]) << map << " pixel " << i / 4;
+        }
+      }
+    }
+    EXPECT_LT(valid_dirty, valid_clean) << map << ": the bad pixels were not masked";
+  }
+}
+
+// --- A disk that fills up half-way -----------------------------------------------
+
+TEST_F(UnusualInputTest, ADiskThatFillsUpAfterTheFirstMapLeavesNothing) {
+  // The first map is complete when the disk fills up: it is discarded too (a
+  // job's outputs are all or nothing).
+  const std::string truth = RenderBall(dir_ + "/ball.exr");
+  const RunResult whole = RunMirrorball(
+      {"unwrap", dir_ + "/ball.exr", "--calib", truth, "--out", dir_ + "/whole", "--no-preview"});
+  ASSERT_EQ(whole.exit_status, kExitOk) << whole.err;
+  const auto first_map_bytes = fs::file_size(dir_ + "/whole/latlong.exr");
+  RunOptions fills_up;
+  fills_up.env = {"MB_TEST_FAIL_WRITE_AFTER_BYTES=" + std::to_string(first_map_bytes + 10)};
+  const RunResult r = RunMirrorball(
+      {"unwrap", dir_ + "/ball.exr", "--calib", truth, "--out", dir_ + "/part", "--no-preview"},
+      fills_up);
+  EXPECT_EQ(r.exit_status, kExitOutputError) << r.err;
+  EXPECT_TRUE(Contains(r.err, dir_ + "/part/cube.exr")) << r.err;
+  EXPECT_TRUE(Contains(r.err, "No space left on device")) << r.err;
+  EXPECT_TRUE(Contains(r.err, "nothing was written")) << r.err;
+  EXPECT_TRUE(Tree(dir_ + "/part").empty()) << "left behind: " << Join(Tree(dir_ + "/part"));
+}
+
+// --- Interrupts -------------------------------------------------------------------
+
+TEST_F(UnusualInputTest, InterruptLeavesNoPartialFile) {
+  const std::string truth = RenderBall(dir_ + "/ball.exr");
+  const std::string out = dir_ + "/maps";
+  // A small lat-long, then a big cube: the lat-long is finished (staged as a
+  // temporary) long before the job ends.
+  mb::testing::RunningMirrorball run({"unwrap", dir_ + "/ball.exr", "--calib", truth, "--out", out,
+                                      "--latlong", "128", "--cube", "1024", "--threads", "1",
+                                      "--no-preview"});
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+  bool saw_temporary = false;
+  while (!saw_temporary && !run.Finished() && std::chrono::steady_clock::now() < deadline) {
+    for (const std::string& f : Tree(out)) saw_temporary |= f[0] == '.';
+    if (!saw_temporary) std::this_thread::sleep_for(std::chrono::milliseconds(2));
+  }
+  ASSERT_TRUE(saw_temporary) << "the run ended before it could be interrupted";
+  ASSERT_EQ(kill(run.pid(), SIGINT), 0);
+  const RunResult r = run.Wait();
+  EXPECT_EQ(r.term_signal, 0) << "killed by the signal instead of cleaning up";
+  EXPECT_EQ(r.exit_status, kExitInterrupted) << r.err;
+  EXPECT_TRUE(Tree(out).empty()) << "left behind: " << Join(Tree(out));
+}
+
+// --- Determinism ------------------------------------------------------------------
+
+TEST_F(UnusualInputTest, SameInputGivesTheSameBitsAtAnyThreadCount) {
+  // The whole job (detection, fit, resampling) on an 8-bit photo with noise.
+  synth::Scene scene = BallScene(320, 240);
+  scene.sensor.noise.photons_at_full_scale = 2000.0;
+  scene.sensor.noise.read_sigma = 0.002;
+  scene.sensor.seed = 7;
+  synth::RenderOptions ro;
+  ro.threads = 2;
+  synth::WriteRender(scene, synth::Render(scene, ro), dir_ + "/photo.png");
+  const std::vector<std::pair<std::string, std::string>> runs = {
+      {"t1", "1"}, {"t2", "2"}, {"t2_again", "2"}};
+  for (const auto& [name, threads] : runs) {
+    const RunResult r =
+        RunMirrorball({"unwrap", dir_ + "/photo.png", "--out", dir_ + "/" + name, "--latlong",
+                       "256", "--cube", "64", "--threads", threads, "--no-preview"});
+    ASSERT_EQ(r.exit_status, kExitOk) << name << ": " << r.err;
+  }
+  // The pixels, bit for bit (the files differ only in their capDate).
+  for (const char* map : {"latlong.exr", "cube.exr"}) {
+    const LoadedImage reference = ReadImage(dir_ + "/t1/" + map);
+    for (const char* other : {"t2", "t2_again"}) {
+      const LoadedImage again = ReadImage(dir_ + "/" + other + "/" + map);
+      ASSERT_EQ(again.image.pixels.size(), reference.image.pixels.size());
+      EXPECT_EQ(std::memcmp(again.image.pixels.data(), reference.image.pixels.data(),
+                            reference.image.pixels.size() * sizeof(float)),
+                0)
+          << map << " differs between 1 thread and " << other;
+    }
+  }
+  const auto fit = [&](const std::string& name) {
+    auto report = nlohmann::json::parse(ReadBytes(dir_ + "/" + name + "/report.json"));
+    return report["calibration"].dump() + report["detection"].dump();
+  };
+  EXPECT_EQ(fit("t1"), fit("t2"));
+  EXPECT_EQ(fit("t2"), fit("t2_again"));
+}
+
+}  // namespace
+}  // namespace mb
