@@ -92,7 +92,12 @@ MultiPhotoCalibration CalibratePhotos(const std::vector<CalibrationPhoto>& photo
   MultiPhotoCalibration out;
   std::vector<std::vector<Eigen::Vector2d>> edges;
   for (const CalibrationPhoto& p : photos) {
-    const DetectResult detected = DetectBalls(*p.image, options.detect);
+    DetectResult detected;
+    try {
+      detected = DetectBalls(*p.image, options.detect);
+    } catch (const InputError& e) {  // e.g. a photo too small to search
+      throw InputError(p.name + ": " + e.what(), e.exit_status());
+    }
     if (detected.balls.empty()) {
       throw InputError(p.name +
                            ": no mirror ball found (try --hint X,Y,R with its approximate centre "

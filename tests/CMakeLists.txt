@@ -65,3 +65,10 @@ mb_add_test(hard_cases_test
        nlohmann_json::nlohmann_json
   LABELS integration)
 add_dependencies(hard_cases_test mirrorball)
+
+# The catalogue of bad input, interrupts and determinism (README "Robustness").
+mb_add_test(bad_input_test
+  SRCS bad_input_test.cc cli_runner.cc
+  DEPS mb_synth mb_capture mb_core nlohmann_json::nlohmann_json
+  LABELS integration)
+add_dependencies(bad_input_test mirrorball)
