@@ -4,8 +4,8 @@
 #include <chrono>
 #include <cmath>
 #include <filesystem>
-#include <iomanip>
 #include <fstream>
+#include <iomanip>
 #include <iostream>
 #include <sstream>
 
@@ -492,9 +492,8 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
   cleanup.done = true;
   progress.Finish();
   if (!options.quiet) {
-    std::cerr << "mirrorball: " << result.written.size() << " files in " << options.out_dir
-              << " (" << times.Summary() << ", total " << std::setprecision(3)
-              << Seconds(start) << " s)\n";
+    std::cerr << "mirrorball: " << result.written.size() << " files in " << options.out_dir << " ("
+              << times.Summary() << ", total " << std::setprecision(3) << Seconds(start) << " s)\n";
   }
   return result;
 }

@@ -11,8 +11,8 @@
 #include <Eigen/Core>
 
 #include "calibrate/calibration.h"
-#include "capture/image_io.h"
 #include "capture/bracket.h"
+#include "capture/image_io.h"
 #include "core/reflectance.h"
 #include "mapgen/map_writer.h"
 #include "mapgen/unwrap.h"
