@@ -3,20 +3,32 @@
 // "Detect").
 //
 // Pipeline, coarse to fine:
-//  1. Luminance pyramid: one pass over the photo averages it into blocks (the
-//     "fine" level, long side <= 2048 px), halved down to the "coarse" level
-//     (long side <= DetectOptions::coarse_size_px).
+//  1. Luminance pyramid: one pass over the photo averages it into F x F
+//     blocks (the "fine" level, long side <= 1024 px, whatever the photo's
+//     size), halved down to the "coarse" level (long side <=
+//     DetectOptions::coarse_size_px).
 //  2. Candidates: gradient-based circle candidates on the coarse level (and on
 //     finer levels for balls too small to show there), each scored by the edge
 //     support around its circumference; or the user's hint.
-//  3. For each candidate, refine -> fit, level by level down to the photo's own
+//  3. Consensus (detect_candidates.h FindConsensusCircle): on a level where
+//     the candidate has about 100 px of radius, every edge along rays from its
+//     centre is a possible outline point; the circle with an edge on the most
+//     rays wins, the outermost of those with nearly as many (rings reflected
+//     inside a ball are concentric with it). A few refine -> fit passes on
+//     that level let it grow into an ellipse; candidates are then ranked by
+//     edge dominance (chrome first), outlines inside an enclosing one merged
+//     into it, and only the best max_balls + 2 go on.
+//  4. For each of those, refine -> fit, level by level down to the photo's own
 //     pixels: sample the luminance along normals of the current outline, find
 //     the sub-pixel edge on each (the peak of the derivative of the
-//     Gaussian-smoothed profile, located by a Gaussian fit), then fit an
-//     ellipse to the edge points by iteratively reweighted least squares on the
-//     Sampson distance with Tukey's biweight and a MAD scale, which rejects the
-//     stand, occluders and highlights as outliers.
-//  4. Rank: overlapping detections are merged, balls below min_confidence are
+//     Gaussian-smoothed profile, located by a Gaussian fit; on the last pass
+//     the rim model of detect_edges.h), drop edges next to clipped pixels,
+//     then fit an ellipse to the edge points by iteratively reweighted least
+//     squares on the Sampson distance with Tukey's biweight and a MAD scale,
+//     which rejects the stand, occluders and highlights as outliers. A circle
+//     replaces the ellipse when the ellipse's two extra parameters do not pay
+//     for themselves (Bayesian information criterion on the inliers).
+//  5. Rank: overlapping detections are merged, balls below min_confidence are
 //     dropped, and chrome balls (high-contrast reflected detail inside) come
 //     before smooth (grey, diffuse) ones; ties by confidence.
 //
@@ -71,8 +83,8 @@ struct DetectOptions {
   int max_balls = 4;
   // Smallest and largest ball radius searched for (photo px). Defaults 16 px
   // and 0 (= no upper limit: up to the photo's long side). min >= 4; max is 0
-  // or > min. On photos larger than 2048 px the smallest ball found without a
-  // hint is about 3 px of the fine level (6 px on a 24 MP photo).
+  // or > min. On photos larger than 1024 px the smallest ball found without a
+  // hint is 4 px of the fine level (4 F photo px: 24 px on a 24 MP photo).
   double min_radius_px = 16.0;
   double max_radius_px = 0.0;
   // Balls whose confidence is below this are not reported. Default 0.35; in [0, 1].
