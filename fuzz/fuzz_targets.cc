@@ -231,8 +231,8 @@ int FuzzGeometry(const std::uint8_t* data, std::size_t size) {
   const double cx = in.Range(-0.5, 1.5) * width, cy = in.Range(-0.5, 1.5) * height;
   std::array<double, 5> dist{0, 0, 0, 0, 0};
   if (in.Bool()) {
-    dist = {in.Range(-0.5, 0.5), in.Range(-0.2, 0.2), in.Range(-0.01, 0.01),
-            in.Range(-0.01, 0.01), in.Range(-0.1, 0.1)};
+    dist = {in.Range(-0.5, 0.5), in.Range(-0.2, 0.2), in.Range(-0.01, 0.01), in.Range(-0.01, 0.01),
+            in.Range(-0.1, 0.1)};
   }
   if (!Camera::ValidationError(width, height, f, f * aspect, cx, cy, dist).empty()) return 0;
   const Camera camera(width, height, f, f * aspect, cx, cy, dist);

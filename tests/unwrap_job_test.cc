@@ -66,10 +66,9 @@ TEST(UnwrapJob, WithTheTrueCalibrationWritesMapsPreviewsAndReport) {
   o.angular_size = 64;
   o.quiet = true;
   const UnwrapJobResult result = RunUnwrapJob(o);
-  EXPECT_EQ(Files(o.out_dir),
-            (std::set<std::string>{"latlong.exr", "latlong_preview.png", "cube.exr",
-                                   "cube_preview.png", "angular.exr", "angular_preview.png",
-                                   "report.json"}));
+  EXPECT_EQ(Files(o.out_dir), (std::set<std::string>{"latlong.exr", "latlong_preview.png",
+                                                     "cube.exr", "cube_preview.png", "angular.exr",
+                                                     "angular_preview.png", "report.json"}));
   EXPECT_EQ(result.written.size(), 7u);
   const json report = json::parse(ReadTextFile(result.report_path));
   EXPECT_EQ(report["maps"].size(), 3u);
@@ -96,8 +95,7 @@ TEST(UnwrapJob, FitsTheBallWhenNoCalibrationIsGiven) {
   o.quiet = true;
   o.calibrate.intrinsics.focal_px = 600.0;
   const UnwrapJobResult result = RunUnwrapJob(o);
-  EXPECT_EQ(Files(o.out_dir),
-            (std::set<std::string>{"latlong.exr", "overlay.png", "report.json"}));
+  EXPECT_EQ(Files(o.out_dir), (std::set<std::string>{"latlong.exr", "overlay.png", "report.json"}));
   const json report = json::parse(ReadTextFile(result.report_path));
   ASSERT_TRUE(report.contains("detection"));
   // The ball's image radius: 600 tan(asin(1/6)) = 101.4 px.
