@@ -24,8 +24,7 @@ namespace {
 namespace fs = std::filesystem;
 using nlohmann::json;
 
-// A chrome ball at 6 radii in a constant world of radiance 0.5, on a darker
-// background: linear EXR photo and its truth JSON.
+// A chrome ball at 6 radii in a sky, on a dark background: linear EXR photo and its truth JSON.
 struct Rendered {
   std::string photo;
   std::string truth;
@@ -37,8 +36,9 @@ Rendered RenderPhoto(const std::string& dir, const std::string& ext, double refl
   scene.camera.fx_px = scene.camera.fy_px = 600.0;
   scene.camera.cx_px = scene.camera.cy_px = 119.5;
   scene.ball.center_in_cam = Eigen::Vector3d(0.0, 0.0, 6.0);
-  scene.env.source = synth::EnvSource::kConstant;
-  scene.env.constant_rgb = Eigen::Vector3d(0.5, 0.5, 0.5);
+  // A sky with a sun: texture in the ball, as in a real photo (a featureless
+  // disc is ranked below textured candidates by the detector).
+  scene.env.source = synth::EnvSource::kSky;
   scene.background.kind = synth::BackgroundKind::kConstant;
   scene.background.rgb = Eigen::Vector3d(0.02, 0.02, 0.02);
   scene.reflectance.model = synth::ReflectanceModel::kConstant;
