@@ -5,7 +5,8 @@
 #
 #   bash bench/compare_pfspanoramic.sh [BUILD_DIR] [WORK_DIR] [RUNS]
 #
-# Defaults: build, a fresh folder under /tmp, 5 runs. Needs pfstools (pfsin,
+# Defaults: build, a fresh folder under /tmp, 5 runs. The renders (about a
+# minute) are kept in WORK_DIR and reused when it is given again. Needs pfstools (pfsin,
 # pfsout, pfspanoramic), oiiotool (OpenImageIO tools) and python3 (JSON and
 # medians only); scripts/setup.sh installs them.
 #
@@ -56,8 +57,9 @@ json() { python3 -c 'import json,sys; d=json.load(open(sys.argv[1]))
 for k in sys.argv[2].split("."): d=d[int(k)] if k.isdigit() else d[k]
 print(d)' "$1" "$2"; }
 
-render() {  # NAME ENV_ARGS...
+render() {  # NAME ENV_ARGS... (kept from an earlier run in the same WORK_DIR)
   local name=$1; shift
+  [ -f "$WORK/$name.exr" ] && [ -f "$WORK/$name.json" ] && return
   "$MB" render --out "$WORK/$name.exr" "$@" --size 6000x4000 --focal-px 8333 \
     --ball-center 0,0,10.2 --background constant:0.05 --supersample 2 >/dev/null
 }

@@ -156,8 +156,8 @@ struct SampleRow {
 // Bilinear sample of the photo at a continuous position (clamped to the
 // border texels), colour channels only.
 inline void SampleBilinear(const Image& photo, int colour, const Eigen::Vector2d& px, float* out) {
-  const double x = std::clamp(px.x(), 0.0, photo.width - 1.0);
-  const double y = std::clamp(px.y(), 0.0, photo.height - 1.0);
+  const double x = std::fmin(std::fmax(px.x(), 0.0), photo.width - 1.0);  // NaN -> 0
+  const double y = std::fmin(std::fmax(px.y(), 0.0), photo.height - 1.0);
   const int x0 = std::min(static_cast<int>(x), std::max(photo.width - 2, 0));
   const int y0 = std::min(static_cast<int>(y), std::max(photo.height - 2, 0));
   const int dx = x0 + 1 < photo.width ? photo.channels : 0;
@@ -201,8 +201,8 @@ inline void AddTap(const Image& photo, const std::uint8_t* mask, int colour, int
 
 inline void AccumulateBilinearMasked(const Image& photo, const std::uint8_t* mask, int colour,
                                      const Eigen::Vector2d& px, MaskedSum* sum) {
-  const double x = std::clamp(px.x(), 0.0, photo.width - 1.0);
-  const double y = std::clamp(px.y(), 0.0, photo.height - 1.0);
+  const double x = std::fmin(std::fmax(px.x(), 0.0), photo.width - 1.0);  // NaN -> 0
+  const double y = std::fmin(std::fmax(px.y(), 0.0), photo.height - 1.0);
   const int x0 = std::min(static_cast<int>(x), std::max(photo.width - 2, 0));
   const int y0 = std::min(static_cast<int>(y), std::max(photo.height - 2, 0));
   const int x1 = std::min(x0 + 1, photo.width - 1);

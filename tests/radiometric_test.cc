@@ -45,6 +45,11 @@ struct Case {
   int supersample = 3;  // of the render
 };
 
+void PrintTo(const Case& c, std::ostream* os) {
+  *os << c.env << ", ball radius " << c.image_radius_px << " px, D/r " << c.distance_over_radius
+      << ", " << c.off_axis_deg << " deg off axis";
+}
+
 struct Measured {
   double exact_median = NAN, exact_p95 = NAN;
   double ortho_median = NAN, ortho_p95 = NAN;
