@@ -246,8 +246,7 @@ LoadedImage ReadPhoto(const std::string& path, const ReadOptions& options) {
     for (size_t i = 0; i < count; ++i) {
       for (int k = 0; k < 3; ++k) image.pixels[i * 3 + k] = image.pixels[i * channels + colour[k]];
     }
-    image.pixels.resize(count * 3);
-    image.pixels.shrink_to_fit();
+    image.pixels.resize(count * 3);  // the capacity is kept: no copy
     if (alpha >= 0) note << "alpha channel used as a mask and dropped";
     if (colour.size() > 3) {
       note << (alpha >= 0 ? ", " : "") << "the first 3 of " << colour.size()
@@ -319,16 +318,34 @@ void WriteImage(const std::string& path, const Image& image, const WriteOptions&
   for (const auto& [key, value] : options.attributes) spec.attribute(key, value);
 
   std::vector<float> pixels;
-  const float* data = image.pixels.data();
+  std::vector<std::uint8_t> bytes8;
+  std::vector<std::uint16_t> words16;
+  const void* data = image.pixels.data();
+  TypeDesc data_type = TypeDesc::FLOAT;
   if (integer && image.encoding == Encoding::kLinear) {
+    // Encoded and quantised here (rounding to nearest, as OIIO does), so that
+    // no float copy of a large image is needed.
     const float gain = static_cast<float>(std::exp2(options.exposure_stops));
-    pixels.resize(image.pixels.size());
-    for (size_t i = 0; i < pixels.size(); ++i) {
+    const bool wide = type == TypeDesc::UINT16;
+    const float top = wide ? 65535.0f : 255.0f;
+    if (wide) {
+      words16.resize(image.pixels.size());
+    } else {
+      bytes8.resize(image.pixels.size());
+    }
+    for (size_t i = 0; i < image.pixels.size(); ++i) {
       const bool is_alpha = static_cast<int>(i % image.channels) == spec.alpha_channel;
       const float v = is_alpha ? image.pixels[i] : LinearToSrgb(image.pixels[i] * gain);
-      pixels[i] = std::isfinite(v) ? std::min(std::max(v, 0.0f), 1.0f) : 0.0f;
+      const float unit = std::isfinite(v) ? std::min(std::max(v, 0.0f), 1.0f) : 0.0f;
+      const auto q = static_cast<std::uint32_t>(unit * top + 0.5f);
+      if (wide) {
+        words16[i] = static_cast<std::uint16_t>(q);
+      } else {
+        bytes8[i] = static_cast<std::uint8_t>(q);
+      }
     }
-    data = pixels.data();
+    data = wide ? static_cast<const void*>(words16.data()) : bytes8.data();
+    data_type = wide ? TypeDesc::UINT16 : TypeDesc::UINT8;
   } else if (type == TypeDesc::HALF) {
     // Beyond the half range a value would be stored as infinity.
     auto outside = [](float v) { return !(std::abs(v) <= kHalfMax); };
@@ -350,8 +367,8 @@ void WriteImage(const std::string& path, const Image& image, const WriteOptions&
   const bool in_memory =
       (format == "openexr" || format == "png" || format == "jpeg" || format == "hdr") &&
       out->supports("ioproxy");
-  std::vector<unsigned char> bytes;
-  OIIO::Filesystem::IOVecOutput proxy(bytes);
+  std::vector<unsigned char> encoded;
+  OIIO::Filesystem::IOVecOutput proxy(encoded);
   std::string tmp;
   bool ok = true;
   if (in_memory) {
@@ -361,7 +378,7 @@ void WriteImage(const std::string& path, const Image& image, const WriteOptions&
     RegisterTempFile(tmp);
     ok = out->open(tmp, spec);
   }
-  ok = ok && out->write_image(TypeDesc::FLOAT, data) && out->close();
+  ok = ok && out->write_image(data_type, data) && out->close();
   const std::string why = ok ? "" : out->geterror();
   out.reset();
   if (!ok) {
@@ -370,7 +387,7 @@ void WriteImage(const std::string& path, const Image& image, const WriteOptions&
                      kExitOutputError);
   }
   if (in_memory) {
-    WriteFileAtomic(path, bytes.data(), bytes.size());
+    WriteFileAtomic(path, encoded.data(), encoded.size());
   } else {
     FinishTempFile(tmp, path);
   }

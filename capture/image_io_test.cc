@@ -1,5 +1,6 @@
 #include "capture/image_io.h"
 
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 
@@ -152,6 +153,94 @@ TEST_F(ImageIoTest, ExposureTimeRoundTrips) {
   const LoadedImage back = ReadImage(Path("e.exr"));
   ASSERT_TRUE(back.metadata.exposure_time_s.has_value());
   EXPECT_NEAR(*back.metadata.exposure_time_s, 1.0 / 125, 1e-7);
+}
+
+TEST_F(ImageIoTest, EveryWritableFormatReadsBack) {
+  // Each format goes through a different writer path (in memory, or a
+  // temporary file for TIFF): each file must read back with its pixels.
+  const Image img = Gradient(9, 7, 3);
+  for (const char* name : {"a.exr", "a.hdr", "a.png", "a.jpg", "a.tif"}) {
+    WriteOptions opt;
+    const bool integer = std::string(name).find(".exr") == std::string::npos &&
+                         std::string(name).find(".hdr") == std::string::npos;
+    opt.format = integer ? PixelFormat::kUint8 : PixelFormat::kFloat;
+    WriteImage(Path(name), img, opt);
+    const LoadedImage back = ReadImage(Path(name));
+    ASSERT_EQ(back.image.width, 9) << name;
+    ASSERT_EQ(back.image.height, 7) << name;
+    // Radiance HDR keeps 8-bit mantissas; JPEG is lossy: only a coarse check.
+    const double tol = std::string(name) == "a.jpg" ? 0.05 : 0.01;
+    EXPECT_NEAR(back.image.at(8, 6, 1), img.at(8, 6, 1), tol * 8) << name;
+  }
+}
+
+TEST_F(ImageIoTest, HalfFilesClampInsteadOfStoringInfinity) {
+  Image img = Gradient(4, 4, 3);
+  img.at(0, 0, 0) = 1e6f;  // a sun brighter than half floats hold
+  img.at(1, 0, 0) = NAN;
+  WriteImage(Path("h.exr"), img);
+  const LoadedImage back = ReadImage(Path("h.exr"));
+  EXPECT_EQ(back.image.at(0, 0, 0), 65504.0f);
+  EXPECT_EQ(back.image.at(1, 0, 0), 0.0f);
+  for (float v : back.image.pixels) EXPECT_TRUE(std::isfinite(v));
+}
+
+TEST_F(ImageIoTest, ReadPhotoMasksNonFiniteAndClampsNegativeValues) {
+  Image img = Gradient(5, 4, 3);
+  img.at(1, 1, 0) = NAN;
+  img.at(2, 1, 2) = INFINITY;
+  img.at(3, 3, 1) = -0.5f;
+  WriteOptions opt;
+  opt.format = PixelFormat::kFloat;
+  WriteImage(Path("p.exr"), img, opt);
+  const LoadedImage photo = ReadPhoto(Path("p.exr"));
+  EXPECT_EQ(photo.repair.nonfinite_pixels, 2);
+  EXPECT_EQ(photo.repair.negative_values, 1);
+  ASSERT_FALSE(photo.repair.invalid_mask.empty());
+  for (int y = 0; y < 4; ++y) {
+    for (int x = 0; x < 5; ++x) {
+      const bool bad = (x == 1 && y == 1) || (x == 2 && y == 1);
+      EXPECT_EQ(photo.repair.invalid_mask.at(x, y), bad ? 1.0f : 0.0f) << x << "," << y;
+      for (int c = 0; c < 3; ++c) {
+        const float v = photo.image.at(x, y, c);
+        EXPECT_TRUE(std::isfinite(v) && v >= 0.0f);
+        if (bad) {
+          EXPECT_EQ(v, 0.0f);
+        }
+      }
+    }
+  }
+  EXPECT_EQ(photo.image.at(3, 3, 1), 0.0f);
+  EXPECT_EQ(photo.image.at(4, 3, 2), img.at(4, 3, 2));  // good values untouched
+  const std::string summary = photo.repair.Summary("p.exr");
+  EXPECT_NE(summary.find("p.exr: 2 pixels are NaN or infinite: masked"), std::string::npos)
+      << summary;
+  EXPECT_NE(summary.find("1 negative values clamped"), std::string::npos) << summary;
+}
+
+TEST_F(ImageIoTest, ReadPhotoGivesRgbFromGreyAndRgba) {
+  Image grey(3, 2, 1);
+  grey.at(2, 1) = 0.5f;
+  WriteOptions opt;
+  opt.format = PixelFormat::kFloat;
+  WriteImage(Path("grey.exr"), grey, opt);
+  const LoadedImage g = ReadPhoto(Path("grey.exr"));
+  ASSERT_EQ(g.image.channels, 3);
+  for (int c = 0; c < 3; ++c) EXPECT_EQ(g.image.at(2, 1, c), 0.5f);
+  EXPECT_TRUE(g.repair.invalid_mask.empty());
+
+  Image rgba(3, 2, 4);
+  for (int c = 0; c < 4; ++c) rgba.at(1, 0, c) = 0.25f * (c + 1);
+  rgba.at(0, 0, 3) = 1.0f;
+  rgba.at(2, 1, 3) = 1.0f;  // every other pixel transparent
+  opt.channel_names = {"R", "G", "B", "A"};
+  WriteImage(Path("rgba.exr"), rgba, opt);
+  const LoadedImage p = ReadPhoto(Path("rgba.exr"));
+  ASSERT_EQ(p.image.channels, 3);
+  EXPECT_EQ(p.image.at(1, 0, 2), 0.75f);
+  EXPECT_EQ(p.repair.transparent_pixels, 3);
+  EXPECT_EQ(p.repair.invalid_mask.at(0, 1), 1.0f);
+  EXPECT_EQ(p.repair.invalid_mask.at(1, 0), 0.0f);
 }
 
 }  // namespace

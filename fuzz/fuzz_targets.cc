@@ -231,8 +231,8 @@ int FuzzGeometry(const std::uint8_t* data, std::size_t size) {
   const double cx = in.Range(-0.5, 1.5) * width, cy = in.Range(-0.5, 1.5) * height;
   std::array<double, 5> dist{0, 0, 0, 0, 0};
   if (in.Bool()) {
-    dist = {in.Range(-0.5, 0.5), in.Range(-0.2, 0.2), in.Range(-0.01, 0.01),
-            in.Range(-0.01, 0.01), in.Range(-0.1, 0.1)};
+    dist = {in.Range(-0.5, 0.5), in.Range(-0.2, 0.2), in.Range(-0.01, 0.01), in.Range(-0.01, 0.01),
+            in.Range(-0.1, 0.1)};
   }
   if (!Camera::ValidationError(width, height, f, f * aspect, cx, cy, dist).empty()) return 0;
   const Camera camera(width, height, f, f * aspect, cx, cy, dist);
@@ -241,8 +241,12 @@ int FuzzGeometry(const std::uint8_t* data, std::size_t size) {
   // eps from the orthographic limit to the camera nearly touching the ball,
   // log-uniform so that tiny values (near-orthographic) are well covered.
   const double eps = in.Bool() ? 0.0 : in.LogRange(1e-9, MirrorBall::kMaxEps);
+  // The ball in front of the camera (calibrations require axis z > 0), from
+  // nearly on the optical axis to 89 degrees off it.
   Eigen::Vector3d axis = in.UnitVector();
-  if (in.Bool()) axis = Eigen::Vector3d(axis.x() * 1e-3, axis.y() * 1e-3, 1.0).normalized();
+  axis.z() = std::max(std::abs(axis.z()), 0.02);
+  if (in.Bool()) axis = Eigen::Vector3d(axis.x() * 1e-3, axis.y() * 1e-3, 1.0);
+  axis.normalize();
   const MirrorBall ball(axis, eps);
   CheckBall(camera, ball, in);
 

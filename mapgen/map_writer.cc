@@ -63,7 +63,12 @@ void WritePreview(const std::string& path, const Image& map, double exposure_sto
   WriteOptions w;
   w.format = PixelFormat::kUint8;
   w.exposure_stops = exposure_stops;
-  WriteImage(path, ColourOnly(map), w);
+  // Without a copy when there is nothing to drop (the overlay is photo-sized).
+  if (map.channels == 3 || map.channels == 1) {
+    WriteImage(path, map, w);
+  } else {
+    WriteImage(path, ColourOnly(map), w);
+  }
 }
 
 }  // namespace mb
