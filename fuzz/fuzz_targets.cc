@@ -241,8 +241,12 @@ int FuzzGeometry(const std::uint8_t* data, std::size_t size) {
   // eps from the orthographic limit to the camera nearly touching the ball,
   // log-uniform so that tiny values (near-orthographic) are well covered.
   const double eps = in.Bool() ? 0.0 : in.LogRange(1e-9, MirrorBall::kMaxEps);
+  // The ball in front of the camera (calibrations require axis z > 0), from
+  // nearly on the optical axis to 89 degrees off it.
   Eigen::Vector3d axis = in.UnitVector();
-  if (in.Bool()) axis = Eigen::Vector3d(axis.x() * 1e-3, axis.y() * 1e-3, 1.0).normalized();
+  axis.z() = std::max(std::abs(axis.z()), 0.02);
+  if (in.Bool()) axis = Eigen::Vector3d(axis.x() * 1e-3, axis.y() * 1e-3, 1.0);
+  axis.normalize();
   const MirrorBall ball(axis, eps);
   CheckBall(camera, ball, in);
 
