@@ -6,6 +6,6 @@ mb_add_library(mb_calibrate
   PRIVATE_DEPS Ceres::ceres nlohmann_json::nlohmann_json ${OpenCV_LIBS})
 
 mb_add_test(calibrate_test
-  SRCS calibration_test.cc camera_fit_test.cc cone_fit_test.cc
+  SRCS calibration_test.cc camera_fit_test.cc cone_fit_test.cc model_selection_test.cc
   DEPS mb_calibrate Ceres::ceres ${OpenCV_LIBS}
   LABELS unit)

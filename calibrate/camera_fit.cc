@@ -48,7 +48,9 @@ bool ResidualPx(const Camera& camera, const OutlineCone& cone, const Eigen::Vect
   const double focal = camera.fx(), principal[2] = {camera.cx(), camera.cy()};
   const double k1 = d[0], k2 = d[1];
   const double gamma = std::asin(cone.eps);
-  return functor(&focal, principal, &k1, &k2, cone.axis_in_cam.data(), &gamma, residual) &&
+  Eigen::Vector2d axis_px;
+  if (!camera.PixelFromRay(cone.axis_in_cam, &axis_px)) return false;
+  return functor(&focal, principal, &k1, &k2, axis_px.data(), &gamma, residual) &&
          std::isfinite(*residual);
 }
 
@@ -58,7 +60,8 @@ struct State {
   double principal[2] = {0.0, 0.0};
   double k1 = 0.0;
   double k2 = 0.0;
-  std::vector<std::array<double, 3>> axes;
+  std::vector<std::array<double, 3>> axes;     // unit; fixed intrinsics
+  std::vector<std::array<double, 2>> axis_px;  // image of the axis; free intrinsics
   std::vector<double> gammas;
 };
 
@@ -83,6 +86,21 @@ double Median(std::vector<double> v) {
   if (v.empty()) return 0.0;
   std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
   return v[v.size() / 2];
+}
+
+// The unit axis whose image is `axis_px` under intrinsics (f, cx, cy, k1, k2).
+bool AxisFromPixel(const Setup& s, const double* intr, const double* axis_px,
+                   Eigen::Vector3d* axis) {
+  const double d[5] = {intr[kK1], intr[kK2], s.fixed_p1_p2_k3[0], s.fixed_p1_p2_k3[1],
+                       s.fixed_p1_p2_k3[2]};
+  double x, y;
+  const double f = intr[kFocal];
+  if (!UndistortNormalized(d, (axis_px[0] - intr[kCx]) / f,
+                           (axis_px[1] - intr[kCy]) / (f * s.aspect), &x, &y)) {
+    return false;
+  }
+  *axis = Eigen::Vector3d(x, y, 1.0).normalized();
+  return true;
 }
 
 // The direction (camera frame) a photo pixel shows under intrinsics
@@ -144,22 +162,39 @@ OutlineCone MeanRayCone(const std::vector<Eigen::Vector3d>& rays) {
 }
 
 // Dense Jacobian (rows: points of all balls in order; columns: the 5
-// intrinsics, then per ball the axis' 2 tangent coordinates and gamma) and
+// intrinsics, then per ball the axis' 2 coordinates (tangent coordinates on
+// the sphere with fixed intrinsics, the axis pixel otherwise) and gamma) and
 // residuals, without the loss, at `state`.
 bool EvaluateJacobian(const Setup& s, State state,
                       const std::vector<std::vector<Eigen::Vector2d>>& edges,
+                      const std::vector<std::vector<Eigen::Vector2d>>* fixed_normalized,
+                      const std::vector<std::vector<std::array<double, 4>>>* fixed_maps,
                       Eigen::MatrixXd* jacobian, Eigen::VectorXd* residuals) {
+  // With the intrinsics fixed, the cheaper ray functor gives the cone
+  // columns; the intrinsics' columns stay zero.
+  const bool rays_only = fixed_normalized != nullptr;
   ceres::Problem::Options problem_options;
   ceres::Problem problem(problem_options);
-  std::vector<double*> blocks = {&state.focal, state.principal, &state.k1, &state.k2};
+  std::vector<double*> blocks;
+  if (!rays_only) blocks = {&state.focal, state.principal, &state.k1, &state.k2};
   for (size_t b = 0; b < edges.size(); ++b) {
     for (size_t i = 0; i < edges[b].size(); ++i) {
-      problem.AddResidualBlock(PixelConeResidual::Create(edges[b][i], s.aspect, s.fixed_p1_p2_k3),
-                               nullptr, &state.focal, state.principal, &state.k1, &state.k2,
-                               state.axes[b].data(), &state.gammas[b]);
+      if (rays_only) {
+        problem.AddResidualBlock(
+            RayConeResidual::Create((*fixed_normalized)[b][i], (*fixed_maps)[b][i]), nullptr,
+            state.axes[b].data(), &state.gammas[b]);
+      } else {
+        problem.AddResidualBlock(PixelConeResidual::Create(edges[b][i], s.aspect, s.fixed_p1_p2_k3),
+                                 nullptr, &state.focal, state.principal, &state.k1, &state.k2,
+                                 state.axis_px[b].data(), &state.gammas[b]);
+      }
     }
-    problem.SetManifold(state.axes[b].data(), new ceres::SphereManifold<3>());
-    blocks.push_back(state.axes[b].data());
+    if (rays_only) {
+      problem.SetManifold(state.axes[b].data(), new ceres::SphereManifold<3>());
+      blocks.push_back(state.axes[b].data());
+    } else {
+      blocks.push_back(state.axis_px[b].data());
+    }
     blocks.push_back(&state.gammas[b]);
   }
   ceres::Problem::EvaluateOptions eval;
@@ -168,10 +203,11 @@ bool EvaluateJacobian(const Setup& s, State state,
   ceres::CRSMatrix crs;
   std::vector<double> r;
   if (!problem.Evaluate(eval, nullptr, &r, nullptr, &crs)) return false;
-  jacobian->setZero(crs.num_rows, crs.num_cols);
+  const int offset = rays_only ? kNumFitIntrinsics : 0;
+  jacobian->setZero(crs.num_rows, crs.num_cols + offset);
   for (int row = 0; row < crs.num_rows; ++row) {
     for (int k = crs.rows[row]; k < crs.rows[row + 1]; ++k) {
-      (*jacobian)(row, crs.cols[k]) = crs.values[k];
+      (*jacobian)(row, offset + crs.cols[k]) = crs.values[k];
     }
   }
   *residuals = Eigen::Map<Eigen::VectorXd>(r.data(), static_cast<Eigen::Index>(r.size()));
@@ -288,11 +324,18 @@ CameraFitResult Run(const Camera& start, const FreeIntrinsics& free,
   state.principal[1] = start.cy();
   state.k1 = dist[0];
   state.k2 = dist[1];
+  const bool any_free = free.NumParams() > 0;
   for (int b = 0; b < num_balls; ++b) {
     const OutlineCone cone = start_cones.empty() ? MeanRayCone(rays[b]) : start_cones[b];
     const Eigen::Vector3d axis = cone.axis_in_cam.normalized();
     state.axes.push_back({axis.x(), axis.y(), axis.z()});
     state.gammas.push_back(std::asin(std::clamp(cone.eps, 1e-300, MirrorBall::kMaxEps)));
+    Eigen::Vector2d axis_px = Eigen::Vector2d::Zero();
+    if (any_free && !start.PixelFromRay(axis, &axis_px)) {
+      result.message = "a ball's centre lies beyond the lens model's valid radius";
+      return result;
+    }
+    state.axis_px.push_back({axis_px.x(), axis_px.y()});
   }
 
   // One loss for all residuals, whose scale adapts to them (camera_fit.h).
@@ -301,9 +344,8 @@ CameraFitResult Run(const Camera& start, const FreeIntrinsics& free,
   ceres::Problem::Options problem_options;
   problem_options.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
   ceres::Problem problem(problem_options);
-  const bool any_free = free.NumParams() > 0;
   for (int b = 0; b < num_balls; ++b) {
-    double* axis = state.axes[b].data();
+    double* axis = any_free ? state.axis_px[b].data() : state.axes[b].data();
     double* gamma = &state.gammas[b];
     for (size_t i = 0; i < edges[b].size(); ++i) {
       if (any_free) {
@@ -315,7 +357,7 @@ CameraFitResult Run(const Camera& start, const FreeIntrinsics& free,
                                  gamma);
       }
     }
-    problem.SetManifold(axis, new ceres::SphereManifold<3>());
+    if (!any_free) problem.SetManifold(axis, new ceres::SphereManifold<3>());
     problem.SetParameterLowerBound(gamma, 0, 0.0);
     problem.SetParameterUpperBound(gamma, 0, std::asin(MirrorBall::kMaxEps));
   }
@@ -353,7 +395,6 @@ CameraFitResult Run(const Camera& start, const FreeIntrinsics& free,
   solver.gradient_tolerance = 1e-12;
   solver.parameter_tolerance = 1e-10;
   solver.num_threads = 1;
-  solver.minimizer_progress_to_stdout = getenv("MB_DEBUG_FIT") != nullptr;
   if (solve) {
     // The loss scale: the option, or kLossSigmas robust standard deviations
     // of the residuals if larger, re-estimated after each solve until it
@@ -396,6 +437,19 @@ CameraFitResult Run(const Camera& start, const FreeIntrinsics& free,
   }
   result.camera = CameraOf(setup, state);
   result.num_params = free.NumParams() + 3 * num_balls;
+  const double intr0[kNumFitIntrinsics] = {state.focal, state.principal[0], state.principal[1],
+                                           state.k1, state.k2};
+  if (any_free) {
+    for (int b = 0; b < num_balls; ++b) {
+      Eigen::Vector3d axis;
+      if (!AxisFromPixel(setup, intr0, state.axis_px[b].data(), &axis)) {
+        result.converged = false;
+        result.message = "the fitted lens model folds over at a ball's centre";
+        return result;
+      }
+      state.axes[b] = {axis.x(), axis.y(), axis.z()};
+    }
+  }
 
   // Residuals with the weights of the solution, inliers per ball.
   for (int b = 0; b < num_balls; ++b) {
@@ -442,7 +496,10 @@ CameraFitResult Run(const Camera& start, const FreeIntrinsics& free,
   // from the Jacobian of all parameters at the solution (inlier rows).
   Eigen::MatrixXd jac;
   Eigen::VectorXd res;
-  if (!EvaluateJacobian(setup, state, edges, &jac, &res)) return result;
+  if (!EvaluateJacobian(setup, state, edges, any_free ? nullptr : &normalized,
+                        any_free ? nullptr : &maps, &jac, &res)) {
+    return result;
+  }
   std::vector<int> inlier_rows;
   {
     int row = 0;
@@ -462,117 +519,138 @@ CameraFitResult Run(const Camera& start, const FreeIntrinsics& free,
   for (int c = kNumFitIntrinsics; c < jac.cols(); ++c) cols.push_back(c);
   const int p = static_cast<int>(cols.size());
   const int n = static_cast<int>(inlier_rows.size());
-  if (n <= p) return result;
-  Eigen::MatrixXd jf(n, p);
-  double sum_sq = 0.0;
-  for (int i = 0; i < n; ++i) {
-    for (int c = 0; c < p; ++c) jf(i, c) = jac(inlier_rows[i], cols[c]);
-    sum_sq += res(inlier_rows[i]) * res(inlier_rows[i]);
-  }
-  const double variance = sum_sq / (n - p);
-  const Eigen::MatrixXd normal = jf.transpose() * jf;
-  Eigen::VectorXd scale(p);
-  for (int c = 0; c < p; ++c) scale(c) = normal(c, c) > 0 ? 1.0 / std::sqrt(normal(c, c)) : 1.0;
-  Eigen::MatrixXd scaled = scale.asDiagonal() * normal * scale.asDiagonal();
-  scaled.diagonal().array() += kRidge;
-  const Eigen::LDLT<Eigen::MatrixXd> ldlt(scaled);
-  if (ldlt.info() != Eigen::Success) return result;
-  // (J^T J)^-1 and the covariance.
-  const Eigen::MatrixXd normal_inv =
-      scale.asDiagonal() * ldlt.solve(Eigen::MatrixXd::Identity(p, p)) * scale.asDiagonal();
-  const Eigen::MatrixXd cov = variance * normal_inv;
-  if (!cov.allFinite()) return result;
-  result.covariance_ok = true;
+}
+if (n <= p) return result;
+Eigen::MatrixXd jf(n, p);
+double sum_sq = 0.0;
+for (int i = 0; i < n; ++i) {
+  for (int c = 0; c < p; ++c) jf(i, c) = jac(inlier_rows[i], cols[c]);
+  sum_sq += res(inlier_rows[i]) * res(inlier_rows[i]);
+}
+const double variance = sum_sq / (n - p);
+result.residual_sigma_px = std::sqrt(variance);
+const Eigen::MatrixXd normal = jf.transpose() * jf;
+Eigen::VectorXd scale(p);
+for (int c = 0; c < p; ++c) scale(c) = normal(c, c) > 0 ? 1.0 / std::sqrt(normal(c, c)) : 1.0;
+Eigen::MatrixXd scaled = scale.asDiagonal() * normal * scale.asDiagonal();
+scaled.diagonal().array() += kRidge;
+const Eigen::LDLT<Eigen::MatrixXd> ldlt(scaled);
+if (ldlt.info() != Eigen::Success) return result;
+// (J^T J)^-1 and the covariance.
+const Eigen::MatrixXd normal_inv =
+    scale.asDiagonal() * ldlt.solve(Eigen::MatrixXd::Identity(p, p)) * scale.asDiagonal();
+const Eigen::MatrixXd cov = variance * normal_inv;
+if (!cov.allFinite()) return result;
+result.covariance_ok = true;
 
-  std::vector<int> col_of_intrinsic(kNumFitIntrinsics, -1);
-  for (int c = 0; c < p; ++c) {
-    if (cols[c] < kNumFitIntrinsics) col_of_intrinsic[cols[c]] = c;
+std::vector<int> col_of_intrinsic(kNumFitIntrinsics, -1);
+for (int c = 0; c < p; ++c) {
+  if (cols[c] < kNumFitIntrinsics) col_of_intrinsic[cols[c]] = c;
+}
+for (int k = 0; k < kNumFitIntrinsics; ++k) {
+  const int c = col_of_intrinsic[k];
+  if (c < 0) continue;
+  result.sigma[k] = std::sqrt(std::max(cov(c, c), 0.0));
+  double worst = 0.0;
+  for (int c2 = 0; c2 < p; ++c2) {
+    if (c2 == c) continue;
+    const double rho = cov(c, c2) / std::sqrt(cov(c, c) * cov(c2, c2));
+    worst = std::max(worst, std::abs(rho));
+    if (cols[c2] < kNumFitIntrinsics) result.correlation(k, cols[c2]) = rho;
   }
+  result.max_abs_correlation[k] = worst;
+}
+// Per ball: cone sigmas and predicted direction error, by propagating the
+// covariance of the free intrinsics and the ball's 3 parameters through
+// central differences of the axis and of the directions that pixels of
+// its disc show.
+const ceres::SphereManifold<3> sphere;
+for (int b = 0; b < num_balls; ++b) {
+  BallFit& ball = result.balls[b];
+  const int base = p - 3 * (num_balls - b);  // this ball's columns in cov
+  const double gamma = state.gammas[b];
+  ball.eps_sigma_rel =
+      std::cos(gamma) * std::sqrt(std::max(cov(base + 2, base + 2), 0.0)) / ball.cone.eps;
+
+  // The parameters that move this ball: the free intrinsics and its own 3.
+  std::vector<int> sel;    // indices into cov
+  std::vector<int> sel_g;  // 0..4 intrinsic, 5..7 the ball's parameters
   for (int k = 0; k < kNumFitIntrinsics; ++k) {
-    const int c = col_of_intrinsic[k];
-    if (c < 0) continue;
-    result.sigma[k] = std::sqrt(std::max(cov(c, c), 0.0));
-    double worst = 0.0;
-    for (int c2 = 0; c2 < p; ++c2) {
-      if (c2 == c) continue;
-      const double rho = cov(c, c2) / std::sqrt(cov(c, c) * cov(c2, c2));
-      worst = std::max(worst, std::abs(rho));
-      if (cols[c2] < kNumFitIntrinsics) result.correlation(k, cols[c2]) = rho;
+    if (col_of_intrinsic[k] >= 0) {
+      sel.push_back(col_of_intrinsic[k]);
+      sel_g.push_back(k);
     }
-    result.max_abs_correlation[k] = worst;
   }
-  // Per ball: cone sigmas and predicted direction error.
-  const double intr0[kNumFitIntrinsics] = {state.focal, state.principal[0], state.principal[1],
-                                           state.k1, state.k2};
-  const ceres::SphereManifold<3> sphere;
-  for (int b = 0; b < num_balls; ++b) {
-    BallFit& ball = result.balls[b];
-    const int base = p - 3 * (num_balls - b);  // this ball's columns in cov
-    Eigen::Matrix2d axis_cov = cov.block<2, 2>(base, base);
-    Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> axis_eig(axis_cov);
-    ball.axis_sigma_deg = std::sqrt(std::max(axis_eig.eigenvalues()(1), 0.0)) * kRadToDeg;
-    const double gamma = state.gammas[b];
-    ball.eps_sigma_rel =
-        std::cos(gamma) * std::sqrt(std::max(cov(base + 2, base + 2), 0.0)) / ball.cone.eps;
-
-    // Columns of this ball's direction Jacobian: 5 intrinsics, 3 cone.
-    std::vector<int> sel;    // indices into cov of [free intrinsics..., cone 3]
-    std::vector<int> sel_g;  // matching columns of the direction Jacobian
-    for (int k = 0; k < kNumFitIntrinsics; ++k) {
-      if (col_of_intrinsic[k] >= 0) {
-        sel.push_back(col_of_intrinsic[k]);
-        sel_g.push_back(k);
-      }
-    }
-    for (int j = 0; j < 3; ++j) {
-      sel.push_back(base + j);
-      sel_g.push_back(kNumFitIntrinsics + j);
-    }
-    Eigen::MatrixXd cov_sel(sel.size(), sel.size());
-    for (size_t i = 0; i < sel.size(); ++i) {
-      for (size_t j = 0; j < sel.size(); ++j) cov_sel(i, j) = cov(sel[i], sel[j]);
-    }
-    const Eigen::Vector3d axis = ball.cone.axis_in_cam;
-    const double steps[kNumFitIntrinsics + 3] = {
-        1e-6 * state.focal, 1e-3, 1e-3, 1e-6, 1e-6, 1e-4 * gamma, 1e-4 * gamma, 1e-4 * gamma};
-    double worst_sigma = 0.0;
-    for (const Eigen::Vector2d& px :
-         DiscSamplePixels(result.camera, ball.ball(), options.rim_band_deg)) {
-      Eigen::Matrix<double, 3, kNumFitIntrinsics + 3> gd =
-          Eigen::Matrix<double, 3, kNumFitIntrinsics + 3>::Zero();
-      bool ok = true;
-      for (size_t jj = 0; jj < sel_g.size() && ok; ++jj) {
-        const int j = sel_g[jj];
-        Eigen::Vector3d dir[2];
-        for (int side = 0; side < 2 && ok; ++side) {
-          const double h = side ? steps[j] : -steps[j];
-          double intr[kNumFitIntrinsics];
-          std::copy(intr0, intr0 + kNumFitIntrinsics, intr);
-          Eigen::Vector3d moved_axis = axis;
-          double moved_gamma = gamma;
-          if (j < kNumFitIntrinsics) {
-            intr[j] += h;
-          } else if (j < kNumFitIntrinsics + 2) {
-            const double delta[2] = {j == kNumFitIntrinsics ? h : 0.0,
-                                     j == kNumFitIntrinsics + 1 ? h : 0.0};
-            sphere.Plus(axis.data(), delta, moved_axis.data());
-          } else {
-            moved_gamma += h;
-          }
-          ok = DirectionOfPixel(setup, intr, moved_axis, moved_gamma, px, &dir[side]);
-        }
-        if (ok) gd.col(j) = (dir[1] - dir[0]) / (2.0 * steps[j]);
-      }
-      if (!ok) continue;
-      Eigen::MatrixXd gsel(3, sel.size());
-      for (size_t i = 0; i < sel.size(); ++i) gsel.col(i) = gd.col(sel_g[i]);
-      const Eigen::Matrix3d dir_cov = gsel * cov_sel * gsel.transpose();
-      const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> dir_eig(dir_cov);
-      worst_sigma = std::max(worst_sigma, std::sqrt(std::max(dir_eig.eigenvalues()(2), 0.0)));
-    }
-    ball.predicted_direction_error_deg = worst_sigma * kRadToDeg;
+  for (int j = 0; j < 3; ++j) {
+    sel.push_back(base + j);
+    sel_g.push_back(kNumFitIntrinsics + j);
   }
-  return result;
+  const int nsel = static_cast<int>(sel.size());
+  Eigen::MatrixXd cov_sel(nsel, nsel);
+  for (int i = 0; i < nsel; ++i) {
+    for (int j = 0; j < nsel; ++j) cov_sel(i, j) = cov(sel[i], sel[j]);
+  }
+  const Eigen::Vector3d axis0 = ball.cone.axis_in_cam;
+  const double radius_px = state.focal * std::tan(gamma);
+  const double ball_step = any_free ? 1e-4 * std::max(1.0, radius_px) : 1e-4 * gamma;
+  const double steps[kNumFitIntrinsics + 3] = {
+      1e-6 * state.focal, 1e-3, 1e-3, 1e-6, 1e-6, ball_step, ball_step, 1e-4 * gamma};
+  // The cone after moving parameter j (0..7) by h.
+  auto moved_cone = [&](int j, double h, double* intr, Eigen::Vector3d* axis, double* g) {
+    std::copy(intr0, intr0 + kNumFitIntrinsics, intr);
+    double q[2] = {state.axis_px[b][0], state.axis_px[b][1]};
+    double tangent[2] = {0.0, 0.0};
+    *g = gamma;
+    if (j < kNumFitIntrinsics) {
+      intr[j] += h;
+    } else if (j < kNumFitIntrinsics + 2) {
+      (any_free ? q : tangent)[j - kNumFitIntrinsics] += h;
+    } else {
+      *g += h;
+    }
+    if (any_free) return AxisFromPixel(setup, intr, q, axis);
+    sphere.Plus(axis0.data(), tangent, axis->data());
+    return true;
+  };
+  // The axis' covariance, for its angular sigma.
+  Eigen::MatrixXd axis_jac = Eigen::MatrixXd::Zero(3, nsel);
+  bool axis_ok = true;
+  for (int i = 0; i < nsel && axis_ok; ++i) {
+    const int j = sel_g[i];
+    Eigen::Vector3d a[2];
+    double intr[kNumFitIntrinsics], g;
+    axis_ok = moved_cone(j, -steps[j], intr, &a[0], &g) && moved_cone(j, steps[j], intr, &a[1], &g);
+    axis_jac.col(i) = (a[1] - a[0]) / (2.0 * steps[j]);
+  }
+  if (axis_ok) {
+    const Eigen::Matrix3d axis_cov = axis_jac * cov_sel * axis_jac.transpose();
+    const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> axis_eig(axis_cov);
+    ball.axis_sigma_deg = std::sqrt(std::max(axis_eig.eigenvalues()(2), 0.0)) * kRadToDeg;
+  }
+  double worst_sigma = 0.0;
+  for (const Eigen::Vector2d& px :
+       DiscSamplePixels(result.camera, ball.ball(), options.rim_band_deg)) {
+    Eigen::MatrixXd gd(3, nsel);
+    bool ok = true;
+    for (int i = 0; i < nsel && ok; ++i) {
+      const int j = sel_g[i];
+      Eigen::Vector3d dir[2];
+      for (int side = 0; side < 2 && ok; ++side) {
+        double intr[kNumFitIntrinsics], g;
+        Eigen::Vector3d axis;
+        ok = moved_cone(j, side ? steps[j] : -steps[j], intr, &axis, &g) &&
+             DirectionOfPixel(setup, intr, axis, g, px, &dir[side]);
+      }
+      if (ok) gd.col(i) = (dir[1] - dir[0]) / (2.0 * steps[j]);
+    }
+    if (!ok) continue;
+    const Eigen::Matrix3d dir_cov = gd * cov_sel * gd.transpose();
+    const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> dir_eig(dir_cov);
+    worst_sigma = std::max(worst_sigma, std::sqrt(std::max(dir_eig.eigenvalues()(2), 0.0)));
+  }
+  ball.predicted_direction_error_deg = worst_sigma * kRadToDeg;
+}
+return result;
 }
 
 }  // namespace

@@ -129,6 +129,9 @@ struct CameraFitResult {
   // Parameters fitted: free intrinsics + 3 per ball.
   int num_params = 0;
   bool covariance_ok = false;
+  // The residuals' standard deviation that scales the covariance (px; the
+  // inliers' RMS corrected for the parameters fitted).
+  double residual_sigma_px = 0.0;
   // One-sigma uncertainty of each intrinsic (kFocal in px of fx, kCx, kCy in
   // px, kK1, kK2 unitless); 0 for an intrinsic that was not fitted. Huge
   // (not infinite) when the data do not determine it.

@@ -154,7 +154,41 @@ struct RayConeResidual {
   const std::array<double, 4> m_;
 };
 
-// Intrinsics as parameters: the pixel is undistorted inside the functor.
+// Undistorted normalised coordinates (x, y) of a pixel (a constant or a
+// parameter) under intrinsics that are parameters: Newton's method in double,
+// then one Newton step in T from the converged point x0, whose value stays
+// x0 and whose derivative is the implicit function theorem's (see
+// camera_fit.h). At the constant x0 the distortion is linear in k1, k2.
+template <typename T>
+bool UndistortPixel(const T* focal, const T* principal, const T* k1, const T* k2, double aspect,
+                    const std::array<double, 3>& p1_p2_k3, const T& px, const T& py, T* x, T* y) {
+  const T fx = focal[0];
+  const T fy = focal[0] * T(aspect);
+  const T xd = (px - principal[0]) / fx;
+  const T yd = (py - principal[1]) / fy;
+  const double p1 = p1_p2_k3[0], p2 = p1_p2_k3[1], k3 = p1_p2_k3[2];
+  const double d0[5] = {Scalar(k1[0]), Scalar(k2[0]), p1, p2, k3};
+  double x0, y0;
+  if (!UndistortNormalized(d0, Scalar(xd), Scalar(yd), &x0, &y0)) return false;
+  const double r2 = x0 * x0 + y0 * y0, r4 = r2 * r2;
+  const double radial0 = 1.0 + k3 * r4 * r2;
+  const double dx0 = x0 * radial0 + 2.0 * p1 * x0 * y0 + p2 * (r2 + 2.0 * x0 * x0);
+  const double dy0 = y0 * radial0 + p1 * (r2 + 2.0 * y0 * y0) + 2.0 * p2 * x0 * y0;
+  const T ex = dx0 + k1[0] * (x0 * r2) + k2[0] * (x0 * r4) - xd;
+  const T ey = dy0 + k1[0] * (y0 * r2) + k2[0] * (y0 * r4) - yd;
+  const Eigen::Matrix2d jinv = DistortionJacobian(d0, x0, y0).inverse();
+  *x = x0 - (jinv(0, 0) * ex + jinv(0, 1) * ey);
+  *y = y0 - (jinv(1, 0) * ex + jinv(1, 1) * ey);
+  return true;
+}
+
+// Intrinsics as parameters: the edge pixel is undistorted inside the functor,
+// and the ball's axis is parametrised by its image: the pixel where the ray
+// along the axis lands (with distortion). Changing the intrinsics then leaves
+// each ball where the data put it in the image, instead of rotating all the
+// axes along with the focal length, which straightens the long focal length /
+// distortion valley (the fit of f and k1 from a focal-only start took 101
+// iterations with the axes on the unit sphere).
 struct PixelConeResidual {
   PixelConeResidual(const Eigen::Vector2d& pixel, double aspect,
                     const std::array<double, 3>& p1_p2_k3)
@@ -162,33 +196,27 @@ struct PixelConeResidual {
 
   template <typename T>
   bool operator()(const T* const focal, const T* const principal, const T* const k1,
-                  const T* const k2, const T* const axis, const T* const gamma, T* residual) const {
-    const T fx = focal[0];
-    const T fy = focal[0] * T(aspect_);
-    const T xd = (T(pixel_.x()) - principal[0]) / fx;
-    const T yd = (T(pixel_.y()) - principal[1]) / fy;
-    const double d0[5] = {Scalar(k1[0]), Scalar(k2[0]), fixed_[0], fixed_[1], fixed_[2]};
-    double x0, y0;
-    if (!UndistortNormalized(d0, Scalar(xd), Scalar(yd), &x0, &y0)) return false;
-    // One Newton step in T from the converged point: the value stays x0, the
-    // derivative is the implicit function theorem's (see camera_fit.h).
+                  const T* const k2, const T* const axis_px, const T* const gamma,
+                  T* residual) const {
+    T x, y, ax, ay;
+    if (!UndistortPixel(focal, principal, k1, k2, aspect_, fixed_, T(pixel_.x()), T(pixel_.y()), &x,
+                        &y) ||
+        !UndistortPixel(focal, principal, k1, k2, aspect_, fixed_, axis_px[0], axis_px[1], &ax,
+                        &ay)) {
+      return false;
+    }
+    const T norm = ceres::sqrt(ax * ax + ay * ay + T(1));
+    const T axis[3] = {ax / norm, ay / norm, T(1) / norm};
     const T d[5] = {k1[0], k2[0], T(fixed_[0]), T(fixed_[1]), T(fixed_[2])};
-    T ex, ey;
-    DistortNormalized(d, T(x0), T(y0), &ex, &ey);
-    ex -= xd;
-    ey -= yd;
-    const Eigen::Matrix2d jinv = DistortionJacobian(d0, x0, y0).inverse();
-    const T x = T(x0) - (jinv(0, 0) * ex + jinv(0, 1) * ey);
-    const T y = T(y0) - (jinv(1, 0) * ex + jinv(1, 1) * ey);
     T m[4];
-    NormalizedFromPixelJacobian(d, x, y, fx, fy, m);
+    NormalizedFromPixelJacobian(d, x, y, focal[0], focal[0] * T(aspect_), m);
     residual[0] = PixelDistanceToCone(x, y, m, axis, gamma[0]);
     return true;
   }
 
   static ceres::CostFunction* Create(const Eigen::Vector2d& pixel, double aspect,
                                      const std::array<double, 3>& fixed) {
-    return new ceres::AutoDiffCostFunction<PixelConeResidual, 1, 1, 2, 1, 1, 3, 1>(
+    return new ceres::AutoDiffCostFunction<PixelConeResidual, 1, 1, 2, 1, 1, 2, 1>(
         new PixelConeResidual(pixel, aspect, fixed));
   }
 

@@ -16,8 +16,19 @@ constexpr double kExifFocalSigma = 0.03;  // see the header
 constexpr double kAssumedFocalSigma = 0.5;
 constexpr double kPrincipalSigmaDiagonal = 0.015;
 constexpr double kDistortionSigma = 0.1;
-// The pre-check rejects only parameters this many times worse than allowed.
-constexpr double kPreCheckSlack = 20.0;
+// Caps on the standard deviation of a fitted intrinsic (MaxSigma).
+constexpr double kMaxFocalSigmaRel = 0.02;
+constexpr double kMaxPrincipalSigmaDiagonal = 0.005;
+constexpr double kMaxK1Sigma = 0.02;
+constexpr double kMaxK2Sigma = 0.05;
+// The pre-check rejects only parameters this many times worse than allowed
+// (it is linearised at the current model, which can be biased: k1 assessed
+// at a focal-only fit that absorbed k1 = -0.1 showed 1.3 times its fitted
+// sigma, measured).
+constexpr double kPreCheckSlack = 5.0;
+// Iterations of the held-out fits: they start from the full-data solution
+// and only compare the two models.
+constexpr int kMaxFoldIterations = 25;
 const char* const kOneOutlineVerdict =
     "needs outlines at several places in the frame (one outline cannot separate it from the "
     "focal length and from systematic edge errors)";
@@ -177,8 +188,10 @@ FoldFits FitFolds(const CameraFitResult& full,
       if (points.size() < 10) return out;
     }
   }
+  CameraFitOptions fold_fit = options.fit;
+  fold_fit.max_iterations = std::min(options.fit.max_iterations, kMaxFoldIterations);
   for (int f = 0; f < 2; ++f) {
-    out.parts[f] = FitCameraAndBalls(full.camera, full.free, folds[f], ConesOf(full), options.fit);
+    out.parts[f] = FitCameraAndBalls(full.camera, full.free, folds[f], ConesOf(full), fold_fit);
     if (out.parts[f].balls.size() != full.balls.size()) return out;
   }
   out.ok = true;
@@ -226,6 +239,41 @@ std::array<double, kNumFitIntrinsics> PriorSigmas(const IntrinsicsPrior& prior) 
           prior.distortion_given ? 0.0 : prior.k2_sigma};
 }
 
+// The linearised covariance of `free` at a model's solution, with the noise
+// of its best-fitting ball: the current model may not fit (it lacks the very
+// parameter being assessed), and its residuals would inflate every sigma.
+CameraFitResult PreCheck(const CameraFitResult& at, const FreeIntrinsics& free,
+                         const std::vector<std::vector<Eigen::Vector2d>>& edges,
+                         const CameraFitOptions& options) {
+  CameraFitResult r = AssessCameraAndBalls(at.camera, free, edges, ConesOf(at), options);
+  double noise = std::numeric_limits<double>::infinity();
+  for (const BallFit& b : at.balls)
+    noise = std::min(noise, std::max(b.robust_scale_px, kMinScalePx));
+  if (r.covariance_ok && r.residual_sigma_px > noise) {
+    for (double& s : r.sigma) s *= noise / r.residual_sigma_px;
+  }
+  return r;
+}
+
+// The largest standard deviation a fitted intrinsic may have, whatever its
+// prior: a parameter known only roughly is fitted as much to systematic edge
+// errors as to the geometry (a 0.5 px bump on 40 deg of a ball 3 deg off
+// axis moved f by 30 %, measured).
+double MaxSigma(int k, const Camera& camera) {
+  switch (k) {
+    case kFocal:
+      return kMaxFocalSigmaRel * camera.fx();
+    case kCx:
+    case kCy:
+      return kMaxPrincipalSigmaDiagonal * std::hypot(camera.width(), camera.height());
+    case kK1:
+      return kMaxK1Sigma;
+    case kK2:
+      return kMaxK2Sigma;
+  }
+  return 0.0;
+}
+
 // Whether a group is identifiable in `fit`; if not, why (in words).
 // `slack` multiplies the allowed standard deviation (1 for the decision; a
 // large factor for the cheap pre-check, which is linearised at the current
@@ -248,7 +296,7 @@ bool Identifiable(const CameraFitResult& fit, Group g, const IntrinsicsPrior& pr
       free_prior.focal_given = free_prior.principal_given = free_prior.distortion_given = false;
       limit = PriorSigmas(free_prior)[k];
     }
-    limit /= options.min_gain;
+    limit = std::min(limit / options.min_gain, MaxSigma(k, fit.camera));
     if (!(sigma <= slack * limit)) {
       std::ostringstream os;
       // Beyond these the value means "not at all".
@@ -509,17 +557,30 @@ ModelSelectionResult SelectCameraModel(const IntrinsicsPrior& prior,
       }
       // Pre-check, linearised at the current solution: skip the fit of a
       // parameter that is hopelessly undetermined (the solver would wander
-      // along a flat valley).
-      const CameraFitResult assessed =
-          AssessCameraAndBalls(current.camera, free, sub, ConesOf(current), options.fit);
-      cand.sigma = assessed.sigma;
+      // along a flat valley). The current model may have absorbed the new
+      // parameter (a focal-only fit takes up k1 = -0.1 as an 80 % longer
+      // focal length, measured), so a parameter that fails there is
+      // assessed again at the fixed model's solution, and fitted from
+      // whichever start passed.
+      const CameraFitResult* start = &current;
+      CameraFitResult assessed = PreCheck(current, free, sub, options.fit);
       std::string why;
+      if (!Identifiable(assessed, g, prior, options, kPreCheckSlack, false, &why) &&
+          current.free.NumParams() > 0) {
+        const CameraFitResult at_base = PreCheck(sub_base, free, sub, options.fit);
+        std::string why_base;
+        if (Identifiable(at_base, g, prior, options, kPreCheckSlack, false, &why_base)) {
+          assessed = at_base;
+          start = &sub_base;
+        }
+      }
+      cand.sigma = assessed.sigma;
       if (!Identifiable(assessed, g, prior, options, kPreCheckSlack, false, &why)) {
         reject("not determined: " + why);
         continue;
       }
       const CameraFitResult fit =
-          FitCameraAndBalls(current.camera, free, sub, ConesOf(current), options.fit);
+          FitCameraAndBalls(start->camera, free, sub, ConesOf(*start), options.fit);
       cand.sigma = fit.sigma;
       if (fit.balls.empty()) {
         reject("the fit failed: " + fit.message);

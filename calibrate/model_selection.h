@@ -21,8 +21,12 @@
 //     linearised covariance (calibrate/camera_fit.h AssessCameraAndBalls) gives
 //     each new parameter a standard deviation at most 1 / min_gain of its
 //     prior uncertainty (the data must know it min_gain times better than the
-//     prior does), and no correlation above max_correlation with another
-//     intrinsic. Checked again on the fitted candidate.
+//     prior does) and at most a cap (2 % of f, 0.5 % of the image diagonal
+//     for the principal point, 0.02 for k1, 0.05 for k2: a parameter known
+//     only roughly is fitted as much to systematic edge errors as to the
+//     geometry), and no correlation above max_correlation with another
+//     intrinsic. A cheap linearised pre-check (5 times looser) skips
+//     hopeless fits; the decision is made on the fitted candidate.
 //  3. The candidate fit converges.
 //  4. Information criterion (BIC on robustly scaled residuals):
 //       BIC = sum_i min((r_i / s_b)^2, 3^2) + k ln(n),
