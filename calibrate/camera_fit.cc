@@ -519,138 +519,138 @@ CameraFitResult Run(const Camera& start, const FreeIntrinsics& free,
   for (int c = kNumFitIntrinsics; c < jac.cols(); ++c) cols.push_back(c);
   const int p = static_cast<int>(cols.size());
   const int n = static_cast<int>(inlier_rows.size());
-}
-if (n <= p) return result;
-Eigen::MatrixXd jf(n, p);
-double sum_sq = 0.0;
-for (int i = 0; i < n; ++i) {
-  for (int c = 0; c < p; ++c) jf(i, c) = jac(inlier_rows[i], cols[c]);
-  sum_sq += res(inlier_rows[i]) * res(inlier_rows[i]);
-}
-const double variance = sum_sq / (n - p);
-result.residual_sigma_px = std::sqrt(variance);
-const Eigen::MatrixXd normal = jf.transpose() * jf;
-Eigen::VectorXd scale(p);
-for (int c = 0; c < p; ++c) scale(c) = normal(c, c) > 0 ? 1.0 / std::sqrt(normal(c, c)) : 1.0;
-Eigen::MatrixXd scaled = scale.asDiagonal() * normal * scale.asDiagonal();
-scaled.diagonal().array() += kRidge;
-const Eigen::LDLT<Eigen::MatrixXd> ldlt(scaled);
-if (ldlt.info() != Eigen::Success) return result;
-// (J^T J)^-1 and the covariance.
-const Eigen::MatrixXd normal_inv =
-    scale.asDiagonal() * ldlt.solve(Eigen::MatrixXd::Identity(p, p)) * scale.asDiagonal();
-const Eigen::MatrixXd cov = variance * normal_inv;
-if (!cov.allFinite()) return result;
-result.covariance_ok = true;
-
-std::vector<int> col_of_intrinsic(kNumFitIntrinsics, -1);
-for (int c = 0; c < p; ++c) {
-  if (cols[c] < kNumFitIntrinsics) col_of_intrinsic[cols[c]] = c;
-}
-for (int k = 0; k < kNumFitIntrinsics; ++k) {
-  const int c = col_of_intrinsic[k];
-  if (c < 0) continue;
-  result.sigma[k] = std::sqrt(std::max(cov(c, c), 0.0));
-  double worst = 0.0;
-  for (int c2 = 0; c2 < p; ++c2) {
-    if (c2 == c) continue;
-    const double rho = cov(c, c2) / std::sqrt(cov(c, c) * cov(c2, c2));
-    worst = std::max(worst, std::abs(rho));
-    if (cols[c2] < kNumFitIntrinsics) result.correlation(k, cols[c2]) = rho;
+  if (n <= p) return result;
+  Eigen::MatrixXd jf(n, p);
+  double sum_sq = 0.0;
+  for (int i = 0; i < n; ++i) {
+    for (int c = 0; c < p; ++c) jf(i, c) = jac(inlier_rows[i], cols[c]);
+    sum_sq += res(inlier_rows[i]) * res(inlier_rows[i]);
   }
-  result.max_abs_correlation[k] = worst;
-}
-// Per ball: cone sigmas and predicted direction error, by propagating the
-// covariance of the free intrinsics and the ball's 3 parameters through
-// central differences of the axis and of the directions that pixels of
-// its disc show.
-const ceres::SphereManifold<3> sphere;
-for (int b = 0; b < num_balls; ++b) {
-  BallFit& ball = result.balls[b];
-  const int base = p - 3 * (num_balls - b);  // this ball's columns in cov
-  const double gamma = state.gammas[b];
-  ball.eps_sigma_rel =
-      std::cos(gamma) * std::sqrt(std::max(cov(base + 2, base + 2), 0.0)) / ball.cone.eps;
+  const double variance = sum_sq / (n - p);
+  result.residual_sigma_px = std::sqrt(variance);
+  const Eigen::MatrixXd normal = jf.transpose() * jf;
+  Eigen::VectorXd scale(p);
+  for (int c = 0; c < p; ++c) scale(c) = normal(c, c) > 0 ? 1.0 / std::sqrt(normal(c, c)) : 1.0;
+  Eigen::MatrixXd scaled = scale.asDiagonal() * normal * scale.asDiagonal();
+  scaled.diagonal().array() += kRidge;
+  const Eigen::LDLT<Eigen::MatrixXd> ldlt(scaled);
+  if (ldlt.info() != Eigen::Success) return result;
+  // (J^T J)^-1 and the covariance.
+  const Eigen::MatrixXd normal_inv =
+      scale.asDiagonal() * ldlt.solve(Eigen::MatrixXd::Identity(p, p)) * scale.asDiagonal();
+  const Eigen::MatrixXd cov = variance * normal_inv;
+  if (!cov.allFinite()) return result;
+  result.covariance_ok = true;
 
-  // The parameters that move this ball: the free intrinsics and its own 3.
-  std::vector<int> sel;    // indices into cov
-  std::vector<int> sel_g;  // 0..4 intrinsic, 5..7 the ball's parameters
+  std::vector<int> col_of_intrinsic(kNumFitIntrinsics, -1);
+  for (int c = 0; c < p; ++c) {
+    if (cols[c] < kNumFitIntrinsics) col_of_intrinsic[cols[c]] = c;
+  }
   for (int k = 0; k < kNumFitIntrinsics; ++k) {
-    if (col_of_intrinsic[k] >= 0) {
-      sel.push_back(col_of_intrinsic[k]);
-      sel_g.push_back(k);
+    const int c = col_of_intrinsic[k];
+    if (c < 0) continue;
+    result.sigma[k] = std::sqrt(std::max(cov(c, c), 0.0));
+    double worst = 0.0;
+    for (int c2 = 0; c2 < p; ++c2) {
+      if (c2 == c) continue;
+      const double rho = cov(c, c2) / std::sqrt(cov(c, c) * cov(c2, c2));
+      worst = std::max(worst, std::abs(rho));
+      if (cols[c2] < kNumFitIntrinsics) result.correlation(k, cols[c2]) = rho;
     }
+    result.max_abs_correlation[k] = worst;
   }
-  for (int j = 0; j < 3; ++j) {
-    sel.push_back(base + j);
-    sel_g.push_back(kNumFitIntrinsics + j);
-  }
-  const int nsel = static_cast<int>(sel.size());
-  Eigen::MatrixXd cov_sel(nsel, nsel);
-  for (int i = 0; i < nsel; ++i) {
-    for (int j = 0; j < nsel; ++j) cov_sel(i, j) = cov(sel[i], sel[j]);
-  }
-  const Eigen::Vector3d axis0 = ball.cone.axis_in_cam;
-  const double radius_px = state.focal * std::tan(gamma);
-  const double ball_step = any_free ? 1e-4 * std::max(1.0, radius_px) : 1e-4 * gamma;
-  const double steps[kNumFitIntrinsics + 3] = {
-      1e-6 * state.focal, 1e-3, 1e-3, 1e-6, 1e-6, ball_step, ball_step, 1e-4 * gamma};
-  // The cone after moving parameter j (0..7) by h.
-  auto moved_cone = [&](int j, double h, double* intr, Eigen::Vector3d* axis, double* g) {
-    std::copy(intr0, intr0 + kNumFitIntrinsics, intr);
-    double q[2] = {state.axis_px[b][0], state.axis_px[b][1]};
-    double tangent[2] = {0.0, 0.0};
-    *g = gamma;
-    if (j < kNumFitIntrinsics) {
-      intr[j] += h;
-    } else if (j < kNumFitIntrinsics + 2) {
-      (any_free ? q : tangent)[j - kNumFitIntrinsics] += h;
-    } else {
-      *g += h;
-    }
-    if (any_free) return AxisFromPixel(setup, intr, q, axis);
-    sphere.Plus(axis0.data(), tangent, axis->data());
-    return true;
-  };
-  // The axis' covariance, for its angular sigma.
-  Eigen::MatrixXd axis_jac = Eigen::MatrixXd::Zero(3, nsel);
-  bool axis_ok = true;
-  for (int i = 0; i < nsel && axis_ok; ++i) {
-    const int j = sel_g[i];
-    Eigen::Vector3d a[2];
-    double intr[kNumFitIntrinsics], g;
-    axis_ok = moved_cone(j, -steps[j], intr, &a[0], &g) && moved_cone(j, steps[j], intr, &a[1], &g);
-    axis_jac.col(i) = (a[1] - a[0]) / (2.0 * steps[j]);
-  }
-  if (axis_ok) {
-    const Eigen::Matrix3d axis_cov = axis_jac * cov_sel * axis_jac.transpose();
-    const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> axis_eig(axis_cov);
-    ball.axis_sigma_deg = std::sqrt(std::max(axis_eig.eigenvalues()(2), 0.0)) * kRadToDeg;
-  }
-  double worst_sigma = 0.0;
-  for (const Eigen::Vector2d& px :
-       DiscSamplePixels(result.camera, ball.ball(), options.rim_band_deg)) {
-    Eigen::MatrixXd gd(3, nsel);
-    bool ok = true;
-    for (int i = 0; i < nsel && ok; ++i) {
-      const int j = sel_g[i];
-      Eigen::Vector3d dir[2];
-      for (int side = 0; side < 2 && ok; ++side) {
-        double intr[kNumFitIntrinsics], g;
-        Eigen::Vector3d axis;
-        ok = moved_cone(j, side ? steps[j] : -steps[j], intr, &axis, &g) &&
-             DirectionOfPixel(setup, intr, axis, g, px, &dir[side]);
+  // Per ball: cone sigmas and predicted direction error, by propagating the
+  // covariance of the free intrinsics and the ball's 3 parameters through
+  // central differences of the axis and of the directions that pixels of
+  // its disc show.
+  const ceres::SphereManifold<3> sphere;
+  for (int b = 0; b < num_balls; ++b) {
+    BallFit& ball = result.balls[b];
+    const int base = p - 3 * (num_balls - b);  // this ball's columns in cov
+    const double gamma = state.gammas[b];
+    ball.eps_sigma_rel =
+        std::cos(gamma) * std::sqrt(std::max(cov(base + 2, base + 2), 0.0)) / ball.cone.eps;
+
+    // The parameters that move this ball: the free intrinsics and its own 3.
+    std::vector<int> sel;    // indices into cov
+    std::vector<int> sel_g;  // 0..4 intrinsic, 5..7 the ball's parameters
+    for (int k = 0; k < kNumFitIntrinsics; ++k) {
+      if (col_of_intrinsic[k] >= 0) {
+        sel.push_back(col_of_intrinsic[k]);
+        sel_g.push_back(k);
       }
-      if (ok) gd.col(i) = (dir[1] - dir[0]) / (2.0 * steps[j]);
     }
-    if (!ok) continue;
-    const Eigen::Matrix3d dir_cov = gd * cov_sel * gd.transpose();
-    const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> dir_eig(dir_cov);
-    worst_sigma = std::max(worst_sigma, std::sqrt(std::max(dir_eig.eigenvalues()(2), 0.0)));
+    for (int j = 0; j < 3; ++j) {
+      sel.push_back(base + j);
+      sel_g.push_back(kNumFitIntrinsics + j);
+    }
+    const int nsel = static_cast<int>(sel.size());
+    Eigen::MatrixXd cov_sel(nsel, nsel);
+    for (int i = 0; i < nsel; ++i) {
+      for (int j = 0; j < nsel; ++j) cov_sel(i, j) = cov(sel[i], sel[j]);
+    }
+    const Eigen::Vector3d axis0 = ball.cone.axis_in_cam;
+    const double radius_px = state.focal * std::tan(gamma);
+    const double ball_step = any_free ? 1e-4 * std::max(1.0, radius_px) : 1e-4 * gamma;
+    const double steps[kNumFitIntrinsics + 3] = {
+        1e-6 * state.focal, 1e-3, 1e-3, 1e-6, 1e-6, ball_step, ball_step, 1e-4 * gamma};
+    // The cone after moving parameter j (0..7) by h.
+    auto moved_cone = [&](int j, double h, double* intr, Eigen::Vector3d* axis, double* g) {
+      std::copy(intr0, intr0 + kNumFitIntrinsics, intr);
+      double q[2] = {state.axis_px[b][0], state.axis_px[b][1]};
+      double tangent[2] = {0.0, 0.0};
+      *g = gamma;
+      if (j < kNumFitIntrinsics) {
+        intr[j] += h;
+      } else if (j < kNumFitIntrinsics + 2) {
+        (any_free ? q : tangent)[j - kNumFitIntrinsics] += h;
+      } else {
+        *g += h;
+      }
+      if (any_free) return AxisFromPixel(setup, intr, q, axis);
+      sphere.Plus(axis0.data(), tangent, axis->data());
+      return true;
+    };
+    // The axis' covariance, for its angular sigma.
+    Eigen::MatrixXd axis_jac = Eigen::MatrixXd::Zero(3, nsel);
+    bool axis_ok = true;
+    for (int i = 0; i < nsel && axis_ok; ++i) {
+      const int j = sel_g[i];
+      Eigen::Vector3d a[2];
+      double intr[kNumFitIntrinsics], g;
+      axis_ok =
+          moved_cone(j, -steps[j], intr, &a[0], &g) && moved_cone(j, steps[j], intr, &a[1], &g);
+      axis_jac.col(i) = (a[1] - a[0]) / (2.0 * steps[j]);
+    }
+    if (axis_ok) {
+      const Eigen::Matrix3d axis_cov = axis_jac * cov_sel * axis_jac.transpose();
+      const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> axis_eig(axis_cov);
+      ball.axis_sigma_deg = std::sqrt(std::max(axis_eig.eigenvalues()(2), 0.0)) * kRadToDeg;
+    }
+    double worst_sigma = 0.0;
+    for (const Eigen::Vector2d& px :
+         DiscSamplePixels(result.camera, ball.ball(), options.rim_band_deg)) {
+      Eigen::MatrixXd gd(3, nsel);
+      bool ok = true;
+      for (int i = 0; i < nsel && ok; ++i) {
+        const int j = sel_g[i];
+        Eigen::Vector3d dir[2];
+        for (int side = 0; side < 2 && ok; ++side) {
+          double intr[kNumFitIntrinsics], g;
+          Eigen::Vector3d axis;
+          ok = moved_cone(j, side ? steps[j] : -steps[j], intr, &axis, &g) &&
+               DirectionOfPixel(setup, intr, axis, g, px, &dir[side]);
+        }
+        if (ok) gd.col(i) = (dir[1] - dir[0]) / (2.0 * steps[j]);
+      }
+      if (!ok) continue;
+      const Eigen::Matrix3d dir_cov = gd * cov_sel * gd.transpose();
+      const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> dir_eig(dir_cov);
+      worst_sigma = std::max(worst_sigma, std::sqrt(std::max(dir_eig.eigenvalues()(2), 0.0)));
+    }
+    ball.predicted_direction_error_deg = worst_sigma * kRadToDeg;
   }
-  ball.predicted_direction_error_deg = worst_sigma * kRadToDeg;
-}
-return result;
+  return result;
 }
 
 }  // namespace
