@@ -16,3 +16,9 @@ mb_add_test(peer_test
   SRCS exrenvmap_test.cc cli_runner.cc
   DEPS mb_mapgen mb_capture
   LABELS integration)
+
+# Calibration (detection, cone fit, model choice) against renders with known truth.
+mb_add_test(calibrate_accuracy_test
+  SRCS calibrate_accuracy_test.cc
+  DEPS mb_pipeline mb_synth
+  LABELS integration)
