@@ -72,3 +72,9 @@ mb_add_test(bad_input_test
   DEPS mb_synth mb_capture mb_core nlohmann_json::nlohmann_json
   LABELS integration)
 add_dependencies(bad_input_test mirrorball)
+
+# Calibration (detection, cone fit, model choice) against renders with known truth.
+mb_add_test(calibrate_accuracy_test
+  SRCS calibrate_accuracy_test.cc
+  DEPS mb_pipeline mb_synth
+  LABELS integration)
