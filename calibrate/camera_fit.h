@@ -6,9 +6,14 @@
 // Parameters: one focal length f (fx = f, fy = f * the starting camera's
 // fy / fx, which is 1 unless a camera file says otherwise), the principal
 // point (cx, cy), the radial distortion k1, k2 (OpenCV's; p1, p2, k3 are held
-// at the starting camera's values), and per ball the axis a (unit vector,
-// Ceres SphereManifold) and the cone's half-angle gamma = asin(eps). Which
-// intrinsics are fitted is a FreeIntrinsics; the rest are held constant.
+// at the starting camera's values), and per ball the axis a and the cone's
+// half-angle gamma = asin(eps). Which intrinsics are fitted is a
+// FreeIntrinsics; the rest are held constant. With the intrinsics fixed the
+// axis is a unit vector (Ceres SphereManifold); with any intrinsic free it is
+// parametrised by its image, the pixel where the ray along it lands: changing
+// the intrinsics then leaves each ball where the data put it in the image
+// instead of rotating every axis with the focal length, which straightens the
+// long focal length / distortion valley (cone_residual.h).
 //
 // Residual per edge pixel p_i of ball b: the angle between the undistorted
 // ray u_i(p_i; intrinsics) and the cone, converted to pixels by the local

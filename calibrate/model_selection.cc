@@ -109,8 +109,10 @@ std::string Fixed(double v, int digits) {
   return os.str();
 }
 
-// Two significant digits, for uncertainties and small angles.
+// Two significant digits, for uncertainties and small angles (whole numbers
+// from 100 up).
 std::string Sig(double v) {
+  if (std::abs(v) >= 100.0) return Fixed(v, 0);
   std::ostringstream os;
   os.precision(2);
   os << v;

@@ -78,3 +78,10 @@ mb_add_test(calibrate_accuracy_test
   SRCS calibrate_accuracy_test.cc
   DEPS mb_pipeline mb_synth
   LABELS integration)
+
+# `mirrorball calibrate`: bad input, several photos, unwrap --calib.
+mb_add_test(cli_calibrate_test
+  SRCS cli_calibrate_test.cc cli_runner.cc
+  DEPS mb_pipeline mb_synth mb_capture nlohmann_json::nlohmann_json
+  LABELS integration)
+add_dependencies(cli_calibrate_test mirrorball)
