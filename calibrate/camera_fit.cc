@@ -6,6 +6,7 @@
 #include <cmath>
 #include <limits>
 #include <memory>
+#include <random>
 
 #include <ceres/ceres.h>
 #include <ceres/rotation.h>
@@ -34,6 +35,15 @@ constexpr int kAzimuths = 12;
 // Adaptive loss: scale in robust standard deviations, rounds of re-estimation.
 constexpr double kLossSigmas = 3.0;
 constexpr int kMaxLossRounds = 4;
+// RANSAC start cones (RansacCone): random triples tried, rays scored per cone, and
+// the distance from a cone (px, at the starting focal length) that counts as
+// support: a few times the edge noise, far below the outliers' distances.
+constexpr int kStartSamples = 200;
+constexpr size_t kStartScoredRays = 400;
+constexpr double kStartTolPx = 3.0;
+// A ball with less than this fraction of its edge points within kStartTolPx
+// of its fitted outline is fitted again from a RANSAC start.
+constexpr double kRetrySupport = 0.5;
 
 double Angle(const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
   return std::atan2(a.cross(b).norm(), a.dot(b));
@@ -147,7 +157,8 @@ std::vector<Eigen::Vector2d> DiscSamplePixels(const Camera& camera, const Mirror
 }
 
 // Start cone of an outline: the mean ray as axis, the mean angle to it as
-// gamma (exact for a full, evenly sampled outline).
+// gamma (exact for a full, evenly sampled outline, far off on a partial one
+// or among many outliers).
 OutlineCone MeanRayCone(const std::vector<Eigen::Vector3d>& rays) {
   Eigen::Vector3d axis = Eigen::Vector3d::Zero();
   for (const auto& r : rays) axis += r;
@@ -159,6 +170,46 @@ OutlineCone MeanRayCone(const std::vector<Eigen::Vector3d>& rays) {
   cone.axis_in_cam = axis;
   cone.eps = std::sin(gamma);
   return cone;
+}
+
+// How many of `rays` (at most kStartScoredRays of them, evenly spread) lie
+// within tol_rad of the cone (axis, gamma).
+int ConeSupport(const std::vector<Eigen::Vector3d>& rays, const Eigen::Vector3d& axis, double gamma,
+                double tol_rad) {
+  const size_t stride = std::max<size_t>(1, rays.size() / kStartScoredRays);
+  int support = 0;
+  for (size_t i = 0; i < rays.size(); i += stride) {
+    if (std::abs(Angle(rays[i], axis) - gamma) <= tol_rad) ++support;
+  }
+  return support;
+}
+
+// The best supported of the cones through kStartSamples random triples of
+// rays (RANSAC: three rays determine a cone, its axis the normal of the plane
+// through their tips), starting from `best`. Deterministic (a fixed seed).
+OutlineCone RansacCone(const std::vector<Eigen::Vector3d>& rays, double tol_rad, OutlineCone best) {
+  if (rays.size() < 3) return best;
+  int best_support = ConeSupport(rays, best.axis_in_cam, std::asin(best.eps), tol_rad);
+  std::mt19937 rng(20261214);
+  std::uniform_int_distribution<size_t> pick(0, rays.size() - 1);
+  for (int k = 0; k < kStartSamples; ++k) {
+    const Eigen::Vector3d& r0 = rays[pick(rng)];
+    const Eigen::Vector3d& r1 = rays[pick(rng)];
+    const Eigen::Vector3d& r2 = rays[pick(rng)];
+    Eigen::Vector3d axis = (r1 - r0).cross(r2 - r0);
+    if (!(axis.norm() > 1e-14)) continue;
+    axis.normalize();
+    if (axis.dot(r0) < 0.0) axis = -axis;
+    const double gamma = Angle(r0, axis);
+    if (!(gamma > 0.0) || std::sin(gamma) > MirrorBall::kMaxEps) continue;
+    const int support = ConeSupport(rays, axis, gamma, tol_rad);
+    if (support > best_support) {
+      best_support = support;
+      best.axis_in_cam = axis;
+      best.eps = std::sin(gamma);
+    }
+  }
+  return best;
 }
 
 // Dense Jacobian (rows: points of all balls in order; columns: the 5
@@ -659,7 +710,53 @@ CameraFitResult FitCameraAndBalls(const Camera& start, const FreeIntrinsics& fre
                                   const std::vector<std::vector<Eigen::Vector2d>>& edges,
                                   const std::vector<OutlineCone>& start_cones,
                                   const CameraFitOptions& options) {
-  return Run(start, free, edges, start_cones, options, true);
+  CameraFitResult fit = Run(start, free, edges, start_cones, options, true);
+  if (!start_cones.empty()) return fit;
+  // From the mean-ray start, a ball whose edge points are not mostly on the
+  // fitted outline may have been pulled between two outlines (a start far
+  // from the truth among many outliers: a second ball, a lamp's ring). Those
+  // balls are fitted again from RANSAC start cones (the other balls from
+  // their fit), and the fit with more points on its outlines is kept.
+  auto support = [&](const CameraFitResult& r, size_t b) {
+    if (b >= r.balls.size() || r.balls[b].residuals_px.empty()) return 0.0;
+    int near = 0;
+    for (double v : r.balls[b].residuals_px) near += std::abs(v) <= kStartTolPx;
+    return static_cast<double>(near) / r.balls[b].residuals_px.size();
+  };
+  std::vector<OutlineCone> retry_cones;
+  std::vector<size_t> retried;
+  bool retry = false;
+  for (size_t b = 0; b < edges.size(); ++b) {
+    const bool fitted = b < fit.balls.size();
+    std::vector<Eigen::Vector3d> rays;
+    for (const Eigen::Vector2d& px : edges[b]) {
+      Eigen::Vector3d ray;
+      if (start.RayFromPixel(px, &ray)) rays.push_back(ray.normalized());
+    }
+    if (rays.empty()) return fit;
+    OutlineCone cone = fitted ? fit.balls[b].cone : MeanRayCone(rays);
+    if (support(fit, b) < kRetrySupport) {
+      cone = RansacCone(rays, kStartTolPx / start.fx(), MeanRayCone(rays));
+      retried.push_back(b);
+      retry = true;
+    }
+    retry_cones.push_back(cone);
+  }
+  if (!retry) return fit;
+  CameraFitResult again = Run(start, free, edges, retry_cones, options, true);
+  // Kept only when every retried ball now has most of its points on its
+  // outline: a model that does not fit (wrong intrinsics held fixed) also
+  // leaves few points near the outline, and a RANSAC start would then trade
+  // the whole outline for the arc that fits best.
+  for (size_t b : retried) {
+    if (support(again, b) < kRetrySupport) return fit;
+  }
+  double before = 0.0, after = 0.0;
+  for (size_t b = 0; b < edges.size(); ++b) {
+    before += support(fit, b);
+    after += support(again, b);
+  }
+  return after > before ? again : fit;
 }
 
 CameraFitResult AssessCameraAndBalls(const Camera& camera, const FreeIntrinsics& free,

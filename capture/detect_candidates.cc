@@ -28,6 +28,10 @@ constexpr int kBackgroundOffset = 4;
 // Consensus circles with at least this fraction of the best one's support
 // compete by size (the outermost is the ball).
 constexpr double kOuterSupportRatio = 0.7;
+// Centres are searched this many radii (of the largest radius searched)
+// beyond the frame: a ball with its centre 0.6 radii outside still shows
+// 30 % of its outline.
+constexpr double kMaxCentreOutside = 0.6;
 
 struct Scratch {
   std::vector<float> smooth, gx, gy, mag;
@@ -165,9 +169,12 @@ std::vector<CircleCandidate> FindCircleCandidates(const std::vector<float>& valu
   }
   if (edges.size() < 8) return out;
 
-  // Centre votes, both sides of each edge pixel, in cells of dp x dp px.
+  // Centre votes, both sides of each edge pixel, in cells of dp x dp px,
+  // over the frame and a margin around it: a ball partly outside the frame
+  // has its centre up to kMaxCentreOutside radii beyond the edge.
   const int dp = search.max_radius_px > 48.0 ? 2 : 1;
-  const int aw = (w + dp - 1) / dp, ah = (h + dp - 1) / dp;
+  const int pad = dp * static_cast<int>(std::ceil(kMaxCentreOutside * search.max_radius_px / dp));
+  const int aw = (w + 2 * pad + dp - 1) / dp, ah = (h + 2 * pad + dp - 1) / dp;
   std::vector<uint32_t>& acc = scratch.acc;
   acc.assign(static_cast<size_t>(aw) * ah, 0);
   const double r0 = search.min_radius_px, r1 = search.max_radius_px;
@@ -175,8 +182,8 @@ std::vector<CircleCandidate> FindCircleCandidates(const std::vector<float>& valu
     for (int sign = -1; sign <= 1; sign += 2) {
       for (double r = r0; r <= r1; r += dp) {
         const double cx = e.x + sign * r * e.ux, cy = e.y + sign * r * e.uy;
-        const int ix = static_cast<int>(std::floor((cx + 0.5) / dp));
-        const int iy = static_cast<int>(std::floor((cy + 0.5) / dp));
+        const int ix = static_cast<int>(std::floor((cx + pad + 0.5) / dp));
+        const int iy = static_cast<int>(std::floor((cy + pad + 0.5) / dp));
         if (ix < 0 || iy < 0 || ix >= aw || iy >= ah) break;
         ++acc[static_cast<size_t>(iy) * aw + ix];
       }
@@ -244,7 +251,7 @@ std::vector<CircleCandidate> FindCircleCandidates(const std::vector<float>& valu
         sw += v;
       }
     }
-    const Eigen::Vector2d c0(sx / sw * dp, sy / sw * dp);
+    const Eigen::Vector2d c0(sx / sw * dp - pad, sy / sw * dp - pad);
     near.clear();
     const int bx0 = std::max(0, static_cast<int>((c0.x() - r1 - 2) / cell));
     const int bx1 = std::min(bw - 1, static_cast<int>((c0.x() + r1 + 2) / cell));

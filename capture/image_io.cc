@@ -471,7 +471,7 @@ void WriteImage(const std::string& path, const Image& image, const WriteOptions&
   const bool jpeg = format == "jpeg";
   out.reset();
   if (ok && jpeg && in_memory && options.exposure_time_s &&
-      !PatchJpegExposureTime(&bytes, *options.exposure_time_s)) {
+      !PatchJpegExposureTime(&encoded, *options.exposure_time_s)) {
     ok = false;
     why = "could not record the exposure time in the EXIF block";
   }

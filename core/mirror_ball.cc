@@ -27,7 +27,7 @@ bool IncidenceFromReflectionAngle(double alpha_rad, double eps, double* theta_ra
   if (iterations) *iterations = 0;
   if (target > g_rim) {
     // Within round-off of the rim the direction is still the rim itself.
-    if (target - g_rim > 4e-16 * M_PI) return false;
+    if (target - g_rim > MirrorBall::kRimRoundOffRad) return false;
     *theta_rad = M_PI_2;
     return true;
   }

@@ -29,6 +29,8 @@
 // forward map's 1-D solve is Newton's method safeguarded by bisection,
 // converged to kIncidenceTolerance.
 
+#include <cmath>
+
 #include <Eigen/Core>
 #include <Eigen/Geometry>
 
@@ -55,6 +57,9 @@ class MirrorBall {
  public:
   static constexpr double kIncidenceTolerance = 1e-15;  // radians, on theta
   static constexpr double kMaxEps = 0.999;
+  // A direction this far (radians) inside the blind cone is still the rim:
+  // the round-off of the angle alpha computed from a unit vector.
+  static constexpr double kRimRoundOffRad = 4e-16 * M_PI;
 
   // axis_in_cam is normalised here; eps in [0, kMaxEps]. CHECKs: callers
   // validate user input first.

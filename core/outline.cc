@@ -2,43 +2,61 @@
 
 #include <cmath>
 
-#include <Eigen/Eigenvalues>
-#include <Eigen/LU>
+#include <Eigen/SVD>
 
 namespace mb {
 
 double Ellipse::EquivalentRadius() const { return std::sqrt(semi_major_px * semi_minor_px); }
 
 std::optional<Ellipse> OutlineEllipse(const Camera& camera, const MirrorBall& ball) {
+  // In closed form (no conic K^-T Q K^-1: with Q = a a^T - (1 - eps^2) I its
+  // O(eps^2) part cancels against O(1) terms, 2.6e-4 px of error at eps 1e-6).
+  // In normalised coordinates, with the axis at angle beta from the optical
+  // axis and azimuth phi, the cone's half-angle gamma = asin(eps) meets the
+  // plane z = 1 in an ellipse whose major axis is radial (along phi), ending
+  // at tan(beta - gamma) and tan(beta + gamma). With
+  //     d = cos(beta + gamma) cos(beta - gamma) = cos^2 beta - eps^2,
+  // its centre is at sin(beta) cos(beta) / d along phi, its semi-major axis
+  // eps cos(gamma) / d and its semi-minor axis eps / sqrt(d): each a product
+  // of well-conditioned factors for every eps.
   const Eigen::Vector3d& a = ball.axis_in_cam();
   const double eps = ball.eps();
-  const Eigen::Matrix3d quadric =
-      a * a.transpose() - (1.0 - eps * eps) * Eigen::Matrix3d::Identity();
-  Eigen::Matrix3d k_inv = Eigen::Matrix3d::Identity();
-  k_inv(0, 0) = 1.0 / camera.fx();
-  k_inv(1, 1) = 1.0 / camera.fy();
-  k_inv(0, 2) = -camera.cx() / camera.fx();
-  k_inv(1, 2) = -camera.cy() / camera.fy();
-  const Eigen::Matrix3d conic = k_inv.transpose() * quadric * k_inv;
-  const Eigen::Matrix2d m = conic.topLeftCorner<2, 2>();
-  const Eigen::Vector2d b = conic.topRightCorner<2, 1>();
-  // Bounded ellipse iff the 2x2 part is definite (here: negative definite,
-  // because the quadric is negative away from the cone).
-  Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> eig(m);
-  const Eigen::Vector2d lambda = eig.eigenvalues();  // ascending
-  if (!(lambda(1) < 0.0)) return std::nullopt;
+  const double sin_beta = std::hypot(a.x(), a.y());
+  const double cos_beta = a.z();
+  const double d = (cos_beta - eps) * (cos_beta + eps);
+  // The cone must stay in front of the camera: beta + gamma < 90 degrees.
+  // A point (eps = 0) is no ellipse either.
+  if (!(eps > 0.0) || !(cos_beta > 0.0) || !(d > 0.0)) return std::nullopt;
+  const double cos_gamma = std::sqrt((1.0 - eps) * (1.0 + eps));
+  const Eigen::Vector2d radial =
+      sin_beta > 0.0 ? Eigen::Vector2d(a.x() / sin_beta, a.y() / sin_beta) : Eigen::Vector2d(1, 0);
+  const Eigen::Vector2d tangential(-radial.y(), radial.x());
+  const Eigen::Vector2d center = (sin_beta * cos_beta / d) * radial;
+  const double major = eps * cos_gamma / d;
+  const double minor = eps / std::sqrt(d);
+
+  // To pixels: p = diag(fx, fy) m + (cx, cy). With fx = fy the axes scale;
+  // otherwise the ellipse's axes are the singular vectors of diag(fx, fy) M,
+  // M = [major * radial, minor * tangential].
   Ellipse e;
-  e.center_px = -m.inverse() * b;
-  const double value_at_center = conic(2, 2) + b.dot(e.center_px);
-  if (!(value_at_center > 0.0)) return std::nullopt;
-  // (p - c)^T M (p - c) = -value_at_center; M negative definite.
-  const double axis0 = std::sqrt(value_at_center / -lambda(0));
-  const double axis1 = std::sqrt(value_at_center / -lambda(1));
-  // |lambda(1)| <= |lambda(0)|, so the eigenvector of lambda(1) is the major axis.
-  e.semi_major_px = axis1;
-  e.semi_minor_px = axis0;
-  const Eigen::Vector2d major = eig.eigenvectors().col(1);
-  double angle = std::atan2(major.y(), major.x()) * 180.0 / M_PI;
+  e.center_px = Eigen::Vector2d(camera.fx() * center.x() + camera.cx(),
+                                camera.fy() * center.y() + camera.cy());
+  Eigen::Vector2d major_dir = radial;
+  if (camera.fx() == camera.fy()) {
+    e.semi_major_px = camera.fx() * major;
+    e.semi_minor_px = camera.fx() * minor;
+  } else {
+    Eigen::Matrix2d m;
+    m.col(0) = major * radial;
+    m.col(1) = minor * tangential;
+    m.row(0) *= camera.fx();
+    m.row(1) *= camera.fy();
+    const Eigen::JacobiSVD<Eigen::Matrix2d> svd(m, Eigen::ComputeFullU);
+    e.semi_major_px = svd.singularValues()(0);
+    e.semi_minor_px = svd.singularValues()(1);
+    major_dir = svd.matrixU().col(0);
+  }
+  double angle = std::atan2(major_dir.y(), major_dir.x()) * 180.0 / M_PI;
   if (angle < 0.0) angle += 180.0;
   if (angle >= 180.0) angle -= 180.0;
   e.angle_deg = angle;

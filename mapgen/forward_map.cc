@@ -54,7 +54,8 @@ bool ForwardMapTable::PhotoPixel(const Eigen::Vector3d& dir_in_cam, Eigen::Vecto
   const double sin_alpha = w.norm();
   const double alpha = std::atan2(sin_alpha, c);
   *alpha_rad = alpha;
-  if (alpha < alpha0_) return false;
+  // Within round-off of the rim the direction is the rim (as in the exact map).
+  if (alpha < alpha0_ - MirrorBall::kRimRoundOffRad) return false;
   const double sin_beta = SinViewAngle(alpha);
   const double cos_beta = std::sqrt((1.0 - sin_beta) * (1.0 + sin_beta));
   Eigen::Vector3d ray = cos_beta * axis_;

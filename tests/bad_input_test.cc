@@ -907,8 +907,24 @@ TEST_F(UnusualInputTest, NonFiniteAndNegativePixelsAreMaskedAndReported) {
   WriteOptions flt;
   flt.format = PixelFormat::kFloat;
   WriteImage(dir_ + "/dirty.exr", photo, flt);
+  // The same pixels made transparent instead (alpha 0) with a huge finite
+  // value, and the negative ones at 0: if a masked pixel had any weight in a
+  // map, the two maps would differ.
+  Image masked(photo.width, photo.height, 4);
+  for (int y = 0; y < photo.height; ++y) {
+    for (int x = 0; x < photo.width; ++x) {
+      bool bad = false;
+      for (int c = 0; c < 3; ++c) bad = bad || !std::isfinite(photo.at(x, y, c));
+      for (int c = 0; c < 3; ++c) {
+        masked.at(x, y, c) = bad ? 1000.0f : std::max(photo.at(x, y, c), 0.0f);
+      }
+      masked.at(x, y, 3) = bad ? 0.0f : 1.0f;
+    }
+  }
+  flt.channel_names = {"R", "G", "B", "A"};
+  WriteImage(dir_ + "/masked.exr", masked, flt);
 
-  for (const char* name : {"clean", "dirty"}) {
+  for (const char* name : {"clean", "dirty", "masked"}) {
     const RunResult r =
         RunMirrorball({"unwrap", dir_ + "/" + name + ".exr", "--calib", truth, "--out",
                        dir_ + "/" + name, "--latlong", "128", "--cube", "32", "--no-preview"});
@@ -927,23 +943,22 @@ TEST_F(UnusualInputTest, NonFiniteAndNegativePixelsAreMaskedAndReported) {
   EXPECT_EQ(report["negative_values_clamped"], negative);
   EXPECT_GT(report["map_pixels_masked"].get<int>(), 0);
 
+  // A masked pixel gets no weight: a texel whose footprint holds valid
+  // pixels too is their weighted mean (so it may differ from the clean map
+  // next to the masked block), one with none gets A = 0.
   for (const char* map : {"latlong.exr", "cube.exr"}) {
     const Image clean = ReadImage(dir_ + "/clean/" + map).image;
     const Image dirty = ReadImage(dir_ + "/dirty/" + map).image;
+    const Image other = ReadImage(dir_ + "/masked/" + map).image;
     ASSERT_EQ(dirty.channels, 4);
+    ASSERT_EQ(other.pixels.size(), dirty.pixels.size());
     int valid_clean = 0, valid_dirty = 0;
     for (size_t i = 0; i < dirty.pixels.size(); ++i) {
       ASSERT_TRUE(std::isfinite(dirty.pixels[i])) << map << " value " << i;
+      ASSERT_EQ(dirty.pixels[i], other.pixels[i]) << map << " value " << i;
       if (i % 4 != 3) continue;
       valid_clean += clean.pixels[i] > 0.5f;
       valid_dirty += dirty.pixels[i] > 0.5f;
-      // Where the map still claims data, no bad pixel contributed: it equals
-      // the clean map (the clamped corner is not on the ball).
-      if (dirty.pixels[i] > 0.5f) {
-        for (int c = 1; c <= 3; ++c) {
-          EXPECT_EQ(dirty.pixels[i - c], clean.pixels[i - c]) << map << " pixel " << i / 4;
-        }
-      }
     }
     EXPECT_LT(valid_dirty, valid_clean) << map << ": the bad pixels were not masked";
   }

@@ -417,12 +417,9 @@ INSTANTIATE_TEST_SUITE_P(
         OutlineCase{"wide_corner_eps0.3", 1200, 900, 346.41, {1100.0, 90.0}, 0.3},
         // Telephoto, f = 1000 image widths: balls of radius 4 px at eps 1e-6
         // and 100 px at eps 2.5e-5.
-        // KNOWN FAILURE at 9c890dc (core/outline.cc): OutlineEllipse builds
-        // the conic from a a^T - (1 - eps^2) I, whose O(eps^2) part cancels
-        // against O(1) terms: the outline is off by 2.6e-4 px (6.6e-5 of the
-        // radius) at eps 1e-6 and 1.6e-5 px at 2.5e-5 (DESIGN.md section 3:
-        // use eps directly in the near-orthographic limit). Harmless at these
-        // sizes, but not round-off.
+        // At 9c890dc OutlineEllipse built the conic from a a^T - (1 - eps^2)
+        // I, whose O(eps^2) part cancels against O(1) terms: 2.6e-4 px off at
+        // eps 1e-6; it is now in closed form (core/outline.cc).
         OutlineCase{"telephoto_eps1e-6", 4000, 3000, 4e6, {2500.0, 1000.0}, 1e-6},
         OutlineCase{"telephoto_eps2.5e-5", 4000, 3000, 4e6, {2500.0, 1000.0}, 2.5e-5}),
     [](const ::testing::TestParamInfo<OutlineCase>& p) { return SafeName(p.param.name); });
@@ -977,11 +974,10 @@ INSTANTIATE_TEST_SUITE_P(
         // The decoy concentric, 10x wider: the start's eps is ~5x off.
         FarStartCase{"decoy_concentric_eps10x", 0.05, 360.0, 0.4, 0.0, 10.0, 0.0},
         // The decoy 30 degrees away and as big: the start sits half-way.
-        // KNOWN FAILURE at 9c890dc (calibrate/cone_fit.cc): the fit stays
-        // between the two outlines, 13 degrees off with eps 2.6x, and reports
-        // it as converged with every point an inlier (the MAD threshold
-        // follows the residuals) and an eps sigma of 13 % for an error of
-        // 165 %.
+        // At 9c890dc the fit stayed between the two outlines here, 13
+        // degrees off with eps 2.6x, reported as converged; a fit with most
+        // points off its outline is now fitted again from a RANSAC start
+        // (calibrate/camera_fit.cc, FitCameraAndBalls).
         FarStartCase{"decoy_30deg_same_eps", 0.1, 360.0, 0.45, 30.0, 1.0, 10.0}),
     [](const ::testing::TestParamInfo<FarStartCase>& p) { return SafeName(p.param.name); });
 
