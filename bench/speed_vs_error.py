@@ -51,6 +51,7 @@ import math
 import os
 import platform
 import shutil
+import signal
 import statistics
 import subprocess
 import sys
@@ -72,23 +73,33 @@ class CommandError(RuntimeError):
     pass
 
 
-def run_timed(cmd, log_path):
-    """Runs cmd (a list, or a string for bash), returns (cpu_s, wall_s)."""
+def run_timed(cmd, log_path, attempts=3):
+    """Runs cmd (a list, or a string for bash), returns (cpu_s, wall_s).
+
+    Each command runs in its own session, and a run killed by a signal from
+    outside (the machine is shared) is repeated, up to `attempts` times.
+    """
     args = ["bash", "-c", "set -o pipefail; " + cmd] if isinstance(cmd, str) else cmd
-    with open(log_path, "wb") as log:
-        t0 = time.perf_counter()
-        proc = subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT)
-        # wait4's usage includes the children the process waited for (the
-        # stages of a bash pipeline).
-        _, status, usage = os.wait4(proc.pid, 0)
-        wall = time.perf_counter() - t0
-        proc.returncode = os.waitstatus_to_exitcode(status)
-    if proc.returncode != 0:
-        with open(log_path, "rb") as log:
-            tail = log.read()[-2000:].decode(errors="replace")
-        shown = cmd if isinstance(cmd, str) else " ".join(cmd)
-        raise CommandError(f"exit {proc.returncode}: {shown}\n{tail}")
-    return usage.ru_utime + usage.ru_stime, wall
+    shown = cmd if isinstance(cmd, str) else " ".join(cmd)
+    for attempt in range(attempts):
+        with open(log_path, "wb") as log:
+            t0 = time.perf_counter()
+            proc = subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT,
+                                    start_new_session=True)
+            # wait4's usage includes the children the process waited for (the
+            # stages of a bash pipeline).
+            _, status, usage = os.wait4(proc.pid, 0)
+            wall = time.perf_counter() - t0
+            proc.returncode = os.waitstatus_to_exitcode(status)
+        if proc.returncode == 0:
+            return usage.ru_utime + usage.ru_stime, wall
+        if proc.returncode > 0 or proc.returncode == -signal.SIGSEGV:
+            break  # the command failed by itself
+        print(f"speed_vs_error: killed by signal {-proc.returncode}, again: {shown[:100]}",
+              file=sys.stderr, flush=True)
+    with open(log_path, "rb") as log:
+        tail = log.read()[-2000:].decode(errors="replace")
+    raise CommandError(f"exit {proc.returncode}: {shown}\n{tail}")
 
 
 def have(tool):
@@ -288,6 +299,8 @@ def build_grid(quick, mb):
             for m in (full + peers) if dr == 10 else (small + peers_small):
                 rows.append(("distance", dr, 0, m, ll(1024)))
         rows.append(("distance", 10, 0, ours("orthographic", "adaptive"), ll(1024)))
+        for m in small + peers_small:
+            rows.append(("size", 10, 0, m, ll(256)))
         for m in full + peers:
             rows.append(("size", 10, 0, m, ll(512)))
         for m in small + peers_small + peers[2:3]:
@@ -585,6 +598,12 @@ def main():
     ap.add_argument("--work", default=None, help="scratch folder (default build/speed_vs_error_work)")
     ap.add_argument("--from-json", default=None,
                     help="re-write the table and plot from a previous run's speed_vs_error.json")
+    ap.add_argument("--groups", default=None,
+                    help="measure only these groups (comma-separated: distance, size, off-axis, "
+                         "cube, control)")
+    ap.add_argument("--resume", default=None,
+                    help="reuse the settings already measured in this earlier (or interrupted) "
+                         "run's speed_vs_error.json / results.json; measure the rest")
     ap.add_argument("--out", default=None,
                     help="results folder (default bench/results, --quick: build/speed_vs_error_quick)")
     args = ap.parse_args()
@@ -605,6 +624,11 @@ def main():
             saved = json.load(f)
         write_outputs(out, saved["results"], saved["overhead"], saved["info"])
         return
+    earlier = []
+    if args.resume:
+        with open(args.resume) as f:
+            earlier = json.load(f)["results"]
+        args.resume = os.path.relpath(os.path.abspath(args.resume), ROOT)
     if os.path.isdir(work):
         shutil.rmtree(work)
     os.makedirs(os.path.join(work, "photos"))
@@ -612,12 +636,23 @@ def main():
     start = time.time()
     load_start = os.getloadavg()
     rows = build_grid(args.quick, mb)
+    groups = args.groups.split(",") if args.groups else None
+    if groups:
+        rows = [r for r in rows if r[0] in groups]
     missing = [t for t in ("pfspanoramic", "exrenvmap", "oiiotool") if not have(t)]
     print(f"speed_vs_error: {len(rows)} settings, {reps} timed run(s) each"
           + (f"; not installed (skipped): {', '.join(missing)}" if missing else ""), flush=True)
 
     results = []
+    reused = 0
     for n, (group, dr, off, m, output) in enumerate(rows):
+        key = (group, dr, off, m["label"], output_name(output))
+        done = [r for r in earlier
+                if (r["group"], r["dr"], r["off_axis_deg"], r["label"], r["output"]) == key]
+        if done:
+            results.append(done[0])
+            reused += 1
+            continue
         tag = f"{n:03d}_{group}_dr{dr:g}_{m['tool']}_{m['filter']}_{output['size']}".replace(" ", "")
         d_photo, d_truth = render_scene(mb, work, dr, off, "direction")
         h_photo, h_truth = render_scene(mb, work, dr, off, "hdri")
@@ -673,10 +708,15 @@ def main():
     version = subprocess.run([mb, "--version"], capture_output=True, text=True).stdout.strip()
     commit = subprocess.run(["git", "-C", ROOT, "describe", "--always", "--dirty"],
                             capture_output=True, text=True).stdout.strip()
-    info = {"command": "bash bench/speed_vs_error.sh" + (" --quick" if args.quick else ""),
+    info = {"command": "bash bench/speed_vs_error.sh" + (" --quick" if args.quick else "") +
+                       (f" --groups {args.groups}" if args.groups else "") +
+                       (f" --resume {args.resume}" if args.resume else ""),
             "date": datetime.date.today().isoformat(), "version": version, "commit": commit,
             "machine": f"{platform.machine()}, {os.cpu_count()} CPUs",
             "load": [load_start[0], load_end[0]], "minutes": elapsed / 60, "reps": reps}
+    if reused:
+        info["merged"] = (f"{reused} of the {len(rows)} settings reused from an earlier run "
+                          f"({args.resume})")
     for path in (os.path.join(work, "results.json"), os.path.join(out, "speed_vs_error.json")):
         with open(path, "w") as f:
             json.dump({"results": results, "overhead": overhead, "info": info}, f, indent=1)
@@ -694,7 +734,8 @@ def write_outputs(out, results, overhead, info):
         f.write(f"Written by `{info['command']}` on {info['date']}: {info['version']} (commit "
                 f"{info['commit']}), {info['machine']}, load average {info['load'][0]:.1f} at "
                 f"the start and {info['load'][1]:.1f} at the end (the machine is shared), "
-                f"{info['minutes']:.1f} minutes.\n\n")
+                f"{info['minutes']:.1f} minutes" +
+                (f"; {info['merged']}" if info.get("merged") else "") + ".\n\n")
         f.write("Photo: 512 x 512 float EXR rendered by `mirrorball render`, ball on the optical "
                 "axis, outline inscribed in the frame (radius 256 px); `unwrap --calib truth.json` "
                 "(resampling only). Time: CPU seconds (user + system) of the whole command, "

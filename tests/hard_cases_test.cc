@@ -133,10 +133,10 @@ Eigen::Vector2d SampledPosition(const Image& map, int x, int y, const Eigen::Vec
   return Eigen::Vector2d(map.at(x, y, 0) + ref.x(), map.at(x, y, 1) + ref.y());
 }
 
-// Float values of magnitude <= 512 are rounded to 3e-5 px; the double
-// geometry is good to ~1e-9 px. 1e-4 px is therefore 3 float roundings, and
-// it is exceeded by float32 arithmetic on photo coordinates of 1e4 px (ulp
-// 1e-3 px) - which DESIGN.md section 3 asks to rule out.
+// Float values of magnitude <= 256 are rounded to 1.5e-5 px; the double
+// geometry is good to ~1e-9 px. 1e-4 px is therefore several float roundings,
+// and it is reached by float32 arithmetic on photo coordinates of ~5000 px
+// (rounding up to 2.4e-4 px) - which DESIGN.md section 3 asks to rule out.
 constexpr double kSamplePositionTolPx = 1e-4;
 
 // A "map" whose pixels are chosen directions (one row), to send exactly the
@@ -329,9 +329,15 @@ TEST_P(SpecialDirectionsTest, CentreBlindConeBoundaryAndRimThroughTheResampler) 
   }
 }
 
+std::string SpecialName(const ::testing::TestParamInfo<SpecialCase>& p) {
+  return SafeName("eps" + std::to_string(p.param.eps) + "_off" +
+                  std::to_string(static_cast<int>(p.param.off_axis_deg)) + "deg");
+}
+
 INSTANTIATE_TEST_SUITE_P(Distances, SpecialDirectionsTest,
                          ::testing::Values(SpecialCase{1e-6, 0.0}, SpecialCase{1e-6, 20.0},
-                                           SpecialCase{0.1, 20.0}, SpecialCase{0.9, 10.0}));
+                                           SpecialCase{0.1, 20.0}, SpecialCase{0.9, 10.0}),
+                         SpecialName);
 
 // ---------------------------------------------------------------------------
 // Photo pixels exactly on the outline ellipse (core/outline.h): in the corner
