@@ -85,3 +85,10 @@ mb_add_test(cli_calibrate_test
   DEPS mb_pipeline mb_synth mb_capture nlohmann_json::nlohmann_json
   LABELS integration)
 add_dependencies(cli_calibrate_test mirrorball)
+
+# The bundled samples do what samples/*/README.md say.
+mb_add_test(samples_test
+  SRCS samples_test.cc cli_runner.cc
+  DEPS mb_core nlohmann_json::nlohmann_json
+  LABELS integration)
+add_dependencies(samples_test mirrorball)

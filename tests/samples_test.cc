@@ -1,0 +1,100 @@
+// The bundled samples (samples/) do what their READMEs say: each real photo
+// unwraps with its ball found, and the rendered bracket merges, aligns and
+// unwraps to its truth.
+
+#include <cmath>
+#include <fstream>
+#include <sstream>
+#include <string>
+
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+
+#include "core/error.h"
+#include "tests/cli_runner.h"
+
+namespace mb {
+namespace {
+
+using ::mb::testing::FreshTempDir;
+using ::mb::testing::RunMirrorball;
+using nlohmann::json;
+
+const std::string kSamples = std::string(MB_TEST_DATA_DIR) + "/../../samples";
+
+json ReadJson(const std::string& path) {
+  std::ifstream in(path);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return json::parse(ss.str());
+}
+
+class SamplePhotoTest : public ::testing::TestWithParam<const char*> {};
+
+TEST_P(SamplePhotoTest, UnwrapsWithTheBallFound) {
+  const std::string name = GetParam();
+  const std::string out = FreshTempDir(std::string("sample_") + name);
+  const auto r = RunMirrorball({"unwrap", kSamples + "/photos/" + name + ".jpg", "--out", out,
+                                "--quiet", "--latlong", "512", "--no-preview"});
+  ASSERT_EQ(r.exit_status, kExitOk) << r.err;
+  const json report = ReadJson(out + "/report.json");
+  // The ball nearly fills these frames (samples/photos/README.md; the
+  // detection itself is checked against hand annotations in
+  // capture/detect_test.cc): a large outline, most of it visible.
+  const json& ball = report["detection"];
+  ASSERT_TRUE(ball.is_object()) << report.dump(1).substr(0, 2000);
+  EXPECT_GT(ball["ellipse"]["axes"][1].get<double>(), 300.0) << name;
+  EXPECT_GT(ball["visible_fraction"].get<double>(), 0.75) << name;  // stands hide some
+}
+
+INSTANTIATE_TEST_SUITE_P(Photos, SamplePhotoTest, ::testing::Values("tokyo", "room", "lamp"));
+
+// The bracket's frames are moved by known offsets (samples/bracket/README.md):
+// the alignment recovers them relative to the middle frame. ECC on a
+// 113 px ball in noisy JPEGs: a tenth of a pixel.
+constexpr double kShiftTolPx = 0.1;
+// Median relative radiance error of the lat-long against the truth: the
+// issue-7 target for rendered brackets (tests/unwrap_job_test.cc holds the
+// target test on a larger ball). Measured here: 6.5 % on the default
+// 282 px wide map of this 113 px ball, whose texels are box means of 8-bit
+// JPEG pixels; the guard is that value with a margin, so that a broken merge
+// (a wrong response, unaligned frames: 15 % and more) fails.
+constexpr double kSampleMedianRelTol = 0.08;
+
+TEST(SampleBracketTest, MergesAlignsAndUnwrapsToItsTruth) {
+  const std::string out = FreshTempDir("sample_bracket");
+  std::vector<std::string> args = {"unwrap"};
+  for (int i = 0; i < 5; ++i) {
+    args.push_back(kSamples + "/bracket/courtyard_" + std::to_string(i) + ".jpg");
+  }
+  for (const std::string& a : {std::string("--out"), out, std::string("--quiet"),
+                               std::string("--no-preview"), std::string("--no-cube")}) {
+    args.push_back(a);
+  }
+  const auto r = RunMirrorball(args);
+  ASSERT_EQ(r.exit_status, kExitOk) << r.err;
+  const json report = ReadJson(out + "/report.json");
+  const json truth = ReadJson(kSamples + "/bracket/courtyard.json");
+  const json& frames = report["bracket"]["frames"];
+  ASSERT_EQ(frames.size(), 5u);
+  const json& offsets = truth["sensor"]["frame_offsets_px"];
+  ASSERT_EQ(offsets.size(), 5u) << truth["sensor"].dump();
+  for (int i = 0; i < 5; ++i) {
+    for (int c = 0; c < 2; ++c) {
+      const double expected = offsets[i][c].get<double>() - offsets[2][c].get<double>();
+      EXPECT_NEAR(frames[i]["shift_px"][c].get<double>(), expected, kShiftTolPx)
+          << "frame " << i;
+    }
+  }
+  const auto v = RunMirrorball({"validate", "--truth", kSamples + "/bracket/courtyard.json",
+                                "--map", out + "/latlong.exr", "--json", out + "/v.json", "-q"});
+  ASSERT_EQ(v.exit_status, kExitOk) << v.err;
+  const json val = ReadJson(out + "/v.json");
+  // Solid-angle weighted, as `validate` prints it.
+  const double median = val["map"]["radiometric"]["relative_error"]["weighted_median"];
+  RecordProperty("weighted_median_relative_error", std::to_string(median));
+  EXPECT_LE(median, kSampleMedianRelTol);
+}
+
+}  // namespace
+}  // namespace mb
