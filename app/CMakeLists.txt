@@ -6,6 +6,7 @@ add_executable(mirrorball
   cmd_unwrap.cc
   cmd_calibrate.cc
   cmd_detect.cc
+  cmd_merge.cc
   cmd_render.cc
   cmd_validate.cc
   common_options.cc)

@@ -23,5 +23,6 @@ void AddCalibrateCommand(CLI::App& app);
 void AddDetectCommand(CLI::App& app);
 void AddRenderCommand(CLI::App& app);
 void AddValidateCommand(CLI::App& app);
+void AddMergeCommand(CLI::App& app);
 
 }  // namespace mb::app

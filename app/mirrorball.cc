@@ -20,6 +20,7 @@ int main(int argc, char** argv) {
   app.require_subcommand(1);
   app.fallthrough(false);
   mb::app::AddUnwrapCommand(app);
+  mb::app::AddMergeCommand(app);
   mb::app::AddCalibrateCommand(app);
   mb::app::AddDetectCommand(app);
   mb::app::AddRenderCommand(app);

@@ -6,6 +6,7 @@
 #include <limits>
 #include <numeric>
 #include <sstream>
+#include <type_traits>
 
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
@@ -42,8 +43,8 @@ constexpr int kAlignMinPixels = 100;
 constexpr int kAlignMinInformative = 2;
 // ... and below this many the result is flagged as weak.
 constexpr int kAlignWeakPixels = 50;
-// Shifts below this are not resampled (OpenCV's bilinear warp resolves 1/32
-// px, so these round to no shift anyway; an unmoved frame stays exact).
+// Shifts below this are not resampled: far below what the alignment
+// resolves, and an unmoved frame stays exact.
 constexpr double kMinWarpPx = 1.0 / 64;
 // Rows per band of the final merge (bands are processed in parallel).
 constexpr int kMergeBandRows = 64;
@@ -169,104 +170,74 @@ SampleTables MakeTables(const Frame& f, const Linearization& lin, const MergePar
   return t;
 }
 
-// The samples of rows [y0, y1) of a frame: value = linear / t (NaN where the
-// input is NaN, infinite or negative), weight = t * hat (0 where unusable:
-// clipped, grown clip, dark, invalid), clip = 255 where the stored value is
-// clipped (before growing). Rows beyond the band are read for the growing.
-struct Samples {
-  cv::Mat value;   // CV_32FC3
-  cv::Mat weight;  // CV_32FC3
-  cv::Mat clip;    // CV_8UC3
+// One channel of one pixel of a frame, exposure-normalised.
+struct Sample {
+  float value = 0;     // linear / t; NaN where the input is NaN, infinite or negative
+  float weight = 0;    // t * hat; 0 for clipped, dark or invalid samples
+  bool clip = false;   // the stored value is at or above the clip level
 };
 
-Samples ClassifyRows(const Frame& f, const SampleTables& tables, const Linearization& lin,
-                     const MergeParams& p, int y0, int y1) {
-  const int h = f.data.rows, w = f.data.cols;
-  const int g = p.clip_grow_px;
-  const int r0 = std::max(0, y0 - g), r1 = std::min(h, y1 + g);
-  const int rows = r1 - r0;
-  Samples s;
-  s.value.create(rows, w, CV_32FC3);
-  s.weight.create(rows, w, CV_32FC3);
-  s.clip.create(rows, w, CV_8UC3);
-  const float inv_t = static_cast<float>(1.0 / f.exposure_s);
-  const float t = static_cast<float>(f.exposure_s);
-  const double clip_level = p.clip_level;
-  for (int y = 0; y < rows; ++y) {
-    float* value = s.value.ptr<float>(y);
-    float* weight = s.weight.ptr<float>(y);
-    std::uint8_t* clip = s.clip.ptr<std::uint8_t>(y);
-    const int n = w * 3;
-    if (tables.integer) {
-      auto fill = [&](auto* in) {
-        for (int i = 0; i < n; ++i) {
-          const int c = i % 3;
-          const int z = in[i];
-          value[i] = tables.value[c][z] * inv_t;
-          weight[i] = tables.weight[c][z] * t;
-          clip[i] = tables.clip[z] ? 255 : 0;
-        }
-      };
-      if (f.data.depth() == CV_8U) {
-        fill(f.data.ptr<std::uint8_t>(r0 + y));
+// Reads the samples of one frame (its tables follow the response in use).
+class FrameSampler {
+ public:
+  FrameSampler(const Frame& f, const SampleTables& tables, const Linearization& lin,
+               const MergeParams& p)
+      : f_(f),
+        tables_(tables),
+        lin_(lin),
+        p_(p),
+        t_(static_cast<float>(f.exposure_s)),
+        inv_t_(static_cast<float>(1.0 / f.exposure_s)) {}
+
+  void Get(int x, int y, Sample out[3]) const {
+    switch (f_.data.depth()) {
+      case CV_8U:
+        FromCodes(f_.data.ptr<std::uint8_t>(y) + 3 * x, out);
+        break;
+      case CV_16U:
+        FromCodes(f_.data.ptr<std::uint16_t>(y) + 3 * x, out);
+        break;
+      default:
+        FromFloats(f_.data.ptr<float>(y) + 3 * x, out);
+        break;
+    }
+  }
+
+ private:
+  template <typename T>
+  void FromCodes(const T* in, Sample out[3]) const {
+    for (int c = 0; c < 3; ++c) {
+      const int z = in[c];
+      out[c].value = tables_.value[c][z] * inv_t_;
+      out[c].weight = tables_.weight[c][z] * t_;
+      out[c].clip = tables_.clip[z] != 0;
+    }
+  }
+
+  void FromFloats(const float* in, Sample out[3]) const {
+    for (int c = 0; c < 3; ++c) {
+      const float x = in[c];
+      if (!std::isfinite(x) || x < 0.0f) {
+        out[c] = {kNaN, 0.0f, false};
+      } else if (f_.linear) {
+        // Float linear data (EXR, HDR): unclipped radiance, no noise floor.
+        out[c] = {x * inv_t_, t_, false};
       } else {
-        fill(f.data.ptr<std::uint16_t>(r0 + y));
-      }
-    } else {
-      const float* in = f.data.ptr<float>(r0 + y);
-      for (int i = 0; i < n; ++i) {
-        const float x = in[i];
-        if (!std::isfinite(x) || x < 0.0f) {
-          value[i] = kNaN;
-          weight[i] = 0.0f;
-          clip[i] = 0;
-          continue;
-        }
-        if (f.linear) {
-          // Float linear data (EXR, HDR): unclipped radiance, no noise floor.
-          value[i] = x * inv_t;
-          weight[i] = t;
-          clip[i] = 0;
-        } else {
-          // Display-encoded floats (MergeFrames with 8/16-bit values).
-          const double v = lin(x, i % 3);
-          const bool clipped = x >= clip_level;
-          value[i] = static_cast<float>(v) * inv_t;
-          weight[i] = (clipped || v <= p.noise_floor) ? 0.0f : static_cast<float>(Hat(x)) * t;
-          clip[i] = clipped ? 255 : 0;
-        }
+        // Display-encoded floats (MergeFrames with 8/16-bit values).
+        const double v = lin_(x, c);
+        const bool clipped = x >= p_.clip_level;
+        const float w = (clipped || v <= p_.noise_floor) ? 0.0f : static_cast<float>(Hat(x)) * t_;
+        out[c] = {static_cast<float>(v) * inv_t_, w, clipped};
       }
     }
   }
-  // A pixel with one clipped channel gets no weight in any: its other
-  // channels are not to be trusted either (JPEG shares chroma between 2 x 2
-  // pixels, so a clipped white sun next to orange sky comes back with a blue
-  // channel that looks unclipped but is not the sun's; in-camera colour
-  // processing mixes the channels of a saturated pixel too). The area is
-  // grown by clip_grow_px. `clip` itself stays per channel (the fallbacks).
-  cv::Mat any_clip(rows, w, CV_8U);
-  for (int y = 0; y < rows; ++y) {
-    const std::uint8_t* clip = s.clip.ptr<std::uint8_t>(y);
-    std::uint8_t* any = any_clip.ptr<std::uint8_t>(y);
-    for (int x = 0; x < w; ++x) any[x] = clip[3 * x] | clip[3 * x + 1] | clip[3 * x + 2];
-  }
-  if (g > 0) {
-    cv::dilate(any_clip, any_clip,
-               cv::getStructuringElement(cv::MORPH_RECT, {2 * g + 1, 2 * g + 1}));
-  }
-  for (int y = 0; y < rows; ++y) {
-    float* weight = s.weight.ptr<float>(y);
-    const std::uint8_t* any = any_clip.ptr<std::uint8_t>(y);
-    for (int x = 0; x < w; ++x) {
-      if (any[x]) weight[3 * x] = weight[3 * x + 1] = weight[3 * x + 2] = 0.0f;
-    }
-  }
-  const cv::Range keep(y0 - r0, y1 - r0);
-  s.value = s.value.rowRange(keep);
-  s.weight = s.weight.rowRange(keep);
-  s.clip = s.clip.rowRange(keep);
-  return s;
-}
+
+  const Frame& f_;
+  const SampleTables& tables_;
+  const Linearization& lin_;
+  const MergeParams& p_;
+  float t_, inv_t_;
+};
 
 // ----------------------------------------------------------------- input
 
@@ -297,6 +268,36 @@ cv::Mat ToMat3(const Image& image, int depth, const std::string& name) {
         }
       }
     }
+  }
+  return out;
+}
+
+// 8/16-bit pixels as a 3-channel Mat (grey repeated, alpha dropped).
+cv::Mat IntegerToMat3(const IntegerPixels& px, const std::string& name) {
+  const int depth = px.bits == 8 ? CV_8U : CV_16U;
+  void* data = px.bits == 8 ? static_cast<void*>(const_cast<std::uint8_t*>(px.bytes.data()))
+                            : static_cast<void*>(const_cast<std::uint16_t*>(px.words.data()));
+  const cv::Mat in(px.height, px.width, CV_MAKETYPE(depth, px.channels), data);
+  cv::Mat out;
+  switch (px.channels) {
+    case 1:
+      cv::cvtColor(in, out, cv::COLOR_GRAY2RGB);
+      break;
+    case 2: {
+      cv::Mat grey;
+      cv::extractChannel(in, grey, 0);
+      cv::cvtColor(grey, out, cv::COLOR_GRAY2RGB);
+      break;
+    }
+    case 3:
+      out = in.clone();
+      break;
+    case 4:
+      cv::cvtColor(in, out, cv::COLOR_RGBA2RGB);
+      break;
+    default:
+      throw InputError(name + ": has " + std::to_string(px.channels) +
+                       " channels (a bracket needs grey, RGB or RGBA frames)");
   }
   return out;
 }
@@ -430,54 +431,43 @@ AlignImage MakeAlignImage(const Frame& f, const SampleTables& tables, const Line
   a.float_linear = float_linear;
   const float log_floor = static_cast<float>(a.log_floor);
   const float log_clip = static_cast<float>(float_linear ? 1e30 : a.log_clip);
-  cv::Mat log_sum(crop.height / scale, crop.width / scale, CV_32F);
-  cv::Mat count(log_sum.size(), CV_32F);
-  const int band = std::max(1, 64 / scale) * scale;
-  cv::parallel_for_(cv::Range(0, (crop.height + band - 1) / band), [&](const cv::Range& r) {
-    for (int b = r.start; b < r.end; ++b) {
-      const int y0 = crop.y + b * band, y1 = std::min(crop.y + crop.height, y0 + band);
-      const Samples s = ClassifyRows(f, tables, lin, p, y0, y1);
-      cv::Mat lum(y1 - y0, crop.width, CV_32F), ok(y1 - y0, crop.width, CV_32F);
-      for (int y = 0; y < y1 - y0; ++y) {
-        const float* v = s.value.ptr<float>(y) + 3 * crop.x;
-        const std::uint8_t* cl = s.clip.ptr<std::uint8_t>(y) + 3 * crop.x;
-        float* l = lum.ptr<float>(y);
-        float* o = ok.ptr<float>(y);
-        for (int x = 0; x < crop.width; ++x) {
-          const float* vx = v + 3 * x;
-          const float m = std::max({vx[0], vx[1], vx[2]});
-          bool usable = std::isfinite(vx[0]) && std::isfinite(vx[1]) && std::isfinite(vx[2]);
-          if (usable && disc) {
-            const double dx = crop.x + x - disc->x(), dy = y0 + y - disc->y();
-            usable = dx * dx + dy * dy <= disc->z() * disc->z();
-          }
-          float value = 0.0f;
-          if (usable) {
-            if (cl[3 * x] | cl[3 * x + 1] | cl[3 * x + 2]) {
-              value = log_clip;
-            } else if (!(m * t > floor_v)) {
-              value = log_floor;
-            } else {
-              value = std::min(std::log(m), log_clip);
-            }
-          }
-          l[x] = value;
-          o[x] = usable ? 1.0f : 0.0f;
+  const FrameSampler sampler(f, tables, lin, p);
+  cv::Mat lum(crop.height, crop.width, CV_32F), ok(crop.height, crop.width, CV_32F);
+  cv::parallel_for_(cv::Range(0, crop.height), [&](const cv::Range& r) {
+    Sample px[3];
+    for (int y = r.start; y < r.end; ++y) {
+      float* l = lum.ptr<float>(y);
+      float* o = ok.ptr<float>(y);
+      for (int x = 0; x < crop.width; ++x) {
+        sampler.Get(crop.x + x, crop.y + y, px);
+        bool usable = std::isfinite(px[0].value) && std::isfinite(px[1].value) &&
+                      std::isfinite(px[2].value);
+        if (usable && disc) {
+          const double dx = crop.x + x - disc->x(), dy = crop.y + y - disc->y();
+          usable = dx * dx + dy * dy <= disc->z() * disc->z();
         }
+        float value = 0.0f;
+        if (usable) {
+          const float m = std::max({px[0].value, px[1].value, px[2].value});
+          if (px[0].clip || px[1].clip || px[2].clip) {
+            value = log_clip;
+          } else if (!(m * t > floor_v)) {
+            value = log_floor;
+          } else {
+            value = std::min(std::log(m), log_clip);
+          }
+        }
+        l[x] = value;
+        o[x] = usable ? 1.0f : 0.0f;
       }
-      const int rows_out = (y1 - y0) / scale;
-      if (rows_out == 0) continue;
-      const cv::Rect in_rect(0, 0, (crop.width / scale) * scale, rows_out * scale);
-      cv::Mat l_small, o_small;
-      cv::resize(lum(in_rect), l_small, {crop.width / scale, rows_out}, 0, 0, cv::INTER_AREA);
-      cv::resize(ok(in_rect), o_small, {crop.width / scale, rows_out}, 0, 0, cv::INTER_AREA);
-      const int out_y = b * band / scale;
-      const int take = std::min(rows_out, log_sum.rows - out_y);
-      if (take <= 0) continue;
-      l_small.rowRange(0, take).copyTo(log_sum.rowRange(out_y, out_y + take));
-      o_small.rowRange(0, take).copyTo(count.rowRange(out_y, out_y + take));
     }
   });
+  cv::Mat log_sum = lum, count = ok;
+  if (scale > 1) {
+    const cv::Size small(crop.width / scale, crop.height / scale);
+    cv::resize(lum, log_sum, small, 0, 0, cv::INTER_AREA);
+    cv::resize(ok, count, small, 0, 0, cv::INTER_AREA);
+  }
   // INTER_AREA averaged value * ok and ok: a pixel has data when all of its
   // block had.
   a.valid = count >= 0.999f;
@@ -563,11 +553,10 @@ PairShift EstimateShift(const AlignImage& a, const AlignImage& b, double max_shi
   const cv::Mat ca = clamp(a), cb = clamp(b);
   // Pixels above the floor in both carry the information (the outline of a
   // plateau clipped in one of them too).
-  const float floor_value = a.float_linear
-                                ? static_cast<float>(lo)
-                                : LinearToSrgb(static_cast<float>(std::exp(lo) * t_dark));
-  const cv::Mat lit =
-      (ca > floor_value * 1.0001f) & (cb > floor_value * 1.0001f) & a.valid & b.valid;
+  const float above_floor =
+      a.float_linear ? static_cast<float>(lo + 1e-4)
+                     : LinearToSrgb(static_cast<float>(std::exp(lo) * t_dark)) * 1.0001f;
+  const cv::Mat lit = (ca > above_floor) & (cb > above_floor) & a.valid & b.valid;
   const int usable = cv::countNonZero(lit);
   result.pixels = usable;
   if (usable < kAlignMinInformative) {
@@ -842,14 +831,194 @@ std::string FinishCurve(const cv::Mat& raw, Curve* curve) {
 
 // --------------------------------------------------------------- the merge
 
+// The bilinear resampling of a translated frame: destination (x, y) is
+// sum_t k[t] * source(x + dx + ox[t], y + dy + oy[t]); the same four weights
+// at every pixel. Taps of zero weight point at tap 0, so that they can
+// neither reach outside the frame nor bring in a NaN.
+struct Stencil {
+  int dx = 0, dy = 0;              // integer part of the shift
+  std::array<int, 4> ox{}, oy{};   // 0 or 1
+  std::array<float, 4> k{};
+  int max_ox = 0, max_oy = 0;
+};
+
+Stencil MakeStencil(Eigen::Vector2d shift) {
+  if (shift.cwiseAbs().maxCoeff() < kMinWarpPx) shift.setZero();
+  Stencil st;
+  st.dx = static_cast<int>(std::floor(shift.x()));
+  st.dy = static_cast<int>(std::floor(shift.y()));
+  const double fx = shift.x() - st.dx, fy = shift.y() - st.dy;
+  const double k[4] = {(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy};
+  for (int t = 0; t < 4; ++t) {
+    const bool used = k[t] >= 1e-6;
+    st.ox[t] = used ? t % 2 : 0;
+    st.oy[t] = used ? t / 2 : 0;
+    st.k[t] = used ? static_cast<float>(k[t]) : 0.0f;
+    st.max_ox = std::max(st.max_ox, st.ox[t]);
+    st.max_oy = std::max(st.max_oy, st.oy[t]);
+  }
+  return st;
+}
+
+// A weight that outweighs any sum of real ones: a resampled sample with a
+// tap of this weight (one next to a clipped pixel) ends up negative, unused.
+constexpr float kPoisonWeight = -1e30f;
+
+// The samples of rows [r0, r1) of a frame as planes of w * 3 floats per row:
+// value = linear / t (NaN for NaN, infinite or negative input), weight =
+// t * hat (0 for clipped or dark samples, kPoisonWeight within the grown
+// clip), clip = 1 where the stored value is clipped.
+// The grown clip: a pixel with one clipped channel is clipped in all (JPEG
+// shares chroma between 2 x 2 pixels, so a clipped white sun next to orange
+// sky comes back with a blue channel that looks unclipped but is not the
+// sun's; in-camera colour processing mixes the channels of a saturated
+// pixel too), and the area is grown by clip_grow_px (JPEG ringing,
+// resampling).
+void FillPlanes(const Frame& f, const SampleTables& tables, const FrameSampler& sampler,
+                const MergeParams& p, int r0, int r1, float* value, float* weight, float* clip) {
+  const int w = f.data.cols, h = f.data.rows, g = p.clip_grow_px;
+  const float t = static_cast<float>(f.exposure_s), inv_t = static_cast<float>(1.0 / f.exposure_s);
+  // Any channel clipped, over the rows and g more on each side, then grown.
+  const int a0 = std::max(0, r0 - g), a1 = std::min(h, r1 + g);
+  cv::Mat any(a1 - a0, w, CV_8U);
+  for (int y = a0; y < a1; ++y) {
+    std::uint8_t* out = any.ptr<std::uint8_t>(y - a0);
+    for (int x = 0; x < w; ++x) {
+      bool clipped = false;
+      switch (f.data.depth()) {
+        case CV_8U: {
+          const std::uint8_t* in = f.data.ptr<std::uint8_t>(y) + 3 * x;
+          clipped = tables.clip[in[0]] | tables.clip[in[1]] | tables.clip[in[2]];
+          break;
+        }
+        case CV_16U: {
+          const std::uint16_t* in = f.data.ptr<std::uint16_t>(y) + 3 * x;
+          clipped = tables.clip[in[0]] | tables.clip[in[1]] | tables.clip[in[2]];
+          break;
+        }
+        default: {
+          const float* in = f.data.ptr<float>(y) + 3 * x;
+          clipped = !f.linear && (in[0] >= p.clip_level || in[1] >= p.clip_level ||
+                                  in[2] >= p.clip_level);
+        }
+      }
+      out[x] = clipped ? 255 : 0;
+    }
+  }
+  if (g > 0) cv::dilate(any, any, cv::getStructuringElement(cv::MORPH_RECT, {2 * g + 1, 2 * g + 1}));
+  const float* const tv[3] = {tables.value[0].data(), tables.value[1].data(),
+                              tables.value[2].data()};
+  const float* const tw[3] = {tables.weight[0].data(), tables.weight[1].data(),
+                              tables.weight[2].data()};
+  const std::uint8_t* const tc = tables.clip.data();
+  for (int y = r0; y < r1; ++y) {
+    const size_t row = static_cast<size_t>(y - r0) * w * 3;
+    float* v = value + row;
+    float* wt = weight + row;
+    float* cl = clip + row;
+    const std::uint8_t* grown = any.ptr<std::uint8_t>(y - a0);
+    auto codes = [&](const auto* in) {
+      for (int x = 0; x < w; ++x) {
+        for (int c = 0; c < 3; ++c) {
+          const int z = in[3 * x + c];
+          v[3 * x + c] = tv[c][z] * inv_t;
+          wt[3 * x + c] = grown[x] ? kPoisonWeight : tw[c][z] * t;
+          cl[3 * x + c] = tc[z] ? 1.0f : 0.0f;
+        }
+      }
+    };
+    switch (f.data.depth()) {
+      case CV_8U:
+        codes(f.data.ptr<std::uint8_t>(y));
+        break;
+      case CV_16U:
+        codes(f.data.ptr<std::uint16_t>(y));
+        break;
+      default: {
+        Sample px[3];
+        for (int x = 0; x < w; ++x) {
+          sampler.Get(x, y, px);
+          for (int c = 0; c < 3; ++c) {
+            v[3 * x + c] = px[c].value;
+            wt[3 * x + c] = grown[x] ? kPoisonWeight : px[c].weight;
+            cl[3 * x + c] = px[c].clip ? 1.0f : 0.0f;
+          }
+        }
+      }
+    }
+  }
+}
+
+// The merge state of a band of rows (per pixel and channel, row-major).
+struct BandState {
+  float* num;
+  float* den;
+  float* dark;                 // darkest finite sample (NaN: none yet)
+  float* longest;              // longest unclipped sample (NaN: none yet)
+  std::uint8_t* dark_clipped;  // whether `dark` is clipped
+};
+
+// Adds one frame's resampled samples of destination rows [y0, y1) to the
+// band, from planes of source rows starting at `r0` (FillPlanes). Frames come
+// in order of exposure, shortest first.
+void Accumulate(const Stencil& st, int w, int h, int y0, int y1, int r0, const float* value,
+                const float* weight, const float* clip, const BandState& s) {
+  const int x_lo = std::max(0, -st.dx), x_hi = std::min(w, w - st.dx - st.max_ox);
+  const std::ptrdiff_t stride = static_cast<std::ptrdiff_t>(w) * 3;
+  std::ptrdiff_t off[4];
+  for (int t = 0; t < 4; ++t) off[t] = st.oy[t] * stride + 3 * st.ox[t];
+  const float k0 = st.k[0], k1 = st.k[1], k2 = st.k[2], k3 = st.k[3];
+  for (int y = y0; y < y1; ++y) {
+    const int sy = y + st.dy;
+    if (sy < 0 || sy + st.max_oy >= h) continue;
+    const std::ptrdiff_t src = static_cast<std::ptrdiff_t>(sy - r0) * stride + 3 * st.dx;
+    const float* v = value + src;
+    const float* wt = weight + src;
+    const float* cl = clip + src;
+    const size_t dst = static_cast<size_t>(y - y0) * w * 3;
+    float* num = s.num + dst;
+    float* den = s.den + dst;
+    float* dark = s.dark + dst;
+    float* longest = s.longest + dst;
+    std::uint8_t* dark_clipped = s.dark_clipped + dst;
+    for (int i = 3 * x_lo; i < 3 * x_hi; ++i) {
+      const float vi = k0 * v[i + off[0]] + k1 * v[i + off[1]] + k2 * v[i + off[2]] +
+                       k3 * v[i + off[3]];
+      const float wi = k0 * wt[i + off[0]] + k1 * wt[i + off[1]] + k2 * wt[i + off[2]] +
+                       k3 * wt[i + off[3]];
+      const float ci = k0 * cl[i + off[0]] + k1 * cl[i + off[1]] + k2 * cl[i + off[2]] +
+                       k3 * cl[i + off[3]];
+      if (std::isnan(vi)) continue;
+      if (wi > 0.0f) {
+        num[i] += wi * vi;
+        den[i] += wi;
+      }
+      const bool clipped = ci >= 0.5f;
+      if (std::isnan(dark[i])) {
+        dark[i] = vi;
+        dark_clipped[i] = clipped ? 1 : 0;
+      }
+      if (!clipped) longest[i] = vi;
+    }
+  }
+}
+
+using Clock = std::chrono::steady_clock;
+double SecondsSince(Clock::time_point t) {
+  return std::chrono::duration<double>(Clock::now() - t).count();
+}
+
 struct Plan {
+  Clock::time_point start = Clock::now();   // when reading began
   std::vector<Frame> frames;                 // input order
   std::vector<std::string> exposure_source;  // per frame
   std::vector<std::string> warnings;
 };
 
 MergedBracket Merge(Plan plan, const BracketOptions& options) {
-  const auto start = std::chrono::steady_clock::now();
+  auto stage = Clock::now();
+  MergedBracket out;
+  out.timings.read_s = std::chrono::duration<double>(stage - plan.start).count();
   std::vector<Frame>& frames = plan.frames;
   const int count = static_cast<int>(frames.size());
   const int w = frames[0].data.cols, h = frames[0].data.rows;
@@ -858,7 +1027,6 @@ MergedBracket Merge(Plan plan, const BracketOptions& options) {
   params.noise_floor = options.noise_floor;
   params.clip_grow_px = options.clip_grow_px;
 
-  MergedBracket out;
   out.warnings = plan.warnings;
   std::vector<int> order(count);  // by exposure, shortest first
   std::iota(order.begin(), order.end(), 0);
@@ -990,6 +1158,8 @@ MergedBracket Merge(Plan plan, const BracketOptions& options) {
     }
   }
 
+  out.timings.align_s = SecondsSince(stage);
+  stage = Clock::now();
   // Response recovery.
   if (recover) {
     std::string problem;
@@ -1047,95 +1217,71 @@ MergedBracket Merge(Plan plan, const BracketOptions& options) {
     }
   }
 
-  // The merge, in bands of rows.
+  out.timings.response_s = SecondsSince(stage);
+  stage = Clock::now();
+  // The merge, in bands of rows. A shifted frame is resampled bilinearly:
+  // for a translation the four weights are the same at every pixel, so they
+  // are computed once here (cv::warpAffine would also quantise the sub-pixel
+  // phase to 1/32 px) and applied as each destination pixel is merged, which
+  // also keeps the classification of the four source samples (a tap that
+  // is NaN, or within the grown clip, makes the resampled sample invalid or
+  // unweighted).
+  std::vector<Stencil> stencils(count);
+  for (int i = 0; i < count; ++i) stencils[i] = MakeStencil(shifts[i]);
+  std::vector<FrameSampler> samplers;
+  samplers.reserve(count);
+  for (int i = 0; i < count; ++i) samplers.emplace_back(frames[i], tables[i], lin, params);
+
   out.radiance = Image(w, h, 3, Encoding::kLinear);
   out.mask.assign(static_cast<size_t>(w) * h, kMaskOk);
   const int bands = (h + kMergeBandRows - 1) / kMergeBandRows;
   std::vector<std::int64_t> band_clipped(bands, 0), band_invalid(bands, 0);
   cv::parallel_for_(cv::Range(0, bands), [&](const cv::Range& r) {
+    // Per pixel and channel of a band: the weighted sums, the darkest finite
+    // sample (and whether it is clipped), the longest unclipped one.
+    const size_t n = static_cast<size_t>(kMergeBandRows) * w * 3;
+    std::vector<float> num(n), den(n), dark(n), longest(n);
+    std::vector<std::uint8_t> dark_clipped(n);
+    const BandState state{num.data(), den.data(), dark.data(), longest.data(),
+                          dark_clipped.data()};
+    // Source planes: the band's rows and one more (the stencil's lower taps).
+    const size_t plane = static_cast<size_t>(kMergeBandRows + 1) * w * 3;
+    std::vector<float> value(plane), weight(plane), clip(plane);
     for (int b = r.start; b < r.end; ++b) {
       const int y0 = b * kMergeBandRows, y1 = std::min(h, y0 + kMergeBandRows);
-      const int rows = y1 - y0;
-      cv::Mat num = cv::Mat::zeros(rows, w, CV_32FC3), den = cv::Mat::zeros(rows, w, CV_32FC3);
-      cv::Mat dark(rows, w, CV_32FC3, cv::Scalar::all(kNaN));     // darkest finite sample
-      cv::Mat dark_clipped = cv::Mat::zeros(rows, w, CV_8UC3);    // ... and whether it clipped
-      cv::Mat longest(rows, w, CV_32FC3, cv::Scalar::all(kNaN));  // longest unclipped sample
+      const size_t used = static_cast<size_t>(y1 - y0) * w * 3;
+      std::fill(num.begin(), num.begin() + used, 0.0f);
+      std::fill(den.begin(), den.begin() + used, 0.0f);
+      std::fill(dark.begin(), dark.begin() + used, kNaN);
+      std::fill(longest.begin(), longest.begin() + used, kNaN);
       for (int i : order) {
-        const Eigen::Vector2d& s = shifts[i];
-        Samples warped;
-        const bool shifted = s.cwiseAbs().maxCoeff() >= kMinWarpPx;
-        if (!shifted) {
-          warped = ClassifyRows(frames[i], tables[i], lin, params, y0, y1);
-        } else {
-          const int s0 = std::clamp(y0 + static_cast<int>(std::floor(s.y())) - 1, 0, h);
-          const int s1 = std::clamp(y1 + static_cast<int>(std::ceil(s.y())) + 1, 0, h);
-          if (s1 <= s0) {
-            warped.value = cv::Mat(rows, w, CV_32FC3, cv::Scalar::all(kNaN));
-            warped.weight = cv::Mat::zeros(rows, w, CV_32FC3);
-            warped.clip = cv::Mat::zeros(rows, w, CV_8UC3);
-          } else {
-            const Samples src = ClassifyRows(frames[i], tables[i], lin, params, s0, s1);
-            // dst(x, y) = src(x + s.x, y + s.y) in full-frame rows.
-            const cv::Mat m = (cv::Mat_<double>(2, 3) << 1, 0, s.x(), 0, 1, s.y() + y0 - s0);
-            const int flags = cv::INTER_LINEAR | cv::WARP_INVERSE_MAP;
-            cv::warpAffine(src.value, warped.value, m, {w, rows}, flags, cv::BORDER_CONSTANT,
-                           cv::Scalar::all(kNaN));
-            cv::warpAffine(src.weight, warped.weight, m, {w, rows}, flags, cv::BORDER_CONSTANT,
-                           cv::Scalar::all(0));
-            cv::warpAffine(src.clip, warped.clip, m, {w, rows}, flags, cv::BORDER_CONSTANT,
-                           cv::Scalar::all(0));
-          }
-        }
-        for (int y = 0; y < rows; ++y) {
-          const float* v = warped.value.ptr<float>(y);
-          const float* wt = warped.weight.ptr<float>(y);
-          const std::uint8_t* cl = warped.clip.ptr<std::uint8_t>(y);
-          float* nu = num.ptr<float>(y);
-          float* de = den.ptr<float>(y);
-          float* dk = dark.ptr<float>(y);
-          std::uint8_t* dc = dark_clipped.ptr<std::uint8_t>(y);
-          float* lo = longest.ptr<float>(y);
-          for (int k = 0; k < 3 * w; ++k) {
-            if (!std::isfinite(v[k])) continue;
-            // A resampled sample next to a clipped one mixes them: unusable.
-            const float weight = shifted && cl[k] != 0 ? 0.0f : wt[k];
-            if (weight > 0.0f) {
-              nu[k] += weight * v[k];
-              de[k] += weight;
-            }
-            const bool clipped = cl[k] >= 128;
-            if (std::isnan(dk[k])) {
-              dk[k] = v[k];
-              dc[k] = clipped ? 1 : 0;
-            }
-            if (!clipped) lo[k] = v[k];
-          }
-        }
+        const Stencil& st = stencils[i];
+        const int r0 = std::clamp(y0 + st.dy, 0, h), r1 = std::clamp(y1 + st.dy + st.max_oy, 0, h);
+        if (r1 <= r0) continue;
+        FillPlanes(frames[i], tables[i], samplers[i], params, r0, r1, value.data(), weight.data(),
+                   clip.data());
+        Accumulate(st, w, h, y0, y1, r0, value.data(), weight.data(), clip.data(), state);
       }
-      for (int y = 0; y < rows; ++y) {
-        const float* nu = num.ptr<float>(y);
-        const float* de = den.ptr<float>(y);
-        const float* dk = dark.ptr<float>(y);
-        const std::uint8_t* dc = dark_clipped.ptr<std::uint8_t>(y);
-        const float* lo = longest.ptr<float>(y);
-        float* rad = out.radiance.row(y0 + y);
-        std::uint8_t* mask = out.mask.data() + static_cast<size_t>(y0 + y) * w;
+      for (int y = y0; y < y1; ++y) {
+        const size_t row = static_cast<size_t>(y - y0) * w * 3;
+        float* rad = out.radiance.row(y);
+        std::uint8_t* mask = out.mask.data() + static_cast<size_t>(y) * w;
         for (int x = 0; x < w; ++x) {
           std::uint8_t m = kMaskOk;
           for (int c = 0; c < 3; ++c) {
-            const int k = 3 * x + c;
+            const size_t k = row + 3 * x + c;
             float value = 0.0f;
-            if (de[k] > 0.0f) {
-              value = nu[k] / de[k];
-            } else if (!std::isnan(dk[k]) && dc[k]) {
-              value = dk[k];
+            if (den[k] > 0.0f) {
+              value = num[k] / den[k];
+            } else if (!std::isnan(dark[k]) && dark_clipped[k]) {
+              value = dark[k];
               m = std::max(m, kMaskClipped);
-            } else if (!std::isnan(lo[k])) {
-              value = lo[k];
+            } else if (!std::isnan(longest[k])) {
+              value = longest[k];
             } else {
               m = kMaskInvalid;
             }
-            rad[k] = value;
+            rad[3 * x + c] = value;
           }
           if (m == kMaskInvalid) {
             for (int c = 0; c < 3; ++c) rad[3 * x + c] = 0.0f;
@@ -1153,7 +1299,8 @@ MergedBracket Merge(Plan plan, const BracketOptions& options) {
       std::accumulate(band_clipped.begin(), band_clipped.end(), std::int64_t{0}) / pixels;
   out.invalid_fraction =
       std::accumulate(band_invalid.begin(), band_invalid.end(), std::int64_t{0}) / pixels;
-  out.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  out.timings.merge_s = SecondsSince(stage);
+  out.seconds = SecondsSince(plan.start);
   return out;
 }
 
@@ -1245,6 +1392,10 @@ nlohmann::json MergedBracket::ToJson() const {
   j["response_curve"] = curve;
   j["warnings"] = warnings;
   j["seconds"] = seconds;
+  j["timings_s"] = {{"read", timings.read_s},
+                    {"align", timings.align_s},
+                    {"response", timings.response_s},
+                    {"merge", timings.merge_s}};
   return j;
 }
 
@@ -1294,19 +1445,24 @@ MergedBracket MergeBracket(const std::vector<std::string>& paths, const BracketO
   Plan plan;
   std::vector<ImageMetadata> metadata;
   for (size_t i = 0; i < paths.size(); ++i) {
-    LoadedImage loaded = ReadImage(paths[i], read);
-    const ImageMetadata& m = loaded.metadata;
+    int width = 0, height = 0, channels = 0;
+    const ImageMetadata header = ReadImageMetadata(paths[i], &width, &height, &channels);
     Frame f;
     f.name = paths[i];
-    f.linear = loaded.image.encoding == Encoding::kLinear;
-    const int depth = m.is_float_file ? CV_32F : m.bits_per_sample <= 8 ? CV_8U : CV_16U;
-    if (!m.is_float_file && m.bits_per_sample > 16) {
-      // 32-bit integer files: keep as float values in [0, 1].
+    ImageMetadata m;
+    if (header.is_float_file || header.bits_per_sample > 16) {
+      // Float (and 32-bit integer) files: float values, kept as they are.
+      LoadedImage loaded = ReadImage(paths[i], read);
+      m = loaded.metadata;
+      f.linear = loaded.image.encoding == Encoding::kLinear;
       f.data = ToMat3(loaded.image, CV_32F, f.name);
     } else {
-      f.data = ToMat3(loaded.image, depth, f.name);
+      // 8/16-bit files as stored: no float copy of a 24 MP photo.
+      IntegerPixels px = ReadIntegerPixels(paths[i], read);
+      m = px.metadata;
+      f.linear = !px.srgb_encoded;
+      f.data = IntegerToMat3(px, f.name);
     }
-    loaded.image = Image();  // the float copy is no longer needed
     if (!options.exposures_s.empty()) {
       f.exposure_s = options.exposures_s[i];
       plan.exposure_source.push_back("given");

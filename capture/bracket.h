@@ -18,21 +18,33 @@
 //    scale; it is scaled so that mid-grey maps like the sRGB decoding (the
 //    geometric mean of curve / sRGB over codes 96..160 is 1), so for an sRGB
 //    camera the scale is right and for another camera mid-tones agree with
-//    the sRGB reading. Recovery needs at least two distinct exposure times
-//    and samples over most of the code range; when it is ill-posed (or the
-//    curve comes out non-monotonic), kAuto falls back to the sRGB decoding
-//    and `response_used` says why.
+//    the sRGB reading. The samples are pixels that are smooth in every
+//    (aligned) frame, spread evenly over the log radiance range. With a
+//    constant exposure ratio (as cameras bracket) the data fix the curve only
+//    up to a wobble periodic in log exposure; Debevec's smoothness term
+//    removes it (its weight is tuned for that, see bracket.cc), Robertson has
+//    none, and on such brackets its curve usually fails the monotonicity
+//    check. Recovery needs at least two distinct exposure times and samples
+//    over most of the code range; when it is ill-posed (or the curve comes
+//    out non-monotonic) the sRGB decoding is used instead and
+//    `response_used` says why (with a warning when the method was asked for).
 // 2. Alignment (hand-held brackets move by a few pixels): each frame's
-//    translation relative to the reference frame (the middle exposure) is
-//    estimated with sub-pixel accuracy on exposure-normalised log luminance,
-//    only over pixels usable (unclipped, above the noise floor) in both
-//    frames and inside `align_region` (e.g. the detected ball). Frames are
-//    aligned to their neighbour in exposure order (neighbours share the most
-//    usable pixels) and the translations are chained to the reference:
-//    OpenCV phase correlation for the coarse shift, then ECC (Evangelidis and
-//    Psarakis 2008, cv::findTransformECC, MOTION_TRANSLATION) on an image
-//    pyramid. Each frame is resampled (linear values, bilinear) onto the
-//    reference grid.
+//    translation relative to the reference frame (the middle exposure),
+//    estimated with sub-pixel accuracy inside `align_region` (e.g. the
+//    detected ball). Frames are aligned to their neighbour in exposure order
+//    (neighbours resolve the most radiance in common) and the translations
+//    are chained to the reference. A pair is compared on the exposure-
+//    normalised maximum channel, clamped to the range of radiance both
+//    frames resolve (above the darker one's noise floor, below the brighter
+//    one's clipping level) and expressed in the darker frame's sRGB encoding
+//    (where 8-bit noise is nearly uniform): so a sun clipped in one frame is a
+//    plateau of the same value in both, and a frame that shows nothing but
+//    the sun still aligns by it (to a few tenths of a pixel: the frame's
+//    align_pixels says how much it had). OpenCV phase correlation gives the
+//    coarse shift, then ECC (Evangelidis and Psarakis 2008,
+//    cv::findTransformECC, MOTION_TRANSLATION) refines it on an image
+//    pyramid. Each frame is resampled bilinearly (linear values, before
+//    merging) onto the reference grid.
 // 3. Merge: per pixel and channel, the weighted mean of value / time over
 //    the frames where the sample is usable: weight = t * hat(stored value),
 //    hat(x) = 1 - (2x - 1)^12 (flat in the mid-tones, falling at both ends),
@@ -41,8 +53,8 @@
 //    saturated pixel, so its other channels are not trusted either; the
 //    clipped area is grown by clip_grow_px to cover JPEG ringing and
 //    resampling), for samples under the noise floor, and for NaN, infinite
-//    or negative input. For linear input
-//    the mean is sum(v) / sum(t), exact for noise-free data. A pixel with no
+//    or negative input. For float linear input (hat = 1) the mean is
+//    sum(v) / sum(t), exact for noise-free data. A pixel with no
 //    usable sample gets, in that order: the darkest frame's value when it is
 //    clipped there (a lower bound; mask kMaskClipped), else the longest
 //    unclipped exposure's value (dark everywhere: noisy but not biased), else
@@ -73,7 +85,7 @@ enum class ResponseMethod {
 bool ResponseMethodFromName(const std::string& name, ResponseMethod* method);
 std::string ResponseMethodName(ResponseMethod method);
 
-// Values of MergedBracket::mask.
+// Values of MergedBracket::mask (per pixel: the worst of its channels).
 inline constexpr std::uint8_t kMaskOk = 0;
 inline constexpr std::uint8_t kMaskClipped =
     1;  // clipped in every frame: radiance is a lower bound
@@ -99,15 +111,13 @@ struct BracketOptions {
   // > 0. Default 400.
   double max_megapixels = 400.0;
   // Stored values at or above this fraction of full scale are clipped (8-bit:
-  // codes >= 250). For float input, the fraction of the frame's own clipping
-  // level when it has one (a pile-up of samples at its maximum, as in
-  // converted RAW files); float data without one is never clipped. In
+  // codes >= 250; 16-bit linear files from RAW converters: 0.98 of 65535).
+  // Float linear input (EXR, HDR) is radiance and never clipped. In
   // (0.5, 1]. Default 0.98.
   double clip_level = 0.98;
   // Linear sensor values (fraction of full scale) at or below this are
-  // noise: weight 0 while another frame has a usable sample. For float input
-  // only with a clipping level (scaled by it). In [0, 0.1]. Default 0.002
-  // (about sRGB code 6 of 255).
+  // noise: weight 0 while another frame has a usable sample. Not for float
+  // linear input. In [0, 0.1]. Default 0.002 (about sRGB code 6 of 255).
   double noise_floor = 0.002;
   // Clipped areas are grown by this many pixels before merging (JPEG ringing
   // near a clipped sun, resampling). In [0, 16]. Default 2.
@@ -155,7 +165,13 @@ struct MergedBracket {
   // Things a user should know (a frame not aligned, a fallback); empty when
   // all went as planned.
   std::vector<std::string> warnings;
-  double seconds = 0;  // wall-clock time of the merge
+  double seconds = 0;  // wall-clock time of the whole call
+  struct Timings {
+    double read_s = 0;      // reading and converting the photos (MergeFrames: converting)
+    double align_s = 0;     // statistics and alignment
+    double response_s = 0;  // response recovery
+    double merge_s = 0;     // resampling and combining
+  } timings;
 
   // For report.json: everything above but the pixels.
   nlohmann::json ToJson() const;

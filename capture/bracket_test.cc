@@ -353,6 +353,23 @@ TEST(BracketTest, RenderedSunClippedEverywhereIsFlagged) {
   }
   EXPECT_GT(flagged, 4);
   EXPECT_NEAR(m.clipped_fraction, flagged / (160.0 * 160.0), 1e-12);
+
+  // The same frames with the response recovered from them (2 EV steps, no
+  // noise): close to the sRGB curve it was made with, over the codes the
+  // merge weights most.
+  constexpr double kRecoveredCurveRel = 0.05;
+  const MergedBracket d = MergeFrames(frames, s.sensor.exposure_times_s, {}, NoAlign());
+  ASSERT_EQ(d.response_used, "debevec (recovered)");
+  double worst = 0.0;
+  for (int z = 32; z <= 224; ++z) {
+    const double srgb = SrgbToLinear(z / 255.0f);
+    for (int c = 0; c < 3; ++c) {
+      worst = std::max(worst, std::abs(d.response_curve[z][c] / srgb - 1.0));
+    }
+  }
+  std::cout << "recovered response (sky, 2 EV): worst relative error over codes 32..224 "
+            << worst << "\n";
+  EXPECT_LT(worst, kRecoveredCurveRel);
 }
 
 // ---------------------------------------------------------------------------

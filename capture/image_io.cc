@@ -219,6 +219,40 @@ LoadedImage ReadImage(const std::string& path, const ReadOptions& options) {
   return out;
 }
 
+IntegerPixels ReadIntegerPixels(const std::string& path, const ReadOptions& options) {
+  if (!(options.max_megapixels > 0)) throw InputError("--max-megapixels must be positive");
+  ImageSpec spec;
+  auto in = OpenInput(path, &spec);
+  CheckSize(path, spec, options);
+  IntegerPixels out;
+  out.metadata = MetadataFromSpec(*in, spec);
+  if (out.metadata.is_float_file || spec.format.size() > 2) {
+    throw InputError(path + ": has " + std::string(spec.format.c_str()) +
+                     " pixels, not 8- or 16-bit integers");
+  }
+  out.width = spec.width;
+  out.height = spec.height;
+  out.channels = spec.nchannels;
+  out.bits = spec.format.size() == 1 ? 8 : 16;
+  out.srgb_encoded = IsSrgbEncoded(out.metadata);
+  const size_t n = static_cast<size_t>(spec.width) * spec.height * spec.nchannels;
+  bool ok = false;
+  if (out.bits == 8) {
+    out.bytes.resize(n);
+    ok = in->read_image(0, 0, 0, spec.nchannels, TypeDesc::UINT8, out.bytes.data());
+  } else {
+    out.words.resize(n);
+    ok = in->read_image(0, 0, 0, spec.nchannels, TypeDesc::UINT16, out.words.data());
+  }
+  if (!ok) {
+    std::string why = in->geterror();
+    if (why.empty()) why = "read failed";
+    throw InputError(path + ": the image data is damaged or truncated: " + why);
+  }
+  in->close();
+  return out;
+}
+
 void WriteImage(const std::string& path, const Image& image, const WriteOptions& options) {
   MB_CHECK(!image.empty());
   const fs::path dest(path);

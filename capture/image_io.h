@@ -13,6 +13,7 @@
 // leaves a truncated file. EXR outputs can carry the OpenEXR `envmap`
 // attribute (through OIIO's "textureformat") and string attributes.
 
+#include <cstdint>
 #include <map>
 #include <optional>
 #include <string>
@@ -52,6 +53,23 @@ struct LoadedImage {
 // Throws InputError naming the file and the problem (missing, unreadable,
 // truncated, too large, no pixels).
 LoadedImage ReadImage(const std::string& path, const ReadOptions& options = {});
+
+// The pixels of an 8- or 16-bit file as stored, without the conversion to
+// float (a quarter of the memory of ReadImage for 8-bit files, and faster):
+// interleaved, rows top to bottom, in `bytes` (8-bit) or `words` (16-bit;
+// files of 9 to 16 bits are widened to 16 by OIIO). Throws InputError like
+// ReadImage, and for float files.
+struct IntegerPixels {
+  int width = 0;
+  int height = 0;
+  int channels = 0;
+  int bits = 8;                       // 8 or 16
+  bool srgb_encoded = true;           // false when the file says it is linear
+  std::vector<std::uint8_t> bytes;    // bits == 8
+  std::vector<std::uint16_t> words;   // bits == 16
+  ImageMetadata metadata;
+};
+IntegerPixels ReadIntegerPixels(const std::string& path, const ReadOptions& options = {});
 
 // Only the header: size, channels, metadata. Throws InputError like ReadImage.
 ImageMetadata ReadImageMetadata(const std::string& path, int* width, int* height, int* channels);

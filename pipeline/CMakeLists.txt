@@ -1,5 +1,5 @@
 # pipeline/: the main job over every module (`mirrorball unwrap`).
 mb_add_library(mb_pipeline
-  SRCS calibrate_job.cc unwrap_job.cc
+  SRCS calibrate_job.cc merge_job.cc unwrap_job.cc
   PUBLIC_DEPS mb_core mb_calibrate mb_capture mb_mapgen
   PRIVATE_DEPS mb_capture nlohmann_json::nlohmann_json)

@@ -5,6 +5,13 @@ mb_add_test(cli_test
   LABELS integration)
 add_dependencies(cli_test mirrorball)
 
+# `mirrorball merge`: brackets to HDR, and bad brackets.
+mb_add_test(cli_merge_test
+  SRCS cli_merge_test.cc cli_runner.cc
+  DEPS mb_core mb_capture
+  LABELS integration)
+add_dependencies(cli_merge_test mirrorball)
+
 # The whole geometry chain against independent renders with known truth.
 mb_add_test(accuracy_test
   SRCS accuracy_test.cc

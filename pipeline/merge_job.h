@@ -1,0 +1,46 @@
+#pragma once
+// `mirrorball merge`: the photos of one exposure bracket to one linear HDR
+// image (capture/bracket.h), with its validity mask and a JSON report.
+//
+// Outputs:
+// - `out_path` (.exr or .hdr): linear RGB radiance (value = linear sensor
+//   value / exposure time, capture/bracket.h), float, on the reference
+//   frame's pixel grid; the EXR header records the response used, the
+//   reference frame and the tool version (mirrorball:*).
+// - `mask_path` (optional, 8-bit single-channel PNG): 0 where the value is
+//   good, 255 where the pixel is clipped in every frame (its value is a lower
+//   bound), 128 where no frame has a usable sample (value 0).
+// - `json_path` (optional): MergedBracket::ToJson plus the output paths.
+// Each is written to a temporary file and renamed; no output may be one of
+// the photos, and no two outputs may be the same file.
+
+#include <string>
+#include <vector>
+
+#include "capture/bracket.h"
+
+namespace mb {
+
+struct MergeJobOptions {
+  std::vector<std::string> photos;  // the bracket, any order (required, >= 1)
+  std::string out_path;             // .exr or .hdr (required)
+  std::string mask_path;            // .png; empty = none
+  std::string json_path;            // empty = none
+  BracketOptions bracket;
+
+  // Empty when valid; else what is wrong, naming the option. Checks that
+  // the outputs' folders exist and that no output is an input.
+  std::string ValidationError() const;
+};
+
+// Mask values in the PNG (see above).
+inline constexpr int kMaskPngOk = 0;
+inline constexpr int kMaskPngClipped = 255;
+inline constexpr int kMaskPngInvalid = 128;
+
+// Validates (InputError kExitUsage, or kExitOutputError for an output
+// folder that does not exist), merges (InputError naming the photo for bad
+// input) and writes the outputs (kExitOutputError). Returns the merge.
+MergedBracket RunMergeJob(const MergeJobOptions& options);
+
+}  // namespace mb
