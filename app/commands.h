@@ -24,5 +24,6 @@ void AddDetectCommand(CLI::App& app);
 void AddRenderCommand(CLI::App& app);
 void AddValidateCommand(CLI::App& app);
 void AddBatchCommand(CLI::App& app);
+void AddMergeCommand(CLI::App& app);
 
 }  // namespace mb::app
