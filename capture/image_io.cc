@@ -371,16 +371,30 @@ IntegerPixels ReadIntegerPixels(const std::string& path, const ReadOptions& opti
   out.channels = spec.nchannels;
   out.bits = spec.format.size() == 1 ? 8 : 16;
   out.srgb_encoded = IsSrgbEncoded(out.metadata);
-  const size_t n = static_cast<size_t>(spec.width) * spec.height * spec.nchannels;
-  bool ok = false;
-  if (out.bits == 8) {
-    out.bytes.resize(n);
-    ok = in->read_image(0, 0, 0, spec.nchannels, TypeDesc::UINT8, out.bytes.data());
-  } else {
-    out.words.resize(n);
-    ok = in->read_image(0, 0, 0, spec.nchannels, TypeDesc::UINT16, out.words.data());
-  }
-  if (!ok) {
+  // As ReadImage: scanline files in bands, so that a truncated file fails
+  // before memory for its whole declared size is used.
+  const size_t row_values = static_cast<size_t>(spec.width) * spec.nchannels;
+  const size_t total = row_values * spec.height;
+  auto read = [&](auto& values, TypeDesc type) {
+    if (spec.tile_width > 0) {
+      values.assign(total, 0);
+      return in->read_image(0, 0, 0, spec.nchannels, type, values.data());
+    }
+    values.reserve(total);
+    bool ok = true;
+    for (int y0 = 0; y0 < spec.height && ok; y0 += kReadBandRows) {
+      const int y1 = std::min(spec.height, y0 + kReadBandRows);
+      values.resize(static_cast<size_t>(y1) * row_values);
+      ok = in->read_scanlines(0, 0, spec.y + y0, spec.y + y1, 0, 0, spec.nchannels, type,
+                              values.data() + y0 * row_values);
+    }
+    return ok;
+  };
+  const bool ok =
+      out.bits == 8 ? read(out.bytes, TypeDesc::UINT8) : read(out.words, TypeDesc::UINT16);
+  // As in ReadImage: libjpeg reports a truncated file but may still return
+  // success with the missing part filled in grey.
+  if (!ok || in->has_error()) {
     std::string why = in->geterror();
     if (why.empty()) why = "read failed";
     throw InputError(path + ": the image data is damaged or truncated: " + why);

@@ -131,6 +131,48 @@ TEST_F(ImageIoTest, MissingEmptyAndTruncatedFilesNameTheFile) {
   }
 }
 
+// The stored codes of 8- and 16-bit files, exactly as ReadImage sees them
+// (before its conversion to float); float files and damaged files refused.
+TEST_F(ImageIoTest, ReadIntegerPixelsGivesTheStoredCodes) {
+  ReadOptions raw;
+  raw.to_linear = false;
+  for (PixelFormat format : {PixelFormat::kUint8, PixelFormat::kUint16}) {
+    const bool wide = format == PixelFormat::kUint16;
+    const std::string path = Path(wide ? "g16.png" : "g8.png");
+    WriteOptions o;
+    o.format = format;
+    WriteImage(path, Gradient(37, 150, 3), o);  // more rows than one band
+    const IntegerPixels px = ReadIntegerPixels(path);
+    const Image f = ReadImage(path, raw).image;
+    ASSERT_EQ(px.width, 37);
+    ASSERT_EQ(px.height, 150);
+    ASSERT_EQ(px.channels, 3);
+    EXPECT_EQ(px.bits, wide ? 16 : 8);
+    EXPECT_TRUE(px.srgb_encoded);
+    ASSERT_EQ((wide ? px.words.size() : px.bytes.size()), f.pixels.size());
+    const double top = wide ? 65535.0 : 255.0;
+    for (size_t i = 0; i < f.pixels.size(); ++i) {
+      const double code = wide ? px.words[i] : px.bytes[i];
+      ASSERT_EQ(code, std::round(f.pixels[i] * top)) << i;
+    }
+  }
+  WriteImage(Path("f.exr"), Gradient(8, 8, 3));
+  EXPECT_THROW(ReadIntegerPixels(Path("f.exr")), InputError);
+  std::ifstream whole(Path("g8.png"), std::ios::binary);
+  std::string bytes((std::istreambuf_iterator<char>(whole)), {});
+  std::ofstream(Path("cut.png"), std::ios::binary) << bytes.substr(0, bytes.size() / 2);
+  try {
+    ReadIntegerPixels(Path("cut.png"));
+    ADD_FAILURE() << "no error for a truncated file";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("cut.png"), std::string::npos) << e.what();
+    EXPECT_EQ(e.exit_status(), kExitUsage);
+  }
+  ReadOptions small;
+  small.max_megapixels = 0.001;
+  EXPECT_THROW(ReadIntegerPixels(Path("g8.png"), small), InputError);
+}
+
 TEST_F(ImageIoTest, PixelLimitIsEnforcedBeforeReading) {
   WriteImage(Path("big.exr"), Gradient(200, 100, 3));
   ReadOptions opt;
