@@ -80,7 +80,11 @@ constexpr int kMidGreyLo = 96, kMidGreyHi = 160;
 constexpr double kMinCodeCoverage = 0.5;
 
 struct Frame {
-  cv::Mat data;         // CV_8UC3, CV_16UC3 or CV_32FC3, rows of RGB
+  cv::Mat data;  // CV_8UC3, CV_16UC3 or CV_32FC3, rows of RGB
+  // 8/16-bit frames with alpha: CV_8U, 1 where alpha is 0 (the pixel holds
+  // no data, as ReadPhoto masks it); empty otherwise. Float frames carry NaN
+  // there instead.
+  cv::Mat transparent;
   bool linear = false;  // stored values are linear (else display-encoded)
   double exposure_s = 0;
   std::string name;
@@ -190,6 +194,10 @@ class FrameSampler {
         inv_t_(static_cast<float>(1.0 / f.exposure_s)) {}
 
   void Get(int x, int y, Sample out[3]) const {
+    if (!f_.transparent.empty() && f_.transparent.at<std::uint8_t>(y, x)) {
+      for (int c = 0; c < 3; ++c) out[c] = {kNaN, 0.0f, false};
+      return;
+    }
     switch (f_.data.depth()) {
       case CV_8U:
         FromCodes(f_.data.ptr<std::uint8_t>(y) + 3 * x, out);
@@ -270,6 +278,23 @@ cv::Mat ToMat3(const Image& image, int depth, const std::string& name) {
     }
   }
   return out;
+}
+
+// Where an 8/16-bit file's alpha channel is 0 (CV_8U, 1 there), or empty
+// when it has no alpha channel or no transparent pixel.
+cv::Mat TransparentPixels(const IntegerPixels& px) {
+  const int a = px.metadata.alpha_channel;
+  if (a < 0 || a >= px.channels) return {};
+  cv::Mat out(px.height, px.width, CV_8U);
+  bool any = false;
+  const size_t n = static_cast<size_t>(px.width) * px.height;
+  for (size_t i = 0; i < n; ++i) {
+    const size_t k = i * px.channels + a;
+    const bool clear = px.bits == 8 ? px.bytes[k] == 0 : px.words[k] == 0;
+    out.data[i] = clear ? 1 : 0;
+    any = any || clear;
+  }
+  return any ? out : cv::Mat();
 }
 
 // 8/16-bit pixels as a 3-channel Mat (grey repeated, alpha dropped).
@@ -354,7 +379,12 @@ FrameStats ComputeStats(const Frame& f, const SampleTables& tables, const Linear
     const int codes = f.data.depth() == CV_8U ? 256 : 65536;
     std::vector<std::array<double, 3>> hist(codes, {0, 0, 0});
     for (int y = 0; y < f.data.rows; ++y) {
+      const std::uint8_t* clear = f.transparent.empty() ? nullptr : f.transparent.ptr(y);
       for (int i = 0; i < f.data.cols * 3; ++i) {
+        if (clear && clear[i / 3]) {
+          st.invalid += 1;
+          continue;
+        }
         const int z = f.data.depth() == CV_8U ? f.data.ptr<std::uint8_t>(y)[i]
                                               : f.data.ptr<std::uint16_t>(y)[i];
         hist[z][i % 3] += 1;
@@ -628,6 +658,10 @@ PairShift EstimateShift(const AlignImage& a, const AlignImage& b, double max_shi
 struct ResponseSamples {
   std::vector<cv::Point> points;  // in the reference grid
   double code_coverage = 0.0;     // fraction of the usable codes seen
+  // Per channel, the lowest and highest code the samples show (in any frame):
+  // the recovered curve is determined by the data only between them.
+  std::array<int, 3> lowest{{255, 255, 255}};
+  std::array<int, 3> highest{{0, 0, 0}};
 };
 
 // 8-bit code of a stored value.
@@ -677,6 +711,12 @@ ResponseSamples ChooseSamples(const std::vector<Frame>& frames, const std::vecto
         const int fx = x + static_cast<int>(std::lround(shifts[i].x()));
         const int fy = y + static_cast<int>(std::lround(shifts[i].y()));
         if (fx < 1 || fy < 1 || fx >= w - 1 || fy >= h - 1) {
+          smooth = false;
+          break;
+        }
+        // No transparent pixel among the taps (they hold no data).
+        if (!frames[i].transparent.empty() &&
+            cv::countNonZero(frames[i].transparent(cv::Rect(fx - 1, fy - 1, 3, 3))) > 0) {
           smooth = false;
           break;
         }
@@ -736,8 +776,11 @@ ResponseSamples ChooseSamples(const std::vector<Frame>& frames, const std::vecto
   for (const cv::Point& q : out.points) {
     for (int i : order) {
       for (int c = 0; c < 3; ++c) {
-        const double z = CodeAt(frames[i], q.x + shifts[i].x(), q.y + shifts[i].y(), c);
-        seen[static_cast<int>(std::lround(z))] = true;
+        const int z = static_cast<int>(
+            std::lround(CodeAt(frames[i], q.x + shifts[i].x(), q.y + shifts[i].y(), c)));
+        seen[z] = true;
+        out.lowest[c] = std::min(out.lowest[c], z);
+        out.highest[c] = std::max(out.highest[c], z);
       }
     }
   }
@@ -782,7 +825,13 @@ std::vector<cv::Mat> SampleImages(const std::vector<Frame>& frames, const std::v
 // Cleans a recovered curve (non-finite or non-positive entries, from codes
 // never seen, are interpolated in log; small dips are flattened), checks it,
 // and scales it to the sRGB decoding at mid-grey. Empty problem when fine.
-std::string FinishCurve(const cv::Mat& raw, Curve* curve) {
+// Beyond the codes the samples show (`samples.lowest`, `highest`) the data
+// say nothing, and Debevec's smoothness term extends the log curve linearly:
+// on a bracket whose samples stop at code 146 that reads code 224 as 1.5
+// times its sRGB value. There the curve follows the sRGB decoding's shape
+// instead, continuous at the last code seen (the same prior as the mid-grey
+// scale).
+std::string FinishCurve(const cv::Mat& raw, const ResponseSamples& samples, Curve* curve) {
   curve->assign(kCodes, {0, 0, 0});
   for (int c = 0; c < 3; ++c) {
     std::vector<double> g(kCodes, NAN);  // log response
@@ -819,6 +868,14 @@ std::string FinishCurve(const cv::Mat& raw, Curve* curve) {
              std::to_string(c) + ")";
     }
     for (int z = 1; z < kCodes; ++z) g[z] = std::max(g[z], g[z - 1]);
+    const int lo = samples.lowest[c], hi = samples.highest[c];
+    if (lo <= hi) {
+      auto log_srgb = [](int z) { return std::log(SrgbToLinear(z / 255.0f)); };
+      for (int z = hi + 1; z < kCodes; ++z) g[z] = g[hi] + log_srgb(z) - log_srgb(hi);
+      if (lo > 0) {
+        for (int z = 0; z < lo; ++z) g[z] = g[lo] + log_srgb(z) - log_srgb(lo);  // code 0: 0
+      }
+    }
     double offset = 0.0;
     for (int z = kMidGreyLo; z <= kMidGreyHi; ++z) {
       offset += std::log(SrgbToLinear(z / 255.0f)) - g[z];
@@ -883,8 +940,13 @@ void FillPlanes(const Frame& f, const SampleTables& tables, const FrameSampler& 
   cv::Mat any(a1 - a0, w, CV_8U);
   for (int y = a0; y < a1; ++y) {
     std::uint8_t* out = any.ptr<std::uint8_t>(y - a0);
+    const std::uint8_t* clear = f.transparent.empty() ? nullptr : f.transparent.ptr(y);
     for (int x = 0; x < w; ++x) {
       bool clipped = false;
+      if (clear && clear[x]) {  // no data: neither clipped nor usable
+        out[x] = 0;
+        continue;
+      }
       switch (f.data.depth()) {
         case CV_8U: {
           const std::uint8_t* in = f.data.ptr<std::uint8_t>(y) + 3 * x;
@@ -918,6 +980,7 @@ void FillPlanes(const Frame& f, const SampleTables& tables, const FrameSampler& 
     float* wt = weight + row;
     float* cl = clip + row;
     const std::uint8_t* grown = any.ptr<std::uint8_t>(y - a0);
+    const std::uint8_t* clear = f.transparent.empty() ? nullptr : f.transparent.ptr(y);
     auto codes = [&](const auto* in) {
       for (int x = 0; x < w; ++x) {
         for (int c = 0; c < 3; ++c) {
@@ -925,6 +988,13 @@ void FillPlanes(const Frame& f, const SampleTables& tables, const FrameSampler& 
           v[3 * x + c] = tv[c][z] * inv_t;
           wt[3 * x + c] = grown[x] ? kPoisonWeight : tw[c][z] * t;
           cl[3 * x + c] = tc[z] ? 1.0f : 0.0f;
+        }
+        if (clear && clear[x]) {  // transparent: no data, as NaN in a float frame
+          for (int c = 0; c < 3; ++c) {
+            v[3 * x + c] = kNaN;
+            wt[3 * x + c] = 0.0f;
+            cl[3 * x + c] = 0.0f;
+          }
         }
       }
     };
@@ -989,7 +1059,8 @@ void Accumulate(const Stencil& st, int w, int h, int y0, int y1, int r0, const f
           k0 * wt[i + off[0]] + k1 * wt[i + off[1]] + k2 * wt[i + off[2]] + k3 * wt[i + off[3]];
       const float ci =
           k0 * cl[i + off[0]] + k1 * cl[i + off[1]] + k2 * cl[i + off[2]] + k3 * cl[i + off[3]];
-      if (std::isnan(vi)) continue;
+      // NaN input, and values that overflow when divided by the time.
+      if (!std::isfinite(vi)) continue;
       if (wi > 0.0f) {
         num[i] += wi * vi;
         den[i] += wi;
@@ -1195,7 +1266,7 @@ MergedBracket Merge(Plan plan, const BracketOptions& options) {
         cv::createCalibrateDebevec(n * n, DebevecLambda(n * n, count), false)
             ->process(images, raw, times);
       }
-      problem = FinishCurve(raw, &curve);
+      problem = FinishCurve(raw, samples, &curve);
     }
     const std::string name = robertson ? "robertson" : "debevec";
     if (problem.empty()) {
@@ -1270,18 +1341,21 @@ MergedBracket Merge(Plan plan, const BracketOptions& options) {
           std::uint8_t m = kMaskOk;
           for (int c = 0; c < 3; ++c) {
             const size_t k = row + 3 * x + c;
-            float value = 0.0f;
+            float merged = 0.0f;
             if (den[k] > 0.0f) {
-              value = num[k] / den[k];
+              merged = num[k] / den[k];
             } else if (!std::isnan(dark[k]) && dark_clipped[k]) {
-              value = dark[k];
+              merged = dark[k];
               m = std::max(m, kMaskClipped);
             } else if (!std::isnan(longest[k])) {
-              value = longest[k];
+              merged = longest[k];
             } else {
               m = kMaskInvalid;
             }
-            rad[3 * x + c] = value;
+            // A weighted sum can overflow float (absurd float input): no
+            // usable value, as for NaN input (never infinity in the output).
+            if (!std::isfinite(merged)) m = kMaskInvalid;
+            rad[3 * x + c] = merged;
           }
           if (m == kMaskInvalid) {
             for (int c = 0; c < 3; ++c) rad[3 * x + c] = 0.0f;
@@ -1456,12 +1530,27 @@ MergedBracket MergeBracket(const std::vector<std::string>& paths, const BracketO
       m = loaded.metadata;
       f.linear = loaded.image.encoding == Encoding::kLinear;
       f.data = ToMat3(loaded.image, CV_32F, f.name);
+      // Transparent pixels (alpha <= 0) hold no data, as ReadPhoto masks them:
+      // NaN, which the merge gives no weight.
+      const int a = m.alpha_channel;
+      if (a >= 0 && a < loaded.image.channels) {
+        for (int y = 0; y < loaded.image.height; ++y) {
+          const float* in = loaded.image.row(y);
+          float* rgb = f.data.ptr<float>(y);
+          for (int x = 0; x < loaded.image.width; ++x) {
+            if (!(in[x * loaded.image.channels + a] > 0.0f)) {
+              for (int c = 0; c < 3; ++c) rgb[3 * x + c] = kNaN;
+            }
+          }
+        }
+      }
     } else {
       // 8/16-bit files as stored: no float copy of a 24 MP photo.
       IntegerPixels px = ReadIntegerPixels(paths[i], read);
       m = px.metadata;
       f.linear = !px.srgb_encoded;
       f.data = IntegerToMat3(px, f.name);
+      f.transparent = TransparentPixels(px);
     }
     if (!options.exposures_s.empty()) {
       f.exposure_s = options.exposures_s[i];

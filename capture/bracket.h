@@ -19,7 +19,11 @@
 //    geometric mean of curve / sRGB over codes 96..160 is 1), so for an sRGB
 //    camera the scale is right and for another camera mid-tones agree with
 //    the sRGB reading. The samples are pixels that are smooth in every
-//    (aligned) frame, spread evenly over the log radiance range. With a
+//    (aligned) frame, spread evenly over the log radiance range. Codes
+//    above the brightest or below the darkest one the samples show are not
+//    determined by the data: there the curve follows the shape of the sRGB
+//    decoding from the last code seen (rather than Debevec's log-linear
+//    extension, which overshoots by tens of percent). With a
 //    constant exposure ratio (as cameras bracket) the data fix the curve only
 //    up to a wobble periodic in log exposure; Debevec's smoothness term
 //    removes it (its weight is tuned for that, see bracket.cc), Robertson has
@@ -53,12 +57,13 @@
 //    saturated pixel, so its other channels are not trusted either; the
 //    clipped area is grown by clip_grow_px to cover JPEG ringing and
 //    resampling), for samples under the noise floor, and for NaN, infinite
-//    or negative input. For float linear input (hat = 1) the mean is
-//    sum(v) / sum(t), exact for noise-free data. A pixel with no
-//    usable sample gets, in that order: the darkest frame's value when it is
-//    clipped there (a lower bound; mask kMaskClipped), else the longest
-//    unclipped exposure's value (dark everywhere: noisy but not biased), else
-//    no value (kMaskInvalid, radiance 0).
+//    or negative input and transparent pixels (alpha 0 in a file with alpha:
+//    no data, as capture/image_io.h ReadPhoto masks them for a single photo;
+//    `mirrorball merge` and `unwrap` with several photos both merge here). For float linear input
+//    (hat = 1) the mean is sum(v) / sum(t), exact for noise-free data. A pixel with no usable
+//    sample gets, in that order: the darkest frame's value when it is clipped there (a lower bound;
+//    mask kMaskClipped), else the longest unclipped exposure's value (dark everywhere: noisy but
+//    not biased), else no value (kMaskInvalid, radiance 0).
 
 #include <array>
 #include <cstdint>
@@ -69,6 +74,7 @@
 #include <Eigen/Core>
 #include <nlohmann/json_fwd.hpp>
 
+#include "capture/image_io.h"
 #include "core/image.h"
 
 namespace mb {
@@ -108,8 +114,8 @@ struct BracketOptions {
   // Default 16.
   double max_shift_px = 16.0;
   // Refuse photos above this many megapixels (ReadOptions::max_megapixels).
-  // > 0. Default 400.
-  double max_megapixels = 400.0;
+  // > 0. Default kDefaultMaxMegapixels (200), as for every reader.
+  double max_megapixels = kDefaultMaxMegapixels;
   // Stored values at or above this fraction of full scale are clipped (8-bit:
   // codes >= 250; 16-bit linear files from RAW converters: 0.98 of 65535).
   // Float linear input (EXR, HDR) is radiance and never clipped. In
@@ -177,7 +183,9 @@ struct MergedBracket {
   nlohmann::json ToJson() const;
 };
 
-// Reads, validates and merges the photos of one bracket. Throws InputError
+// Reads, validates and merges the photos of one bracket (grey is repeated
+// into R, G, B; an alpha channel marks transparent pixels, then is dropped).
+// Throws InputError
 // naming the file and the problem for: an unreadable file, mixed sizes,
 // mixed bit depths or channel counts, a missing exposure time (suggests
 // --exposures; a single photo without one gets 1 s and a warning), duplicate

@@ -195,6 +195,75 @@ TEST(BracketTest, NonFiniteAndNegativeSamplesAreMaskedNotPropagated) {
   EXPECT_NEAR(m.frames[1].invalid_fraction, 4.0 / (w * h * 3) + 1.0 / (w * h * 3), 1e-12);
 }
 
+// Files with alpha: a transparent pixel (alpha 0) holds no data, as
+// ReadPhoto masks it in a single photo. Its colour gets no weight (two
+// brackets that differ only there merge to the same bits), and a pixel
+// transparent in every frame has no usable sample. Also a merge whose sums
+// overflow float gives no infinity.
+TEST(BracketTest, TransparentPixelsHoldNoDataAndNothingIsInfinite) {
+  const std::string dir = TestDir();
+  const int w = 40, h = 30;
+  const Image e = RandomRadiance(w, h, 0.1, 10, 6);
+  const std::vector<double> t = {0.01, 0.1, 1.0};
+  // RGBA frames; `garbage` is the colour of the pixel transparent in frame 1.
+  auto write = [&](const std::string& stem, const std::string& ext, PixelFormat format,
+                   float garbage) {
+    std::vector<std::string> paths;
+    for (size_t i = 0; i < t.size(); ++i) {
+      Image f(w, h, 4);
+      for (int y = 0; y < h; ++y) {
+        for (int x = 0; x < w; ++x) {
+          for (int c = 0; c < 3; ++c) {
+            f.at(x, y, c) = static_cast<float>(e.at(x, y, c) * t[i]);  // PNG: clipped at 1
+          }
+          f.at(x, y, 3) = 1.0f;
+        }
+      }
+      if (i == 1) {
+        for (int c = 0; c < 3; ++c) f.at(3, 4, c) = garbage;
+        f.at(3, 4, 3) = 0.0f;
+      }
+      for (int c = 0; c < 4; ++c) f.at(10, 10, c) = c == 3 ? 0.0f : garbage;
+      WriteOptions o;
+      o.format = format;
+      o.channel_names = {"R", "G", "B", "A"};
+      paths.push_back(dir + "/" + stem + std::to_string(i) + ext);
+      WriteImage(paths.back(), f, o);
+    }
+    return paths;
+  };
+  BracketOptions o = NoAlign();
+  o.exposures_s = t;
+  // Float linear frames keep the colour of a transparent pixel as written.
+  const MergedBracket white = MergeBracket(write("white", ".exr", PixelFormat::kFloat, 1.0f), o);
+  const MergedBracket black = MergeBracket(write("black", ".exr", PixelFormat::kFloat, 0.0f), o);
+  ASSERT_EQ(white.radiance.pixels.size(), black.radiance.pixels.size());
+  EXPECT_TRUE(white.radiance.pixels == black.radiance.pixels);
+  for (int c = 0; c < 3; ++c) {
+    // From frames 0 and 2 only: sum(v) / sum(t) = E.
+    EXPECT_NEAR(white.radiance.at(3, 4, c), e.at(3, 4, c), kFloatRel * e.at(3, 4, c)) << c;
+  }
+  EXPECT_EQ(white.mask[4 * w + 3], kMaskOk);
+  EXPECT_EQ(white.mask[10 * w + 10], kMaskInvalid);
+  EXPECT_EQ(std::count(white.mask.begin(), white.mask.end(), kMaskInvalid), 1);
+  // 8-bit frames: the same (their transparent pixels are not dark samples).
+  const MergedBracket png = MergeBracket(write("png", ".png", PixelFormat::kUint8, 1.0f), o);
+  EXPECT_EQ(png.mask[10 * w + 10], kMaskInvalid);
+  EXPECT_EQ(std::count(png.mask.begin(), png.mask.end(), kMaskInvalid), 1);
+  EXPECT_NEAR(png.frames[1].invalid_fraction, 2.0 / (w * h), 1e-12);
+  EXPECT_NEAR(png.frames[0].invalid_fraction, 1.0 / (w * h), 1e-12);
+  EXPECT_TRUE(AllFinite(png.radiance));
+
+  // Finite float values whose merge overflows (3e38 / 0.01 s): no usable
+  // value rather than infinity.
+  std::vector<Image> frames;
+  for (double ti : {0.01, 0.1}) frames.push_back(ExposeLinear(e, ti));
+  for (Image& f : frames) f.at(5, 5, 0) = 3e38f;
+  const MergedBracket huge = MergeFrames(frames, {0.01, 0.1}, {}, NoAlign());
+  EXPECT_TRUE(AllFinite(huge.radiance));
+  EXPECT_EQ(huge.mask[5 * w + 5], kMaskInvalid);
+}
+
 // A sun clipped in every exposure: flagged, with the darkest frame's value
 // (a lower bound); its neighbours, whose samples near it are not trusted,
 // still get their own unclipped value.
@@ -356,7 +425,10 @@ TEST(BracketTest, RenderedSunClippedEverywhereIsFlagged) {
 
   // The same frames with the response recovered from them (2 EV steps, no
   // noise): close to the sRGB curve it was made with, over the codes the
-  // merge weights most.
+  // merge weights most. The scene has almost no pixels of codes 160 to 240
+  // (the samples stop near 150): there the curve is the sRGB shape continued
+  // from the last code seen (FinishCurve), not Debevec's log-linear
+  // extension (which read code 224 as 1.49 times its value here).
   constexpr double kRecoveredCurveRel = 0.05;
   const MergedBracket d = MergeFrames(frames, s.sensor.exposure_times_s, {}, NoAlign());
   ASSERT_EQ(d.response_used, "debevec (recovered)");
