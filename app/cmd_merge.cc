@@ -82,7 +82,7 @@ void AddMergeCommand(CLI::App& app) {
   cmd->add_option("--max-shift", opt->bracket.max_shift_px,
                   "Largest believable shift between frames, px (default 16)");
   cmd->add_option("--max-megapixels", opt->bracket.max_megapixels,
-                  "Refuse photos above this size (default 400)");
+                  "Refuse photos above this many megapixels (default 200)");
   cmd->add_option("--mask", opt->mask_path,
                   "Also write the validity mask as a PNG: 0 ok, 255 clipped in every frame "
                   "(value is a lower bound), 128 no usable sample");

@@ -1,5 +1,5 @@
 # pipeline/: the jobs over every module (`mirrorball unwrap`, `calibrate`,
-# `batch`).
+# `merge`, `batch`).
 mb_add_library(mb_pipeline
   SRCS calibrate_job.cc merge_job.cc unwrap_job.cc batch.cc batch_manifest.cc
   PUBLIC_DEPS mb_core mb_calibrate mb_capture mb_mapgen

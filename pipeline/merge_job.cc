@@ -3,6 +3,9 @@
 #include <algorithm>
 #include <cctype>
 #include <filesystem>
+#include <string>
+#include <utility>
+#include <vector>
 
 #include <nlohmann/json.hpp>
 
@@ -24,21 +27,26 @@ std::string LowerExtension(const std::string& path) {
 }
 
 // The same file? (Outputs need not exist yet.)
-bool SamePath(const std::string& a, const std::string& b) {
+// Symbolic links and other spellings of a path are resolved; hard links are
+// caught later by the OutputTransaction (same device and inode).
+fs::path Resolved(const std::string& path) {
   std::error_code ec;
-  const fs::path pa = fs::weakly_canonical(fs::absolute(a), ec);
-  const fs::path pb = fs::weakly_canonical(fs::absolute(b), ec);
-  return pa == pb;
+  fs::path p = fs::weakly_canonical(fs::absolute(path), ec);
+  if (ec || p.empty()) p = fs::absolute(path).lexically_normal();
+  return p;
 }
 
-std::string FolderProblem(const std::string& path) {
-  const fs::path p(path);
-  const fs::path dir = p.has_parent_path() ? p.parent_path() : fs::path(".");
-  std::error_code ec;
-  if (!fs::is_directory(dir, ec))
-    return path + ": cannot write: folder " + dir.string() + " does not exist";
-  if (fs::is_directory(p, ec)) return path + ": cannot write: is a folder";
-  return "";
+bool SamePath(const std::string& a, const std::string& b) { return Resolved(a) == Resolved(b); }
+
+// The outputs asked for, with their flags.
+std::vector<std::pair<std::string, std::string>> Outputs(const MergeJobOptions& o) {
+  std::vector<std::pair<std::string, std::string>> out;
+  for (const auto& [flag, path] : {std::pair<const char*, const std::string*>{"--out", &o.out_path},
+                                   {"--mask", &o.mask_path},
+                                   {"--json", &o.json_path}}) {
+    if (!path->empty()) out.emplace_back(flag, *path);
+  }
+  return out;
 }
 
 }  // namespace
@@ -53,36 +61,43 @@ std::string MergeJobOptions::ValidationError() const {
   if (!mask_path.empty() && LowerExtension(mask_path) != ".png") {
     return "--mask " + mask_path + ": the mask is written as a PNG (.png)";
   }
-  const std::vector<std::pair<std::string, std::string>> outputs = {
-      {"--out", out_path}, {"--mask", mask_path}, {"--json", json_path}};
+  if (!bracket.exposures_s.empty() && bracket.exposures_s.size() != photos.size()) {
+    return "--exposures gives " + std::to_string(bracket.exposures_s.size()) +
+           " exposure times for " + std::to_string(photos.size()) +
+           " photos (give one per photo, in the same order)";
+  }
+  const std::vector<std::pair<std::string, std::string>> outputs = Outputs(*this);
   for (size_t i = 0; i < outputs.size(); ++i) {
-    const std::string& path = outputs[i].second;
-    if (path.empty()) continue;
-    for (const std::string& photo : photos) {
-      if (SamePath(path, photo)) {
-        return outputs[i].first + " " + path +
-               ": is one of the photos; choose another output name (an input is never "
-               "overwritten)";
-      }
-    }
     for (size_t k = i + 1; k < outputs.size(); ++k) {
-      if (!outputs[k].second.empty() && SamePath(path, outputs[k].second)) {
-        return outputs[i].first + " and " + outputs[k].first + " are the same file (" + path + ")";
+      if (SamePath(outputs[i].second, outputs[k].second)) {
+        return outputs[i].first + " and " + outputs[k].first + " are the same file (" +
+               outputs[i].second + ")";
       }
     }
   }
   return bracket.ValidationError();
 }
 
+std::string MergeJobOptions::OverwriteError() const {
+  for (const auto& [flag, path] : Outputs(*this)) {
+    for (const std::string& photo : photos) {
+      if (SamePath(path, photo)) {
+        return path + ": refusing to overwrite an input (" + flag +
+               " is one of the photos; choose another output name)";
+      }
+    }
+  }
+  return "";
+}
+
 MergedBracket RunMergeJob(const MergeJobOptions& options) {
   const std::string error = options.ValidationError();
   if (!error.empty()) throw InputError(error);
-  // Output folders before the (possibly long) merge.
-  for (const std::string& path : {options.out_path, options.mask_path, options.json_path}) {
-    if (path.empty()) continue;
-    const std::string problem = FolderProblem(path);
-    if (!problem.empty()) throw InputError(problem, kExitOutputError);
-  }
+  const std::string overwrite = options.OverwriteError();
+  if (!overwrite.empty()) throw InputError(overwrite, kExitOutputError);
+  // The output folders before the (possibly long) merge: missing, not a
+  // folder, not writable (the writers check again).
+  for (const auto& output : Outputs(options)) CheckOutputPath(output.second);
   const MergedBracket merged = MergeBracket(options.photos, options.bracket);
 
   WriteOptions hdr;

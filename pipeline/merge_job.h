@@ -11,8 +11,8 @@
 //   good, 255 where the pixel is clipped in every frame (its value is a lower
 //   bound), 128 where no frame has a usable sample (value 0).
 // - `json_path` (optional): MergedBracket::ToJson plus the output paths.
-// Each is written to a temporary file and renamed; no output may be one of
-// the photos, and no two outputs may be the same file.
+// All or nothing (see RunMergeJob). No output may be one of the photos (status 4), and
+// no two outputs may be the same file.
 
 #include <string>
 #include <vector>
@@ -28,9 +28,11 @@ struct MergeJobOptions {
   std::string json_path;            // empty = none
   BracketOptions bracket;
 
-  // Empty when valid; else what is wrong, naming the option. Checks that
-  // the outputs' folders exist and that no output is an input.
+  // Empty when valid; else what is wrong, naming the option (the options
+  // only: no file is looked at but to tell whether two outputs are the same).
   std::string ValidationError() const;
+  // Empty unless an output is (a link to) one of the photos.
+  std::string OverwriteError() const;
 };
 
 // Mask values in the PNG (see above).
@@ -38,9 +40,15 @@ inline constexpr int kMaskPngOk = 0;
 inline constexpr int kMaskPngClipped = 255;
 inline constexpr int kMaskPngInvalid = 128;
 
-// Validates (InputError kExitUsage, or kExitOutputError for an output
-// folder that does not exist), merges (InputError naming the photo for bad
-// input) and writes the outputs (kExitOutputError). Returns the merge.
+// Validates the options (InputError, kExitUsage), refuses an output that is
+// one of the photos and checks the output folders (kExitOutputError: missing,
+// not a folder, not writable), merges (InputError naming the photo for bad
+// input, kExitUsage) and writes the outputs (kExitOutputError), each to a
+// temporary file renamed when complete (capture/image_io.h WriteImage,
+// core/file_util.h). Inside an OutputTransaction (the CLI runs every command
+// in one) the outputs appear together only when the whole job succeeded, and
+// a photo read cannot be overwritten even through a hard link. Returns the
+// merge.
 MergedBracket RunMergeJob(const MergeJobOptions& options);
 
 }  // namespace mb

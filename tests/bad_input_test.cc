@@ -11,6 +11,7 @@
 #include <signal.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdint>
@@ -187,6 +188,29 @@ std::string CmykTiff(const std::string& path) {
   return path;
 }
 
+// One frame of a bracket: a ramp of radiance 0.35 to 26 (with a vertical
+// ripple, so that alignment has texture in both directions) taken at
+// `exposure_s` by an sRGB camera (8-bit; TIFF keeps the EXIF exposure time
+// when `exif`).
+std::string BracketFrame(const std::string& path, double exposure_s, bool exif = false,
+                         int width = 240, int height = 180) {
+  Image img(width, height, 3);
+  for (int y = 0; y < height; ++y) {
+    for (int x = 0; x < width; ++x) {
+      const double radiance =
+          0.5 * std::pow(40.0, x / (width - 1.0)) * (1.0 + 0.3 * std::sin(0.15 * y));
+      for (int c = 0; c < 3; ++c) {
+        img.at(x, y, c) = static_cast<float>(std::min(1.0, radiance * exposure_s));
+      }
+    }
+  }
+  WriteOptions wo;
+  wo.format = PixelFormat::kUint8;
+  if (exif) wo.exposure_time_s = exposure_s;
+  WriteImage(path, img, wo);
+  return path;
+}
+
 // --- The commands ----------------------------------------------------------
 
 // Each command reading `input` (a photo, or a map / environment where the
@@ -232,7 +256,24 @@ const std::vector<Command>& Commands() {
                                          "--out",  out + "/r.png",  "--size",
                                          "64x48",  "--supersample", "1"};
        }},
-      // merge: {"merge", true, false, ...} with `in` as one frame of a bracket.
+      // `in` as the first frame of a two-photo bracket; the other frame is
+      // good (made beside the input and output folders).
+      {"merge", true, false,
+       [](const std::string& in, const std::string& out, const std::string&) {
+         const std::string other =
+             BracketFrame(fs::path(out).parent_path().string() + "/other_frame.png", 0.1);
+         return std::vector<std::string>{"merge",
+                                         in,
+                                         other,
+                                         "--exposures",
+                                         "0.01,0.1",
+                                         "--out",
+                                         out + "/hdr.exr",
+                                         "--mask",
+                                         out + "/mask.png",
+                                         "--json",
+                                         out + "/merge.json"};
+       }},
   };
   return commands;
 }
@@ -371,7 +412,9 @@ std::vector<Case> AllCases() {
       const Command& cmd = Commands()[c];
       const BadFile& bad = BadFiles()[b];
       const std::string name = cmd.name;
-      if (!bad.everywhere && name != "detect" && name != "unwrap") continue;
+      // Every kind of bad file for the commands that read photos in their own
+      // ways (merge reads 8/16-bit files without the conversion to float).
+      if (!bad.everywhere && name != "detect" && name != "unwrap" && name != "merge") continue;
       if (!bad.extra_args.empty() && !cmd.has_pixel_limit_flag) continue;
       cases.push_back({c, b});
     }
@@ -675,7 +718,18 @@ const std::vector<OutputCommand>& OutputCommands() {
          return std::vector<std::string>{"validate", "--truth",         truth, "--calib", truth,
                                          "--json",   f + "/errors.json"};
        }},
-      // Merge: {"Merge", ...}.
+      {"Merge",
+       [](const std::string& d, const std::string& f) {
+         return std::vector<std::string>{"merge",
+                                         BracketFrame(d + "/a.png", 0.01),
+                                         BracketFrame(d + "/b.png", 0.1),
+                                         "--exposures",
+                                         "0.01,0.1",
+                                         "--out",
+                                         f + "/hdr.exr",
+                                         "--json",
+                                         f + "/merge.json"};
+       }},
   };
   return commands;
 }
@@ -770,10 +824,130 @@ std::vector<Scenario> OverwriteScenarios() {
        },
        kExitOutputError,
        {"@/good.json", "overwrite"}},
+      {"MergeOverAPhoto",
+       [](const std::string& d) {
+         // EXR frames: --out must be an HDR format.
+         for (const char* name : {"a", "b"}) {
+           Image frame(64, 48, 3);
+           for (float& v : frame.pixels) v = name[0] == 'a' ? 0.1f : 0.9f;
+           WriteImage(d + "/" + name + ".exr", frame);
+         }
+         return std::vector<std::string>{"merge",    d + "/a.exr", d + "/b.exr", "--exposures",
+                                         "0.01,0.1", "--out",      d + "/b.exr"};
+       },
+       kExitOutputError,
+       {"@/b.exr", "refusing to overwrite"}},
+      {"MergeJsonOverAPhotoByAnotherName",
+       [](const std::string& d) {
+         const std::string a = BracketFrame(d + "/a.png", 0.01);
+         const std::string b = BracketFrame(d + "/b.png", 0.1);
+         fs::create_directory(d + "/sub");
+         return std::vector<std::string>{"merge",
+                                         a,
+                                         b,
+                                         "--exposures",
+                                         "0.01,0.1",
+                                         "--out",
+                                         d + "/out/hdr.exr",
+                                         "--json",
+                                         d + "/sub/../a.png"};
+       },
+       kExitOutputError,
+       {"@/sub/../a.png", "refusing to overwrite"}},
   };
 }
 
 INSTANTIATE_TEST_SUITE_P(Overwrite, ScenarioTest, ::testing::ValuesIn(OverwriteScenarios()),
+                         ScenarioName);
+
+// --- Bad brackets (merge) ---------------------------------------------------------
+
+std::vector<Scenario> BracketScenarios() {
+  return {
+      // The unbroken bracket works (so that each broken one fails for its own reason).
+      {"MergeUnbroken",
+       [](const std::string& d) {
+         return std::vector<std::string>{"merge",
+                                         BracketFrame(d + "/a.tif", 0.01, true),
+                                         BracketFrame(d + "/b.tif", 0.1, true),
+                                         "--out",
+                                         d + "/out/hdr.exr",
+                                         "--mask",
+                                         d + "/out/mask.png"};
+       },
+       kExitOk,
+       {}},
+      {"MergeMixedSizes",
+       [](const std::string& d) {
+         return std::vector<std::string>{"merge",
+                                         BracketFrame(d + "/a.png", 0.01),
+                                         BracketFrame(d + "/b.png", 0.1, false, 240, 160),
+                                         "--exposures",
+                                         "0.01,0.1",
+                                         "--out",
+                                         d + "/out/hdr.exr"};
+       },
+       kExitUsage,
+       {"@/b.png: is 240 x 160 but @/a.png is 240 x 180", "same size"}},
+      {"MergeDuplicateExifExposures",
+       [](const std::string& d) {
+         return std::vector<std::string>{"merge", BracketFrame(d + "/a.tif", 0.01, true),
+                                         BracketFrame(d + "/b.tif", 0.01, true), "--out",
+                                         d + "/out/hdr.exr"};
+       },
+       kExitUsage,
+       {"@/b.tif: has the same exposure time", "@/a.tif"}},
+      {"MergeDuplicateGivenExposures",
+       [](const std::string& d) {
+         return std::vector<std::string>{"merge",
+                                         BracketFrame(d + "/a.png", 0.01),
+                                         BracketFrame(d + "/b.png", 0.1),
+                                         "--exposures",
+                                         "0.1,1/10",
+                                         "--out",
+                                         d + "/out/hdr.exr"};
+       },
+       kExitUsage,
+       {"@/b.png: has the same exposure time", "@/a.png"}},
+      {"MergeMissingExposureTimes",
+       [](const std::string& d) {
+         return std::vector<std::string>{"merge", BracketFrame(d + "/a.png", 0.01),
+                                         BracketFrame(d + "/b.png", 0.1), "--out",
+                                         d + "/out/hdr.exr"};
+       },
+       kExitUsage,
+       {"@/a.png: has no exposure time", "--exposures"}},
+      {"MergeWrongNumberOfExposures",
+       [](const std::string& d) {
+         return std::vector<std::string>{"merge",
+                                         BracketFrame(d + "/a.png", 0.01),
+                                         BracketFrame(d + "/b.png", 0.1),
+                                         "--exposures",
+                                         "0.01",
+                                         "--out",
+                                         d + "/out/hdr.exr"};
+       },
+       kExitUsage,
+       {"--exposures", "1 exposure times for 2 photos"}},
+      {"MergeMixedBitDepths",
+       [](const std::string& d) {
+         const std::string b = BracketFrame(d + "/b.png", 0.1);
+         Image wide = ReadImage(b).image;
+         WriteOptions w16;
+         w16.format = PixelFormat::kUint16;
+         WriteImage(d + "/b16.png", wide, w16);
+         fs::remove(b);
+         return std::vector<std::string>{"merge",           BracketFrame(d + "/a.png", 0.01),
+                                         d + "/b16.png",    "--exposures",
+                                         "0.01,0.1",        "--out",
+                                         d + "/out/hdr.exr"};
+       },
+       kExitUsage,
+       {"@/b16.png: is 16-bit", "same bit depth"}},
+  };
+}
+
+INSTANTIATE_TEST_SUITE_P(Bracket, ScenarioTest, ::testing::ValuesIn(BracketScenarios()),
                          ScenarioName);
 
 // --- Inputs that are unusual but valid -------------------------------------------

@@ -179,14 +179,23 @@ TEST(CliMergeTest, RefusesToOverwriteAnInput) {
     o.exposure_time_s = 0.1 * (i + 1);
     WriteImage(photos.back(), img, o);
   }
+  // Status 4 (an output that would overwrite an input), as for every command
+  // (README "Exit statuses").
   const auto before = fs::last_write_time(photos[1]);
   const auto r = RunMirrorball(Args(photos, {"--out", photos[1]}));
-  EXPECT_EQ(r.exit_status, kExitUsage);
-  EXPECT_TRUE(Contains(r.err, photos[1] + ": is one of the photos")) << r.err;
+  EXPECT_EQ(r.exit_status, kExitOutputError);
+  EXPECT_TRUE(Contains(r.err, photos[1] + ": refusing to overwrite an input")) << r.err;
   EXPECT_EQ(fs::last_write_time(photos[1]), before);
   const auto json = RunMirrorball(Args(photos, {"--out", dir + "/o.exr", "--json", photos[0]}));
-  EXPECT_EQ(json.exit_status, kExitUsage);
+  EXPECT_EQ(json.exit_status, kExitOutputError);
+  EXPECT_TRUE(Contains(json.err, photos[0] + ": refusing to overwrite an input")) << json.err;
   EXPECT_FALSE(fs::exists(dir + "/o.exr"));
+  // Through a symbolic link too.
+  fs::create_symlink(photos[0], dir + "/link.exr");
+  const auto link = RunMirrorball(Args(photos, {"--out", dir + "/link.exr"}));
+  EXPECT_EQ(link.exit_status, kExitOutputError) << link.err;
+  EXPECT_TRUE(fs::is_symlink(dir + "/link.exr"));
+  EXPECT_EQ(FileCount(dir), 3u);  // the photos and the link: no output, no temporary
 }
 
 TEST(CliMergeTest, AMissingOrBrokenFileIsNamed) {
