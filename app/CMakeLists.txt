@@ -14,6 +14,7 @@ add_executable(mirrorball
   cmd_unwrap.cc
   cmd_calibrate.cc
   cmd_detect.cc
+  cmd_merge.cc
   cmd_render.cc
   cmd_validate.cc)
 target_link_libraries(mirrorball PRIVATE mb_core mb_capture mb_mapgen mb_pipeline mb_app_flags mb_synth mb_validate CLI11::CLI11)

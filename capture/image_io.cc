@@ -355,6 +355,54 @@ LoadedImage ReadPhoto(const std::string& path, const ReadOptions& options) {
   return loaded;
 }
 
+IntegerPixels ReadIntegerPixels(const std::string& path, const ReadOptions& options) {
+  if (!(options.max_megapixels > 0)) throw InputError("--max-megapixels must be positive");
+  ImageSpec spec;
+  auto in = OpenInput(path, &spec);
+  CheckSize(path, spec, options);
+  IntegerPixels out;
+  out.metadata = MetadataFromSpec(*in, spec);
+  if (out.metadata.is_float_file || spec.format.size() > 2) {
+    throw InputError(path + ": has " + std::string(spec.format.c_str()) +
+                     " pixels, not 8- or 16-bit integers");
+  }
+  out.width = spec.width;
+  out.height = spec.height;
+  out.channels = spec.nchannels;
+  out.bits = spec.format.size() == 1 ? 8 : 16;
+  out.srgb_encoded = IsSrgbEncoded(out.metadata);
+  // As ReadImage: scanline files in bands, so that a truncated file fails
+  // before memory for its whole declared size is used.
+  const size_t row_values = static_cast<size_t>(spec.width) * spec.nchannels;
+  const size_t total = row_values * spec.height;
+  auto read = [&](auto& values, TypeDesc type) {
+    if (spec.tile_width > 0) {
+      values.assign(total, 0);
+      return in->read_image(0, 0, 0, spec.nchannels, type, values.data());
+    }
+    values.reserve(total);
+    bool ok = true;
+    for (int y0 = 0; y0 < spec.height && ok; y0 += kReadBandRows) {
+      const int y1 = std::min(spec.height, y0 + kReadBandRows);
+      values.resize(static_cast<size_t>(y1) * row_values);
+      ok = in->read_scanlines(0, 0, spec.y + y0, spec.y + y1, 0, 0, spec.nchannels, type,
+                              values.data() + y0 * row_values);
+    }
+    return ok;
+  };
+  const bool ok =
+      out.bits == 8 ? read(out.bytes, TypeDesc::UINT8) : read(out.words, TypeDesc::UINT16);
+  // As in ReadImage: libjpeg reports a truncated file but may still return
+  // success with the missing part filled in grey.
+  if (!ok || in->has_error()) {
+    std::string why = in->geterror();
+    if (why.empty()) why = "read failed";
+    throw InputError(path + ": the image data is damaged or truncated: " + why);
+  }
+  in->close();
+  return out;
+}
+
 void WriteImage(const std::string& path, const Image& image, const WriteOptions& options) {
   MB_CHECK(!image.empty());
   const fs::path dest(path);

@@ -1,0 +1,140 @@
+#include "pipeline/merge_job.h"
+
+#include <algorithm>
+#include <cctype>
+#include <filesystem>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "capture/image_io.h"
+#include "core/error.h"
+#include "core/file_util.h"
+#include "mb/version.h"
+
+namespace mb {
+namespace {
+
+namespace fs = std::filesystem;
+
+std::string LowerExtension(const std::string& path) {
+  std::string ext = fs::path(path).extension().string();
+  std::transform(ext.begin(), ext.end(), ext.begin(),
+                 [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
+  return ext;
+}
+
+// The same file? (Outputs need not exist yet.)
+// Symbolic links and other spellings of a path are resolved; hard links are
+// caught later by the OutputTransaction (same device and inode).
+fs::path Resolved(const std::string& path) {
+  std::error_code ec;
+  fs::path p = fs::weakly_canonical(fs::absolute(path), ec);
+  if (ec || p.empty()) p = fs::absolute(path).lexically_normal();
+  return p;
+}
+
+bool SamePath(const std::string& a, const std::string& b) { return Resolved(a) == Resolved(b); }
+
+// The outputs asked for, with their flags.
+std::vector<std::pair<std::string, std::string>> Outputs(const MergeJobOptions& o) {
+  std::vector<std::pair<std::string, std::string>> out;
+  for (const auto& [flag, path] : {std::pair<const char*, const std::string*>{"--out", &o.out_path},
+                                   {"--mask", &o.mask_path},
+                                   {"--json", &o.json_path}}) {
+    if (!path->empty()) out.emplace_back(flag, *path);
+  }
+  return out;
+}
+
+}  // namespace
+
+std::string MergeJobOptions::ValidationError() const {
+  if (photos.empty()) return "no photos given";
+  if (out_path.empty()) return "--out: no output file given";
+  const std::string ext = LowerExtension(out_path);
+  if (ext != ".exr" && ext != ".hdr") {
+    return "--out " + out_path + ": the merged radiance needs a float format (.exr or .hdr)";
+  }
+  if (!mask_path.empty() && LowerExtension(mask_path) != ".png") {
+    return "--mask " + mask_path + ": the mask is written as a PNG (.png)";
+  }
+  if (!bracket.exposures_s.empty() && bracket.exposures_s.size() != photos.size()) {
+    return "--exposures gives " + std::to_string(bracket.exposures_s.size()) +
+           " exposure times for " + std::to_string(photos.size()) +
+           " photos (give one per photo, in the same order)";
+  }
+  const std::vector<std::pair<std::string, std::string>> outputs = Outputs(*this);
+  for (size_t i = 0; i < outputs.size(); ++i) {
+    for (size_t k = i + 1; k < outputs.size(); ++k) {
+      if (SamePath(outputs[i].second, outputs[k].second)) {
+        return outputs[i].first + " and " + outputs[k].first + " are the same file (" +
+               outputs[i].second + ")";
+      }
+    }
+  }
+  return bracket.ValidationError();
+}
+
+std::string MergeJobOptions::OverwriteError() const {
+  for (const auto& [flag, path] : Outputs(*this)) {
+    for (const std::string& photo : photos) {
+      if (SamePath(path, photo)) {
+        return path + ": refusing to overwrite an input (" + flag +
+               " is one of the photos; choose another output name)";
+      }
+    }
+  }
+  return "";
+}
+
+MergedBracket RunMergeJob(const MergeJobOptions& options) {
+  const std::string error = options.ValidationError();
+  if (!error.empty()) throw InputError(error);
+  const std::string overwrite = options.OverwriteError();
+  if (!overwrite.empty()) throw InputError(overwrite, kExitOutputError);
+  // The output folders before the (possibly long) merge: missing, not a
+  // folder, not writable (the writers check again).
+  for (const auto& output : Outputs(options)) CheckOutputPath(output.second);
+  const MergedBracket merged = MergeBracket(options.photos, options.bracket);
+
+  WriteOptions hdr;
+  hdr.format = PixelFormat::kFloat;
+  hdr.attributes["mirrorball:version"] = kVersion;
+  hdr.attributes["mirrorball:response"] = merged.response_used;
+  hdr.attributes["mirrorball:reference"] = merged.frames[merged.reference_index].path;
+  hdr.attributes["mirrorball:radiance"] = "linear sensor value / exposure time (s)";
+  WriteImage(options.out_path, merged.radiance, hdr);
+
+  if (!options.mask_path.empty()) {
+    // Display-encoded values are written as they are (0, 0.5, 1 -> 0, 128, 255).
+    Image mask(merged.radiance.width, merged.radiance.height, 1, Encoding::kSrgb);
+    for (size_t i = 0; i < merged.mask.size(); ++i) {
+      const int v = merged.mask[i] == kMaskClipped   ? kMaskPngClipped
+                    : merged.mask[i] == kMaskInvalid ? kMaskPngInvalid
+                                                     : kMaskPngOk;
+      mask.pixels[i] = static_cast<float>(v / 255.0);
+    }
+    WriteOptions png;
+    png.format = PixelFormat::kUint8;
+    png.channel_names = {"Y"};
+    WriteImage(options.mask_path, mask, png);
+  }
+
+  if (!options.json_path.empty()) {
+    nlohmann::json j;
+    j["generated_by"] = std::string("mirrorball ") + kVersion + " merge";
+    j["photos"] = options.photos;
+    j["out"] = options.out_path;
+    j["mask"] = options.mask_path.empty() ? nlohmann::json() : nlohmann::json(options.mask_path);
+    j["mask_values"] = {
+        {"ok", kMaskPngOk}, {"clipped", kMaskPngClipped}, {"invalid", kMaskPngInvalid}};
+    j["merge"] = merged.ToJson();
+    WriteTextFileAtomic(options.json_path, j.dump(2) + "\n");
+  }
+  return merged;
+}
+
+}  // namespace mb
