@@ -8,6 +8,7 @@
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
+#include <fstream>
 #include <memory>
 #include <sstream>
 
@@ -34,6 +35,35 @@ std::optional<double> FloatAttribute(const ImageSpec& spec, const char* name) {
   return value;
 }
 
+// Why a PNG file's chunks do not fit in it (empty when they do): each chunk
+// is a 4-byte big-endian length, a 4-byte type, its data and a 4-byte CRC,
+// and the last is IEND. Checked before OpenImageIO reads the pixels: a
+// truncated PNG is refused either way, but OpenImageIO 2.4's PNG reader
+// leaks its error message on one (it longjmps out of its read callback past
+// a std::string), which a long batch of damaged files would accumulate.
+std::string PngChunkError(const std::string& path) {
+  std::ifstream f(path, std::ios::binary);
+  std::error_code ec;
+  const std::uint64_t size = fs::file_size(path, ec);
+  if (!f || ec) return "cannot be read";
+  std::uint64_t pos = 8;  // after the signature, which OpenImageIO has checked
+  while (true) {
+    unsigned char head[8];
+    if (pos + 8 > size || !f.seekg(static_cast<std::streamoff>(pos)) ||
+        !f.read(reinterpret_cast<char*>(head), 8)) {
+      return "the file ends before its IEND chunk";
+    }
+    const std::uint64_t length = (std::uint64_t{head[0]} << 24) | (std::uint64_t{head[1]} << 16) |
+                                 (std::uint64_t{head[2]} << 8) | head[3];
+    const std::uint64_t next = pos + 12 + length;
+    if (length > 0x7fffffffu || next > size) {
+      return "a chunk runs past the end of the file";
+    }
+    if (std::memcmp(head + 4, "IEND", 4) == 0) return "";
+    pos = next;
+  }
+}
+
 std::unique_ptr<ImageInput> OpenInput(const std::string& path, ImageSpec* spec) {
   std::error_code ec;
   if (!fs::exists(path, ec)) throw InputError(path + ": no such file");
@@ -44,6 +74,10 @@ std::unique_ptr<ImageInput> OpenInput(const std::string& path, ImageSpec* spec) 
     std::string why = OIIO::geterror();
     if (why.empty()) why = "not an image format OpenImageIO can read";
     throw InputError(path + ": cannot read image: " + why);
+  }
+  if (in->format_name() == std::string("png")) {
+    const std::string why = PngChunkError(path);
+    if (!why.empty()) throw InputError(path + ": the image data is damaged or truncated: " + why);
   }
   *spec = in->spec();
   if (spec->deep) throw InputError(path + ": deep images are not supported");

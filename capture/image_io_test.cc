@@ -131,6 +131,32 @@ TEST_F(ImageIoTest, MissingEmptyAndTruncatedFilesNameTheFile) {
   }
 }
 
+// A PNG cut anywhere after its header is refused from its chunk list,
+// before the decoder runs (capture/image_io.cc, PngChunkError), and a PNG
+// whose last byte is missing too; the whole file still reads.
+TEST_F(ImageIoTest, TruncatedPngIsRefusedAtEveryLength) {
+  WriteOptions opt;
+  opt.format = PixelFormat::kUint8;
+  WriteImage(Path("whole.png"), Gradient(40, 30, 3), opt);
+  std::ifstream whole(Path("whole.png"), std::ios::binary);
+  const std::string bytes((std::istreambuf_iterator<char>(whole)), {});
+  ASSERT_GT(bytes.size(), 100u);
+  EXPECT_EQ(ReadImage(Path("whole.png")).image.width, 40);
+  // From just after the signature and IHDR (33 bytes) to one byte short.
+  for (size_t n :
+       {size_t{40}, bytes.size() / 3, bytes.size() / 2, bytes.size() - 12, bytes.size() - 1}) {
+    const std::string cut = Path("cut" + std::to_string(n) + ".png");
+    std::ofstream(cut, std::ios::binary) << bytes.substr(0, n);
+    try {
+      ReadImage(cut);
+      ADD_FAILURE() << "no error for " << n << " of " << bytes.size() << " bytes";
+    } catch (const InputError& e) {
+      EXPECT_NE(std::string(e.what()).find(cut), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find("damaged or truncated"), std::string::npos) << e.what();
+    }
+  }
+}
+
 // The stored codes of 8- and 16-bit files, exactly as ReadImage sees them
 // (before its conversion to float); float files and damaged files refused.
 TEST_F(ImageIoTest, ReadIntegerPixelsGivesTheStoredCodes) {
