@@ -35,9 +35,17 @@ std::optional<double> FloatAttribute(const ImageSpec& spec, const char* name) {
   return value;
 }
 
+// Whether the file starts with the PNG signature (whatever its name says).
+bool IsPng(const std::string& path) {
+  static const unsigned char kSignature[8] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'};
+  std::ifstream f(path, std::ios::binary);
+  unsigned char head[8];
+  return f.read(reinterpret_cast<char*>(head), 8) && std::memcmp(head, kSignature, 8) == 0;
+}
+
 // Why a PNG file's chunks do not fit in it (empty when they do): each chunk
 // is a 4-byte big-endian length, a 4-byte type, its data and a 4-byte CRC,
-// and the last is IEND. Checked before OpenImageIO reads the pixels: a
+// and the last is IEND. Checked before OpenImageIO opens the file: a
 // truncated PNG is refused either way, but OpenImageIO 2.4's PNG reader
 // leaks its error message on one (it longjmps out of its read callback past
 // a std::string), which a long batch of damaged files would accumulate.
@@ -46,7 +54,7 @@ std::string PngChunkError(const std::string& path) {
   std::error_code ec;
   const std::uint64_t size = fs::file_size(path, ec);
   if (!f || ec) return "cannot be read";
-  std::uint64_t pos = 8;  // after the signature, which OpenImageIO has checked
+  std::uint64_t pos = 8;  // after the signature (IsPng)
   while (true) {
     unsigned char head[8];
     if (pos + 8 > size || !f.seekg(static_cast<std::streamoff>(pos)) ||
@@ -69,15 +77,15 @@ std::unique_ptr<ImageInput> OpenInput(const std::string& path, ImageSpec* spec) 
   if (!fs::exists(path, ec)) throw InputError(path + ": no such file");
   if (fs::is_directory(path, ec)) throw InputError(path + ": is a folder, not an image");
   if (fs::file_size(path, ec) == 0) throw InputError(path + ": the file is empty");
+  if (IsPng(path)) {  // before OpenImageIO opens it: its header reads leak too
+    const std::string why = PngChunkError(path);
+    if (!why.empty()) throw InputError(path + ": the image data is damaged or truncated: " + why);
+  }
   auto in = ImageInput::open(path);
   if (!in) {
     std::string why = OIIO::geterror();
     if (why.empty()) why = "not an image format OpenImageIO can read";
     throw InputError(path + ": cannot read image: " + why);
-  }
-  if (in->format_name() == std::string("png")) {
-    const std::string why = PngChunkError(path);
-    if (!why.empty()) throw InputError(path + ": the image data is damaged or truncated: " + why);
   }
   *spec = in->spec();
   if (spec->deep) throw InputError(path + ": deep images are not supported");
