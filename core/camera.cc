@@ -96,7 +96,28 @@ bool Camera::Undistort(const Eigen::Vector2d& distorted, Eigen::Vector2d* undist
   }
   const double* d = params_.data() + 4;
   const double k1 = d[0], k2 = d[1], p1 = d[2], p2 = d[3], k3 = d[4];
+  // Start from the inverse of the radial part alone, by bisection: it is
+  // increasing on [0, fold-over radius]. Newton from the distorted point
+  // itself starts beyond the fold-over under strong pincushion distortion
+  // (radius 5.1 for 1.7) and wanders off (found by fuzz/fuzz_targets.cc).
   Eigen::Vector2d p = distorted;
+  const double rd = distorted.norm();
+  if (rd > 0.0) {
+    auto radial_image = [&](double r) {
+      const double r2 = r * r;
+      return r * (1.0 + r2 * (k1 + r2 * (k2 + r2 * k3)));
+    };
+    double lo = 0.0, hi = std::isfinite(max_normalized_radius_) ? max_normalized_radius_ : rd;
+    for (int i = 0; i < 64 && !std::isfinite(max_normalized_radius_) && radial_image(hi) < rd;
+         ++i) {
+      hi *= 2.0;
+    }
+    for (int i = 0; i < 100 && hi - lo > 1e-15 * hi; ++i) {
+      const double mid = 0.5 * (lo + hi);
+      (radial_image(mid) < rd ? lo : hi) = mid;
+    }
+    p = distorted * (0.5 * (lo + hi) / rd);
+  }
   for (int iter = 0; iter < kUndistortMaxIterations; ++iter) {
     double xd, yd;
     DistortNormalized(d, p.x(), p.y(), &xd, &yd);

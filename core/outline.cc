@@ -1,5 +1,6 @@
 #include "core/outline.h"
 
+#include <algorithm>
 #include <cmath>
 
 #include <Eigen/SVD>
@@ -44,7 +45,9 @@ std::optional<Ellipse> OutlineEllipse(const Camera& camera, const MirrorBall& ba
   Eigen::Vector2d major_dir = radial;
   if (camera.fx() == camera.fy()) {
     e.semi_major_px = camera.fx() * major;
-    e.semi_minor_px = camera.fx() * minor;
+    // major / minor = cos(gamma) / sqrt(d) >= 1: equal on the optical axis,
+    // where round-off could order them either way.
+    e.semi_minor_px = std::min(camera.fx() * minor, e.semi_major_px);
   } else {
     Eigen::Matrix2d m;
     m.col(0) = major * radial;

@@ -53,7 +53,8 @@ class Bytes {
   double Range(double lo, double hi) { return lo + (hi - lo) * Unit(); }
   // Log-uniform in [lo, hi], lo > 0.
   double LogRange(double lo, double hi) {
-    return std::exp(std::log(lo) + (std::log(hi) - std::log(lo)) * Unit());
+    // exp(log(hi)) can round above hi (0.999 -> 0.99900000000000155).
+    return std::clamp(std::exp(std::log(lo) + (std::log(hi) - std::log(lo)) * Unit()), lo, hi);
   }
   bool Bool() { return Unit() >= 0.5; }
   Eigen::Vector3d UnitVector() {

@@ -25,7 +25,10 @@ status=0
 for harness in image_detect json geometry; do
   mkdir -p "build-fuzz/corpus/$harness"
   echo "fuzz.sh: $harness for $seconds s"
-  if ! build-fuzz/fuzz/fuzz_$harness -max_total_time="$seconds" -timeout=10 -rss_limit_mb=2560 \
+  # A fixed seed (FUZZ_SEED, default 1): a run explores the same inputs in the
+  # same order, so a CI run only fails on what a run of its length finds.
+  if ! build-fuzz/fuzz/fuzz_$harness -seed="${FUZZ_SEED:-1}" -max_total_time="$seconds" \
+      -timeout=10 -rss_limit_mb=2560 \
       -max_len=65536 -print_final_stats=1 -artifact_prefix="build-fuzz/artifacts/$harness-" \
       "build-fuzz/corpus/$harness" "fuzz/corpus/$harness" 2> "build-fuzz/$harness.log"; then
     echo "fuzz.sh: $harness FOUND A PROBLEM (build-fuzz/$harness.log, build-fuzz/artifacts/):" >&2
