@@ -2,6 +2,7 @@
 
 #include <cmath>
 #include <filesystem>
+#include <limits>
 #include <sstream>
 
 #include <nlohmann/json.hpp>
@@ -174,7 +175,13 @@ Calibration CalibrationFromJson(const std::string& text, const std::string& wher
       const Eigen::Vector3d axis = Vector3(balls[i], "axis_in_cam", w);
       if (std::abs(axis.norm() - 1.0) > 1e-6)
         throw InputError(w + ": axis_in_cam is not a unit vector");
-      b.axis_in_cam = axis.normalized();
+      // Normalised only when it is not already a unit vector to rounding:
+      // normalizing a unit vector can change its last bits, and a written
+      // calibration must read back as itself.
+      b.axis_in_cam =
+          std::abs(axis.squaredNorm() - 1.0) <= 8 * std::numeric_limits<double>::epsilon()
+              ? axis
+              : axis.normalized();
       b.eps = Number(balls[i], "eps", w);
       if (balls[i].contains("radius_mm")) b.radius_mm = Number(balls[i], "radius_mm", w);
       if (balls[i].contains("photo")) {

@@ -2,6 +2,7 @@
 
 #include <filesystem>
 #include <fstream>
+#include <random>
 
 #include <gtest/gtest.h>
 #include <opencv2/core.hpp>
@@ -36,6 +37,22 @@ TEST(CalibrationTest, JsonRoundTrip) {
   EXPECT_NEAR((back.balls[0].axis_in_cam - c.balls[0].axis_in_cam).norm(), 0, kJsonRoundTripTol);
   EXPECT_NEAR(back.balls[0].eps, 0.05, kJsonRoundTripTol);
   EXPECT_EQ(back.model_chosen, "known intrinsics");
+}
+
+// A written calibration reads back as itself, to the bit: normalising an
+// axis that is already a unit vector changes its last bits for about a
+// quarter of all axes (found by fuzz/fuzz_targets.cc).
+TEST(CalibrationTest, WrittenCalibrationReadsBackAsItself) {
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  for (int i = 0; i < 200; ++i) {
+    Calibration c = Sample();
+    Eigen::Vector3d axis(u(rng), u(rng), 1.0 + u(rng));
+    axis *= (1.0 + 1e-8 * u(rng)) / axis.norm();  // as a hand-edited file might hold
+    c.balls[0].axis_in_cam = axis;
+    const std::string written = CalibrationToJson(CalibrationFromJson(CalibrationToJson(c), "a"));
+    ASSERT_EQ(CalibrationToJson(CalibrationFromJson(written, "b")), written) << i;
+  }
 }
 
 TEST(CalibrationTest, AcceptsARenderTruthFile) {

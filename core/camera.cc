@@ -10,33 +10,85 @@
 namespace mb {
 namespace {
 
-// Derivative of the radial distortion r * (1 + k1 r^2 + k2 r^4 + k3 r^6)
-// with respect to r.
-double RadialSlope(double r, double k1, double k2, double k3) {
-  const double r2 = r * r;
-  return 1.0 + r2 * (3.0 * k1 + r2 * (5.0 * k2 + r2 * 7.0 * k3));
+// Jacobian of the distortion map (x, y) -> (xd, yd) at (x, y); d = k1, k2,
+// p1, p2, k3.
+Eigen::Matrix2d DistortionJacobian(const double* d, double x, double y) {
+  const double k1 = d[0], k2 = d[1], p1 = d[2], p2 = d[3], k3 = d[4];
+  const double r2 = x * x + y * y;
+  const double radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
+  const double dradial_dr2 = k1 + r2 * (2.0 * k2 + r2 * 3.0 * k3);
+  Eigen::Matrix2d jac;
+  jac(0, 0) = radial + 2.0 * x * x * dradial_dr2 + 2.0 * p1 * y + 6.0 * p2 * x;
+  jac(0, 1) = 2.0 * x * y * dradial_dr2 + 2.0 * p1 * x + 2.0 * p2 * y;
+  jac(1, 0) = jac(0, 1);
+  jac(1, 1) = radial + 2.0 * y * y * dradial_dr2 + 6.0 * p1 * y + 2.0 * p2 * x;
+  return jac;
 }
 
-// The first radius at which the radial distortion stops increasing, or
-// infinity. Scanned up to r = 20 (87 degrees off-axis), then bisected.
-double FoldOverRadius(double k1, double k2, double k3) {
-  if (k1 == 0.0 && k2 == 0.0 && k3 == 0.0) return std::numeric_limits<double>::infinity();
+// The radius of the largest disc (in normalised coordinates) on which the
+// distortion map is locally invertible (its Jacobian determinant positive),
+// or infinity. Without tangential terms the determinant is
+// radial * d(r radial)/dr, so this is where the radial part stops increasing;
+// tangential terms (p1, p2) make some directions fold over sooner (the image
+// of two rays then coincides and undistortion has two answers, found by
+// fuzz/fuzz_targets.cc). Scanned along rays up to r = 20 (87 degrees
+// off-axis), then bisected.
+double FoldOverRadius(const double* d) {
+  if (std::all_of(d, d + 5, [](double v) { return v == 0.0; })) {
+    return std::numeric_limits<double>::infinity();
+  }
   constexpr double kMaxRadius = 20.0;
-  constexpr int kSteps = 20000;
-  double prev = 0.0;
-  for (int i = 1; i <= kSteps; ++i) {
-    const double r = kMaxRadius * i / kSteps;
-    if (RadialSlope(r, k1, k2, k3) <= 0.0) {
+  const bool radial_only = d[2] == 0.0 && d[3] == 0.0;
+  const int steps = radial_only ? 20000 : 2000;
+  // The first radius along direction phi where the determinant is not
+  // positive, if below `limit`; otherwise `limit`.
+  auto fold_along = [&](double phi, double limit) {
+    const double c = std::cos(phi), s = std::sin(phi);
+    auto folds = [&](double r) { return !(DistortionJacobian(d, r * c, r * s).determinant() > 0); };
+    double prev = 0.0;
+    for (int i = 1; i <= steps; ++i) {
+      const double r = std::min(limit, kMaxRadius * i / steps);
+      if (!folds(r)) {
+        if (r >= limit) return limit;
+        prev = r;
+        continue;
+      }
       double lo = prev, hi = r;
-      for (int k = 0; k < 100; ++k) {
+      for (int b = 0; b < 100 && hi - lo > 1e-16 * hi; ++b) {
         const double mid = 0.5 * (lo + hi);
-        (RadialSlope(mid, k1, k2, k3) > 0.0 ? lo : hi) = mid;
+        (folds(mid) ? hi : lo) = mid;
       }
       return lo;
     }
-    prev = r;
+    return limit;
+  };
+  const double infinity = std::numeric_limits<double>::infinity();
+  if (radial_only) return fold_along(0.0, infinity);
+  // 72 directions, then a golden-section search for the minimum between the
+  // neighbours of the best one (the grid alone missed it by 0.1 %).
+  constexpr int kDirections = 72;
+  constexpr double kStep = 2.0 * M_PI / kDirections;
+  double fold = infinity, best_phi = 0.0;
+  for (int k = 0; k < kDirections; ++k) {
+    const double r = fold_along(k * kStep, fold);
+    if (r < fold) fold = r, best_phi = k * kStep;
   }
-  return std::numeric_limits<double>::infinity();
+  if (!std::isfinite(fold)) return fold;
+  const double golden = 0.5 * (std::sqrt(5.0) - 1.0);
+  double lo = best_phi - kStep, hi = best_phi + kStep;
+  double x1 = hi - golden * (hi - lo), x2 = lo + golden * (hi - lo);
+  double f1 = fold_along(x1, infinity), f2 = fold_along(x2, infinity);
+  for (int i = 0; i < 60; ++i) {
+    if (f1 < f2) {
+      hi = x2, x2 = x1, f2 = f1;
+      x1 = hi - golden * (hi - lo), f1 = fold_along(x1, infinity);
+    } else {
+      lo = x1, x1 = x2, f1 = f2;
+      x2 = lo + golden * (hi - lo), f2 = fold_along(x2, infinity);
+    }
+    fold = std::min({fold, f1, f2});
+  }
+  return fold;
 }
 
 }  // namespace
@@ -67,7 +119,7 @@ Camera::Camera(int width_px, int height_px, double fx_px, double fy_px, double c
   if (!error.empty()) internal::CheckFailed(__FILE__, __LINE__, "invalid camera: " + error);
   params_ = {fx_px,         fy_px,         cx_px,         cy_px,        distortion[0],
              distortion[1], distortion[2], distortion[3], distortion[4]};
-  max_normalized_radius_ = FoldOverRadius(distortion[0], distortion[1], distortion[4]);
+  max_normalized_radius_ = FoldOverRadius(params_.data() + 4);
 }
 
 Camera Camera::FromHorizontalFov(int width_px, int height_px, double hfov_deg) {
@@ -95,11 +147,12 @@ bool Camera::Undistort(const Eigen::Vector2d& distorted, Eigen::Vector2d* undist
     return true;
   }
   const double* d = params_.data() + 4;
-  const double k1 = d[0], k2 = d[1], p1 = d[2], p2 = d[3], k3 = d[4];
-  // Start from the inverse of the radial part alone, by bisection: it is
-  // increasing on [0, fold-over radius]. Newton from the distorted point
-  // itself starts beyond the fold-over under strong pincushion distortion
-  // (radius 5.1 for 1.7) and wanders off (found by fuzz/fuzz_targets.cc).
+  const double k1 = d[0], k2 = d[1], k3 = d[4];
+  // Start from the inverse of the radial part alone, by bisection (it is
+  // increasing on [0, fold-over radius] when the tangential terms are zero,
+  // and they are small). Newton from the distorted point itself starts beyond
+  // the fold-over under strong pincushion distortion (radius 5.1 for 1.7) and
+  // wanders off (found by fuzz/fuzz_targets.cc).
   Eigen::Vector2d p = distorted;
   const double rd = distorted.norm();
   if (rd > 0.0) {
@@ -127,16 +180,7 @@ bool Camera::Undistort(const Eigen::Vector2d& distorted, Eigen::Vector2d* undist
       *undistorted = p;
       return true;
     }
-    // Jacobian of the distortion map at p.
-    const double x = p.x(), y = p.y();
-    const double r2 = x * x + y * y;
-    const double radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
-    const double dradial_dr2 = k1 + r2 * (2.0 * k2 + r2 * 3.0 * k3);
-    Eigen::Matrix2d jac;
-    jac(0, 0) = radial + 2.0 * x * x * dradial_dr2 + 2.0 * p1 * y + 6.0 * p2 * x;
-    jac(0, 1) = 2.0 * x * y * dradial_dr2 + 2.0 * p1 * x + 2.0 * p2 * y;
-    jac(1, 0) = 2.0 * x * y * dradial_dr2 + 2.0 * p1 * x + 2.0 * p2 * y;
-    jac(1, 1) = radial + 2.0 * y * y * dradial_dr2 + 6.0 * p1 * y + 2.0 * p2 * x;
+    const Eigen::Matrix2d jac = DistortionJacobian(d, p.x(), p.y());
     const double det = jac.determinant();
     if (!(std::abs(det) > 1e-12)) return false;
     Eigen::Vector2d step = jac.inverse() * residual;

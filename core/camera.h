@@ -14,14 +14,16 @@
 //     u  = fx xd + cx,  v = fy yd + cy
 //
 // Distortion polynomials fold over beyond some radius (for k1 < 0 the image of
-// a wide ray comes back inwards). The model is only used inside the radius
-// where the radial part is still increasing (`max_normalized_radius()`); rays
-// beyond it are reported as not imaged instead of being sent to a wrong pixel.
+// a wide ray comes back inwards; tangential terms make some directions fold
+// sooner). The model is only used inside the largest disc on which the map is
+// locally invertible (`max_normalized_radius()`); rays beyond it are reported
+// as not imaged instead of being sent to a wrong pixel, and pixels whose only
+// preimage lies beyond it have no ray.
 //
 // Undistortion (pixel -> ray) is Newton's method on the 2x2 distortion map,
-// started at the distorted point and stopped when the distortion of the
-// estimate reproduces the pixel to kUndistortTolerance in normalised units
-// (1e-13, i.e. below 1e-9 px for focal lengths under 1e4 px).
+// started at the inverse of the radial part and stopped when the distortion
+// of the estimate reproduces the pixel to kUndistortTolerance in normalised
+// units (1e-13, i.e. below 1e-9 px for focal lengths under 1e4 px).
 
 #include <array>
 #include <cmath>
@@ -95,8 +97,10 @@ class Camera {
   }
   const std::array<double, kCameraNumParams>& params() const { return params_; }
   bool has_distortion() const;
-  // Largest normalised radius sqrt(x^2 + y^2) inside which the radial
-  // distortion is monotonic (infinity without distortion).
+  // Largest normalised radius sqrt(x^2 + y^2) inside which the distortion map
+  // is locally invertible (its Jacobian determinant positive; without
+  // tangential terms: the radial part increasing). Infinity without
+  // distortion.
   double max_normalized_radius() const { return max_normalized_radius_; }
 
   // Pixel of a ray (any length) in the camera frame. False if the ray is not

@@ -3,6 +3,7 @@
 #include <random>
 
 #include <gtest/gtest.h>
+#include <Eigen/Geometry>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/core.hpp>
 
@@ -15,6 +16,9 @@ constexpr double kRoundTripTolPx = 1e-8;
 // OpenCV's own projectPoints works in double; its result should agree to
 // round-off on pixel coordinates of magnitude ~1e3.
 constexpr double kOpenCvAgreementTolPx = 1e-9;
+// Ray round trips: the undistortion tolerance (1e-13 normalised) divided by
+// the smallest slope of the distortion map near its fold-over, with margin.
+constexpr double kRayRoundTripTolRad = 1e-9;
 
 Camera TestCamera(const std::array<double, 5>& dist) {
   return Camera(1920, 1080, 1500.0, 1490.0, 955.3, 541.7, dist);
@@ -88,6 +92,33 @@ TEST(CameraTest, FoldOverRadiusRejectsRaysBeyondIt) {
   Eigen::Vector2d px;
   EXPECT_TRUE(cam.PixelFromRay({1.1, 0.0, 1.0}, &px));
   EXPECT_FALSE(cam.PixelFromRay({1.2, 0.0, 1.0}, &px));
+}
+
+// Tangential terms make some directions fold over before the radial part
+// does; two rays then share a pixel and undistortion can return the wrong one
+// (found by fuzz/fuzz_targets.cc: 0.037 rad off). Inside the reported radius
+// every ray must come back as itself.
+TEST(CameraTest, TangentialTermsFoldSoonerAndRoundTripsHoldInside) {
+  const std::array<double, 5> dist{-0.45, 0.05, 0.01, -0.008, 0.0};
+  const Camera cam(2000, 2000, 800, 800, 1000, 1000, dist);
+  const Camera radial_only(2000, 2000, 800, 800, 1000, 1000, {dist[0], dist[1], 0, 0, dist[4]});
+  EXPECT_LT(cam.max_normalized_radius(), radial_only.max_normalized_radius());
+  // Polar grid out to just inside the reported radius.
+  double worst_rad = 0.0;
+  for (int i = 1; i <= 200; ++i) {
+    const double r = cam.max_normalized_radius() * (1.0 - 1e-3) * i / 200.0;
+    for (int k = 0; k < 360; ++k) {
+      const double phi = 2.0 * M_PI * k / 360.0;
+      const Eigen::Vector3d ray(r * std::cos(phi), r * std::sin(phi), 1.0);
+      Eigen::Vector2d px;
+      ASSERT_TRUE(cam.PixelFromRay(ray, &px));
+      Eigen::Vector3d back;
+      ASSERT_TRUE(cam.RayFromPixel(px, &back)) << "r " << r << " phi " << phi;
+      const Eigen::Vector3d u = ray.normalized();
+      worst_rad = std::max(worst_rad, std::atan2(u.cross(back).norm(), u.dot(back)));
+    }
+  }
+  EXPECT_LT(worst_rad, kRayRoundTripTolRad);
 }
 
 TEST(CameraTest, RaysBehindTheCameraAreNotImaged) {

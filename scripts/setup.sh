@@ -83,6 +83,9 @@ fi
 if command -v ccache >/dev/null; then
   cmake_args+=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache -DCMAKE_C_COMPILER_LAUNCHER=ccache)
   export CCACHE_BASEDIR="$PWD"
+  # The debug builds (-g1) would otherwise hash the working directory too, and
+  # miss the cache from every fresh clone.
+  export CCACHE_NOHASHDIR=1
 fi
 if [[ ! -f $build_dir/build.ninja ]]; then
   cmake -S . -B "$build_dir" -G Ninja "${cmake_args[@]}"
