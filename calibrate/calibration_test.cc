@@ -74,6 +74,7 @@ TEST(CalibrationTest, MalformedOrAbsurdValuesNameTheProblem) {
     return std::string("no error");
   };
   EXPECT_NE(message("{not json").find("not valid JSON"), std::string::npos);
+  EXPECT_NE(message(R"({"image": {"width": 1e999}})").find("not valid JSON"), std::string::npos);
   EXPECT_NE(message("{}").find("needs 'image'"), std::string::npos);
   const std::string head =
       R"({"image": {"width": 640, "height": 480}, "camera": {"fx": FX, "fy": 500, "cx": 320,

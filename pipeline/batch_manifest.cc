@@ -117,7 +117,7 @@ ManifestEntry ParseJsonLine(const std::string& line_text) {
   json j;
   try {
     j = json::parse(line_text);
-  } catch (const json::parse_error& e) {
+  } catch (const json::exception& e) {  // parse_error, or out_of_range for 1e999
     throw InputError(std::string("not valid JSON: ") + e.what());
   }
   if (!j.is_object()) throw InputError("a line must be a JSON object");

@@ -689,7 +689,7 @@ Scene SceneFromJsonText(const std::string& text, const std::string& source_name)
   Json json;
   try {
     json = Json::parse(text);
-  } catch (const Json::parse_error& e) {
+  } catch (const Json::exception& e) {  // parse_error, or out_of_range for 1e999
     throw InputError(source_name + ": not valid JSON: " + e.what());
   }
   return SceneFromJson(json, source_name);

@@ -145,6 +145,9 @@ TEST(SceneJsonTest, RejectsUnknownFieldsAndWrongTypes) {
   ExpectJsonError(R"({"format": "something-else"})", "format: must be");
   ExpectJsonError(R"({"version": 2})", "version: this program reads version 1");
   ExpectJsonError(R"({"camera": {"fx": 100,)", "scene.json: not valid JSON");
+  // A number too large for a double is not a parse error to nlohmann::json
+  // but out_of_range (found by fuzz/fuzz_targets.cc: it escaped as a crash).
+  ExpectJsonError(R"({"camera": {"fx": 2e811954}})", "scene.json: not valid JSON");
   ExpectJsonError(R"([1, 2])", "must be an object");
 }
 

@@ -238,6 +238,9 @@ TEST(ManifestTest, BadLinesAreRejectedNamingTheLine) {
   const std::string ok = "{\"id\": \"ok\", \"photos\": \"a.jpg\"}\n";
   const std::vector<Case> cases = {
       {"m.jsonl", ok + "{\"id\": \"x\", \"photos\": \n", "m.jsonl:2: not valid JSON"},
+      {"m.jsonl",
+       ok + "{\"id\": \"x\", \"photos\": \"a.jpg\", \"options\": {\"exposure\": 1e999}}\n",
+       "m.jsonl:2: not valid JSON"},
       {"m.jsonl", ok + "[1, 2]\n", "m.jsonl:2: a line must be a JSON object"},
       {"m.jsonl", ok + "{\"photos\": \"a.jpg\"}\n", "m.jsonl:2: no id"},
       {"m.jsonl", ok + "{\"id\": \"x\"}\n", "m.jsonl:2: capture 'x' has no photos"},
