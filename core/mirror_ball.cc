@@ -81,9 +81,13 @@ MirrorBall MirrorBall::FromCenter(const Eigen::Vector3d& center_in_cam, double r
 }
 
 Eigen::Vector3d MirrorBall::PerpendicularUnit(const Eigen::Vector3d& v, double* sin_angle) const {
-  // |v x a| is accurate for small angles, where 1 - (v.a)^2 is not.
-  *sin_angle = v.cross(axis_).norm();
-  const Eigen::Vector3d perp = v - v.dot(axis_) * axis_;
+  // |v x a| is accurate for small angles, where 1 - (v.a)^2 is not. And
+  // a x (v x a), v's component perpendicular to a, is perpendicular to a to
+  // rounding even when v is nearly parallel to a; v - (v.a) a cancels there
+  // and was 1e-7 off perpendicular at 1e-9 rad (found by fuzz/fuzz_targets.cc).
+  const Eigen::Vector3d v_cross_a = v.cross(axis_);
+  *sin_angle = v_cross_a.norm();
+  const Eigen::Vector3d perp = axis_.cross(v_cross_a);
   const double norm = perp.norm();
   if (!(norm > 0.0)) return e1_;
   return perp / norm;

@@ -14,6 +14,8 @@ namespace {
 
 // Double round-off on unit vectors and angles of order 1.
 constexpr double kRoundOffRad = 1e-13;
+// Norm of a computed unit vector: a few ulps.
+constexpr double kUnitNormTol = 1e-15;
 // pixel -> direction -> pixel is well conditioned everywhere, including the
 // rim (the forward solve has slope >= 1): round-off on pixel coordinates of
 // order 1e3 amplified by at most ~1e3 in the undistortion and solve.
@@ -268,6 +270,30 @@ TEST(MirrorBallTest, BlindConeBoundaryAndCentre) {
     const MirrorBall::RayHit hit = ball.ReflectRay(axis);
     ASSERT_TRUE(hit.hits_ball);
     EXPECT_NEAR(AngleBetween(hit.dir_in_cam, -axis), 0.0, kRoundOffRad);
+  }
+}
+
+// Near the axis the reflected direction and the view direction of a
+// direction stay unit vectors to rounding: the component perpendicular to the
+// axis was computed with cancellation and came out 1e-7 off perpendicular 1e-9
+// rad from the axis (found by fuzz/fuzz_targets.cc).
+TEST(MirrorBallTest, DirectionsNearTheAxisStayUnitVectors) {
+  const MirrorBall ball(Eigen::Vector3d(0.31, -0.17, 0.93).normalized(), 1e-6);
+  Eigen::Vector3d e1, e2;
+  e1 = ball.axis_in_cam().unitOrthogonal();
+  e2 = ball.axis_in_cam().cross(e1);
+  for (double beta = 5e-7; beta > 1e-15; beta *= 0.1) {
+    for (int k = 0; k < 16; ++k) {
+      const double phi = 2.0 * M_PI * k / 16;
+      const Eigen::Vector3d ray = std::cos(beta) * ball.axis_in_cam() +
+                                  std::sin(beta) * (std::cos(phi) * e1 + std::sin(phi) * e2);
+      const MirrorBall::RayHit hit = ball.ReflectRay(ray);
+      ASSERT_TRUE(hit.hits_ball) << beta;
+      EXPECT_NEAR(hit.dir_in_cam.norm(), 1.0, kUnitNormTol) << beta << " " << phi;
+      const MirrorBall::DirView view = ball.ViewDirection(hit.dir_in_cam);
+      ASSERT_EQ(view.visibility, Visibility::kVisible);
+      EXPECT_NEAR(view.ray_in_cam.norm(), 1.0, kUnitNormTol) << beta << " " << phi;
+    }
   }
 }
 
