@@ -528,7 +528,7 @@ void WriteImage(const std::string& path, const Image& image, const WriteOptions&
     // Beyond the half range a value would be stored as infinity.
     auto outside = [](float v) { return !(std::abs(v) <= kHalfMax); };
     if (std::any_of(image.pixels.begin(), image.pixels.end(), outside)) {
-      pixels = image.pixels;
+      pixels.assign(image.pixels.begin(), image.pixels.end());
       for (float& v : pixels) {
         if (std::isnan(v)) v = 0.0f;
         v = std::clamp(v, -kHalfMax, kHalfMax);

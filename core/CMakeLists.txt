@@ -1,5 +1,5 @@
 mb_add_library(mb_core
-  SRCS camera.cc file_util.cc frames.cc image.cc mirror_ball.cc outline.cc progress.cc
+  SRCS camera.cc file_util.cc frames.cc image.cc large_pages.cc mirror_ball.cc outline.cc progress.cc
        reflectance.cc
   PUBLIC_DEPS Eigen3::Eigen)
 

@@ -12,17 +12,21 @@
 #include <vector>
 
 #include "core/check.h"
+#include "core/large_pages.h"
 
 namespace mb {
 
 enum class Encoding { kLinear, kSrgb };
+
+// Pixel storage: a std::vector on large pages (core/large_pages.h).
+using PixelBuffer = std::vector<float, LargePageAllocator<float>>;
 
 struct Image {
   int width = 0;
   int height = 0;
   int channels = 0;
   Encoding encoding = Encoding::kLinear;
-  std::vector<float> pixels;  // width * height * channels values.
+  PixelBuffer pixels;  // width * height * channels values.
 
   Image() = default;
   Image(int width_px, int height_px, int num_channels, Encoding enc = Encoding::kLinear)
