@@ -180,5 +180,64 @@ TEST(UnwrapJobCli, SummaryLineNamesTheStages) {
   EXPECT_EQ(quiet.err, "");
 }
 
+// The target of issue 7 at the level of the map, through the whole main job
+// (detect, fit, merge, unwrap): a rendered 5-exposure 8-bit JPEG bracket of a
+// real HDR environment with a sun (clipped in all but the darkest frame), sRGB
+// response, noise, and the camera moving by up to 3 px between frames.
+// Nothing is given but the photos and the focal length, which a camera writes
+// into EXIF (the renderer does not) and a centred ball cannot determine
+// (calibrate/camera_fit_test.cc); with the default assumed focal length this
+// render comes out 12 % off. capture/bracket_test.cc checks the merged photo
+// against the truth (and the sun's energy); this checks the lat-long.
+// Median relative radiance error over valid directions (issue 7: 3 %).
+constexpr double kBracketLatLongMedianRelTarget = 0.03;
+
+TEST(UnwrapJobCli, RenderedJpegBracketUnwrapsToTheTruth) {
+  const std::string dir = testing::FreshTempDir("unwrap_job_bracket");
+  synth::Scene s;
+  s.image = {720, 720};
+  s.camera.fx_px = s.camera.fy_px = 3000;
+  s.camera.cx_px = s.camera.cy_px = 359.5;
+  s.ball.center_in_cam = Eigen::Vector3d(0.04, -0.03, 10.0);  // about 300 px in radius
+  s.env.source = synth::EnvSource::kFile;
+  s.env.file = std::string(MB_TEST_DATA_DIR) + "/hdri/sunrise.exr";
+  // A grey backdrop, mid-grey in the middle frame (behind the ball, the
+  // environment itself would make the outline invisible).
+  s.background.kind = synth::BackgroundKind::kConstant;
+  s.background.rgb = Eigen::Vector3d(30, 30, 30);
+  s.sensor.exposure_times_s = {1.0 / 16384, 1.0 / 2048, 1.0 / 256, 1.0 / 32, 1.0 / 4};  // 3 EV
+  s.sensor.frame_offsets_px = {{-1.4, 0.8}, {0.9, -1.1}, {0, 0}, {2.2, 1.3}, {0.6, -2.9}};
+  s.sensor.noise.photons_at_full_scale = 20000;
+  s.sensor.noise.read_sigma = 0.0005;
+  s.sensor.seed = 11;
+  s.sensor.jpeg_quality = 95;
+  s.render.supersample = 2;
+  const synth::RenderResult r = synth::Render(s);
+  const synth::WrittenRender written = synth::WriteRender(s, r, dir + "/bracket.jpg");
+  ASSERT_EQ(written.image_paths.size(), 5u);
+
+  std::vector<std::string> args = {"unwrap"};
+  for (const std::string& p : written.image_paths) args.push_back(p);
+  for (const std::string& a :
+       {std::string("--out"), dir + "/out", std::string("--quiet"), std::string("--no-preview"),
+        std::string("--no-cube"), std::string("--focal-px"), std::string("3000")}) {
+    args.push_back(a);
+  }
+  const auto run = testing::RunMirrorball(args);
+  ASSERT_EQ(run.exit_status, kExitOk) << run.err;
+  const auto v =
+      testing::RunMirrorball({"validate", "--truth", written.truth_path, "--map",
+                              dir + "/out/latlong.exr", "--json", dir + "/v.json", "-q"});
+  ASSERT_EQ(v.exit_status, kExitOk) << v.err;
+  std::ifstream in(dir + "/v.json");
+  const json val = json::parse(in);
+  const json& rel = val["map"]["radiometric"]["relative_error"];
+  const double median = rel["weighted_median"];
+  std::cout << "rendered JPEG bracket, whole main job, lat-long: median relative error " << median
+            << ", p95 " << rel["weighted_p95"].get<double>() << "\n";
+  RecordProperty("weighted_median_relative_error", std::to_string(median));
+  EXPECT_LT(median, kBracketLatLongMedianRelTarget);
+}
+
 }  // namespace
 }  // namespace mb
