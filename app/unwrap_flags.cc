@@ -64,6 +64,12 @@ void AddUnwrapFlags(CLI::App* cmd, UnwrapFlags* f) {
                   "Bracket: auto (default: linear for float files, else recovered with "
                   "Debevec-Malik), linear, srgb, debevec or robertson");
   cmd->add_flag("--no-align", f->no_align, "Bracket: do not align the frames (tripod)");
+  cmd->add_option("--mask", opt->mask_path,
+                  "Image the size of the photo: where it is white (above half), photo pixels "
+                  "get no weight in the maps (paint out the stand, the photographer)");
+  cmd->add_option("--mask-camera", opt->mask_camera_deg,
+                  "Give alpha 0 to directions within this many degrees of the direction back to "
+                  "the camera (the camera and the photographer; default 0 = none)");
   cmd->add_flag("--density", opt->unwrap.density_channel,
                 "Add a channel D: photo pixels per steradian");
   cmd->add_option("--format", f->format, "exr (half, default), exr-float or hdr");

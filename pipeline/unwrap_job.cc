@@ -16,9 +16,11 @@
 #include "capture/image_io.h"
 #include "core/error.h"
 #include "core/file_util.h"
+#include "core/frames.h"
 #include "core/outline.h"
 #include "core/progress.h"
 #include "mapgen/cube_layout.h"
+#include "mapgen/projection.h"
 #include "mapgen/reflectance_correction.h"
 #include "mb/version.h"
 
@@ -118,6 +120,30 @@ MergedBracket MergeBracketOnBall(const UnwrapJobOptions& options, ImageMetadata*
 
 }  // namespace
 
+// Where the outline was not seen (the stand, the frame edge, an occluder):
+// the gaps of at least kMinGapDeg between the azimuths of the edge points
+// used by the fit, as [from, to] in degrees around the ellipse centre (0 =
+// +x, increasing towards +y, i.e. clockwise on screen).
+json HiddenOutlineSectors(const DetectedBall& d) {
+  constexpr double kMinGapDeg = 10.0;
+  std::vector<double> az;
+  for (const Eigen::Vector2d& p : d.edge_points_px) {
+    const Eigen::Vector2d v = p - d.ellipse.center_px;
+    double a = std::atan2(v.y(), v.x()) * 180.0 / M_PI;
+    if (a < 0) a += 360.0;
+    az.push_back(a);
+  }
+  json sectors = json::array();
+  if (az.empty()) return sectors;
+  std::sort(az.begin(), az.end());
+  for (size_t i = 0; i < az.size(); ++i) {
+    const double from = az[i];
+    const double to = i + 1 < az.size() ? az[i + 1] : az[0] + 360.0;
+    if (to - from >= kMinGapDeg) sectors.push_back({from, to >= 360.0 ? to - 360.0 : to});
+  }
+  return sectors;
+}
+
 std::string UnwrapJobOptions::ValidationError() const {
   if (photos.empty()) return "no photo given";
   if (!bracket.exposures_s.empty() && bracket.exposures_s.size() != photos.size()) {
@@ -145,6 +171,9 @@ std::string UnwrapJobOptions::ValidationError() const {
     return "--cube-layout must be strip, hcross, vcross or faces (got '" + cube_layout + "')";
   }
   if (!latlong && !cube && angular_size == 0 && sphere_size == 0) return "no map requested";
+  if (!(mask_camera_deg >= 0.0 && mask_camera_deg <= 90.0)) {
+    return "--mask-camera must be an angle in degrees from 0 to 90";
+  }
   return unwrap.ValidationError();
 }
 
@@ -248,6 +277,62 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
     photo_mask = merged->mask;
     unwrap.photo_mask = &photo_mask;
   }
+  const size_t num_photo_pixels = static_cast<size_t>(photo.image.width) * photo.image.height;
+  auto mask_pixel = [&](size_t i) {
+    if (photo_mask.empty()) photo_mask.assign(num_photo_pixels, kPhotoMaskOk);
+    const bool was_ok = photo_mask[i] != kPhotoMaskInvalid;
+    photo_mask[i] = kPhotoMaskInvalid;
+    unwrap.photo_mask = &photo_mask;
+    return was_ok;
+  };
+  // The user's mask (the stand, the photographer, anything not wanted).
+  std::int64_t user_masked_pixels = 0;
+  if (!options.mask_path.empty()) {
+    const LoadedImage m = ReadImage(options.mask_path, options.read);
+    if (m.image.width != photo.image.width || m.image.height != photo.image.height) {
+      throw InputError(options.mask_path + ": the mask is " + std::to_string(m.image.width) +
+                       " x " + std::to_string(m.image.height) + ", but " + photo_path + " is " +
+                       std::to_string(photo.image.width) + " x " +
+                       std::to_string(photo.image.height));
+    }
+    for (int y = 0; y < m.image.height; ++y) {
+      for (int x = 0; x < m.image.width; ++x) {
+        const float v = m.image.at(x, y, 0);
+        if (v > 0.5f) user_masked_pixels += mask_pixel(static_cast<size_t>(y) * m.image.width + x);
+      }
+    }
+  }
+  // The camera and the photographer: the photo pixels whose reflection lies
+  // within mask_camera_deg of the direction back to the camera. They sit
+  // around the ball's image centre, inside the image of the incidence angle
+  // theta = mask_camera_deg / 2 (alpha = 2 theta - beta, beta >= 0) plus a
+  // margin; only that box is visited.
+  std::int64_t camera_masked_pixels = 0;
+  const Eigen::Vector3d to_camera_in_cam = -ball.axis_in_cam();
+  if (options.mask_camera_deg > 0.0 && ellipse) {
+    const double cos_limit = std::cos(options.mask_camera_deg * M_PI / 180.0);
+    const double reach_px =
+        radius_px * std::min(1.0, std::sin(0.5 * options.mask_camera_deg * M_PI / 180.0 +
+                                           ball.angular_radius_rad())) +
+        2.0;
+    Eigen::Vector2d centre_px;
+    if (!calib.camera.PixelFromRay(ball.axis_in_cam(), &centre_px)) centre_px = ellipse->center_px;
+    const int x0 = std::max(0, static_cast<int>(std::floor(centre_px.x() - reach_px)));
+    const int x1 =
+        std::min(photo.image.width - 1, static_cast<int>(std::ceil(centre_px.x() + reach_px)));
+    const int y0 = std::max(0, static_cast<int>(std::floor(centre_px.y() - reach_px)));
+    const int y1 =
+        std::min(photo.image.height - 1, static_cast<int>(std::ceil(centre_px.y() + reach_px)));
+    for (int y = y0; y <= y1; ++y) {
+      for (int x = x0; x <= x1; ++x) {
+        Eigen::Vector3d ray;
+        if (!calib.camera.RayFromPixel(Eigen::Vector2d(x, y), &ray)) continue;
+        const MirrorBall::RayHit hit = ball.ReflectRay(ray);
+        if (!hit.hits_ball || hit.dir_in_cam.dot(to_camera_in_cam) < cos_limit) continue;
+        camera_masked_pixels += mask_pixel(static_cast<size_t>(y) * photo.image.width + x);
+      }
+    }
+  }
   RimBandChoice rim;
   rim.band_deg = unwrap.rim_band_deg;
   rim.reason = "the orthographic mapping has no rim band";
@@ -276,6 +361,7 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
   CheckWritable(options.out_dir);
   std::vector<fs::path> inputs_abs;
   for (const std::string& p : options.photos) inputs_abs.push_back(fs::weakly_canonical(p, ec));
+  if (!options.mask_path.empty()) inputs_abs.push_back(fs::weakly_canonical(options.mask_path, ec));
 
   MapWriteOptions write;
   write.format = options.format;
@@ -455,6 +541,31 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
     one.balls.push_back(d);
     WritePreview(overlay.string(), DrawDetectOverlay(photo.image, one), 0.0);
     result.written.push_back(overlay.string());
+  }
+  {
+    // What the ball shows that is not the environment.
+    const Eigen::Vector3d to_camera_out = unwrap.rotation * WorldFromCam() * to_camera_in_cam;
+    json camera = {
+        {"direction_in_output", {to_camera_out.x(), to_camera_out.y(), to_camera_out.z()}},
+        {"note", "the camera and the photographer appear around this direction"},
+        {"masked_within_deg", options.mask_camera_deg},
+        {"photo_pixels_masked", camera_masked_pixels}};
+    if (options.latlong) {
+      const LatLongProjection proj(latlong_width, latlong_width / 2);
+      const Eigen::Vector2d px = proj.PixelFromDir(to_camera_out);
+      camera["latlong_px"] = {px.x(), px.y()};
+    }
+    json occlusions = {
+        {"camera", camera},
+        {"user_mask", {{"file", options.mask_path}, {"photo_pixels_masked", user_masked_pixels}}}};
+    if (fitted) {
+      occlusions["outline_hidden_deg"] = HiddenOutlineSectors(fitted->detection);
+      occlusions["outline_note"] =
+          "azimuths (0 = +x, towards +y) around the ball's centre where its outline was not "
+          "seen: the frame edge, the stand or an occluder; a stand shows in the ball next to "
+          "where it hides the outline (mask it with --mask)";
+    }
+    report["occlusions"] = occlusions;
   }
   report["ball_image"] = {{"equivalent_radius_px", radius_px}};
   if (ellipse) {

@@ -52,6 +52,16 @@ struct UnwrapJobOptions {
   // No progress bar (drawn on stderr only when it is a terminal) and no
   // summary line; errors still reach the caller as exceptions.
   bool quiet = false;
+  // What the ball reflects that is not the environment: the camera and the
+  // photographer (around the direction back to the camera), the stand.
+  // - `mask_path`: an image the size of the photo (a bracket: of its frames),
+  //   painted by the user; photo pixels where its first channel is above
+  //   half get no weight in the maps (alpha 0 where a map samples them).
+  // - `mask_camera_deg`: directions within this angle of the direction from
+  //   the ball back to the camera get alpha 0 (0 = none). The report always
+  //   says where that direction is in each map.
+  std::string mask_path;
+  double mask_camera_deg = 0.0;
   // The photo's pixel limit. NaN / infinite / transparent photo pixels are
   // masked (alpha 0 wherever a map samples them; capture/image_io.h ReadPhoto).
   ReadOptions read;

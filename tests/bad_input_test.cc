@@ -623,6 +623,33 @@ std::vector<Scenario> CalibrationScenarios() {
        },
        kExitUsage,
        {"@/calib.json", "not valid JSON"}},
+      {"MaskMissing",
+       [](const std::string& d) {
+         auto args = UnwrapWithCalibration(d, nullptr);
+         args.insert(args.end(), {"--mask", d + "/nomask.png"});
+         return args;
+       },
+       kExitUsage,
+       {"@/nomask.png", "no such file"}},
+      {"MaskOfAnotherSize",
+       [](const std::string& d) {
+         WriteOptions byte;
+         byte.format = PixelFormat::kUint8;
+         WriteImage(d + "/mask.png", Image(24, 18, 1), byte);
+         auto args = UnwrapWithCalibration(d, nullptr);
+         args.insert(args.end(), {"--mask", d + "/mask.png"});
+         return args;
+       },
+       kExitUsage,
+       {"@/mask.png: the mask is 24 x 18"}},
+      {"MaskCameraAbsurd",
+       [](const std::string& d) {
+         auto args = UnwrapWithCalibration(d, nullptr);
+         args.insert(args.end(), {"--mask-camera", "400"});
+         return args;
+       },
+       kExitUsage,
+       {"--mask-camera must be an angle"}},
       {"NotAnObject",
        [](const std::string& d) { return UnwrapWithCalibration(d, nullptr, "[1, 2, 3]"); },
        kExitUsage,

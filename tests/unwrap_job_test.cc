@@ -15,6 +15,7 @@
 #include "cli_runner.h"
 #include "core/error.h"
 #include "core/file_util.h"
+#include "mapgen/projection.h"
 #include "synth/render.h"
 #include "synth/scene.h"
 
@@ -237,6 +238,107 @@ TEST(UnwrapJobCli, RenderedJpegBracketUnwrapsToTheTruth) {
             << ", p95 " << rel["weighted_p95"].get<double>() << "\n";
   RecordProperty("weighted_median_relative_error", std::to_string(median));
   EXPECT_LT(median, kBracketLatLongMedianRelTarget);
+}
+
+// The camera and the photographer, and what the user paints out: masked
+// directions get alpha 0, the rest of the map is untouched, and the report
+// says where the camera direction is.
+constexpr double kMaskCameraDeg = 15.0;
+// Unmasked texels through the masked sampler (mapgen/unwrap.cc): the same
+// value to float round-off, then stored as half (a relative step of 2^-11).
+constexpr float kMaskedPathTol = 1e-3f;
+
+TEST(UnwrapJob, CameraConeAndUserMaskGetAlphaZero) {
+  const std::string dir = testing::FreshTempDir("unwrap_job_masks");
+  const Rendered r = RenderPhoto(dir, ".exr", 1.0);
+  UnwrapJobOptions o;
+  o.photos = {r.photo};
+  o.calib_path = r.truth;
+  o.latlong_width = 256;
+  o.cube = false;
+  o.preview = false;
+  o.quiet = true;
+  o.out_dir = dir + "/plain";
+  RunUnwrapJob(o);
+  o.out_dir = dir + "/camera";
+  o.mask_camera_deg = kMaskCameraDeg;
+  const UnwrapJobResult with_camera = RunUnwrapJob(o);
+  const Image plain = ReadImage(dir + "/plain/latlong.exr").image;
+  const Image camera = ReadImage(dir + "/camera/latlong.exr").image;
+  const json report = json::parse(ReadTextFile(with_camera.report_path));
+  const json& cam = report["occlusions"]["camera"];
+  EXPECT_GT(cam["photo_pixels_masked"].get<int>(), 0);
+  const Eigen::Vector3d to_camera(cam["direction_in_output"][0], cam["direction_in_output"][1],
+                                  cam["direction_in_output"][2]);
+  // The ball is on the optical axis and the camera looks along -Z (DESIGN.md
+  // section 2): the ball sees the camera towards +Z.
+  EXPECT_NEAR((to_camera - Eigen::Vector3d(0, 0, 1)).norm(), 0.0, 1e-9);
+  const LatLongProjection proj(256, 128);
+  int inside = 0, outside = 0;
+  for (int y = 0; y < 128; ++y) {
+    for (int x = 0; x < 256; ++x) {
+      Eigen::Vector3d d;
+      ASSERT_TRUE(proj.DirFromPixel(Eigen::Vector2d(x, y), &d));
+      const double deg = std::acos(std::clamp(d.dot(to_camera), -1.0, 1.0)) * 180.0 / M_PI;
+      if (deg < kMaskCameraDeg - 2.0) {  // a texel's footprint inside the cone
+        EXPECT_GT(plain.at(x, y, 3), 0.99f) << x << "," << y;
+        EXPECT_EQ(camera.at(x, y, 3), 0.0f) << x << "," << y;
+        ++inside;
+      } else if (deg > kMaskCameraDeg + 2.0) {
+        EXPECT_EQ(camera.at(x, y, 3), plain.at(x, y, 3)) << x << "," << y;
+        EXPECT_NEAR(camera.at(x, y, 0), plain.at(x, y, 0), kMaskedPathTol * plain.at(x, y, 0))
+            << x << "," << y;
+        ++outside;
+      }
+    }
+  }
+  EXPECT_GT(inside, 100);
+  EXPECT_GT(outside, 10000);
+
+  // A user mask over the left half of the photo.
+  const LoadedImage photo = ReadImage(r.photo);
+  Image mask(photo.image.width, photo.image.height, 1);
+  for (int y = 0; y < mask.height; ++y) {
+    for (int x = 0; x < mask.width / 2; ++x) mask.at(x, y) = 1.0f;
+  }
+  WriteOptions png;
+  png.format = PixelFormat::kUint8;
+  WriteImage(dir + "/mask.png", mask, png);
+  o.mask_camera_deg = 0.0;
+  o.mask_path = dir + "/mask.png";
+  o.out_dir = dir + "/user";
+  const UnwrapJobResult with_mask = RunUnwrapJob(o);
+  const Image user = ReadImage(dir + "/user/latlong.exr").image;
+  const json user_report = json::parse(ReadTextFile(with_mask.report_path));
+  EXPECT_EQ(user_report["occlusions"]["user_mask"]["photo_pixels_masked"].get<int>(),
+            mask.width / 2 * mask.height);
+  int valid_plain = 0, valid_user = 0;
+  for (int y = 0; y < 128; ++y) {
+    for (int x = 0; x < 256; ++x) {
+      valid_plain += plain.at(x, y, 3) > 0.0f;
+      valid_user += user.at(x, y, 3) > 0.0f;
+      if (user.at(x, y, 3) > 0.0f) {
+        EXPECT_NEAR(user.at(x, y, 1), plain.at(x, y, 1), kMaskedPathTol * plain.at(x, y, 1));
+      }
+    }
+  }
+  // Half the ball's image: about half the directions it sees.
+  EXPECT_GT(valid_user, valid_plain / 3);
+  EXPECT_LT(valid_user, 2 * valid_plain / 3);
+
+  // A mask of another size: named, nothing written.
+  Image small(10, 10, 1);
+  WriteImage(dir + "/small.png", small, png);
+  o.mask_path = dir + "/small.png";
+  o.out_dir = dir + "/bad";
+  try {
+    RunUnwrapJob(o);
+    ADD_FAILURE() << "no error";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("small.png: the mask is 10 x 10"), std::string::npos)
+        << e.what();
+  }
+  EXPECT_FALSE(fs::exists(o.out_dir));
 }
 
 }  // namespace
