@@ -1,5 +1,10 @@
 #include "app/common_options.h"
 
+#include <cerrno>
+#include <cmath>
+#include <cstdlib>
+#include <sstream>
+
 #include "core/error.h"
 
 namespace mb::app {
@@ -64,6 +69,43 @@ void ApplyCalibrateFlags(const CalibrateFlags& f, CalibrateOptions* o) {
     hint.radius_px = f.hint[2];
     o->detect.hint = hint;
   }
+}
+
+namespace {
+
+// A time in seconds: "0.004" or "1/250".
+double ParseSeconds(const std::string& all, const std::string& item) {
+  const size_t slash = item.find('/');
+  auto number = [&](const std::string& text) {
+    errno = 0;
+    char* end = nullptr;
+    const double v = std::strtod(text.c_str(), &end);
+    if (text.empty() || end != text.c_str() + text.size() || errno == ERANGE || !std::isfinite(v)) {
+      throw InputError("--exposures " + all + ": '" + item +
+                       "' is not a time in seconds (e.g. 0.004 or 1/250)");
+    }
+    return v;
+  };
+  const double v = slash == std::string::npos
+                       ? number(item)
+                       : number(item.substr(0, slash)) / number(item.substr(slash + 1));
+  if (!(v > 0.0) || !std::isfinite(v)) {
+    throw InputError("--exposures " + all + ": '" + item + "' is not a positive time");
+  }
+  return v;
+}
+
+}  // namespace
+
+std::vector<double> ParseExposures(const std::string& text) {
+  std::vector<double> times;
+  std::stringstream ss(text);
+  std::string item;
+  while (std::getline(ss, item, ',')) times.push_back(ParseSeconds(text, item));
+  if (times.empty() || text.back() == ',') {
+    throw InputError("--exposures " + text + ": expected T1,T2,... in seconds");
+  }
+  return times;
 }
 
 }  // namespace mb::app

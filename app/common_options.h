@@ -28,6 +28,10 @@ void AddCalibrateFlags(CLI::App* cmd, CalibrateFlags* flags);
 // Throws InputError for values that make no sense.
 void ApplyCalibrateFlags(const CalibrateFlags& flags, CalibrateOptions* options);
 
+// Exposure times "T1,T2,..." in seconds, each a number or a fraction
+// ("0.004", "1/250"). Throws InputError naming --exposures and the item.
+std::vector<double> ParseExposures(const std::string& text);
+
 // Adds --max-megapixels (ReadOptions::max_megapixels) for commands that read
 // photos or maps; ReadImage rejects values <= 0.
 void AddReadFlags(CLI::App* cmd, ReadOptions* options);

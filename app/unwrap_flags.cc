@@ -57,9 +57,9 @@ void AddUnwrapFlags(CLI::App* cmd, UnwrapFlags* f) {
   cmd->add_option("--reflectance", f->reflectance,
                   "Divide the ball's reflectance out of the maps: none (default), constant:R "
                   "or fresnel:n,k (chrome at 550 nm: fresnel:3.17,3.3)");
-  cmd->add_option("--exposures", opt->bracket.exposures_s,
-                  "Bracket: exposure times in s, one per photo in order (default: EXIF)")
-      ->delimiter(',');
+  cmd->add_option("--exposures", f->exposures,
+                  "Bracket: exposure times T1,T2,... in seconds (0.004 or 1/250), one per photo "
+                  "in order (default: EXIF)");
   cmd->add_option("--response", f->response,
                   "Bracket: auto (default: linear for float files, else recovered with "
                   "Debevec-Malik), linear, srgb, debevec or robertson");
@@ -88,6 +88,7 @@ UnwrapJobOptions ApplyUnwrapFlags(const UnwrapFlags& f) {
                      f.response + "')");
   }
   opt.bracket.align = !f.no_align;
+  if (!f.exposures.empty()) opt.bracket.exposures_s = ParseExposures(f.exposures);
   if (!SampleFilterFromName(f.filter, &opt.unwrap.filter)) {
     throw InputError("--filter must be nearest, bilinear or adaptive (got '" + f.filter + "')");
   }

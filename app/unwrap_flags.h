@@ -26,6 +26,7 @@ struct UnwrapFlags {
   std::string format = "exr";
   std::string reflectance = "none";
   std::string response = "auto";
+  std::string exposures;  // T1,T2,... (ParseExposures)
   bool no_align = false;
   bool no_preview = false, no_latlong = false, no_cube = false;
   CalibrateFlags calibrate;

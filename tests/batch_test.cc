@@ -300,6 +300,8 @@ TEST(ManifestTest, OptionsAreCheckedByTheUnwrapFlagParserNamingTheLine) {
       {R"({"filter": "sinc"})", "--filter must be nearest, bilinear or adaptive"},
       {R"({"rotate": [1, 2]})", "rotate"},
       {R"({"no-latlong": true, "no-cube": true})", "no map requested"},
+      {R"({"exposures": "1/0"})", "'1/0' is not a positive time"},
+      {R"({"exposures": "1/x"})", "'1/x' is not a time in seconds"},
   };
   for (const Case& c : cases) {
     const std::string text =
@@ -330,6 +332,12 @@ TEST(ManifestTest, OptionsAreCheckedByTheUnwrapFlagParserNamingTheLine) {
   EXPECT_EQ(job.unwrap.filter, SampleFilter::kBilinear);
   ASSERT_TRUE(job.calibrate.intrinsics.focal_px.has_value());
   EXPECT_EQ(*job.calibrate.intrinsics.focal_px, 2400.0);
+  // Exposure times as fractions, as `merge` takes them.
+  const Manifest bracket = ParseManifest(
+      R"({"id": "b", "photos": ["a.jpg", "b.jpg"], "options": {"exposures": "1/250,0.01"}})",
+      "/d/m.jsonl");
+  EXPECT_EQ(PrepareCaptures(bracket, app::ParseUnwrapFlags)[0].job.bracket.exposures_s,
+            (std::vector<double>{1.0 / 250, 0.01}));
   // "--flag=false" is a flag left off.
   const Manifest off = ParseManifest(
       R"({"id": "x", "photos": "a.jpg", "options": {"no-preview": false}})", "/d/m.jsonl");
