@@ -254,7 +254,7 @@ bool IsSkippedLine(const std::string& line) {
 }  // namespace
 
 bool IsFileValuedOption(const std::string& key) {
-  static const char* const kKeys[] = {"camera"};
+  static const char* const kKeys[] = {"camera", "mask"};
   return std::find(std::begin(kKeys), std::end(kKeys), key) != std::end(kKeys);
 }
 

@@ -58,7 +58,7 @@ struct Manifest {
   std::vector<ManifestEntry> entries;
 };
 
-// Options whose value is a file (`camera`): resolved like the photos,
+// Options whose value is a file (`camera`, `mask`): resolved like the photos,
 // hashed by content (pipeline/batch.h). A new file-valued `unwrap` flag
 // belongs in its list (batch_manifest.cc).
 bool IsFileValuedOption(const std::string& key);

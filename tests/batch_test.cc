@@ -332,6 +332,10 @@ TEST(ManifestTest, OptionsAreCheckedByTheUnwrapFlagParserNamingTheLine) {
   EXPECT_EQ(job.unwrap.filter, SampleFilter::kBilinear);
   ASSERT_TRUE(job.calibrate.intrinsics.focal_px.has_value());
   EXPECT_EQ(*job.calibrate.intrinsics.focal_px, 2400.0);
+  // A mask is a file: resolved against the manifest's folder like the photos.
+  const Manifest masked = ParseManifest(
+      R"({"id": "m", "photos": "a.jpg", "options": {"mask": "masks/a.png"}})", "/d/m.jsonl");
+  EXPECT_EQ(PrepareCaptures(masked, app::ParseUnwrapFlags)[0].job.mask_path, "/d/masks/a.png");
   // Exposure times as fractions, as `merge` takes them.
   const Manifest bracket = ParseManifest(
       R"({"id": "b", "photos": ["a.jpg", "b.jpg"], "options": {"exposures": "1/250,0.01"}})",
