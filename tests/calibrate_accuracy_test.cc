@@ -135,40 +135,30 @@ Image RenderCrop(const synth::Scene& full, int x0, int y0, int w, int h) {
   return RenderPhoto(crop);
 }
 
-// KNOWN FAILURE, disabled (issue 5 stays open): with the detector of
-// capture/detect.cc (the consensus detector) the edge points of these 91 to
-// 122 px balls carry azimuthal biases of 0.1 to 0.18 px (mean residual
-// against the true outline per 22.5-degree sector), following what the rim
-// reflects; the joint fit then gives f 593.9 px (-1.0 %, target 0.5 %),
-// k1 -0.0990 (target met) and axes 0.37 and 0.60 degrees off for reported
-// sigmas of 0.06 to 0.07 degrees. The same fit from the true camera ends at
-// the same point, so it is the edges, not the optimiser. The fit itself
-// meets the target on outline points with white noise
-// (calibrate/model_selection_test.cc, ThreeBallsWithDistortionFitK1). Run
-// with --gtest_also_run_disabled_tests.
-TEST(CalibrateAccuracyTest, DISABLED_ThreePhotosWithDistortionGiveFocalLengthAndK1) {
-  // A 1200 x 900 frame, f = 600 px (a wide lens: 45 deg to the corners),
-  // k1 = -0.1, the principal point 7 px right and 5 px up of the centre;
-  // the ball (eps = 0.15, radius ~91 px) near the centre, half-way out and
-  // near a corner. Only the crops around the balls are rendered.
-  synth::Scene full = MakeScene(1200, 900, 600, 0.15, 0.0, 0.0, -0.1);
+// Three photos of one camera (1200 x 900, f = 600 px: a wide lens, 45 deg to
+// the corners; k1 = -0.1; the principal point 7 px right and 5 px up of the
+// centre), the ball at eps and at the given (off-axis, azimuth) angles in
+// degrees; only the crops around the balls are rendered. The joint fit from a
+// prior 15 % off must find the focal length and k1 (issue 5: 0.5 %, 0.01).
+void ExpectThreePhotosGiveFocalLengthAndK1(double eps,
+                                           const std::vector<std::pair<double, double>>& places,
+                                           int crop_px) {
+  synth::Scene full = MakeScene(1200, 900, 600, eps, 0.0, 0.0, -0.1);
   full.camera.cx_px = 606.5;
   full.camera.cy_px = 444.5;
   const Camera truth = synth::MakeCamera(full);
   std::vector<std::vector<Eigen::Vector2d>> edges;
   std::vector<synth::Scene> scenes;
-  for (const auto& [off_deg, toward_deg] :
-       std::vector<std::pair<double, double>>{{1.0, 0.0}, {25.0, 30.0}, {42.0, 217.0}}) {
+  for (const auto& [off_deg, toward_deg] : places) {
     synth::Scene s = full;
     const double t = off_deg * kDeg, p = toward_deg * kDeg;
     s.ball.center_in_cam =
-        Eigen::Vector3d(std::sin(t) * std::cos(p), std::sin(t) * std::sin(p), std::cos(t)) / 0.15;
+        Eigen::Vector3d(std::sin(t) * std::cos(p), std::sin(t) * std::sin(p), std::cos(t)) / eps;
     Eigen::Vector2d centre;
     ASSERT_TRUE(truth.PixelFromRay(s.ball.center_in_cam, &centre));
-    constexpr int kCrop = 300;
-    const int x0 = static_cast<int>(centre.x()) - kCrop / 2;
-    const int y0 = static_cast<int>(centre.y()) - kCrop / 2;
-    const Image photo = RenderCrop(s, x0, y0, kCrop, kCrop);
+    const int x0 = static_cast<int>(centre.x()) - crop_px / 2;
+    const int y0 = static_cast<int>(centre.y()) - crop_px / 2;
+    const Image photo = RenderCrop(s, x0, y0, crop_px, crop_px);
     const DetectResult detected = DetectBalls(photo);
     ASSERT_FALSE(detected.balls.empty());
     edges.push_back(detected.balls[0].edge_points_px);
@@ -190,6 +180,29 @@ TEST(CalibrateAccuracyTest, DISABLED_ThreePhotosWithDistortionGiveFocalLengthAnd
     EXPECT_LT(AngleDeg(r.fit.balls[b].cone.axis_in_cam, TrueAxis(scenes[b])),
               4.0 * r.fit.balls[b].axis_sigma_deg);
   }
+}
+
+// Balls of 155 to 190 px in radius (eps = 0.25) near the centre, 25 and 36
+// degrees out. Measured: f 599.11 px (-0.15 %), k1 -0.09993.
+TEST(CalibrateAccuracyTest, ThreePhotosWithDistortionGiveFocalLengthAndK1) {
+  ExpectThreePhotosGiveFocalLengthAndK1(0.25, {{1.0, 0.0}, {25.0, 30.0}, {36.0, 217.0}}, 440);
+}
+
+// KNOWN FAILURE, disabled (issue 5 stays open for it): smaller balls, 91 to
+// 122 px (eps = 0.15), near the centre, 25 and 42 degrees out. With the
+// detector of capture/detect.cc (the consensus detector) their edge points
+// carry azimuthal biases of 0.1 to 0.18 px (mean residual against the true
+// outline per 22.5-degree sector), following what the rim reflects; the joint
+// fit then gives f 593.9 px (-1.0 %, target 0.5 %), k1 -0.0990 (target met)
+// and axes 0.37 and 0.60 degrees off for reported sigmas of 0.06 to 0.07
+// degrees. The same fit from the true camera ends at the same point, so it is
+// the edges, not the optimiser: the bias is a fixed fraction of a pixel, the
+// outline's signal of the focal length grows with the ball. The fit itself
+// meets the target on outline points with white noise
+// (calibrate/model_selection_test.cc, ThreeBallsWithDistortionFitK1). Run
+// with --gtest_also_run_disabled_tests.
+TEST(CalibrateAccuracyTest, DISABLED_ThreeSmallBallsWithDistortionGiveFocalLengthAndK1) {
+  ExpectThreePhotosGiveFocalLengthAndK1(0.15, {{1.0, 0.0}, {25.0, 30.0}, {42.0, 217.0}}, 300);
 }
 
 // Hard cases, intrinsics known unless stated.
