@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <limits>
 #include <sstream>
 #include <thread>
 
@@ -73,6 +74,30 @@ constexpr int kCandidateLevelPasses = 4;
 // least this radius (level px): enough rays and pixels to tell the outline
 // from concentric rings, few enough samples to stay cheap.
 constexpr double kConsensusLevelRadius = 96.0;
+// The hint's own candidate is sought within this fraction of the hinted
+// radius (radius and centre), keeping this many edges per ray (a weak rim
+// beside the strong edges of a flange or of reflected lamps).
+constexpr double kHintRadiusRange = 0.1;
+constexpr int kHintPeaksPerRay = 8;
+// ... on the coarsest level where it has at least this radius (level px):
+// a flange's edges a percent of the radius apart stay apart there.
+constexpr double kHintLevelRadius = 256.0;
+// Of the outlines in that range the best supported wins, its support
+// weighted by a Gaussian of its distance from the hint with this standard
+// deviation (fraction of the radius): a hint good to a few percent picks the
+// rim, not the flange line 2 % away with more support.
+constexpr double kHintSigma = 0.015;
+// Passes on the levels after the hinted outline is found prefer edges near
+// it (a Gaussian weight of this many level px), not the strongest nearby.
+constexpr double kHintLevelPriorPx = 1.0;
+// The outline found at the hint is reported if its confidence is at least
+// this fraction of min_confidence: the hint is evidence of its own, and a
+// dome's rim beside the stronger edges of its flange has little dominance.
+constexpr double kHintConfidenceFactor = 0.5;
+// ... and if its radius is at most this fraction as far from the hinted one
+// as the nearest other ball's found there (the others near a hint are
+// concentric with it: a ball's reflected rings, a dome's flange).
+constexpr double kHintPreference = 1.0 / 3.0;
 // Candidates refined on the photo's pixels beyond the balls requested (the
 // ranking before that stage is on coarse measures).
 constexpr int kExtraRefined = 2;
@@ -242,8 +267,9 @@ struct Candidate {
   Eigen::Vector2d center_px = Eigen::Vector2d::Zero();
   double radius_px = 0.0;
   double score = 0.0;
-  int level = 0;       // pyramid level it was found on (where refinement starts)
-  bool quota = false;  // one of its level's best few
+  int level = 0;        // pyramid level it was found on (where refinement starts)
+  bool quota = false;   // one of its level's best few
+  bool hinted = false;  // the user's hint (DetectOptions::hint)
 };
 
 bool InsideRegion(const DetectOptions& opt, const Eigen::Vector2d& c) {
@@ -344,6 +370,10 @@ std::vector<Candidate> FindCandidates(const Pyramid& pyr, const DetectOptions& o
       if (h.radius_px / pyr.levels[li].factor >= 16.0) h.level = li;
     }
     all.push_back(h);
+    // And as a hint proper (the outline nearest to it), kept apart from the
+    // others below.
+    h.hinted = true;
+    all.push_back(h);
   }
   std::stable_sort(all.begin(), all.end(),
                    [](const Candidate& a, const Candidate& b) { return a.score > b.score; });
@@ -352,8 +382,13 @@ std::vector<Candidate> FindCandidates(const Pyramid& pyr, const DetectOptions& o
   const size_t limit =
       static_cast<size_t>(std::max(kMinCandidates, kCandidatesPerBall * opt.max_balls));
   for (const Candidate& c : all) {
+    if (c.hinted) {
+      kept.push_back(c);
+      continue;
+    }
     bool dup = false;
     for (const Candidate& k : kept) {
+      if (k.hinted) continue;
       const double rmin = std::min(c.radius_px, k.radius_px);
       if ((c.center_px - k.center_px).norm() < 0.25 * rmin &&
           std::abs(c.radius_px - k.radius_px) < 0.15 * rmin) {
@@ -631,13 +666,26 @@ std::optional<CoarseBall> CoarseStage(const Pyramid& pyr, const Candidate& cand,
                                       const DetectOptions& opt, DetectTimings* timings) {
   auto t0 = std::chrono::steady_clock::now();
   int li = 0;
-  const LumaPlane& plane = LevelForRadius(pyr, cand.radius_px, kConsensusLevelRadius, &li);
+  const LumaPlane& plane = LevelForRadius(
+      pyr, cand.radius_px, cand.hinted ? kHintLevelRadius : kConsensusLevelRadius, &li);
   detect_internal::ConsensusSearch cs;
   const double level_r = cand.radius_px / plane.factor;
   cs.num_rays = std::clamp(static_cast<int>(std::lround(2.0 * M_PI * level_r)), 90, 360);
   cs.min_strength = kEdgeSnr * detect_internal::DerivativeNoiseSigma(pyr.noise[li], 1.0);
+  // The hint's own candidate: the outline nearest to it (within
+  // kHintRadiusRange), however strong a concentric ring nearby.
+  if (cand.hinted) {
+    cs.inner = 1.0 - kHintRadiusRange;
+    cs.outer = 1.0 + kHintRadiusRange;
+    cs.max_center_offset = kHintRadiusRange;
+    cs.peaks_per_ray = kHintPeaksPerRay;
+    cs.hint_sigma = kHintSigma;
+  }
   const detect_internal::ConsensusCircle cc =
-      detect_internal::FindConsensusCircle(plane, plane.FromPhoto(cand.center_px), level_r, cs);
+      cand.hinted
+          ? detect_internal::FindHintedCircle(plane, plane.FromPhoto(cand.center_px), level_r, cs)
+          : detect_internal::FindConsensusCircle(plane, plane.FromPhoto(cand.center_px), level_r,
+                                                 cs);
   timings->edges_ms += MsSince(t0);
   if (!cc.ok) return std::nullopt;
   CoarseBall out;
@@ -650,8 +698,9 @@ std::optional<CoarseBall> CoarseStage(const Pyramid& pyr, const Candidate& cand,
   // strongly elliptical one) grow into shape.
   PassResult pass;
   for (int i = 0; i < kCandidateLevelPasses; ++i) {
-    pass = RefinePass(plane, &plane, e, 64, 720, kLevelSearchPx, i == 0 ? 2.0 : 0.0, 1.0,
-                      pyr.noise[li], opt, timings);
+    const double prior = i == 0 ? 2.0 : cand.hinted ? kHintLevelPriorPx : 0.0;
+    pass = RefinePass(plane, &plane, e, 64, 720, kLevelSearchPx, prior, 1.0, pyr.noise[li], opt,
+                      timings);
     if (!pass.ok || !Plausible(pass.ellipse, out.cand)) return std::nullopt;
     e = pass.ellipse;
   }
@@ -672,14 +721,15 @@ std::optional<DetectedBall> RefineCandidate(const PhotoLuma& photo_luma, const P
   // One pass on each finer level.
   for (int li = cand.level - 1; li >= 0; --li) {
     const LumaPlane& level = pyr.levels[li];
-    pass = RefinePass(level, &level, e, 64, 1000, kLevelSearchPx, 0.0, 1.0, pyr.noise[li], opt,
-                      timings);
+    pass = RefinePass(level, &level, e, 64, 1000, kLevelSearchPx,
+                      cand.hinted ? kHintLevelPriorPx : 0.0, 1.0, pyr.noise[li], opt, timings);
     if (!pass.ok || !Plausible(pass.ellipse, cand)) return std::nullopt;
     e = pass.ellipse;
   }
   // Confidence never exceeds the edge dominance: a candidate that cannot
   // reach min_confidence is dropped before the costly passes on the photo.
-  if (EdgeDominance(pyr, e, timings) < opt.min_confidence) return std::nullopt;
+  const double min_confidence = (cand.hinted ? kHintConfidenceFactor : 1.0) * opt.min_confidence;
+  if (EdgeDominance(pyr, e, timings) < min_confidence) return std::nullopt;
   // Stage 3, on the photo's own pixels, in linear luminance; the last pass
   // locates the edges with the rim model and the blur that fits best.
   const double sigma = opt.edge_sigma_px;
@@ -883,12 +933,20 @@ DetectResult DetectBalls(const Image& photo, const DetectOptions& options) {
     }
   }
   std::vector<CoarseBall> coarse;
+  std::optional<CoarseBall> hinted;
   for (size_t ci = 0; ci < candidates.size(); ++ci) {
     std::optional<CoarseBall>& b = coarse_all[ci];
-    if (!b || b->score < kCoarseScoreMargin * options.min_confidence) continue;
+    if (!b) continue;
+    const double min_score = (b->cand.hinted ? kHintConfidenceFactor : 1.0) * kCoarseScoreMargin *
+                             options.min_confidence;
+    if (b->score < min_score) continue;
     if (!InsideRegion(options, b->ellipse.center_px)) continue;
     if (!AgreesWithHint(options, b->ellipse.center_px, b->ellipse.EquivalentRadius())) continue;
-    coarse.push_back(std::move(*b));
+    if (b->cand.hinted) {
+      hinted = std::move(*b);
+    } else {
+      coarse.push_back(std::move(*b));
+    }
   }
   std::stable_sort(coarse.begin(), coarse.end(),
                    [](const CoarseBall& a, const CoarseBall& b) { return a.score > b.score; });
@@ -908,17 +966,45 @@ DetectResult DetectBalls(const Image& photo, const DetectOptions& options) {
   if (coarse_kept.size() > refine_limit) coarse_kept.resize(refine_limit);
   result.timings.coarse_ms = MsSince(t_coarse);
   const auto t_fine = std::chrono::steady_clock::now();
+  auto refine = [&](const CoarseBall& c) -> std::optional<DetectedBall> {
+    std::optional<DetectedBall> b = RefineCandidate(photo_luma, pyr, c, options, &result.timings);
+    if (!b) return std::nullopt;
+    if (!InsideRegion(options, b->ellipse.center_px)) return std::nullopt;
+    if (!AgreesWithHint(options, b->ellipse.center_px, b->equivalent_radius_px)) {
+      return std::nullopt;
+    }
+    if (b->equivalent_radius_px < options.min_radius_px * 0.8) return std::nullopt;
+    if (options.max_radius_px > 0.0 && b->equivalent_radius_px > options.max_radius_px * 1.25) {
+      return std::nullopt;
+    }
+    return b;
+  };
   std::vector<DetectedBall> balls;
   for (const CoarseBall& c : coarse_kept) {
-    std::optional<DetectedBall> b = RefineCandidate(photo_luma, pyr, c, options, &result.timings);
-    if (!b) continue;
-    if (!InsideRegion(options, b->ellipse.center_px)) continue;
-    if (!AgreesWithHint(options, b->ellipse.center_px, b->equivalent_radius_px)) continue;
-    if (b->equivalent_radius_px < options.min_radius_px * 0.8) continue;
-    if (options.max_radius_px > 0.0 && b->equivalent_radius_px > options.max_radius_px * 1.25) {
-      continue;
+    std::optional<DetectedBall> b = refine(c);
+    if (b) balls.push_back(std::move(*b));
+  }
+  // The outline found at the hint replaces the others when the hint is
+  // clearly closer to it than to any of them: a hint on a dome's rim selects
+  // the rim, not the flange around it, while a rough hint near a ball still
+  // gives the ball's outline, not a ring reflected inside it.
+  bool hint_wins = false;
+  if (hinted) {
+    std::optional<DetectedBall> at_hint = refine(*hinted);
+    if (at_hint && at_hint->confidence >= kHintConfidenceFactor * options.min_confidence) {
+      auto hint_distance = [&](const DetectedBall& b) {
+        return std::abs(b.equivalent_radius_px - options.hint->radius_px);
+      };
+      double nearest = std::numeric_limits<double>::infinity();
+      for (const DetectedBall& b : balls) {
+        if (b.confidence >= options.min_confidence) nearest = std::min(nearest, hint_distance(b));
+      }
+      hint_wins = hint_distance(*at_hint) <= kHintPreference * nearest;
+      if (hint_wins) {
+        balls.clear();
+        balls.push_back(std::move(*at_hint));
+      }
     }
-    balls.push_back(std::move(*b));
   }
 
   result.timings.fine_ms = MsSince(t_fine);
@@ -928,10 +1014,12 @@ DetectResult DetectBalls(const Image& photo, const DetectOptions& options) {
   });
   // Merge overlapping detections. A ball may contain the outline of a round
   // reflection, so an enclosing outline of comparable confidence wins.
-  balls.erase(
-      std::remove_if(balls.begin(), balls.end(),
-                     [&](const DetectedBall& b) { return b.confidence < options.min_confidence; }),
-      balls.end());
+  if (!hint_wins) {
+    balls.erase(std::remove_if(
+                    balls.begin(), balls.end(),
+                    [&](const DetectedBall& b) { return b.confidence < options.min_confidence; }),
+                balls.end());
+  }
   std::vector<DetectedBall> kept = MergeOverlapping(
       std::move(balls), [](const DetectedBall& b) -> const Ellipse& { return b.ellipse; },
       [](const DetectedBall& b) { return b.confidence; });

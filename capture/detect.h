@@ -73,7 +73,11 @@ struct PixelRegion {
 struct DetectOptions {
   // Approximate centre and radius of the ball (photo px). With a hint only
   // balls whose centre lies within 0.5 radius of it and whose radius is
-  // within a factor 1.5 of it are considered. Default none (search the photo).
+  // within a factor 1.5 of it are considered, and the outline nearest to it
+  // (detect_candidates.h FindHintedCircle) replaces the usual choice, the
+  // outermost closed outline, when the hint's radius is clearly closer to
+  // it (a hint on a dome mirror's rim, inside its flange). Default none
+  // (search the photo).
   std::optional<CircleHint> hint;
   // Search only for balls whose centre lies in this rectangle (photo px); the
   // outline may extend beyond it. Default none (the whole photo). Must overlap

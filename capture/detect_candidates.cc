@@ -353,13 +353,16 @@ bool CircleThrough(const Eigen::Vector2d& a, const Eigen::Vector2d& b, const Eig
   return true;
 }
 
-}  // namespace
+// Edges along rays from a centre: the strongest few local maxima of the
+// derivative of the Gaussian-smoothed profile between inner and outer times
+// the radius, on each of search.num_rays rays.
+struct RayEdges {
+  std::vector<std::vector<RayPeak>> peaks;  // per ray
+  std::vector<int> rays_with_peaks;
+};
 
-ConsensusCircle FindConsensusCircle(const LumaSampler& luma, const Eigen::Vector2d& center_px,
-                                    double radius_px, const ConsensusSearch& search) {
-  MB_CHECK_GT(radius_px, 0.0);
-  MB_CHECK_GT(search.step_px, 0.0);
-  ConsensusCircle out;
+RayEdges FindRayEdges(const LumaSampler& luma, const Eigen::Vector2d& center_px, double radius_px,
+                      const ConsensusSearch& search) {
   const double h = search.step_px;
   const int k_radius = static_cast<int>(std::ceil(3.0 * search.sigma_px / h));
   std::vector<double> kernel(2 * k_radius + 1);
@@ -374,7 +377,8 @@ ConsensusCircle FindConsensusCircle(const LumaSampler& luma, const Eigen::Vector
   const double s1 = search.outer * radius_px + k_radius * h;
   const int len = static_cast<int>(std::ceil((s1 - s0) / h)) + 1;
   const int n = search.num_rays;
-  std::vector<std::vector<RayPeak>> peaks(n);
+  RayEdges out;
+  out.peaks.resize(n);
   std::vector<double> prof(len), deriv(len);
   std::vector<std::pair<float, int>> local;
   for (int i = 0; i < n; ++i) {
@@ -415,47 +419,97 @@ ConsensusCircle FindConsensusCircle(const LumaSampler& luma, const Eigen::Vector
       const double den = deriv[j - 1] - 2.0 * deriv[j] + deriv[j + 1];
       const double delta =
           den < 0.0 ? std::clamp(0.5 * (deriv[j - 1] - deriv[j + 1]) / den, -0.5, 0.5) : 0.0;
-      peaks[i].push_back({center_px + (s0 + (j + delta) * h) * dir, a});
+      out.peaks[i].push_back({center_px + (s0 + (j + delta) * h) * dir, a});
     }
   }
-  std::vector<int> rays_with_peaks;
   for (int i = 0; i < n; ++i)
-    if (!peaks[i].empty()) rays_with_peaks.push_back(i);
-  if (rays_with_peaks.size() < 8) return out;
+    if (!out.peaks[i].empty()) out.rays_with_peaks.push_back(i);
+  return out;
+}
 
-  auto tolerance = [&](double r) {
-    return std::max(search.tolerance_px, search.tolerance_rel * r);
-  };
-  // Rays with an edge within the tolerance of the circle, and those edges.
-  auto support = [&](const Eigen::Vector2d& c, double r, std::vector<Eigen::Vector2d>* pts) {
-    const double tol = tolerance(r);
-    // |dist - r| <= tol without square roots: dist^2 within [(r-tol)^2, (r+tol)^2].
-    const double lo2 = std::max(0.0, r - tol) * std::max(0.0, r - tol);
-    const double hi2 = (r + tol) * (r + tol);
-    int count = 0;
-    for (int i : rays_with_peaks) {
-      const RayPeak* hit = nullptr;
-      double best = 0.0;
-      for (const RayPeak& pk : peaks[i]) {
-        const double d2 = (pk.p - c).squaredNorm();
-        if (d2 < lo2 || d2 > hi2) continue;
-        if (pts == nullptr) {
-          hit = &pk;
-          break;
-        }
-        const double d = std::abs(std::sqrt(d2) - r);
-        if (hit == nullptr || d < best) {
-          best = d;
-          hit = &pk;
-        }
+double SupportTolerance(const ConsensusSearch& search, double r) {
+  return std::max(search.tolerance_px, search.tolerance_rel * r);
+}
+
+// The number of rays with an edge within the tolerance of the circle, and
+// (if pts is not null) the nearest such edge of each.
+int CircleSupport(const RayEdges& edges, const ConsensusSearch& search, const Eigen::Vector2d& c,
+                  double r, std::vector<Eigen::Vector2d>* pts) {
+  const double tol = SupportTolerance(search, r);
+  // |dist - r| <= tol without square roots: dist^2 within [(r-tol)^2, (r+tol)^2].
+  const double lo2 = std::max(0.0, r - tol) * std::max(0.0, r - tol);
+  const double hi2 = (r + tol) * (r + tol);
+  int count = 0;
+  for (int i : edges.rays_with_peaks) {
+    const RayPeak* hit = nullptr;
+    double best = 0.0;
+    for (const RayPeak& pk : edges.peaks[i]) {
+      const double d2 = (pk.p - c).squaredNorm();
+      if (d2 < lo2 || d2 > hi2) continue;
+      if (pts == nullptr) {
+        hit = &pk;
+        break;
       }
-      if (hit != nullptr) {
-        ++count;
-        if (pts != nullptr) pts->push_back(hit->p);
+      const double d = std::abs(std::sqrt(d2) - r);
+      if (hit == nullptr || d < best) {
+        best = d;
+        hit = &pk;
       }
     }
-    return count;
-  };
+    if (hit != nullptr) {
+      ++count;
+      if (pts != nullptr) pts->push_back(hit->p);
+    }
+  }
+  return count;
+}
+
+// The chosen circle refined by least squares on its supporting edges, twice
+// (the support set moves with the circle), with its in-frame fraction and
+// support.
+ConsensusCircle FinishCircle(const LumaSampler& luma, const RayEdges& edges,
+                             const ConsensusSearch& search, Eigen::Vector2d c, double r) {
+  ConsensusCircle out;
+  EllipseFitOptions fo;
+  fo.circle_only = true;
+  fo.min_scale_px = 0.25;
+  for (int pass = 0; pass < 2; ++pass) {
+    std::vector<Eigen::Vector2d> pts;
+    CircleSupport(edges, search, c, r, &pts);
+    Ellipse init;
+    init.center_px = c;
+    init.semi_major_px = init.semi_minor_px = r;
+    const EllipseFitResult fit = FitEllipseRobust(pts, init, fo);
+    if (!fit.ok) break;
+    c = fit.ellipse.center_px;
+    r = fit.ellipse.semi_major_px;
+  }
+  const int n = search.num_rays;
+  int in = 0;
+  for (int i = 0; i < n; ++i) {
+    const double t = 2.0 * M_PI * i / n;
+    const Eigen::Vector2d q = c + r * Eigen::Vector2d(std::cos(t), std::sin(t));
+    in += luma.Inside(q.x(), q.y());
+  }
+  out.ok = in > 0;
+  out.center_px = c;
+  out.radius_px = r;
+  out.in_frame = static_cast<double>(in) / n;
+  out.support =
+      in > 0 ? std::min(1.0, static_cast<double>(CircleSupport(edges, search, c, r, nullptr)) / in)
+             : 0.0;
+  return out;
+}
+
+}  // namespace
+
+ConsensusCircle FindConsensusCircle(const LumaSampler& luma, const Eigen::Vector2d& center_px,
+                                    double radius_px, const ConsensusSearch& search) {
+  MB_CHECK_GT(radius_px, 0.0);
+  MB_CHECK_GT(search.step_px, 0.0);
+  const RayEdges edges = FindRayEdges(luma, center_px, radius_px, search);
+  if (edges.rays_with_peaks.size() < 8) return {};
+  const int n = search.num_rays;
   std::mt19937 rng(search.seed);
   std::uniform_int_distribution<int> pick_ray(0, n - 1);
   std::uniform_int_distribution<int> jitter(-n / 12, n / 12);
@@ -472,7 +526,7 @@ ConsensusCircle FindConsensusCircle(const LumaSampler& luma, const Eigen::Vector
     Eigen::Vector2d p[3];
     bool ok = true;
     for (int k = 0; k < 3 && ok; ++k) {
-      const std::vector<RayPeak>& pk = peaks[rays[k]];
+      const std::vector<RayPeak>& pk = edges.peaks[rays[k]];
       if (pk.empty()) {
         ok = false;
         break;
@@ -485,9 +539,9 @@ ConsensusCircle FindConsensusCircle(const LumaSampler& luma, const Eigen::Vector
     if (!CircleThrough(p[0], p[1], p[2], &c, &r)) continue;
     if (r < search.inner * radius_px || r > search.outer * radius_px) continue;
     if ((c - center_px).norm() > (1.0 - search.inner) * radius_px) continue;
-    hyps.push_back({support(c, r, nullptr), c, r});
+    hyps.push_back({CircleSupport(edges, search, c, r, nullptr), c, r});
   }
-  if (hyps.empty()) return out;
+  if (hyps.empty()) return {};
   std::stable_sort(hyps.begin(), hyps.end(),
                    [](const Hypothesis& a, const Hypothesis& b) { return a.count > b.count; });
   // Distinct circles, best first; of those with nearly the best support the
@@ -498,48 +552,73 @@ ConsensusCircle FindConsensusCircle(const LumaSampler& luma, const Eigen::Vector
     if (hyp.count < kOuterSupportRatio * hyps.front().count) break;
     bool dup = false;
     for (const Hypothesis& d : distinct) {
-      dup = dup || ((hyp.c - d.c).norm() + std::abs(hyp.r - d.r) < 3.0 * tolerance(d.r));
+      dup = dup ||
+            ((hyp.c - d.c).norm() + std::abs(hyp.r - d.r) < 3.0 * SupportTolerance(search, d.r));
     }
     if (!dup) distinct.push_back(hyp);
     if (distinct.size() >= 6) break;
   }
   const Hypothesis* chosen = &distinct.front();
   for (const Hypothesis& d : distinct) {
-    if (d.r > chosen->r + 3.0 * tolerance(chosen->r)) chosen = &d;
+    if (d.r > chosen->r + 3.0 * SupportTolerance(search, chosen->r)) chosen = &d;
   }
-  const int best_count = chosen->count;
-  Eigen::Vector2d best_c = chosen->c;
-  double best_r = chosen->r;
-  if (best_count < 8) return out;
-  // Least-squares refinement on the supporting edges, twice (the support
-  // set moves with the circle).
-  EllipseFitOptions fo;
-  fo.circle_only = true;
-  fo.min_scale_px = 0.25;
-  for (int pass = 0; pass < 2; ++pass) {
-    std::vector<Eigen::Vector2d> pts;
-    support(best_c, best_r, &pts);
-    Ellipse init;
-    init.center_px = best_c;
-    init.semi_major_px = init.semi_minor_px = best_r;
-    const EllipseFitResult fit = FitEllipseRobust(pts, init, fo);
-    if (!fit.ok) break;
-    best_c = fit.ellipse.center_px;
-    best_r = fit.ellipse.semi_major_px;
+  if (chosen->count < 8) return {};
+  return FinishCircle(luma, edges, search, chosen->c, chosen->r);
+}
+
+ConsensusCircle FindHintedCircle(const LumaSampler& luma, const Eigen::Vector2d& center_px,
+                                 double radius_px, const ConsensusSearch& search) {
+  MB_CHECK_GT(radius_px, 0.0);
+  MB_CHECK_GT(search.step_px, 0.0);
+  MB_CHECK_GT(search.outer, 1.0);
+  const RayEdges edges = FindRayEdges(luma, center_px, radius_px, search);
+  if (edges.rays_with_peaks.size() < 8) return {};
+  // Every centre on a grid of one tolerance within max_center_offset of the
+  // hint; for each, a histogram of the edges' distances in bins of one
+  // tolerance counts the rays that support each radius (a ray once per bin).
+  MB_CHECK_GT(search.hint_sigma, 0.0);
+  const double tol = SupportTolerance(search, radius_px);
+  const double r0 = search.inner * radius_px, r1 = search.outer * radius_px;
+  const int bins = static_cast<int>(std::ceil((r1 - r0) / tol)) + 1;
+  const int half = static_cast<int>(std::ceil(search.max_center_offset * radius_px / tol));
+  std::vector<int> hist(bins), last_ray(bins);
+  const double sigma = search.hint_sigma * radius_px;
+  double best_score = 0.0;
+  Eigen::Vector2d best_c = center_px;
+  double best_r = radius_px;
+  for (int gy = -half; gy <= half; ++gy) {
+    for (int gx = -half; gx <= half; ++gx) {
+      const Eigen::Vector2d c = center_px + tol * Eigen::Vector2d(gx, gy);
+      if ((c - center_px).norm() > search.max_center_offset * radius_px + 1e-9) continue;
+      std::fill(hist.begin(), hist.end(), 0);
+      std::fill(last_ray.begin(), last_ray.end(), -1);
+      for (int i : edges.rays_with_peaks) {
+        for (const RayPeak& pk : edges.peaks[i]) {
+          const int b = static_cast<int>(std::floor(((pk.p - c).norm() - r0) / tol));
+          if (b < 0 || b >= bins || last_ray[b] == i) continue;
+          last_ray[b] = i;
+          ++hist[b];
+        }
+      }
+      // A circle of radius r takes the edges within +-tol: two adjacent bins.
+      // Its support is weighted by a Gaussian prior on the distance of its
+      // centre and radius from the hint.
+      const double dc2 = (c - center_px).squaredNorm();
+      for (int b = 0; b + 1 < bins; ++b) {
+        const double r = r0 + (b + 1) * tol;
+        const double d2 = ((r - radius_px) * (r - radius_px) + dc2) / (sigma * sigma);
+        const double score = (hist[b] + hist[b + 1]) * std::exp(-0.5 * d2);
+        if (score > best_score) {
+          best_score = score;
+          best_c = c;
+          best_r = r;
+        }
+      }
+    }
   }
-  int in = 0;
-  for (int i = 0; i < n; ++i) {
-    const double t = 2.0 * M_PI * i / n;
-    const Eigen::Vector2d q = best_c + best_r * Eigen::Vector2d(std::cos(t), std::sin(t));
-    in += luma.Inside(q.x(), q.y());
-  }
-  out.ok = in > 0;
-  out.center_px = best_c;
-  out.radius_px = best_r;
-  out.in_frame = static_cast<double>(in) / n;
-  out.support =
-      in > 0 ? std::min(1.0, static_cast<double>(support(best_c, best_r, nullptr)) / in) : 0.0;
-  return out;
+  // The pair of bins may count a ray twice; the exact count decides.
+  if (CircleSupport(edges, search, best_c, best_r, nullptr) < 8) return {};
+  return FinishCircle(luma, edges, search, best_c, best_r);
 }
 
 }  // namespace mb::detect_internal

@@ -71,6 +71,11 @@ struct ConsensusSearch {
   // of this and tolerance_rel times the radius.
   double tolerance_px = 1.0;
   double tolerance_rel = 0.01;
+  // FindHintedCircle only: centres searched within this many radii of the
+  // given one, and the standard deviation (radii) of the Gaussian prior on
+  // the distance of a circle's centre and radius from the given ones.
+  double max_center_offset = 0.1;
+  double hint_sigma = 0.03;
 };
 
 struct ConsensusCircle {
@@ -85,5 +90,16 @@ struct ConsensusCircle {
 
 ConsensusCircle FindConsensusCircle(const LumaSampler& luma, const Eigen::Vector2d& center_px,
                                     double radius_px, const ConsensusSearch& search);
+
+// The outline the user pointed at (a hint): the same edges along rays, but
+// every circle with its centre within max_center_offset radii of the given
+// one and its radius within [inner, outer] times the given one is scored (a
+// grid of one tolerance) by its support times a Gaussian of its distance from
+// the given circle (hint_sigma), and the best is refined. Unlike
+// FindConsensusCircle it finds a weak outline next to a stronger concentric
+// ring (a dome mirror's rim inside its flange, beside the bright reflection
+// of a ring of lamps) as long as the given radius is closer to it.
+ConsensusCircle FindHintedCircle(const LumaSampler& luma, const Eigen::Vector2d& center_px,
+                                 double radius_px, const ConsensusSearch& search);
 
 }  // namespace mb::detect_internal

@@ -370,6 +370,66 @@ TEST(DetectBallsTest, HintRestrictsTheSearch) {
   EXPECT_TRUE(DetectBalls(photo, o).balls.empty());
 }
 
+// A bright flange around the ball's outline, out to `outer` times its size
+// (about the outline's centre), painted on the encoded photo with each
+// pixel's covered fraction (16 samples): a dome mirror's rim and its mount.
+void PaintFlange(const Ellipse& outline, double outer, float value, Image* img) {
+  Ellipse flange = outline;
+  flange.semi_major_px *= outer;
+  flange.semi_minor_px *= outer;
+  const double th = outline.angle_deg * M_PI / 180.0;
+  auto inside = [&](const Ellipse& e, double x, double y) {
+    const double dx = x - e.center_px.x(), dy = y - e.center_px.y();
+    const double u = (std::cos(th) * dx + std::sin(th) * dy) / e.semi_major_px;
+    const double v = (-std::sin(th) * dx + std::cos(th) * dy) / e.semi_minor_px;
+    return u * u + v * v <= 1.0;
+  };
+  for (int y = 0; y < img->height; ++y) {
+    for (int x = 0; x < img->width; ++x) {
+      int covered = 0;
+      for (int k = 0; k < 16; ++k) {
+        const double sx = x - 0.375 + 0.25 * (k % 4), sy = y - 0.375 + 0.25 * (k / 4);
+        covered += inside(flange, sx, sy) && !inside(outline, sx, sy);
+      }
+      if (covered == 0) continue;
+      for (int c = 0; c < img->channels; ++c) {
+        float& v = img->at(x, y, c);
+        v = std::clamp(v + covered / 16.0f * (value - v), 0.0f, 1.0f);
+      }
+    }
+  }
+}
+
+TEST(DetectBallsTest, HintSelectsTheRimInsideAFlange) {
+  // A dome mirror in its mount: a bright flange 6 % of the radius wide
+  // around the rim. Without a hint the outermost closed outline, the
+  // flange's, is taken for the ball; a hint near the rim selects the rim.
+  // What is tested is that choice (the flange's outer edge is 9 px away): a
+  // rim against a bright flange has the low contrast of a rim against the
+  // environment (kLowContrastRimTolPx). Measured with this flange: centre
+  // 0.39 px, axes below 0.2 px; 0.03 to 0.51 px for flange values 0.4 to 0.8.
+  const synth::Scene s = ChromeScene(640, 480, 50.0, Eigen::Vector2d(330.0, 236.0), 150.0, 3);
+  const Ellipse truth = TruthEllipse(s);
+  constexpr double kFlange = 1.06;
+  const Image photo = RenderPhoto(s, [&](Image* img) { PaintFlange(truth, kFlange, 0.6f, img); });
+  DetectOptions o;
+  o.max_balls = 1;
+  const DetectResult automatic = DetectBalls(photo, o);
+  ASSERT_EQ(automatic.balls.size(), 1u);
+  EXPECT_GT(automatic.balls[0].equivalent_radius_px,
+            truth.EquivalentRadius() * (1.0 + 0.8 * (kFlange - 1.0)));
+  // A hint good to 1 % of the radius, off in either direction.
+  for (double scale : {0.99, 1.01}) {
+    o.hint =
+        CircleHint{truth.center_px + Eigen::Vector2d(1.5, -1.0), scale * truth.EquivalentRadius()};
+    const DetectResult r = DetectBalls(photo, o);
+    ASSERT_EQ(r.balls.size(), 1u) << scale;
+    const Errors e = Compare(r.balls[0], truth);
+    EXPECT_LT(e.center, kLowContrastRimTolPx) << scale;
+    EXPECT_LT(e.axes, kLowContrastRimTolPx) << scale;
+  }
+}
+
 TEST(DetectBallsTest, JsonAndOverlay) {
   const synth::Scene s = ChromeScene(320, 240, 50.0, Eigen::Vector2d(160.0, 120.0), 50.0, 1);
   const Image photo = RenderPhoto(s);
