@@ -10,6 +10,7 @@
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
+#include "capture/detect_candidates.h"
 #include "capture/detect_edges.h"
 #include "capture/detect_ellipse_fit.h"
 #include "capture/image_io.h"
@@ -397,6 +398,39 @@ void PaintFlange(const Ellipse& outline, double outer, float value, Image* img) 
         v = std::clamp(v + covered / 16.0f * (value - v), 0.0f, 1.0f);
       }
     }
+  }
+}
+
+TEST(FindHintedCircleTest, PicksTheConcentricEdgeNearestTheHint) {
+  // Two concentric steps, at radius 100 (weak, on three quarters of the
+  // circle) and 106 (three times as strong, all round), anti-aliased over a
+  // pixel: the consensus takes the outermost, a hint the one it is near,
+  // though the other has more support.
+  detect_internal::LumaPlane plane;
+  plane.w = plane.h = 300;
+  plane.values.resize(300 * 300);
+  const Eigen::Vector2d c(151.3, 148.6);
+  for (int y = 0; y < 300; ++y) {
+    for (int x = 0; x < 300; ++x) {
+      const double d = (Eigen::Vector2d(x, y) - c).norm();
+      // The weak step is missing on a quarter of the circle.
+      const double weak = std::atan2(y - c.y(), x - c.x()) > M_PI / 2.0 ? 0.0 : 0.1;
+      plane.values[y * 300 + x] = static_cast<float>(0.2 + weak * std::clamp(d - 99.5, 0.0, 1.0) +
+                                                     0.3 * std::clamp(d - 105.5, 0.0, 1.0));
+    }
+  }
+  detect_internal::ConsensusSearch cs;
+  const auto outer = detect_internal::FindConsensusCircle(plane, c, 103.0, cs);
+  ASSERT_TRUE(outer.ok);
+  EXPECT_NEAR(outer.radius_px, 106.0, 0.25);
+  cs.inner = 0.9;
+  cs.outer = 1.1;
+  for (double hinted : {99.0, 101.5, 104.5, 107.0}) {
+    const auto r =
+        detect_internal::FindHintedCircle(plane, c + Eigen::Vector2d(2.0, -1.5), hinted, cs);
+    ASSERT_TRUE(r.ok) << hinted;
+    EXPECT_NEAR(r.radius_px, hinted < 103.0 ? 100.0 : 106.0, 0.25) << hinted;
+    EXPECT_LT((r.center_px - c).norm(), 0.25) << hinted;
   }
 }
 
