@@ -9,10 +9,11 @@ mb_add_test(capture_test
   DEPS mb_capture OpenImageIO::OpenImageIO OpenEXR::OpenEXR
   LABELS unit)
 
-# Ball detection against synthetic renders (mb_synth) and annotated photos.
+# Ball detection against synthetic renders (mb_synth; OpenCV blurs them) and
+# annotated photos.
 mb_add_test(detect_test
   SRCS detect_test.cc
-  DEPS mb_capture mb_synth mb_core nlohmann_json::nlohmann_json
+  DEPS mb_capture mb_synth mb_core nlohmann_json::nlohmann_json ${OpenCV_LIBS}
   LABELS unit)
 
 # Exposure-bracket merging: properties, and rendered 8-bit brackets (mb_synth).

@@ -136,8 +136,20 @@ constexpr double kChromeThreshold = 0.5;
 
 // Blurs (px) tried for the rim model, and the profiles used to choose.
 // 0.5 px is a sharp render sampled bilinearly (box 1/12 + tent 1/6 px^2).
-constexpr double kBlurCandidates[] = {0.5, 0.7, 1.0, 1.4, 2.0, 3.0};
+constexpr double kBlurCandidates[] = {0.5, 0.7, 1.0, 1.4, 2.0, 3.0, 4.5};
 constexpr int kBlurProfiles = 120;
+// The estimate is refined by up to kBlurRefinements parabolic steps, until
+// a step would be shorter than kBlurRelTol in log blur (0.5 %).
+constexpr int kBlurRefinements = 4;
+constexpr double kBlurRelTol = 0.005;
+// The rim model is fitted within max(kMinModelMarginPx, kModelMarginPerBlur
+// * blur) px beyond its search range (ModelMargin); the blur is estimated
+// again on the window of its estimate, at most kMaxMarginRounds times in
+// all, until the window changes by less than kMarginRelTol.
+constexpr double kMinModelMarginPx = 2.5;
+constexpr double kModelMarginPerBlur = 4.0;
+constexpr int kMaxMarginRounds = 3;
+constexpr double kMarginRelTol = 0.1;
 
 // DetectOptions::threads, 0 meaning 2 (this project's target machine).
 int WorkerThreads(const DetectOptions& opt) { return opt.threads > 0 ? opt.threads : 2; }
@@ -442,6 +454,10 @@ bool NearClipped(const Image& photo, const Eigen::Vector2d& p, const Eigen::Vect
   return false;
 }
 
+// The rim model's window beyond its search range for a blur (px): a few
+// blurs, at least the margin that sharp photos need.
+double ModelMargin(double blur) { return std::max(kMinModelMarginPx, kModelMarginPerBlur * blur); }
+
 PassResult RefinePass(const LumaSampler& luma, const LumaPlane* plane, const Ellipse& photo_ellipse,
                       int min_normals, int max_normals, double search_px, double prior_px,
                       double sigma_px, double noise, const DetectOptions& opt,
@@ -462,6 +478,7 @@ PassResult RefinePass(const LumaSampler& luma, const LumaPlane* plane, const Ell
   s.prior_sigma_px = prior_px;
   s.min_strength = kEdgeSnr * detect_internal::DerivativeNoiseSigma(noise, sigma_px);
   s.model_psf_sigma_px = psf_sigma;
+  s.model_margin_px = ModelMargin(psf_sigma);
   // Threads pay off for the long profiles on the photo's pixels only.
   s.threads = plane == nullptr ? WorkerThreads(opt) : 1;
   const std::vector<EdgeHit> hits = detect_internal::FindEdgesAlongNormals(luma, pts, nrm, s);
@@ -544,8 +561,14 @@ bool Plausible(const Ellipse& e, const Candidate& c) {
 }
 
 // The blur (standard deviation of a Gaussian PSF, px) of the photo at the
-// outline: the one among kBlurCandidates under which the rim model fits a
-// subset of the profiles best.
+// outline: the one under which the rim model fits a subset of the profiles
+// best. The outline the model finds moves inwards by 1.2 to 1.8 px per px of
+// blur assumed on a Fresnel rim (the cusp and the blur trade off), so a grid
+// of blurs alone would bias it by a few tenths of a pixel: the best of
+// kBlurCandidates is refined by parabolic steps in log blur. Fits compare
+// only on the same window; the window is ModelMargin of the estimate, so the
+// estimate is repeated on the window of the last one until the window
+// changes by less than kMarginRelTol.
 double EstimateRimBlur(const PhotoLuma& luma, const Ellipse& e, const Pyramid& pyr, int threads,
                        DetectTimings* timings) {
   const auto t0 = std::chrono::steady_clock::now();
@@ -556,29 +579,80 @@ double EstimateRimBlur(const PhotoLuma& luma, const Ellipse& e, const Pyramid& p
   s.sigma_px = 1.0;
   s.step_px = 0.25;
   s.min_strength = kEdgeSnr * detect_internal::DerivativeNoiseSigma(pyr.photo_noise, 1.0);
-  double best_sigma = kBlurCandidates[0], best_sse = -1.0;
-  // The same profiles, peaks and samples for every candidate blur: only the
-  // model differs, so the sums compare. A profile counts if all fits worked.
-  std::vector<std::vector<EdgeHit>> all;
-  for (double b : kBlurCandidates) {
-    s.model_psf_sigma_px = b;
-    s.threads = threads;
-    all.push_back(detect_internal::FindEdgesAlongNormals(luma, pts, nrm, s));
-  }
-  for (size_t k = 0; k < all.size(); ++k) {
-    double sum = 0.0;
+  s.threads = threads;
+  auto fits = [&](double blur) {
+    s.model_psf_sigma_px = blur;
+    return detect_internal::FindEdgesAlongNormals(luma, pts, nrm, s);
+  };
+  constexpr int kNumCandidates = static_cast<int>(std::size(kBlurCandidates));
+  auto estimate = [&]() {
+    // The profiles whose fits work under every candidate blur are the ones
+    // compared; a blur under which one of them fails is not chosen.
+    std::vector<std::vector<EdgeHit>> grid;
+    for (double b : kBlurCandidates) grid.push_back(fits(b));
+    std::vector<size_t> used;
     for (size_t i = 0; i < pts.size(); ++i) {
       bool every = true;
-      for (const auto& hits : all) every = every && hits[i].model_sse >= 0.0;
-      if (every) sum += all[k][i].model_sse;
+      for (const auto& hits : grid) every = every && hits[i].model_sse >= 0.0;
+      if (every) used.push_back(i);
     }
-    if (best_sse < 0.0 || sum < best_sse) {
-      best_sse = sum;
-      best_sigma = kBlurCandidates[k];
+    if (used.empty()) return kBlurCandidates[0];
+    auto total = [&](const std::vector<EdgeHit>& hits) {
+      double sum = 0.0;
+      for (size_t i : used) {
+        if (hits[i].model_sse < 0.0) return std::numeric_limits<double>::infinity();
+        sum += hits[i].model_sse;
+      }
+      return sum;
+    };
+    // Successive parabolic interpolation in log blur: the vertex of the
+    // parabola through the best point and its neighbours, kBlurRefinements
+    // times, kept inside the bracket; the best point found is the estimate.
+    std::vector<std::pair<double, double>> pts_f;  // (log blur, sse), sorted
+    for (int k = 0; k < kNumCandidates; ++k) {
+      pts_f.emplace_back(std::log(kBlurCandidates[k]), total(grid[k]));
     }
+    for (int it = 0; it < kBlurRefinements; ++it) {
+      size_t m = 0;
+      for (size_t k = 1; k < pts_f.size(); ++k)
+        if (pts_f[k].second < pts_f[m].second) m = k;
+      if (m == 0 || m + 1 == pts_f.size()) break;  // at the end of the grid
+      const auto [xa, fa] = pts_f[m - 1];
+      const auto [xb, fb] = pts_f[m];
+      const auto [xc, fc] = pts_f[m + 1];
+      const double num = (xb - xa) * (xb - xa) * (fb - fc) - (xb - xc) * (xb - xc) * (fb - fa);
+      const double den = (xb - xa) * (fb - fc) - (xb - xc) * (fb - fa);
+      // The vertex (the middle of the wider side if the three are collinear);
+      // done when it is the best point, else kept a tenth of a side inside.
+      const double left = xb - xa, right = xc - xb;
+      double x =
+          den != 0.0 ? xb - 0.5 * num / den : (right > left ? xb + 0.5 * right : xb - 0.5 * left);
+      if (std::abs(x - xb) < kBlurRelTol) break;
+      x = std::clamp(x, xa + 0.1 * left, xc - 0.1 * right);
+      const double f = total(fits(std::exp(x)));
+      pts_f.insert(std::upper_bound(pts_f.begin(), pts_f.end(), std::pair{x, f},
+                                    [](const auto& u, const auto& v) { return u.first < v.first; }),
+                   {x, f});
+    }
+    double best_log = pts_f[0].first, best_sse = pts_f[0].second;
+    for (const auto& [x, f] : pts_f) {
+      if (f < best_sse) {
+        best_sse = f;
+        best_log = x;
+      }
+    }
+    return std::exp(best_log);
+  };
+  s.model_margin_px = kMinModelMarginPx;
+  double blur = estimate();
+  for (int round = 1; round < kMaxMarginRounds; ++round) {
+    const double margin = ModelMargin(blur);
+    if (std::abs(margin - s.model_margin_px) <= kMarginRelTol * s.model_margin_px) break;
+    s.model_margin_px = margin;
+    blur = estimate();
   }
   timings->edges_ms += MsSince(t0);
-  return best_sigma;
+  return blur;
 }
 
 // The coarsest level on which the ball has at least `radius` level px (the
@@ -1058,6 +1132,7 @@ std::string DetectResultToJson(const DetectResult& result, const DetectJsonOptio
     jb["model"] = b.model;
     jb["rms_px"] = b.rms_px;
     jb["residual_scale_px"] = b.residual_scale_px;
+    jb["edge_blur_px"] = b.edge_blur_px;
     jb["center_sigma_px"] = b.center_sigma_px;
     jb["radius_sigma_px"] = b.radius_sigma_px;
     jb["visible_fraction"] = b.visible_fraction;

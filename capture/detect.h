@@ -105,7 +105,9 @@ struct DetectOptions {
   double edge_sigma_px = 1.0;
   // Blur of the photo at the outline (standard deviation of a Gaussian
   // point spread function, px) for the rim model that locates each edge
-  // point; 0 = estimated per ball (from 0.5 to 3 px). Default 0; 0 or in [0.2, 10].
+  // point; 0 = estimated per ball (0.5 to 4.5 px, to 0.5 %). The outline
+  // moves inwards by about 1.2 to 1.8 px per px of blur assumed, so a wrong
+  // blur biases the radius. Default 0; 0 or in [0.2, 10].
   double edge_psf_sigma_px = 0.0;
   // Refine -> fit iterations at the photo's resolution. Default 3; in [1, 10].
   int refine_iterations = 3;
@@ -131,7 +133,9 @@ struct DetectedBall {
   // Circle-equivalent: the ellipse's centre and the radius of the circle with
   // the same area, sqrt(semi_major * semi_minor) (photo px).
   double equivalent_radius_px = 0.0;
-  // The blur used by the rim model (DetectOptions::edge_psf_sigma_px), px.
+  // The blur used by the rim model (DetectOptions::edge_psf_sigma_px), px:
+  // estimated, the photo's blur at the outline (lens, focus, demosaicing,
+  // and 0.5 px of pixel area and interpolation).
   double edge_blur_px = 0.0;
   // "ellipse" or "circle": the model fitted (see DetectOptions::circle_only).
   std::string model = "ellipse";

@@ -15,10 +15,9 @@ namespace {
 constexpr int kSrgbTableSize = 4096;  // intervals of the sRGB decode table on [0, 1]
 constexpr double kMadToSigma = 1.4826;
 // The rim model is fitted to the raw samples within kModelRange +
-// kModelMargin px of the derivative's peak, its outline sought within
-// kModelRange of the peak.
+// ProfileSearch::model_margin_px of the derivative's peak, its outline sought
+// within kModelRange of the peak.
 constexpr double kModelRange = 1.2;
-constexpr double kModelMargin = 2.5;
 // ParallelFor gives each thread at least this many items (fewer do not pay
 // for starting a thread).
 constexpr size_t kMinItemsPerThread = 64;
@@ -329,7 +328,12 @@ std::vector<EdgeHit> FindEdgesAlongNormals(const LumaSampler& luma,
   }
   for (double& k : kernel) k /= ramp;
   const int s_radius = static_cast<int>(std::ceil(search.search_px / h)) + 1;
-  const int m = s_radius + k_radius;  // samples each side of the prediction
+  const double model_half = kModelRange + search.model_margin_px;
+  const int model_radius =
+      search.model_psf_sigma_px > 0.0 ? static_cast<int>(std::ceil(model_half / h)) : 0;
+  // Samples each side of the prediction: the derivative's support, or the
+  // rim model's window, beyond the search window.
+  const int m = s_radius + std::max(k_radius, model_radius);
   const int len = 2 * m + 1;
   const double prior_inv_var =
       search.prior_sigma_px > 0.0 ? 1.0 / (search.prior_sigma_px * search.prior_sigma_px) : 0.0;
@@ -406,9 +410,10 @@ std::vector<EdgeHit> FindEdgesAlongNormals(const LumaSampler& luma,
       hit.offset_px = (best - m + delta) * h;
       if (search.model_psf_sigma_px > 0.0) {
         // The rim model on the raw samples around the peak.
-        const double half = kModelRange + kModelMargin;
-        const int j0 = std::max(lo, static_cast<int>(std::floor(m + (hit.offset_px - half) / h)));
-        const int j1 = std::min(hi, static_cast<int>(std::ceil(m + (hit.offset_px + half) / h)));
+        const int j0 =
+            std::max(lo, static_cast<int>(std::floor(m + (hit.offset_px - model_half) / h)));
+        const int j1 =
+            std::min(hi, static_cast<int>(std::ceil(m + (hit.offset_px + model_half) / h)));
         if (j1 - j0 >= 8) {
           model.assign(profile.begin() + j0, profile.begin() + j1 + 1);
           double s0 = 0.0, sse = 0.0;

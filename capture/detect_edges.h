@@ -93,6 +93,11 @@ struct ProfileSearch {
   // raw profile, with this standard deviation of the point spread function
   // of the sampled image (px). 0: the peak of the smoothed derivative.
   double model_psf_sigma_px = 0.0;
+  // The model is fitted to the raw samples within this many px beyond the
+  // range its outline is sought in (1.2 px each side of the derivative's
+  // peak). A blurred step needs a few blurs each side to tell the blur from
+  // the sides' slopes and the cusp; fits compare only on the same window.
+  double model_margin_px = 2.5;
   int threads = 1;  // normals are split among this many threads
 };
 

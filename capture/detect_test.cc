@@ -9,6 +9,7 @@
 
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include "capture/detect_candidates.h"
 #include "capture/detect_edges.h"
@@ -52,6 +53,20 @@ constexpr double kAnnotationAbsTolPx = 3.0;
 // met on such scenes (about 0.7 px on larger balls against the same wall),
 // so this guards the figure reached, not the target.
 constexpr double kLowContrastRimTolPx = 0.5;
+// A photo blurred by its lens (a Gaussian PSF of sigma px on top of the
+// render's own pixel area): centre and semi-axes within this many px per px
+// of sigma, median over seeds. Measured 0.03 / 0.08 px (centre / axes) at
+// sigma 1 and 0.07 / 0.36 px at sigma 3. The blur taken from a grid of
+// blurs (0.5, 0.7, 1.0, 1.4, 2.0, 3.0), the model fitted on a window of
+// fixed width, gave 0.03 / 0.20 px and 0.22 / 0.56 px.
+constexpr double kBlurredOutlineTolPerBlur = 0.15;
+// ... and the estimated blur within this fraction of the total blur,
+// sqrt(sigma^2 + kRenderBlurPx^2): measured 2 to 5 % low; 10 % of blur
+// moves the outline by 0.15 to 0.4 px.
+constexpr double kBlurEstimateRelTol = 0.1;
+// The blur of a sharp render as the detector samples it: pixel area (1/12
+// px^2) and bilinear interpolation (1/6 px^2).
+constexpr double kRenderBlurPx = 0.5;
 // Exact synthetic points: the fit reproduces the ellipse to rounding.
 constexpr double kExactFitTolPx = 1e-6;
 
@@ -96,6 +111,21 @@ Image RenderPhoto(const synth::Scene& s, const std::function<void(Image*)>& edit
   const synth::RenderResult r = synth::Render(s, ro);
   Image encoded = synth::EncodeFrame(r.linear_frames[0], s.sensor.response, 8);
   if (edit) edit(&encoded);
+  for (float& v : encoded.pixels) v = SrgbToLinear(v);
+  encoded.encoding = Encoding::kLinear;
+  return encoded;
+}
+
+// The photo of a lens with a Gaussian PSF of `blur_px`: the radiance blurred
+// before the sensor's noise, then encoded to 8 bits and decoded.
+Image RenderBlurredPhoto(const synth::Scene& s, double blur_px) {
+  synth::RenderOptions ro;
+  ro.threads = 2;
+  Image radiance = synth::Render(s, ro).radiance;
+  cv::Mat m(radiance.height, radiance.width, CV_32FC3, radiance.pixels.data());
+  cv::GaussianBlur(m, m, cv::Size(0, 0), blur_px);
+  Image encoded =
+      synth::EncodeFrame(synth::ExposeFrame(radiance, s.sensor, 0), s.sensor.response, 8);
   for (float& v : encoded.pixels) v = SrgbToLinear(v);
   encoded.encoding = Encoding::kLinear;
   return encoded;
@@ -330,6 +360,35 @@ TEST(DetectBallsTest, EnvironmentBehindTheBall) {
   EXPECT_LE(e.axes, kLowContrastRimTolPx);
 }
 
+TEST(DetectBallsTest, BlurredOutline) {
+  // Most photos are not as sharp as a render: the rim model must assume the
+  // photo's own blur, since the outline it finds moves by about 1.5 px per
+  // px of blur assumed.
+  for (const double blur : {1.0, 3.0}) {
+    std::vector<double> center_err, axes_err, blur_est;
+    for (uint64_t seed = 0; seed < 3; ++seed) {
+      synth::Scene s = ChromeScene(
+          800, 600, 40.0, Eigen::Vector2d(401.3 + 7 * seed, 297.8 - 5 * seed), 215.0, seed);
+      s.render.supersample = 2;  // the lens blur dominates the pixel's area
+      const Ellipse truth = TruthEllipse(s);
+      const DetectResult r = DetectBalls(RenderBlurredPhoto(s, blur));
+      ASSERT_EQ(r.balls.size(), 1u) << "blur " << blur << " seed " << seed;
+      const Errors e = Compare(r.balls[0], truth);
+      center_err.push_back(e.center);
+      axes_err.push_back(e.axes);
+      blur_est.push_back(r.balls[0].edge_blur_px);
+    }
+    const std::string tag = "blur" + std::to_string(static_cast<int>(blur));
+    RecordProperty(tag + "_median_center_err_px", std::to_string(Median(center_err)));
+    RecordProperty(tag + "_median_axes_err_px", std::to_string(Median(axes_err)));
+    RecordProperty(tag + "_median_blur_estimate_px", std::to_string(Median(blur_est)));
+    EXPECT_LE(Median(center_err), kBlurredOutlineTolPerBlur * blur) << "blur " << blur;
+    EXPECT_LE(Median(axes_err), kBlurredOutlineTolPerBlur * blur) << "blur " << blur;
+    const double total_blur = std::hypot(blur, kRenderBlurPx);
+    EXPECT_NEAR(Median(blur_est), total_blur, kBlurEstimateRelTol * total_blur) << "blur " << blur;
+  }
+}
+
 TEST(DetectBallsTest, ChromeBallIsRankedBeforeAGreyBall) {
   synth::Scene chrome = ChromeScene(800, 480, 50.0, Eigen::Vector2d(230.4, 240.3), 120.0, 3);
   synth::Scene grey = ChromeScene(800, 480, 50.0, Eigen::Vector2d(590.6, 250.1), 110.0, 4);
@@ -477,6 +536,7 @@ TEST(DetectBallsTest, JsonAndOverlay) {
   for (const char* key : {"rms_px", "visible_fraction", "confidence"}) {
     EXPECT_TRUE(b.contains(key)) << key;
   }
+  EXPECT_DOUBLE_EQ(b["edge_blur_px"].get<double>(), r.balls[0].edge_blur_px);
   EXPECT_EQ(b["edge_points_px"].size(), r.balls[0].edge_points_px.size());
   const Image overlay = DrawDetectOverlay(photo, r);
   EXPECT_EQ(overlay.width, photo.width);
