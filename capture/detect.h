@@ -147,8 +147,13 @@ struct DetectedBall {
   double rms_px = 0.0;
   // Robust scale of the residuals (1.4826 MAD, photo px).
   double residual_scale_px = 0.0;
-  // 1-sigma uncertainty of the centre and of the equivalent radius from the
-  // fit's covariance (photo px); optimistic where edge errors are correlated.
+  // 1-sigma uncertainty of the centre (per axis) and of the equivalent
+  // radius from the fit's covariance (photo px), inflated for edge errors
+  // correlated along the outline (detect_ellipse_fit.h
+  // correlation_inflation). A bias shared by the whole outline is not in it:
+  // a rim that fades into the background it reflects is found inside the
+  // outline all round (renders: up to 3.5 px at radius 510 px, reported
+  // 0.3 to 0.45 px).
   double center_sigma_px = 0.0;
   double radius_sigma_px = 0.0;
   // Fraction of the outline's length that lies inside the frame and has an

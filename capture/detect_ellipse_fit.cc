@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <complex>
 
 #include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
@@ -182,6 +183,59 @@ bool RunIrls(const std::vector<Eigen::Vector2d>& q, const EllipseFitOptions& opt
   return true;
 }
 
+// How much larger the residuals' power at the lowest frequencies the fit
+// leaves (modes kFirstFreeMode .. kLastFreeMode of the angle around the
+// ellipse) is than white noise of the same variance would give: the factor
+// by which correlated edge errors inflate the parameters' variance. The
+// ellipse absorbs modes 0 to 2 (radius, centre, shape) of the errors, which
+// are what make its errors; the next modes stand in for them (a spectrum
+// flat at low frequencies). At least 1.
+double LowFrequencyInflation(const std::vector<Eigen::Vector2d>& q, const std::vector<double>& r,
+                             const std::vector<double>& w, const Ellipse& e_norm) {
+  constexpr int kFirstFreeMode = 3, kLastFreeMode = 6;
+  const double th = e_norm.angle_deg * M_PI / 180.0;
+  const Eigen::Vector2d u(std::cos(th), std::sin(th)), v(-std::sin(th), std::cos(th));
+  // Per mode: sums of r cos, r sin, cos^2, sin^2 of m t, t the eccentric
+  // anomaly; cos and sin of m t by complex powers of e^(i t).
+  constexpr int kModes = kLastFreeMode - kFirstFreeMode + 1;
+  double rc[kModes] = {}, rs[kModes] = {}, cc[kModes] = {}, sn[kModes] = {};
+  double ss = 0.0;
+  size_t n = 0;
+  for (size_t i = 0; i < q.size(); ++i) {
+    if (w[i] == 0.0) continue;
+    const Eigen::Vector2d d = q[i] - e_norm.center_px;
+    const std::complex<double> z(d.dot(u) / e_norm.semi_major_px, d.dot(v) / e_norm.semi_minor_px);
+    if (!(std::abs(z) > 0.0)) continue;
+    const std::complex<double> unit_z = z / std::abs(z);
+    std::complex<double> zm = std::pow(unit_z, kFirstFreeMode);
+    for (int k = 0; k < kModes; ++k, zm *= unit_z) {
+      rc[k] += r[i] * zm.real();
+      rs[k] += r[i] * zm.imag();
+      cc[k] += zm.real() * zm.real();
+      sn[k] += zm.imag() * zm.imag();
+    }
+    ss += r[i] * r[i];
+    ++n;
+  }
+  if (n < 4 * kLastFreeMode || !(ss > 0.0)) return 1.0;
+  // The least-squares amplitude of a mode's cosine, sum r c / sum c^2, has
+  // variance s2 / sum c^2 for white noise of variance s2 (about 2 s2 / n).
+  const double s2 = ss / static_cast<double>(n);
+  double ratio = 0.0;
+  int terms = 0;
+  for (int k = 0; k < kModes; ++k) {
+    if (cc[k] > 0.0) {
+      ratio += rc[k] * rc[k] / (cc[k] * s2);
+      ++terms;
+    }
+    if (sn[k] > 0.0) {
+      ratio += rs[k] * rs[k] / (sn[k] * s2);
+      ++terms;
+    }
+  }
+  return terms > 0 ? std::max(1.0, ratio / terms) : 1.0;
+}
+
 }  // namespace
 
 double EllipsePerimeter(const Ellipse& e) {
@@ -288,7 +342,12 @@ EllipseFitResult FitEllipseRobust(const std::vector<Eigen::Vector2d>& points_px,
     sum_wr2 += out.weights[i] * out.residuals_px[i] * out.residuals_px[i];
   }
   const double dof = std::max(sum_w - num_params, 1.0);
-  out.covariance *= sum_wr2 / dof / (f.unit * f.unit);
+  Ellipse e_norm = out.ellipse;
+  e_norm.center_px = (out.ellipse.center_px - f.origin) / f.unit;
+  e_norm.semi_major_px /= f.unit;
+  e_norm.semi_minor_px /= f.unit;
+  out.correlation_inflation = LowFrequencyInflation(q, out.residuals_px, out.weights, e_norm);
+  out.covariance *= out.correlation_inflation * sum_wr2 / dof / (f.unit * f.unit);
   out.scale_px = scale * f.unit;
   out.threshold_px = options.tukey_c * std::max(out.scale_px, options.min_scale_px);
   return out;

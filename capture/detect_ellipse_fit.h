@@ -45,8 +45,17 @@ struct EllipseFitResult {
   double threshold_px = 0.0;         // |residual| above this is an outlier
   int iterations = 0;
   // Covariance of (cx, cy, equivalent radius) in px^2 from the weighted
-  // normal equations and the inliers' residual variance.
+  // normal equations and the inliers' residual variance, times
+  // correlation_inflation.
   Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();
+  // Edge errors along an outline are correlated (texture, reflections, a
+  // rim that fades), and the fit's errors come from their slowest
+  // variations around it, which white noise of the same variance would make
+  // this many times weaker: the inliers' residual power in modes 3 to 6 of
+  // the angle around the ellipse (the lowest the fit leaves) over that of
+  // white noise. At least 1; about 1 for white noise (it is an estimate from
+  // 8 numbers: its own spread is about 50 %).
+  double correlation_inflation = 1.0;
 };
 
 EllipseFitResult FitEllipseRobust(const std::vector<Eigen::Vector2d>& points_px,

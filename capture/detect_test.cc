@@ -67,6 +67,13 @@ constexpr double kBlurEstimateRelTol = 0.1;
 // The blur of a sharp render as the detector samples it: pixel area (1/12
 // px^2) and bilinear interpolation (1/6 px^2).
 constexpr double kRenderBlurPx = 0.5;
+// The reported centre uncertainty against the scatter of the centre over
+// 100 outlines: within this factor either way (the scatter of 100 samples is
+// itself good to about 7 %). Measured 0.85 times the scatter with edge errors
+// correlated over 1/60 of the perimeter and 0.98 with white ones; without
+// the correlation the uncertainty was 7 (600 points) and 14 (2400 points)
+// times too small.
+constexpr double kUncertaintyRatioTol = 1.5;
 // Exact synthetic points: the fit reproduces the ellipse to rounding.
 constexpr double kExactFitTolPx = 1e-6;
 
@@ -180,6 +187,77 @@ TEST(DetectEllipseFit, RecoversAnExactEllipseDespiteOutliers) {
   for (size_t i = 0; i < pts.size(); ++i)
     rejected += std::abs(fit.residuals_px[i]) > fit.threshold_px;
   EXPECT_EQ(rejected, 60);
+}
+
+// White noise smoothed (circularly) by a Gaussian of `length` samples, scaled
+// to standard deviation `sigma`.
+std::vector<double> SmoothNoise(size_t n, double length, double sigma, std::mt19937* rng) {
+  std::normal_distribution<double> g(0.0, 1.0);
+  std::vector<double> w(n), out(n, 0.0);
+  for (double& v : w) v = g(*rng);
+  const int reach = static_cast<int>(std::ceil(4.0 * length));
+  for (size_t i = 0; i < n; ++i) {
+    for (int k = -reach; k <= reach; ++k) {
+      out[i] += std::exp(-0.5 * k * k / (length * length)) * w[(i + n + k) % n];
+    }
+  }
+  double ss = 0.0;
+  for (double v : out) ss += v * v;
+  const double scale = sigma / std::sqrt(ss / n);
+  for (double& v : out) v *= scale;
+  return out;
+}
+
+TEST(DetectEllipseFit, CentreUncertaintyCoversCorrelatedEdgeErrors) {
+  // Edge points whose errors are correlated along the outline (as texture
+  // and reflections near a rim make them): the reported uncertainty must
+  // match the scatter of the fitted centre over many outlines, however
+  // densely the outline is sampled.
+  Ellipse truth;
+  truth.center_px = Eigen::Vector2d(300.5, 250.25);
+  truth.semi_major_px = 210.0;
+  truth.semi_minor_px = 190.0;
+  truth.angle_deg = 20.0;
+  std::mt19937 rng(5);
+  struct Case {
+    int n;
+    double correlated_px;  // smoothed over 1/60 of the perimeter
+    double white_px;
+  };
+  for (const Case& c : {Case{600, 0.3, 0.05}, Case{2400, 0.3, 0.05}, Case{600, 0.0, 0.3}}) {
+    const int n = c.n;
+    std::vector<double> cx, cy, sigma;
+    for (int trial = 0; trial < 100; ++trial) {
+      const std::vector<double> err = SmoothNoise(n, n / 60.0, c.correlated_px, &rng);
+      std::normal_distribution<double> white(0.0, c.white_px);
+      std::vector<Eigen::Vector2d> pts;
+      for (int i = 0; i < n; ++i) {
+        Eigen::Vector2d p, nrm;
+        detect_internal::EllipsePointAndNormal(truth, 2.0 * M_PI * i / n, &p, &nrm);
+        pts.push_back(p + (err[i] + white(rng)) * nrm);
+      }
+      const auto fit = FitEllipseRobust(pts, truth, EllipseFitOptions{});
+      ASSERT_TRUE(fit.ok);
+      cx.push_back(fit.ellipse.center_px.x());
+      cy.push_back(fit.ellipse.center_px.y());
+      sigma.push_back(std::sqrt(0.5 * (fit.covariance(0, 0) + fit.covariance(1, 1))));
+    }
+    auto spread = [](const std::vector<double>& v) {
+      double m = 0.0, ss = 0.0;
+      for (double x : v) m += x;
+      m /= v.size();
+      for (double x : v) ss += (x - m) * (x - m);
+      return std::sqrt(ss / (v.size() - 1));
+    };
+    const double scatter = std::sqrt(0.5 * (spread(cx) * spread(cx) + spread(cy) * spread(cy)));
+    const double reported = Median(sigma);
+    const std::string tag =
+        "n" + std::to_string(n) + (c.correlated_px > 0.0 ? "_correlated" : "_white");
+    RecordProperty(tag + "_scatter_px", std::to_string(scatter));
+    RecordProperty(tag + "_reported_px", std::to_string(reported));
+    EXPECT_GT(reported, scatter / kUncertaintyRatioTol) << tag;
+    EXPECT_LT(reported, scatter * kUncertaintyRatioTol) << tag;
+  }
 }
 
 TEST(DetectEllipseFit, SampsonDistanceIsTheRadialDistanceOnACircle) {
