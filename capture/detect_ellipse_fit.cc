@@ -205,9 +205,11 @@ double LowFrequencyInflation(const std::vector<Eigen::Vector2d>& q, const std::v
     if (w[i] == 0.0) continue;
     const Eigen::Vector2d d = q[i] - e_norm.center_px;
     const std::complex<double> z(d.dot(u) / e_norm.semi_major_px, d.dot(v) / e_norm.semi_minor_px);
-    if (!(std::abs(z) > 0.0)) continue;
-    const std::complex<double> unit_z = z / std::abs(z);
-    std::complex<double> zm = std::pow(unit_z, kFirstFreeMode);
+    const double len2 = std::norm(z);
+    if (!(len2 > 0.0)) continue;
+    const std::complex<double> unit_z = z / std::sqrt(len2);
+    std::complex<double> zm = unit_z;
+    for (int k = 1; k < kFirstFreeMode; ++k) zm *= unit_z;
     for (int k = 0; k < kModes; ++k, zm *= unit_z) {
       rc[k] += r[i] * zm.real();
       rs[k] += r[i] * zm.imag();
