@@ -55,6 +55,12 @@ constexpr double kEdgeSnr = 4.0;
 // ... and this fraction of the median peak strength of its pass (which drops
 // the faint peaks where the rim's contrast vanishes).
 constexpr double kRelativeStrength = 0.3;
+// Passes take the outermost edge within this fraction of the strongest's
+// strength (detect_edges.h ProfileSearch::outermost_fraction): what lies
+// behind the ball is reflected compressed towards the rim, its edges a pixel
+// or a few inside the outline. On renders with the environment behind the
+// ball the median centre error drops from 0.9 to 0.26 px (README).
+constexpr double kOutermostEdgeFraction = 0.3;
 // Candidates refined per requested ball (the rest are texture that the
 // circle voting ranked lower).
 constexpr int kCandidatesPerBall = 3;
@@ -479,6 +485,7 @@ PassResult RefinePass(const LumaSampler& luma, const LumaPlane* plane, const Ell
   s.min_strength = kEdgeSnr * detect_internal::DerivativeNoiseSigma(noise, sigma_px);
   s.model_psf_sigma_px = psf_sigma;
   s.model_margin_px = ModelMargin(psf_sigma);
+  s.outermost_fraction = kOutermostEdgeFraction;
   // Threads pay off for the long profiles on the photo's pixels only.
   s.threads = plane == nullptr ? WorkerThreads(opt) : 1;
   const std::vector<EdgeHit> hits = detect_internal::FindEdgesAlongNormals(luma, pts, nrm, s);

@@ -152,8 +152,8 @@ struct DetectedBall {
   // correlated along the outline (detect_ellipse_fit.h
   // correlation_inflation). A bias shared by the whole outline is not in it:
   // a rim that fades into the background it reflects is found inside the
-  // outline all round (renders: up to 3.5 px at radius 510 px, reported
-  // 0.3 to 0.45 px).
+  // outline all round (renders with the environment behind the ball: the
+  // centre up to 7.2 px off at radius 510 px, 0.24 px reported).
   double center_sigma_px = 0.0;
   double radius_sigma_px = 0.0;
   // Fraction of the outline's length that lies inside the frame and has an

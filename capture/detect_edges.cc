@@ -375,18 +375,32 @@ std::vector<EdgeHit> FindEdgesAlongNormals(const LumaSampler& luma,
         for (int i = -k_radius; i <= k_radius; ++i) s += kernel[i + k_radius] * profile[j + i];
         deriv[j] = s;
       }
+      // The prior-weighted strength of the derivative's peak at j; 0 where
+      // j is no peak or too weak.
+      auto peak_score = [&](int j) {
+        const double a = std::abs(deriv[j]);
+        if (a < search.min_strength) return 0.0;
+        if (!(a >= std::abs(deriv[j - 1]) && a > std::abs(deriv[j + 1]))) return 0.0;
+        const double d = (j - m) * h;
+        if (std::abs(d) > search.search_px) return 0.0;
+        return a * std::exp(-0.5 * d * d * prior_inv_var);
+      };
       int best = -1;
       double best_score = 0.0;
       for (int j = d_lo + 1; j < d_hi; ++j) {
-        const double a = std::abs(deriv[j]);
-        if (a < search.min_strength) continue;
-        if (!(a >= std::abs(deriv[j - 1]) && a > std::abs(deriv[j + 1]))) continue;
-        const double d = (j - m) * h;
-        if (std::abs(d) > search.search_px) continue;
-        const double score = a * std::exp(-0.5 * d * d * prior_inv_var);
+        const double score = peak_score(j);
         if (score > best_score) {
           best_score = score;
           best = j;
+        }
+      }
+      if (best >= 0 && search.outermost_fraction > 0.0) {
+        const double min_score = search.outermost_fraction * best_score;
+        for (int j = d_hi - 1; j > best; --j) {
+          if (peak_score(j) >= min_score) {
+            best = j;
+            break;
+          }
         }
       }
       if (best < 0) continue;

@@ -89,6 +89,13 @@ struct ProfileSearch {
   double step_px = 0.5;         // sample spacing along the profile
   double prior_sigma_px = 0.0;  // > 0: prefer edges near the prediction (Gaussian weight)
   double min_strength = 0.0;    // minimum |derivative| (luminance per px) of an edge
+  // > 0: the outermost edge whose (prior-weighted) strength is at least this
+  // fraction of the strongest's is taken instead of the strongest. Inside a
+  // mirror ball's outline what lies behind the ball is reflected compressed
+  // without bound towards the rim, so its edges crowd just inside the
+  // outline and can be stronger than the outline itself (which fades where
+  // the rim reflects what the photo shows beside it). 0: the strongest.
+  double outermost_fraction = 0.0;
   // > 0: refine each edge by fitting the rim model (see FitRimModel) to the
   // raw profile, with this standard deviation of the point spread function
   // of the sampled image (px). 0: the peak of the smoothed derivative.
@@ -118,7 +125,8 @@ struct EdgeHit {
 };
 
 // For each predicted point and outward unit normal (level px), the sub-pixel
-// position of the strongest (prior-weighted) edge of the profile: the peak of
+// position of the strongest (prior-weighted) edge of the profile, or the
+// outermost strong one (ProfileSearch::outermost_fraction): the peak of
 // the derivative of the Gaussian-smoothed profile, located by fitting a
 // Gaussian (a parabola to the log) through the peak sample and its
 // neighbours. Only samples inside the frame are used; a peak closer than the

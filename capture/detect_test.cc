@@ -48,15 +48,26 @@ constexpr double kAnnotationRelTol = 0.01;
 constexpr double kAnnotationAbsTolPx = 3.0;
 // The environment itself seen behind the ball: the rim reflects what lies
 // just behind the ball, so it has little contrast against a plain wall and
-// none where both sides clip. Measured 0.18 px (centre) and 0.28 px (axes)
-// on the scene below; the 0.2 px target for partial outlines is not
-// met on such scenes (about 0.7 px on larger balls against the same wall),
-// so this guards the figure reached, not the target.
+// none where both sides clip. Measured 0.28 px (centre) and 0.40 px (axes)
+// on the scene below (0.19 and 0.35 px when the strongest edge was taken
+// rather than the outermost strong one); the 0.2 px target for
+// partial outlines is not met on such scenes, so this guards the figure
+// reached, not the target.
 constexpr double kLowContrastRimTolPx = 0.5;
+// The same over 24 views (two environments, twelve turns of each): medians
+// over the balls found, and how many are found. Measured 19 found, centre
+// median 0.38 px and 75th percentile 0.94 px, axes median 0.44 px. Taking
+// the strongest edge on each normal (what lies behind the ball, reflected
+// compressed just inside the rim, is often stronger than the rim) gave the
+// 18 found, 0.70, 2.4 and 1.10 px.
+constexpr int kManyViewsMinFound = 18;
+constexpr double kManyViewsMedianCentreTolPx = 0.5;
+constexpr double kManyViewsP75CentreTolPx = 1.5;
+constexpr double kManyViewsMedianAxesTolPx = 0.6;
 // A photo blurred by its lens (a Gaussian PSF of sigma px on top of the
 // render's own pixel area): centre and semi-axes within this many px per px
 // of sigma, median over seeds. Measured 0.03 / 0.08 px (centre / axes) at
-// sigma 1 and 0.07 / 0.36 px at sigma 3. The blur taken from a grid of
+// sigma 1 and 0.08 / 0.32 px at sigma 3. The blur taken from a grid of
 // blurs (0.5, 0.7, 1.0, 1.4, 2.0, 3.0), the model fitted on a window of
 // fixed width, gave 0.03 / 0.20 px and 0.22 / 0.56 px.
 constexpr double kBlurredOutlineTolPerBlur = 0.15;
@@ -294,6 +305,32 @@ TEST(DetectEdges, RimModelFindsTheOutlineOfAStepWithACusp) {
   EXPECT_NEAR(s0, kS0, 0.01);
 }
 
+TEST(DetectEdges, OutermostStrongEdgeIsTakenOverAStrongerOneInside) {
+  // Along +x from x = 50: a step of +0.6 at x = 48.5 (what the ball reflects
+  // just inside its rim) and one of -0.3 at x = 51.5 (the rim itself).
+  detect_internal::LumaPlane plane;
+  plane.w = 100;
+  plane.h = 20;
+  for (int y = 0; y < plane.h; ++y) {
+    for (int x = 0; x < plane.w; ++x) plane.values.push_back(x < 49 ? 0.1f : x < 52 ? 0.7f : 0.4f);
+  }
+  const std::vector<Eigen::Vector2d> pts = {Eigen::Vector2d(50.0, 10.0)};
+  const std::vector<Eigen::Vector2d> nrm = {Eigen::Vector2d(1.0, 0.0)};
+  detect_internal::ProfileSearch ps;
+  ps.search_px = 2.5;
+  // Each step's derivative peak lies on it, give or take the other's tail.
+  constexpr double kPeakTolPx = 0.25;
+  auto offset = [&](double fraction) {
+    ps.outermost_fraction = fraction;
+    const auto hits = detect_internal::FindEdgesAlongNormals(plane, pts, nrm, ps);
+    EXPECT_TRUE(hits[0].found);
+    return hits[0].offset_px;
+  };
+  EXPECT_NEAR(offset(0.0), -1.5, kPeakTolPx);  // the strongest
+  EXPECT_NEAR(offset(0.3), 1.5, kPeakTolPx);   // the outer one is half as strong
+  EXPECT_NEAR(offset(0.6), -1.5, kPeakTolPx);  // ... which is not enough here
+}
+
 TEST(DetectBallsTest, RejectsBadOptions) {
   Image img(64, 64, 3);
   DetectOptions o;
@@ -436,6 +473,68 @@ TEST(DetectBallsTest, EnvironmentBehindTheBall) {
   RecordProperty("axes_err_px", std::to_string(e.axes));
   EXPECT_LE(e.center, kLowContrastRimTolPx);
   EXPECT_LE(e.axes, kLowContrastRimTolPx);
+}
+
+// A ball four radii from a 40-degree camera, the environment behind it,
+// exposed for a median luminance of 0.18 as a camera would meter it.
+synth::Scene EnvironmentScene(const std::string& env_file, double yaw_deg) {
+  synth::Scene s = ChromeScene(960, 720, 40.0, Eigen::Vector2d(480.6, 361.2), 1.0, 1);
+  s.ball.center_in_cam = synth::BallCenterFromPixel(s, Eigen::Vector2d(480.6, 361.2), 4.0, 1.0);
+  s.env.source = synth::EnvSource::kFile;
+  s.env.file = env_file;
+  s.env.rotation.yaw_deg = yaw_deg;
+  s.background.kind = synth::BackgroundKind::kEnv;
+  s.sensor.gain = 1.0;
+  s.render.supersample = 2;
+  synth::Scene meter = s;
+  meter.image.width_px = 240;
+  meter.image.height_px = 180;
+  meter.camera.fx_px = meter.camera.fy_px = s.camera.fx_px / 4.0;
+  meter.camera.cx_px = 119.5;
+  meter.camera.cy_px = 89.5;
+  meter.render.supersample = 1;
+  meter.sensor.exposure_times_s = {1.0};
+  synth::RenderOptions ro;
+  ro.threads = 2;
+  const Image preview = synth::Render(meter, ro).linear_frames[0];
+  std::vector<double> luma;
+  for (size_t i = 0; i + 2 < preview.pixels.size(); i += 3) {
+    luma.push_back(0.2126 * preview.pixels[i] + 0.7152 * preview.pixels[i + 1] +
+                   0.0722 * preview.pixels[i + 2]);
+  }
+  s.sensor.exposure_times_s = {0.18 / std::max(Median(luma), 1e-9)};
+  return s;
+}
+
+TEST(DetectBallsTest, EnvironmentBehindTheBallOverManyViews) {
+  const fs::path hdri = fs::path(MB_TEST_DATA_DIR).parent_path().parent_path() / "samples" / "hdri";
+  std::vector<double> center_err, axes_err;
+  for (const char* env : {"courtyard.exr", "studio.exr"}) {
+    for (int yaw = 0; yaw < 360; yaw += 30) {
+      const synth::Scene s = EnvironmentScene((hdri / env).string(), yaw);
+      const Ellipse truth = TruthEllipse(s);
+      const DetectResult r = DetectBalls(RenderPhoto(s));
+      // The best ball, if it is this one (a miss otherwise).
+      if (r.balls.empty() ||
+          (r.balls[0].ellipse.center_px - truth.center_px).norm() > 0.1 * truth.semi_minor_px) {
+        continue;
+      }
+      const Errors e = Compare(r.balls[0], truth);
+      center_err.push_back(e.center);
+      axes_err.push_back(e.axes);
+    }
+  }
+  RecordProperty("found", std::to_string(center_err.size()));
+  ASSERT_GE(static_cast<int>(center_err.size()), kManyViewsMinFound);
+  std::vector<double> sorted = center_err;
+  std::sort(sorted.begin(), sorted.end());
+  const double p75 = sorted[(3 * sorted.size()) / 4];
+  RecordProperty("median_center_err_px", std::to_string(Median(center_err)));
+  RecordProperty("p75_center_err_px", std::to_string(p75));
+  RecordProperty("median_axes_err_px", std::to_string(Median(axes_err)));
+  EXPECT_LE(Median(center_err), kManyViewsMedianCentreTolPx);
+  EXPECT_LE(p75, kManyViewsP75CentreTolPx);
+  EXPECT_LE(Median(axes_err), kManyViewsMedianAxesTolPx);
 }
 
 TEST(DetectBallsTest, BlurredOutline) {
