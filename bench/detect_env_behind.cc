@@ -126,10 +126,9 @@ int main(int argc, char** argv) {
                 .count();
         ++renders;
         times.push_back(ms);
-        const bool found =
-            truth && !r.balls.empty() &&
-            (r.balls[0].ellipse.center_px - truth->center_px).norm() <
-                kMissFraction * truth->semi_minor_px;
+        const bool found = truth && !r.balls.empty() &&
+                           (r.balls[0].ellipse.center_px - truth->center_px).norm() <
+                               kMissFraction * truth->semi_minor_px;
         if (!found) {
           std::printf("%-28s %6.0f %5.0f %10s %10s %10s %9.0f\n", name.c_str(),
                       truth ? truth->semi_minor_px : 0.0, yaw, "missed", "-", "-", ms);
