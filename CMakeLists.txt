@@ -22,6 +22,9 @@ if(MB_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer
                       -fno-sanitize-recover=undefined)
   add_link_options(-fsanitize=address,undefined)
+  # Tests that only gather statistics over many renders skip themselves
+  # (their code paths are covered by cheaper tests).
+  add_compile_definitions(MB_SANITIZED=1)
 endif()
 if(MB_BUILD_FUZZERS)
   if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")

@@ -507,6 +507,11 @@ synth::Scene EnvironmentScene(const std::string& env_file, double yaw_deg) {
 }
 
 TEST(DetectBallsTest, EnvironmentBehindTheBallOverManyViews) {
+#ifdef MB_SANITIZED
+  // 24 renders take about 6 minutes under ASan + UBSan; EnvironmentBehindTheBall
+  // runs the same code there on one view.
+  GTEST_SKIP() << "statistics over 24 renders: release builds only";
+#endif
   const fs::path hdri = fs::path(MB_TEST_DATA_DIR).parent_path().parent_path() / "samples" / "hdri";
   std::vector<double> center_err, axes_err;
   for (const char* env : {"courtyard.exr", "studio.exr"}) {
