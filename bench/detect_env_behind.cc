@@ -3,7 +3,7 @@
 // rim reflects what the photo shows beside it, so the outline has little
 // contrast there, and the ball's reflection crowds edges just inside it.
 //
-//   build/bench/detect_env_behind samples/hdri/*.exr
+//   build/bench/detect_env_behind [--repeat N] samples/hdri/*.exr
 //
 // For each environment, ball radius (170 and 510 px: 480 x 360 and
 // 1440 x 1080 renders, 40-degree lens, ball four radii away) and turn of the
@@ -11,12 +11,14 @@
 // for a median luminance of 0.18, is detected with the default options.
 // Prints one row per render and the medians and percentiles of the errors
 // against the true outline over the balls found (a ball whose centre is more
-// than a tenth of its radius off counts as not found).
+// than a tenth of its radius off counts as not found). The time of a render
+// is the median of N detections (default 1).
 
 #include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <string>
 #include <vector>
 
@@ -97,16 +99,25 @@ mb::synth::Scene MakeScene(const std::string& env, int scale, double yaw_deg) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  if (argc < 2) {
-    std::fprintf(stderr, "usage: %s ENV.exr [ENV.exr ...]\n", argv[0]);
+  int repeat = 1;
+  std::vector<std::string> envs;
+  for (int a = 1; a < argc; ++a) {
+    const std::string arg = argv[a];
+    if (arg == "--repeat" && a + 1 < argc) {
+      repeat = std::max(1, std::atoi(argv[++a]));
+    } else {
+      envs.push_back(arg);
+    }
+  }
+  if (envs.empty()) {
+    std::fprintf(stderr, "usage: %s [--repeat N] ENV.exr [ENV.exr ...]\n", argv[0]);
     return 2;
   }
   std::vector<double> center_err, axes_err, times;
   int renders = 0;
   std::printf("%-28s %6s %5s %10s %10s %10s %9s\n", "environment", "radius", "yaw", "centre_px",
               "axes_px", "confidence", "detect_ms");
-  for (int a = 1; a < argc; ++a) {
-    const std::string env = argv[a];
+  for (const std::string& env : envs) {
     const std::string name = env.substr(env.find_last_of('/') + 1);
     for (int scale : {1, 3}) {
       for (double yaw : {30.0, 150.0, 270.0}) {
@@ -119,11 +130,16 @@ int main(int argc, char** argv) {
         Image photo = mb::synth::EncodeFrame(rr.linear_frames[0], s.sensor.response, 8);
         for (float& v : photo.pixels) v = mb::SrgbToLinear(v);
         photo.encoding = mb::Encoding::kLinear;
-        const auto t0 = std::chrono::steady_clock::now();
-        const DetectResult r = DetectBalls(photo);
-        const double ms =
-            std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0)
-                .count();
+        DetectResult r;
+        std::vector<double> runs;
+        for (int k = 0; k < repeat; ++k) {
+          const auto t0 = std::chrono::steady_clock::now();
+          r = DetectBalls(photo);
+          runs.push_back(
+              std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0)
+                  .count());
+        }
+        const double ms = Median(runs);
         ++renders;
         times.push_back(ms);
         const bool found = truth && !r.balls.empty() &&

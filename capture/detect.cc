@@ -129,6 +129,9 @@ constexpr double kMaxRadiusChange = 1.8;
 // that is not a perfect step), clean renders 0.1 px.
 constexpr double kRmsRefBasePx = 0.5;
 constexpr double kRmsRefPerRadius = 0.003;
+// A candidate whose confidence before the last photo pass is below this times
+// min_confidence is dropped (RefineCandidate).
+constexpr double kProvisionalConfidenceFactor = 0.5;
 // Edge dominance is measured on the coarsest level where the ball has at
 // least this radius (level px), within +-kDominanceWindowPx, an edge counting
 // when it lies within kDominanceTolPx of the outline.
@@ -793,6 +796,27 @@ std::optional<CoarseBall> CoarseStage(const Pyramid& pyr, const Candidate& cand,
   return out;
 }
 
+// RMS residual (px) of a pass's inliers, 0 if none.
+double InlierRms(const PassResult& pass) {
+  double sum2 = 0.0;
+  size_t n = 0;
+  for (double r : pass.residuals_px) {
+    if (std::abs(r) > pass.fit.threshold_px) continue;
+    sum2 += r * r;
+    ++n;
+  }
+  return n > 0 ? std::sqrt(sum2 / n) : 0.0;
+}
+
+// The confidence's factors: for the RMS edge residual, against a reference
+// that grows with the radius, and for the fraction of the outline inside the
+// frame.
+double ResidualFactor(double rms_px, double radius_px) {
+  const double ref = kRmsRefBasePx + kRmsRefPerRadius * radius_px;
+  return 1.0 / (1.0 + (rms_px / ref) * (rms_px / ref));
+}
+double FrameFactor(double in_frame_fraction) { return std::min(1.0, in_frame_fraction / 0.25); }
+
 std::optional<DetectedBall> RefineCandidate(const PhotoLuma& photo_luma, const Pyramid& pyr,
                                             const CoarseBall& coarse, const DetectOptions& opt,
                                             DetectTimings* timings) {
@@ -810,23 +834,37 @@ std::optional<DetectedBall> RefineCandidate(const PhotoLuma& photo_luma, const P
   // Confidence never exceeds the edge dominance: a candidate that cannot
   // reach min_confidence is dropped before the costly passes on the photo.
   const double min_confidence = (cand.hinted ? kHintConfidenceFactor : 1.0) * opt.min_confidence;
-  if (EdgeDominance(pyr, e, timings) < min_confidence) return std::nullopt;
+  const double level_dominance = EdgeDominance(pyr, e, timings);
+  if (level_dominance < min_confidence) return std::nullopt;
   // Stage 3, on the photo's own pixels, in linear luminance; the last pass
   // locates the edges with the rim model and the blur that fits best.
   const double sigma = opt.edge_sigma_px;
-  const double psf = opt.edge_psf_sigma_px > 0.0
-                         ? opt.edge_psf_sigma_px
-                         : EstimateRimBlur(photo_luma, e, pyr, WorkerThreads(opt), timings);
+  const Ellipse level_ellipse = e;
   const double fine_factor = pyr.levels.front().factor;
+  double psf = opt.edge_psf_sigma_px;
   for (int i = 0; i < opt.refine_iterations; ++i) {
+    const bool last = i + 1 == opt.refine_iterations;
+    if (last && psf <= 0.0) {
+      // The confidence so far, with edges not yet located by the rim model:
+      // a candidate far below min_confidence (texture) is dropped before
+      // the costly blur estimate. The rim model lowers the RMS residual;
+      // over 147 candidates of 48 renders the final confidence was at most
+      // 1 / 0.55 of this.
+      if (i > 0) {
+        const double provisional =
+            level_dominance * ResidualFactor(InlierRms(pass), e.EquivalentRadius()) *
+            FrameFactor(static_cast<double>(pass.num_in_frame) / pass.num_normals);
+        if (provisional < kProvisionalConfidenceFactor * min_confidence) return std::nullopt;
+      }
+      psf = EstimateRimBlur(photo_luma, level_ellipse, pyr, WorkerThreads(opt), timings);
+    }
     const double search =
         i == 0 ? std::max(2.5, 1.0 * fine_factor + 1.0) : std::max(2.0, 2.0 * sigma);
     // The prior keeps a pass where the rim has little contrast (it reflects
     // what lies just behind the ball) from following texture inside.
-    pass =
-        RefinePass(photo_luma, nullptr, e, 360, opt.max_normals, search,
-                   kPhotoPriorPerFactor * fine_factor, sigma, pyr.photo_noise, opt, timings,
-                   i + 1 == opt.refine_iterations ? psf : 0.0, &photo_luma.photo(), pyr.clip_value);
+    pass = RefinePass(photo_luma, nullptr, e, 360, opt.max_normals, search,
+                      kPhotoPriorPerFactor * fine_factor, sigma, pyr.photo_noise, opt, timings,
+                      last ? psf : 0.0, &photo_luma.photo(), pyr.clip_value);
     if (!pass.ok || !Plausible(pass.ellipse, cand)) return std::nullopt;
     e = pass.ellipse;
   }
@@ -854,10 +892,10 @@ std::optional<DetectedBall> RefineCandidate(const PhotoLuma& photo_luma, const P
   ball.visible_fraction = static_cast<double>(inliers) / pass.num_normals;
   ball.in_frame_fraction = static_cast<double>(pass.num_in_frame) / pass.num_normals;
   ball.edge_dominance = EdgeDominance(pyr, e, timings);
-  const double rms_ref = kRmsRefBasePx + kRmsRefPerRadius * ball.equivalent_radius_px;
-  const double residual_factor = 1.0 / (1.0 + (ball.rms_px / rms_ref) * (ball.rms_px / rms_ref));
-  const double frame_factor = std::min(1.0, ball.in_frame_fraction / 0.25);
-  ball.confidence = std::clamp(ball.edge_dominance * residual_factor * frame_factor, 0.0, 1.0);
+  ball.confidence =
+      std::clamp(ball.edge_dominance * ResidualFactor(ball.rms_px, ball.equivalent_radius_px) *
+                     FrameFactor(ball.in_frame_fraction),
+                 0.0, 1.0);
   return ball;
 }
 
