@@ -307,6 +307,54 @@ ImageMetadata ReadImageMetadata(const std::string& path, int* width, int* height
   return m;
 }
 
+// 8- and 16-bit files: the scanlines read as integers and mapped through a
+// table of every code value (OIIO's own conversion to float, then the sRGB
+// decoding of the colour channels when `decode`): the same values as reading
+// floats and decoding each, at a fraction of the cost.
+bool ReadScanlinesByTable(ImageInput* in, const ImageSpec& spec, bool decode, PixelBuffer* pixels) {
+  const bool integer8 = spec.format == TypeDesc::UINT8;
+  const TypeDesc type = integer8 ? TypeDesc::UINT8 : TypeDesc::UINT16;
+  const size_t codes = integer8 ? 256 : 65536;
+  std::vector<std::uint16_t> all_codes(codes);
+  for (size_t v = 0; v < codes; ++v) all_codes[v] = static_cast<std::uint16_t>(v);
+  const std::vector<std::uint8_t> all_bytes(all_codes.begin(), all_codes.end());
+  std::vector<float> as_float(codes), decoded(codes);
+  OIIO::convert_pixel_values(
+      type, integer8 ? static_cast<const void*>(all_bytes.data()) : all_codes.data(),
+      TypeDesc::FLOAT, as_float.data(), static_cast<int>(codes));
+  for (size_t v = 0; v < codes; ++v) decoded[v] = decode ? SrgbToLinear(as_float[v]) : as_float[v];
+  const size_t row_values = static_cast<size_t>(spec.width) * spec.nchannels;
+  pixels->reserve(row_values * spec.height);
+  std::vector<std::uint8_t> band8;
+  std::vector<std::uint16_t> band16;
+  const int alpha = spec.alpha_channel;
+  for (int y0 = 0; y0 < spec.height; y0 += kReadBandRows) {
+    const int y1 = std::min(spec.height, y0 + kReadBandRows);
+    const size_t n = static_cast<size_t>(y1 - y0) * row_values;
+    if (integer8) {
+      band8.resize(n);
+    } else {
+      band16.resize(n);
+    }
+    void* band = integer8 ? static_cast<void*>(band8.data()) : static_cast<void*>(band16.data());
+    if (!in->read_scanlines(0, 0, spec.y + y0, spec.y + y1, 0, 0, spec.nchannels, type, band)) {
+      return false;
+    }
+    pixels->resize(static_cast<size_t>(y1) * row_values);
+    float* dst = pixels->data() + y0 * row_values;
+    if (integer8) {
+      for (size_t i = 0; i < n; ++i) dst[i] = decoded[band8[i]];
+    } else {
+      for (size_t i = 0; i < n; ++i) dst[i] = decoded[band16[i]];
+    }
+    if (alpha < 0) continue;
+    for (size_t i = alpha; i < n; i += spec.nchannels) {
+      dst[i] = as_float[integer8 ? band8[i] : band16[i]];
+    }
+  }
+  return true;
+}
+
 LoadedImage ReadImage(const std::string& path, const ReadOptions& options) {
   if (!(options.max_megapixels > 0)) throw InputError("--max-megapixels must be positive");
   ImageSpec spec;
@@ -320,8 +368,14 @@ LoadedImage ReadImage(const std::string& path, const ReadOptions& options) {
   image.channels = spec.nchannels;
   const size_t row_values = static_cast<size_t>(spec.width) * spec.nchannels;
   const size_t total = row_values * spec.height;
+  const bool srgb = IsSrgbEncoded(out.metadata);
+  const bool decode = srgb && options.to_linear;
+  const bool by_table = spec.tile_width == 0 && spec.channelformats.empty() &&
+                        (spec.format == TypeDesc::UINT8 || spec.format == TypeDesc::UINT16);
   bool ok = true;
-  if (spec.tile_width > 0) {
+  if (by_table) {
+    ok = ReadScanlinesByTable(in.get(), spec, decode, &image.pixels);
+  } else if (spec.tile_width > 0) {
     image.pixels.assign(total, 0.0f);
     ok = in->read_image(0, 0, 0, spec.nchannels, TypeDesc::FLOAT, image.pixels.data());
   } else {
@@ -342,11 +396,10 @@ LoadedImage ReadImage(const std::string& path, const ReadOptions& options) {
     throw InputError(path + ": the image data is damaged or truncated: " + why);
   }
   in->close();
-  const bool srgb = IsSrgbEncoded(out.metadata);
   image.encoding = srgb ? Encoding::kSrgb : Encoding::kLinear;
-  if (srgb && options.to_linear) {
+  if (decode) {
     const int alpha = spec.alpha_channel;
-    for (size_t i = 0; i < image.pixels.size(); ++i) {
+    for (size_t i = 0; i < image.pixels.size() && !by_table; ++i) {
       if (static_cast<int>(i % spec.nchannels) == alpha) continue;
       image.pixels[i] = SrgbToLinear(image.pixels[i]);
     }
@@ -366,7 +419,9 @@ LoadedImage ReadPhoto(const std::string& path, const ReadOptions& options) {
   for (int c = 0; c < channels; ++c)
     if (c != alpha) colour.push_back(c);
   if (colour.empty()) throw InputError(path + ": the image has only an alpha channel, no colour");
-  loaded.repair = RepairPhotoPixels(&image, alpha);
+  // Integer files hold neither negative nor non-finite values: only their
+  // alpha can mask pixels.
+  if (loaded.metadata.is_float_file || alpha >= 0) loaded.repair = RepairPhotoPixels(&image, alpha);
   if (channels == 3 && alpha < 0) return loaded;
 
   std::ostringstream note;

@@ -7,6 +7,7 @@
 #include <OpenEXR/ImfHeader.h>
 #include <OpenEXR/ImfInputFile.h>
 #include <OpenEXR/ImfStandardAttributes.h>
+#include <OpenImageIO/imageio.h>
 #include <gtest/gtest.h>
 
 #include "core/error.h"
@@ -299,6 +300,44 @@ TEST_F(ImageIoTest, ReadPhotoMasksNonFiniteAndClampsNegativeValues) {
   EXPECT_NE(summary.find("p.exr: 2 pixels are NaN or infinite: masked"), std::string::npos)
       << summary;
   EXPECT_NE(summary.find("1 negative values clamped"), std::string::npos) << summary;
+}
+
+// 8- and 16-bit files are decoded through a table of every code value: the
+// same floats, bit for bit, as OIIO's own conversion to float followed by
+// the sRGB decoding of each colour value (alpha left linear), on more rows
+// than one read band.
+TEST_F(ImageIoTest, IntegerFilesDecodeExactlyAsFloatReadsDo) {
+  for (PixelFormat format : {PixelFormat::kUint8, PixelFormat::kUint16}) {
+    for (int channels : {3, 4}) {
+      const std::string path = Path(std::string(format == PixelFormat::kUint8 ? "b" : "w") +
+                                    std::to_string(channels) + ".png");
+      WriteOptions o;
+      o.format = format;
+      if (channels == 4) o.channel_names = {"R", "G", "B", "A"};
+      WriteImage(path, Gradient(41, 150, channels), o);
+      auto in = OIIO::ImageInput::open(path);
+      ASSERT_TRUE(in) << path;
+      const OIIO::ImageSpec& spec = in->spec();
+      ASSERT_EQ(spec.nchannels, channels);
+      std::vector<float> expected(static_cast<size_t>(spec.width) * spec.height * channels);
+      ASSERT_TRUE(in->read_image(0, 0, 0, channels, OIIO::TypeDesc::FLOAT, expected.data()));
+      const int alpha = spec.alpha_channel;
+      in->close();
+      const Image linear = ReadImage(path).image;
+      EXPECT_EQ(linear.encoding, Encoding::kLinear);
+      ReadOptions raw;
+      raw.to_linear = false;
+      const Image encoded = ReadImage(path, raw).image;
+      ASSERT_EQ(linear.pixels.size(), expected.size());
+      ASSERT_EQ(encoded.pixels.size(), expected.size());
+      for (size_t i = 0; i < expected.size(); ++i) {
+        const bool is_alpha = static_cast<int>(i % channels) == alpha;
+        ASSERT_EQ(encoded.pixels[i], expected[i]) << path << " value " << i;
+        ASSERT_EQ(linear.pixels[i], is_alpha ? expected[i] : SrgbToLinear(expected[i]))
+            << path << " value " << i;
+      }
+    }
+  }
 }
 
 TEST_F(ImageIoTest, ReadPhotoGivesRgbFromGreyAndRgba) {
