@@ -35,7 +35,7 @@ constexpr double kMaxCentreOutside = 0.6;
 
 struct Scratch {
   std::vector<float> smooth, gx, gy, mag;
-  std::vector<uint32_t> acc, sum;
+  std::vector<uint32_t> acc, rows, sum;
 };
 
 struct EdgePixel {
@@ -74,7 +74,9 @@ bool RefineCircle(const std::vector<EdgePixel>& edges, const std::vector<int>& n
   for (int idx : near) {
     const EdgePixel& e = edges[idx];
     const double dx = e.x - c->x(), dy = e.y - c->y();
-    const double d = std::hypot(dx, dy);
+    // Plain sqrt: std::hypot's overflow guard costs several times more and
+    // level coordinates cannot overflow.
+    const double d = std::sqrt(dx * dx + dy * dy);
     if (d < 1e-9 || std::abs(d - *r) > band) continue;
     if (std::abs(e.ux * dx + e.uy * dy) < kMinAlignment * d) continue;
     // Centred coordinates keep the normal equations well conditioned.
@@ -159,13 +161,19 @@ std::vector<CircleCandidate> FindCircleCandidates(const std::vector<float>& valu
     }
   }
   if (static_cast<int>(edges.size()) > search.max_edge_pixels) {
-    std::nth_element(edges.begin(), edges.begin() + search.max_edge_pixels, edges.end(),
-                     [](const EdgePixel& a, const EdgePixel& b) { return a.mag > b.mag; });
-    edges.resize(search.max_edge_pixels);
-    // A fixed order whatever nth_element did, for determinism of the sums below.
-    std::sort(edges.begin(), edges.end(), [](const EdgePixel& a, const EdgePixel& b) {
-      return a.y != b.y ? a.y < b.y : a.x < b.x;
-    });
+    // The strongest max_edge_pixels, kept in raster order (for determinism of
+    // the sums below): selected on (magnitude, index) pairs, lighter to move
+    // than the edges themselves.
+    std::vector<std::pair<float, int>> by_mag(edges.size());
+    for (size_t i = 0; i < edges.size(); ++i) by_mag[i] = {edges[i].mag, static_cast<int>(i)};
+    std::nth_element(by_mag.begin(), by_mag.begin() + search.max_edge_pixels, by_mag.end(),
+                     [](const auto& a, const auto& b) { return a.first > b.first; });
+    std::vector<char> keep(edges.size(), 0);
+    for (int k = 0; k < search.max_edge_pixels; ++k) keep[by_mag[k].second] = 1;
+    size_t n = 0;
+    for (size_t i = 0; i < edges.size(); ++i)
+      if (keep[i]) edges[n++] = edges[i];
+    edges.resize(n);
   }
   if (edges.size() < 8) return out;
 
@@ -178,27 +186,36 @@ std::vector<CircleCandidate> FindCircleCandidates(const std::vector<float>& valu
   std::vector<uint32_t>& acc = scratch.acc;
   acc.assign(static_cast<size_t>(aw) * ah, 0);
   const double r0 = search.min_radius_px, r1 = search.max_radius_px;
+  const double inv_dp = 1.0 / dp;  // exact: dp is 1 or 2
   for (const EdgePixel& e : edges) {
     for (int sign = -1; sign <= 1; sign += 2) {
       for (double r = r0; r <= r1; r += dp) {
         const double cx = e.x + sign * r * e.ux, cy = e.y + sign * r * e.uy;
-        const int ix = static_cast<int>(std::floor((cx + pad + 0.5) / dp));
-        const int iy = static_cast<int>(std::floor((cy + pad + 0.5) / dp));
-        if (ix < 0 || iy < 0 || ix >= aw || iy >= ah) break;
+        // Truncation is the floor for the non-negative cells kept (and no
+        // libm call without SSE4.1).
+        const double qx = (cx + pad + 0.5) * inv_dp, qy = (cy + pad + 0.5) * inv_dp;
+        if (!(qx >= 0.0 && qy >= 0.0)) break;
+        const int ix = static_cast<int>(qx), iy = static_cast<int>(qy);
+        if (ix >= aw || iy >= ah) break;
         ++acc[static_cast<size_t>(iy) * aw + ix];
       }
     }
   }
   // 3x3 sums, and their local maxima over 5x5 cells.
+  // Separably: sums of three along rows, then of three of those down columns.
+  std::vector<uint32_t>& rows = scratch.rows;
+  rows.assign(acc.size(), 0);
+  for (int y = 0; y < ah; ++y) {
+    const uint32_t* a = acc.data() + static_cast<size_t>(y) * aw;
+    uint32_t* r = rows.data() + static_cast<size_t>(y) * aw;
+    for (int x = 1; x < aw - 1; ++x) r[x] = a[x - 1] + a[x] + a[x + 1];
+  }
   std::vector<uint32_t>& sum = scratch.sum;
   sum.assign(acc.size(), 0);
   for (int y = 1; y < ah - 1; ++y) {
-    for (int x = 1; x < aw - 1; ++x) {
-      uint32_t t = 0;
-      for (int dy = -1; dy <= 1; ++dy)
-        for (int dx = -1; dx <= 1; ++dx) t += acc[static_cast<size_t>(y + dy) * aw + x + dx];
-      sum[static_cast<size_t>(y) * aw + x] = t;
-    }
+    const uint32_t* up = rows.data() + static_cast<size_t>(y - 1) * aw;
+    uint32_t* t = sum.data() + static_cast<size_t>(y) * aw;
+    for (int x = 1; x < aw - 1; ++x) t[x] = up[x] + up[x + aw] + up[x + 2 * aw];
   }
   struct Peak {
     uint32_t votes;
@@ -207,8 +224,11 @@ std::vector<CircleCandidate> FindCircleCandidates(const std::vector<float>& valu
   std::vector<Peak> peaks;
   for (int y = 2; y < ah - 2; ++y) {
     for (int x = 2; x < aw - 2; ++x) {
-      const uint32_t v = sum[static_cast<size_t>(y) * aw + x];
+      const uint32_t* c = sum.data() + static_cast<size_t>(y) * aw + x;
+      const uint32_t v = *c;
       if (v < 6) continue;
+      // The four nearest first (most cells fail there), with the same rule.
+      if (c[-1] >= v || c[1] > v || c[-aw] >= v || c[aw] > v) continue;
       bool is_max = true;
       for (int dy = -2; dy <= 2 && is_max; ++dy) {
         for (int dx = -2; dx <= 2; ++dx) {
@@ -264,7 +284,7 @@ std::vector<CircleCandidate> FindCircleCandidates(const std::vector<float>& valu
     for (int idx : near) {
       const EdgePixel& e = edges[idx];
       const double dx = e.x - c0.x(), dy = e.y - c0.y();
-      const double d = std::hypot(dx, dy);
+      const double d = std::sqrt(dx * dx + dy * dy);
       if (d < r0 - 2.0 || d > r1 + 1.0) continue;
       if (std::abs(e.ux * dx + e.uy * dy) < kMinAlignment * d) continue;
       hist[std::min(nbins - 1, static_cast<int>(d + 0.5))] += 1.0;
