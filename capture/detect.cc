@@ -115,9 +115,11 @@ constexpr double kCoarseScoreMargin = 0.8;
 // weight of this many fine-level pixels (the coarser fit is good to half of
 // one).
 constexpr double kPhotoPriorPerFactor = 1.0;
-// Edge points with a clipped pixel within this many px along their normal
-// are dropped (the edge of the clipping, blurred by about a pixel).
-constexpr int kClipReachPx = 2;
+// Edge points with a clipped pixel within ClipReachPx along their normal are
+// dropped: the edge of the clipping, not the rim. The derivative that
+// locates an edge sees kClipReachSigmas of its Gaussian each side, and the
+// point itself is good to a pixel.
+constexpr double kClipReachSigmas = 3.0;
 // A photo is clipped at its largest channel value if at least this fraction
 // of a sparse sample of its pixels reach it (8- and 16-bit photos decoded).
 constexpr double kMinClippedFraction = 1e-3;
@@ -447,11 +449,17 @@ struct PassResult {
   bool circle = false;
 };
 
-// True if a pixel within kClipReachPx of p along the normal has a channel at
-// or above the clipping level.
+// The reach (px) of the clipping test for edges located with a derivative
+// of Gaussian of sigma_px: 4 px for the default 1 px.
+int ClipReachPx(double sigma_px) {
+  return static_cast<int>(std::ceil(kClipReachSigmas * sigma_px)) + 1;
+}
+
+// True if a pixel within reach_px of p along the normal has a channel at or
+// above the clipping level.
 bool NearClipped(const Image& photo, const Eigen::Vector2d& p, const Eigen::Vector2d& normal,
-                 float clip_value) {
-  for (int k = -kClipReachPx; k <= kClipReachPx; ++k) {
+                 float clip_value, int reach_px) {
+  for (int k = -reach_px; k <= reach_px; ++k) {
     const Eigen::Vector2d q = p + k * normal;
     const int x = static_cast<int>(std::lround(q.x())), y = static_cast<int>(std::lround(q.y()));
     if (x < 0 || y < 0 || x >= photo.width || y >= photo.height) continue;
@@ -506,7 +514,7 @@ PassResult RefinePass(const LumaSampler& luma, const LumaPlane* plane, const Ell
     // (which, reflecting what lies just behind the ball, is clipped too
     // where the background is).
     if (plane == nullptr && clip_value > 0.0f &&
-        NearClipped(*photo, h.point_px, nrm[i], clip_value)) {
+        NearClipped(*photo, h.point_px, nrm[i], clip_value, ClipReachPx(sigma_px))) {
       continue;
     }
     level_points.push_back(h.point_px);

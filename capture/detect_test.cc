@@ -48,7 +48,7 @@ constexpr double kAnnotationRelTol = 0.01;
 constexpr double kAnnotationAbsTolPx = 3.0;
 // The environment itself seen behind the ball: the rim reflects what lies
 // just behind the ball, so it has little contrast against a plain wall and
-// none where both sides clip. Measured 0.28 px (centre) and 0.40 px (axes)
+// none where both sides clip. Measured 0.27 px (centre) and 0.44 px (axes)
 // on the scene below (0.19 and 0.35 px when the strongest edge was taken
 // rather than the outermost strong one); the 0.2 px target for
 // partial outlines is not met on such scenes, so this guards the figure
@@ -56,7 +56,8 @@ constexpr double kAnnotationAbsTolPx = 3.0;
 constexpr double kLowContrastRimTolPx = 0.5;
 // The same over 24 views (two environments, twelve turns of each): medians
 // over the balls found, and how many are found. Measured 19 found, centre
-// median 0.38 px and 75th percentile 0.94 px, axes median 0.44 px. Taking
+// median 0.35 px and 75th percentile 0.78 px, axes median 0.19 px (0.38,
+// 0.94 and 0.44 px with edges 3 px from clipped pixels kept). Taking
 // the strongest edge on each normal (what lies behind the ball, reflected
 // compressed just inside the rim, is often stronger than the rim) gave the
 // 18 found, 0.70, 2.4 and 1.10 px.
@@ -64,6 +65,10 @@ constexpr int kManyViewsMinFound = 18;
 constexpr double kManyViewsMedianCentreTolPx = 0.5;
 constexpr double kManyViewsP75CentreTolPx = 1.5;
 constexpr double kManyViewsMedianAxesTolPx = 0.6;
+// A clipped sky behind the top of the rim (night.exr): the end of the
+// clipping inside the ball is not the outline. 7.4 px off (centre) and 8.1 px
+// (axes) when edges 3 px from a clipped pixel were kept; 2.0 and 2.5 px now.
+constexpr double kClippedSkyTolPx = 3.0;
 // A photo blurred by its lens (a Gaussian PSF of sigma px on top of the
 // render's own pixel area): centre and semi-axes within this many px per px
 // of sigma, median over seeds. Measured 0.03 / 0.08 px (centre / axes) at
@@ -504,6 +509,31 @@ synth::Scene EnvironmentScene(const std::string& env_file, double yaw_deg) {
   }
   s.sensor.exposure_times_s = {0.18 / std::max(Median(luma), 1e-9)};
   return s;
+}
+
+TEST(DetectBallsTest, ClippedSkyBehindTheRim) {
+#ifdef MB_SANITIZED
+  GTEST_SKIP() << "a 1440 x 1080 render: release builds only";
+#endif
+  // Radius 511 px, the metered exposure clips the night sky's glow above the
+  // ball and its reflection along the top of the rim.
+  synth::Scene s =
+      EnvironmentScene((fs::path(MB_TEST_DATA_DIR) / "hdri" / "night.exr").string(), 270.0);
+  s.image.width_px = 1440;
+  s.image.height_px = 1080;
+  s.camera.fx_px = s.camera.fy_px = s.camera.fx_px * 1.5;
+  s.camera.cx_px = 719.5;
+  s.camera.cy_px = 539.5;
+  s.ball.center_in_cam = synth::BallCenterFromPixel(s, Eigen::Vector2d(720.9, 541.8), 4.0, 1.0);
+  const Ellipse truth = TruthEllipse(s);
+  ASSERT_GT(truth.semi_minor_px, 500.0);
+  const DetectResult r = DetectBalls(RenderPhoto(s));
+  ASSERT_GE(r.balls.size(), 1u);
+  const Errors e = Compare(r.balls[0], truth);
+  RecordProperty("center_err_px", std::to_string(e.center));
+  RecordProperty("axes_err_px", std::to_string(e.axes));
+  EXPECT_LE(e.center, kClippedSkyTolPx);
+  EXPECT_LE(e.axes, kClippedSkyTolPx);
 }
 
 TEST(DetectBallsTest, EnvironmentBehindTheBallOverManyViews) {
