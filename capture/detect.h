@@ -22,12 +22,13 @@
 //     pixels: sample the luminance along normals of the current outline, find
 //     the sub-pixel edge on each (the peak of the derivative of the
 //     Gaussian-smoothed profile, located by a Gaussian fit; on the last pass
-//     the rim model of detect_edges.h), drop edges next to clipped pixels,
-//     then fit an ellipse to the edge points by iteratively reweighted least
-//     squares on the Sampson distance with Tukey's biweight and a MAD scale,
-//     which rejects the stand, occluders and highlights as outliers. A circle
-//     replaces the ellipse when the ellipse's two extra parameters do not pay
-//     for themselves (Bayesian information criterion on the inliers).
+//     the rim model of detect_edges.h, after a blur estimate that a
+//     candidate far below min_confidence by then does not get), drop edges
+//     within 4 px of clipped pixels, then fit an ellipse to the edge points by iteratively
+//     reweighted least squares on the Sampson distance with Tukey's biweight and a MAD scale, which
+//     rejects the stand, occluders and highlights as outliers. A circle replaces the ellipse when
+//     the ellipse's two extra parameters do not pay for themselves (Bayesian information criterion
+//     on the inliers).
 //  5. Rank: overlapping detections are merged, balls below min_confidence are
 //     dropped, and chrome balls (high-contrast reflected detail inside) come
 //     before smooth (grey, diffuse) ones; ties by confidence.
