@@ -827,7 +827,7 @@ double FrameFactor(double in_frame_fraction) { return std::min(1.0, in_frame_fra
 
 std::optional<DetectedBall> RefineCandidate(const PhotoLuma& photo_luma, const Pyramid& pyr,
                                             const CoarseBall& coarse, const DetectOptions& opt,
-                                            DetectTimings* timings) {
+                                            DetectTimings* timings, int* blur_estimates) {
   const Candidate& cand = coarse.cand;
   Ellipse e = coarse.ellipse;
   PassResult pass;
@@ -865,6 +865,7 @@ std::optional<DetectedBall> RefineCandidate(const PhotoLuma& photo_luma, const P
         if (provisional < kProvisionalConfidenceFactor * min_confidence) return std::nullopt;
       }
       psf = EstimateRimBlur(photo_luma, level_ellipse, pyr, WorkerThreads(opt), timings);
+      ++*blur_estimates;
     }
     const double search =
         i == 0 ? std::max(2.5, 1.0 * fine_factor + 1.0) : std::max(2.0, 2.0 * sigma);
@@ -1094,7 +1095,8 @@ DetectResult DetectBalls(const Image& photo, const DetectOptions& options) {
   result.timings.coarse_ms = MsSince(t_coarse);
   const auto t_fine = std::chrono::steady_clock::now();
   auto refine = [&](const CoarseBall& c) -> std::optional<DetectedBall> {
-    std::optional<DetectedBall> b = RefineCandidate(photo_luma, pyr, c, options, &result.timings);
+    std::optional<DetectedBall> b =
+        RefineCandidate(photo_luma, pyr, c, options, &result.timings, &result.num_blur_estimates);
     if (!b) return std::nullopt;
     if (!InsideRegion(options, b->ellipse.center_px)) return std::nullopt;
     if (!AgreesWithHint(options, b->ellipse.center_px, b->equivalent_radius_px)) {
@@ -1207,6 +1209,7 @@ std::string DetectResultToJson(const DetectResult& result, const DetectJsonOptio
   }
   j["balls"] = std::move(balls);
   j["num_candidates"] = result.num_candidates;
+  j["num_blur_estimates"] = result.num_blur_estimates;
   j["noise_sigma"] = result.noise_sigma;
   const DetectTimings& t = result.timings;
   j["timings_ms"] = {{"pyramid", t.pyramid_ms}, {"candidates", t.candidates_ms},

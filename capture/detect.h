@@ -198,8 +198,11 @@ struct DetectResult {
   int image_height = 0;
   // Best first: chrome balls before smooth ones, then by confidence.
   std::vector<DetectedBall> balls;
-  // Candidates refined (before merging and the confidence threshold).
+  // Circle candidates found on the levels (and the hint's).
   int num_candidates = 0;
+  // Outlines that got the blur estimate for the last pass on the photo: the
+  // costly step, skipped for those already far below min_confidence.
+  int num_blur_estimates = 0;
   // Estimated noise of the photo's linear luminance (standard deviation, in
   // the photo's linear units).
   double noise_sigma = 0.0;

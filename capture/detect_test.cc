@@ -66,9 +66,13 @@ constexpr double kManyViewsMedianCentreTolPx = 0.5;
 constexpr double kManyViewsP75CentreTolPx = 1.5;
 constexpr double kManyViewsMedianAxesTolPx = 0.6;
 // A clipped sky behind the top of the rim (night.exr): the end of the
-// clipping inside the ball is not the outline. 7.4 px off (centre) and 8.1 px
-// (axes) when edges 3 px from a clipped pixel were kept; 2.0 and 2.5 px now.
+// clipping inside the ball is not the outline. 7.2 px off (centre) and 7.9 px
+// (axes) when edges 3 px from a clipped pixel were kept; 1.9 and 2.3 px now.
 constexpr double kClippedSkyTolPx = 3.0;
+// Blur estimates on a 480 x 360 view of the courtyard, where texture
+// candidates that cannot reach min_confidence are dropped before it: 3
+// measured, 5 without that cut.
+constexpr int kMaxBlurEstimatesTextured = 3;
 // A photo blurred by its lens (a Gaussian PSF of sigma px on top of the
 // render's own pixel area): centre and semi-axes within this many px per px
 // of sigma, median over seeds. Measured 0.03 / 0.08 px (centre / axes) at
@@ -481,10 +485,12 @@ TEST(DetectBallsTest, EnvironmentBehindTheBall) {
 }
 
 // A ball four radii from a 40-degree camera, the environment behind it,
-// exposed for a median luminance of 0.18 as a camera would meter it.
-synth::Scene EnvironmentScene(const std::string& env_file, double yaw_deg) {
-  synth::Scene s = ChromeScene(960, 720, 40.0, Eigen::Vector2d(480.6, 361.2), 1.0, 1);
-  s.ball.center_in_cam = synth::BallCenterFromPixel(s, Eigen::Vector2d(480.6, 361.2), 4.0, 1.0);
+// exposed for a median luminance of 0.18 as a camera would meter it; the
+// photo `width` px wide (4:3), the ball's radius 0.354 of that.
+synth::Scene EnvironmentScene(const std::string& env_file, double yaw_deg, int width = 960) {
+  const Eigen::Vector2d center = Eigen::Vector2d(480.6, 361.2) * (width / 960.0);
+  synth::Scene s = ChromeScene(width, width * 3 / 4, 40.0, center, 1.0, 1);
+  s.ball.center_in_cam = synth::BallCenterFromPixel(s, center, 4.0, 1.0);
   s.env.source = synth::EnvSource::kFile;
   s.env.file = env_file;
   s.env.rotation.yaw_deg = yaw_deg;
@@ -494,7 +500,7 @@ synth::Scene EnvironmentScene(const std::string& env_file, double yaw_deg) {
   synth::Scene meter = s;
   meter.image.width_px = 240;
   meter.image.height_px = 180;
-  meter.camera.fx_px = meter.camera.fy_px = s.camera.fx_px / 4.0;
+  meter.camera.fx_px = meter.camera.fy_px = s.camera.fx_px * 240.0 / width;
   meter.camera.cx_px = 119.5;
   meter.camera.cy_px = 89.5;
   meter.render.supersample = 1;
@@ -517,14 +523,8 @@ TEST(DetectBallsTest, ClippedSkyBehindTheRim) {
 #endif
   // Radius 511 px, the metered exposure clips the night sky's glow above the
   // ball and its reflection along the top of the rim.
-  synth::Scene s =
-      EnvironmentScene((fs::path(MB_TEST_DATA_DIR) / "hdri" / "night.exr").string(), 270.0);
-  s.image.width_px = 1440;
-  s.image.height_px = 1080;
-  s.camera.fx_px = s.camera.fy_px = s.camera.fx_px * 1.5;
-  s.camera.cx_px = 719.5;
-  s.camera.cy_px = 539.5;
-  s.ball.center_in_cam = synth::BallCenterFromPixel(s, Eigen::Vector2d(720.9, 541.8), 4.0, 1.0);
+  const synth::Scene s =
+      EnvironmentScene((fs::path(MB_TEST_DATA_DIR) / "hdri" / "night.exr").string(), 270.0, 1440);
   const Ellipse truth = TruthEllipse(s);
   ASSERT_GT(truth.semi_minor_px, 500.0);
   const DetectResult r = DetectBalls(RenderPhoto(s));
@@ -534,6 +534,21 @@ TEST(DetectBallsTest, ClippedSkyBehindTheRim) {
   RecordProperty("axes_err_px", std::to_string(e.axes));
   EXPECT_LE(e.center, kClippedSkyTolPx);
   EXPECT_LE(e.axes, kClippedSkyTolPx);
+}
+
+TEST(DetectBallsTest, TextureCandidatesAreDroppedBeforeTheBlurEstimate) {
+  // Small circles in the courtyard's texture reach the passes on the photo;
+  // those already far below min_confidence there get no blur estimate (the
+  // costly step).
+  const synth::Scene s =
+      EnvironmentScene((fs::path(MB_TEST_DATA_DIR) / "hdri" / "courtyard.exr").string(), 30.0, 480);
+  const Ellipse truth = TruthEllipse(s);
+  const DetectResult r = DetectBalls(RenderPhoto(s));
+  ASSERT_GE(r.balls.size(), 1u);
+  RecordProperty("blur_estimates", std::to_string(r.num_blur_estimates));
+  EXPECT_LE(Compare(r.balls[0], truth).center, kLowContrastRimTolPx);
+  EXPECT_GE(r.num_blur_estimates, 1);
+  EXPECT_LE(r.num_blur_estimates, kMaxBlurEstimatesTextured);
 }
 
 TEST(DetectBallsTest, EnvironmentBehindTheBallOverManyViews) {
