@@ -4,6 +4,7 @@
 #include <chrono>
 #include <cmath>
 #include <limits>
+#include <numeric>
 #include <sstream>
 #include <thread>
 
@@ -65,8 +66,9 @@ constexpr double kOutermostEdgeFraction = 0.3;
 // circle voting ranked lower).
 constexpr int kCandidatesPerBall = 3;
 constexpr int kMinCandidates = 8;
-// The best kCandidatesPerLevel candidates of each level are ranked before
-// all others (scores are in [0, 1], the bonus lifts them above).
+// The kCandidatesPerLevel most significant candidates of each level (by
+// score * sqrt(radius)) are ranked before all others (scores are in [0, 1],
+// the bonus lifts them above).
 constexpr int kCandidatesPerLevel = 3;
 constexpr double kLevelQuotaBonus = 1.0;
 // Refinement on a level: the edge is sought within this many level px of the
@@ -366,8 +368,21 @@ std::vector<Candidate> FindCandidates(const Pyramid& pyr, const DetectOptions& o
   for (size_t k = 0; k < search_levels.size(); ++k) {
     const int li = search_levels[k];
     const LumaPlane& plane = pyr.levels[li];
+    // Each level's most significant few are refined whatever the other
+    // levels found. The score is a fraction of the circumference; texture
+    // that lines up by chance along a short arc is common, along a long one
+    // rare (a fraction over n edge pixels spreads as 1 / sqrt(n)), so the
+    // quota goes by score * sqrt(radius).
+    std::vector<size_t> order(found[k].size());
+    std::iota(order.begin(), order.end(), size_t{0});
+    auto significance = [&](size_t i) {
+      return found[k][i].score * std::sqrt(found[k][i].radius_px);
+    };
+    std::stable_sort(order.begin(), order.end(),
+                     [&](size_t a, size_t b) { return significance(a) > significance(b); });
     int taken = 0;
-    for (const detect_internal::CircleCandidate& c : found[k]) {
+    for (size_t i : order) {
+      const detect_internal::CircleCandidate& c = found[k][i];
       Candidate cand;
       cand.center_px = plane.ToPhoto(c.center_px);
       cand.radius_px = c.radius_px * plane.factor;
@@ -375,7 +390,6 @@ std::vector<Candidate> FindCandidates(const Pyramid& pyr, const DetectOptions& o
       cand.score = c.score;
       if (!InsideRegion(opt, cand.center_px)) continue;
       if (!AgreesWithHint(opt, cand.center_px, cand.radius_px)) continue;
-      // Each level's best few are refined whatever the other levels found.
       if (taken++ < kCandidatesPerLevel) {
         cand.score += kLevelQuotaBonus;
         cand.quota = true;
@@ -752,6 +766,7 @@ struct CoarseBall {
   double score = 0.0;   // dominance, less for balls mostly outside the frame
   double detail = 0.0;  // ReflectedDetail
   bool is_chrome = false;
+  std::vector<CoarseBall> replaced;  // the outlines inside it that it replaced, best first
 };
 
 std::optional<CoarseBall> CoarseStage(const Pyramid& pyr, const Candidate& cand,
@@ -927,10 +942,14 @@ bool Overlap(const Ellipse& a, const Ellipse& b) {
 // Merges detections of one ball, best first (`items` sorted by score,
 // descending): an item overlapping kept ones is dropped, unless it encloses
 // all of them with at least half the best one's score (a ball may contain the
-// outlines of round reflections), when it replaces them.
+// outlines of round reflections), when it replaces them. If `replaced` is
+// given, (*replaced)[i] receives what kept[i] replaced: those it replaced
+// directly, best first, then those these had replaced, best first.
 template <typename T, typename EllipseOf, typename ScoreOf>
-std::vector<T> MergeOverlapping(std::vector<T> items, EllipseOf ellipse_of, ScoreOf score_of) {
+std::vector<T> MergeOverlapping(std::vector<T> items, EllipseOf ellipse_of, ScoreOf score_of,
+                                std::vector<std::vector<T>>* replaced = nullptr) {
   std::vector<T> kept;
+  std::vector<std::vector<T>> gone;
   for (T& b : items) {
     std::vector<size_t> overlapping;
     bool encloses_all = true;
@@ -943,13 +962,30 @@ std::vector<T> MergeOverlapping(std::vector<T> items, EllipseOf ellipse_of, Scor
     }
     if (overlapping.empty()) {
       kept.push_back(std::move(b));
+      gone.emplace_back();
     } else if (encloses_all && score_of(b) >= 0.5 * best) {
       // In the place of the first one it replaces (the order stays by score).
+      // The outlines it replaces directly come first, then what they had
+      // replaced (the ball before the circles of texture inside it).
+      std::vector<T> now_gone, deeper;
+      for (size_t i : overlapping) {
+        now_gone.push_back(std::move(kept[i]));
+        for (T& g : gone[i]) deeper.push_back(std::move(g));
+      }
+      auto by_score = [&](const T& x, const T& y) { return score_of(x) > score_of(y); };
+      std::stable_sort(now_gone.begin(), now_gone.end(), by_score);
+      std::stable_sort(deeper.begin(), deeper.end(), by_score);
+      for (T& g : deeper) now_gone.push_back(std::move(g));
       const size_t first = overlapping.front();
-      for (size_t k = overlapping.size(); k-- > 1;) kept.erase(kept.begin() + overlapping[k]);
+      for (size_t k = overlapping.size(); k-- > 1;) {
+        kept.erase(kept.begin() + overlapping[k]);
+        gone.erase(gone.begin() + overlapping[k]);
+      }
       kept[first] = std::move(b);
+      gone[first] = std::move(now_gone);
     }
   }
+  if (replaced) *replaced = std::move(gone);
   return kept;
 }
 
@@ -1078,9 +1114,11 @@ DetectResult DetectBalls(const Image& photo, const DetectOptions& options) {
   }
   std::stable_sort(coarse.begin(), coarse.end(),
                    [](const CoarseBall& a, const CoarseBall& b) { return a.score > b.score; });
+  std::vector<std::vector<CoarseBall>> replaced;
   std::vector<CoarseBall> coarse_kept = MergeOverlapping(
       std::move(coarse), [](const CoarseBall& b) -> const Ellipse& { return b.ellipse; },
-      [](const CoarseBall& b) { return b.score; });
+      [](const CoarseBall& b) { return b.score; }, &replaced);
+  for (size_t i = 0; i < coarse_kept.size(); ++i) coarse_kept[i].replaced = std::move(replaced[i]);
   for (CoarseBall& b : coarse_kept) {
     b.detail = ReflectedDetail(pyr, b.ellipse);
     b.is_chrome = b.detail / (b.detail + kChromeHalfDetail) >= kChromeThreshold;
@@ -1109,9 +1147,21 @@ DetectResult DetectBalls(const Image& photo, const DetectOptions& options) {
     return b;
   };
   std::vector<DetectedBall> balls;
-  for (const CoarseBall& c : coarse_kept) {
+  for (CoarseBall& c : coarse_kept) {
+    if (c.replaced.size() > refine_limit) c.replaced.resize(refine_limit);
     std::optional<DetectedBall> b = refine(c);
+    const bool held = b && b->confidence >= options.min_confidence;
     if (b) balls.push_back(std::move(*b));
+    if (held) continue;
+    // An enclosing outline that does not hold up gives way to the outlines
+    // it replaced (a circle of texture around the ball, larger than the frame).
+    for (const CoarseBall& inner : c.replaced) {
+      std::optional<DetectedBall> ib = refine(inner);
+      if (!ib) continue;
+      const bool inner_held = ib->confidence >= options.min_confidence;
+      balls.push_back(std::move(*ib));
+      if (inner_held) break;
+    }
   }
   // The outline found at the hint replaces the others when the hint is
   // clearly closer to it than to any of them: a hint on a dome's rim selects

@@ -9,7 +9,9 @@
 //     DetectOptions::coarse_size_px).
 //  2. Candidates: gradient-based circle candidates on the coarse level (and on
 //     finer levels for balls too small to show there), each scored by the edge
-//     support around its circumference; or the user's hint.
+//     support around its circumference; or the user's hint. The few most
+//     significant of each level (score * sqrt(radius): a long arc of texture
+//     is rarer than a short one) go on whatever the other levels found.
 //  3. Consensus (detect_candidates.h FindConsensusCircle): on a level where
 //     the candidate has about 100 px of radius, every edge along rays from its
 //     centre is a possible outline point; the circle with an edge on the most
@@ -17,7 +19,8 @@
 //     inside a ball are concentric with it). A few refine -> fit passes on
 //     that level let it grow into an ellipse; candidates are then ranked by
 //     edge dominance (chrome first), outlines inside an enclosing one merged
-//     into it, and only the best max_balls + 2 go on.
+//     into it, and only the best max_balls + 2 go on. An enclosing outline
+//     that fails in step 4 gives way to those it replaced.
 //  4. For each of those, refine -> fit, level by level down to the photo's own
 //     pixels: sample the luminance along normals of the current outline, find
 //     the sub-pixel edge on each (the peak of the derivative of the

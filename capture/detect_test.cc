@@ -55,13 +55,15 @@ constexpr double kAnnotationAbsTolPx = 3.0;
 // reached, not the target.
 constexpr double kLowContrastRimTolPx = 0.5;
 // The same over 24 views (two environments, twelve turns of each): medians
-// over the balls found, and how many are found. Measured 19 found, centre
-// median 0.35 px and 75th percentile 0.78 px, axes median 0.19 px (0.38,
-// 0.94 and 0.44 px with edges 3 px from clipped pixels kept). Taking
-// the strongest edge on each normal (what lies behind the ball, reflected
-// compressed just inside the rim, is often stronger than the rim) gave the
-// 18 found, 0.70, 2.4 and 1.10 px.
-constexpr int kManyViewsMinFound = 18;
+// over the balls found, and how many are found. Measured 21 found, centre
+// median 0.35 px and 75th percentile 0.78 px, axes median 0.25 px. Before
+// the level quotas went by score * sqrt(radius) and a failed enclosing
+// outline gave way to the ones inside it: 19 found, 0.35, 0.78 and 0.19 px
+// (the two views found since are harder ones). With edges 3 px from clipped
+// pixels kept: 0.38, 0.94 and 0.44 px. Taking the strongest edge on each
+// normal (what lies behind the ball, reflected compressed just inside the
+// rim, is often stronger than the rim) gave 18 found, 0.70, 2.4 and 1.10 px.
+constexpr int kManyViewsMinFound = 20;
 constexpr double kManyViewsMedianCentreTolPx = 0.5;
 constexpr double kManyViewsP75CentreTolPx = 1.5;
 constexpr double kManyViewsMedianAxesTolPx = 0.6;
@@ -69,6 +71,22 @@ constexpr double kManyViewsMedianAxesTolPx = 0.6;
 // clipping inside the ball is not the outline. 7.2 px off (centre) and 7.9 px
 // (axes) when edges 3 px from a clipped pixel were kept; 1.9 and 2.3 px now.
 constexpr double kClippedSkyTolPx = 3.0;
+// Balls among circles of texture (city.exr, 8-bit renders with the
+// environment behind the ball). Radius 170 px, turn 270: 0.15 px (centre)
+// and 0.27 px (axes); missed when each level's quota went by the score
+// alone (the ball ranked 7th on its level, behind circles of 6 to 28 px).
+constexpr double kTexturedSmallTolPx = 0.5;
+// Radius 511 px, turn 150: 1.0 px and 0.62 px; missed when the quotas went
+// by the score alone (the ball's outline was 12th by edge dominance, behind
+// circles of 15 to 80 px, and only the best max_balls + 2 are refined).
+constexpr double kTexturedLargeTolPx = 2.0;
+// A circle larger than the frame around the ball (studio.exr, radius 511 px,
+// turn 150) replaces the ball's outline as the enclosing one, then fails on
+// the photo; the ball inside it is refined instead. Measured 4.3 px off
+// (centre) and 5.0 px (axes): the bottom of the rim reflects the dark
+// curtain behind it and is taken 9 px inside. This guards that the ball is
+// found (before: no ball), to within this fraction of its radius.
+constexpr double kFallbackFoundFraction = 0.02;
 // Blur estimates on a 480 x 360 view of the courtyard, where texture
 // candidates that cannot reach min_confidence are dropped before it: 3
 // measured, 5 without that cut.
@@ -534,6 +552,53 @@ TEST(DetectBallsTest, ClippedSkyBehindTheRim) {
   RecordProperty("axes_err_px", std::to_string(e.axes));
   EXPECT_LE(e.center, kClippedSkyTolPx);
   EXPECT_LE(e.axes, kClippedSkyTolPx);
+}
+
+TEST(DetectBallsTest, BallOutranksShortArcsOfTextureOnItsLevel) {
+  const synth::Scene s =
+      EnvironmentScene((fs::path(MB_TEST_DATA_DIR) / "hdri" / "city.exr").string(), 270.0, 480);
+  const Ellipse truth = TruthEllipse(s);
+  const DetectResult r = DetectBalls(RenderPhoto(s));
+  ASSERT_GE(r.balls.size(), 1u);
+  const Errors e = Compare(r.balls[0], truth);
+  RecordProperty("center_err_px", std::to_string(e.center));
+  RecordProperty("axes_err_px", std::to_string(e.axes));
+  EXPECT_LE(e.center, kTexturedSmallTolPx);
+  EXPECT_LE(e.axes, kTexturedSmallTolPx);
+}
+
+TEST(DetectBallsTest, LargeBallAmongCirclesOfTexture) {
+#ifdef MB_SANITIZED
+  GTEST_SKIP() << "a 1440 x 1080 render: release builds only";
+#endif
+  const synth::Scene s =
+      EnvironmentScene((fs::path(MB_TEST_DATA_DIR) / "hdri" / "city.exr").string(), 150.0, 1440);
+  const Ellipse truth = TruthEllipse(s);
+  ASSERT_GT(truth.semi_minor_px, 500.0);
+  const DetectResult r = DetectBalls(RenderPhoto(s));
+  ASSERT_GE(r.balls.size(), 1u);
+  const Errors e = Compare(r.balls[0], truth);
+  RecordProperty("center_err_px", std::to_string(e.center));
+  RecordProperty("axes_err_px", std::to_string(e.axes));
+  EXPECT_LE(e.center, kTexturedLargeTolPx);
+  EXPECT_LE(e.axes, kTexturedLargeTolPx);
+}
+
+TEST(DetectBallsTest, FailedEnclosingOutlineGivesWayToTheBallInside) {
+#ifdef MB_SANITIZED
+  GTEST_SKIP() << "a 1440 x 1080 render: release builds only";
+#endif
+  const synth::Scene s =
+      EnvironmentScene((fs::path(MB_TEST_DATA_DIR) / "hdri" / "studio.exr").string(), 150.0, 1440);
+  const Ellipse truth = TruthEllipse(s);
+  ASSERT_GT(truth.semi_minor_px, 500.0);
+  const DetectResult r = DetectBalls(RenderPhoto(s));
+  ASSERT_GE(r.balls.size(), 1u);
+  const Errors e = Compare(r.balls[0], truth);
+  RecordProperty("center_err_px", std::to_string(e.center));
+  RecordProperty("axes_err_px", std::to_string(e.axes));
+  EXPECT_LE(e.center, kFallbackFoundFraction * truth.semi_minor_px);
+  EXPECT_LE(e.axes, kFallbackFoundFraction * truth.semi_minor_px);
 }
 
 TEST(DetectBallsTest, TextureCandidatesAreDroppedBeforeTheBlurEstimate) {
