@@ -1156,6 +1156,11 @@ DetectResult DetectBalls(const Image& photo, const DetectOptions& options) {
     // An enclosing outline that does not hold up gives way to the outlines
     // it replaced (a circle of texture around the ball, larger than the frame).
     for (const CoarseBall& inner : c.replaced) {
+      // One already found there (a near-identical outline kept apart).
+      const bool found = std::any_of(balls.begin(), balls.end(), [&](const DetectedBall& f) {
+        return f.confidence >= options.min_confidence && Overlap(f.ellipse, inner.ellipse);
+      });
+      if (found) continue;
       std::optional<DetectedBall> ib = refine(inner);
       if (!ib) continue;
       const bool inner_held = ib->confidence >= options.min_confidence;
