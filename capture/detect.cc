@@ -701,19 +701,25 @@ const LumaPlane& LevelForRadius(const Pyramid& pyr, double photo_radius, double 
 // The fraction of in-frame normals whose strongest edge within
 // +-kDominanceWindowPx lies within kDominanceTolPx of the outline: a true
 // outline wins nearly everywhere it has contrast, a circle through texture
-// only where a peak falls near it by chance.
-double EdgeDominance(const Pyramid& pyr, const Ellipse& photo_ellipse, DetectTimings* timings) {
+// only where a peak falls near it by chance. Where the photo's blur at the
+// outline (`blur_px`, photo px; 0 if not known yet) is wider than the
+// tolerance on the level, the strongest edge of the blurred rim scatters
+// about one blur sigma around it: the tolerance is the blur then, and the
+// window grows with it (the same chance for texture).
+double EdgeDominance(const Pyramid& pyr, const Ellipse& photo_ellipse, DetectTimings* timings,
+                     double blur_px = 0.0) {
   const auto t0 = std::chrono::steady_clock::now();
   int li = 0;
   const LumaPlane& plane =
       LevelForRadius(pyr, photo_ellipse.EquivalentRadius(), kDominanceLevelRadius, &li);
+  const double tol_px = std::max(kDominanceTolPx, blur_px / plane.factor);
   const Ellipse e = ToLevel(photo_ellipse, &plane);
   const int n =
       std::clamp(static_cast<int>(std::lround(detect_internal::EllipsePerimeter(e))), 64, 1000);
   std::vector<Eigen::Vector2d> pts, nrm;
   OutlineSamples(e, n, &pts, &nrm);
   ProfileSearch s;
-  s.search_px = kDominanceWindowPx;
+  s.search_px = kDominanceWindowPx * tol_px / kDominanceTolPx;
   s.sigma_px = 1.0;
   s.step_px = 0.5;
   s.min_strength = kEdgeSnr * detect_internal::DerivativeNoiseSigma(pyr.noise[li], 1.0);
@@ -721,7 +727,7 @@ double EdgeDominance(const Pyramid& pyr, const Ellipse& photo_ellipse, DetectTim
   int in = 0, near = 0;
   for (const EdgeHit& h : hits) {
     in += h.in_frame;
-    near += h.found && std::abs(h.offset_px) <= kDominanceTolPx;
+    near += h.found && std::abs(h.offset_px) <= tol_px;
   }
   timings->edges_ms += MsSince(t0);
   return in > 0 ? static_cast<double>(near) / in : 0.0;
@@ -915,7 +921,7 @@ std::optional<DetectedBall> RefineCandidate(const PhotoLuma& photo_luma, const P
   ball.num_normals = pass.num_normals;
   ball.visible_fraction = static_cast<double>(inliers) / pass.num_normals;
   ball.in_frame_fraction = static_cast<double>(pass.num_in_frame) / pass.num_normals;
-  ball.edge_dominance = EdgeDominance(pyr, e, timings);
+  ball.edge_dominance = EdgeDominance(pyr, e, timings, psf);
   ball.confidence =
       std::clamp(ball.edge_dominance * ResidualFactor(ball.rms_px, ball.equivalent_radius_px) *
                      FrameFactor(ball.in_frame_fraction),

@@ -102,6 +102,16 @@ constexpr double kBlurredOutlineTolPerBlur = 0.15;
 // sqrt(sigma^2 + kRenderBlurPx^2): measured 2 to 5 % low; 10 % of blur
 // moves the outline by 0.15 to 0.4 px.
 constexpr double kBlurEstimateRelTol = 0.1;
+// A small ball (radius 20 px) blurred by 2 px (sigma), 6 seeds: all found,
+// median errors within these. Measured 0.41 px (centre) and 0.64 px (axes).
+// 2 of the 6 were missed (confidence 0.29 and 0.31) when the edge dominance
+// counted only edges within 1.25 px of the outline whatever the blur: the
+// strongest edge of a rim blurred that much lies 1.0 px outside it (median)
+// and beyond 1.25 px on a third of the normals. The 0.3 px for
+// radius 20 is for a sharp photo; this guards the figure reached.
+constexpr int kBlurredSmallSeeds = 6;
+constexpr double kBlurredSmallCentreTolPx = 0.5;
+constexpr double kBlurredSmallAxesTolPx = 0.8;
 // The blur of a sharp render as the detector samples it: pixel area (1/12
 // px^2) and bilinear interpolation (1/6 px^2).
 constexpr double kRenderBlurPx = 0.5;
@@ -679,6 +689,26 @@ TEST(DetectBallsTest, BlurredOutline) {
     const double total_blur = std::hypot(blur, kRenderBlurPx);
     EXPECT_NEAR(Median(blur_est), total_blur, kBlurEstimateRelTol * total_blur) << "blur " << blur;
   }
+}
+
+TEST(DetectBallsTest, BlurredSmallBall) {
+  constexpr double kBlur = 2.0;
+  std::vector<double> center_err, axes_err;
+  for (uint64_t seed = 0; seed < kBlurredSmallSeeds; ++seed) {
+    synth::Scene s = ChromeScene(480, 360, 50.0,
+                                 Eigen::Vector2d(190.7 + 3 * seed, 200.2 - 2 * seed), 20.0, seed);
+    s.render.supersample = 2;  // the lens blur dominates the pixel's area
+    const Ellipse truth = TruthEllipse(s);
+    const DetectResult r = DetectBalls(RenderBlurredPhoto(s, kBlur));
+    ASSERT_GE(r.balls.size(), 1u) << "seed " << seed;
+    const Errors e = Compare(r.balls[0], truth);
+    center_err.push_back(e.center);
+    axes_err.push_back(e.axes);
+  }
+  RecordProperty("median_center_err_px", std::to_string(Median(center_err)));
+  RecordProperty("median_axes_err_px", std::to_string(Median(axes_err)));
+  EXPECT_LE(Median(center_err), kBlurredSmallCentreTolPx);
+  EXPECT_LE(Median(axes_err), kBlurredSmallAxesTolPx);
 }
 
 TEST(DetectBallsTest, ChromeBallIsRankedBeforeAGreyBall) {
