@@ -150,7 +150,11 @@ constexpr double kChromeThreshold = 0.5;
 // Blurs (px) tried for the rim model, and the profiles used to choose.
 // 0.5 px is a sharp render sampled bilinearly (box 1/12 + tent 1/6 px^2).
 constexpr double kBlurCandidates[] = {0.5, 0.7, 1.0, 1.4, 2.0, 3.0, 4.5};
+// One profile per kBlurProfileSpacingPx of the outline (profiles closer
+// than that share most of their pixels), kMinBlurProfiles to kBlurProfiles.
 constexpr int kBlurProfiles = 120;
+constexpr int kMinBlurProfiles = 32;
+constexpr double kBlurProfileSpacingPx = 2.0;
 // The estimate is refined by up to kBlurRefinements parabolic steps, until
 // a step would be shorter than kBlurRelTol in log blur (0.5 %).
 constexpr int kBlurRefinements = 4;
@@ -605,7 +609,10 @@ double EstimateRimBlur(const PhotoLuma& luma, const Ellipse& e, const Pyramid& p
                        DetectTimings* timings) {
   const auto t0 = std::chrono::steady_clock::now();
   std::vector<Eigen::Vector2d> pts, nrm;
-  OutlineSamples(e, kBlurProfiles, &pts, &nrm);
+  const int num_profiles =
+      std::clamp(static_cast<int>(detect_internal::EllipsePerimeter(e) / kBlurProfileSpacingPx),
+                 kMinBlurProfiles, kBlurProfiles);
+  OutlineSamples(e, num_profiles, &pts, &nrm);
   ProfileSearch s;
   s.search_px = 2.5;
   s.sigma_px = 1.0;
