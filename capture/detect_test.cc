@@ -103,7 +103,8 @@ constexpr double kBlurredOutlineTolPerBlur = 0.15;
 // moves the outline by 0.15 to 0.4 px.
 constexpr double kBlurEstimateRelTol = 0.1;
 // A small ball (radius 20 px) blurred by 2 px (sigma), 6 seeds: all found,
-// median errors within these. Measured 0.41 px (centre) and 0.64 px (axes).
+// median errors within these. Measured 0.37 px (centre) and 0.63 px (axes)
+// (0.41 and 0.64 with 120 blur profiles on every outline).
 // 2 of the 6 were missed (confidence 0.29 and 0.31) when the edge dominance
 // counted only edges within 1.25 px of the outline whatever the blur: the
 // strongest edge of a rim blurred that much lies 1.0 px outside it (median)
