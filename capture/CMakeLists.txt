@@ -13,7 +13,7 @@ mb_add_test(capture_test
 # annotated photos.
 mb_add_test(detect_test
   SRCS detect_test.cc
-  DEPS mb_capture mb_synth mb_core nlohmann_json::nlohmann_json ${OpenCV_LIBS}
+  DEPS mb_capture mb_synth mb_mapgen mb_core nlohmann_json::nlohmann_json ${OpenCV_LIBS}
   LABELS unit)
 
 # Exposure-bracket merging: properties, and rendered 8-bit brackets (mb_synth).

@@ -106,6 +106,27 @@ constexpr double kHintConfidenceFactor = 0.5;
 // as the nearest other ball's found there (the others near a hint are
 // concentric with it: a ball's reflected rings, a dome's flange).
 constexpr double kHintPreference = 1.0 / 3.0;
+// When outlines of one ball are merged, one that encloses the others wins if
+// its score (confidence) is at least this fraction of the best of them: a
+// ball may contain the outlines of round reflections.
+constexpr double kEnclosingWinsAt = 0.5;
+// A ball's outline may have less support than a ring reflected inside it (a
+// ring lamp around the photographer, a dome mirror's ceiling lamps) and so
+// not be a candidate of its own. Outside each of the best outlines the
+// consensus looks for one that encloses it, between these multiples of its
+// radius. One with more support than the inner outline competes in its own
+// right; one with less is refined only if the inner one holds, and the merge
+// then judges the two (kEnclosingWinsAt).
+constexpr double kEnclosingInner = 1.04;
+constexpr double kEnclosingOuter = 1.5;
+// ... with its centre within this many radii of the inner one's, and at
+// least this fraction of it inside the frame: an outline that the frame
+// cuts more does not overturn one with more support.
+constexpr double kEnclosingCenterOffset = 0.15;
+constexpr double kEnclosingMinInFrame = 0.75;
+// Outlines this close (fraction of the radius, centre and radius) are one
+// for the enclosing search.
+constexpr double kSameOutline = 0.03;
 // Candidates refined on the photo's pixels beyond the balls requested (the
 // ranking before that stage is on coarse measures).
 constexpr int kExtraRefined = 2;
@@ -296,9 +317,10 @@ struct Candidate {
   Eigen::Vector2d center_px = Eigen::Vector2d::Zero();
   double radius_px = 0.0;
   double score = 0.0;
-  int level = 0;        // pyramid level it was found on (where refinement starts)
-  bool quota = false;   // one of its level's best few
-  bool hinted = false;  // the user's hint (DetectOptions::hint)
+  int level = 0;           // pyramid level it was found on (where refinement starts)
+  bool quota = false;      // one of its level's best few
+  bool hinted = false;     // the user's hint (DetectOptions::hint)
+  bool enclosing = false;  // an outline enclosing this circle is sought
 };
 
 bool InsideRegion(const DetectOptions& opt, const Eigen::Vector2d& c) {
@@ -780,6 +802,9 @@ struct CoarseBall {
   double detail = 0.0;  // ReflectedDetail
   bool is_chrome = false;
   std::vector<CoarseBall> replaced;  // the outlines inside it that it replaced, best first
+  // An outline enclosing it with less support (none or one), refined if
+  // this one holds.
+  std::vector<CoarseBall> enclosing;
 };
 
 std::optional<CoarseBall> CoarseStage(const Pyramid& pyr, const Candidate& cand,
@@ -800,6 +825,10 @@ std::optional<CoarseBall> CoarseStage(const Pyramid& pyr, const Candidate& cand,
     cs.max_center_offset = kHintRadiusRange;
     cs.peaks_per_ray = kHintPeaksPerRay;
     cs.hint_sigma = kHintSigma;
+  } else if (cand.enclosing) {
+    cs.inner = kEnclosingInner;
+    cs.outer = kEnclosingOuter;
+    cs.max_center_offset = kEnclosingCenterOffset;
   }
   const detect_internal::ConsensusCircle cc =
       cand.hinted
@@ -976,7 +1005,7 @@ std::vector<T> MergeOverlapping(std::vector<T> items, EllipseOf ellipse_of, Scor
     if (overlapping.empty()) {
       kept.push_back(std::move(b));
       gone.emplace_back();
-    } else if (encloses_all && score_of(b) >= 0.5 * best) {
+    } else if (encloses_all && score_of(b) >= kEnclosingWinsAt * best) {
       // In the place of the first one it replaces (the order stays by score).
       // The outlines it replaces directly come first, then what they had
       // replaced (the ball before the circles of texture inside it).
@@ -1109,24 +1138,71 @@ DetectResult DetectBalls(const Image& photo, const DetectOptions& options) {
       result.timings.fit_ms += tt.fit_ms;
     }
   }
+  auto usable = [&](const CoarseBall& b) {
+    const double min_score =
+        (b.cand.hinted ? kHintConfidenceFactor : 1.0) * kCoarseScoreMargin * options.min_confidence;
+    return b.score >= min_score && InsideRegion(options, b.ellipse.center_px) &&
+           AgreesWithHint(options, b.ellipse.center_px, b.ellipse.EquivalentRadius());
+  };
   std::vector<CoarseBall> coarse;
   std::optional<CoarseBall> hinted;
   for (size_t ci = 0; ci < candidates.size(); ++ci) {
     std::optional<CoarseBall>& b = coarse_all[ci];
-    if (!b) continue;
-    const double min_score = (b->cand.hinted ? kHintConfidenceFactor : 1.0) * kCoarseScoreMargin *
-                             options.min_confidence;
-    if (b->score < min_score) continue;
-    if (!InsideRegion(options, b->ellipse.center_px)) continue;
-    if (!AgreesWithHint(options, b->ellipse.center_px, b->ellipse.EquivalentRadius())) continue;
+    if (!b || !usable(*b)) continue;
     if (b->cand.hinted) {
       hinted = std::move(*b);
     } else {
       coarse.push_back(std::move(*b));
     }
   }
-  std::stable_sort(coarse.begin(), coarse.end(),
-                   [](const CoarseBall& a, const CoarseBall& b) { return a.score > b.score; });
+  auto by_score = [](const CoarseBall& a, const CoarseBall& b) { return a.score > b.score; };
+  std::stable_sort(coarse.begin(), coarse.end(), by_score);
+  const size_t refine_limit = static_cast<size_t>(options.max_balls + kExtraRefined);
+  {
+    // Outside each of the best distinct outlines, one enclosing it.
+    std::vector<size_t> seeds;  // indices into coarse
+    for (size_t k = 0; k < coarse.size() && seeds.size() < refine_limit; ++k) {
+      const Ellipse& e = coarse[k].ellipse;
+      const double r = e.EquivalentRadius();
+      const bool same = std::any_of(seeds.begin(), seeds.end(), [&](size_t j) {
+        const Ellipse& f = coarse[j].ellipse;
+        return (f.center_px - e.center_px).norm() < kSameOutline * r &&
+               std::abs(f.EquivalentRadius() - r) < kSameOutline * r;
+      });
+      if (!same) seeds.push_back(k);
+    }
+    std::vector<std::optional<CoarseBall>> outer(seeds.size());
+    std::vector<DetectTimings> outer_timings(seeds.size());
+    detect_internal::ParallelFor(seeds.size(), threads, [&](size_t b, size_t e) {
+      for (size_t i = b; i < e; ++i) {
+        const CoarseBall& seed = coarse[seeds[i]];
+        Candidate c = seed.cand;
+        c.center_px = seed.ellipse.center_px;
+        c.radius_px = seed.ellipse.EquivalentRadius();
+        c.enclosing = true;
+        outer[i] = CoarseStage(pyr, c, options, &outer_timings[i]);
+      }
+    });
+    std::vector<CoarseBall> better;
+    for (size_t i = 0; i < seeds.size(); ++i) {
+      result.timings.edges_ms += outer_timings[i].edges_ms;
+      result.timings.fit_ms += outer_timings[i].fit_ms;
+      CoarseBall& seed = coarse[seeds[i]];
+      if (!outer[i] || !usable(*outer[i]) || outer[i]->in_frame < kEnclosingMinInFrame ||
+          !Contains(outer[i]->ellipse, seed.ellipse)) {
+        continue;
+      }
+      // One with more support than the outline inside it competes in its own
+      // right; one with less is refined only if the inner one holds.
+      if (outer[i]->score >= seed.score) {
+        better.push_back(std::move(*outer[i]));
+      } else {
+        seed.enclosing.push_back(std::move(*outer[i]));
+      }
+    }
+    for (CoarseBall& b : better) coarse.push_back(std::move(b));
+    std::stable_sort(coarse.begin(), coarse.end(), by_score);
+  }
   std::vector<std::vector<CoarseBall>> replaced;
   std::vector<CoarseBall> coarse_kept = MergeOverlapping(
       std::move(coarse), [](const CoarseBall& b) -> const Ellipse& { return b.ellipse; },
@@ -1141,13 +1217,17 @@ DetectResult DetectBalls(const Image& photo, const DetectOptions& options) {
                      if (a.is_chrome != b.is_chrome) return a.is_chrome;
                      return a.score > b.score;
                    });
-  const size_t refine_limit = static_cast<size_t>(options.max_balls + kExtraRefined);
   if (coarse_kept.size() > refine_limit) coarse_kept.resize(refine_limit);
   result.timings.coarse_ms = MsSince(t_coarse);
   const auto t_fine = std::chrono::steady_clock::now();
-  auto refine = [&](const CoarseBall& c) -> std::optional<DetectedBall> {
+  // min_confidence: the options' unless given (the candidate is dropped
+  // before the costly passes once it cannot reach it).
+  auto refine = [&](const CoarseBall& c,
+                    double min_confidence = -1.0) -> std::optional<DetectedBall> {
+    DetectOptions o = options;
+    if (min_confidence >= 0.0) o.min_confidence = min_confidence;
     std::optional<DetectedBall> b =
-        RefineCandidate(photo_luma, pyr, c, options, &result.timings, &result.num_blur_estimates);
+        RefineCandidate(photo_luma, pyr, c, o, &result.timings, &result.num_blur_estimates);
     if (!b) return std::nullopt;
     if (!InsideRegion(options, b->ellipse.center_px)) return std::nullopt;
     if (!AgreesWithHint(options, b->ellipse.center_px, b->equivalent_radius_px)) {
@@ -1160,12 +1240,26 @@ DetectResult DetectBalls(const Image& photo, const DetectOptions& options) {
     return b;
   };
   std::vector<DetectedBall> balls;
+  // Refines an outline; if it holds, also the one enclosing it, if any (the
+  // merge below then judges the two). True if it held.
+  auto refine_with_enclosing = [&](const CoarseBall& c) {
+    std::optional<DetectedBall> b = refine(c);
+    if (!b) return false;
+    const bool held = b->confidence >= options.min_confidence;
+    balls.push_back(std::move(*b));
+    if (held) {
+      // Refined only as far as it can still win the merge.
+      const double to_win = kEnclosingWinsAt * balls.back().confidence;
+      for (const CoarseBall& e : c.enclosing) {
+        std::optional<DetectedBall> eb = refine(e, std::max(options.min_confidence, to_win));
+        if (eb) balls.push_back(std::move(*eb));
+      }
+    }
+    return held;
+  };
   for (CoarseBall& c : coarse_kept) {
     if (c.replaced.size() > refine_limit) c.replaced.resize(refine_limit);
-    std::optional<DetectedBall> b = refine(c);
-    const bool held = b && b->confidence >= options.min_confidence;
-    if (b) balls.push_back(std::move(*b));
-    if (held) continue;
+    if (refine_with_enclosing(c)) continue;
     // An enclosing outline that does not hold up gives way to the outlines
     // it replaced (a circle of texture around the ball, larger than the frame).
     for (const CoarseBall& inner : c.replaced) {
@@ -1174,11 +1268,7 @@ DetectResult DetectBalls(const Image& photo, const DetectOptions& options) {
         return f.confidence >= options.min_confidence && Overlap(f.ellipse, inner.ellipse);
       });
       if (found) continue;
-      std::optional<DetectedBall> ib = refine(inner);
-      if (!ib) continue;
-      const bool inner_held = ib->confidence >= options.min_confidence;
-      balls.push_back(std::move(*ib));
-      if (inner_held) break;
+      if (refine_with_enclosing(inner)) break;
     }
   }
   // The outline found at the hint replaces the others when the hint is

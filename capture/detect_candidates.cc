@@ -529,6 +529,7 @@ ConsensusCircle FindConsensusCircle(const LumaSampler& luma, const Eigen::Vector
   MB_CHECK_GT(search.step_px, 0.0);
   const RayEdges edges = FindRayEdges(luma, center_px, radius_px, search);
   if (edges.rays_with_peaks.size() < 8) return {};
+  const double max_offset = search.inner < 1.0 ? 1.0 - search.inner : search.max_center_offset;
   const int n = search.num_rays;
   std::mt19937 rng(search.seed);
   std::uniform_int_distribution<int> pick_ray(0, n - 1);
@@ -558,7 +559,7 @@ ConsensusCircle FindConsensusCircle(const LumaSampler& luma, const Eigen::Vector
     double r;
     if (!CircleThrough(p[0], p[1], p[2], &c, &r)) continue;
     if (r < search.inner * radius_px || r > search.outer * radius_px) continue;
-    if ((c - center_px).norm() > (1.0 - search.inner) * radius_px) continue;
+    if ((c - center_px).norm() > max_offset * radius_px) continue;
     hyps.push_back({CircleSupport(edges, search, c, r, nullptr), c, r});
   }
   if (hyps.empty()) return {};

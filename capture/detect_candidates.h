@@ -71,9 +71,11 @@ struct ConsensusSearch {
   // of this and tolerance_rel times the radius.
   double tolerance_px = 1.0;
   double tolerance_rel = 0.01;
-  // FindHintedCircle only: centres searched within this many radii of the
-  // given one, and the standard deviation (radii) of the Gaussian prior on
-  // the distance of a circle's centre and radius from the given ones.
+  // Centres searched within this many radii of the given one: in
+  // FindHintedCircle, and in FindConsensusCircle when the search lies
+  // outside the given circle (inner >= 1; else within 1 - inner radii).
+  // FindHintedCircle only: the standard deviation (radii) of the Gaussian
+  // prior on the distance of a circle's centre and radius from the given ones.
   double max_center_offset = 0.1;
   double hint_sigma = 0.03;
 };

@@ -18,6 +18,7 @@
 #include "core/error.h"
 #include "core/mirror_ball.h"
 #include "core/outline.h"
+#include "mapgen/projection.h"
 #include "synth/render.h"
 #include "synth/scene.h"
 #include "synth/sensor.h"
@@ -612,6 +613,66 @@ TEST(DetectBallsTest, FailedEnclosingOutlineGivesWayToTheBallInside) {
   EXPECT_LE(e.axes, kFallbackFoundFraction * truth.semi_minor_px);
 }
 
+// The environment with a ring lamp around the photographer: a band of
+// directions `angle_deg` from the direction back at the camera (world +Z),
+// `width_deg` wide, `gain` times the environment's median luminance.
+// Written as a lat-long EXR into `dir`; the path.
+std::string EnvWithRingLamp(const std::string& env_file, const synth::EnvRotation& rotation,
+                            double angle_deg, double width_deg, double gain,
+                            const std::string& dir) {
+  LoadedImage env = ReadImage(env_file);
+  Image& img = env.image;
+  std::vector<float> luma;
+  for (size_t i = 0; i + 2 < img.pixels.size(); i += img.channels) {
+    luma.push_back(0.2126f * img.pixels[i] + 0.7152f * img.pixels[i + 1] +
+                   0.0722f * img.pixels[i + 2]);
+  }
+  std::nth_element(luma.begin(), luma.begin() + luma.size() / 2, luma.end());
+  const float lamp = static_cast<float>(gain * luma[luma.size() / 2]);
+  const LatLongProjection proj(img.width, img.height);
+  const Eigen::Vector3d axis = rotation.EnvFromWorld() * Eigen::Vector3d::UnitZ();
+  for (int y = 0; y < img.height; ++y) {
+    for (int x = 0; x < img.width; ++x) {
+      Eigen::Vector3d d;
+      if (!proj.DirFromPixel(Eigen::Vector2d(x, y), &d)) continue;
+      const double a = std::acos(std::clamp(d.dot(axis), -1.0, 1.0)) * 180.0 / M_PI;
+      if (std::abs(a - angle_deg) > 0.5 * width_deg) continue;
+      for (int c = 0; c < 3; ++c)
+        img.pixels[(static_cast<size_t>(y) * img.width + x) * img.channels + c] = lamp;
+    }
+  }
+  const std::string path = (fs::path(dir) / "ring_lamp.exr").string();
+  WriteImage(path, img);
+  return path;
+}
+
+TEST(DetectBallsTest, OutlineEnclosingARingLampReflectedInside) {
+  // A ring lamp around the photographer (a band 116 degrees from the
+  // direction back at the camera, 6 degrees wide, 20 times the environment's
+  // median) shows as a bright ring at 0.91 of the ball's radius, concentric
+  // with the outline and with more support than the rim, which reflects what
+  // lies just behind the ball: the outline is not a candidate of its own.
+  // Measured 0.40 px (centre) and 0.47 px (axes); before the search for an
+  // outline enclosing the best ones, no ball was found.
+  constexpr double kLampAngleDeg = 116.0;
+  constexpr double kLampWidthDeg = 6.0;
+  constexpr double kLampGain = 20.0;
+  const fs::path dir = fs::path(::testing::TempDir()) / "detect_ring_lamp";
+  fs::create_directories(dir);
+  synth::Scene s =
+      EnvironmentScene((fs::path(MB_TEST_DATA_DIR) / "hdri" / "city.exr").string(), 30.0);
+  s.env.file = EnvWithRingLamp(s.env.file, s.env.rotation, kLampAngleDeg, kLampWidthDeg, kLampGain,
+                               dir.string());
+  const Ellipse truth = TruthEllipse(s);
+  const DetectResult r = DetectBalls(RenderPhoto(s));
+  ASSERT_GE(r.balls.size(), 1u);
+  const Errors e = Compare(r.balls[0], truth);
+  RecordProperty("center_err_px", std::to_string(e.center));
+  RecordProperty("axes_err_px", std::to_string(e.axes));
+  EXPECT_LE(e.center, kLowContrastRimTolPx);
+  EXPECT_LE(e.axes, kLowContrastRimTolPx);
+}
+
 TEST(DetectBallsTest, TextureCandidatesAreDroppedBeforeTheBlurEstimate) {
   // Small circles in the courtyard's texture reach the passes on the photo;
   // those already far below min_confidence there get no blur estimate (the
@@ -814,6 +875,34 @@ TEST(FindHintedCircleTest, PicksTheConcentricEdgeNearestTheHint) {
     EXPECT_NEAR(r.radius_px, hinted < 103.0 ? 100.0 : 106.0, 0.25) << hinted;
     EXPECT_LT((r.center_px - c).norm(), 0.25) << hinted;
   }
+}
+
+TEST(FindConsensusCircleTest, SearchOutsideACircleFindsTheOneEnclosingIt) {
+  // Concentric steps at radius 80 (strong, all round) and 100 (a third as
+  // strong, on three quarters of the circle). Searched outside the inner one
+  // (from 1.04 to 1.5 of its radius) from a centre 6 px off, the consensus
+  // finds the outer one.
+  detect_internal::LumaPlane plane;
+  plane.w = plane.h = 300;
+  plane.values.resize(300 * 300);
+  const Eigen::Vector2d c(151.3, 148.6);
+  for (int y = 0; y < 300; ++y) {
+    for (int x = 0; x < 300; ++x) {
+      const double d = (Eigen::Vector2d(x, y) - c).norm();
+      const double weak = std::atan2(y - c.y(), x - c.x()) > M_PI / 2.0 ? 0.0 : 0.1;
+      plane.values[y * 300 + x] = static_cast<float>(0.2 + 0.3 * std::clamp(d - 79.5, 0.0, 1.0) -
+                                                     weak * std::clamp(d - 99.5, 0.0, 1.0));
+    }
+  }
+  detect_internal::ConsensusSearch cs;
+  cs.inner = 1.04;
+  cs.outer = 1.5;
+  cs.max_center_offset = 0.15;
+  const auto r =
+      detect_internal::FindConsensusCircle(plane, c + Eigen::Vector2d(5.0, -3.5), 80.0, cs);
+  ASSERT_TRUE(r.ok);
+  EXPECT_NEAR(r.radius_px, 100.0, 0.25);
+  EXPECT_LT((r.center_px - c).norm(), 0.25);
 }
 
 TEST(DetectBallsTest, HintSelectsTheRimInsideAFlange) {
