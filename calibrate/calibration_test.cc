@@ -8,6 +8,7 @@
 #include <opencv2/core.hpp>
 
 #include "core/error.h"
+#include "tests/scratch_dir.h"
 
 namespace mb {
 namespace {
@@ -117,7 +118,7 @@ TEST(CalibrationTest, IntrinsicsPreferenceOrder) {
 }
 
 TEST(CalibrationTest, ReadsAnOpenCvCalibrationFile) {
-  const std::string path = ::testing::TempDir() + "/mb_camera.yml";
+  const std::string path = ::mb::testing::FreshTempDir("opencv") + "/camera.yml";
   {
     cv::FileStorage fs(path, cv::FileStorage::WRITE);
     fs << "image_width" << 640 << "image_height" << 480;

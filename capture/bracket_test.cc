@@ -17,6 +17,7 @@
 #include "core/error.h"
 #include "synth/render.h"
 #include "synth/sensor.h"
+#include "tests/scratch_dir.h"
 
 namespace mb {
 namespace {
@@ -28,14 +29,7 @@ constexpr double kFloatRel = 1e-6;
 // Float sRGB encoding and decoding (std::pow in float) on top of that.
 constexpr double kSrgbRoundTripRel = 2e-5;
 
-std::string TestDir() {
-  const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-  const fs::path dir = fs::path(::testing::TempDir()) /
-                       (std::string("bracket_") + info->test_suite_name() + "_" + info->name());
-  fs::remove_all(dir);
-  fs::create_directories(dir);
-  return dir.string();
-}
+std::string TestDir() { return ::mb::testing::FreshTempDir("bracket"); }
 
 // Radiance, log-uniform in [lo, hi], independent per pixel and channel.
 Image RandomRadiance(int w, int h, double lo, double hi, unsigned seed) {

@@ -22,6 +22,7 @@
 #include "synth/render.h"
 #include "synth/scene.h"
 #include "synth/sensor.h"
+#include "tests/scratch_dir.h"
 
 namespace mb {
 namespace {
@@ -657,8 +658,7 @@ TEST(DetectBallsTest, OutlineEnclosingARingLampReflectedInside) {
   constexpr double kLampAngleDeg = 116.0;
   constexpr double kLampWidthDeg = 6.0;
   constexpr double kLampGain = 20.0;
-  const fs::path dir = fs::path(::testing::TempDir()) / "detect_ring_lamp";
-  fs::create_directories(dir);
+  const fs::path dir = ::mb::testing::FreshTempDir("ring_lamp");
   synth::Scene s =
       EnvironmentScene((fs::path(MB_TEST_DATA_DIR) / "hdri" / "city.exr").string(), 30.0);
   s.env.file = EnvWithRingLamp(s.env.file, s.env.rotation, kLampAngleDeg, kLampWidthDeg, kLampGain,

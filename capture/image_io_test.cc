@@ -11,6 +11,7 @@
 #include <gtest/gtest.h>
 
 #include "core/error.h"
+#include "tests/scratch_dir.h"
 
 namespace mb {
 namespace {
@@ -25,14 +26,7 @@ constexpr double kByteLinearTol = 1.0 / 255;
 
 class ImageIoTest : public ::testing::Test {
  protected:
-  void SetUp() override {
-    dir_ = fs::path(::testing::TempDir()) /
-           ("mb_image_io_" +
-            std::string(::testing::UnitTest::GetInstance()->current_test_info()->name()));
-    fs::remove_all(dir_);
-    fs::create_directories(dir_);
-  }
-  void TearDown() override { fs::remove_all(dir_); }
+  void SetUp() override { dir_ = ::mb::testing::FreshTempDir("image_io"); }
   std::string Path(const std::string& name) const { return (dir_ / name).string(); }
   size_t FileCount() const {
     return static_cast<size_t>(std::distance(fs::directory_iterator(dir_), {}));

@@ -15,14 +15,15 @@ function(mb_add_library NAME)
   target_compile_options(${NAME} PRIVATE ${MB_WARNING_FLAGS} $<$<BOOL:${MB_WERROR}>:-Werror>)
 endfunction()
 
-# A GoogleTest executable; every TEST becomes its own CTest entry.
+# A GoogleTest executable; every TEST becomes its own CTest entry. It links
+# the scratch folders of tests/scratch_dir.h.
 function(mb_add_test NAME)
   if(NOT MB_BUILD_TESTS)
     return()
   endif()
   cmake_parse_arguments(ARG "" "" "SRCS;DEPS;LABELS" ${ARGN})
   add_executable(${NAME} ${ARG_SRCS})
-  target_link_libraries(${NAME} PRIVATE ${ARG_DEPS} GTest::gtest GTest::gtest_main)
+  target_link_libraries(${NAME} PRIVATE ${ARG_DEPS} mb_test_scratch GTest::gtest GTest::gtest_main)
   target_compile_options(${NAME} PRIVATE ${MB_WARNING_FLAGS})
   target_compile_definitions(${NAME} PRIVATE
     MB_TEST_DATA_DIR="${MB_TEST_DATA_DIR}"

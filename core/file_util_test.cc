@@ -12,6 +12,7 @@
 #include <gtest/gtest.h>
 
 #include "core/error.h"
+#include "tests/scratch_dir.h"
 
 namespace mb {
 namespace {
@@ -20,16 +21,7 @@ namespace fs = std::filesystem;
 
 class FileUtilTest : public ::testing::Test {
  protected:
-  void SetUp() override {
-    dir_ = (fs::path(::testing::TempDir()) /
-            ("mb_file_util_" +
-             std::string(::testing::UnitTest::GetInstance()->current_test_info()->name()) + "_" +
-             std::to_string(getpid())))
-               .string();
-    fs::remove_all(dir_);
-    fs::create_directories(dir_);
-  }
-  void TearDown() override { fs::remove_all(dir_); }
+  void SetUp() override { dir_ = ::mb::testing::FreshTempDir("file_util"); }
   std::string Path(const std::string& name) const { return dir_ + "/" + name; }
   std::set<std::string> Files() const {
     std::set<std::string> out;

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <cstdlib>
 #include <cstring>
 #include <fstream>
@@ -74,12 +75,23 @@ double Angle(const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
 
 bool Finite(const Eigen::Vector3d& v) { return v.allFinite(); }
 
-std::string TempImagePath() {
-  const char* dir = std::getenv("TMPDIR");
-  std::string base = dir && *dir ? dir : "/tmp";
-  // No extension: OpenImageIO tries every reader on the content.
-  return base + "/mb_fuzz_image_" + std::to_string(::getpid());
-}
+// The file each image input is written to, removed when the process ends.
+class TempImageFile {
+ public:
+  TempImageFile() {
+    const char* dir = std::getenv("TMPDIR");
+    // No extension: OpenImageIO tries every reader on the content.
+    path_ =
+        std::string(dir && *dir ? dir : "/tmp") + "/mb_fuzz_image_" + std::to_string(::getpid());
+  }
+  ~TempImageFile() { std::remove(path_.c_str()); }
+  TempImageFile(const TempImageFile&) = delete;
+  TempImageFile& operator=(const TempImageFile&) = delete;
+  const std::string& path() const { return path_; }
+
+ private:
+  std::string path_;
+};
 
 void CheckBall(const Camera& camera, const MirrorBall& ball, Bytes& in) {
   const double eps = ball.eps();
@@ -169,7 +181,8 @@ void CheckCamera(const Camera& camera, Bytes& in) {
 }  // namespace
 
 int FuzzImageDetect(const std::uint8_t* data, std::size_t size) {
-  static const std::string path = TempImagePath();
+  static const TempImageFile file;
+  const std::string& path = file.path();
   {
     std::ofstream out(path, std::ios::binary | std::ios::trunc);
     out.write(reinterpret_cast<const char*>(data), static_cast<std::streamsize>(size));

@@ -16,6 +16,7 @@
 #include "core/frames.h"
 #include "synth/scene_json.h"
 #include "synth/sensor.h"
+#include "tests/scratch_dir.h"
 
 namespace mb::synth {
 namespace {
@@ -25,14 +26,7 @@ using Real = long double;
 using Vec3L = Eigen::Matrix<Real, 3, 1>;
 
 // A fresh, empty folder for one test.
-std::string TestDir() {
-  const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-  const fs::path dir = fs::path(::testing::TempDir()) /
-                       (std::string("synth_") + info->test_suite_name() + "_" + info->name());
-  fs::remove_all(dir);
-  fs::create_directories(dir);
-  return dir.string();
-}
+std::string TestDir() { return ::mb::testing::FreshTempDir("render"); }
 
 bool FolderEmpty(const std::string& dir) { return fs::is_empty(dir); }
 
@@ -810,9 +804,9 @@ TEST(RenderTest, RejectsMissingOrBadEnvironmentFile) {
   s.env.source = EnvSource::kFile;
   s.env.file = "/nonexistent/env.exr";
   ExpectRejected(s, "env.file: /nonexistent/env.exr: no such file");
-  // A file that is not 2:1 is not taken for a lat-long map.
-  const std::string dir = TestDir() + "_square";
-  fs::create_directories(dir);
+  // A file that is not 2:1 is not taken for a lat-long map (ExpectRejected
+  // empties TestDir()).
+  const std::string dir = ::mb::testing::FreshTempDir("square");
   WriteImage(dir + "/square.exr", Image(32, 32, 3));
   s.env.file = dir + "/square.exr";
   ExpectRejected(s, "not a lat-long environment");

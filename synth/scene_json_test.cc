@@ -6,6 +6,7 @@
 #include <fstream>
 
 #include "core/error.h"
+#include "tests/scratch_dir.h"
 
 namespace mb::synth {
 namespace {
@@ -166,8 +167,7 @@ TEST(SceneJsonTest, RejectsDerivedValuesThatDisagree) {
 }
 
 TEST(SceneJsonTest, ReadSceneFileResolvesRelativePaths) {
-  const fs::path dir = fs::path(::testing::TempDir()) / "synth_scene_file";
-  fs::remove_all(dir);
+  const fs::path dir = ::mb::testing::FreshTempDir("scene_file");
   fs::create_directories(dir / "sub");
   {
     std::ofstream out(dir / "sub" / "scene.json");

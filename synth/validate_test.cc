@@ -18,6 +18,7 @@
 #include "mapgen/map_writer.h"
 #include "synth/environment.h"
 #include "synth/sensor.h"
+#include "tests/scratch_dir.h"
 
 namespace mb::synth {
 namespace {
@@ -78,14 +79,7 @@ Scene OffAxisScene() {
   return s;
 }
 
-std::string TestDir() {
-  const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-  const fs::path dir = fs::path(::testing::TempDir()) /
-                       (std::string("validate_") + info->test_suite_name() + "_" + info->name());
-  fs::remove_all(dir);
-  fs::create_directories(dir);
-  return dir.string();
-}
+std::string TestDir() { return ::mb::testing::FreshTempDir("validate"); }
 
 void WriteText(const std::string& path, const std::string& text) { std::ofstream(path) << text; }
 

@@ -1,3 +1,10 @@
+# Scratch folders of every test (mb_add_test links it), removed when the test
+# passes.
+add_library(mb_test_scratch STATIC scratch_dir.cc)
+target_include_directories(mb_test_scratch PUBLIC "${PROJECT_SOURCE_DIR}")
+target_link_libraries(mb_test_scratch PUBLIC GTest::gtest)
+target_compile_options(mb_test_scratch PRIVATE ${MB_WARNING_FLAGS})
+
 # Integration tests: the `mirrorball` binary as a user runs it.
 mb_add_test(cli_test
   SRCS cli_test.cc cli_runner.cc

@@ -393,7 +393,6 @@ void ExpectRefused(const Command& command, const BadFile& bad) {
   if (!input_bytes_before.empty()) {
     EXPECT_TRUE(ReadBytes(input) == input_bytes_before) << input << " was changed";
   }
-  fs::remove_all(dir);
 }
 
 struct Case {
@@ -492,7 +491,6 @@ void RunScenario(const Scenario& s) {
     EXPECT_TRUE(after.count(name) && after[name] == bytes) << name << " was changed or removed";
   }
   EXPECT_EQ(after.size(), before.size()) << "files appeared or vanished";
-  if (!::testing::Test::HasFailure()) fs::remove_all(dir);
 }
 
 class ScenarioTest : public ::testing::TestWithParam<Scenario> {};
@@ -982,9 +980,6 @@ INSTANTIATE_TEST_SUITE_P(Bracket, ScenarioTest, ::testing::ValuesIn(BracketScena
 class UnusualInputTest : public ::testing::Test {
  protected:
   void SetUp() override { dir_ = FreshTempDir("unusual"); }
-  void TearDown() override {
-    if (!HasFailure()) fs::remove_all(dir_);
-  }
   std::string dir_;
 };
 
@@ -1056,7 +1051,6 @@ TEST_P(AcceptedPhotoTest, IsReadAndTheBallFound) {
   const RunResult r = RunMirrorball({"detect", photo});
   EXPECT_EQ(r.exit_status, kExitOk) << r.err;
   EXPECT_TRUE(Contains(r.out, "ball 0")) << r.out;
-  if (!HasFailure()) fs::remove_all(dir);
 }
 
 INSTANTIATE_TEST_SUITE_P(Photos, AcceptedPhotoTest, ::testing::ValuesIn(AcceptedPhotos()),

@@ -113,16 +113,4 @@ RunResult RunningMirrorball::Wait() {
   return Collect(status_, dir_);
 }
 
-std::string FreshTempDir(const std::string& name) {
-  const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-  std::string test = info ? std::string(info->test_suite_name()) + "." + info->name() : "global";
-  for (char& c : test)
-    if (c == '/') c = '_';
-  const std::filesystem::path dir = std::filesystem::path(::testing::TempDir()) /
-                                    ("mb_" + test + "_" + name + "_" + std::to_string(getpid()));
-  std::filesystem::remove_all(dir);
-  std::filesystem::create_directories(dir);
-  return dir.string();
-}
-
 }  // namespace mb::testing

@@ -7,6 +7,8 @@
 #include <string>
 #include <vector>
 
+#include "tests/scratch_dir.h"  // FreshTempDir, for the callers of these tests
+
 namespace mb::testing {
 
 struct RunResult {
@@ -50,9 +52,5 @@ class RunningMirrorball {
   int status_ = 0;
   std::string dir_;
 };
-
-// A fresh, empty folder for one test, removed by the caller or left in
-// TempDir for inspection on failure.
-std::string FreshTempDir(const std::string& name);
 
 }  // namespace mb::testing

@@ -1,5 +1,9 @@
 // The command line as a user meets it: help, version, errors and exit statuses.
 
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
 #include <gtest/gtest.h>
 
 #include "core/error.h"
@@ -51,6 +55,33 @@ TEST(CliTest, NoCommandIsAUsageError) {
   const auto r = RunMirrorball({});
   EXPECT_EQ(r.exit_status, kExitUsage);
   EXPECT_FALSE(r.err.empty());
+}
+
+// The folders the tests make (FreshTempDir) do not pile up in TempDir.
+TEST(ScratchDirsTest, RemovedWhenTheTestPassesKeptAndNamedWhenItFails) {
+  namespace fs = std::filesystem;
+  const std::string passed = testing::FreshTempDir("scratch_passed");
+  const std::string failed = testing::FreshTempDir("scratch_failed");
+  ASSERT_TRUE(fs::is_directory(passed) && fs::is_empty(passed));
+  fs::create_directories(passed + "/sub");
+  std::ofstream(passed + "/sub/file.txt") << "x";
+  std::ofstream(failed + "/file.txt") << "x";
+
+  testing::ScratchDirs pass, fail;
+  pass.Add(passed);
+  fail.Add(failed);
+  std::ostringstream pass_log, fail_log;
+  pass.Finish(/*failed=*/false, pass_log);
+  fail.Finish(/*failed=*/true, fail_log);
+  EXPECT_FALSE(fs::exists(passed));
+  EXPECT_TRUE(pass_log.str().empty()) << pass_log.str();
+  EXPECT_TRUE(fs::exists(failed + "/file.txt"));
+  EXPECT_TRUE(Contains(fail_log.str(), failed)) << fail_log.str();
+  EXPECT_TRUE(pass.empty() && fail.empty());
+
+  // A fresh folder of the same name is emptied again.
+  EXPECT_EQ(testing::FreshTempDir("scratch_failed"), failed);
+  EXPECT_TRUE(fs::is_empty(failed));
 }
 
 }  // namespace

@@ -57,10 +57,7 @@ class CliUnwrapTest : public ::testing::Test {
                        "--size", "160x120", "--supersample", "1", "--ball-center", "0,0,6"});
     ASSERT_EQ(r.exit_status, 0) << r.err;
   }
-  static void TearDownTestSuite() {
-    fs::remove_all(*dir_);
-    delete dir_;
-  }
+  static void TearDownTestSuite() { delete dir_; }
   static std::string Photo() { return *dir_ + "/photo.exr"; }
   static std::string Truth() { return *dir_ + "/photo.json"; }
 
@@ -84,7 +81,6 @@ TEST_F(CliUnwrapTest, CalibrationForAnotherPhotoSizeIsRejectedBeforeAnythingIsWr
   EXPECT_TRUE(Contains(r.err, "200 x 100")) << r.err;
   EXPECT_TRUE(Contains(r.err, "160 x 120")) << r.err;
   EXPECT_FALSE(fs::exists(out));
-  fs::remove_all(tmp);
 }
 
 TEST_F(CliUnwrapTest, SizesOfZeroOrAboveTheLimitsAreRejected) {
@@ -131,7 +127,6 @@ TEST_F(CliUnwrapTest, SizesOfZeroOrAboveTheLimitsAreRejected) {
     good.angular_size = good.sphere_size = 8192;
     EXPECT_EQ(good.ValidationError(), "") << ok;
   }
-  fs::remove_all(tmp);
 }
 
 TEST_F(CliUnwrapTest, OutputFolderThatCannotBeMadeOrWritten) {
@@ -153,7 +148,6 @@ TEST_F(CliUnwrapTest, OutputFolderThatCannotBeMadeOrWritten) {
     EXPECT_EQ(r.exit_status, kExitOutputError) << r.err;
     EXPECT_TRUE(Contains(r.err, "/proc: cannot write in the output folder")) << r.err;
   }
-  fs::remove_all(tmp);
 }
 
 TEST_F(CliUnwrapTest, AFailureAfterTheFirstMapLeavesNothingPartial) {
@@ -173,7 +167,6 @@ TEST_F(CliUnwrapTest, AFailureAfterTheFirstMapLeavesNothingPartial) {
   EXPECT_TRUE(Contains(r.err, "wrote")) << "the lat-long should have been written first: " << r.err;
   EXPECT_EQ(FilesIn(out), std::vector<std::string>{"cube.exr"});
   EXPECT_EQ(Slurp(input), before);
-  fs::remove_all(tmp);
 }
 
 TEST_F(CliUnwrapTest, ChannelsAreNamedAndTheRimBandRuleIsReported) {
@@ -199,7 +192,6 @@ TEST_F(CliUnwrapTest, ChannelsAreNamedAndTheRimBandRuleIsReported) {
   const double band = rim["rim_band_deg"].get<double>();
   EXPECT_EQ(band, std::max(2.0, rim["rim_band_rule"]["outermost_pixel_deg"].get<double>()));
   EXPECT_GE(rim["rim_band_px"].get<double>(), 1.0 - 1e-6);
-  fs::remove_all(tmp);
 }
 
 }  // namespace
