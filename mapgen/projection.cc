@@ -246,24 +246,42 @@ MapType CubeProjection::type() const {
   return MapType::kCube;
 }
 
-bool CubeProjection::DirFromPixel(const Eigen::Vector2d& px, Eigen::Vector3d* dir_in_world) const {
-  if (!InsideImage(px, width(), height())) return false;
-  // Cell boundaries lie half-way between texel centres; the image's outer
-  // boundary belongs to the outermost cells.
-  const int col =
-      std::clamp(static_cast<int>(std::floor((px.x() + 0.5) / face_size_)), 0, info_.cols - 1);
-  const int row =
-      std::clamp(static_cast<int>(std::floor((px.y() + 0.5) / face_size_)), 0, info_.rows - 1);
-  const int face = face_in_cell_[row * info_.cols + col];
-  if (face < 0) return false;
-  Eigen::Vector2d px_in_face = px - Eigen::Vector2d(col * face_size_, row * face_size_);
+Eigen::Vector2i CubeProjection::CellAt(const Eigen::Vector2d& px) const {
+  // Cell boundaries lie half-way between texel centres.
+  return {std::clamp(static_cast<int>(std::floor((px.x() + 0.5) / face_size_)), 0, info_.cols - 1),
+          std::clamp(static_cast<int>(std::floor((px.y() + 0.5) / face_size_)), 0, info_.rows - 1)};
+}
+
+Eigen::Vector3d CubeProjection::DirOnFace(int face, const Eigen::Vector2i& cell,
+                                          const Eigen::Vector2d& px) const {
+  Eigen::Vector2d px_in_face = px - Eigen::Vector2d(cell.x() * face_size_, cell.y() * face_size_);
   if (info_.cells[face].rotated_180) {
     px_in_face = Eigen::Vector2d::Constant(face_size_ - 1) - px_in_face;
   }
-  const double scale = 2.0 / (face_size_ - 1);
-  *dir_in_world = CubeFaceVector(static_cast<CubeFace>(face), px_in_face.x() * scale - 1.0,
-                                 px_in_face.y() * scale - 1.0)
-                      .normalized();
+  return DirFromCubeFacePixel(static_cast<CubeFace>(face), face_size_, px_in_face);
+}
+
+bool CubeProjection::DirFromPixel(const Eigen::Vector2d& px, Eigen::Vector3d* dir_in_world) const {
+  if (!InsideImage(px, width(), height())) return false;
+  const Eigen::Vector2i cell = CellAt(px);
+  const int face = FaceInCell(cell);
+  if (face < 0) return false;
+  *dir_in_world = DirOnFace(face, cell, px);
+  return true;
+}
+
+bool CubeProjection::SamePiece(const Eigen::Vector2d& a, const Eigen::Vector2d& b) const {
+  return CellAt(a) == CellAt(b);
+}
+
+bool CubeProjection::DirFromPixelOnPieceOf(const Eigen::Vector2d& px,
+                                           const Eigen::Vector2d& texel_px,
+                                           Eigen::Vector3d* dir_in_world) const {
+  if (!InsideImage(texel_px, width(), height())) return false;
+  const Eigen::Vector2i cell = CellAt(texel_px);
+  const int face = FaceInCell(cell);
+  if (face < 0) return false;
+  *dir_in_world = DirOnFace(face, cell, px);
   return true;
 }
 

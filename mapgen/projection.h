@@ -170,6 +170,22 @@ class MapProjection {
   // The pixel position showing a direction. Where one direction has several
   // positions (seam, poles, rim, cube edges) returns the one documented above.
   virtual Eigen::Vector2d PixelFromDir(const Eigen::Vector3d& dir_in_world) const = 0;
+
+  // Maps made of pieces laid side by side (the faces of a cube layout), where
+  // the direction jumps from one pixel to the next across a piece's edge.
+  // Differences over a texel (its footprint, its solid angle) must stay on
+  // the texel's piece: DirFromPixelOnPieceOf gives the direction at `px` on
+  // the piece holding the texel centre `texel_px`, continued beyond its edge
+  // (a cube face's plane); false where there is no such piece.
+  virtual bool HasPieces() const { return false; }
+  // True if positions `a` and `b` lie on one piece (always, without pieces).
+  virtual bool SamePiece(const Eigen::Vector2d& /*a*/, const Eigen::Vector2d& /*b*/) const {
+    return true;
+  }
+  virtual bool DirFromPixelOnPieceOf(const Eigen::Vector2d& px, const Eigen::Vector2d& /*texel_px*/,
+                                     Eigen::Vector3d* dir_in_world) const {
+    return DirFromPixel(px, dir_in_world);
+  }
 };
 
 // size_px: the height of a lat-long map (its width is 2 * size_px), the face
@@ -236,8 +252,21 @@ class CubeProjection final : public MapProjection {
   CubeLayout layout() const { return layout_; }
   bool DirFromPixel(const Eigen::Vector2d& px, Eigen::Vector3d* dir_in_world) const override;
   Eigen::Vector2d PixelFromDir(const Eigen::Vector3d& dir_in_world) const override;
+  bool HasPieces() const override { return true; }
+  bool SamePiece(const Eigen::Vector2d& a, const Eigen::Vector2d& b) const override;
+  bool DirFromPixelOnPieceOf(const Eigen::Vector2d& px, const Eigen::Vector2d& texel_px,
+                             Eigen::Vector3d* dir_in_world) const override;
 
  private:
+  // The layout cell holding a position (the image's outer boundary belongs to
+  // the outermost cells), and the face in it (-1 for an empty cell).
+  Eigen::Vector2i CellAt(const Eigen::Vector2d& px) const;
+  int FaceInCell(const Eigen::Vector2i& cell) const {
+    return face_in_cell_[cell.y() * info_.cols + cell.x()];
+  }
+  // The direction at `px` on the plane of the face in `cell` (any position).
+  Eigen::Vector3d DirOnFace(int face, const Eigen::Vector2i& cell, const Eigen::Vector2d& px) const;
+
   int face_size_;
   CubeLayout layout_;
   CubeLayoutInfo info_;

@@ -646,6 +646,55 @@ TEST(CubeCrossTest, EmptyCellsHaveNoDirection) {
   }
 }
 
+// The half-texel steps of a texel's footprint (mapgen/unwrap.cc) stay on its
+// face: on the texel's own piece the direction half a texel away is close;
+// DirFromPixel there may be on another face of the layout (the strip's +X
+// last row and -X first row hold directions 90 degrees apart).
+TEST(CubeTest, AFaceContinuesBeyondItsEdgeOnItsOwnPlane) {
+  const int n = 8;
+  for (const CubeLayout layout :
+       {CubeLayout::kStrip, CubeLayout::kHorizontalCross, CubeLayout::kVerticalCross}) {
+    const CubeProjection proj(n, layout);
+    ASSERT_TRUE(proj.HasPieces());
+    double max_step_rad = 0.0, max_jump_rad = 0.0;
+    int other_piece = 0;
+    for (int y = 0; y < proj.height(); ++y) {
+      for (int x = 0; x < proj.width(); ++x) {
+        const Eigen::Vector2d texel(x, y);
+        Eigen::Vector3d centre;
+        if (!proj.DirFromPixel(texel, &centre)) {
+          Eigen::Vector3d unused;
+          EXPECT_FALSE(proj.DirFromPixelOnPieceOf(texel, texel, &unused));
+          continue;
+        }
+        for (const Eigen::Vector2d& step : {Eigen::Vector2d(0.5, 0), Eigen::Vector2d(-0.5, 0),
+                                            Eigen::Vector2d(0, 0.5), Eigen::Vector2d(0, -0.5)}) {
+          const Eigen::Vector2d edge = texel + step;
+          Eigen::Vector3d on_piece, shared;
+          ASSERT_TRUE(proj.DirFromPixelOnPieceOf(edge, texel, &on_piece));
+          max_step_rad = std::max(max_step_rad, std::acos(std::min(1.0, on_piece.dot(centre))));
+          if (proj.SamePiece(edge, texel)) {
+            ASSERT_TRUE(proj.DirFromPixel(edge, &shared));
+            EXPECT_LT((shared - on_piece).norm(), kSameDirRad) << edge.transpose();
+          } else {
+            ++other_piece;
+            if (proj.DirFromPixel(edge, &shared)) {
+              max_jump_rad = std::max(max_jump_rad, std::acos(std::min(1.0, shared.dot(centre))));
+            }
+          }
+        }
+      }
+    }
+    SCOPED_TRACE(proj.name());
+    // Half a texel at most (the texel angle is largest at a face centre).
+    EXPECT_LT(max_step_rad, 0.5 * MaxCubeTexelAngleRad(n) + kSameDirRad);
+    EXPECT_GT(other_piece, 0);
+    if (layout == CubeLayout::kStrip) {
+      EXPECT_GT(max_jump_rad, 1.0);
+    }
+  }
+}
+
 TEST(CubeCrossTest, CentreRowIsThePanoramaAroundY) {
   // Along the middle row of the horizontal cross one turns right (as seen from
   // inside): +X, +Z, -X, -Z at the cell centres.

@@ -506,6 +506,33 @@ Image UnwrapBall(const Image& photo, const Camera& camera, const MirrorBall& bal
     return (h[1] - h[0]).cross(v[1] - v[0]).norm();
   };
 
+  // A pixel edge's sample for the differences over texel (x, y): the shared
+  // one of `row`, except where the edge lies on another piece of the map (a
+  // cube face's last row or column, whose outer edge belongs to the next
+  // cell): there the texel's own face is continued beyond its edge.
+  struct EdgeSample {
+    bool has_dir = false;
+    Eigen::Vector3d dir = Eigen::Vector3d::Zero();
+    Eigen::Vector2d px = Eigen::Vector2d::Zero();
+    Status status = Status::kNoDirection;
+  };
+  const bool pieces = target.HasPieces();
+  auto edge_sample = [&](const SampleRow& row, int i, double ex, double ey, int x, int y) {
+    EdgeSample e;
+    const Eigen::Vector2d edge(ex, ey), texel(x, y);
+    if (pieces && !target.SamePiece(edge, texel)) {
+      e.has_dir = target.DirFromPixelOnPieceOf(edge, texel, &e.dir);
+      if (e.has_dir && need_jacobian) e.status = mapper.PhotoPixel(e.dir, &e.px);
+      return e;
+    }
+    e.has_dir = row.has_dir[i];
+    if (!e.has_dir) return e;
+    e.dir = row.dir[i];
+    e.status = row.status[i];
+    if (HasPhotoPosition(e.status)) e.px = row.px[i];
+    return e;
+  };
+
   auto do_row = [&](int y, Rows& r, bool above_ready) {
     r.centre.Fill(dirs, mapper, 0.0, y, width, true);
     if (need_edges) {
@@ -534,21 +561,24 @@ Image UnwrapBall(const Image& photo, const Camera& camera, const MirrorBall& bal
         const SampleRow& plus = axis == 0 ? r.vertical : r.below;
         const SampleRow& minus = axis == 0 ? r.vertical : r.above;
         const int ia = axis == 0 ? x + 1 : x, ib = x;
-        const bool has_a = plus.has_dir[ia], has_b = minus.has_dir[ib];
-        if (!has_a && !has_b) continue;
-        const Eigen::Vector3d& da = has_a ? plus.dir[ia] : dir;
-        const Eigen::Vector3d& db = has_b ? minus.dir[ib] : dir;
-        const double scale = (has_a && has_b) ? 1.0 : 2.0;
+        const EdgeSample a =
+            edge_sample(plus, ia, axis == 0 ? x + 0.5 : x, axis == 0 ? y : y + 0.5, x, y);
+        const EdgeSample b =
+            edge_sample(minus, ib, axis == 0 ? x - 0.5 : x, axis == 0 ? y : y - 0.5, x, y);
+        if (!a.has_dir && !b.has_dir) continue;
+        const Eigen::Vector3d& da = a.has_dir ? a.dir : dir;
+        const Eigen::Vector3d& db = b.has_dir ? b.dir : dir;
+        const double scale = (a.has_dir && b.has_dir) ? 1.0 : 2.0;
         d_cols[axis] = scale * (da - db);
         if (!need_jacobian || !HasPhotoPosition(status)) continue;
-        const bool ok_a = has_a && HasPhotoPosition(plus.status[ia]);
-        const bool ok_b = has_b && HasPhotoPosition(minus.status[ib]);
+        const bool ok_a = a.has_dir && HasPhotoPosition(a.status);
+        const bool ok_b = b.has_dir && HasPhotoPosition(b.status);
         if (ok_a && ok_b) {
-          j_cols[axis] = plus.px[ia] - minus.px[ib];
+          j_cols[axis] = a.px - b.px;
         } else if (ok_a) {
-          j_cols[axis] = 2.0 * (plus.px[ia] - photo_px);
+          j_cols[axis] = 2.0 * (a.px - photo_px);
         } else if (ok_b) {
-          j_cols[axis] = 2.0 * (photo_px - minus.px[ib]);
+          j_cols[axis] = 2.0 * (photo_px - b.px);
         }
       }
       const double pixel_solid_angle =

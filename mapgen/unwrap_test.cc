@@ -9,7 +9,9 @@
 
 #include <cmath>
 #include <iostream>
+#include <memory>
 #include <random>
+#include <utility>
 
 #include "core/error.h"
 #include "core/frames.h"
@@ -93,37 +95,51 @@ TEST(UnwrapTest, ConstantPhotoGivesConstantMapForEveryFilter) {
   }
 }
 
+// Every map type, with the default (adaptive) filter: on a cube layout the
+// footprint of a face's last row and column stays on that face (its outer
+// pixel edge belongs to the next cell of the layout).
 TEST(UnwrapTest, MapShowsTheDirectionsTheBallReflects) {
   const Camera cam = TestCamera();
   const MirrorBall ball(Eigen::Vector3d(0.1, 0.05, 1.0), 0.25);
   const Image photo = SmoothPhoto(cam, ball);
-  const LatLongProjection latlong(256, 128);
-  UnwrapOptions opt;
-  // 25 degrees is the outer 3.8 px of this 155 px ball: the photo's last
-  // texels mix the ball with the background, which no filter can undo.
-  opt.rim_band_deg = 25.0;
-  const Image map = UnwrapBall(photo, cam, ball, latlong, opt);
-  double max_err_deg = 0;
-  int checked = 0;
-  for (int y = 0; y < map.height; ++y) {
-    for (int x = 0; x < map.width; ++x) {
-      if (map.at(x, y, 3) != 1.0f) continue;
-      Eigen::Vector3d dir;
-      ASSERT_TRUE(latlong.DirFromPixel({double(x), double(y)}, &dir));
-      const Eigen::Vector3d coded(2.0 * map.at(x, y, 0) - 1.0, 2.0 * map.at(x, y, 1) - 1.0,
-                                  2.0 * map.at(x, y, 2) - 1.0);
-      const double err = std::atan2(coded.normalized().cross(dir).norm(), coded.dot(dir));
-      max_err_deg = std::max(max_err_deg, err * 180.0 / M_PI);
-      ++checked;
+  const std::pair<MapType, int> maps[] = {{MapType::kLatLong, 128},
+                                          {MapType::kCube, 64},
+                                          {MapType::kCubeHorizontalCross, 64},
+                                          {MapType::kCubeVerticalCross, 64},
+                                          {MapType::kAngular, 256},
+                                          {MapType::kSphere, 256}};
+  for (const auto& [type, size] : maps) {
+    SCOPED_TRACE(MapTypeName(type));
+    const std::unique_ptr<MapProjection> target = MakeProjection(type, size);
+    UnwrapOptions opt;
+    // 25 degrees is the outer 3.8 px of this 155 px ball: the photo's last
+    // texels mix the ball with the background, which no filter can undo.
+    opt.rim_band_deg = 25.0;
+    const Image map = UnwrapBall(photo, cam, ball, *target, opt);
+    double max_err_deg = 0;
+    int checked = 0;
+    for (int y = 0; y < map.height; ++y) {
+      for (int x = 0; x < map.width; ++x) {
+        if (map.at(x, y, 3) != 1.0f) continue;
+        Eigen::Vector3d dir;
+        ASSERT_TRUE(target->DirFromPixel({double(x), double(y)}, &dir));
+        const Eigen::Vector3d coded(2.0 * map.at(x, y, 0) - 1.0, 2.0 * map.at(x, y, 1) - 1.0,
+                                    2.0 * map.at(x, y, 2) - 1.0);
+        const double err = std::atan2(coded.normalized().cross(dir).norm(), coded.dot(dir));
+        max_err_deg = std::max(max_err_deg, err * 180.0 / M_PI);
+        ++checked;
+      }
     }
+    EXPECT_GT(checked, 1000);
+    std::cout << MapTypeName(type) << ": max direction error outside the rim band: " << max_err_deg
+              << " deg\n";
+    // The coded photo (a smooth function of the direction) is interpolated
+    // linearly across photo texels and averaged over each map texel's
+    // footprint: second-order errors, measured 0.07 to 0.10 degrees. Before
+    // the footprint stayed on its face, the strip cube was 90 degrees off.
+    constexpr double kInterpolationTolDeg = 0.25;
+    EXPECT_LT(max_err_deg, kInterpolationTolDeg);
   }
-  EXPECT_GT(checked, 1000);
-  std::cout << "max direction error outside the rim band: " << max_err_deg << " deg\n";
-  // The coded photo is interpolated linearly across texels of a ~120 px ball:
-  // the decoded direction is off by at most about one photo texel's angle
-  // outside the 10-degree rim band (about 2 degrees at 120 px).
-  constexpr double kInterpolationTolDeg = 2.5;
-  EXPECT_LT(max_err_deg, kInterpolationTolDeg);
 }
 
 TEST(UnwrapTest, OutputIsBitIdenticalForAnyThreadCount) {
