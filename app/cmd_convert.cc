@@ -20,7 +20,7 @@ void AddConvertCommand(CLI::App& app) {
       "The input is read in OpenEXR's lat-long convention. Example:\n"
       "  mirrorball convert env.exr --out maps --cube 256 --angular 512 --preview");
   cmd->add_option("input", opt->input_path, "Lat-long environment (EXR, HDR, ...) (required)");
-  cmd->add_option("--out", opt->out_dir, "Output folder (must exist) (required)");
+  cmd->add_option("--out", opt->out_dir, "Output folder, created if missing (required)");
   cmd->add_option("--latlong", opt->latlong_width, "Write a lat-long map of this width (px)");
   cmd->add_option("--cube", opt->cube_size, "Write a cube map with this face size (px)");
   cmd->add_option("--cube-layout", opt->cube_layout,

@@ -34,15 +34,26 @@ constexpr size_t kMaxTrackedPath = 4096;
 enum NodeState : int { kFree = 0, kWriting = 1, kLive = 2 };
 struct TempNode {
   std::atomic<int> state{kFree};
+  bool folder = false;  // a folder this process made (removed only if empty)
   char path[kMaxTrackedPath];
   TempNode* next = nullptr;
 };
 std::atomic<TempNode*> g_temp_head{nullptr};
 static_assert(std::atomic<int>::is_always_lock_free, "the signal handler needs lock-free atomics");
 
+// The deepest nesting of folders made by one MakeOutputFolder that an
+// interrupt removes (each round removes the innermost empty ones).
+constexpr int kMaxFolderRounds = 32;
+
 extern "C" void RemoveTempsAndExit(int signal_number) {
   for (TempNode* n = g_temp_head.load(std::memory_order_acquire); n; n = n->next) {
-    if (n->state.load(std::memory_order_acquire) == kLive) ::unlink(n->path);
+    if (n->state.load(std::memory_order_acquire) == kLive && !n->folder) ::unlink(n->path);
+  }
+  // Then the folders made for the outputs, if nothing else is in them.
+  for (int round = 0; round < kMaxFolderRounds; ++round) {
+    for (TempNode* n = g_temp_head.load(std::memory_order_acquire); n; n = n->next) {
+      if (n->state.load(std::memory_order_acquire) == kLive && n->folder) ::rmdir(n->path);
+    }
   }
   ::_exit(128 + signal_number);
 }
@@ -104,7 +115,9 @@ class BlockInterrupts {
 
 // --- Temporaries -----------------------------------------------------------
 
-void RegisterTempFile(const std::string& path) {
+namespace {
+
+void RegisterTemp(const std::string& path, bool folder) {
   if (path.size() >= kMaxTrackedPath) return;
   TempNode* node = nullptr;
   for (TempNode* n = g_temp_head.load(std::memory_order_acquire); n; n = n->next) {
@@ -120,6 +133,7 @@ void RegisterTempFile(const std::string& path) {
     node->state.store(kWriting, std::memory_order_relaxed);
   }
   std::memcpy(node->path, path.c_str(), path.size() + 1);
+  node->folder = folder;
   node->state.store(kLive, std::memory_order_release);
   if (fresh) {
     TempNode* head = g_temp_head.load(std::memory_order_acquire);
@@ -128,6 +142,10 @@ void RegisterTempFile(const std::string& path) {
     } while (!g_temp_head.compare_exchange_weak(head, node, std::memory_order_acq_rel));
   }
 }
+
+}  // namespace
+
+void RegisterTempFile(const std::string& path) { RegisterTemp(path, false); }
 
 void UnregisterTempFile(const std::string& path) {
   for (TempNode* n = g_temp_head.load(std::memory_order_acquire); n; n = n->next) {
@@ -219,6 +237,12 @@ OutputTransaction::OutputTransaction() : parent_(t_current) { t_current = this; 
 OutputTransaction::~OutputTransaction() {
   if (!committed_) {
     for (const auto& staged : staged_) DiscardTempFile(staged.first);
+    // Innermost first; a folder that holds anything else stays.
+    for (auto it = made_folders_.rbegin(); it != made_folders_.rend(); ++it) {
+      std::error_code ec;
+      fs::remove(*it, ec);
+      UnregisterTempFile(*it);
+    }
   }
   t_current = parent_;
 }
@@ -238,12 +262,51 @@ void OutputTransaction::Commit() {
     UnregisterTempFile(staged_[i].first);
   }
   staged_.clear();
+  for (const std::string& folder : made_folders_) UnregisterTempFile(folder);
+  made_folders_.clear();
 }
 
 std::vector<std::string> OutputTransaction::staged() const {
   std::vector<std::string> out;
   for (const auto& s : staged_) out.push_back(s.second);
   return out;
+}
+
+bool InOutputTransaction() { return t_current != nullptr; }
+
+std::vector<std::string> MakeOutputFolder(const std::string& dir) {
+  std::error_code ec;
+  if (fs::is_directory(dir, ec)) return {};
+  // The missing folders, outermost first.
+  std::vector<fs::path> missing;
+  fs::path p = fs::absolute(dir, ec).lexically_normal();
+  if (!p.has_filename()) p = p.parent_path();  // a trailing '/'
+  while (!p.empty() && !fs::exists(p, ec)) {
+    missing.insert(missing.begin(), p);
+    if (p == p.parent_path()) break;
+    p = p.parent_path();
+  }
+  if (!p.empty() && fs::exists(p, ec) && !fs::is_directory(p, ec)) {
+    throw InputError(dir + ": cannot create the output folder: " + p.string() + " is not a folder",
+                     kExitOutputError);
+  }
+  std::vector<std::string> made;
+  for (const fs::path& m : missing) {
+    if (!fs::create_directory(m, ec)) {
+      if (fs::is_directory(m)) continue;  // made by someone else meanwhile (another shard)
+      const std::string why = ec ? ec.message() : "failed";
+      for (auto it = made.rbegin(); it != made.rend(); ++it) {
+        fs::remove(*it, ec);
+        UnregisterTempFile(*it);
+      }
+      throw InputError(dir + ": cannot create the output folder " + m.string() + ": " + why,
+                       kExitOutputError);
+    }
+    made.push_back(m.string());
+    RegisterTemp(m.string(), /*folder=*/true);
+    if (t_current) t_current->made_folders_.push_back(m.string());
+  }
+  return made;
 }
 
 void NoteInputFile(const std::string& path) {

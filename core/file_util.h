@@ -94,13 +94,25 @@ class OutputTransaction {
 
  private:
   friend void FinishTempFile(const std::string&, const std::string&);
+  friend std::vector<std::string> MakeOutputFolder(const std::string&);
   friend void NoteInputFile(const std::string&);
   friend bool IsInputFile(const std::string&);
   OutputTransaction* parent_;
   std::vector<std::pair<std::string, std::string>> staged_;      // (temp, dest)
   std::vector<std::pair<std::uint64_t, std::uint64_t>> inputs_;  // (device, inode)
+  std::vector<std::string> made_folders_;                        // outermost first
   bool committed_ = false;
 };
+
+// Whether this thread has a current transaction (outputs are staged).
+bool InOutputTransaction();
+
+// Makes the output folder `dir` and any missing folders above it (like
+// mkdir -p); returns the folders it made, outermost first (none if `dir`
+// exists). They are removed again, if empty, when the current transaction is
+// not committed, and by an interrupt. Throws InputError(kExitOutputError)
+// naming `dir` when a part of the path is a file or a folder cannot be made.
+std::vector<std::string> MakeOutputFolder(const std::string& dir);
 
 // Records that the current transaction (if any) read this file.
 void NoteInputFile(const std::string& path);

@@ -68,6 +68,50 @@ TEST_F(FileUtilTest, AnUncommittedTransactionLeavesNothingAndKeepsOldFiles) {
   EXPECT_EQ(Read(Path("a.json")), "old");
 }
 
+TEST_F(FileUtilTest, OutputFoldersAreMadeAndRemovedIfTheTransactionFails) {
+  const std::string deep = Path("a/b/c");
+  {
+    OutputTransaction tx;
+    const std::vector<std::string> made = MakeOutputFolder(deep);
+    EXPECT_EQ(made.size(), 3u);
+    EXPECT_TRUE(fs::is_directory(deep));
+    WriteTextFileAtomic(deep + "/x.json", "x");
+  }  // not committed
+  EXPECT_FALSE(fs::exists(Path("a")));
+  {
+    OutputTransaction tx;
+    MakeOutputFolder(deep);
+    WriteTextFileAtomic(deep + "/x.json", "x");
+    tx.Commit();
+  }
+  EXPECT_EQ(Read(deep + "/x.json"), "x");
+  // An existing folder is not made again, and not removed by a failure.
+  {
+    OutputTransaction tx;
+    EXPECT_TRUE(MakeOutputFolder(deep).empty());
+    EXPECT_EQ(MakeOutputFolder(Path("a/d")), (std::vector<std::string>{Path("a/d")}));
+  }
+  EXPECT_TRUE(fs::is_directory(deep));
+  EXPECT_FALSE(fs::exists(Path("a/d")));
+  // A made folder that holds something else by then stays.
+  {
+    OutputTransaction tx;
+    MakeOutputFolder(Path("e"));
+    std::ofstream(Path("e/someone_elses")) << "y";
+  }
+  EXPECT_TRUE(fs::exists(Path("e/someone_elses")));
+  // A file in the way is named.
+  std::ofstream(Path("file")) << "z";
+  try {
+    MakeOutputFolder(Path("file/maps"));
+    ADD_FAILURE() << "no error";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find(Path("file") + " is not a folder"), std::string::npos)
+        << e.what();
+    EXPECT_EQ(e.exit_status(), kExitOutputError);
+  }
+}
+
 TEST_F(FileUtilTest, WritingTheSameOutputTwiceKeepsTheLast) {
   OutputTransaction tx;
   WriteTextFileAtomic(Path("a.json"), "first");

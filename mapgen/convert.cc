@@ -6,6 +6,7 @@
 
 #include "capture/image_io.h"
 #include "core/error.h"
+#include "core/file_util.h"
 #include "mapgen/cube_layout.h"
 #include "mapgen/env_resample.h"
 
@@ -13,6 +14,12 @@ namespace mb {
 namespace {
 
 namespace fs = std::filesystem;
+
+// The aspect ratios taken for a lat-long map: 2:1, give or take a cropped or
+// padded map. The same as the renderer's (synth/environment.cc), which is
+// kept independent of mapgen.
+constexpr double kMinLatLongAspect = 1.5;
+constexpr double kMaxLatLongAspect = 2.5;
 
 constexpr int kMaxMapSize = 32768;  // px; beyond this a map is surely a typo
 
@@ -52,17 +59,21 @@ ConvertResult RunConvert(const ConvertOptions& options) {
   const std::string error = options.ValidationError();
   if (!error.empty()) throw InputError(error);
   std::error_code ec;
-  if (!fs::is_directory(options.out_dir, ec)) {
-    throw InputError(options.out_dir + (fs::exists(options.out_dir, ec)
-                                            ? ": cannot write: it is not a folder"
-                                            : ": cannot write: the output folder does not exist"),
-                     kExitOutputError);
+  if (fs::exists(options.out_dir, ec) && !fs::is_directory(options.out_dir, ec)) {
+    throw InputError(options.out_dir + ": cannot write: it is not a folder", kExitOutputError);
   }
   const LoadedImage env = ReadPhoto(options.input_path, options.read);
   const std::string repaired = env.repair.Summary(options.input_path);
   if (!repaired.empty()) std::cerr << "mirrorball: warning: " << repaired << "\n";
   if (env.image.width < 2 || env.image.height < 2) {
     throw InputError(options.input_path + ": too small for a lat-long environment");
+  }
+  const double aspect = static_cast<double>(env.image.width) / env.image.height;
+  if (aspect < kMinLatLongAspect || aspect > kMaxLatLongAspect) {
+    throw InputError(options.input_path + ": is " + std::to_string(env.image.width) + " x " +
+                     std::to_string(env.image.height) +
+                     ", not a lat-long environment (expected about 2:1; convert reads lat-long "
+                     "maps, unwrap reads photos of the ball)");
   }
 
   EnvResampleOptions resample;
@@ -74,6 +85,7 @@ ConvertResult RunConvert(const ConvertOptions& options) {
   const std::string ext = MapFileExtension(options.format);
   const fs::path input_abs = fs::weakly_canonical(options.input_path, ec);
 
+  MakeOutputFolder(options.out_dir);  // removed again if the run fails (core/file_util.h)
   ConvertResult result;
   // Masked input pixels: the mask is resampled like the colours, and map
   // pixels it reaches get alpha 0.

@@ -14,7 +14,7 @@ namespace mb {
 
 struct ConvertOptions {
   std::string input_path;             // a lat-long EXR / HDR (any size >= 2 x 2)
-  std::string out_dir;                // must exist
+  std::string out_dir;                // created if missing
   int latlong_width = 0;              // output lat-long width in px (height = width / 2); 0 = none
   int cube_size = 0;                  // cube face size in px; 0 = none
   std::string cube_layout = "strip";  // strip | hcross | vcross | faces

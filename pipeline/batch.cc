@@ -502,19 +502,8 @@ BatchResult RunBatch(const Manifest& manifest, const std::vector<BatchCapture>& 
 
   std::error_code ec;
   const fs::path out(options.out_dir);
-  if (!fs::is_directory(out, ec)) {
-    const fs::path parent = fs::absolute(out, ec).parent_path();
-    if (!fs::is_directory(parent, ec)) {
-      throw InputError(options.out_dir + ": cannot create the output folder: " + parent.string() +
-                           " does not exist",
-                       kExitOutputError);
-    }
-    // Another shard may create it at the same moment: that is fine.
-    fs::create_directory(out, ec);
-    if (!fs::is_directory(out, ec)) {
-      throw InputError(options.out_dir + ": cannot create the output folder", kExitOutputError);
-    }
-  }
+  // Another shard may make it at the same moment: that is fine.
+  MakeOutputFolder(options.out_dir);
 
   std::vector<size_t> mine;  // indices into captures
   for (size_t k = 0; k < captures.size(); ++k) {

@@ -73,7 +73,7 @@ std::vector<BatchCapture> PrepareCaptures(const Manifest& manifest,
                                           const UnwrapFlagParser& parse_flags);
 
 struct BatchOptions {
-  std::string out_dir;  // created if missing (its parent must exist)
+  std::string out_dir;  // created if missing, with any missing folders above it
   int shard_index = 0;  // in [0, shard_count). Default 0.
   int shard_count = 1;  // >= 1. Default 1 (no sharding).
   int jobs = 1;         // captures at once, in [1, 64]. Default 1.

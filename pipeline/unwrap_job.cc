@@ -60,6 +60,62 @@ void CheckWritable(const std::string& dir) {
   if (!ok) throw InputError(dir + ": cannot write in the output folder", kExitOutputError);
 }
 
+// The file stems of the cube map in a layout ("faces": one file per face, in
+// CubeFace order).
+constexpr const char* kCubeFaceNames[6] = {"px", "nx", "py", "ny", "pz", "nz"};
+std::vector<std::string> CubeStems(const std::string& layout) {
+  if (layout == "strip") return {"cube"};
+  if (layout == "hcross") return {"cube_hcross"};
+  if (layout == "vcross") return {"cube_vcross"};
+  std::vector<std::string> stems;
+  for (const char* face : kCubeFaceNames) stems.push_back(std::string("cube_") + face);
+  return stems;
+}
+
+}  // namespace
+
+std::vector<std::string> UnwrapJobOutputs(const UnwrapJobOptions& o) {
+  std::vector<std::string> stems;
+  if (o.latlong) stems.push_back("latlong");
+  if (o.cube) {
+    for (const std::string& stem : CubeStems(o.cube_layout)) stems.push_back(stem);
+  }
+  if (o.angular_size > 0) stems.push_back("angular");
+  if (o.sphere_size > 0) stems.push_back("sphere");
+  const fs::path dir(o.out_dir);
+  std::vector<std::string> out;
+  for (const std::string& stem : stems) {
+    out.push_back((dir / (stem + MapFileExtension(o.format))).string());
+    if (o.preview) out.push_back((dir / (stem + "_preview.png")).string());
+  }
+  if (o.calib_path.empty()) out.push_back((dir / "overlay.png").string());
+  out.push_back((dir / "report.json").string());
+  return out;
+}
+
+namespace {
+
+// Refuses, before any work, a run that would write over one of its inputs
+// (a mask painted on the last run's overlay.png, a calibration kept as the
+// output folder's report.json).
+void CheckOutputsAreNotInputs(const UnwrapJobOptions& o) {
+  std::vector<std::pair<std::string, std::string>> inputs;  // (path, option)
+  for (const std::string& p : o.photos) inputs.emplace_back(p, "a photo");
+  if (!o.calib_path.empty()) inputs.emplace_back(o.calib_path, "--calib");
+  if (!o.mask_path.empty()) inputs.emplace_back(o.mask_path, "--mask");
+  std::error_code ec;
+  for (const std::string& out : UnwrapJobOutputs(o)) {
+    if (!fs::exists(out, ec)) continue;
+    for (const auto& [in, what] : inputs) {
+      if (fs::equivalent(out, in, ec)) {
+        throw InputError(out + ": refusing to overwrite an input of this command (" + what + " " +
+                             in + "); choose another --out or move the input",
+                         kExitOutputError);
+      }
+    }
+  }
+}
+
 json StatsJson(const UnwrapStats& s) {
   return {{"valid_fraction", s.valid_fraction},
           {"rim_band_fraction", s.rim_band_fraction},
@@ -181,6 +237,7 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
   const Clock::time_point start = Clock::now();
   const std::string error = options.ValidationError();
   if (!error.empty()) throw InputError(error);
+  CheckOutputsAreNotInputs(options);
   const bool is_bracket = options.photos.size() > 1;
   const int map_count = (options.latlong ? 1 : 0) + (options.cube ? 1 : 0) +
                         (options.angular_size > 0 ? 1 : 0) + (options.sphere_size > 0 ? 1 : 0);
@@ -345,19 +402,9 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
   }
 
   std::error_code ec;
-  const bool created_out_dir = !fs::is_directory(options.out_dir, ec);
-  if (created_out_dir) {
-    const fs::path parent = fs::absolute(options.out_dir, ec).parent_path();
-    if (!fs::is_directory(parent, ec)) {
-      throw InputError(options.out_dir + ": cannot create the output folder: " + parent.string() +
-                           (fs::exists(parent, ec) ? " is not a folder" : " does not exist"),
-                       kExitOutputError);
-    }
-    if (!fs::create_directory(options.out_dir, ec)) {
-      throw InputError(options.out_dir + ": cannot create the output folder: " + ec.message(),
-                       kExitOutputError);
-    }
-  }
+  // Missing folders are made; if the run fails they are removed again (by
+  // the transaction the CLI runs it in, else by `cleanup` below).
+  const std::vector<std::string> made_folders = MakeOutputFolder(options.out_dir);
   CheckWritable(options.out_dir);
   std::vector<fs::path> inputs_abs;
   for (const std::string& p : options.photos) inputs_abs.push_back(fs::weakly_canonical(p, ec));
@@ -410,17 +457,20 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
 
   UnwrapJobResult result;
   // Nothing partial: if anything below throws, the files written so far go.
+  // Inside a transaction they are only staged (a previous run's files of the
+  // same names are still in place) and the transaction removes them and the
+  // folders made; without one they were renamed into place and go here.
   struct RemoveOnFailure {
     const std::vector<std::string>& files;
-    std::string created_dir;  // removed too if this run made it (and it is empty)
+    const std::vector<std::string>& folders;  // made by this run, outermost first
     bool done = false;
     ~RemoveOnFailure() {
-      if (done) return;
+      if (done || InOutputTransaction()) return;
       std::error_code ignored;
       for (const std::string& f : files) fs::remove(f, ignored);
-      if (!created_dir.empty()) fs::remove(created_dir, ignored);
+      for (auto it = folders.rbegin(); it != folders.rend(); ++it) fs::remove(*it, ignored);
     }
-  } cleanup{result.written, created_out_dir ? options.out_dir : std::string()};
+  } cleanup{result.written, made_folders};
   json maps = json::array();
   std::int64_t masked_map_pixels = 0;
   auto emit = [&](const std::string& stem, const Image& map, MapType type,
@@ -472,21 +522,20 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
     UnwrapStats stats;
     const CubeProjection strip_proj(cube_size, CubeLayout::kStrip);
     const Image strip = unwrap_to(strip_proj, &stats);
+    const std::vector<std::string> stems = CubeStems(options.cube_layout);
     if (options.cube_layout == "strip") {
-      emit("cube", strip, MapType::kCube, stats);
+      emit(stems[0], strip, MapType::kCube, stats);
     } else if (options.cube_layout == "hcross") {
-      emit("cube_hcross",
-           ConvertCubeLayout(strip, CubeLayout::kStrip, CubeLayout::kHorizontalCross),
+      emit(stems[0], ConvertCubeLayout(strip, CubeLayout::kStrip, CubeLayout::kHorizontalCross),
            MapType::kCubeHorizontalCross, stats);
     } else if (options.cube_layout == "vcross") {
-      emit("cube_vcross", ConvertCubeLayout(strip, CubeLayout::kStrip, CubeLayout::kVerticalCross),
+      emit(stems[0], ConvertCubeLayout(strip, CubeLayout::kStrip, CubeLayout::kVerticalCross),
            MapType::kCubeVerticalCross, stats);
     } else {
-      static const char* kFaceNames[6] = {"px", "nx", "py", "ny", "pz", "nz"};
       const auto faces = CubeFacesFromStrip(strip);
       for (int f = 0; f < 6; ++f) {
-        write.attributes["mirrorball:cube_face"] = kFaceNames[f];
-        emit(std::string("cube_") + kFaceNames[f], faces[f], MapType::kCube, stats);
+        write.attributes["mirrorball:cube_face"] = kCubeFaceNames[f];
+        emit(stems[f], faces[f], MapType::kCube, stats);
       }
       write.attributes.erase("mirrorball:cube_face");
     }

@@ -32,7 +32,7 @@ struct UnwrapJobOptions {
   // and fit the ball in the photo itself, with `calibrate`'s options.
   std::string calib_path;
   CalibrateOptions calibrate;
-  std::string out_dir;  // created if missing (its parent must exist)
+  std::string out_dir;  // created if missing, with any missing folders above it
   // Map sizes in px; 0 = default / none. Lat-long default: 2.5 x the ball's
   // image radius (even, in [64, 16384]); cube default: lat-long width / 4.
   int latlong_width = 0;
@@ -77,5 +77,10 @@ struct UnwrapJobResult {
 // Throws InputError for bad options or inputs (nothing is written then) and
 // for outputs that cannot be written (nothing partial is left).
 UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options);
+
+// The files a run with these options writes (paths in out_dir, in the order
+// they are written). A run that would write over one of its inputs (a photo,
+// --calib or --mask) is refused before any work.
+std::vector<std::string> UnwrapJobOutputs(const UnwrapJobOptions& options);
 
 }  // namespace mb

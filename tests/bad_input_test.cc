@@ -580,6 +580,14 @@ std::vector<Scenario> NoBallScenarios() {
        },
        kExitUsage,
        {"@/one.png", "too small"}},
+      {"ConvertNotALatLong",
+       [](const std::string& d) {
+         WriteImage(d + "/square.exr", Image(64, 64, 3));
+         return std::vector<std::string>{"convert",  d + "/square.exr", "--out",
+                                         d + "/out", "--latlong",       "64"};
+       },
+       kExitUsage,
+       {"@/square.exr", "is 64 x 64, not a lat-long environment"}},
   };
 }
 
@@ -709,7 +717,16 @@ INSTANTIATE_TEST_SUITE_P(Calibration, ScenarioTest, ::testing::ValuesIn(Calibrat
 struct OutputCommand {
   const char* name;
   std::function<std::vector<std::string>(const std::string& d, const std::string& f)> args;
+  // Its output is a folder (--out), made with any missing folders above it.
+  bool makes_folder = false;
 };
+
+// A small lat-long environment in `d`.
+std::string LatLongEnv(const std::string& d) {
+  const std::string path = d + "/env.exr";
+  if (!fs::exists(path)) WriteImage(path, Image(64, 32, 3));
+  return path;
+}
 
 const std::vector<OutputCommand>& OutputCommands() {
   static const std::vector<OutputCommand> commands = {
@@ -726,12 +743,13 @@ const std::vector<OutputCommand>& OutputCommands() {
          const std::string photo = Good(d, ".exr");
          return std::vector<std::string>{"unwrap",       photo,   "--calib",
                                          TruthOf(photo), "--out", f + "/maps"};
-       }},
+       },
+       true},
       {"Convert",
        [](const std::string& d, const std::string& f) {
-         return std::vector<std::string>{"convert", Good(d, ".exr"), "--out",
-                                         f,         "--latlong",     "256"};
-       }},
+         return std::vector<std::string>{"convert", LatLongEnv(d), "--out", f, "--latlong", "256"};
+       },
+       true},
       {"Render",
        [](const std::string&, const std::string& f) {
          return std::vector<std::string>{"render", "--out",         f + "/r.png", "--size",
@@ -775,10 +793,17 @@ std::vector<Scenario> OutputScenarios() {
   std::vector<Scenario> out;
   for (const OutputCommand& c : OutputCommands()) {
     const auto args = c.args;
-    out.push_back({std::string(c.name) + "IntoMissingFolder",
-                   [args](const std::string& d) { return args(d, d + "/out/no/such"); },
-                   kExitOutputError,
-                   {"@/out/no/such", "does not exist"}});
+    if (c.makes_folder) {
+      out.push_back({std::string(c.name) + "MakesMissingFolders",
+                     [args](const std::string& d) { return args(d, d + "/out/no/such"); },
+                     kExitOk,
+                     {}});
+    } else {
+      out.push_back({std::string(c.name) + "IntoMissingFolder",
+                     [args](const std::string& d) { return args(d, d + "/out/no/such"); },
+                     kExitOutputError,
+                     {"@/out/no/such", "does not exist"}});
+    }
     const std::string problem = geteuid() != 0 ? "not writable" : "not a folder";
     out.push_back({std::string(c.name) + "IntoUnwritableFolder",
                    [args](const std::string& d) { return args(d, UnwritableFolder(d).first); },
@@ -1181,6 +1206,73 @@ TEST_F(UnusualInputTest, ADiskThatFillsUpAfterTheFirstMapLeavesNothing) {
   EXPECT_TRUE(Tree(dir_ + "/part").empty()) << "left behind: " << Join(Tree(dir_ + "/part"));
 }
 
+// The bytes of every file under `dir`, by relative path.
+std::map<std::string, std::string> Contents(const std::string& dir) {
+  std::map<std::string, std::string> out;
+  for (const std::string& f : Tree(dir)) {
+    if (fs::is_regular_file(dir + "/" + f)) out[f] = ReadBytes(dir + "/" + f);
+  }
+  return out;
+}
+
+TEST_F(UnusualInputTest, AFailedRunLeavesThePreviousRunsMapsInPlace) {
+  // Staged outputs replace nothing until the run succeeds: a rerun into the
+  // same folder that fails keeps the last good maps, byte for byte.
+  RenderBall(dir_ + "/ball.exr");
+  const std::string out = dir_ + "/maps";
+  const std::vector<std::string> unwrap = {"unwrap", dir_ + "/ball.exr", "--out", out, "--latlong",
+                                           "256",    "--cube",           "64"};
+  const RunResult first = RunMirrorball(unwrap);
+  ASSERT_EQ(first.exit_status, kExitOk) << first.err;
+  const std::map<std::string, std::string> before = Contents(out);
+  ASSERT_TRUE(before.count("overlay.png") && before.count("latlong.exr")) << Join(Tree(out));
+
+  // The disk fills up after the first map.
+  RunOptions fills_up;
+  fills_up.env = {"MB_TEST_FAIL_WRITE_AFTER_BYTES=" +
+                  std::to_string(fs::file_size(out + "/latlong.exr") + 10)};
+  const RunResult full = RunMirrorball(unwrap, fills_up);
+  EXPECT_EQ(full.exit_status, kExitOutputError) << full.err;
+  EXPECT_TRUE(Contents(out) == before) << "changed: " << Join(Tree(out));
+
+  // A mask painted on the last run's overlay, which the run would write
+  // again: refused before any work.
+  std::vector<std::string> masked = unwrap;
+  masked.insert(masked.end(), {"--mask", out + "/overlay.png"});
+  const RunResult own_output = RunMirrorball(masked);
+  EXPECT_EQ(own_output.exit_status, kExitOutputError) << own_output.err;
+  EXPECT_TRUE(Contains(own_output.err, out + "/overlay.png: refusing to overwrite an input"))
+      << own_output.err;
+  EXPECT_TRUE(Contains(own_output.err, "--mask")) << own_output.err;
+  EXPECT_FALSE(Contains(own_output.err + own_output.out, "wrote")) << "work was done first";
+  EXPECT_TRUE(Contents(out) == before) << "changed: " << Join(Tree(out));
+}
+
+TEST_F(UnusualInputTest, MissingOutputFoldersAreMadeAndRemovedAgainOnFailure) {
+  const std::string truth = RenderBall(dir_ + "/ball.exr");
+  const std::vector<std::string> unwrap = {
+      "unwrap", dir_ + "/ball.exr", "--calib", truth, "--latlong", "128", "--cube", "32", "--out"};
+  std::vector<std::string> deep = unwrap;
+  deep.push_back(dir_ + "/new/a/b");
+  RunOptions fills_up;
+  fills_up.env = {"MB_TEST_FAIL_WRITE_AFTER_BYTES=10"};
+  const RunResult failed = RunMirrorball(deep, fills_up);
+  EXPECT_EQ(failed.exit_status, kExitOutputError) << failed.err;
+  EXPECT_FALSE(fs::exists(dir_ + "/new")) << "left behind: " << Join(Tree(dir_ + "/new"));
+
+  const RunResult made = RunMirrorball(deep);
+  ASSERT_EQ(made.exit_status, kExitOk) << made.err;
+  EXPECT_TRUE(fs::is_regular_file(dir_ + "/new/a/b/latlong.exr")) << Join(Tree(dir_));
+
+  // A file where a folder should be is named.
+  WriteBytes(dir_ + "/file", "x");
+  std::vector<std::string> under_file = unwrap;
+  under_file.push_back(dir_ + "/file/maps");
+  const RunResult not_folder = RunMirrorball(under_file);
+  EXPECT_EQ(not_folder.exit_status, kExitOutputError) << not_folder.err;
+  EXPECT_TRUE(Contains(not_folder.err, dir_ + "/file is not a folder")) << not_folder.err;
+}
+
 // --- Interrupts -------------------------------------------------------------------
 
 TEST_F(UnusualInputTest, InterruptLeavesNoPartialFile) {
@@ -1202,7 +1294,8 @@ TEST_F(UnusualInputTest, InterruptLeavesNoPartialFile) {
   const RunResult r = run.Wait();
   EXPECT_EQ(r.term_signal, 0) << "killed by the signal instead of cleaning up";
   EXPECT_EQ(r.exit_status, kExitInterrupted) << r.err;
-  EXPECT_TRUE(Tree(out).empty()) << "left behind: " << Join(Tree(out));
+  // The run made the folder: it goes too.
+  EXPECT_FALSE(fs::exists(out)) << "left behind: " << Join(Tree(out));
 }
 
 // --- Determinism ------------------------------------------------------------------

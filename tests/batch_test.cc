@@ -585,12 +585,15 @@ TEST_F(BatchTest, BadBatchOptionsAreRejectedBeforeAnyWork) {
   o.shard_count = 2;
   EXPECT_THROW(RunBatch(m, captures, o), InputError);
   o.shard_index = 0;
-  o.out_dir = (dir_ / "no/such/parent").string();
+  std::ofstream(dir_ / "a_file") << "x";
+  o.out_dir = (dir_ / "a_file/out").string();
   try {
     RunBatch(m, captures, o);
-    ADD_FAILURE() << "accepted a folder whose parent does not exist";
+    ADD_FAILURE() << "accepted a folder under a file";
   } catch (const InputError& e) {
     EXPECT_EQ(e.exit_status(), kExitOutputError);
+    EXPECT_TRUE(std::string(e.what()).find("a_file is not a folder") != std::string::npos)
+        << e.what();
   }
   EXPECT_FALSE(fs::exists(dir_ / "out"));
 }

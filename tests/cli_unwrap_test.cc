@@ -151,22 +151,29 @@ TEST_F(CliUnwrapTest, OutputFolderThatCannotBeMadeOrWritten) {
 }
 
 TEST_F(CliUnwrapTest, AFailureAfterTheFirstMapLeavesNothingPartial) {
-  // The photo sits in the output folder under the name of the second map:
-  // the lat-long is written, then the cube would overwrite the input, which
-  // is refused; the lat-long and its preview must go again, the input stay.
+  // The disk fills up once the lat-long is written: it must go again, and
+  // the folder keep only what was there before.
   const std::string tmp = FreshTempDir("partial");
+  const std::vector<std::string> args = {"unwrap", Photo(),        "--calib",
+                                         Truth(),  "--no-preview", "--out"};
+  std::vector<std::string> whole = args;
+  whole.push_back(tmp + "/whole");
+  const testing::RunResult ok = RunMirrorball(whole);
+  ASSERT_EQ(ok.exit_status, 0) << ok.err;
   const fs::path out = fs::path(tmp) / "maps";
   fs::create_directories(out);
-  const fs::path input = out / "cube.exr";
-  fs::copy_file(Photo(), input);
-  const std::string before = Slurp(input);
-  const testing::RunResult r =
-      RunMirrorball({"unwrap", input.string(), "--calib", Truth(), "--out", out.string()});
+  std::ofstream(out / "notes.txt") << "mine";
+  std::vector<std::string> partial = args;
+  partial.push_back(out.string());
+  testing::RunOptions fills_up;
+  fills_up.env = {"MB_TEST_FAIL_WRITE_AFTER_BYTES=" +
+                  std::to_string(fs::file_size(tmp + "/whole/latlong.exr") + 10)};
+  const testing::RunResult r = RunMirrorball(partial, fills_up);
   EXPECT_EQ(r.exit_status, kExitOutputError) << r.err;
-  EXPECT_TRUE(Contains(r.err, "refusing to overwrite the input")) << r.err;
-  EXPECT_TRUE(Contains(r.err, "wrote")) << "the lat-long should have been written first: " << r.err;
-  EXPECT_EQ(FilesIn(out), std::vector<std::string>{"cube.exr"});
-  EXPECT_EQ(Slurp(input), before);
+  EXPECT_TRUE(Contains(r.out + r.err, "wrote")) << "the lat-long should have been written first";
+  EXPECT_TRUE(Contains(r.err, "nothing was written")) << r.err;
+  EXPECT_EQ(FilesIn(out), std::vector<std::string>{"notes.txt"});
+  EXPECT_EQ(Slurp((out / "notes.txt").string()), "mine");
 }
 
 TEST_F(CliUnwrapTest, ChannelsAreNamedAndTheRimBandRuleIsReported) {

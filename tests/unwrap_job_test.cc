@@ -71,6 +71,7 @@ TEST(UnwrapJob, WithTheTrueCalibrationWritesMapsPreviewsAndReport) {
                                                      "cube.exr", "cube_preview.png", "angular.exr",
                                                      "angular_preview.png", "report.json"}));
   EXPECT_EQ(result.written.size(), 7u);
+  EXPECT_EQ(result.written, UnwrapJobOutputs(o));  // what is checked before the run
   const json report = json::parse(ReadTextFile(result.report_path));
   EXPECT_EQ(report["maps"].size(), 3u);
   EXPECT_EQ(report["maps"][0]["width"], 128);
