@@ -14,5 +14,5 @@ mb_add_library(mb_validate
 
 mb_add_test(synth_test
   SRCS environment_test.cc render_test.cc scene_json_test.cc sensor_test.cc validate_test.cc
-  DEPS mb_synth mb_validate mb_capture nlohmann_json::nlohmann_json
+  DEPS mb_synth mb_validate mb_capture mb_calibrate nlohmann_json::nlohmann_json
   LABELS unit)

@@ -1241,7 +1241,17 @@ std::string RunValidate(const ValidateOptions& options) {
                        Size(truth.image.width_px, truth.image.height_px));
     }
     estimate.camera = calib.camera;
-    estimate.ball = calib.balls[0].ball();
+    // In a calibration of several photos, the ball of the truth's photo (its
+    // first output, by file name, as unwrap picks it).
+    std::string photo = options.truth_path;
+    const json truth_json = json::parse(ReadTextFile(options.truth_path), nullptr, false);
+    if (truth_json.is_object() && truth_json.contains("outputs") &&
+        truth_json["outputs"].is_array() && !truth_json["outputs"].empty() &&
+        truth_json["outputs"][0].is_object() && truth_json["outputs"][0].contains("file") &&
+        truth_json["outputs"][0]["file"].is_string()) {
+      photo = truth_json["outputs"][0]["file"].get<std::string>();
+    }
+    estimate.ball = BallForPhoto(calib, photo, options.calib_path).ball();
   }
 
   // Compute (the truth's environment file is read here: still before writing).

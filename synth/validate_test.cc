@@ -10,6 +10,7 @@
 #include <Eigen/Geometry>
 #include <nlohmann/json.hpp>
 
+#include "calibrate/calibration.h"
 #include "capture/image_io.h"
 #include "core/error.h"
 #include "core/file_util.h"
@@ -669,6 +670,40 @@ TEST(RunValidateTest, WritesReportAndHeatMap) {
   EXPECT_NE(table.find("geometric error"), std::string::npos);
   EXPECT_NE(table.find("centre error"), std::string::npos);
   std::cout << table;
+}
+
+TEST(RunValidateTest, ACalibrationOfSeveralPhotosIsCheckedOnTheTruthsPhoto) {
+  const Files f = WriteInputs(Eigen::Matrix3d::Identity());
+  // The truth as a render writes it: its photo is photo.png.
+  json truth = json::parse(ReadTextFile(f.truth));
+  truth["outputs"] = json::array({{{"file", "photo.png"}}});
+  WriteText(f.truth, truth.dump());
+  // A calibration of two photos; the other one's ball is 10 degrees off.
+  Calibration calib = ReadCalibrationFile(f.truth);
+  ASSERT_EQ(calib.balls.size(), 1u);
+  BallCalibration other = calib.balls[0];
+  other.photo = "shoot/other.png";
+  other.axis_in_cam =
+      Eigen::AngleAxisd(10.0 * M_PI / 180.0, Eigen::Vector3d::UnitX()) * other.axis_in_cam;
+  calib.balls[0].photo = "shoot/photo.png";
+  calib.balls.insert(calib.balls.begin(), other);
+  const std::string calib_path = f.dir + "/calib.json";
+  WriteText(calib_path, CalibrationToJson(calib));
+  ValidateOptions o;
+  o.truth_path = f.truth;
+  o.calib_path = calib_path;
+  const json r = json::parse(RunValidate(o));
+  EXPECT_NEAR(r["calibration"]["axis_error_deg"].get<double>(), 0.0, 1e-9);
+  // A truth naming no photo of the calibration is refused, naming them.
+  truth["outputs"][0]["file"] = "third.png";
+  WriteText(f.truth, truth.dump());
+  try {
+    RunValidate(o);
+    ADD_FAILURE() << "accepted a calibration without the truth's photo";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find(calib_path), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("other.png"), std::string::npos) << e.what();
+  }
 }
 
 TEST(RunValidateTest, ProjectionFromTheCommandLine) {
