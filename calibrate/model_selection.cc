@@ -119,6 +119,21 @@ std::string Sig(double v) {
   return os.str();
 }
 
+// Sig(v), with more digits while it reads the same as Sig(other): "+-5.71,
+// it would need +-5.69", not "+-5.7, it would need +-5.7".
+std::string SigApart(double v, double other) {
+  if (Sig(v) != Sig(other) || v == other) return Sig(v);
+  for (int digits = 3; digits <= 6; ++digits) {
+    std::ostringstream a, b;
+    a.precision(digits);
+    b.precision(digits);
+    a << v;
+    b << other;
+    if (a.str() != b.str()) return a.str();
+  }
+  return Sig(v);
+}
+
 std::vector<OutlineCone> ConesOf(const CameraFitResult& fit) {
   std::vector<OutlineCone> cones;
   for (const BallFit& b : fit.balls) cones.push_back(b.cone);
@@ -301,18 +316,22 @@ bool Identifiable(const CameraFitResult& fit, Group g, const IntrinsicsPrior& pr
     limit = std::min(limit / options.min_gain, MaxSigma(k, fit.camera));
     if (!(sigma <= slack * limit)) {
       std::ostringstream os;
+      const double need = slack * limit;
       // Beyond these the value means "not at all".
       if (k == kFocal) {
         const double rel = 100.0 * sigma / fit.camera.fx();
-        os << "the data give it only to " << (rel > 100.0 ? "worse than +-100" : "+-" + Sig(rel))
-           << " % (it would need +-" << Sig(100.0 * limit / fit.camera.fx()) << " % or better)";
+        const double need_rel = 100.0 * need / fit.camera.fx();
+        os << "the data give it only to "
+           << (rel > 100.0 ? "worse than +-100" : "+-" + SigApart(rel, need_rel))
+           << " % (it would need +-" << SigApart(need_rel, rel) << " % or better)";
       } else if (k == kCx || k == kCy) {
         os << "the data give it only to "
-           << (sigma > 1000.0 ? "worse than +-1000" : "+-" + Sig(sigma)) << " px (it would need +-"
-           << Sig(limit) << " px or better)";
+           << (sigma > 1000.0 ? "worse than +-1000" : "+-" + SigApart(sigma, need))
+           << " px (it would need +-" << SigApart(need, sigma) << " px or better)";
       } else {
-        os << "the data give it only to " << (sigma > 1.0 ? "worse than +-1" : "+-" + Sig(sigma))
-           << " (it would need +-" << Sig(limit) << " or better)";
+        os << "the data give it only to "
+           << (sigma > 1.0 ? "worse than +-1" : "+-" + SigApart(sigma, need))
+           << " (it would need +-" << SigApart(need, sigma) << " or better)";
       }
       *why = os.str();
       return false;
@@ -656,7 +675,7 @@ ModelSelectionResult SelectCameraModel(const IntrinsicsPrior& prior,
   std::ostringstream reason;
   if (out.forced) {
     reason << "Model forced (--model " << ModelChoiceName(options.choice)
-           << "): " << fit.free.Name() << ". " << Capitalized(OffAxisWords(base_off_axis)) << ".";
+           << "): " << fit.free.Name() << ". " << Capitalized(OffAxisWords(OffAxisDeg(fit))) << ".";
     if (!fit.converged) reason << " Warning: the fit did not converge (" << fit.message << ").";
     for (Group g : {kGroupFocal, kGroupPrincipal, kGroupK1}) {
       if (!IsFitted(fit.free, GroupParams(g)[0])) continue;
@@ -668,7 +687,7 @@ ModelSelectionResult SelectCameraModel(const IntrinsicsPrior& prior,
       }
     }
   } else {
-    reason << Capitalized(OffAxisWords(base_off_axis)) << ".";
+    reason << Capitalized(OffAxisWords(OffAxisDeg(fit))) << ".";
     for (const ModelCandidate& cand : out.candidates) {
       const Group g =
           static_cast<Group>(std::find(std::begin(kGroupNames), std::end(kGroupNames), cand.adds) -

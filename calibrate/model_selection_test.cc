@@ -65,6 +65,11 @@ TEST(ModelSelectionTest, AnOffAxisBallFitsTheFocalLength) {
   EXPECT_EQ(r.chosen, "focal") << r.reason;
   EXPECT_NEAR(r.fit.camera.fx() / 1200.0, 1.0, kFocalRelTol);
   EXPECT_TRUE(Contains(r.reason, "Focal length fitted")) << r.reason;
+  // The angle stated is the fitted camera's (25 deg), not the assumed one's
+  // (about 22 deg with a focal length 15 % long).
+  ASSERT_EQ(r.off_axis_deg.size(), 1u);
+  EXPECT_NEAR(r.off_axis_deg[0], 25.0, 0.1);
+  EXPECT_TRUE(Contains(r.reason, "The ball is 25.0 deg from the image centre")) << r.reason;
   // One outline: the principal point is not determined, distortion not tried.
   EXPECT_FALSE(Step(r, "principal")->accepted);
   EXPECT_TRUE(Contains(r.reason, "One outline cannot separate lens distortion")) << r.reason;
