@@ -185,6 +185,8 @@ struct DetectedBall {
 // pyramid, candidates, coarse, fine, rank; they sum to about total. Across
 // the coarse and fine stages, edges and fit split the work by kind (summed
 // over threads, so CPU time).
+// pyramid + candidates + coarse + fine + rank = total (the stages, in
+// order); edges and fit are work within coarse and fine, summed over threads.
 struct DetectTimings {
   double pyramid_ms = 0.0;     // luminance pyramid and noise estimate
   double candidates_ms = 0.0;  // circle voting on the levels

@@ -950,6 +950,15 @@ TEST(DetectBallsTest, JsonAndOverlay) {
   }
   EXPECT_DOUBLE_EQ(b["edge_blur_px"].get<double>(), r.balls[0].edge_blur_px);
   EXPECT_EQ(b["edge_points_px"].size(), r.balls[0].edge_points_px.size());
+  // The stages add up to the total (edges and fit are work within them).
+  const auto& t = j["timings_ms"];
+  double stages = 0.0;
+  for (const char* stage : {"pyramid", "candidates", "coarse", "fine", "rank"}) {
+    stages += t[stage].get<double>();
+  }
+  // Between the stages: argument checks and copying the result, microseconds.
+  constexpr double kUntimedMs = 1.0;
+  EXPECT_NEAR(stages, t["total"].get<double>(), kUntimedMs) << t.dump();
   const Image overlay = DrawDetectOverlay(photo, r);
   EXPECT_EQ(overlay.width, photo.width);
   EXPECT_EQ(overlay.channels, 3);

@@ -547,6 +547,10 @@ void WriteImage(const std::string& path, const Image& image, const WriteOptions&
   if (options.exposure_time_s) spec.attribute("ExposureTime", float(*options.exposure_time_s));
   spec.attribute("oiio:ColorSpace", integer ? "sRGB" : "Linear");
   spec.attribute("Software", "mirrorball");
+  // PNGs here are previews, overlays and test renders: zlib's fastest level
+  // writes a 16-megapixel overlay in 40 % of the time of the default level
+  // (6), for a file 17 % larger.
+  spec.attribute("png:compressionLevel", 1);
   // Last, so that callers can override the defaults (e.g. a linear 16-bit file).
   for (const auto& [key, value] : options.attributes) spec.attribute(key, value);
 

@@ -583,6 +583,7 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
                            {"confidence", d.confidence},
                            {"edge_points_used", d.edge_points_px.size()},
                            {"edge_points_rejected", d.rejected_points_px.size()}};
+    t = Clock::now();
     const fs::path overlay = fs::path(options.out_dir) / "overlay.png";
     DetectResult one;
     one.image_width = photo.image.width;
@@ -590,6 +591,7 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
     one.balls.push_back(d);
     WritePreview(overlay.string(), DrawDetectOverlay(photo.image, one), 0.0);
     result.written.push_back(overlay.string());
+    times.Add("overlay", t);
   }
   {
     // What the ball shows that is not the environment.
