@@ -213,6 +213,29 @@ std::string UnwrapJobOptions::ValidationError() const {
   if (calib_path.empty()) {
     const std::string e = calibrate.ValidationError();
     if (!e.empty()) return e;
+  } else {
+    // The calibration gives the camera and the ball: options for finding
+    // and fitting them would be silently ignored.
+    const IntrinsicsOptions& in = calibrate.intrinsics;
+    std::vector<std::string> unused;
+    if (in.focal_px) unused.push_back("--focal-px");
+    if (in.focal_mm) unused.push_back("--focal-mm");
+    if (in.sensor_width_mm) unused.push_back("--sensor-mm");
+    if (in.fov_deg) unused.push_back("--fov-deg");
+    if (in.principal_px) unused.push_back("--principal");
+    if (in.distortion) unused.push_back("--distortion");
+    if (!in.camera_file.empty()) unused.push_back("--camera");
+    if (calibrate.model != ModelChoice::kAuto) unused.push_back("--model");
+    if (calibrate.detect.hint) unused.push_back("--hint");
+    if (calibrate.ball_radius_mm) unused.push_back("--ball-radius-mm");
+    if (!unused.empty()) {
+      std::string names;
+      for (const std::string& n : unused) names += (names.empty() ? "" : ", ") + n;
+      return "--calib gives the camera and the ball; " + names +
+             (unused.size() == 1 ? " is" : " are") +
+             " for finding and fitting them and would be ignored (calibrate again with " +
+             (unused.size() == 1 ? "it" : "them") + ", or leave out --calib)";
+    }
   }
   if (out_dir.empty()) return "no output folder given (--out)";
   for (const std::string& e : {SizeError("--latlong", latlong_width, kMaxMapSize),

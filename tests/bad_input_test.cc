@@ -623,6 +623,16 @@ std::vector<Scenario> CalibrationScenarios() {
        [](const std::string& d) { return UnwrapWithCalibration(d, nullptr); },
        kExitOk,
        {"wrote @/out/maps/latlong.exr"}},
+      // Options for finding and fitting the ball, which a calibration makes
+      // moot, are refused rather than ignored.
+      {"WithFittingOptions",
+       [](const std::string& d) {
+         std::vector<std::string> args = UnwrapWithCalibration(d, nullptr);
+         args.insert(args.end(), {"--focal-px", "2000", "--hint", "120,90,40"});
+         return args;
+       },
+       kExitUsage,
+       {"--calib gives the camera and the ball; --focal-px, --hint are for finding"}},
       {"Malformed",
        [](const std::string& d) {
          return UnwrapWithCalibration(d, nullptr, "{\"image\": {\"width\": 240,");

@@ -318,10 +318,10 @@ TEST(ManifestTest, OptionsAreCheckedByTheUnwrapFlagParserNamingTheLine) {
     }
   }
   // Good options reach the job, paths resolved against the manifest's folder.
-  const Manifest m = ParseManifest(
-      R"({"id": "x", "photos": ["p/a.jpg"], "calib": "rig.json", )"
-      R"("options": {"latlong": 512, "no-preview": true, "filter": "bilinear", "focal-px": 2400}})",
-      "/d/m.jsonl");
+  const Manifest m =
+      ParseManifest(R"({"id": "x", "photos": ["p/a.jpg"], "calib": "rig.json", )"
+                    R"("options": {"latlong": 512, "no-preview": true, "filter": "bilinear"}})",
+                    "/d/m.jsonl");
   const std::vector<BatchCapture> captures = PrepareCaptures(m, app::ParseUnwrapFlags);
   ASSERT_EQ(captures.size(), 1u);
   const UnwrapJobOptions& job = captures[0].job;
@@ -330,8 +330,23 @@ TEST(ManifestTest, OptionsAreCheckedByTheUnwrapFlagParserNamingTheLine) {
   EXPECT_EQ(job.latlong_width, 512);
   EXPECT_FALSE(job.preview);
   EXPECT_EQ(job.unwrap.filter, SampleFilter::kBilinear);
-  ASSERT_TRUE(job.calibrate.intrinsics.focal_px.has_value());
-  EXPECT_EQ(*job.calibrate.intrinsics.focal_px, 2400.0);
+  const Manifest fitted = ParseManifest(
+      R"({"id": "f", "photos": "a.jpg", "options": {"focal-px": 2400}})", "/d/m.jsonl");
+  const auto& intrinsics =
+      PrepareCaptures(fitted, app::ParseUnwrapFlags)[0].job.calibrate.intrinsics;
+  ASSERT_TRUE(intrinsics.focal_px.has_value());
+  EXPECT_EQ(*intrinsics.focal_px, 2400.0);
+  // With a calibration, a fitting option would be ignored: refused.
+  const Manifest both = ParseManifest(
+      R"({"id": "c", "photos": "a.jpg", "calib": "rig.json", "options": {"focal-px": 2400}})",
+      "/d/m.jsonl");
+  try {
+    PrepareCaptures(both, app::ParseUnwrapFlags);
+    ADD_FAILURE() << "accepted --focal-px with a calibration";
+  } catch (const InputError& e) {
+    EXPECT_TRUE(Contains(e.what(), "/d/m.jsonl:1: capture 'c': --calib gives the camera"))
+        << e.what();
+  }
   // A mask is a file: resolved against the manifest's folder like the photos.
   const Manifest masked = ParseManifest(
       R"({"id": "m", "photos": "a.jpg", "options": {"mask": "masks/a.png"}})", "/d/m.jsonl");
