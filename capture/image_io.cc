@@ -30,7 +30,13 @@ using OIIO::TypeDesc;
 std::optional<double> FloatAttribute(const ImageSpec& spec, const char* name) {
   const OIIO::ParamValue* p = spec.find_attribute(name);
   if (!p) return std::nullopt;
-  const double value = spec.get_float_attribute(name, NAN);
+  // OIIO 2.4's get_float_attribute converts 16-bit integers (EXIF SHORTs from
+  // a JPEG) but not 32-bit ones (the same tag from a TIFF or an EXR).
+  const TypeDesc t = p->type();
+  const bool int32 = t.aggregate == TypeDesc::SCALAR && t.arraylen == 0 &&
+                     (t.basetype == TypeDesc::INT32 || t.basetype == TypeDesc::UINT32);
+  const double value = int32 ? static_cast<double>(spec.get_int_attribute(name, 0))
+                             : spec.get_float_attribute(name, NAN);
   if (!std::isfinite(value)) return std::nullopt;
   return value;
 }
@@ -553,6 +559,8 @@ void WriteImage(const std::string& path, const Image& image, const WriteOptions&
   spec.attribute("png:compressionLevel", 1);
   // Last, so that callers can override the defaults (e.g. a linear 16-bit file).
   for (const auto& [key, value] : options.attributes) spec.attribute(key, value);
+  for (const auto& [key, value] : options.float_attributes) spec.attribute(key, value);
+  for (const auto& [key, value] : options.int_attributes) spec.attribute(key, value);
 
   std::vector<float> pixels;
   std::vector<std::uint8_t> bytes8;

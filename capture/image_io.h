@@ -133,6 +133,11 @@ struct WriteOptions {
   std::vector<std::string> channel_names;
   // Extra string attributes for the header (EXR: string attributes).
   std::map<std::string, std::string> attributes;
+  // Extra numeric attributes, e.g. "Exif:FocalLength" (a float) and
+  // "Exif:FocalLengthIn35mmFilm" (an int in EXIF), which ReadImageMetadata
+  // reads back.
+  std::map<std::string, float> float_attributes;
+  std::map<std::string, int> int_attributes;
   std::optional<double> exposure_time_s;  // written as ExposureTime
 };
 

@@ -106,6 +106,20 @@ MergedBracket RunMergeJob(const MergeJobOptions& options) {
   hdr.attributes["mirrorball:response"] = merged.response_used;
   hdr.attributes["mirrorball:reference"] = merged.frames[merged.reference_index].path;
   hdr.attributes["mirrorball:radiance"] = "linear sensor value / exposure time (s)";
+  // The camera's EXIF, from the reference frame: `unwrap` and `calibrate` on
+  // the merge start from its focal length as they would on the photos.
+  {
+    int w = 0, h = 0, c = 0;
+    const ImageMetadata m = ReadImageMetadata(options.photos[merged.reference_index], &w, &h, &c);
+    if (m.focal_length_mm) hdr.float_attributes["Exif:FocalLength"] = float(*m.focal_length_mm);
+    if (m.focal_length_35mm) {
+      hdr.int_attributes["Exif:FocalLengthIn35mmFilm"] =
+          static_cast<int>(std::lround(*m.focal_length_35mm));
+    }
+    if (m.f_number) hdr.float_attributes["FNumber"] = float(*m.f_number);
+    if (!m.camera_make.empty()) hdr.attributes["Make"] = m.camera_make;
+    if (!m.camera_model.empty()) hdr.attributes["Model"] = m.camera_model;
+  }
   WriteImage(options.out_path, merged.radiance, hdr);
 
   if (!options.mask_path.empty()) {

@@ -44,7 +44,12 @@ void WritePhoto(const std::string& path, double t, bool exif, int width = 64, in
   }
   WriteOptions o;
   o.format = PixelFormat::kUint8;
-  if (exif) o.exposure_time_s = t;
+  if (exif) {
+    o.exposure_time_s = t;
+    o.float_attributes["Exif:FocalLength"] = 6.8f;
+    o.int_attributes["Exif:FocalLengthIn35mmFilm"] = 24;
+    o.attributes["Make"] = "TestCam";
+  }
   WriteImage(path, img, o);
 }
 
@@ -108,6 +113,11 @@ TEST(CliMergeTest, MergesABracketAndWritesTheHdrMaskAndReport) {
   text << json.rdbuf();
   EXPECT_TRUE(Contains(text.str(), "\"response_used\": \"srgb (requested)\"")) << text.str();
   EXPECT_TRUE(Contains(text.str(), "\"exposure_source\": \"exif\""));
+  // The camera's EXIF goes on to the HDR file, for unwrap's focal length.
+  ASSERT_TRUE(hdr.metadata.focal_length_mm && hdr.metadata.focal_length_35mm);
+  EXPECT_FLOAT_EQ(*hdr.metadata.focal_length_mm, 6.8f);
+  EXPECT_FLOAT_EQ(*hdr.metadata.focal_length_35mm, 24.0f);
+  EXPECT_EQ(hdr.metadata.camera_make, "TestCam");
 }
 
 TEST(CliMergeTest, ASunClippedInEveryFrameIsInTheMask) {
