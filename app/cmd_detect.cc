@@ -87,9 +87,8 @@ void AddDetectCommand(CLI::App& app) {
       throw InputError(args->photo + ": " + e.what(), e.exit_status());
     }
     if (result.balls.empty()) {
-      throw InputError(args->photo +
-                           ": no mirror ball found (try --hint X,Y,R, --region X,Y,W,H or "
-                           "--min-confidence)",
+      throw InputError(args->photo + ": no mirror ball found (" +
+                           NoBallAdvice(opt, loaded.image.width, loaded.image.height) + ")",
                        kExitNoBall);
     }
     if (!args->json_path.empty()) {

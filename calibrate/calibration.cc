@@ -287,6 +287,13 @@ ResolvedIntrinsics ResolveIntrinsics(const IntrinsicsOptions& options, int width
   const double diagonal_px = std::hypot(width, height);
 
   if (!options.camera_file.empty()) {
+    // Checked first: OpenCV would print its own error for a missing file.
+    std::error_code ec;
+    if (!std::filesystem::is_regular_file(options.camera_file, ec)) {
+      throw InputError(
+          options.camera_file + ": cannot open the camera file: " +
+          (std::filesystem::exists(options.camera_file, ec) ? "not a file" : "no such file"));
+    }
     cv::FileStorage fs;
     try {
       fs.open(options.camera_file, cv::FileStorage::READ);

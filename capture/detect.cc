@@ -1377,6 +1377,30 @@ std::string DetectResultToJson(const DetectResult& result, const DetectJsonOptio
   return j.dump(1) + "\n";
 }
 
+std::string NoBallAdvice(const DetectOptions& options, int width, int height) {
+  std::ostringstream os;
+  os.precision(6);
+  if (options.hint) {
+    const CircleHint& h = *options.hint;
+    os << "none near the hint (centre " << h.center_px.x() << ", " << h.center_px.y() << ", radius "
+       << h.radius_px << " px";
+    const double r = h.radius_px;
+    const Eigen::Vector2d& c = h.center_px;
+    if (c.x() + r < 0 || c.y() + r < 0 || c.x() - r > width || c.y() - r > height) {
+      os << ": a circle wholly outside the " << width << " x " << height << " photo";
+    }
+    os << "); check it (photo pixels, the ball's centre and radius) or lower --min-confidence";
+  } else if (options.region) {
+    const PixelRegion& g = *options.region;
+    os << "none centred in the region (" << g.x << ", " << g.y << ", " << g.width << " x "
+       << g.height << " px); check it or lower --min-confidence";
+  } else {
+    os << "try --hint X,Y,R (the ball's approximate centre and radius in pixels), --region "
+          "X,Y,W,H or --min-confidence";
+  }
+  return os.str();
+}
+
 Image DrawDetectOverlay(const Image& photo, const DetectResult& result) {
   Image out(photo.width, photo.height, 3, Encoding::kLinear);
   const PhotoLuma luma(photo);

@@ -231,6 +231,12 @@ struct DetectJsonOptions {
 // "chrome_score", ... , "edge_points_px": [[x, y], ...], ...}], "timings_ms"}.
 std::string DetectResultToJson(const DetectResult& result, const DetectJsonOptions& options = {});
 
+// What to try when no ball was found in a photo of this size with these
+// options, for the message: without a hint or region, give one; with a hint,
+// check it (its centre in photo pixels, possibly outside the photo for a
+// ball cut by the frame) or lower --min-confidence; likewise a region.
+std::string NoBallAdvice(const DetectOptions& options, int width, int height);
+
 // A copy of the photo (linear, RGB, for a PNG preview: HDR photos are scaled
 // so that their 99th luminance percentile is 0.9) with, for each ball, the
 // fitted outline (green for the first ball, cyan for the others), its centre,

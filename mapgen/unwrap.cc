@@ -301,14 +301,16 @@ std::string SampleFilterName(SampleFilter filter) {
 }
 
 std::string UnwrapOptions::ValidationError() const {
+  // Named as the command line names them (unwrap, batch).
   if (!(rim_band_deg >= 0.0 && rim_band_deg <= 45.0)) {
-    return "the rim band must be between 0 and 45 degrees (got " + std::to_string(rim_band_deg) +
-           ")";
+    std::ostringstream os;
+    os << "--rim-band-deg must be between 0 and 45 degrees (got " << rim_band_deg << ")";
+    return os.str();
   }
   if (max_supersample < 1 || max_supersample > 32) {
     return "max_supersample must be between 1 and 32 (got " + std::to_string(max_supersample) + ")";
   }
-  if (threads < 0) return "threads must be >= 0";
+  if (threads < 0) return "--threads must be >= 0 (got " + std::to_string(threads) + ")";
   const double det = rotation.determinant();
   if (!(std::abs(det - 1.0) < 1e-6) ||
       !((rotation * rotation.transpose() - Eigen::Matrix3d::Identity()).norm() < 1e-6)) {

@@ -99,9 +99,8 @@ MultiPhotoCalibration CalibratePhotos(const std::vector<CalibrationPhoto>& photo
       throw InputError(p.name + ": " + e.what(), e.exit_status());
     }
     if (detected.balls.empty()) {
-      throw InputError(p.name +
-                           ": no mirror ball found (try --hint X,Y,R with its approximate centre "
-                           "and radius in pixels)",
+      throw InputError(p.name + ": no mirror ball found (" +
+                           NoBallAdvice(options.detect, p.image->width, p.image->height) + ")",
                        kExitNoBall);
     }
     out.detections.push_back(detected.balls[0]);

@@ -261,6 +261,11 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
   const std::string error = options.ValidationError();
   if (!error.empty()) throw InputError(error);
   CheckOutputsAreNotInputs(options);
+  if (options.format == MapFileFormat::kHdr) {
+    std::cerr << "mirrorball: warning: --format hdr: Radiance HDR holds RGB only; the maps' "
+                 "alpha (where the ball shows a direction), the other channels and the "
+                 "mirrorball:* header are left out (validate needs --projection)\n";
+  }
   const bool is_bracket = options.photos.size() > 1;
   const int map_count = (options.latlong ? 1 : 0) + (options.cube ? 1 : 0) +
                         (options.angular_size > 0 ? 1 : 0) + (options.sphere_size > 0 ? 1 : 0);

@@ -546,7 +546,16 @@ std::vector<Scenario> NoBallScenarios() {
                                          d + "/out/b.json"};
        },
        kExitNoBall,
-       {"@/texture.png", "no mirror ball found"}},
+       {"@/texture.png", "no mirror ball found (try --hint X,Y,R"}},
+      // With a hint, the message says to check it, not to give one.
+      {"DetectNothingAtTheHint",
+       [](const std::string& d) {
+         return std::vector<std::string>{"detect", Texture(d + "/texture.png"), "--hint",
+                                         "5000,5000,50"};
+       },
+       kExitNoBall,
+       {"@/texture.png: no mirror ball found (none near the hint (centre 5000, 5000, radius 50 px: "
+        "a circle wholly outside the"}},
       {"CalibrateAllWhite",
        [](const std::string& d) {
          return std::vector<std::string>{"calibrate", Flat(d + "/white.png", 1.0f), "--json",

@@ -67,6 +67,19 @@ TEST(CliCalibrateTest, AnIntrinsicsFileThatDoesNotParseIsRejected) {
   EXPECT_FALSE(fs::exists(out));
 }
 
+TEST(CliCalibrateTest, AMissingCameraFileIsNamedInOneMessage) {
+  const std::string dir = FreshTempDir("t");
+  const std::string photo = RenderBall(dir, "photo.exr", 160, 120);
+  const std::string out = dir + "/calib.json";
+  const auto r =
+      RunMirrorball({"calibrate", photo, "--camera", dir + "/missing.yml", "--json", out});
+  EXPECT_EQ(r.exit_status, kExitUsage);
+  EXPECT_EQ(r.err, "mirrorball: error: " + dir +
+                       "/missing.yml: cannot open the camera file: "
+                       "no such file\n");  // and nothing from OpenCV
+  EXPECT_FALSE(fs::exists(out));
+}
+
 TEST(CliCalibrateTest, ACameraFileWithANegativeFocalLengthNamesTheFile) {
   const std::string dir = FreshTempDir("t");
   const std::string photo = RenderBall(dir, "photo.exr", 160, 120);

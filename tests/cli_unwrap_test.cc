@@ -176,6 +176,16 @@ TEST_F(CliUnwrapTest, AFailureAfterTheFirstMapLeavesNothingPartial) {
   EXPECT_EQ(Slurp((out / "notes.txt").string()), "mine");
 }
 
+TEST_F(CliUnwrapTest, RadianceHdrOutputSaysWhatItLeavesOut) {
+  const std::string out = FreshTempDir("hdr") + "/maps";
+  const testing::RunResult r =
+      RunMirrorball({"unwrap", Photo(), "--calib", Truth(), "--out", out, "--format", "hdr",
+                     "--no-cube", "--no-preview", "--quiet"});
+  ASSERT_EQ(r.exit_status, 0) << r.err;
+  EXPECT_TRUE(fs::is_regular_file(out + "/latlong.hdr"));
+  EXPECT_TRUE(Contains(r.err, "warning: --format hdr: Radiance HDR holds RGB only")) << r.err;
+}
+
 TEST_F(CliUnwrapTest, ChannelsAreNamedAndTheRimBandRuleIsReported) {
   const std::string tmp = FreshTempDir("good");
   const std::string out = tmp + "/maps";
