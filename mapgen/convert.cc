@@ -1,5 +1,6 @@
 #include "mapgen/convert.h"
 
+#include <cmath>
 #include <filesystem>
 #include <iostream>
 #include <sstream>
@@ -52,6 +53,7 @@ std::string ConvertOptions::ValidationError() const {
     return "no output map requested (give --latlong, --cube, --angular or --spheremap)";
   }
   if (threads < 0) return "--threads must be >= 0";
+  if (!std::isfinite(preview_exposure)) return "--preview-exposure must be a number of stops";
   return "";
 }
 

@@ -250,6 +250,7 @@ std::string UnwrapJobOptions::ValidationError() const {
     return "--cube-layout must be strip, hcross, vcross or faces (got '" + cube_layout + "')";
   }
   if (!latlong && !cube && angular_size == 0 && sphere_size == 0) return "no map requested";
+  if (!std::isfinite(preview_exposure)) return "--preview-exposure must be a number of stops";
   if (!(mask_camera_deg >= 0.0 && mask_camera_deg <= 90.0)) {
     return "--mask-camera must be an angle in degrees from 0 to 90";
   }

@@ -965,7 +965,9 @@ MapValidationResult ValidateMap(const Image& map, MapType type,
 
   // Geometric.
   if (truth.env.source != EnvSource::kDirection) {
-    r.geometric_note = "the truth environment is not direction-coded (env generator \"direction\")";
+    r.geometric_note =
+        "the truth environment is not direction-coded (render with --env-generator direction "
+        "to measure it)";
   } else if (num_colour != 3) {
     r.geometric_note = "the map has no RGB channels to decode directions from";
   } else if (!(truth.env.scale > 0.0)) {

@@ -154,6 +154,11 @@ TEST(UnwrapJob, BadInputsWriteNothing) {
   o.latlong_width = 63;  // odd
   EXPECT_THROW(RunUnwrapJob(o), InputError);
   EXPECT_FALSE(fs::exists(o.out_dir));
+  o.latlong_width = 64;
+  o.preview_exposure = std::nan("");  // would give black previews
+  EXPECT_NE(o.ValidationError().find("--preview-exposure"), std::string::npos);
+  EXPECT_THROW(RunUnwrapJob(o), InputError);
+  EXPECT_FALSE(fs::exists(o.out_dir));
 }
 
 TEST(UnwrapJobCli, BadReflectanceIsAUsageErrorNamingTheOption) {
