@@ -30,10 +30,12 @@ void AddBatchCommand(CLI::App& app) {
       "(OUT/batch_summary.shard-I-of-N.json with --shard). Captures whose inputs, options\n"
       "and outputs are unchanged are skipped; failed ones are retried on the next run.\n"
       "Exit status: 0 if every capture is done or skipped, 1 if any failed, 2 for a bad\n"
-      "manifest or option (nothing is run).\n"
+      "manifest or option (nothing is run), 4 if the output folder or the summary cannot\n"
+      "be written.\n"
       "Examples:\n"
       "  mirrorball batch captures.jsonl --out maps --jobs 2\n"
-      "  mirrorball batch captures.csv --out maps --shard $SLURM_ARRAY_TASK_ID/16");
+      "  mirrorball batch captures.csv --out maps \\\n"
+      "      --shard $((SLURM_ARRAY_TASK_ID - SLURM_ARRAY_TASK_MIN))/$SLURM_ARRAY_TASK_COUNT");
   cmd->add_option("manifest", *manifest_path, "The manifest (.jsonl or .csv)")->required();
   cmd->add_option("--out", opt->out_dir, "Output folder (created if missing)")->required();
   cmd->add_option("--shard", *shard,
