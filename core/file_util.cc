@@ -293,8 +293,9 @@ std::vector<std::string> MakeOutputFolder(const std::string& dir) {
   std::vector<std::string> made;
   for (const fs::path& m : missing) {
     if (!fs::create_directory(m, ec)) {
-      if (fs::is_directory(m)) continue;  // made by someone else meanwhile (another shard)
       const std::string why = ec ? ec.message() : "failed";
+      std::error_code ignored;
+      if (fs::is_directory(m, ignored)) continue;  // made by someone else meanwhile (a shard)
       for (auto it = made.rbegin(); it != made.rend(); ++it) {
         fs::remove(*it, ec);
         UnregisterTempFile(*it);
