@@ -161,6 +161,22 @@ TEST(UnwrapJob, BadInputsWriteNothing) {
   EXPECT_FALSE(fs::exists(o.out_dir));
 }
 
+TEST(UnwrapJob, WithACalibrationTheHintIsRefusedExceptForABracket) {
+  UnwrapJobOptions o;
+  o.photos = {"a.jpg"};
+  o.calib_path = "rig.json";
+  o.out_dir = "maps";
+  CircleHint hint;
+  hint.center_px = Eigen::Vector2d(100, 100);
+  hint.radius_px = 50;
+  o.calibrate.detect.hint = hint;
+  EXPECT_NE(o.ValidationError().find("--calib gives the camera and the ball; --hint"),
+            std::string::npos)
+      << o.ValidationError();
+  o.photos = {"a.jpg", "b.jpg"};  // the frames are aligned on the hint's disc
+  EXPECT_EQ(o.ValidationError().find("--calib gives"), std::string::npos) << o.ValidationError();
+}
+
 TEST(UnwrapJobCli, BadReflectanceIsAUsageErrorNamingTheOption) {
   const std::string dir = testing::FreshTempDir("unwrap_job_cli");
   const Rendered r = RenderPhoto(dir, ".exr", 1.0);
