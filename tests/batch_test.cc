@@ -332,8 +332,8 @@ TEST(ManifestTest, OptionsAreCheckedByTheUnwrapFlagParserNamingTheLine) {
   EXPECT_EQ(job.unwrap.filter, SampleFilter::kBilinear);
   const Manifest fitted = ParseManifest(
       R"({"id": "f", "photos": "a.jpg", "options": {"focal-px": 2400}})", "/d/m.jsonl");
-  const auto& intrinsics =
-      PrepareCaptures(fitted, app::ParseUnwrapFlags)[0].job.calibrate.intrinsics;
+  const std::vector<BatchCapture> fitted_captures = PrepareCaptures(fitted, app::ParseUnwrapFlags);
+  const IntrinsicsOptions& intrinsics = fitted_captures[0].job.calibrate.intrinsics;
   ASSERT_TRUE(intrinsics.focal_px.has_value());
   EXPECT_EQ(*intrinsics.focal_px, 2400.0);
   // With a calibration, a fitting option would be ignored: refused.
