@@ -270,10 +270,6 @@ bool CubeProjection::DirFromPixel(const Eigen::Vector2d& px, Eigen::Vector3d* di
   return true;
 }
 
-bool CubeProjection::SamePiece(const Eigen::Vector2d& a, const Eigen::Vector2d& b) const {
-  return CellAt(a) == CellAt(b);
-}
-
 bool CubeProjection::DirFromPixelOnPieceOf(const Eigen::Vector2d& px,
                                            const Eigen::Vector2d& texel_px,
                                            Eigen::Vector3d* dir_in_world) const {

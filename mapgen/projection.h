@@ -171,17 +171,15 @@ class MapProjection {
   // positions (seam, poles, rim, cube edges) returns the one documented above.
   virtual Eigen::Vector2d PixelFromDir(const Eigen::Vector3d& dir_in_world) const = 0;
 
-  // Maps made of pieces laid side by side (the faces of a cube layout), where
-  // the direction jumps from one pixel to the next across a piece's edge.
-  // Differences over a texel (its footprint, its solid angle) must stay on
-  // the texel's piece: DirFromPixelOnPieceOf gives the direction at `px` on
-  // the piece holding the texel centre `texel_px`, continued beyond its edge
-  // (a cube face's plane); false where there is no such piece.
-  virtual bool HasPieces() const { return false; }
-  // True if positions `a` and `b` lie on one piece (always, without pieces).
-  virtual bool SamePiece(const Eigen::Vector2d& /*a*/, const Eigen::Vector2d& /*b*/) const {
-    return true;
-  }
+  // Maps made of square pieces laid side by side on a grid (the faces of a
+  // cube layout), where the direction jumps from one pixel to the next
+  // across a piece's edge: the pieces' size in pixels, 0 for a map of one
+  // piece. The edge between texels k N - 1 and k N belongs to the piece of
+  // texel k N. Differences over a texel (its footprint, its solid angle) must
+  // stay on the texel's piece: DirFromPixelOnPieceOf gives the direction at
+  // `px` on the piece holding the texel centre `texel_px`, continued beyond
+  // its edge (a cube face's plane); false where there is no such piece.
+  virtual int PieceSizePx() const { return 0; }
   virtual bool DirFromPixelOnPieceOf(const Eigen::Vector2d& px, const Eigen::Vector2d& /*texel_px*/,
                                      Eigen::Vector3d* dir_in_world) const {
     return DirFromPixel(px, dir_in_world);
@@ -252,8 +250,7 @@ class CubeProjection final : public MapProjection {
   CubeLayout layout() const { return layout_; }
   bool DirFromPixel(const Eigen::Vector2d& px, Eigen::Vector3d* dir_in_world) const override;
   Eigen::Vector2d PixelFromDir(const Eigen::Vector3d& dir_in_world) const override;
-  bool HasPieces() const override { return true; }
-  bool SamePiece(const Eigen::Vector2d& a, const Eigen::Vector2d& b) const override;
+  int PieceSizePx() const override { return face_size_; }
   bool DirFromPixelOnPieceOf(const Eigen::Vector2d& px, const Eigen::Vector2d& texel_px,
                              Eigen::Vector3d* dir_in_world) const override;
 

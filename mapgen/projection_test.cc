@@ -655,7 +655,14 @@ TEST(CubeTest, AFaceContinuesBeyondItsEdgeOnItsOwnPlane) {
   for (const CubeLayout layout :
        {CubeLayout::kStrip, CubeLayout::kHorizontalCross, CubeLayout::kVerticalCross}) {
     const CubeProjection proj(n, layout);
-    ASSERT_TRUE(proj.HasPieces());
+    ASSERT_EQ(proj.PieceSizePx(), n);
+    // The header's rule: only a +x or +y step from a piece's last column or
+    // row lands on another piece (not at the image's outer edge).
+    auto other_piece_rule = [&](const Eigen::Vector2d& step, int x, int y) {
+      if (step.x() > 0) return (x + 1) % n == 0 && x + 1 < proj.width();
+      if (step.y() > 0) return (y + 1) % n == 0 && y + 1 < proj.height();
+      return false;
+    };
     double max_step_rad = 0.0, max_jump_rad = 0.0;
     int other_piece = 0;
     for (int y = 0; y < proj.height(); ++y) {
@@ -673,7 +680,7 @@ TEST(CubeTest, AFaceContinuesBeyondItsEdgeOnItsOwnPlane) {
           Eigen::Vector3d on_piece, shared;
           ASSERT_TRUE(proj.DirFromPixelOnPieceOf(edge, texel, &on_piece));
           max_step_rad = std::max(max_step_rad, std::acos(std::min(1.0, on_piece.dot(centre))));
-          if (proj.SamePiece(edge, texel)) {
+          if (!other_piece_rule(step, x, y)) {
             ASSERT_TRUE(proj.DirFromPixel(edge, &shared));
             EXPECT_LT((shared - on_piece).norm(), kSameDirRad) << edge.transpose();
           } else {

@@ -514,25 +514,31 @@ Image UnwrapBall(const Image& photo, const Camera& camera, const MirrorBall& bal
   // cell): there the texel's own face is continued beyond its edge.
   struct EdgeSample {
     bool has_dir = false;
-    Eigen::Vector3d dir = Eigen::Vector3d::Zero();
-    Eigen::Vector2d px = Eigen::Vector2d::Zero();
+    const Eigen::Vector3d* dir = nullptr;  // the shared sample's, or own_dir
+    const Eigen::Vector2d* px = nullptr;   // likewise; set where status has a position
     Status status = Status::kNoDirection;
+    Eigen::Vector3d own_dir;
+    Eigen::Vector2d own_px;
   };
-  const bool pieces = target.HasPieces();
-  auto edge_sample = [&](const SampleRow& row, int i, double ex, double ey, int x, int y) {
-    EdgeSample e;
-    const Eigen::Vector2d edge(ex, ey), texel(x, y);
-    if (pieces && !target.SamePiece(edge, texel)) {
-      e.has_dir = target.DirFromPixelOnPieceOf(edge, texel, &e.dir);
-      if (e.has_dir && need_jacobian) e.status = mapper.PhotoPixel(e.dir, &e.px);
-      return e;
+  // Only a texel's +x and +y edges can lie on another piece: texel k N - 1's
+  // edge at k N - 1/2 belongs to the piece of texel k N (not at the image's
+  // outer edge, which belongs to the outermost piece).
+  const int piece = target.PieceSizePx();
+  auto crosses = [&](int t, int size) { return piece > 0 && (t + 1) % piece == 0 && t + 1 < size; };
+  auto edge_sample = [&](const SampleRow& row, int i, bool other_piece, double ex, double ey, int x,
+                         int y, EdgeSample* e) {
+    if (other_piece) {
+      e->has_dir = target.DirFromPixelOnPieceOf({ex, ey}, Eigen::Vector2d(x, y), &e->own_dir);
+      e->dir = &e->own_dir;
+      e->px = &e->own_px;
+      if (e->has_dir && need_jacobian) e->status = mapper.PhotoPixel(e->own_dir, &e->own_px);
+      return;
     }
-    e.has_dir = row.has_dir[i];
-    if (!e.has_dir) return e;
-    e.dir = row.dir[i];
-    e.status = row.status[i];
-    if (HasPhotoPosition(e.status)) e.px = row.px[i];
-    return e;
+    e->has_dir = row.has_dir[i];
+    if (!e->has_dir) return;
+    e->dir = &row.dir[i];
+    e->status = row.status[i];
+    if (HasPhotoPosition(e->status)) e->px = &row.px[i];
   };
 
   auto do_row = [&](int y, Rows& r, bool above_ready) {
@@ -563,24 +569,25 @@ Image UnwrapBall(const Image& photo, const Camera& camera, const MirrorBall& bal
         const SampleRow& plus = axis == 0 ? r.vertical : r.below;
         const SampleRow& minus = axis == 0 ? r.vertical : r.above;
         const int ia = axis == 0 ? x + 1 : x, ib = x;
-        const EdgeSample a =
-            edge_sample(plus, ia, axis == 0 ? x + 0.5 : x, axis == 0 ? y : y + 0.5, x, y);
-        const EdgeSample b =
-            edge_sample(minus, ib, axis == 0 ? x - 0.5 : x, axis == 0 ? y : y - 0.5, x, y);
+        const bool plus_crosses = axis == 0 ? crosses(x, width) : crosses(y, out.height);
+        EdgeSample a, b;
+        edge_sample(plus, ia, plus_crosses, axis == 0 ? x + 0.5 : x, axis == 0 ? y : y + 0.5, x, y,
+                    &a);
+        edge_sample(minus, ib, false, axis == 0 ? x - 0.5 : x, axis == 0 ? y : y - 0.5, x, y, &b);
         if (!a.has_dir && !b.has_dir) continue;
-        const Eigen::Vector3d& da = a.has_dir ? a.dir : dir;
-        const Eigen::Vector3d& db = b.has_dir ? b.dir : dir;
+        const Eigen::Vector3d& da = a.has_dir ? *a.dir : dir;
+        const Eigen::Vector3d& db = b.has_dir ? *b.dir : dir;
         const double scale = (a.has_dir && b.has_dir) ? 1.0 : 2.0;
         d_cols[axis] = scale * (da - db);
         if (!need_jacobian || !HasPhotoPosition(status)) continue;
         const bool ok_a = a.has_dir && HasPhotoPosition(a.status);
         const bool ok_b = b.has_dir && HasPhotoPosition(b.status);
         if (ok_a && ok_b) {
-          j_cols[axis] = a.px - b.px;
+          j_cols[axis] = *a.px - *b.px;
         } else if (ok_a) {
-          j_cols[axis] = 2.0 * (a.px - photo_px);
+          j_cols[axis] = 2.0 * (*a.px - photo_px);
         } else if (ok_b) {
-          j_cols[axis] = 2.0 * (photo_px - b.px);
+          j_cols[axis] = 2.0 * (photo_px - *b.px);
         }
       }
       const double pixel_solid_angle =
