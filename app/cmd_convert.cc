@@ -31,6 +31,7 @@ void AddConvertCommand(CLI::App& app) {
       ->delimiter(',')
       ->expected(3);
   cmd->add_option("--format", *format, "exr (half, default), exr-float or hdr");
+  cmd->add_option("--compression", opt->compression, kExrCompressionHelp);
   cmd->add_flag("--preview", opt->preview, "Also write an sRGB PNG preview of each map");
   cmd->add_option("--preview-exposure", opt->preview_exposure, "Preview exposure in stops");
   cmd->add_option("--threads", opt->threads, "Worker threads (0 = all cores)");

@@ -53,6 +53,7 @@ void AddMergeCommand(CLI::App& app) {
                   "Also write the validity mask as a PNG: 0 ok, 255 clipped in every frame "
                   "(value is a lower bound), 128 no usable sample");
   cmd->add_option("--json", opt->json_path, "Also write the merge report (JSON)");
+  cmd->add_option("--compression", opt->compression, kExrCompressionHelp);
   SetAction(cmd, [opt, exposures, response, no_align, region]() {
     if (!exposures->empty()) opt->bracket.exposures_s = ParseExposures(*exposures);
     if (!ResponseMethodFromName(*response, &opt->bracket.response)) {

@@ -73,6 +73,7 @@ void AddUnwrapFlags(CLI::App* cmd, UnwrapFlags* f) {
   cmd->add_flag("--density", opt->unwrap.density_channel,
                 "Add a channel D: photo pixels per steradian");
   cmd->add_option("--format", f->format, "exr (half, default), exr-float or hdr");
+  cmd->add_option("--compression", opt->compression, kExrCompressionHelp);
   cmd->add_flag("--no-preview", f->no_preview, "Do not write sRGB PNG previews");
   cmd->add_option("--preview-exposure", opt->preview_exposure, "Preview exposure in stops");
 }

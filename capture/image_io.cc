@@ -506,6 +506,30 @@ IntegerPixels ReadIntegerPixels(const std::string& path, const ReadOptions& opti
   return out;
 }
 
+const std::vector<std::string>& ExrCompressionNames() {
+  static const std::vector<std::string> names = {"none",  "rle", "zips", "zip",  "piz",
+                                                 "pxr24", "b44", "b44a", "dwaa", "dwab"};
+  return names;
+}
+
+bool IsExrCompression(const std::string& name) {
+  const auto& names = ExrCompressionNames();
+  return std::find(names.begin(), names.end(), name) != names.end();
+}
+
+bool IsLossyExrCompression(const std::string& name) {
+  return IsExrCompression(name) && name != "none" && name != "rle" && name != "zips" &&
+         name != "zip" && name != "piz";
+}
+
+std::string ExrCompressionError(const std::string& option, const std::string& name) {
+  if (IsExrCompression(name)) return "";
+  return option +
+         " must be piz, zip, zips, rle or none (lossless), or pxr24, b44, b44a, dwaa or dwab "
+         "(lossy) (got '" +
+         name + "')";
+}
+
 void WriteImage(const std::string& path, const Image& image, const WriteOptions& options) {
   MB_CHECK(!image.empty());
   const fs::path dest(path);
@@ -539,12 +563,14 @@ void WriteImage(const std::string& path, const Image& image, const WriteOptions&
     type = TypeDesc::UINT8;
   }
   const bool integer = !type.is_floating_point();
-  ImageSpec spec(image.width, image.height, image.channels, type);
+  // The channels written: the first `channels` of each pixel.
+  const int channels = options.colour_only ? (image.channels >= 3 ? 3 : 1) : image.channels;
+  ImageSpec spec(image.width, image.height, channels, type);
   if (!options.channel_names.empty()) {
-    MB_CHECK_EQ(static_cast<int>(options.channel_names.size()), image.channels);
+    MB_CHECK_EQ(static_cast<int>(options.channel_names.size()), channels);
     spec.channelnames = options.channel_names;
   }
-  for (int c = 0; c < image.channels; ++c) {
+  for (int c = 0; c < channels; ++c) {
     if (spec.channelnames[c] == "A" || spec.channelnames[c] == "alpha") spec.alpha_channel = c;
   }
   if (options.envmap == EnvmapKind::kLatLong)
@@ -557,6 +583,9 @@ void WriteImage(const std::string& path, const Image& image, const WriteOptions&
   // writes a 16-megapixel overlay in 40 % of the time of the default level
   // (6), for a file 17 % larger.
   spec.attribute("png:compressionLevel", 1);
+  MB_CHECK(IsExrCompression(options.compression));
+  if (out->format_name() == std::string("openexr"))
+    spec.attribute("compression", options.compression);
   // Last, so that callers can override the defaults (e.g. a linear 16-bit file).
   for (const auto& [key, value] : options.attributes) spec.attribute(key, value);
   for (const auto& [key, value] : options.float_attributes) spec.attribute(key, value);
@@ -572,35 +601,59 @@ void WriteImage(const std::string& path, const Image& image, const WriteOptions&
     // no float copy of a large image is needed.
     const float gain = static_cast<float>(std::exp2(options.exposure_stops));
     const bool wide = type == TypeDesc::UINT16;
-    const float top = wide ? 65535.0f : 255.0f;
+    const std::size_t count = static_cast<std::size_t>(image.width) * image.height;
     if (wide) {
-      words16.resize(image.pixels.size());
+      words16.resize(count * channels);
     } else {
-      bytes8.resize(image.pixels.size());
+      bytes8.resize(count * channels);
     }
-    for (size_t i = 0; i < image.pixels.size(); ++i) {
-      const bool is_alpha = static_cast<int>(i % image.channels) == spec.alpha_channel;
-      const float v = is_alpha ? image.pixels[i] : LinearToSrgb(image.pixels[i] * gain);
+    const Srgb8Encoder& srgb8 = Srgb8Encoder::Get();
+    auto linear_code = [](float v, float top) {
       const float unit = std::isfinite(v) ? std::min(std::max(v, 0.0f), 1.0f) : 0.0f;
-      const auto q = static_cast<std::uint32_t>(unit * top + 0.5f);
-      if (wide) {
-        words16[i] = static_cast<std::uint16_t>(q);
-      } else {
-        bytes8[i] = static_cast<std::uint8_t>(q);
+      return static_cast<std::uint32_t>(unit * top + 0.5f);
+    };
+    for (std::size_t p = 0; p < count; ++p) {
+      const float* in = image.pixels.data() + p * image.channels;
+      for (int c = 0; c < channels; ++c) {
+        const std::size_t i = p * channels + c;
+        if (c == spec.alpha_channel) {
+          const std::uint32_t q = linear_code(in[c], wide ? 65535.0f : 255.0f);
+          if (wide) {
+            words16[i] = static_cast<std::uint16_t>(q);
+          } else {
+            bytes8[i] = static_cast<std::uint8_t>(q);
+          }
+        } else if (wide) {
+          // +infinity is white, as in the 8-bit encoder; NaN black.
+          words16[i] = static_cast<std::uint16_t>(
+              linear_code(std::min(LinearToSrgb(in[c] * gain), 1.0f), 65535.0f));
+        } else {
+          bytes8[i] = srgb8(in[c] * gain);
+        }
       }
     }
     data = wide ? static_cast<const void*>(words16.data()) : bytes8.data();
     data_type = wide ? TypeDesc::UINT16 : TypeDesc::UINT8;
-  } else if (type == TypeDesc::HALF) {
-    // Beyond the half range a value would be stored as infinity.
-    auto outside = [](float v) { return !(std::abs(v) <= kHalfMax); };
-    if (std::any_of(image.pixels.begin(), image.pixels.end(), outside)) {
-      pixels.assign(image.pixels.begin(), image.pixels.end());
+  } else {
+    if (channels != image.channels) {
+      const std::size_t count = static_cast<std::size_t>(image.width) * image.height;
+      pixels.resize(count * channels);
+      for (std::size_t p = 0; p < count; ++p)
+        for (int c = 0; c < channels; ++c)
+          pixels[p * channels + c] = image.pixels[p * image.channels + c];
+      data = pixels.data();
+    }
+    if (type == TypeDesc::HALF) {
+      // Beyond the half range a value would be stored as infinity.
+      auto outside = [](float v) { return !(std::abs(v) <= kHalfMax); };
+      if (pixels.empty() && std::any_of(image.pixels.begin(), image.pixels.end(), outside)) {
+        pixels.assign(image.pixels.begin(), image.pixels.end());
+        data = pixels.data();
+      }
       for (float& v : pixels) {
         if (std::isnan(v)) v = 0.0f;
         v = std::clamp(v, -kHalfMax, kHalfMax);
       }
-      data = pixels.data();
     }
   }
   // OpenEXR, PNG, JPEG and Radiance HDR are encoded in memory, then written

@@ -123,6 +123,8 @@ ImageMetadata ReadImageMetadata(const std::string& path, int* width, int* height
 enum class EnvmapKind { kNone, kLatLong, kCube };
 enum class PixelFormat { kHalf, kFloat, kUint8, kUint16 };
 
+inline constexpr const char* kDefaultExrCompression = "piz";
+
 struct WriteOptions {
   // Storage format; integer formats are written sRGB-encoded from linear data
   // (a preview), after multiplying by 2^exposure_stops. Default half.
@@ -139,7 +141,29 @@ struct WriteOptions {
   std::map<std::string, float> float_attributes;
   std::map<std::string, int> int_attributes;
   std::optional<double> exposure_time_s;  // written as ExposureTime
+  // OpenEXR compression, one of ExrCompressionNames(); ignored by other
+  // formats. PIZ (lossless wavelet) by default: it encodes a noisy half map
+  // about 5 times faster than ZIP for a file a few per cent larger
+  // (bench/bench_write.cc), and every OpenEXR reader has it.
+  std::string compression = kDefaultExrCompression;
+  // Write only the colour channels (the first 3, or 1 for grey): a preview
+  // of a map with alpha or extra channels, without a copy of the image.
+  bool colour_only = false;
 };
+
+// The OpenEXR compressions a file can be written with: the lossless ones
+// (none, rle, zips, zip, piz) and the lossy ones (pxr24, b44, b44a, dwaa,
+// dwab), as OpenEXR names them.
+const std::vector<std::string>& ExrCompressionNames();
+bool IsExrCompression(const std::string& name);
+bool IsLossyExrCompression(const std::string& name);
+// Empty if `name` is an OpenEXR compression, else a message naming `option`
+// and the choices.
+std::string ExrCompressionError(const std::string& option, const std::string& name);
+// The help text of a --compression option.
+inline constexpr const char* kExrCompressionHelp =
+    "OpenEXR compression: piz (default), zip, zips, rle or none (lossless); pxr24, b44, b44a, "
+    "dwaa or dwab (lossy)";
 
 // Throws InputError(kExitOutputError) naming the file when it cannot be
 // written; never leaves a partial file. Half-float files hold at most 65504:

@@ -3,6 +3,8 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <limits>
+#include <map>
 
 #include <OpenEXR/ImfHeader.h>
 #include <OpenEXR/ImfInputFile.h>
@@ -95,6 +97,90 @@ TEST_F(ImageIoTest, PngPreviewIsSrgbAndDecodesBack) {
   const LoadedImage encoded = ReadImage(Path("p.png"), raw);
   EXPECT_EQ(encoded.image.encoding, Encoding::kSrgb);
   EXPECT_NEAR(encoded.image.at(3, 0, 0), LinearToSrgb(0.8f), 1.0 / 255);
+}
+
+TEST_F(ImageIoTest, ExrIsWrittenWithTheCompressionAsked) {
+  const Image img = Gradient(40, 20, 4);
+  WriteImage(Path("default.exr"), img);
+  EXPECT_EQ(Imf::InputFile(Path("default.exr").c_str()).header().compression(),
+            Imf::PIZ_COMPRESSION);
+  const std::map<std::string, Imf::Compression> expected = {
+      {"none", Imf::NO_COMPRESSION},   {"rle", Imf::RLE_COMPRESSION},
+      {"zips", Imf::ZIPS_COMPRESSION}, {"zip", Imf::ZIP_COMPRESSION},
+      {"piz", Imf::PIZ_COMPRESSION},   {"pxr24", Imf::PXR24_COMPRESSION},
+      {"b44", Imf::B44_COMPRESSION},   {"b44a", Imf::B44A_COMPRESSION},
+      {"dwaa", Imf::DWAA_COMPRESSION}, {"dwab", Imf::DWAB_COMPRESSION}};
+  ASSERT_EQ(expected.size(), ExrCompressionNames().size());
+  for (const std::string& name : ExrCompressionNames()) {
+    WriteOptions opt;
+    opt.compression = name;
+    const std::string path = Path(name + ".exr");
+    WriteImage(path, img, opt);
+    EXPECT_EQ(Imf::InputFile(path.c_str()).header().compression(), expected.at(name)) << name;
+    const LoadedImage back = ReadImage(path);
+    ASSERT_EQ(back.image.channels, 4);
+    if (IsLossyExrCompression(name)) continue;
+    for (size_t i = 0; i < img.pixels.size(); ++i) {
+      ASSERT_NEAR(back.image.pixels[i], img.pixels[i], img.pixels[i] * kHalfRelTol) << name;
+    }
+  }
+  EXPECT_FALSE(IsExrCompression("zip9"));
+  EXPECT_NE(ExrCompressionError("--compression", "zip9").find("--compression"), std::string::npos);
+  EXPECT_EQ(ExrCompressionError("--compression", "zip"), "");
+}
+
+TEST_F(ImageIoTest, ColourOnlyWritesTheColourChannelsUnchanged) {
+  const Image img = Gradient(9, 5, 4);
+  WriteOptions opt;
+  opt.format = PixelFormat::kFloat;
+  opt.colour_only = true;
+  WriteImage(Path("rgb.exr"), img, opt);
+  opt.format = PixelFormat::kUint8;
+  WriteImage(Path("rgb.png"), img, opt);
+  WriteOptions full;
+  full.format = PixelFormat::kUint8;
+  const Image rgb = [&] {
+    Image out(img.width, img.height, 3);
+    for (int y = 0; y < img.height; ++y)
+      for (int x = 0; x < img.width; ++x)
+        for (int c = 0; c < 3; ++c) out.at(x, y, c) = img.at(x, y, c);
+    return out;
+  }();
+  WriteImage(Path("rgb_copy.png"), rgb, full);
+  const LoadedImage exr = ReadImage(Path("rgb.exr"));
+  ASSERT_EQ(exr.image.channels, 3);
+  EXPECT_EQ(exr.image.pixels, rgb.pixels);
+  const LoadedImage png = ReadImage(Path("rgb.png"));
+  ASSERT_EQ(png.image.channels, 3);
+  EXPECT_EQ(png.image.pixels, ReadImage(Path("rgb_copy.png")).image.pixels);
+}
+
+TEST_F(ImageIoTest, PreviewCodesAreTheRoundedSrgbValues) {
+  // Every code's step up, and the float just below it: the file holds
+  // exactly the rounded sRGB value (the encoder is table-driven).
+  const Srgb8Encoder& encoder = Srgb8Encoder::Get();
+  Image img(255, 2, 1);
+  for (int code = 1; code <= 255; ++code) {
+    img.at(code - 1, 0) = encoder.StepUp(code);
+    img.at(code - 1, 1) = std::nextafter(encoder.StepUp(code), 0.0f);
+  }
+  WriteOptions opt;
+  opt.format = PixelFormat::kUint8;
+  WriteImage(Path("codes.png"), img, opt);
+  const IntegerPixels codes = ReadIntegerPixels(Path("codes.png"));
+  ASSERT_EQ(codes.bytes.size(), 2u * 255u);
+  for (int code = 1; code <= 255; ++code) {
+    EXPECT_EQ(codes.bytes[code - 1], code);
+    EXPECT_EQ(codes.bytes[255 + code - 1], code - 1);
+  }
+  // An infinite highlight is white, NaN black.
+  Image special(2, 1, 1);
+  special.at(0, 0) = std::numeric_limits<float>::infinity();
+  special.at(1, 0) = std::numeric_limits<float>::quiet_NaN();
+  WriteImage(Path("special.png"), special, opt);
+  const IntegerPixels s = ReadIntegerPixels(Path("special.png"));
+  EXPECT_EQ(s.bytes[0], 255);
+  EXPECT_EQ(s.bytes[1], 0);
 }
 
 TEST_F(ImageIoTest, MissingEmptyAndTruncatedFilesNameTheFile) {

@@ -54,7 +54,7 @@ std::string ConvertOptions::ValidationError() const {
   }
   if (threads < 0) return "--threads must be >= 0";
   if (!std::isfinite(preview_exposure)) return "--preview-exposure must be a number of stops";
-  return "";
+  return ExrCompressionError("--compression", compression);
 }
 
 ConvertResult RunConvert(const ConvertOptions& options) {
@@ -83,6 +83,7 @@ ConvertResult RunConvert(const ConvertOptions& options) {
   resample.threads = options.threads;
   MapWriteOptions write;
   write.format = options.format;
+  write.compression = options.compression;
   write.attributes["mirrorball:source"] = fs::path(options.input_path).filename().string();
   const std::string ext = MapFileExtension(options.format);
   const fs::path input_abs = fs::weakly_canonical(options.input_path, ec);

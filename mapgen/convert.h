@@ -22,9 +22,10 @@ struct ConvertOptions {
   int sphere_size = 0;                // sphere map side in px; 0 = none
   Eigen::Matrix3d rotation = Eigen::Matrix3d::Identity();  // dir_out = R * dir_in
   MapFileFormat format = MapFileFormat::kExrHalf;
-  bool preview = false;         // also write an sRGB PNG of each map
-  double preview_exposure = 0;  // stops, for previews
-  int threads = 0;              // 0 = all cores
+  std::string compression = kDefaultExrCompression;  // OpenEXR (capture/image_io.h)
+  bool preview = false;                              // also write an sRGB PNG of each map
+  double preview_exposure = 0;                       // stops, for previews
+  int threads = 0;                                   // 0 = all cores
   // The input's pixel limit. Its pixels are read as a photo (ReadPhoto: RGB,
   // NaN / infinite / transparent pixels masked: alpha 0 in every map that
   // samples them, negative values clamped to 0).

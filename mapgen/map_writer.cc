@@ -7,19 +7,6 @@
 #include "mb/version.h"
 
 namespace mb {
-namespace {
-
-Image ColourOnly(const Image& map) {
-  const int colour = map.channels >= 3 ? 3 : 1;
-  if (map.channels == colour) return map;
-  Image out(map.width, map.height, colour, map.encoding);
-  for (int y = 0; y < map.height; ++y)
-    for (int x = 0; x < map.width; ++x)
-      for (int c = 0; c < colour; ++c) out.at(x, y, c) = map.at(x, y, c);
-  return out;
-}
-
-}  // namespace
 
 bool MapFileFormatFromName(const std::string& name, MapFileFormat* format) {
   if (name == "exr" || name == "exr-half" || name == "half") {
@@ -42,6 +29,7 @@ void WriteMap(const std::string& path, const Image& map, MapType type,
               const MapWriteOptions& options) {
   WriteOptions w;
   w.attributes = options.attributes;
+  w.compression = options.compression;
   w.attributes["mirrorball:projection"] = MapTypeName(type);
   w.attributes["mirrorball:version"] = kVersion;
   if (type == MapType::kLatLong) w.envmap = EnvmapKind::kLatLong;
@@ -50,7 +38,8 @@ void WriteMap(const std::string& path, const Image& map, MapType type,
   if (options.format == MapFileFormat::kHdr) {
     w.format = PixelFormat::kFloat;
     w.envmap = EnvmapKind::kNone;
-    WriteImage(path, ColourOnly(map), w);  // Radiance HDR holds RGB only
+    w.colour_only = true;  // Radiance HDR holds RGB only
+    WriteImage(path, map, w);
     return;
   }
   w.format = options.format == MapFileFormat::kExrFloat ? PixelFormat::kFloat : PixelFormat::kHalf;
@@ -63,12 +52,8 @@ void WritePreview(const std::string& path, const Image& map, double exposure_sto
   WriteOptions w;
   w.format = PixelFormat::kUint8;
   w.exposure_stops = exposure_stops;
-  // Without a copy when there is nothing to drop (the overlay is photo-sized).
-  if (map.channels == 3 || map.channels == 1) {
-    WriteImage(path, map, w);
-  } else {
-    WriteImage(path, ColourOnly(map), w);
-  }
+  w.colour_only = true;
+  WriteImage(path, map, w);
 }
 
 }  // namespace mb

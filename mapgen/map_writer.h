@@ -9,6 +9,7 @@
 #include <string>
 #include <vector>
 
+#include "capture/image_io.h"
 #include "core/image.h"
 #include "mapgen/projection.h"
 
@@ -26,6 +27,8 @@ struct MapWriteOptions {
   std::vector<std::string> channel_names;
   // Extra header attributes (how the map was made).
   std::map<std::string, std::string> attributes;
+  // OpenEXR compression (capture/image_io.h: ExrCompressionNames()).
+  std::string compression = kDefaultExrCompression;
 };
 
 // Writes one map; throws InputError(kExitOutputError) if it cannot.

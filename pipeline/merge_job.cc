@@ -58,6 +58,7 @@ std::string MergeJobOptions::ValidationError() const {
   if (ext != ".exr" && ext != ".hdr") {
     return "--out " + out_path + ": the merged radiance needs a float format (.exr or .hdr)";
   }
+  if (const std::string e = ExrCompressionError("--compression", compression); !e.empty()) return e;
   if (!mask_path.empty() && LowerExtension(mask_path) != ".png") {
     return "--mask " + mask_path + ": the mask is written as a PNG (.png)";
   }
@@ -102,6 +103,7 @@ MergedBracket RunMergeJob(const MergeJobOptions& options) {
 
   WriteOptions hdr;
   hdr.format = PixelFormat::kFloat;
+  hdr.compression = options.compression;
   hdr.attributes["mirrorball:version"] = kVersion;
   hdr.attributes["mirrorball:response"] = merged.response_used;
   hdr.attributes["mirrorball:reference"] = merged.frames[merged.reference_index].path;

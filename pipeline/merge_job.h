@@ -18,14 +18,16 @@
 #include <vector>
 
 #include "capture/bracket.h"
+#include "capture/image_io.h"
 
 namespace mb {
 
 struct MergeJobOptions {
-  std::vector<std::string> photos;  // the bracket, any order (required, >= 1)
-  std::string out_path;             // .exr or .hdr (required)
-  std::string mask_path;            // .png; empty = none
-  std::string json_path;            // empty = none
+  std::vector<std::string> photos;                   // the bracket, any order (required, >= 1)
+  std::string out_path;                              // .exr or .hdr (required)
+  std::string mask_path;                             // .png; empty = none
+  std::string json_path;                             // empty = none
+  std::string compression = kDefaultExrCompression;  // of an .exr (capture/image_io.h)
   BracketOptions bracket;
 
   // Empty when valid; else what is wrong, naming the option (the options

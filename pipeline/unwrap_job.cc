@@ -252,6 +252,7 @@ std::string UnwrapJobOptions::ValidationError() const {
   }
   if (!latlong && !cube && angular_size == 0 && sphere_size == 0) return "no map requested";
   if (!std::isfinite(preview_exposure)) return "--preview-exposure must be a number of stops";
+  if (const std::string e = ExrCompressionError("--compression", compression); !e.empty()) return e;
   if (!(mask_camera_deg >= 0.0 && mask_camera_deg <= 90.0)) {
     return "--mask-camera must be an angle in degrees from 0 to 90";
   }
@@ -442,6 +443,7 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
 
   MapWriteOptions write;
   write.format = options.format;
+  write.compression = options.compression;
   {
     std::ostringstream os;
     os.precision(17);

@@ -47,8 +47,9 @@ struct UnwrapJobOptions {
   // Default none: the maps hold what the ball reflects.
   Reflectance reflectance;
   MapFileFormat format = MapFileFormat::kExrHalf;
-  bool preview = true;            // sRGB PNG previews of each map
-  double preview_exposure = 0.0;  // stops
+  std::string compression = kDefaultExrCompression;  // OpenEXR (capture/image_io.h)
+  bool preview = true;                               // sRGB PNG previews of each map
+  double preview_exposure = 0.0;                     // stops
   // No progress bar (drawn on stderr only when it is a terminal) and no
   // summary line; errors still reach the caller as exceptions.
   bool quiet = false;

@@ -8,7 +8,7 @@ target_compile_options(mb_test_scratch PRIVATE ${MB_WARNING_FLAGS})
 # Integration tests: the `mirrorball` binary as a user runs it.
 mb_add_test(cli_test
   SRCS cli_test.cc cli_runner.cc
-  DEPS mb_core mb_capture
+  DEPS mb_core mb_capture OpenEXR::OpenEXR
   LABELS integration)
 add_dependencies(cli_test mirrorball)
 

@@ -4,6 +4,8 @@
 #include <fstream>
 #include <sstream>
 
+#include <OpenEXR/ImfHeader.h>
+#include <OpenEXR/ImfInputFile.h>
 #include <gtest/gtest.h>
 
 #include "core/error.h"
@@ -55,6 +57,32 @@ TEST(CliTest, NoCommandIsAUsageError) {
   const auto r = RunMirrorball({});
   EXPECT_EQ(r.exit_status, kExitUsage);
   EXPECT_FALSE(r.err.empty());
+}
+
+// --compression picks the OpenEXR compression of every EXR a command writes;
+// a name OpenEXR does not have is a usage error naming the option, before any
+// work, and nothing is written.
+TEST(CliTest, CompressionIsChosenOrRefused) {
+  const std::string dir = ::mb::testing::FreshTempDir("cli_compression");
+  const std::string env = std::string(MB_TEST_DATA_DIR) + "/hdri/studio.exr";
+  const auto zip = RunMirrorball(
+      {"convert", env, "--out", dir + "/zip", "--cube", "16", "--compression", "zip"});
+  ASSERT_EQ(zip.exit_status, 0) << zip.err;
+  EXPECT_EQ(Imf::InputFile((dir + "/zip/cube.exr").c_str()).header().compression(),
+            Imf::ZIP_COMPRESSION);
+  for (const std::vector<std::string>& args :
+       {std::vector<std::string>{"convert", env, "--out", dir + "/bad", "--cube", "16"},
+        std::vector<std::string>{"unwrap", env, "--out", dir + "/bad"},
+        std::vector<std::string>{"merge", env, "--out", dir + "/bad.exr"}}) {
+    std::vector<std::string> bad = args;
+    bad.insert(bad.end(), {"--compression", "zip9"});
+    const auto r = RunMirrorball(bad);
+    EXPECT_EQ(r.exit_status, kExitUsage) << args[0] << ": " << r.err;
+    EXPECT_TRUE(Contains(r.err, "--compression")) << r.err;
+    EXPECT_TRUE(Contains(r.err, "zip9")) << r.err;
+  }
+  EXPECT_FALSE(std::filesystem::exists(dir + "/bad"));
+  EXPECT_FALSE(std::filesystem::exists(dir + "/bad.exr"));
 }
 
 // The folders the tests make (FreshTempDir) do not pile up in TempDir.
