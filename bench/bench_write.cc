@@ -41,8 +41,7 @@ constexpr float kNoise = 0.02f;
 
 const Image& Map() {
   static const Image map = [] {
-    const Image env =
-        ReadImage(std::string(MB_SOURCE_DIR) + "/samples/hdri/courtyard.exr").image;
+    const Image env = ReadImage(std::string(MB_SOURCE_DIR) + "/samples/hdri/courtyard.exr").image;
     Image out(kMapWidth, kMapHeight, 4);
     std::mt19937 rng(7);
     std::normal_distribution<float> noise(1.0f, kNoise);
@@ -86,8 +85,12 @@ void BM_WriteMap(benchmark::State& state, const std::string& compression) {
 BENCHMARK_CAPTURE(BM_WriteMap, none, std::string("none"))
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
-BENCHMARK_CAPTURE(BM_WriteMap, zip, std::string("zip"))->Unit(benchmark::kMillisecond)->UseRealTime();
-BENCHMARK_CAPTURE(BM_WriteMap, piz, std::string("piz"))->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_WriteMap, zip, std::string("zip"))
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
+BENCHMARK_CAPTURE(BM_WriteMap, piz, std::string("piz"))
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
 BENCHMARK_CAPTURE(BM_WriteMap, zips, std::string("zips"))
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();

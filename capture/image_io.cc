@@ -13,6 +13,8 @@
 #include <sstream>
 
 #include <OpenImageIO/filesystem.h>
+#include <OpenImageIO/imagebuf.h>
+#include <OpenImageIO/imagebufalgo.h>
 #include <OpenImageIO/imageio.h>
 
 #include "core/error.h"
@@ -124,10 +126,66 @@ ImageMetadata MetadataFromSpec(const ImageInput& in, const ImageSpec& spec) {
   m.color_space = spec.get_string_attribute("oiio:ColorSpace");
   m.channels = spec.nchannels;
   m.alpha_channel = spec.alpha_channel;
+  const int orientation = spec.get_int_attribute("Orientation", 1);
+  m.orientation = orientation >= 1 && orientation <= 8 ? orientation : 1;
   return m;
 }
 
-bool IsSrgbEncoded(const ImageMetadata& m) {
+// Orientations 5 to 8 turn the picture a quarter turn: width and height swap.
+bool SwapsSides(int orientation) { return orientation >= 5; }
+
+// The interleaved pixels `values` (type `type`, `width` x `height` stored)
+// turned as the file's EXIF Orientation says the picture is shown, by OIIO's
+// flips and rotations; width and height become the shown picture's. Not
+// ImageBufAlgo::reorient: OIIO 2.4 swaps orientations 5 and 7 there (OIIO
+// issue 4661, fixed in 2026), and a test checks each case against EXIF's
+// definition.
+template <typename Values>
+void ShowAsOriented(int orientation, TypeDesc type, int channels, int* width, int* height,
+                    Values* values) {
+  if (orientation == 1) return;
+  const ImageSpec stored(*width, *height, channels, type);
+  const int shown_width = SwapsSides(orientation) ? *height : *width;
+  const int shown_height = SwapsSides(orientation) ? *width : *height;
+  Values turned(values->size());
+  const OIIO::ImageBuf src(stored, values->data());
+  OIIO::ImageBuf dst(ImageSpec(shown_width, shown_height, channels, type), turned.data());
+  namespace iba = OIIO::ImageBufAlgo;
+  bool ok = false;
+  switch (orientation) {
+    case 2:
+      ok = iba::flop(dst, src);
+      break;  // mirrored left-right
+    case 3:
+      ok = iba::rotate180(dst, src);
+      break;  // upside down
+    case 4:
+      ok = iba::flip(dst, src);
+      break;  // mirrored top-bottom
+    case 5:
+      ok = iba::transpose(dst, src);
+      break;  // row 0 is the left side, column 0 the top
+    case 6:
+      ok = iba::rotate90(dst, src);
+      break;   // row 0 is the right side (turned clockwise)
+    case 7: {  // row 0 is the right side, column 0 the bottom
+      OIIO::ImageBuf transposed;
+      ok = iba::transpose(transposed, src) && iba::rotate180(dst, transposed);
+      break;
+    }
+    case 8:
+      ok = iba::rotate270(dst, src);
+      break;  // row 0 is the left side
+    default:
+      return;
+  }
+  MB_CHECK(ok);
+  *values = std::move(turned);
+  *width = shown_width;
+  *height = shown_height;
+}
+
+bool IsTaggedSrgb(const ImageMetadata& m) {
   if (m.is_float_file) return false;
   const std::string& cs = m.color_space;
   // Integer files are display-referred unless they say they are linear.
@@ -302,13 +360,26 @@ PhotoRepair RepairPhotoPixels(Image* image, int alpha_channel) {
   return r;
 }
 
+bool IsSrgbEncoded(const ImageMetadata& m, const ReadOptions& options) {
+  if (m.is_float_file) return false;
+  switch (options.integer_encoding) {
+    case IntegerEncoding::kLinear:
+      return false;
+    case IntegerEncoding::kSrgb:
+      return true;
+    case IntegerEncoding::kAsTagged:
+      break;
+  }
+  return IsTaggedSrgb(m);
+}
+
 ImageMetadata ReadImageMetadata(const std::string& path, int* width, int* height, int* channels) {
   ImageSpec spec;
   auto in = OpenInput(path, &spec);
-  *width = spec.width;
-  *height = spec.height;
-  *channels = spec.nchannels;
   ImageMetadata m = MetadataFromSpec(*in, spec);
+  *width = SwapsSides(m.orientation) ? spec.height : spec.width;
+  *height = SwapsSides(m.orientation) ? spec.width : spec.height;
+  *channels = spec.nchannels;
   in->close();
   return m;
 }
@@ -374,7 +445,7 @@ LoadedImage ReadImage(const std::string& path, const ReadOptions& options) {
   image.channels = spec.nchannels;
   const size_t row_values = static_cast<size_t>(spec.width) * spec.nchannels;
   const size_t total = row_values * spec.height;
-  const bool srgb = IsSrgbEncoded(out.metadata);
+  const bool srgb = IsSrgbEncoded(out.metadata, options);
   const bool decode = srgb && options.to_linear;
   const bool by_table = spec.tile_width == 0 && spec.channelformats.empty() &&
                         (spec.format == TypeDesc::UINT8 || spec.format == TypeDesc::UINT16);
@@ -411,6 +482,8 @@ LoadedImage ReadImage(const std::string& path, const ReadOptions& options) {
     }
     image.encoding = Encoding::kLinear;
   }
+  ShowAsOriented(out.metadata.orientation, TypeDesc::FLOAT, image.channels, &image.width,
+                 &image.height, &image.pixels);
   return out;
 }
 
@@ -473,7 +546,7 @@ IntegerPixels ReadIntegerPixels(const std::string& path, const ReadOptions& opti
   out.height = spec.height;
   out.channels = spec.nchannels;
   out.bits = spec.format.size() == 1 ? 8 : 16;
-  out.srgb_encoded = IsSrgbEncoded(out.metadata);
+  out.srgb_encoded = IsSrgbEncoded(out.metadata, options);
   // As ReadImage: scanline files in bands, so that a truncated file fails
   // before memory for its whole declared size is used.
   const size_t row_values = static_cast<size_t>(spec.width) * spec.nchannels;
@@ -503,6 +576,13 @@ IntegerPixels ReadIntegerPixels(const std::string& path, const ReadOptions& opti
     throw InputError(path + ": the image data is damaged or truncated: " + why);
   }
   in->close();
+  if (out.bits == 8) {
+    ShowAsOriented(out.metadata.orientation, TypeDesc::UINT8, out.channels, &out.width, &out.height,
+                   &out.bytes);
+  } else {
+    ShowAsOriented(out.metadata.orientation, TypeDesc::UINT16, out.channels, &out.width,
+                   &out.height, &out.words);
+  }
   return out;
 }
 

@@ -43,6 +43,11 @@ struct ImageMetadata {
   std::string color_space;     // as the file declared it, may be empty
   int channels = 0;            // of the file
   int alpha_channel = -1;      // index of the file's alpha channel, or -1
+  // The file's EXIF Orientation (1 to 8; 1 = as stored). The readers below
+  // turn the pixels to show the picture as a viewer shows it, so that
+  // pixel coordinates (hints, masks, the detected ball) are the ones a
+  // person sees; sizes are the shown picture's.
+  int orientation = 1;
 };
 
 // The default pixel limit of every reader: above any single-shot camera (150
@@ -50,9 +55,16 @@ struct ImageMetadata {
 // for RGB floats, so the limit also bounds memory (2.4 GB).
 inline constexpr double kDefaultMaxMegapixels = 200.0;
 
+// How the values of an 8- or 16-bit file are encoded: as its metadata says
+// (sRGB unless it says linear), or as the user says (`unwrap --response
+// linear` for a linear TIFF from a raw converter, which often carries no
+// colour-space tag). Float files are always linear.
+enum class IntegerEncoding { kAsTagged, kLinear, kSrgb };
+
 struct ReadOptions {
   // Decode sRGB-encoded integer files to linear values. Default true.
   bool to_linear = true;
+  IntegerEncoding integer_encoding = IntegerEncoding::kAsTagged;
   // Refuse images whose declared size is above this many megapixels
   // (decompression bombs, mistakes), before any pixel is read. Default
   // kDefaultMaxMegapixels; must be > 0 (`--max-megapixels`).
@@ -116,6 +128,9 @@ struct IntegerPixels {
   ImageMetadata metadata;
 };
 IntegerPixels ReadIntegerPixels(const std::string& path, const ReadOptions& options = {});
+
+// Whether the readers take a file with metadata `m` as sRGB-encoded.
+bool IsSrgbEncoded(const ImageMetadata& m, const ReadOptions& options);
 
 // Only the header: size, channels, metadata. Throws InputError like ReadImage.
 ImageMetadata ReadImageMetadata(const std::string& path, int* width, int* height, int* channels);

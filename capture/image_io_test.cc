@@ -183,6 +183,85 @@ TEST_F(ImageIoTest, PreviewCodesAreTheRoundedSrgbValues) {
   EXPECT_EQ(s.bytes[1], 0);
 }
 
+// Where the pixel shown at (x, y) is stored, for each EXIF Orientation: the
+// TIFF/EXIF definitions ("row 0 is the visual top/bottom/left/right, column
+// 0 the visual left/right/top/bottom"), for a W x H stored picture.
+std::pair<int, int> StoredPixelShownAt(int orientation, int x, int y, int w, int h) {
+  switch (orientation) {
+    case 2:
+      return {w - 1 - x, y};
+    case 3:
+      return {w - 1 - x, h - 1 - y};
+    case 4:
+      return {x, h - 1 - y};
+    case 5:
+      return {y, x};
+    case 6:
+      return {y, h - 1 - x};
+    case 7:
+      return {w - 1 - y, h - 1 - x};
+    case 8:
+      return {w - 1 - y, x};
+    default:
+      return {x, y};
+  }
+}
+
+TEST_F(ImageIoTest, PicturesAreReadTurnedAsTheirExifOrientationShowsThem) {
+  constexpr int kW = 5, kH = 3;
+  Image stored(kW, kH, 3);
+  for (int y = 0; y < kH; ++y)
+    for (int x = 0; x < kW; ++x)
+      for (int c = 0; c < 3; ++c) stored.at(x, y, c) = (1 + x + kW * y + 20 * c) / 100.0f;
+  auto write = [&](int orientation) {
+    WriteOptions opt;
+    opt.format = PixelFormat::kUint16;
+    opt.int_attributes["Orientation"] = orientation;
+    const std::string path = Path("o" + std::to_string(orientation) + ".tif");
+    WriteImage(path, stored, opt);
+    return path;
+  };
+  // The same picture as stored, read back (Orientation 1): the reference.
+  const LoadedImage as_stored = ReadImage(write(1));
+  const IntegerPixels codes_stored = ReadIntegerPixels(Path("o1.tif"));
+  ASSERT_EQ(as_stored.image.width, kW);
+  for (int orientation = 1; orientation <= 8; ++orientation) {
+    SCOPED_TRACE("Orientation " + std::to_string(orientation));
+    const std::string path = write(orientation);
+    const bool turned = orientation >= 5;
+    const int w = turned ? kH : kW, h = turned ? kW : kH;
+
+    int mw = 0, mh = 0, mc = 0;
+    EXPECT_EQ(ReadImageMetadata(path, &mw, &mh, &mc).orientation, orientation);
+    EXPECT_EQ(mw, w);
+    EXPECT_EQ(mh, h);
+    const LoadedImage shown = ReadImage(path);
+    ASSERT_EQ(shown.image.width, w);
+    ASSERT_EQ(shown.image.height, h);
+    const IntegerPixels codes = ReadIntegerPixels(path);
+    ASSERT_EQ(codes.width, w);
+    ASSERT_EQ(codes.height, h);
+    for (int y = 0; y < h; ++y)
+      for (int x = 0; x < w; ++x) {
+        const auto [sx, sy] = StoredPixelShownAt(orientation, x, y, kW, kH);
+        for (int c = 0; c < 3; ++c) {
+          EXPECT_EQ(shown.image.at(x, y, c), as_stored.image.at(sx, sy, c)) << x << "," << y;
+          EXPECT_EQ(codes.words[(static_cast<size_t>(y) * w + x) * 3 + c],
+                    codes_stored.words[(static_cast<size_t>(sy) * kW + sx) * 3 + c]);
+        }
+      }
+  }
+  // A phone's JPEG held sideways (Orientation 6) is read upright.
+  WriteOptions jpeg;
+  jpeg.format = PixelFormat::kUint8;
+  jpeg.int_attributes["Orientation"] = 6;
+  WriteImage(Path("phone.jpg"), Gradient(64, 32, 3), jpeg);
+  const LoadedImage phone = ReadPhoto(Path("phone.jpg"));
+  EXPECT_EQ(phone.image.width, 32);
+  EXPECT_EQ(phone.image.height, 64);
+  EXPECT_EQ(phone.metadata.orientation, 6);
+}
+
 TEST_F(ImageIoTest, MissingEmptyAndTruncatedFilesNameTheFile) {
   auto expect_error = [](const std::string& path, const std::string& what) {
     try {

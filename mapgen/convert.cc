@@ -24,11 +24,14 @@ constexpr double kMaxLatLongAspect = 2.5;
 
 constexpr int kMaxMapSize = 32768;  // px; beyond this a map is surely a typo
 
-std::string CheckSize(const char* option, int value) {
+// 0 = not asked for; the smallest map a projection can have is 2 px (a
+// lat-long of width 4: its height is width / 2).
+std::string CheckSize(const char* option, int value, int min_px) {
   if (value == 0) return "";
-  if (value < 2 || value > kMaxMapSize) {
+  if (value < min_px || value > kMaxMapSize) {
     std::ostringstream os;
-    os << option << " must be between 2 and " << kMaxMapSize << " (got " << value << ")";
+    os << option << " must be between " << min_px << " and " << kMaxMapSize << " (got " << value
+       << ")";
     return os.str();
   }
   return "";
@@ -40,8 +43,8 @@ std::string ConvertOptions::ValidationError() const {
   if (input_path.empty()) return "no input environment given";
   if (out_dir.empty()) return "no output folder given (--out)";
   for (const std::string& e :
-       {CheckSize("--latlong", latlong_width), CheckSize("--cube", cube_size),
-        CheckSize("--angular", angular_size), CheckSize("--spheremap", sphere_size)}) {
+       {CheckSize("--latlong", latlong_width, 4), CheckSize("--cube", cube_size, 2),
+        CheckSize("--angular", angular_size, 2), CheckSize("--spheremap", sphere_size, 2)}) {
     if (!e.empty()) return e;
   }
   if (latlong_width % 2 != 0) return "--latlong width must be even (the height is width / 2)";

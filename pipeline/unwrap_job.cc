@@ -41,10 +41,12 @@ double Seconds(Clock::time_point since) {
   return std::chrono::duration<double>(Clock::now() - since).count();
 }
 
-std::string SizeError(const char* option, int value, int max_px) {
-  if (value == 0 || (value >= 2 && value <= max_px)) return "";
-  return std::string(option) + " must be between 2 and " + std::to_string(max_px) + " px (got " +
-         std::to_string(value) + ")";
+// 0 = not asked for; the smallest map a projection can have is 2 px (a
+// lat-long of width 4: its height is width / 2).
+std::string SizeError(const char* option, int value, int min_px, int max_px) {
+  if (value == 0 || (value >= min_px && value <= max_px)) return "";
+  return std::string(option) + " must be between " + std::to_string(min_px) + " and " +
+         std::to_string(max_px) + " px (got " + std::to_string(value) + ")";
 }
 
 // Fails early, before any work, if nothing can be written in the folder.
@@ -123,6 +125,18 @@ json StatsJson(const UnwrapStats& s) {
           {"outside_photo_fraction", s.outside_photo_fraction},
           {"rim_band_px", s.rim_band_px},
           {"max_supersample_used", s.max_supersample_used}};
+}
+
+// How one photo is read: `--response linear` / `srgb` say how an 8- or
+// 16-bit file is encoded (auto: as its metadata says).
+ReadOptions SinglePhotoReadOptions(const UnwrapJobOptions& options) {
+  ReadOptions read = options.read;
+  if (options.bracket.response == ResponseMethod::kLinear) {
+    read.integer_encoding = IntegerEncoding::kLinear;
+  } else if (options.bracket.response == ResponseMethod::kSrgb) {
+    read.integer_encoding = IntegerEncoding::kSrgb;
+  }
+  return read;
 }
 
 // Merges the bracket, aligned on the ball: the hint when given, else the ball
@@ -209,6 +223,19 @@ std::string UnwrapJobOptions::ValidationError() const {
   if (photos.size() > 1) {
     const std::string e = bracket.ValidationError();
     if (!e.empty()) return e;
+  } else {
+    // One photo is no bracket: what would change the result must not be
+    // silently ignored (--response linear / srgb say how it is encoded).
+    if (!bracket.exposures_s.empty()) {
+      return "--exposures is for a bracket (several photos); one photo's maps are in its own "
+             "linear units";
+    }
+    if (bracket.response == ResponseMethod::kDebevec ||
+        bracket.response == ResponseMethod::kRobertson) {
+      return "--response " + ResponseMethodName(bracket.response) +
+             " recovers a camera curve from a bracket (several photos); for one photo give "
+             "--response linear or srgb";
+    }
   }
   if (calib_path.empty()) {
     const std::string e = calibrate.ValidationError();
@@ -239,10 +266,10 @@ std::string UnwrapJobOptions::ValidationError() const {
     }
   }
   if (out_dir.empty()) return "no output folder given (--out)";
-  for (const std::string& e : {SizeError("--latlong", latlong_width, kMaxMapSize),
-                               SizeError("--cube", cube_size, kMaxCubeFace),
-                               SizeError("--angular", angular_size, kMaxDiscMapSize),
-                               SizeError("--spheremap", sphere_size, kMaxDiscMapSize)}) {
+  for (const std::string& e : {SizeError("--latlong", latlong_width, 4, kMaxMapSize),
+                               SizeError("--cube", cube_size, 2, kMaxCubeFace),
+                               SizeError("--angular", angular_size, 2, kMaxDiscMapSize),
+                               SizeError("--spheremap", sphere_size, 2, kMaxDiscMapSize)}) {
     if (!e.empty()) return e;
   }
   if (latlong_width % 2 != 0) return "--latlong width must be even (the height is width / 2)";
@@ -283,8 +310,13 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
   std::optional<MergedBracket> merged;
   if (!is_bracket) {
     progress.Step(steps_done, "reading " + fs::path(options.photos[0]).filename().string());
-    photo = ReadPhoto(options.photos[0], options.read);
+    photo = ReadPhoto(options.photos[0], SinglePhotoReadOptions(options));
     times.Add("read", t);
+    if (photo.metadata.is_float_file && options.bracket.response == ResponseMethod::kSrgb) {
+      throw InputError(options.photos[0] +
+                       ": --response srgb: the file holds floating-point values, which are "
+                       "linear (give --response linear or leave it out)");
+    }
     const std::string repaired = photo.repair.Summary(options.photos[0]);
     if (!repaired.empty()) std::cerr << "mirrorball: warning: " << repaired << "\n";
   } else {
@@ -585,18 +617,21 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
 
   json report;
   report["tool"] = std::string("mirrorball ") + kVersion;
-  report["photo"] = {{"file", photo_path},
-                     {"width", photo.image.width},
-                     {"height", photo.image.height},
-                     {"format", photo.metadata.file_format},
-                     {"bits_per_sample", photo.metadata.bits_per_sample},
-                     {"decoded_from_srgb", !is_bracket && !photo.metadata.is_float_file},
-                     {"repair",
-                      {{"nonfinite_pixels_masked", photo.repair.nonfinite_pixels},
-                       {"transparent_pixels_masked", photo.repair.transparent_pixels},
-                       {"negative_values_clamped", photo.repair.negative_values},
-                       {"map_pixels_masked", masked_map_pixels},
-                       {"channels", photo.repair.channels_note}}}};
+  report["photo"] = {
+      {"file", photo_path},
+      {"width", photo.image.width},
+      {"height", photo.image.height},
+      {"format", photo.metadata.file_format},
+      {"bits_per_sample", photo.metadata.bits_per_sample},
+      {"decoded_from_srgb",
+       !is_bracket && IsSrgbEncoded(photo.metadata, SinglePhotoReadOptions(options))},
+      {"exif_orientation", photo.metadata.orientation},
+      {"repair",
+       {{"nonfinite_pixels_masked", photo.repair.nonfinite_pixels},
+        {"transparent_pixels_masked", photo.repair.transparent_pixels},
+        {"negative_values_clamped", photo.repair.negative_values},
+        {"map_pixels_masked", masked_map_pixels},
+        {"channels", photo.repair.channels_note}}}};
   if (merged) {
     report["photo"]["note"] = "the reference frame of the bracket; the maps come from the merge";
     report["bracket"] = merged->ToJson();

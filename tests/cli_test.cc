@@ -85,6 +85,21 @@ TEST(CliTest, CompressionIsChosenOrRefused) {
   EXPECT_FALSE(std::filesystem::exists(dir + "/bad.exr"));
 }
 
+// The smallest maps are refused or made, never an internal check failure:
+// a lat-long of width 2 would be 1 px high.
+TEST(CliTest, TheSmallestMapSizes) {
+  const std::string dir = ::mb::testing::FreshTempDir("cli_small_maps");
+  const std::string env = std::string(MB_TEST_DATA_DIR) + "/hdri/studio.exr";
+  const auto two = RunMirrorball({"convert", env, "--out", dir + "/two", "--latlong", "2"});
+  EXPECT_EQ(two.exit_status, kExitUsage) << two.err;
+  EXPECT_TRUE(Contains(two.err, "--latlong must be between 4 and")) << two.err;
+  EXPECT_FALSE(std::filesystem::exists(dir + "/two"));
+  const auto four = RunMirrorball({"convert", env, "--out", dir + "/four", "--latlong", "4",
+                                   "--cube", "2", "--angular", "2", "--spheremap", "2"});
+  EXPECT_EQ(four.exit_status, 0) << four.err;
+  EXPECT_TRUE(std::filesystem::exists(dir + "/four/latlong.exr"));
+}
+
 // The folders the tests make (FreshTempDir) do not pile up in TempDir.
 TEST(ScratchDirsTest, RemovedWhenTheTestPassesKeptAndNamedWhenItFails) {
   namespace fs = std::filesystem;

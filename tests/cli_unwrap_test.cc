@@ -105,10 +105,12 @@ TEST_F(CliUnwrapTest, SizesOfZeroOrAboveTheLimitsAreRejected) {
   job.out_dir = out;
   EXPECT_EQ(job.ValidationError(), "");
   const std::vector<std::pair<int UnwrapJobOptions::*, std::pair<int, std::string>>> cases = {
-      {&UnwrapJobOptions::latlong_width, {1, "--latlong must be between 2 and 16384 px (got 1)"}},
-      {&UnwrapJobOptions::latlong_width, {-8, "--latlong must be between 2 and 16384 px (got -8)"}},
+      {&UnwrapJobOptions::latlong_width, {1, "--latlong must be between 4 and 16384 px (got 1)"}},
+      // Width 2 would be a lat-long 1 px high (the projection needs 2).
+      {&UnwrapJobOptions::latlong_width, {2, "--latlong must be between 4 and 16384 px (got 2)"}},
+      {&UnwrapJobOptions::latlong_width, {-8, "--latlong must be between 4 and 16384 px (got -8)"}},
       {&UnwrapJobOptions::latlong_width,
-       {16386, "--latlong must be between 2 and 16384 px (got 16386)"}},
+       {16386, "--latlong must be between 4 and 16384 px (got 16386)"}},
       {&UnwrapJobOptions::cube_size, {4098, "--cube must be between 2 and 4096 px (got 4098)"}},
       {&UnwrapJobOptions::angular_size,
        {8193, "--angular must be between 2 and 8192 px (got 8193)"}},
@@ -120,12 +122,14 @@ TEST_F(CliUnwrapTest, SizesOfZeroOrAboveTheLimitsAreRejected) {
     bad.*field = c.first;
     EXPECT_EQ(bad.ValidationError(), c.second);
   }
-  for (int ok : {16384, 2}) {
+  // The largest and the smallest sizes (lat-long width, cube face, disc maps).
+  for (const auto& [latlong, cube, disc] :
+       {std::tuple<int, int, int>{16384, 4096, 8192}, {4, 2, 2}}) {
     UnwrapJobOptions good = job;
-    good.latlong_width = ok;
-    good.cube_size = 4096;
-    good.angular_size = good.sphere_size = 8192;
-    EXPECT_EQ(good.ValidationError(), "") << ok;
+    good.latlong_width = latlong;
+    good.cube_size = cube;
+    good.angular_size = good.sphere_size = disc;
+    EXPECT_EQ(good.ValidationError(), "") << latlong;
   }
 }
 

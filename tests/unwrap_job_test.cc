@@ -3,6 +3,7 @@
 
 #include "pipeline/unwrap_job.h"
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -104,6 +105,83 @@ TEST(UnwrapJob, FitsTheBallWhenNoCalibrationIsGiven) {
   const double radius = 600.0 * std::tan(std::asin(1.0 / 6.0));
   EXPECT_NEAR(report["ball_image"]["equivalent_radius_px"].get<double>(), radius, 0.5);
   EXPECT_TRUE(report["timings"].contains("detect_and_fit_s"));
+}
+
+// The median over valid texels (alpha 1) of a / b, colour channels.
+double MedianRatio(const Image& a, const Image& b) {
+  std::vector<double> ratios;
+  for (int y = 0; y < a.height; ++y)
+    for (int x = 0; x < a.width; ++x) {
+      if (a.at(x, y, 3) < 1.0f || b.at(x, y, 3) < 1.0f) continue;
+      for (int c = 0; c < 3; ++c) {
+        if (b.at(x, y, c) > 1e-3f) ratios.push_back(a.at(x, y, c) / b.at(x, y, c));
+      }
+    }
+  if (ratios.empty()) return 0.0;
+  std::nth_element(ratios.begin(), ratios.begin() + ratios.size() / 2, ratios.end());
+  return ratios[ratios.size() / 2];
+}
+
+// A linear 16-bit TIFF, as a raw converter writes it (often with no tag that
+// says linear: here it is even tagged sRGB), gives the EXR's maps with
+// --response linear; read as sRGB it would be darker.
+TEST(UnwrapJob, ResponseSaysHowOnePhotoIsEncoded) {
+  const std::string dir = testing::FreshTempDir("unwrap_job_response");
+  const Rendered r = RenderPhoto(dir, ".exr", 0.5);
+  Image codes = ReadImage(r.photo).image;
+  for (float& v : codes.pixels) v = std::min(v, 1.0f);
+  codes.encoding = Encoding::kSrgb;  // written as is: code = value * 65535
+  WriteOptions tiff;
+  tiff.format = PixelFormat::kUint16;
+  WriteImage(dir + "/linear16.tif", codes, tiff);
+
+  auto unwrap = [&](const std::string& photo, const std::string& out, ResponseMethod response) {
+    UnwrapJobOptions o;
+    o.photos = {photo};
+    o.calib_path = r.truth;
+    o.out_dir = dir + "/" + out;
+    o.latlong_width = 64;
+    o.cube = false;
+    o.preview = false;
+    o.quiet = true;
+    o.bracket.response = response;
+    const UnwrapJobResult result = RunUnwrapJob(o);
+    const json report = json::parse(ReadTextFile(result.report_path));
+    return std::make_pair(ReadImage(o.out_dir + "/latlong.exr").image,
+                          report["photo"]["decoded_from_srgb"].get<bool>());
+  };
+  const auto [exr, exr_decoded] = unwrap(r.photo, "exr", ResponseMethod::kAuto);
+  const auto [linear, linear_decoded] =
+      unwrap(dir + "/linear16.tif", "linear", ResponseMethod::kLinear);
+  const auto [tagged, tagged_decoded] =
+      unwrap(dir + "/linear16.tif", "auto", ResponseMethod::kAuto);
+  EXPECT_FALSE(exr_decoded);
+  EXPECT_FALSE(linear_decoded);
+  EXPECT_TRUE(tagged_decoded);
+  // 16-bit codes: the same maps to a few codes in 65535.
+  constexpr double kSixteenBitRatioTol = 1e-3;
+  EXPECT_NEAR(MedianRatio(linear, exr), 1.0, kSixteenBitRatioTol);
+  EXPECT_LT(MedianRatio(tagged, exr), 0.8);
+
+  // What one photo cannot use is refused, not ignored.
+  UnwrapJobOptions o;
+  o.photos = {r.photo};
+  o.out_dir = dir + "/refused";
+  o.bracket.exposures_s = {0.01};
+  EXPECT_NE(o.ValidationError().find("--exposures"), std::string::npos) << o.ValidationError();
+  o.bracket.exposures_s.clear();
+  o.bracket.response = ResponseMethod::kDebevec;
+  EXPECT_NE(o.ValidationError().find("--response debevec"), std::string::npos);
+  o.bracket.response = ResponseMethod::kSrgb;
+  o.calib_path = r.truth;
+  o.quiet = true;
+  try {
+    RunUnwrapJob(o);
+    ADD_FAILURE() << "--response srgb on an EXR was accepted";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("--response srgb"), std::string::npos) << e.what();
+  }
+  EXPECT_FALSE(fs::exists(o.out_dir));
 }
 
 TEST(UnwrapJob, ReflectanceIsDividedOut) {
