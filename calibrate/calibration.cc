@@ -284,7 +284,33 @@ ResolvedIntrinsics ResolveIntrinsics(const IntrinsicsOptions& options, int width
   double cx = 0.5 * (width - 1), cy = 0.5 * (height - 1);
   std::array<double, 5> dist{0, 0, 0, 0, 0};
   ResolvedIntrinsics r;
-  const double diagonal_px = std::hypot(width, height);
+  // The camera's whole frame, in this photo's pixels: the photo itself, or
+  // the frame it was cropped from (an axis-aligned crop; a rotated one is
+  // taken as it is, with a note).
+  double frame_width = width, frame_height = height;
+  std::string crop_note;
+  if (exif.crop && exif.crop->IsValid() && !exif.crop->IsWholeFrame()) {
+    const FrameCrop& c = *exif.crop;
+    std::ostringstream os;
+    if (c.angle_deg == 0.0) {
+      frame_width = width / (c.right - c.left);
+      frame_height = height / (c.bottom - c.top);
+      // The frame's centre, where pixel centres are integers and the frame
+      // starts half a pixel before its first one.
+      cx = -0.5 + (0.5 - c.left) * frame_width;
+      cy = -0.5 + (0.5 - c.top) * frame_height;
+      r.principal_at_frame_centre = true;
+      os << "; the photo is a crop (x " << c.left << " to " << c.right << ", y " << c.top << " to "
+         << c.bottom << ") of a " << std::lround(frame_width) << " x " << std::lround(frame_height)
+         << " px frame, whose centre (" << std::lround(cx) << ", " << std::lround(cy)
+         << ") is taken as the principal point";
+    } else {
+      os << "; the photo is a crop rotated by " << c.angle_deg
+         << " deg: the focal length and the principal point (the photo's centre) are approximate";
+    }
+    crop_note = os.str();
+  }
+  const double diagonal_px = std::hypot(frame_width, frame_height);
 
   if (!options.camera_file.empty()) {
     // Checked first: OpenCV would print its own error for a missing file.
@@ -347,7 +373,7 @@ ResolvedIntrinsics ResolveIntrinsics(const IntrinsicsOptions& options, int width
     r.focal_known = true;
     r.focal_source = FocalSource::kCommandLine;
   } else if (options.focal_mm) {
-    fx = fy = *options.focal_mm / *options.sensor_width_mm * width;
+    fx = fy = *options.focal_mm / *options.sensor_width_mm * frame_width;
     r.source = "command line (--focal-mm, --sensor-mm)";
     r.focal_known = true;
     r.focal_source = FocalSource::kCommandLine;
@@ -376,11 +402,13 @@ ResolvedIntrinsics ResolveIntrinsics(const IntrinsicsOptions& options, int width
     r.focal_source = FocalSource::kAssumed;
     r.focal_35mm = options.assumed_focal_35mm;
   }
+  if (r.focal_source != FocalSource::kCameraFile) r.source += crop_note;
   if (options.principal_px) {
     cx = options.principal_px->x();
     cy = options.principal_px->y();
     r.principal_given = true;
   }
+  if (r.principal_given) r.principal_at_frame_centre = false;
   if (options.distortion) {
     dist = *options.distortion;
     r.distortion_given = true;

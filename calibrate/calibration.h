@@ -122,6 +122,11 @@ struct IntrinsicsOptions {
 struct ExifFocal {
   std::optional<double> focal_mm;
   std::optional<double> focal_35mm;
+  // The photo is this crop of the camera's frame (capture/image_io.h
+  // ImageMetadata::crop): the focal length's conversion to pixels (35 mm
+  // equivalent, --focal-mm with --sensor-mm) uses the whole frame, and the
+  // principal point is the frame's centre, unless given.
+  std::optional<FrameCrop> crop;
 };
 
 enum class FocalSource {
@@ -138,7 +143,10 @@ struct ResolvedIntrinsics {
   FocalSource focal_source = FocalSource::kAssumed;
   // The 35 mm-equivalent focal length used (EXIF or assumed), mm.
   std::optional<double> focal_35mm;
-  bool principal_given = false;   // --principal or the camera file
+  bool principal_given = false;  // --principal or the camera file
+  // Not given, and the photo is a crop (ExifFocal::crop): the principal point
+  // is the centre of the camera's frame, not of the photo.
+  bool principal_at_frame_centre = false;
   bool distortion_given = false;  // --distortion or the camera file
 };
 

@@ -117,6 +117,46 @@ TEST(CalibrationTest, IntrinsicsPreferenceOrder) {
   EXPECT_THROW(ResolveIntrinsics(bad, 100, 100, {}), InputError);
 }
 
+// A crop (as Lightroom records it) of a 4000 x 3000 frame: the left half
+// and the bottom two thirds. The lens belongs to the frame: the focal length
+// in pixels is the frame's, and the principal point is the frame's centre,
+// (1999.5, 1499.5) in frame pixels, i.e. (1999.5, 499.5) in the crop's.
+TEST(CalibrationTest, ACroppedPhotoHasTheIntrinsicsOfItsFrame) {
+  constexpr double kTolPx = 1e-9;
+  ExifFocal exif;
+  exif.focal_35mm = 28.0;
+  const ResolvedIntrinsics frame = ResolveIntrinsics({}, 4000, 3000, exif);
+  exif.crop = FrameCrop{0.0, 1.0 / 3.0, 0.5, 1.0, 0.0};
+  const ResolvedIntrinsics crop = ResolveIntrinsics({}, 2000, 2000, exif);
+  EXPECT_NEAR(crop.camera.fx(), frame.camera.fx(), kTolPx);
+  EXPECT_NEAR(crop.camera.cx(), 1999.5, kTolPx);
+  EXPECT_NEAR(crop.camera.cy(), 1499.5 - 1000.0, kTolPx);
+  EXPECT_TRUE(crop.principal_at_frame_centre);
+  EXPECT_NE(crop.source.find("crop"), std::string::npos) << crop.source;
+  // The same for the assumed focal length and for --focal-mm with --sensor-mm
+  // (the sensor's width is the frame's).
+  IntrinsicsOptions mm;
+  mm.focal_mm = 35.0;
+  mm.sensor_width_mm = 36.0;
+  EXPECT_NEAR(ResolveIntrinsics(mm, 2000, 2000, exif).camera.fx(),
+              ResolveIntrinsics(mm, 4000, 3000, {}).camera.fx(), kTolPx);
+  ExifFocal assumed;
+  assumed.crop = exif.crop;
+  EXPECT_NEAR(ResolveIntrinsics({}, 2000, 2000, assumed).camera.fx(),
+              ResolveIntrinsics({}, 4000, 3000, {}).camera.fx(), kTolPx);
+  // A given principal point wins.
+  IntrinsicsOptions given;
+  given.principal_px = Eigen::Vector2d(900.0, 1100.0);
+  const ResolvedIntrinsics g = ResolveIntrinsics(given, 2000, 2000, exif);
+  EXPECT_EQ(g.camera.cx(), 900.0);
+  EXPECT_FALSE(g.principal_at_frame_centre);
+  // A rotated crop is taken as it is, and said to be approximate.
+  exif.crop->angle_deg = 2.0;
+  const ResolvedIntrinsics rotated = ResolveIntrinsics({}, 2000, 2000, exif);
+  EXPECT_NEAR(rotated.camera.cx(), 999.5, kTolPx);
+  EXPECT_NE(rotated.source.find("approximate"), std::string::npos) << rotated.source;
+}
+
 TEST(CalibrationTest, ReadsAnOpenCvCalibrationFile) {
   const std::string path = ::mb::testing::FreshTempDir("opencv") + "/camera.yml";
   {

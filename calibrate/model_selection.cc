@@ -477,7 +477,10 @@ IntrinsicsPrior PriorFromResolved(const ResolvedIntrinsics& r) {
       break;
   }
   p.principal_given = r.principal_given;
-  p.principal_words = r.principal_given ? "the given principal point" : "the image centre";
+  p.principal_words = r.principal_given ? "the given principal point"
+                      : r.principal_at_frame_centre
+                          ? "the centre of the frame the photo was cropped from"
+                          : "the image centre";
   p.distortion_given = r.distortion_given;
   if (r.distortion_given) {
     p.distortion_words = "the given distortion";

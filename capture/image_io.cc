@@ -128,6 +128,24 @@ ImageMetadata MetadataFromSpec(const ImageInput& in, const ImageSpec& spec) {
   m.alpha_channel = spec.alpha_channel;
   const int orientation = spec.get_int_attribute("Orientation", 1);
   m.orientation = orientation >= 1 && orientation <= 8 ? orientation : 1;
+  // XMP "True" reaches OIIO's spec as the integer 1. Only for pictures
+  // stored upright: whether a turned one's crop is in the stored or the
+  // shown frame is not documented.
+  if (m.orientation == 1 && spec.get_int_attribute("crs:HasCrop", 0) == 1) {
+    FrameCrop crop;
+    const auto left = FloatAttribute(spec, "crs:CropLeft");
+    const auto top = FloatAttribute(spec, "crs:CropTop");
+    const auto right = FloatAttribute(spec, "crs:CropRight");
+    const auto bottom = FloatAttribute(spec, "crs:CropBottom");
+    if (left && top && right && bottom) {
+      crop.left = *left;
+      crop.top = *top;
+      crop.right = *right;
+      crop.bottom = *bottom;
+      crop.angle_deg = FloatAttribute(spec, "crs:CropAngle").value_or(0.0);
+      if (crop.IsValid() && !crop.IsWholeFrame()) m.crop = crop;
+    }
+  }
   return m;
 }
 

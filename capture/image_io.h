@@ -25,6 +25,7 @@
 #include <string>
 #include <vector>
 
+#include "core/camera.h"
 #include "core/image.h"
 
 namespace mb {
@@ -48,6 +49,10 @@ struct ImageMetadata {
   // pixel coordinates (hints, masks, the detected ball) are the ones a
   // person sees; sizes are the shown picture's.
   int orientation = 1;
+  // The part of the camera's frame the picture shows, when its XMP says it
+  // was cropped (crs:HasCrop, crs:CropLeft/Top/Right/Bottom/Angle, as
+  // Lightroom and Camera Raw write them); empty when not cropped or unknown.
+  std::optional<FrameCrop> crop;
 };
 
 // The default pixel limit of every reader: above any single-shot camera (150

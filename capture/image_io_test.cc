@@ -262,6 +262,60 @@ TEST_F(ImageIoTest, PicturesAreReadTurnedAsTheirExifOrientationShowsThem) {
   EXPECT_EQ(phone.metadata.orientation, 6);
 }
 
+// A JPEG as Lightroom exports a crop: an XMP packet (APP1 segment after the
+// SOI marker) with the crs:Crop* settings of the camera frame it shows. (As
+// Lightroom writes it, with an rdf:Description element that is not empty:
+// OIIO 2.4 does not read the attributes of an empty one.)
+void AddCropXmp(const std::string& path, const std::string& crop_attributes) {
+  std::ifstream in(path, std::ios::binary);
+  std::string bytes((std::istreambuf_iterator<char>(in)), {});
+  in.close();
+  const std::string packet =
+      "<?xpacket begin=\"\xEF\xBB\xBF\" id=\"W5M0MpCehiHzreSzNTczkc9d\"?>"
+      "<x:xmpmeta xmlns:x=\"adobe:ns:meta/\"><rdf:RDF "
+      "xmlns:rdf=\"http://www.w3.org/1999/02/22-rdf-syntax-ns#\"><rdf:Description rdf:about=\"\" "
+      "xmlns:crs=\"http://ns.adobe.com/camera-raw-settings/1.0/\" " +
+      crop_attributes + "></rdf:Description></rdf:RDF></x:xmpmeta><?xpacket end=\"w\"?>";
+  const std::string payload = std::string("http://ns.adobe.com/xap/1.0/") + '\0' + packet;
+  const size_t length = payload.size() + 2;
+  std::string segment = "\xFF\xE1";
+  segment += static_cast<char>(length >> 8);
+  segment += static_cast<char>(length & 0xFF);
+  segment += payload;
+  ASSERT_EQ(bytes.substr(0, 2), "\xFF\xD8");
+  bytes.insert(2, segment);
+  std::ofstream(path, std::ios::binary) << bytes;
+}
+
+TEST_F(ImageIoTest, ACropOfTheCameraFrameIsReadFromTheXmp) {
+  WriteOptions jpeg;
+  jpeg.format = PixelFormat::kUint8;
+  const std::string path = Path("crop.jpg");
+  WriteImage(path, Gradient(40, 30, 3), jpeg);
+  AddCropXmp(path,
+             "crs:CropTop=\"0\" crs:CropLeft=\"0.171463\" crs:CropBottom=\"1\" "
+             "crs:CropRight=\"0.923495\" crs:CropAngle=\"0\" crs:HasCrop=\"True\"");
+  const LoadedImage cropped = ReadPhoto(path);
+  ASSERT_TRUE(cropped.metadata.crop.has_value());
+  EXPECT_NEAR(cropped.metadata.crop->left, 0.171463, 1e-6);
+  EXPECT_NEAR(cropped.metadata.crop->right, 0.923495, 1e-6);
+  EXPECT_EQ(cropped.metadata.crop->top, 0.0);
+  EXPECT_EQ(cropped.metadata.crop->bottom, 1.0);
+  EXPECT_EQ(cropped.image.width, 40);  // the pixels are the photo's, as always
+
+  // Settings without a crop, or a crop of the whole frame, are no crop.
+  for (const std::string& attributes :
+       {std::string("crs:CropLeft=\"0.2\" crs:CropRight=\"0.9\" crs:CropTop=\"0\" "
+                    "crs:CropBottom=\"1\" crs:HasCrop=\"False\""),
+        std::string("crs:CropLeft=\"0\" crs:CropRight=\"1\" crs:CropTop=\"0\" "
+                    "crs:CropBottom=\"1\" crs:HasCrop=\"True\"")}) {
+    const std::string other = Path("other.jpg");
+    WriteImage(other, Gradient(40, 30, 3), jpeg);
+    AddCropXmp(other, attributes);
+    EXPECT_FALSE(ReadPhoto(other).metadata.crop.has_value()) << attributes;
+  }
+}
+
 TEST_F(ImageIoTest, MissingEmptyAndTruncatedFilesNameTheFile) {
   auto expect_error = [](const std::string& path, const std::string& what) {
     try {

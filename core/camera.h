@@ -127,4 +127,23 @@ class Camera {
   double max_normalized_radius_ = std::numeric_limits<double>::infinity();
 };
 
+// The part of the camera's frame a photo shows, when it was cropped after
+// it was taken (Lightroom and Camera Raw record this as crs:CropLeft, ...):
+// fractions of the frame's width (left, right) and height (top, bottom),
+// and the crop's rotation. The lens's focal length and principal point
+// belong to the whole frame, so the intrinsics of a crop follow from it.
+struct FrameCrop {
+  double left = 0.0;
+  double top = 0.0;
+  double right = 1.0;
+  double bottom = 1.0;
+  double angle_deg = 0.0;
+
+  bool IsValid() const {
+    return left >= 0.0 && left < right && right <= 1.0 && top >= 0.0 && top < bottom &&
+           bottom <= 1.0 && std::isfinite(angle_deg);
+  }
+  bool IsWholeFrame() const { return left == 0.0 && top == 0.0 && right == 1.0 && bottom == 1.0; }
+};
+
 }  // namespace mb

@@ -69,6 +69,16 @@ MultiPhotoCalibration CalibratePhotos(const std::vector<CalibrationPhoto>& photo
                        std::to_string(first.width) + " x " + std::to_string(first.height) +
                        ": the photos of one calibration must come from one camera at one size");
     }
+    auto same_crop = [](const std::optional<FrameCrop>& a, const std::optional<FrameCrop>& b) {
+      if (!a || !b) return !a && !b;
+      return a->left == b->left && a->top == b->top && a->right == b->right &&
+             a->bottom == b->bottom && a->angle_deg == b->angle_deg;
+    };
+    if (!same_crop(p.exif.crop, photos[0].exif.crop)) {
+      throw InputError(p.name + " and " + photos[0].name +
+                       " are different crops of the camera's frame (their XMP says so): the "
+                       "photos of one calibration must share the principal point");
+    }
     if (p.exif.focal_35mm) {
       if (exif.focal_35mm &&
           std::abs(*p.exif.focal_35mm / *exif.focal_35mm - 1.0) > kExifFocalTolerance) {
@@ -213,6 +223,7 @@ std::string RunCalibrateJob(const CalibrateJobOptions& options) {
     p.image = &loaded[i].image;
     p.exif.focal_mm = loaded[i].metadata.focal_length_mm;
     p.exif.focal_35mm = loaded[i].metadata.focal_length_35mm;
+    p.exif.crop = loaded[i].metadata.crop;
     photos.push_back(p);
   }
   const MultiPhotoCalibration result = CalibratePhotos(photos, options.calibrate);

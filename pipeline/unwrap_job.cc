@@ -345,6 +345,7 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
     ExifFocal exif;
     exif.focal_mm = photo.metadata.focal_length_mm;
     exif.focal_35mm = photo.metadata.focal_length_35mm;
+    exif.crop = photo.metadata.crop;
     fitted = CalibratePhoto(photo.image, is_bracket ? "the merged bracket" : photo_path, exif,
                             options.calibrate);
     calib = fitted->calibration;
