@@ -6,6 +6,7 @@
 #include <cerrno>
 #include <cstdlib>
 #include <filesystem>
+#include <functional>
 #include <iomanip>
 #include <limits>
 #include <sstream>
@@ -153,6 +154,65 @@ ErrorStats ComputeStats(std::vector<std::pair<double, double>>* values) {
     s.weighted_mean = sum / total;
   }
   return s;
+}
+
+// Sums of the integrated energy over a set of pixels (synth/validate.h), before
+// the radiance scale and the ratios. A grey map's one channel is in all three
+// map components, so that the luminance is the mean for both kinds of map.
+struct EnergySums {
+  std::int64_t pixels = 0;
+  double solid_angle_sr = 0.0;
+  Eigen::Vector3d truth = Eigen::Vector3d::Zero();  // radiance x sr
+  Eigen::Vector3d map = Eigen::Vector3d::Zero();
+
+  void Add(double solid_angle, const Eigen::Vector3d& truth_rgb, const Eigen::Vector3d& map_rgb) {
+    ++pixels;
+    solid_angle_sr += solid_angle;
+    truth += solid_angle * truth_rgb;
+    map += solid_angle * map_rgb;
+  }
+  EnergySums& operator+=(const EnergySums& o) {
+    pixels += o.pixels;
+    solid_angle_sr += o.solid_angle_sr;
+    truth += o.truth;
+    map += o.map;
+    return *this;
+  }
+};
+
+// The ratios; `all_truth_luminance` is E_truth[L] over every compared pixel.
+EnergyStats FinishEnergy(const EnergySums& sums, bool rgb_map, double radiance_scale,
+                         double all_truth_luminance) {
+  EnergyStats e;
+  e.pixels = sums.pixels;
+  e.solid_angle_sr = sums.solid_angle_sr;
+  e.truth_rgb = sums.truth;
+  e.truth_luminance = sums.truth.mean();
+  e.map_luminance = sums.map.mean() / radiance_scale;
+  if (rgb_map) e.map_rgb = sums.map / radiance_scale;
+  if (all_truth_luminance > 0.0) e.truth_energy_fraction = e.truth_luminance / all_truth_luminance;
+  if (e.truth_luminance > 0.0) e.ratio = e.map_luminance / e.truth_luminance;
+  for (int c = 0; c < 3; ++c) {
+    if (e.truth_rgb[c] > 0.0) e.ratio_rgb[c] = e.map_rgb[c] / e.truth_rgb[c];
+  }
+  return e;
+}
+
+// L_b of the header: the largest truth luminance such that the pixels at or
+// above it hold at least `fraction` of the truth's luminance energy. NaN
+// without truth energy. `values` are (L_truth, solid angle) pairs; reordered.
+double BrightThreshold(std::vector<std::pair<double, double>>* values, double fraction) {
+  double total = 0.0;
+  for (const auto& [l, w] : *values) total += l * w;
+  if (!(total > 0.0)) return NAN;
+  std::sort(values->begin(), values->end(), std::greater<>());
+  const double target = fraction * total;
+  double cumulative = 0.0;
+  for (const auto& [l, w] : *values) {
+    cumulative += l * w;
+    if (cumulative >= target) return l;
+  }
+  return values->back().first;  // rounding: fraction 1 reaches the last pixel
 }
 
 // ---------------------------------------------------------------------------
@@ -640,6 +700,20 @@ json StatsJson(const ErrorStats& s) {
           {"weighted_mean", s.weighted_mean}};
 }
 
+json Vec3Json(const Eigen::Vector3d& v) { return json::array({v[0], v[1], v[2]}); }
+
+json EnergyJson(const EnergyStats& e) {
+  return {{"ratio", e.ratio},
+          {"ratio_rgb", Vec3Json(e.ratio_rgb)},
+          {"pixels", e.pixels},
+          {"solid_angle_sr", e.solid_angle_sr},
+          {"truth_energy_fraction", e.truth_energy_fraction},
+          {"truth_luminance", e.truth_luminance},
+          {"map_luminance", e.map_luminance},
+          {"truth_rgb", Vec3Json(e.truth_rgb)},
+          {"map_rgb", Vec3Json(e.map_rgb)}};
+}
+
 json CountJson(const DirectionCount& c) {
   return {{"pixels", c.pixels}, {"sphere_fraction", c.sphere_fraction}};
 }
@@ -690,6 +764,9 @@ std::string MapValidationOptions::ValidationError() const {
   }
   if (!(psnr_range_stops > 0.0) || !std::isfinite(psnr_range_stops)) {
     return "PSNR range must be a positive number of stops (got " + Num(psnr_range_stops) + ")";
+  }
+  if (!(bright_energy_fraction > 0.0 && bright_energy_fraction <= 1.0)) {
+    return "bright energy fraction must be in (0, 1] (got " + Num(bright_energy_fraction) + ")";
   }
   if (!(heatmap_max_deg > 0.0) || !std::isfinite(heatmap_max_deg)) {
     return "heat map scale must be a positive number of degrees (got " + Num(heatmap_max_deg) + ")";
@@ -854,11 +931,13 @@ MapValidationResult ValidateMap(const Image& map, MapType type,
   std::vector<std::uint8_t> valid(n, 0);  // has a direction and alpha > 0.5
   // Float: what the map holds anyway, and 12 bytes a pixel on maps of 1e7 px.
   std::vector<float> l_map(n, 0.0f), l_truth(n, 0.0f), code_gain(n, 0.0f);
-  auto luminance = [&](int x, int y) {
-    double sum = 0.0;
-    for (int c = 0; c < num_colour; ++c) sum += map.at(x, y, c);
-    return sum / num_colour;
+  // The map's colour as RGB (a grey map's channel thrice, see EnergySums).
+  auto map_rgb = [&](int x, int y) -> Eigen::Vector3d {
+    if (num_colour == 1) return Eigen::Vector3d::Constant(map.at(x, y, 0));
+    return Eigen::Vector3d(map.at(x, y, 0), map.at(x, y, 1), map.at(x, y, 2));
   };
+  // Per row, summed in row order: the result does not depend on the threads.
+  std::vector<EnergySums> row_energy(h);
   ParallelRows(h, options.threads, [&](int y) {
     for (int x = 0; x < w; ++x) {
       const size_t i = static_cast<size_t>(y) * w + x;
@@ -883,9 +962,11 @@ MapValidationResult ValidateMap(const Image& map, MapType type,
       cls[i] = kCompared;
       // The radiance scale is applied to the map below.
       const Eigen::Vector3d rgb = TruthRadiance(t, *proj, cube, x, y, dir, weights[i], s.gain);
+      const Eigen::Vector3d m = map_rgb(x, y);
       l_truth[i] = static_cast<float>(rgb.mean());
-      l_map[i] = static_cast<float>(luminance(x, y));
+      l_map[i] = static_cast<float>(m.mean());
       code_gain[i] = static_cast<float>(s.gain * t.env_scale);
+      row_energy[y].Add(weights[i], rgb, m);
     }
   });
 
@@ -961,6 +1042,38 @@ MapValidationResult ValidateMap(const Image& map, MapType type,
                           ? 20.0 * std::log10(options.psnr_range_stops / r.log_rmse_stops)
                           : std::numeric_limits<double>::infinity();
     }
+  }
+
+  // Integrated energy (the header's definition).
+  EnergySums all;
+  for (const EnergySums& row : row_energy) all += row;
+  const double all_truth = all.truth.mean();
+  r.energy = FinishEnergy(all, num_colour == 3, r.radiance_scale, all_truth);
+  r.bright_energy_fraction = options.bright_energy_fraction;
+  {
+    std::vector<std::pair<double, double>> vw;
+    vw.reserve(compared.size());
+    for (size_t i : compared) vw.emplace_back(l_truth[i], weights[i]);
+    r.bright_threshold_luminance = BrightThreshold(&vw, options.bright_energy_fraction);
+  }
+  if (!std::isnan(r.bright_threshold_luminance)) {
+    // The truth's RGB is not kept per pixel (memory): computed again for B.
+    const double threshold = r.bright_threshold_luminance;
+    std::vector<EnergySums> row_bright(h);
+    ParallelRows(h, options.threads, [&](int y) {
+      for (int x = 0; x < w; ++x) {
+        const size_t i = static_cast<size_t>(y) * w + x;
+        if (cls[i] != kCompared || l_truth[i] < threshold) continue;
+        Eigen::Vector3d dir;
+        proj->DirFromPixel(Eigen::Vector2d(x, y), &dir);
+        const Eigen::Vector3d rgb =
+            TruthRadiance(t, *proj, cube, x, y, dir, weights[i], ClassifyTruth(t, dir).gain);
+        row_bright[y].Add(weights[i], rgb, map_rgb(x, y));
+      }
+    });
+    EnergySums bright;
+    for (const EnergySums& row : row_bright) bright += row;
+    r.bright_energy = FinishEnergy(bright, num_colour == 3, r.radiance_scale, all_truth);
   }
 
   // Geometric.
@@ -1313,7 +1426,12 @@ std::string RunValidate(const ValidateOptions& options) {
                         {"relative_error", StatsJson(mr.relative_error)},
                         {"log_rmse_stops", mr.log_rmse_stops},
                         {"log_psnr_db", mr.log_psnr_db},
-                        {"psnr_range_stops", mr.psnr_range_stops}};
+                        {"psnr_range_stops", mr.psnr_range_stops},
+                        {"energy", EnergyJson(mr.energy)}};
+    json bright = EnergyJson(mr.bright_energy);
+    bright["min_energy_fraction"] = mr.bright_energy_fraction;
+    bright["threshold_luminance"] = mr.bright_threshold_luminance;
+    m["radiometric"]["bright_energy"] = bright;
     json g = {{"available", mr.geometric_available}};
     if (mr.geometric_available) {
       g["error_deg"] = StatsJson(mr.geometric_error_deg);
@@ -1381,6 +1499,11 @@ std::string RunValidate(const ValidateOptions& options) {
       {"geometric_error_deg",
        "angle between the direction decoded from the map's RGB "
        "(normalize(2 rgb - 1) in the env frame) and the pixel's own"},
+      {"energy",
+       "solid-angle integral of radiance (per channel and L) over the compared directions, map / "
+       "s over truth; bright_energy: the same over the compared directions whose truth L is at "
+       "least threshold_luminance, the brightest ones holding min_energy_fraction of the truth's "
+       "energy"},
       {"coverage", "solid-angle fraction of the sphere with alpha > 0.5"},
       {"directions", "each map pixel in the first class that applies, in the order listed"}};
 
@@ -1435,6 +1558,19 @@ std::string ValidationTableFromJson(const std::string& json_text) {
                         num(rad.at("psnr_range_stops"), 1, 0, " stops") + ")");
     row("luminance ratio",
         num(rad.at("luminance_ratio_median"), 1, 4, "") + " (map / truth, median)");
+    const json& en = rad.at("energy");
+    const json& rgb = en.at("ratio_rgb");
+    const std::string channels = rgb.at(0).is_number() ? "R " + num(rgb.at(0), 1, 4, "") + ", G " +
+                                                             num(rgb.at(1), 1, 4, "") + ", B " +
+                                                             num(rgb.at(2), 1, 4, "") + "; "
+                                                       : std::string();
+    row("energy ratio", num(en.at("ratio"), 1, 4, "") + " (" + channels +
+                            "map / s / truth, integrated over the compared)");
+    const json& b = rad.at("bright_energy");
+    row("bright energy ratio",
+        num(b.at("ratio"), 1, 4, "") + " (the brightest " +
+            num(b.at("solid_angle_sr").get<double>() / (4.0 * M_PI), 100.0, 4, " %") +
+            " of the sphere, " + pct(b.at("truth_energy_fraction")) + " of the truth energy)");
     const json& g = m.at("geometric");
     if (g.at("available").get<bool>()) {
       const json& ge = g.at("error_deg");

@@ -76,6 +76,22 @@
 // (range in stops: 16 by default, about the range of an outdoor HDR map with
 // the sun; PSNR 40 dB is an RMS error of 0.16 stops, 60 dB of 0.016 stops).
 //
+// Integrated energy, over the compared pixels C (the directions every
+// statistic here is over), with w the pixel solid angles (sr):
+//     E_map[c] = sum_C w map_c / s,   E_truth[c] = sum_C w T_c   (radiance x sr)
+// per colour channel c and for L; energy ratio = E_map / E_truth (1: no energy
+// lost or added; a grey map has the luminance ratio only). The bright
+// directions B are the compared pixels with L_truth >= L_b, where L_b is the
+// largest truth luminance such that the pixels at or above it hold at least
+// bright_energy_fraction of E_truth[L] (ties all in: a constant truth puts
+// every pixel in B). The ratio over B shows a sun the map lost, clipped or
+// spread: the total over C dilutes it to the sun's share of the energy, and
+// the median ratio does not see it. Pixels count whole (alpha > 0.5, as
+// everywhere here), not weighted by alpha: colour is not premultiplied (unwrap
+// writes alpha 0 or 1; a resampled disc map's rim texel holds the mean over
+// its part inside the disc, whose solid angle its weight already is), so an
+// alpha weight would count that part twice.
+//
 // Geometric error, for a truth environment of generator "direction" (radiance
 // 0.5 (d_env + 1) * env.scale, synth/scene.h; the env rotation is applied
 // before the coding, so the code is in the env frame): over compared pixels,
@@ -165,6 +181,9 @@ struct MapValidationOptions {
   double psnr_range_stops = 16.0;
   // Produce MapValidationResult::heatmap. Default false.
   bool make_heatmap = false;
+  // The bright directions of the energy ratio hold at least this fraction of
+  // the truth's energy over the compared directions. In (0, 1]. Default 0.01.
+  double bright_energy_fraction = 0.01;
   // Top of the heat map's scale for the geometric error, degrees. > 0. Default 5.
   double heatmap_max_deg = 5.0;
   // Worker threads for the per-pixel pass; 0: hardware concurrency. In
@@ -190,6 +209,22 @@ struct ErrorStats {
   double weighted_median = NAN;  // by solid angle
   double weighted_p95 = NAN;
   double weighted_mean = NAN;
+};
+
+// The solid-angle integral of radiance over a set of pixels (see the header
+// comment). Ratios are NaN where they cannot be formed (no truth energy, or
+// the colour channels of a grey map, whose map_rgb is NaN too).
+struct EnergyStats {
+  std::int64_t pixels = 0;
+  double solid_angle_sr = 0.0;
+  Eigen::Vector3d truth_rgb = Eigen::Vector3d::Zero();       // radiance x sr
+  Eigen::Vector3d map_rgb = Eigen::Vector3d::Constant(NAN);  // after s
+  double truth_luminance = 0.0;                              // radiance x sr
+  double map_luminance = NAN;                                // after s
+  // Of the truth's luminance energy over all compared pixels.
+  double truth_energy_fraction = NAN;
+  Eigen::Vector3d ratio_rgb = Eigen::Vector3d::Constant(NAN);  // map / truth
+  double ratio = NAN;                                          // luminance
 };
 
 struct MapValidationResult {
@@ -226,6 +261,10 @@ struct MapValidationResult {
   double log_rmse_stops = NAN;
   double log_psnr_db = NAN;  // +inf for identical maps
   double psnr_range_stops = 0.0;
+  EnergyStats energy;                       // over the compared pixels
+  EnergyStats bright_energy;                // over the bright directions
+  double bright_energy_fraction = 0.0;      // the option used
+  double bright_threshold_luminance = NAN;  // L_b, truth units
 
   // Geometric (direction-coded truth only).
   bool geometric_available = false;

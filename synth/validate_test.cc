@@ -58,6 +58,15 @@ constexpr double kOutlineExactTolPx = 5e-3;  // px
 constexpr double kRotationStatTolDeg = 0.025;  // degrees
 // The max is on the row closest to the equator, 0.35 deg away: 2 cos(0.35 deg).
 constexpr double kRotationMaxTolDeg = 1e-3;  // degrees
+// Energy integrals of float32 maps against their double truth: relative
+// rounding of 2^-24 per value averages out over the sum; the ratio of a map
+// to itself is good to a few float ulps.
+constexpr double kEnergyRatioTol = 1e-6;  // relative
+// Sums of double truth radiance times the pixel weights over ~1e5 pixels.
+constexpr double kEnergySumTol = 1e-10;  // relative
+// The sky's sun disc keeps its energy to 0.3 % when sampled at its footprint
+// (synth/environment.h); the validator's truth samples it per texel.
+constexpr double kSunEnergyTol = 5e-3;  // relative to the sun's energy
 
 // An on-axis ball at 10 radii (eps 0.1, blind cone 5.74 deg), 50 px in
 // radius on a 256 x 256 photo: fully inside the frame.
@@ -468,6 +477,156 @@ TEST(ValidateMapTest, HeatMapMarksTheClasses) {
   EXPECT_FLOAT_EQ(r.heatmap.at(0, 15, 2), grey);
 }
 
+// ---------------------------------------------------------------------------
+// Integrated energy.
+
+// A sky whose sun (default: 50000 over a 0.53 deg disc, about a third of the
+// energy the ball shows) is in the compared directions.
+Scene SunnySkyScene() {
+  Scene s = OnAxisScene();
+  s.env.source = EnvSource::kSky;
+  s.reflectance.value = 0.8;
+  return s;
+}
+
+// The truth against itself: energy ratio 1 on every projection, the truth's
+// energy the constant radiance times the compared solid angle, and the
+// compared solid angle the sphere minus the blind cone and rim band (4 pi
+// in all on the full-coverage lat-long and cube maps).
+TEST(ValidateEnergyTest, ConstantMapAgainstItselfHasRatioOne) {
+  Scene s = OnAxisScene();
+  s.env.source = EnvSource::kConstant;
+  s.env.constant_rgb = Eigen::Vector3d(1.0, 2.0, 0.5);
+  s.reflectance.value = 0.8;
+  const double rim = std::asin(0.1) + 3.0 * kDeg;
+  for (const auto& [type, size, cap_tol] :
+       {std::tuple{MapType::kLatLong, 256, kCapFractionTol},
+        std::tuple{MapType::kCube, 96, kCapFractionTol},
+        std::tuple{MapType::kCubeHorizontalCross, 64, kCapFractionTol},
+        std::tuple{MapType::kAngular, 256, kDiscCapFractionTol},
+        std::tuple{MapType::kSphere, 256, kDiscCapFractionTol}}) {
+    const auto proj = MakeProjection(type, size);
+    Image map = TruthMap(s, type, proj->width(), proj->height(), Eigen::Matrix3d::Identity(), {});
+    // The map claims every direction it holds (the truth's alpha is 0 in the
+    // blind cone and rim band, which the truth excludes anyway).
+    for (int y = 0; y < map.height; ++y) {
+      for (int x = 0; x < map.width; ++x) {
+        Eigen::Vector3d d;
+        map.at(x, y, 3) = proj->DirFromPixel(Eigen::Vector2d(x, y), &d) ? 1.0f : 0.0f;
+      }
+    }
+    const MapValidationResult r =
+        ValidateMap(map, type, Eigen::Matrix3d::Identity(), s, WithAlpha());
+    const std::string name = MapTypeName(type);
+    const EnergyStats& e = r.energy;
+    EXPECT_NEAR(e.ratio, 1.0, kEnergyRatioTol) << name;
+    for (int c = 0; c < 3; ++c) EXPECT_NEAR(e.ratio_rgb[c], 1.0, kEnergyRatioTol) << name;
+    EXPECT_NEAR(e.solid_angle_sr, 4.0 * M_PI * r.compared.sphere_fraction,
+                4.0 * M_PI * kEnergySumTol)
+        << name;
+    const Eigen::Vector3d expected = 0.8 * s.env.constant_rgb * e.solid_angle_sr;
+    for (int c = 0; c < 3; ++c) {
+      EXPECT_NEAR(e.truth_rgb[c], expected[c], expected[c] * kEnergySumTol) << name;
+    }
+    EXPECT_NEAR(e.truth_energy_fraction, 1.0, kEnergySumTol) << name;
+    // Not on the sphere map: the excluded cap (8.7 deg about -Z) is its
+    // outermost 0.4 px, which its pixels cannot resolve.
+    if (type != MapType::kSphere) {
+      EXPECT_NEAR(e.solid_angle_sr / (4.0 * M_PI), 1.0 - CapFraction(rim), cap_tol) << name;
+    }
+    // A constant truth ties everywhere: every compared pixel is bright.
+    EXPECT_EQ(r.bright_energy.pixels, e.pixels) << name;
+    EXPECT_NEAR(r.bright_energy.ratio, 1.0, kEnergyRatioTol) << name;
+    if (type == MapType::kLatLong || type == MapType::kCube) {
+      EXPECT_NEAR(r.total_solid_angle_sr, 4.0 * M_PI, 4.0 * M_PI * kSolidAngleSumTol) << name;
+      EXPECT_DOUBLE_EQ(r.coverage_fraction, 1.0) << name;
+      const double excluded_sr =
+          4.0 * M_PI * (r.blind_cone.sphere_fraction + r.rim_band.sphere_fraction);
+      EXPECT_NEAR(e.solid_angle_sr + excluded_sr, 4.0 * M_PI, 4.0 * M_PI * kSolidAngleSumTol)
+          << name;
+    }
+    std::cout << name << ": energy ratio " << e.ratio << ", compared " << e.solid_angle_sr
+              << " sr (expected " << 4.0 * M_PI * (1.0 - CapFraction(rim)) << ")\n";
+  }
+}
+
+// Scaling the map scales every energy ratio; one channel scaled moves its own
+// ratio and the luminance ratio by its share; the radiance scale undoes it.
+TEST(ValidateEnergyTest, ScaledMapHasTheScaleAsRatio) {
+  const Scene s = SunnySkyScene();
+  const Image truth = TruthMap(s, MapType::kLatLong, 512, 256, Eigen::Matrix3d::Identity(), {});
+  Image half = truth, red_half = truth;
+  for (int y = 0; y < truth.height; ++y) {
+    for (int x = 0; x < truth.width; ++x) {
+      for (int c = 0; c < 3; ++c) half.at(x, y, c) *= 0.5f;
+      red_half.at(x, y, 0) *= 0.5f;
+    }
+  }
+  MapValidationOptions o = WithAlpha();
+  const MapValidationResult r =
+      ValidateMap(half, MapType::kLatLong, Eigen::Matrix3d::Identity(), s, o);
+  EXPECT_NEAR(r.energy.ratio, 0.5, 0.5 * kEnergyRatioTol);
+  EXPECT_NEAR(r.bright_energy.ratio, 0.5, 0.5 * kEnergyRatioTol);
+  for (int c = 0; c < 3; ++c) EXPECT_NEAR(r.energy.ratio_rgb[c], 0.5, 0.5 * kEnergyRatioTol);
+
+  const MapValidationResult red =
+      ValidateMap(red_half, MapType::kLatLong, Eigen::Matrix3d::Identity(), s, o);
+  const Eigen::Vector3d& t = red.energy.truth_rgb;
+  EXPECT_NEAR(red.energy.ratio_rgb[0], 0.5, 0.5 * kEnergyRatioTol);
+  EXPECT_NEAR(red.energy.ratio_rgb[1], 1.0, kEnergyRatioTol);
+  EXPECT_NEAR(red.energy.ratio_rgb[2], 1.0, kEnergyRatioTol);
+  EXPECT_NEAR(red.energy.ratio, (0.5 * t[0] + t[1] + t[2]) / t.sum(), kEnergyRatioTol);
+
+  o.radiance_scale = 0.5;  // what the map is expected to hold: energy ratio after s
+  const MapValidationResult scaled =
+      ValidateMap(half, MapType::kLatLong, Eigen::Matrix3d::Identity(), s, o);
+  EXPECT_NEAR(scaled.energy.ratio, 1.0, kEnergyRatioTol);
+  EXPECT_NEAR(scaled.bright_energy.ratio, 1.0, kEnergyRatioTol);
+}
+
+// The sun lost (the map holds the sky alone around it): the energy lost is
+// the sun's, 2 pi (1 - cos(d / 2)) times its radiance and the reflectance;
+// the bright directions hold the sun and lose nearly all their energy; the
+// median ratio does not notice.
+TEST(ValidateEnergyTest, LostSunShowsInTheBrightRatio) {
+  const Scene s = SunnySkyScene();
+  Scene no_sun = s;
+  no_sun.env.sky.sun_rgb = Eigen::Vector3d::Zero();
+  const int w = 512, h = 256;
+  const LatLongProjection proj(w, h);
+  Image map = TruthMap(s, MapType::kLatLong, w, h, Eigen::Matrix3d::Identity(), {});
+  const Image sky = TruthMap(no_sun, MapType::kLatLong, w, h, Eigen::Matrix3d::Identity(), {});
+  // 3 deg: the sun's radius and its filter (sigma 0.6 texels of 0.7 deg) many times over.
+  const Eigen::Vector3d sun_dir = s.env.sky.sun_dir_in_env.normalized();
+  for (int y = 0; y < h; ++y) {
+    for (int x = 0; x < w; ++x) {
+      Eigen::Vector3d d;
+      proj.DirFromPixel(Eigen::Vector2d(x, y), &d);
+      if (d.dot(sun_dir) < std::cos(3.0 * kDeg)) continue;
+      for (int c = 0; c < 3; ++c) map.at(x, y, c) = sky.at(x, y, c);
+    }
+  }
+  const MapValidationResult r =
+      ValidateMap(map, MapType::kLatLong, Eigen::Matrix3d::Identity(), s, WithAlpha());
+  const double sun_sr = 2.0 * M_PI * (1.0 - std::cos(0.5 * s.env.sky.sun_diameter_deg * kDeg));
+  const double sun_energy = s.reflectance.value * s.env.sky.sun_rgb.mean() * sun_sr;
+  const double lost = r.energy.truth_luminance - r.energy.map_luminance;
+  EXPECT_NEAR(lost, sun_energy, sun_energy * kSunEnergyTol);
+  EXPECT_NEAR(r.energy.ratio, 1.0 - sun_energy / r.energy.truth_luminance,
+              sun_energy * kSunEnergyTol / r.energy.truth_luminance);
+  // The brightest 1 % of the energy is in the sun's texels, where the sky
+  // is four orders of magnitude fainter.
+  EXPECT_GE(r.bright_energy.truth_energy_fraction, 0.01);
+  EXPECT_LT(r.bright_energy.solid_angle_sr, sun_sr * 10.0);
+  constexpr double kSkyUnderTheSun = 1e-3;  // bright ratio left: sky / sun texel
+  EXPECT_LT(r.bright_energy.ratio, kSkyUnderTheSun);
+  EXPECT_NEAR(r.luminance_ratio_median, 1.0, kFloatRelTol);
+  std::cout << "lost sun: energy lost " << lost << " (sun " << sun_energy << "), ratio "
+            << r.energy.ratio << ", bright ratio " << r.bright_energy.ratio << " over "
+            << r.bright_energy.pixels << " texels, " << r.bright_energy.solid_angle_sr << " sr, "
+            << r.bright_energy.truth_energy_fraction << " of the energy\n";
+}
+
 TEST(ValidateMapTest, BadInputsAreInputErrors) {
   const Scene s = OnAxisScene();
   const Image latlong(64, 32, 3);
@@ -477,6 +636,9 @@ TEST(ValidateMapTest, BadInputsAreInputErrors) {
   EXPECT_THROW(ValidateMap(latlong, MapType::kAngular, id, s, o), InputError);  // not square
   EXPECT_THROW(ValidateMap(latlong, MapType::kLatLong, 2.0 * id, s, o), InputError);
   o.rim_band_deg = -1.0;
+  EXPECT_THROW(ValidateMap(latlong, MapType::kLatLong, id, s, o), InputError);
+  o = {};
+  o.bright_energy_fraction = 0.0;
   EXPECT_THROW(ValidateMap(latlong, MapType::kLatLong, id, s, o), InputError);
   o = {};
   o.alpha_channel = 3;  // only 3 channels
@@ -660,6 +822,12 @@ TEST(RunValidateTest, WritesReportAndHeatMap) {
   EXPECT_TRUE(r["map"]["geometric"]["available"].get<bool>());
   EXPECT_LT(r["map"]["geometric"]["error_deg"]["max"].get<double>(), kFloatDirTolDeg);
   EXPECT_NEAR(r["map"]["coverage"]["valid_fraction"].get<double>(), 1.0, 1e-12);
+  const json& energy = r["map"]["radiometric"]["energy"];
+  EXPECT_NEAR(energy["ratio"].get<double>(), 1.0, kEnergyRatioTol);
+  EXPECT_NEAR(energy["ratio_rgb"][2].get<double>(), 1.0, kEnergyRatioTol);
+  EXPECT_NEAR(r["map"]["radiometric"]["bright_energy"]["ratio"].get<double>(), 1.0,
+              kEnergyRatioTol);
+  EXPECT_EQ(r["map"]["radiometric"]["bright_energy"]["min_energy_fraction"].get<double>(), 0.01);
   EXPECT_NEAR(r["detection"]["center_error_px"].get<double>(), 0.5, 1e-9);
   EXPECT_NEAR(r["calibration"]["axis_error_deg"].get<double>(), 0.0, 1e-9);
   int w = 0, h = 0, c = 0;
@@ -669,6 +837,7 @@ TEST(RunValidateTest, WritesReportAndHeatMap) {
   const std::string table = ValidationTableFromJson(text);
   EXPECT_NE(table.find("geometric error"), std::string::npos);
   EXPECT_NE(table.find("centre error"), std::string::npos);
+  EXPECT_NE(table.find("bright energy ratio"), std::string::npos);
   std::cout << table;
 }
 

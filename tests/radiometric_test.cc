@@ -57,7 +57,8 @@ struct Measured {
   double rim_band_deg = 0.0;
 };
 
-Measured Measure(const Case& c) {
+// The ball of a case in its HDRI, as a real photo shows it (float, linear).
+synth::Scene SceneFor(const Case& c) {
   const double eps = 1.0 / c.distance_over_radius;
   const double gamma = std::asin(eps);
   const double f = c.image_radius_px / std::tan(gamma);
@@ -80,13 +81,23 @@ Measured Measure(const Case& c) {
   scene.sensor.exposure_times_s = {1.0};
   scene.sensor.bits = 32;  // float, linear
   scene.render.supersample = c.supersample;
+  return scene;
+}
+
+// The default lat-long size of `unwrap`: 2.5 x the ball's image radius.
+LatLongProjection LatLongFor(const Case& c) {
+  const int width = 2 * static_cast<int>(std::lround(1.25 * c.image_radius_px));
+  return LatLongProjection(width, width / 2);
+}
+
+Measured Measure(const Case& c) {
+  const synth::Scene scene = SceneFor(c);
   const synth::RenderResult render = synth::Render(scene);
 
   const Camera camera = synth::MakeCamera(scene);
   const MirrorBall ball = MirrorBall::FromCenter(scene.ball.center_in_cam, 1.0);
-  // The default lat-long size of `unwrap`: 2.5 x the ball's image radius.
-  const int width = 2 * static_cast<int>(std::lround(1.25 * c.image_radius_px));
-  const LatLongProjection latlong(width, width / 2);
+  const LatLongProjection latlong = LatLongFor(c);
+  const int width = latlong.width();
   // The rim band `unwrap` uses for a calibration without uncertainty.
   const RimBandChoice rim = RimBandFromFit(camera, ball, 0.0, 0.0);
   UnwrapOptions options;
@@ -163,6 +174,70 @@ INSTANTIATE_TEST_SUITE_P(DISABLED_FullSetting, RadiometricTest,
                                            Case{"courtyard.exr", 300, 10, 20},
                                            Case{"courtyard.exr", 300, 3, 0}),
                          CaseName);
+
+// Energy: the solid-angle integral of the map's radiance over every direction
+// it holds (A = 1, under-sampled texels included: interpolating between photo
+// pixels moves energy between neighbouring texels but keeps it), against the
+// truth's over the same directions (synth/validate.h).
+struct EnergyCase {
+  Case c;
+  double ratio_tol;  // |energy ratio - 1|, per channel and for the luminance
+};
+
+void PrintTo(const EnergyCase& e, std::ostream* os) { PrintTo(e.c, os); }
+
+std::string EnergyCaseName(const ::testing::TestParamInfo<EnergyCase>& info) {
+  return CaseName({info.param.c, info.index});
+}
+
+class EnergyTest : public ::testing::TestWithParam<EnergyCase> {};
+
+TEST_P(EnergyTest, UnwrappedMapKeepsTheEnergy) {
+  const Case& c = GetParam().c;
+  const synth::Scene scene = SceneFor(c);
+  const synth::RenderResult render = synth::Render(scene);
+  const Camera camera = synth::MakeCamera(scene);
+  const MirrorBall ball = MirrorBall::FromCenter(scene.ball.center_in_cam, 1.0);
+  const LatLongProjection latlong = LatLongFor(c);
+  const RimBandChoice rim = RimBandFromFit(camera, ball, 0.0, 0.0);
+  UnwrapOptions options;
+  options.rim_band_deg = rim.band_deg;
+  const Image map = UnwrapBall(render.radiance, camera, ball, latlong, options);
+  synth::MapValidationOptions v;
+  v.alpha_channel = 3;
+  v.rim_band_deg = rim.band_deg;
+  const synth::MapValidationResult r =
+      synth::ValidateMap(map, MapType::kLatLong, Eigen::Matrix3d::Identity(), scene, v);
+  const synth::EnergyStats& e = r.energy;
+  std::cout << c.env << ": energy ratio " << e.ratio << " (R " << e.ratio_rgb[0] << ", G "
+            << e.ratio_rgb[1] << ", B " << e.ratio_rgb[2] << ") over "
+            << 100.0 * e.solid_angle_sr / (4.0 * M_PI) << " % of the sphere; bright ratio "
+            << r.bright_energy.ratio << " over " << r.bright_energy.pixels << " texels ("
+            << 100.0 * r.bright_energy.truth_energy_fraction
+            << " % of the energy); median luminance ratio " << r.luminance_ratio_median << "\n";
+  EXPECT_GT(e.solid_angle_sr, 0.1 * 4.0 * M_PI);
+  EXPECT_NEAR(e.solid_angle_sr, 4.0 * M_PI * r.compared.sphere_fraction, 1e-9);
+  EXPECT_NEAR(e.ratio, 1.0, GetParam().ratio_tol);
+  for (int k = 0; k < 3; ++k) EXPECT_NEAR(e.ratio_rgb[k], 1.0, GetParam().ratio_tol);
+}
+
+// Tolerances from measurements (ball radius 200 px, lat-long 500 x 250, where
+// the truth's texels hold the file's energy to 0.05 %):
+//  - studio, no point-like source: ratio 1.0014 (R 1.0006, G 1.0022, B 1.0015);
+//  - sunrise: the sun is one texel of the 512 x 256 file holding a fifth of
+//    the compared energy, about 2 px on the photo. The map spreads it (bright
+//    ratio 0.82) and loses 1.7 % of the total: 0.9827 (R 0.9792, G 0.9798,
+//    B 0.9903). The render is converged at 4 x 4 samples (8 x 8: 0.9835;
+//    2 x 2: 0.972), so that is unwrap's resampling of a 2 px peak. A map
+//    clipped at 1000 gives 0.61 (bright ratio 0.09; the median ratio stays
+//    1.0001).
+constexpr double kDiffuseEnergyTol = 0.005;
+constexpr double kPointSunEnergyTol = 0.025;
+INSTANTIATE_TEST_SUITE_P(
+    Hdri, EnergyTest,
+    ::testing::Values(EnergyCase{Case{"sunrise.exr", 200, 10, 0, 4}, kPointSunEnergyTol},
+                      EnergyCase{Case{"studio.exr", 200, 10, 0, 2}, kDiffuseEnergyTol}),
+    EnergyCaseName);
 
 }  // namespace
 }  // namespace mb
