@@ -188,6 +188,30 @@ Calibration CalibrationFromJson(const std::string& text, const std::string& wher
         if (!balls[i].at("photo").is_string()) throw InputError(w + ": 'photo' must be a string");
         b.photo = balls[i].at("photo").get<std::string>();
       }
+      // The fit's quality and uncertainty, as calibrate wrote them: unwrap's
+      // rim band widens where the uncertainty predicts errors (without them
+      // it would be only the --rim-band-deg floor).
+      const json& jb = balls[i];
+      if (jb.contains("off_axis_deg")) b.off_axis_deg = Number(jb, "off_axis_deg", w);
+      if (jb.contains("rms_px")) b.rms_px = Number(jb, "rms_px", w);
+      if (jb.contains("num_edge_points")) {
+        b.num_edge_points = static_cast<int>(Number(jb, "num_edge_points", w));
+      }
+      if (jb.contains("num_inliers"))
+        b.num_inliers = static_cast<int>(Number(jb, "num_inliers", w));
+      if (jb.contains("uncertainty") && jb.at("uncertainty").is_object()) {
+        const json& u = jb.at("uncertainty");
+        const std::string wu = w + ".uncertainty";
+        if (u.contains("axis_deg")) b.axis_sigma_deg = Number(u, "axis_deg", wu);
+        if (u.contains("eps_rel")) b.eps_sigma_rel = Number(u, "eps_rel", wu);
+        if (u.contains("predicted_direction_error_deg")) {
+          b.predicted_direction_error_deg = Number(u, "predicted_direction_error_deg", wu);
+        }
+        if (b.axis_sigma_deg < 0.0 || b.eps_sigma_rel < 0.0 ||
+            b.predicted_direction_error_deg < 0.0) {
+          throw InputError(wu + ": uncertainties cannot be negative");
+        }
+      }
       CheckBall(b, w);
       c.balls.push_back(b);
     }
@@ -211,6 +235,15 @@ Calibration CalibrationFromJson(const std::string& text, const std::string& wher
     const json& m = root.at("model");
     if (m.contains("chosen") && m.at("chosen").is_string()) c.model_chosen = m.at("chosen");
     if (m.contains("reason") && m.at("reason").is_string()) c.model_reason = m.at("reason");
+    if (m.contains("forced") && m.at("forced").is_boolean()) c.model_forced = m.at("forced");
+    if (m.contains("kept_intrinsics_direction_error_deg") &&
+        m.at("kept_intrinsics_direction_error_deg").is_object()) {
+      const json& k = m.at("kept_intrinsics_direction_error_deg");
+      const std::string wk = where + " model.kept_intrinsics_direction_error_deg";
+      if (k.contains("median"))
+        c.kept_intrinsics_direction_error_median_deg = Number(k, "median", wk);
+      if (k.contains("max")) c.kept_intrinsics_direction_error_deg = Number(k, "max", wk);
+    }
   }
   const json& cam = root.at("camera");
   if (cam.contains("fitted") && cam.at("fitted").is_array()) {

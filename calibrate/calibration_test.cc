@@ -25,7 +25,16 @@ Calibration Sample() {
   b.axis_in_cam = Eigen::Vector3d(0.1, -0.05, 1.0).normalized();
   b.eps = 0.05;
   b.radius_mm = 25.0;
+  b.rms_px = 0.31;
+  b.num_edge_points = 812;
+  b.num_inliers = 790;
+  b.axis_sigma_deg = 0.012;
+  b.eps_sigma_rel = 0.0021;
+  b.predicted_direction_error_deg = 0.8;
+  b.off_axis_deg = 6.5;
   c.balls.push_back(b);
+  c.kept_intrinsics_direction_error_median_deg = 0.4;
+  c.kept_intrinsics_direction_error_deg = 1.7;
   return c;
 }
 
@@ -38,6 +47,18 @@ TEST(CalibrationTest, JsonRoundTrip) {
   EXPECT_NEAR((back.balls[0].axis_in_cam - c.balls[0].axis_in_cam).norm(), 0, kJsonRoundTripTol);
   EXPECT_NEAR(back.balls[0].eps, 0.05, kJsonRoundTripTol);
   EXPECT_EQ(back.model_chosen, "known intrinsics");
+  // The fit's quality and uncertainty (unwrap --calib widens its rim band
+  // with them).
+  const BallCalibration& b = back.balls[0];
+  EXPECT_NEAR(b.rms_px, 0.31, kJsonRoundTripTol);
+  EXPECT_EQ(b.num_edge_points, 812);
+  EXPECT_EQ(b.num_inliers, 790);
+  EXPECT_NEAR(b.axis_sigma_deg, 0.012, kJsonRoundTripTol);
+  EXPECT_NEAR(b.eps_sigma_rel, 0.0021, kJsonRoundTripTol);
+  EXPECT_NEAR(b.predicted_direction_error_deg, 0.8, kJsonRoundTripTol);
+  EXPECT_NEAR(b.off_axis_deg, 6.5, kJsonRoundTripTol);
+  EXPECT_NEAR(back.kept_intrinsics_direction_error_median_deg, 0.4, kJsonRoundTripTol);
+  EXPECT_NEAR(back.kept_intrinsics_direction_error_deg, 1.7, kJsonRoundTripTol);
 }
 
 // A written calibration reads back as itself, to the bit: normalising an

@@ -126,6 +126,10 @@ ImageMetadata MetadataFromSpec(const ImageInput& in, const ImageSpec& spec) {
   m.color_space = spec.get_string_attribute("oiio:ColorSpace");
   m.channels = spec.nchannels;
   m.alpha_channel = spec.alpha_channel;
+  if (const OIIO::ParamValue* icc = spec.find_attribute("ICCProfile")) {
+    m.icc_profile = IccProfileDescription(static_cast<const std::uint8_t*>(icc->data()),
+                                          static_cast<std::size_t>(icc->type().size()));
+  }
   const int orientation = spec.get_int_attribute("Orientation", 1);
   m.orientation = orientation >= 1 && orientation <= 8 ? orientation : 1;
   // XMP "True" reaches OIIO's spec as the integer 1. Only for pictures
@@ -203,6 +207,57 @@ void ShowAsOriented(int orientation, TypeDesc type, int channels, int* width, in
   *height = shown_height;
 }
 
+std::uint32_t BigEndian32(const std::uint8_t* p) {
+  return (std::uint32_t(p[0]) << 24) | (std::uint32_t(p[1]) << 16) | (std::uint32_t(p[2]) << 8) |
+         std::uint32_t(p[3]);
+}
+
+}  // namespace
+
+std::string IccProfileDescription(const std::uint8_t* bytes, std::size_t size) {
+  // Header (128 bytes, 'acsp' at 36), tag count, 12-byte tag entries.
+  if (bytes == nullptr || size < 132 || std::memcmp(bytes + 36, "acsp", 4) != 0) return "";
+  const std::uint32_t tags = BigEndian32(bytes + 128);
+  for (std::uint32_t i = 0; i < tags && 132 + 12 * (i + 1) <= size; ++i) {
+    const std::uint8_t* entry = bytes + 132 + 12 * i;
+    if (std::memcmp(entry, "desc", 4) != 0) continue;
+    const std::size_t offset = BigEndian32(entry + 4), length = BigEndian32(entry + 8);
+    if (offset > size || length > size - offset || length < 12) return "";
+    const std::uint8_t* tag = bytes + offset;
+    std::string text;
+    if (std::memcmp(tag, "desc", 4) == 0) {  // v2: ASCII count, then the string
+      const std::size_t count = BigEndian32(tag + 8);
+      for (std::size_t k = 0; k < count && 12 + k < length && tag[12 + k] != 0; ++k) {
+        text += static_cast<char>(tag[12 + k]);
+      }
+    } else if (std::memcmp(tag, "mluc", 4) == 0 && length >= 28) {  // v4: the first record
+      const std::size_t record_length = BigEndian32(tag + 20),
+                        record_offset = BigEndian32(tag + 24);
+      if (record_offset > length || record_length > length - record_offset) return "";
+      for (std::size_t k = 0; k + 1 < record_length; k += 2) {  // UTF-16BE; ASCII kept
+        const std::uint8_t hi = tag[record_offset + k], lo = tag[record_offset + k + 1];
+        text += hi == 0 && lo >= 32 && lo < 127 ? static_cast<char>(lo) : '?';
+      }
+    }
+    return text;
+  }
+  return "";
+}
+
+std::string IccProfileNote(const std::string& path, const ImageMetadata& m) {
+  if (m.icc_profile.empty()) return "";
+  std::string lower = m.icc_profile;
+  for (char& ch : lower) ch = static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));
+  if (lower.find("srgb") != std::string::npos || lower.find("61966") != std::string::npos) {
+    return "";
+  }
+  return path + ": its ICC profile is '" + m.icc_profile +
+         "', not sRGB: its colours are read with sRGB's primaries (hues and saturation in the "
+         "maps are off by the difference; convert it to sRGB first for exact colour)";
+}
+
+namespace {
+
 bool IsTaggedSrgb(const ImageMetadata& m) {
   if (m.is_float_file) return false;
   const std::string& cs = m.color_space;
@@ -238,7 +293,6 @@ void CheckSize(const std::string& path, const ImageSpec& spec, const ReadOptions
 constexpr int kReadBandRows = 64;
 
 // Largest finite half-float value.
-constexpr float kHalfMax = 65504.0f;
 
 // The best rational approximation num / den of x > 0 (continued fractions,
 // both below 2^32), for EXIF RATIONAL values.
@@ -668,6 +722,16 @@ void WriteImage(const std::string& path, const Image& image, const WriteOptions&
     MB_CHECK_EQ(static_cast<int>(options.channel_names.size()), channels);
     spec.channelnames = options.channel_names;
   }
+  if (type == TypeDesc::HALF && !options.float_channels.empty() &&
+      out->supports("channelformats")) {
+    spec.channelformats.assign(channels, TypeDesc::HALF);
+    for (int c = 0; c < channels; ++c) {
+      const auto& f = options.float_channels;
+      if (std::find(f.begin(), f.end(), spec.channelnames[c]) != f.end()) {
+        spec.channelformats[c] = TypeDesc::FLOAT;
+      }
+    }
+  }
   for (int c = 0; c < channels; ++c) {
     if (spec.channelnames[c] == "A" || spec.channelnames[c] == "alpha") spec.alpha_channel = c;
   }
@@ -742,13 +806,24 @@ void WriteImage(const std::string& path, const Image& image, const WriteOptions&
       data = pixels.data();
     }
     if (type == TypeDesc::HALF) {
-      // Beyond the half range a value would be stored as infinity.
+      // Beyond the half range a value would be stored as infinity (the
+      // channels stored as float excepted).
+      std::vector<bool> half(channels, true);
+      for (int c = 0; c < channels && !spec.channelformats.empty(); ++c) {
+        half[c] = spec.channelformats[c] == TypeDesc::HALF;
+      }
       auto outside = [](float v) { return !(std::abs(v) <= kHalfMax); };
-      if (pixels.empty() && std::any_of(image.pixels.begin(), image.pixels.end(), outside)) {
+      const float* values = pixels.empty() ? image.pixels.data() : pixels.data();
+      const std::size_t n = static_cast<std::size_t>(image.width) * image.height * channels;
+      bool any = false;
+      for (std::size_t i = 0; i < n && !any; ++i) any = half[i % channels] && outside(values[i]);
+      if (any && pixels.empty()) {
         pixels.assign(image.pixels.begin(), image.pixels.end());
         data = pixels.data();
       }
-      for (float& v : pixels) {
+      for (std::size_t i = 0; i < pixels.size() && any; ++i) {
+        if (!half[i % channels]) continue;
+        float& v = pixels[i];
         if (std::isnan(v)) v = 0.0f;
         v = std::clamp(v, -kHalfMax, kHalfMax);
       }

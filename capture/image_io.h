@@ -49,6 +49,10 @@ struct ImageMetadata {
   // pixel coordinates (hints, masks, the detected ball) are the ones a
   // person sees; sizes are the shown picture's.
   int orientation = 1;
+  // The description of the file's embedded ICC profile ("sRGB IEC61966-2.1",
+  // "Display P3", ...); empty without one. Pixels are always read as sRGB
+  // primaries (IccProfileNote says when that is not what the file holds).
+  std::string icc_profile;
   // The part of the camera's frame the picture shows, when its XMP says it
   // was cropped (crs:HasCrop, crs:CropLeft/Top/Right/Bottom/Angle, as
   // Lightroom and Camera Raw write them); empty when not cropped or unknown.
@@ -134,6 +138,13 @@ struct IntegerPixels {
 };
 IntegerPixels ReadIntegerPixels(const std::string& path, const ReadOptions& options = {});
 
+// The description in an ICC profile (its 'desc' tag, ICC v2 'desc' or v4
+// 'mluc'), or "" if it has none or the bytes are not a profile.
+std::string IccProfileDescription(const std::uint8_t* bytes, std::size_t size);
+// Empty unless `m` has an ICC profile that is not sRGB (Display P3, Adobe
+// RGB, ...): then a note for the user that its colours are read as sRGB's.
+std::string IccProfileNote(const std::string& path, const ImageMetadata& m);
+
 // Whether the readers take a file with metadata `m` as sRGB-encoded.
 bool IsSrgbEncoded(const ImageMetadata& m, const ReadOptions& options);
 
@@ -144,6 +155,8 @@ enum class EnvmapKind { kNone, kLatLong, kCube };
 enum class PixelFormat { kHalf, kFloat, kUint8, kUint16 };
 
 inline constexpr const char* kDefaultExrCompression = "piz";
+// The largest half float: half EXRs clamp larger values to it.
+inline constexpr float kHalfMax = 65504.0f;
 
 struct WriteOptions {
   // Storage format; integer formats are written sRGB-encoded from linear data
@@ -166,6 +179,9 @@ struct WriteOptions {
   // about 5 times faster than ZIP for a file a few per cent larger
   // (bench/bench_write.cc), and every OpenEXR reader has it.
   std::string compression = kDefaultExrCompression;
+  // Channels (by name) stored as 32-bit float in a half file, whose values
+  // can exceed the half range (a sampling density); OpenEXR only.
+  std::vector<std::string> float_channels;
   // Write only the colour channels (the first 3, or 1 for grey): a preview
   // of a map with alpha or extra channels, without a copy of the image.
   bool colour_only = false;

@@ -316,6 +316,64 @@ TEST_F(ImageIoTest, ACropOfTheCameraFrameIsReadFromTheXmp) {
   }
 }
 
+// A minimal ICC profile: the 128-byte header ('acsp' at 36), one tag entry
+// ('desc'), and the tag: v2 'desc' (ASCII) or v4 'mluc' (UTF-16BE).
+std::vector<std::uint8_t> IccProfile(const std::string& description, bool v4) {
+  std::vector<std::uint8_t> p(144, 0);
+  auto put32 = [&](size_t at, std::uint32_t v) {
+    if (p.size() < at + 4) p.resize(at + 4, 0);
+    for (int k = 0; k < 4; ++k) p[at + k] = static_cast<std::uint8_t>(v >> (24 - 8 * k));
+  };
+  auto put = [&](size_t at, const std::string& text) {
+    if (p.size() < at + text.size()) p.resize(at + text.size(), 0);
+    for (size_t k = 0; k < text.size(); ++k) p[at + k] = static_cast<std::uint8_t>(text[k]);
+  };
+  put(36, "acsp");
+  put32(128, 1);
+  put(132, "desc");
+  put32(136, 144);  // offset of the tag
+  std::vector<std::uint8_t> tag;
+  if (v4) {
+    put(144, "mluc");
+    put32(152, 1);   // records
+    put32(156, 12);  // record size
+    put(160, "enUS");
+    put32(164, static_cast<std::uint32_t>(2 * description.size()));
+    put32(168, 28);  // the string's offset in the tag
+    for (size_t k = 0; k < description.size(); ++k) {
+      put(144 + 28 + 2 * k, std::string(1, '\0') + description[k]);
+    }
+  } else {
+    put(144, "desc");
+    put32(152, static_cast<std::uint32_t>(description.size() + 1));
+    put(156, description);
+    p.push_back(0);
+  }
+  put32(140, static_cast<std::uint32_t>(p.size() - 144));  // the tag's size
+  return p;
+}
+
+TEST_F(ImageIoTest, AnIccProfileThatIsNotSrgbIsNoted) {
+  for (bool v4 : {false, true}) {
+    const std::vector<std::uint8_t> p3 = IccProfile("Display P3", v4);
+    EXPECT_EQ(IccProfileDescription(p3.data(), p3.size()), "Display P3") << v4;
+    const std::vector<std::uint8_t> srgb = IccProfile("sRGB IEC61966-2.1", v4);
+    EXPECT_EQ(IccProfileDescription(srgb.data(), srgb.size()), "sRGB IEC61966-2.1") << v4;
+    // Truncated or not a profile: no description, no crash.
+    for (size_t n = 0; n < p3.size(); ++n) {
+      EXPECT_EQ(IccProfileDescription(p3.data(), n), "") << n;
+    }
+  }
+  ImageMetadata m;
+  EXPECT_EQ(IccProfileNote("a.jpg", m), "");
+  m.icc_profile = "sRGB IEC61966-2.1";
+  EXPECT_EQ(IccProfileNote("a.jpg", m), "");
+  m.icc_profile = "Display P3";
+  const std::string note = IccProfileNote("a.jpg", m);
+  EXPECT_NE(note.find("a.jpg"), std::string::npos) << note;
+  EXPECT_NE(note.find("Display P3"), std::string::npos) << note;
+}
+
 TEST_F(ImageIoTest, MissingEmptyAndTruncatedFilesNameTheFile) {
   auto expect_error = [](const std::string& path, const std::string& what) {
     try {

@@ -44,6 +44,7 @@ void WriteMap(const std::string& path, const Image& map, MapType type,
   }
   w.format = options.format == MapFileFormat::kExrFloat ? PixelFormat::kFloat : PixelFormat::kHalf;
   w.channel_names = options.channel_names;
+  w.float_channels = options.float_channels;
   if (w.channel_names.empty() && map.channels == 4) w.channel_names = {"R", "G", "B", "A"};
   WriteImage(path, map, w);
 }

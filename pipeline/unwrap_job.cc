@@ -127,6 +127,50 @@ json StatsJson(const UnwrapStats& s) {
           {"max_supersample_used", s.max_supersample_used}};
 }
 
+struct ClippedOnBall {
+  std::int64_t pixels = 0;       // with a colour channel at the top code
+  std::int64_t ball_pixels = 0;  // inside the outline
+  double Fraction() const { return ball_pixels > 0 ? double(pixels) / ball_pixels : 0.0; }
+};
+
+// The pixels inside the outline whose value is the file's top code (1 after
+// decoding, for 8- and 16-bit files) in some colour channel.
+ClippedOnBall CountClippedOnBall(const Image& photo, const Ellipse& e) {
+  constexpr float kTop = 1.0f - 1e-6f;
+  ClippedOnBall c;
+  const double a = e.semi_major_px, b = e.semi_minor_px;
+  const double t = e.angle_deg * M_PI / 180.0;
+  const double ct = std::cos(t), st = std::sin(t);
+  const int x0 = std::max(0, static_cast<int>(std::floor(e.center_px.x() - a)));
+  const int x1 = std::min(photo.width - 1, static_cast<int>(std::ceil(e.center_px.x() + a)));
+  const int y0 = std::max(0, static_cast<int>(std::floor(e.center_px.y() - a)));
+  const int y1 = std::min(photo.height - 1, static_cast<int>(std::ceil(e.center_px.y() + a)));
+  const int colour = std::min(photo.channels, 3);
+  for (int y = y0; y <= y1; ++y) {
+    for (int x = x0; x <= x1; ++x) {
+      const double dx = x - e.center_px.x(), dy = y - e.center_px.y();
+      const double u = (ct * dx + st * dy) / a, v = (-st * dx + ct * dy) / b;
+      if (u * u + v * v > 1.0) continue;
+      ++c.ball_pixels;
+      const float* p = photo.pixels.data() + photo.index(x, y);
+      for (int k = 0; k < colour; ++k) {
+        if (p[k] >= kTop) {
+          ++c.pixels;
+          break;
+        }
+      }
+    }
+  }
+  return c;
+}
+
+std::string Percent(double fraction) {
+  std::ostringstream os;
+  os.precision(fraction < 0.001 ? 2 : 3);
+  os << 100.0 * fraction << " %";
+  return os.str();
+}
+
 // How one photo is read: `--response linear` / `srgb` say how an 8- or
 // 16-bit file is encoded (auto: as its metadata says).
 ReadOptions SinglePhotoReadOptions(const UnwrapJobOptions& options) {
@@ -333,6 +377,10 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
   // bracket's reference frame (the merge is on its pixel grid).
   const std::string& photo_path =
       is_bracket ? options.photos[merged->reference_index] : options.photos[0];
+  if (const std::string icc = IccProfileNote(photo_path, photo.metadata);
+      !icc.empty() && !options.quiet) {
+    std::cerr << "mirrorball: warning: " << icc << "\n";
+  }
   ++steps_done;
   Calibration calib;
   std::optional<PhotoCalibration> fitted;
@@ -366,6 +414,19 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
   const double radius_px = ellipse ? ellipse->EquivalentRadius() : 0.5 * photo.image.width;
   if (options.unwrap.mapping == BallMapping::kOrthographic && !ellipse) {
     throw InputError("the orthographic mapping needs a ball whose outline is an ellipse");
+  }
+  // One 8- or 16-bit photo: pixels of the ball at the file's top code are
+  // clipped, and the light there (the sun, lamps) is lower in the maps than in
+  // the scene. Said, so that nobody relights with a sun that lost its energy.
+  ClippedOnBall clipped;
+  if (!is_bracket && !photo.metadata.is_float_file && ellipse) {
+    clipped = CountClippedOnBall(photo.image, *ellipse);
+    if (clipped.pixels > 0 && !options.quiet) {
+      std::cerr << "mirrorball: warning: " << photo_path << ": " << clipped.pixels
+                << " pixels of the ball (" << Percent(clipped.Fraction())
+                << ") are at the file's maximum (clipped): the light there, a sun or a lamp, "
+                   "is lower in the maps than in the scene; a bracket of exposures records it\n";
+    }
   }
 
   int latlong_width = options.latlong_width;
@@ -520,6 +581,15 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
                                       : MirrorBall(ball.axis_in_cam(), 0.0);
   const std::string ext = MapFileExtension(options.format);
 
+  // A bracket's maps are in linear sensor value per second: at its reference
+  // frame's exposure, previews look like that photo (--preview-exposure
+  // adds to it); any real shutter time would leave them white at 0 stops.
+  double preview_stops = options.preview_exposure;
+  if (merged) {
+    const double t = merged->frames[merged->reference_index].exposure_s;
+    if (t > 0.0 && std::isfinite(t)) preview_stops += std::log2(t);
+  }
+
   UnwrapJobResult result;
   // Nothing partial: if anything below throws, the files written so far go.
   // Inside a transaction they are only staged (a previous run's files of the
@@ -547,11 +617,33 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
       throw InputError(path.string() + ": refusing to overwrite the input", kExitOutputError);
     }
     write.channel_names = stats.channel_names;
+    // The density D (photo pixels per steradian, often above 1e5) is stored
+    // as float in a half map; the other channels are clamped to kHalfMax.
+    write.float_channels.clear();
+    std::vector<bool> stored_half(map.channels, true);
+    for (int c = 0; c < map.channels && c < static_cast<int>(stats.channel_names.size()); ++c) {
+      if (stats.channel_names[c] == "D") {
+        write.float_channels.push_back("D");
+        stored_half[c] = false;
+      }
+    }
+    std::int64_t clamped = 0;
+    if (options.format == MapFileFormat::kExrHalf) {
+      for (size_t i = 0; i < map.pixels.size(); ++i) {
+        clamped += stored_half[i % map.channels] && map.pixels[i] > kHalfMax ? 1 : 0;
+      }
+      if (clamped > 0 && !options.quiet) {
+        std::cerr << "mirrorball: warning: " << path.string() << ": " << clamped << " values above "
+                  << kHalfMax
+                  << " (the largest half float) are stored as that: give --format exr-float to "
+                     "keep them\n";
+      }
+    }
     WriteMap(path.string(), map, type, write);
     result.written.push_back(path.string());
     if (options.preview) {
       const fs::path preview = fs::path(options.out_dir) / (stem + "_preview.png");
-      WritePreview(preview.string(), map, options.preview_exposure);
+      WritePreview(preview.string(), map, preview_stops);
       result.written.push_back(preview.string());
     }
     times.Add("write", t);
@@ -559,7 +651,8 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
                     {"projection", MapTypeName(type)},
                     {"width", map.width},
                     {"height", map.height},
-                    {"coverage", StatsJson(stats)}});
+                    {"coverage", StatsJson(stats)},
+                    {"values_clamped_to_half_max", clamped}});
     if (!options.quiet && !progress.enabled()) std::cerr << "wrote " << path.string() << "\n";
   };
   auto unwrap_to = [&](const MapProjection& proj, UnwrapStats* stats) {
@@ -627,6 +720,8 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
       {"decoded_from_srgb",
        !is_bracket && IsSrgbEncoded(photo.metadata, SinglePhotoReadOptions(options))},
       {"exif_orientation", photo.metadata.orientation},
+      {"icc_profile", photo.metadata.icc_profile},
+      {"clipped_on_ball", {{"pixels", clipped.pixels}, {"fraction", clipped.Fraction()}}},
       {"repair",
        {{"nonfinite_pixels_masked", photo.repair.nonfinite_pixels},
         {"transparent_pixels_masked", photo.repair.transparent_pixels},
@@ -685,6 +780,13 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
           "where it hides the outline (mask it with --mask)";
     }
     report["occlusions"] = occlusions;
+  }
+  if (options.preview) {
+    report["previews"] = {
+        {"exposure_stops", preview_stops},
+        {"note", merged ? "the bracket's reference exposure (log2 of its time in s) plus "
+                          "--preview-exposure: the previews look like that photo"
+                        : "--preview-exposure"}};
   }
   report["ball_image"] = {{"equivalent_radius_px", radius_px}};
   if (ellipse) {

@@ -28,7 +28,7 @@ mb_add_test(accuracy_test
 # The main job end to end on small renders.
 mb_add_test(unwrap_job_test
   SRCS unwrap_job_test.cc cli_runner.cc
-  DEPS mb_pipeline mb_synth mb_capture
+  DEPS mb_pipeline mb_synth mb_capture OpenEXR::OpenEXR
   LABELS integration)
 add_dependencies(unwrap_job_test mirrorball)
 
@@ -103,6 +103,6 @@ add_dependencies(cli_calibrate_test mirrorball)
 # The bundled samples do what samples/*/README.md say.
 mb_add_test(samples_test
   SRCS samples_test.cc cli_runner.cc
-  DEPS mb_core nlohmann_json::nlohmann_json
+  DEPS mb_core mb_capture nlohmann_json::nlohmann_json
   LABELS integration)
 add_dependencies(samples_test mirrorball)

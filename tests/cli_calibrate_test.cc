@@ -221,5 +221,39 @@ TEST(CliCalibrateTest, ASingleCalibrationServesAnyPhotoOfTheShoot) {
   EXPECT_EQ(u.exit_status, 0) << u.err;
 }
 
+// unwrap --calib with calibrate's file makes the maps that unwrap makes when
+// it fits the ball itself: the same rim band, whose width comes from the
+// fit's uncertainty (which the file carries), and the same fit in the report.
+TEST(CliCalibrateTest, UnwrapWithACalibrationFileHasTheRimBandOfItsFit) {
+  const std::string dir = FreshTempDir("calib_rim");
+  const std::string photo = RenderBall(dir, "a.exr", 200, 130);
+  const auto c =
+      RunMirrorball({"calibrate", photo, "--focal-px", "400", "--json", dir + "/calib.json"});
+  ASSERT_EQ(c.exit_status, 0) << c.err;
+  const std::vector<std::string> common = {"--latlong", "64", "--no-cube", "--no-preview", "-q"};
+  std::vector<std::string> fit = {"unwrap", photo, "--focal-px", "400", "--out", dir + "/fit"};
+  std::vector<std::string> file = {"unwrap", photo,        "--calib", dir + "/calib.json",
+                                   "--out",  dir + "/file"};
+  fit.insert(fit.end(), common.begin(), common.end());
+  file.insert(file.end(), common.begin(), common.end());
+  ASSERT_EQ(RunMirrorball(fit).exit_status, 0);
+  const auto u = RunMirrorball(file);
+  ASSERT_EQ(u.exit_status, 0) << u.err;
+  const json a = ReadJson(dir + "/fit/report.json");
+  const json b = ReadJson(dir + "/file/report.json");
+  const json& rule_a = a["resampling"]["rim_band_rule"];
+  const json& rule_b = b["resampling"]["rim_band_rule"];
+  EXPECT_GT(rule_a["uncertainty_deg"].get<double>(), 0.0);
+  EXPECT_NEAR(rule_b["uncertainty_deg"].get<double>(), rule_a["uncertainty_deg"].get<double>(),
+              1e-9);
+  EXPECT_NEAR(b["resampling"]["rim_band_deg"].get<double>(),
+              a["resampling"]["rim_band_deg"].get<double>(), 1e-9);
+  const json& ball_a = a["calibration"]["balls"][0];
+  const json& ball_b = b["calibration"]["balls"][0];
+  EXPECT_EQ(ball_b["num_inliers"], ball_a["num_inliers"]);
+  EXPECT_NEAR(ball_b["uncertainty"]["axis_deg"].get<double>(),
+              ball_a["uncertainty"]["axis_deg"].get<double>(), 1e-12);
+}
+
 }  // namespace
 }  // namespace mb

@@ -10,6 +10,7 @@
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
+#include "capture/image_io.h"
 #include "core/error.h"
 #include "tests/cli_runner.h"
 
@@ -95,6 +96,42 @@ TEST(SampleBracketTest, MergesAlignsAndUnwrapsToItsTruth) {
   const double median = val["map"]["radiometric"]["relative_error"]["weighted_median"];
   RecordProperty("weighted_median_relative_error", std::to_string(median));
   EXPECT_LE(median, kSampleMedianRelTol);
+}
+
+// The bracket with real shutter times (1/4096 s to 1/16 s, the EXIF times /
+// 256): its maps are in sensor value per second, 256 times the EXIF run's.
+// The previews start from the reference frame's exposure and look like that
+// photo (at 0 stops they were white: mean code 254 of 255).
+TEST(SampleBracketTest, PreviewsLookLikeTheReferencePhoto) {
+  const std::string out = FreshTempDir("sample_bracket_preview");
+  std::vector<std::string> args = {"unwrap"};
+  for (int i = 0; i < 5; ++i) {
+    args.push_back(kSamples + "/bracket/courtyard_" + std::to_string(i) + ".jpg");
+  }
+  for (const std::string& a :
+       {std::string("--out"), out, std::string("--quiet"), std::string("--no-cube"),
+        std::string("--latlong"), std::string("128"), std::string("--exposures"),
+        std::string("1/4096,1/1024,1/256,1/64,1/16")}) {
+    args.push_back(a);
+  }
+  const auto r = RunMirrorball(args);
+  ASSERT_EQ(r.exit_status, kExitOk) << r.err;
+  const json report = ReadJson(out + "/report.json");
+  EXPECT_NEAR(report["previews"]["exposure_stops"].get<double>(), -8.0, 1e-9);
+  // The preview's mean code, against the reference frame's (the photo it
+  // should look like; the map shows the ball's part of it, so only roughly).
+  auto mean_code = [](const std::string& path) {
+    ReadOptions raw;
+    raw.to_linear = false;
+    const Image img = ReadImage(path, raw).image;
+    double sum = 0.0;
+    for (float v : img.pixels) sum += v;
+    return 255.0 * sum / img.pixels.size();
+  };
+  const double preview = mean_code(out + "/latlong_preview.png");
+  const double photo = mean_code(kSamples + "/bracket/courtyard_2.jpg");
+  EXPECT_GT(preview, 0.5 * photo);
+  EXPECT_LT(preview, std::min(2.0 * photo, 200.0));
 }
 
 }  // namespace

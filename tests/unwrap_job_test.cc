@@ -9,6 +9,9 @@
 #include <fstream>
 #include <set>
 
+#include <OpenEXR/ImfChannelList.h>
+#include <OpenEXR/ImfHeader.h>
+#include <OpenEXR/ImfInputFile.h>
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
@@ -182,6 +185,55 @@ TEST(UnwrapJob, ResponseSaysHowOnePhotoIsEncoded) {
     EXPECT_NE(std::string(e.what()).find("--response srgb"), std::string::npos) << e.what();
   }
   EXPECT_FALSE(fs::exists(o.out_dir));
+}
+
+// An 8-bit photo with the sun clipped: the clipped pixels of the ball are
+// counted (and warned about); the float render has none. The density D is
+// stored as float in the half map (its values exceed the half range on
+// large balls), the other channels as half.
+TEST(UnwrapJob, ClippedBallPixelsAreCountedAndTheDensityIsStoredAsFloat) {
+  const std::string dir = testing::FreshTempDir("unwrap_job_clipped");
+  const Rendered png = RenderPhoto(dir, ".png", 1.0);
+  const Rendered exr = RenderPhoto(dir, ".exr", 1.0);
+  auto run = [&](const Rendered& r, const std::string& out) {
+    UnwrapJobOptions o;
+    o.photos = {r.photo};
+    o.calib_path = r.truth;
+    o.out_dir = dir + "/" + out;
+    o.latlong_width = 64;
+    o.cube = false;
+    o.preview = false;
+    o.quiet = true;
+    o.unwrap.density_channel = true;
+    const UnwrapJobResult result = RunUnwrapJob(o);
+    return json::parse(ReadTextFile(result.report_path));
+  };
+  const json from_png = run(png, "png");
+  const json from_exr = run(exr, "exr");
+  // The rendered photo's pixels at code 255 inside the ball, counted here.
+  const LoadedImage photo = ReadPhoto(png.photo);
+  const double radius = 600.0 * std::tan(std::asin(1.0 / 6.0));
+  std::int64_t expected = 0;
+  for (int y = 0; y < photo.image.height; ++y)
+    for (int x = 0; x < photo.image.width; ++x) {
+      if (std::hypot(x - 119.5, y - 119.5) > radius) continue;
+      bool top = false;
+      for (int c = 0; c < 3; ++c) top = top || photo.image.at(x, y, c) >= 1.0f;
+      expected += top ? 1 : 0;
+    }
+  ASSERT_GT(expected, 0) << "the render's sun should be clipped in 8 bits";
+  // Pixels whose centre is within a pixel of the outline may count or not.
+  const double rim_pixels = 2.0 * M_PI * radius;
+  EXPECT_NEAR(from_png["photo"]["clipped_on_ball"]["pixels"].get<double>(), expected, rim_pixels);
+  EXPECT_GT(from_png["photo"]["clipped_on_ball"]["pixels"].get<int>(), 0);
+  EXPECT_EQ(from_exr["photo"]["clipped_on_ball"]["pixels"].get<int>(), 0);
+
+  Imf::InputFile map((dir + "/exr/latlong.exr").c_str());
+  const Imf::ChannelList& channels = map.header().channels();
+  ASSERT_NE(channels.findChannel("D"), nullptr);
+  EXPECT_EQ(channels.findChannel("D")->type, Imf::FLOAT);
+  EXPECT_EQ(channels.findChannel("R")->type, Imf::HALF);
+  EXPECT_EQ(from_exr["maps"][0]["values_clamped_to_half_max"].get<int>(), 0);
 }
 
 TEST(UnwrapJob, ReflectanceIsDividedOut) {
