@@ -14,6 +14,7 @@ void AddConvertCommand(CLI::App& app) {
   auto opt = std::make_shared<ConvertOptions>();
   auto rotate = std::make_shared<std::vector<double>>();
   auto format = std::make_shared<std::string>("exr");
+  auto quiet = std::make_shared<bool>(false);
   CLI::App* cmd =
       app.add_subcommand("convert", "Lat-long environment -> cube, angular, sphere or lat-long");
   cmd->footer(
@@ -35,8 +36,9 @@ void AddConvertCommand(CLI::App& app) {
   cmd->add_flag("--preview", opt->preview, "Also write an sRGB PNG preview of each map");
   cmd->add_option("--preview-exposure", opt->preview_exposure, "Preview exposure in stops");
   cmd->add_option("--threads", opt->threads, "Worker threads (0 = all cores)");
+  cmd->add_flag("-q,--quiet", *quiet, "No list of the files written on stdout");
   AddReadFlags(cmd, &opt->read);
-  SetAction(cmd, [opt, rotate, format]() {
+  SetAction(cmd, [opt, rotate, format, quiet]() {
     if (!rotate->empty()) {
       opt->rotation = RotationFromYawPitchRoll((*rotate)[0], (*rotate)[1], (*rotate)[2]);
     }
@@ -44,6 +46,7 @@ void AddConvertCommand(CLI::App& app) {
       throw InputError("--format must be exr, exr-float or hdr (got '" + *format + "')");
     }
     const ConvertResult result = RunConvert(*opt);
+    if (*quiet) return;
     for (const std::string& path : result.written) std::cout << "wrote " << path << "\n";
   });
 }

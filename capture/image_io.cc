@@ -85,6 +85,9 @@ std::unique_ptr<ImageInput> OpenInput(const std::string& path, ImageSpec* spec) 
   if (!fs::exists(path, ec)) throw InputError(path + ": no such file");
   if (fs::is_directory(path, ec)) throw InputError(path + ": is a folder, not an image");
   if (fs::file_size(path, ec) == 0) throw InputError(path + ": the file is empty");
+  if (access(path.c_str(), R_OK) != 0 && errno == EACCES) {
+    throw InputError(path + ": cannot read the file: permission denied");
+  }
   if (IsPng(path)) {  // before OpenImageIO opens it: its header reads leak too
     const std::string why = PngChunkError(path);
     if (!why.empty()) throw InputError(path + ": the image data is damaged or truncated: " + why);

@@ -123,6 +123,8 @@ json StatsJson(const UnwrapStats& s) {
           {"rim_band_fraction", s.rim_band_fraction},
           {"blind_cone_fraction", s.blind_cone_fraction},
           {"outside_photo_fraction", s.outside_photo_fraction},
+          {"masked_fraction", s.masked_fraction},
+          {"clipped_fraction", s.clipped_fraction},
           {"rim_band_px", s.rim_band_px},
           {"max_supersample_used", s.max_supersample_used}};
 }
@@ -398,6 +400,17 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
                             options.calibrate);
     calib = fitted->calibration;
     times.Add("detect_and_fit", t);
+    if (!calib.focal_known && !options.quiet) {
+      std::ostringstream os;
+      os << "mirrorball: warning: " << photo_path
+         << ": its focal length is not known (no --focal-px or --focal-mm, none in EXIF) and the "
+            "ball's outline cannot tell it: a "
+         << options.calibrate.intrinsics.assumed_focal_35mm << " mm-equivalent lens ("
+         << std::lround(calib.camera.fx()) << " px) is assumed; directions may be off by about "
+         << std::setprecision(2) << calib.kept_intrinsics_direction_error_median_deg
+         << " deg (median; calibration.model.kept_intrinsics_direction_error_deg)\n";
+      std::cerr << os.str();
+    }
   }
   ++steps_done;
   if (calib.camera.width() != photo.image.width || calib.camera.height() != photo.image.height) {

@@ -1203,6 +1203,25 @@ TEST_F(UnusualInputTest, NonFiniteAndNegativePixelsAreMaskedAndReported) {
   }
 }
 
+// --- A photo the user may not read -----------------------------------------------
+
+TEST_F(UnusualInputTest, AnUnreadablePhotoSaysPermissionDenied) {
+  // Root may read any file: the run is then made as "nobody".
+  RenderBall(dir_ + "/ball.exr");
+  fs::permissions(dir_ + "/ball.exr", fs::perms::none);
+  fs::permissions(dir_, fs::perms::owner_all | fs::perms::group_exec | fs::perms::others_exec);
+  RunOptions nobody;
+  nobody.as_nobody_if_root = true;
+  const RunResult r = RunMirrorball({"detect", dir_ + "/ball.exr"}, nobody);
+  fs::permissions(dir_ + "/ball.exr", fs::perms::owner_read | fs::perms::owner_write);
+  if (r.exit_status == 126 || r.exit_status == 127) {
+    GTEST_SKIP() << "cannot run the binary as nobody here (" << r.exit_status << ")";
+  }
+  EXPECT_EQ(r.exit_status, kExitUsage) << r.err;
+  EXPECT_TRUE(Contains(r.err, dir_ + "/ball.exr: cannot read the file: permission denied"))
+      << r.err;
+}
+
 // --- A disk that fills up half-way -----------------------------------------------
 
 TEST_F(UnusualInputTest, ADiskThatFillsUpAfterTheFirstMapLeavesNothing) {

@@ -44,6 +44,10 @@ pid_t Spawn(const std::vector<std::string>& args, const RunOptions& options,
                          static_cast<rlim_t>(options.file_size_limit_bytes)};
       setrlimit(RLIMIT_FSIZE, &limit);
     }
+    if (options.as_nobody_if_root && geteuid() == 0) {
+      constexpr uid_t kNobody = 65534;
+      if (setgid(kNobody) != 0 || setuid(kNobody) != 0) _exit(126);
+    }
     // The test runner may have blocked or ignored signals; the child starts clean.
     sigset_t none;
     sigemptyset(&none);

@@ -25,6 +25,9 @@ struct RunOptions {
   // The child's RLIMIT_FSIZE in bytes (no file can grow beyond it: a disk
   // that fills up); -1: unchanged.
   long long file_size_limit_bytes = -1;
+  // Run as the user "nobody" (uid and gid 65534) when the tests run as root,
+  // who may read any file: for tests of files the user may not read.
+  bool as_nobody_if_root = false;
 };
 
 // Path of the binary under test (MB_BINARY_DIR/mirrorball).

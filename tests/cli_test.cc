@@ -95,8 +95,9 @@ TEST(CliTest, TheSmallestMapSizes) {
   EXPECT_TRUE(Contains(two.err, "--latlong must be between 4 and")) << two.err;
   EXPECT_FALSE(std::filesystem::exists(dir + "/two"));
   const auto four = RunMirrorball({"convert", env, "--out", dir + "/four", "--latlong", "4",
-                                   "--cube", "2", "--angular", "2", "--spheremap", "2"});
+                                   "--cube", "2", "--angular", "2", "--spheremap", "2", "-q"});
   EXPECT_EQ(four.exit_status, 0) << four.err;
+  EXPECT_EQ(four.out, "");  // -q: no list of the files written
   EXPECT_TRUE(std::filesystem::exists(dir + "/four/latlong.exr"));
 }
 
