@@ -3,6 +3,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <cctype>
 #include <cerrno>
 #include <cmath>
 #include <cstdio>
@@ -153,6 +154,20 @@ ImageMetadata MetadataFromSpec(const ImageInput& in, const ImageSpec& spec) {
       if (crop.IsValid() && !crop.IsWholeFrame()) m.crop = crop;
     }
   }
+  // EXIF's DateTime is when the file was last changed (a raw converter's
+  // export), not taken. An EXR's capDate is no better: OpenImageIO writes
+  // the time of writing there when it is not given, so an EXR's capture time
+  // is its Exif:DateTimeOriginal string (`merge` writes it).
+  for (const char* name : {"Exif:DateTimeOriginal", "Exif:DateTimeDigitized"}) {
+    if (ParseCaptureTime(spec.get_string_attribute(name), &m.capture_time,
+                         &m.capture_utc_offset_s)) {
+      break;
+    }
+  }
+  // OpenEXR's utcOffset is UTC minus local time, in seconds.
+  if (m.file_format == "openexr" && !m.capture_time.empty() && !m.capture_utc_offset_s) {
+    if (const auto utc = FloatAttribute(spec, "utcOffset")) m.capture_utc_offset_s = -*utc;
+  }
   return m;
 }
 
@@ -245,6 +260,60 @@ std::string IccProfileDescription(const std::uint8_t* bytes, std::size_t size) {
     return text;
   }
   return "";
+}
+
+bool ParseCaptureTime(const std::string& text, std::string* local,
+                      std::optional<double>* utc_offset_s) {
+  std::string t = text;
+  while (!t.empty() && (t.back() == ' ' || t.back() == '\0')) t.pop_back();
+  if (t.size() < 19) return false;
+  const auto digits = [&](std::size_t at, std::size_t n, int* value) {
+    *value = 0;
+    for (std::size_t k = at; k < at + n; ++k) {
+      if (k >= t.size() || !std::isdigit(static_cast<unsigned char>(t[k]))) return false;
+      *value = 10 * *value + (t[k] - '0');
+    }
+    return true;
+  };
+  int year, month, day, hour, minute, second;
+  const bool date_sep = (t[4] == ':' && t[7] == ':') || (t[4] == '-' && t[7] == '-');
+  if (!date_sep || (t[10] != ' ' && t[10] != 'T') || t[13] != ':' || t[16] != ':' ||
+      !digits(0, 4, &year) || !digits(5, 2, &month) || !digits(8, 2, &day) ||
+      !digits(11, 2, &hour) || !digits(14, 2, &minute) || !digits(17, 2, &second)) {
+    return false;
+  }
+  if (year < 1 || month < 1 || month > 12 || day < 1 || day > 31 || hour > 23 || minute > 59 ||
+      second > 60) {
+    return false;
+  }
+  std::size_t at = 19;
+  if (at < t.size() && t[at] == '.') {
+    ++at;
+    const std::size_t first = at;
+    while (at < t.size() && std::isdigit(static_cast<unsigned char>(t[at]))) ++at;
+    if (at == first) return false;
+  }
+  std::optional<double> offset;
+  if (at < t.size() && t[at] == 'Z') {
+    offset = 0.0;
+    ++at;
+  } else if (at < t.size() && (t[at] == '+' || t[at] == '-')) {
+    const double sign = t[at] == '-' ? -1.0 : 1.0;
+    int oh, om;
+    const std::size_t minutes_at = at + 3 + (at + 3 < t.size() && t[at + 3] == ':' ? 1 : 0);
+    if (!digits(at + 1, 2, &oh) || !digits(minutes_at, 2, &om) || oh > 14 || om > 59) {
+      return false;
+    }
+    offset = sign * (3600.0 * oh + 60.0 * om);
+    at = minutes_at + 2;
+  }
+  if (at != t.size()) return false;
+  char buffer[24];
+  std::snprintf(buffer, sizeof buffer, "%04d:%02d:%02d %02d:%02d:%02d", year, month, day, hour,
+                minute, second);
+  *local = buffer;
+  *utc_offset_s = offset;
+  return true;
 }
 
 std::string IccProfileNote(const std::string& path, const ImageMetadata& m) {

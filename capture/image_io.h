@@ -57,7 +57,24 @@ struct ImageMetadata {
   // was cropped (crs:HasCrop, crs:CropLeft/Top/Right/Bottom/Angle, as
   // Lightroom and Camera Raw write them); empty when not cropped or unknown.
   std::optional<FrameCrop> crop;
+  // When the picture was taken, local time as "YYYY:MM:DD hh:mm:ss" (EXIF's
+  // DateTimeOriginal, else DateTimeDigitized; not EXIF's DateTime, the time
+  // the file was changed, nor an EXR's capDate, which OpenImageIO sets to
+  // the time of writing), and the local time's offset east of UTC in seconds
+  // when the file says it (+32400 for +09:00; an EXR's utcOffset). Empty /
+  // unset when unknown. The maps carry it as OpenEXR's capDate and utcOffset.
+  std::string capture_time;
+  std::optional<double> capture_utc_offset_s;
 };
+
+// A date-time as EXIF ("2022:06:26 14:17:32"), XMP or ISO 8601
+// ("2022-06-26T14:17:32.13+09:00") write it, as EXIF's "YYYY:MM:DD hh:mm:ss"
+// in *local, and the offset east of UTC in seconds in *utc_offset_s when the
+// text has one ("Z", "+hh:mm", "-hhmm"). Fractions of a second are dropped.
+// False (outputs untouched) for anything else, including EXIF's blank
+// "0000:00:00 00:00:00" and fields out of range.
+bool ParseCaptureTime(const std::string& text, std::string* local,
+                      std::optional<double>* utc_offset_s);
 
 // The default pixel limit of every reader: above any single-shot camera (150
 // MP) and a 16384 x 8192 lat-long (134 MP); reading needs 12 bytes per pixel

@@ -5,6 +5,7 @@
 #include <fstream>
 #include <limits>
 #include <map>
+#include <optional>
 
 #include <OpenEXR/ImfHeader.h>
 #include <OpenEXR/ImfInputFile.h>
@@ -372,6 +373,86 @@ TEST_F(ImageIoTest, AnIccProfileThatIsNotSrgbIsNoted) {
   const std::string note = IccProfileNote("a.jpg", m);
   EXPECT_NE(note.find("a.jpg"), std::string::npos) << note;
   EXPECT_NE(note.find("Display P3"), std::string::npos) << note;
+}
+
+TEST(CaptureTime, ExifXmpAndIsoFormsParseToExifsLocalTimeAndTheOffset) {
+  struct Case {
+    const char* text;
+    const char* local;  // nullptr: refused
+    std::optional<double> offset_s;
+  };
+  const Case cases[] = {
+      {"2022:06:26 14:17:32", "2022:06:26 14:17:32", std::nullopt},
+      {"2022:06:26 14:17:32.131551+09:00", "2022:06:26 14:17:32", 32400.0},
+      {"2022-06-26T14:17:30.407013824+09:00", "2022:06:26 14:17:30", 32400.0},
+      {"2022-06-26T14:17:30Z", "2022:06:26 14:17:30", 0.0},
+      {"1999:12:31 23:59:60-0330", "1999:12:31 23:59:60", -12600.0},
+      {"2022:06:26 14:17:32 ", "2022:06:26 14:17:32", std::nullopt},  // padded
+      {"0000:00:00 00:00:00", nullptr, std::nullopt},                 // EXIF's blank
+      {"    :  :     :  :  ", nullptr, std::nullopt},
+      {"2022:13:26 14:17:32", nullptr, std::nullopt},
+      {"2022:06:26 24:17:32", nullptr, std::nullopt},
+      {"2022:06:26", nullptr, std::nullopt},
+      {"2022:06-26 14:17:32", nullptr, std::nullopt},
+      {"2022:06:26 14:17:32+9", nullptr, std::nullopt},
+      {"2022:06:26 14:17:32+15:00", nullptr, std::nullopt},
+      {"2022:06:26 14:17:32.", nullptr, std::nullopt},
+      {"2022:06:26 14:17:32 PM", nullptr, std::nullopt},
+  };
+  for (const Case& c : cases) {
+    std::string local = "untouched";
+    std::optional<double> offset = -1.0;
+    const bool ok = ParseCaptureTime(c.text, &local, &offset);
+    EXPECT_EQ(ok, c.local != nullptr) << c.text;
+    if (!c.local) {
+      EXPECT_EQ(local, "untouched") << c.text;
+      EXPECT_EQ(offset, -1.0) << c.text;
+      continue;
+    }
+    EXPECT_EQ(local, c.local) << c.text;
+    EXPECT_EQ(offset, c.offset_s) << c.text;
+  }
+}
+
+// A JPEG's EXIF DateTimeOriginal is its capture time; its DateTime (when the
+// file was last changed) is not. An EXR's Exif:DateTimeOriginal and
+// utcOffset are; its capDate alone is not (OIIO puts the time of writing
+// there).
+TEST_F(ImageIoTest, CaptureTimeIsReadFromExifDateTimeOriginal) {
+  WriteOptions jpeg;
+  jpeg.format = PixelFormat::kUint8;
+  jpeg.attributes["Exif:DateTimeOriginal"] = "2021:03:04 05:06:07";
+  jpeg.attributes["DateTime"] = "2023:01:01 00:00:00";
+  WriteImage(Path("taken.jpg"), Gradient(8, 8, 3), jpeg);
+  const ImageMetadata taken = ReadImage(Path("taken.jpg")).metadata;
+  EXPECT_EQ(taken.capture_time, "2021:03:04 05:06:07");
+  EXPECT_FALSE(taken.capture_utc_offset_s.has_value());
+
+  WriteOptions edited = jpeg;
+  edited.attributes.erase("Exif:DateTimeOriginal");
+  WriteImage(Path("edited.jpg"), Gradient(8, 8, 3), edited);
+  EXPECT_EQ(ReadImage(Path("edited.jpg")).metadata.capture_time, "");
+
+  WriteOptions exr;
+  exr.format = PixelFormat::kHalf;
+  exr.attributes["Exif:DateTimeOriginal"] = "2021:03:04 05:06:07";
+  exr.float_attributes["utcOffset"] = 3600.0f;  // UTC - local: one hour west
+  WriteImage(Path("dated.exr"), Gradient(4, 4, 3), exr);
+  const ImageMetadata from_exr = ReadImage(Path("dated.exr")).metadata;
+  EXPECT_EQ(from_exr.capture_time, "2021:03:04 05:06:07");
+  ASSERT_TRUE(from_exr.capture_utc_offset_s.has_value());
+  EXPECT_EQ(*from_exr.capture_utc_offset_s, -3600.0);
+
+  WriteOptions undated;
+  undated.format = PixelFormat::kHalf;
+  undated.attributes["DateTime"] = "2021:03:04 05:06:07";  // capDate only
+  WriteImage(Path("undated.exr"), Gradient(4, 4, 3), undated);
+  {
+    Imf::InputFile file(Path("undated.exr").c_str());
+    ASSERT_TRUE(Imf::hasCapDate(file.header()));
+    EXPECT_EQ(Imf::capDate(file.header()), "2021:03:04 05:06:07");
+  }
+  EXPECT_EQ(ReadImage(Path("undated.exr")).metadata.capture_time, "");
 }
 
 TEST_F(ImageIoTest, MissingEmptyAndTruncatedFilesNameTheFile) {

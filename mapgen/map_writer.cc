@@ -29,6 +29,7 @@ void WriteMap(const std::string& path, const Image& map, MapType type,
               const MapWriteOptions& options) {
   WriteOptions w;
   w.attributes = options.attributes;
+  w.float_attributes = options.float_attributes;
   w.compression = options.compression;
   w.attributes["mirrorball:projection"] = MapTypeName(type);
   w.attributes["mirrorball:version"] = kVersion;

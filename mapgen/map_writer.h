@@ -27,6 +27,7 @@ struct MapWriteOptions {
   std::vector<std::string> channel_names;
   // Extra header attributes (how the map was made).
   std::map<std::string, std::string> attributes;
+  std::map<std::string, float> float_attributes;
   // Channels stored as 32-bit float in a half map (the density D).
   std::vector<std::string> float_channels;
   // OpenEXR compression (capture/image_io.h: ExrCompressionNames()).

@@ -121,6 +121,16 @@ MergedBracket RunMergeJob(const MergeJobOptions& options) {
     if (m.f_number) hdr.float_attributes["FNumber"] = float(*m.f_number);
     if (!m.camera_make.empty()) hdr.attributes["Make"] = m.camera_make;
     if (!m.camera_model.empty()) hdr.attributes["Model"] = m.camera_model;
+    // When it was taken: OpenEXR's capDate and utcOffset (UTC minus local),
+    // and Exif:DateTimeOriginal, which `unwrap` reads back (capDate alone
+    // cannot be told from the time of writing OpenImageIO puts there).
+    if (!m.capture_time.empty()) {
+      hdr.attributes["DateTime"] = m.capture_time;
+      hdr.attributes["Exif:DateTimeOriginal"] = m.capture_time;
+      if (m.capture_utc_offset_s) {
+        hdr.float_attributes["utcOffset"] = static_cast<float>(-*m.capture_utc_offset_s);
+      }
+    }
   }
   WriteImage(options.out_path, merged.radiance, hdr);
 

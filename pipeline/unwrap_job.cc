@@ -587,6 +587,16 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
     write.attributes["mirrorball:source_photo"] = sources;
   }
   write.attributes["mirrorball:reflectance"] = options.reflectance.ToString();
+  // When the photo (a bracket's reference frame) was taken: OpenEXR's
+  // capDate and utcOffset (UTC minus local time). Without it OIIO writes the
+  // time of writing.
+  if (!photo.metadata.capture_time.empty()) {
+    write.attributes["DateTime"] = photo.metadata.capture_time;
+    if (photo.metadata.capture_utc_offset_s) {
+      write.float_attributes["utcOffset"] =
+          static_cast<float>(-*photo.metadata.capture_utc_offset_s);
+    }
+  }
   // The ball whose incidence angles the reflectance correction uses: the
   // mapping's own (eps = 0 for the orthographic mapping).
   const MirrorBall mapping_ball = options.unwrap.mapping == BallMapping::kFiniteDistance
@@ -599,8 +609,8 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
   // adds to it); any real shutter time would leave them white at 0 stops.
   double preview_stops = options.preview_exposure;
   if (merged) {
-    const double t = merged->frames[merged->reference_index].exposure_s;
-    if (t > 0.0 && std::isfinite(t)) preview_stops += std::log2(t);
+    const double exposure = merged->frames[merged->reference_index].exposure_s;
+    if (exposure > 0.0 && std::isfinite(exposure)) preview_stops += std::log2(exposure);
   }
 
   UnwrapJobResult result;
@@ -734,6 +744,11 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
        !is_bracket && IsSrgbEncoded(photo.metadata, SinglePhotoReadOptions(options))},
       {"exif_orientation", photo.metadata.orientation},
       {"icc_profile", photo.metadata.icc_profile},
+      {"capture_time",
+       photo.metadata.capture_time.empty() ? json(nullptr) : json(photo.metadata.capture_time)},
+      {"capture_utc_offset_s", photo.metadata.capture_utc_offset_s
+                                   ? json(*photo.metadata.capture_utc_offset_s)
+                                   : json(nullptr)},
       {"clipped_on_ball", {{"pixels", clipped.pixels}, {"fraction", clipped.Fraction()}}},
       {"repair",
        {{"nonfinite_pixels_masked", photo.repair.nonfinite_pixels},

@@ -12,6 +12,7 @@
 #include <OpenEXR/ImfChannelList.h>
 #include <OpenEXR/ImfHeader.h>
 #include <OpenEXR/ImfInputFile.h>
+#include <OpenEXR/ImfStandardAttributes.h>
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
@@ -234,6 +235,45 @@ TEST(UnwrapJob, ClippedBallPixelsAreCountedAndTheDensityIsStoredAsFloat) {
   EXPECT_EQ(channels.findChannel("D")->type, Imf::FLOAT);
   EXPECT_EQ(channels.findChannel("R")->type, Imf::HALF);
   EXPECT_EQ(from_exr["maps"][0]["values_clamped_to_half_max"].get<int>(), 0);
+}
+
+// The maps say when the photo was taken (OpenEXR capDate and utcOffset, UTC
+// minus local time), from the photo's EXIF DateTimeOriginal, not when they
+// were written; report.json says it too.
+TEST(UnwrapJob, MapsCarryThePhotosCaptureTime) {
+  const std::string dir = testing::FreshTempDir("unwrap_job_capdate");
+  const Rendered r = RenderPhoto(dir, ".exr", 1.0);
+  const LoadedImage rendered = ReadImage(r.photo);
+  WriteOptions dated;
+  dated.format = PixelFormat::kFloat;
+  dated.attributes["Exif:DateTimeOriginal"] = "2022:06:26 14:17:32.131551+09:00";
+  const std::string photo = dir + "/dated.exr";
+  WriteImage(photo, rendered.image, dated);
+  auto run = [&](const std::string& path, const std::string& out) {
+    UnwrapJobOptions o;
+    o.photos = {path};
+    o.calib_path = r.truth;
+    o.out_dir = dir + "/" + out;
+    o.latlong_width = 64;
+    o.cube = false;
+    o.preview = false;
+    o.quiet = true;
+    return json::parse(ReadTextFile(RunUnwrapJob(o).report_path));
+  };
+  const json with = run(photo, "dated");
+  EXPECT_EQ(with["photo"]["capture_time"], "2022:06:26 14:17:32");
+  EXPECT_EQ(with["photo"]["capture_utc_offset_s"], 32400.0);
+  Imf::InputFile map((dir + "/dated/latlong.exr").c_str());
+  const auto* cap = map.header().findTypedAttribute<Imf::StringAttribute>("capDate");
+  ASSERT_NE(cap, nullptr);
+  EXPECT_EQ(cap->value(), "2022:06:26 14:17:32");
+  const auto* utc = map.header().findTypedAttribute<Imf::FloatAttribute>("utcOffset");
+  ASSERT_NE(utc, nullptr);
+  EXPECT_EQ(utc->value(), -32400.0f);
+
+  const json without = run(r.photo, "undated");
+  EXPECT_TRUE(without["photo"]["capture_time"].is_null());
+  EXPECT_TRUE(without["photo"]["capture_utc_offset_s"].is_null());
 }
 
 TEST(UnwrapJob, ReflectanceIsDividedOut) {
