@@ -186,6 +186,62 @@ fs::path MakeTempDir(const fs::path& parent, const std::string& prefix) {
 std::string TempPrefix(const std::string& id) { return "." + id + ".tmp-"; }
 std::string OldPrefix(const std::string& id) { return "." + id + ".old-"; }
 
+// Every input of the manifest's captures (photos, calibrations, masks), as
+// canonical paths.
+std::vector<fs::path> ManifestInputs(const std::vector<BatchCapture>& captures) {
+  std::error_code ec;
+  std::vector<fs::path> inputs;
+  for (const BatchCapture& c : captures) {
+    for (const std::string& p : c.job.photos) inputs.push_back(fs::weakly_canonical(p, ec));
+    if (!c.job.calib_path.empty()) inputs.push_back(fs::weakly_canonical(c.job.calib_path, ec));
+    if (!c.job.mask_path.empty()) inputs.push_back(fs::weakly_canonical(c.job.mask_path, ec));
+  }
+  return inputs;
+}
+
+// Why `dest` (OUT/<id>) must not be replaced, or "" when it may. Publishing
+// replaces the folder as a whole, so it may only hold what batch writes
+// there: the files this capture's job writes, those an earlier run recorded
+// in its batch.json, and batch.json itself (a damaged or interrupted earlier
+// run is redone). Anything else (a user's folder that happens to have the
+// capture's name, photos kept in it, a note added) would be deleted, so the
+// capture fails instead and the folder stays as it is.
+std::string ForeignDestinationError(const fs::path& dest, const UnwrapJobOptions& job,
+                                    const std::vector<fs::path>& inputs) {
+  std::error_code ec;
+  const fs::file_status status = fs::symlink_status(dest, ec);
+  if (!fs::exists(status)) return "";
+  const std::string keep =
+      ": it is left as it is (batch replaces a capture's folder as a whole); move it away or "
+      "choose another --out";
+  if (!fs::is_directory(status)) return dest.string() + " exists and is not a folder" + keep;
+  std::set<std::string> ours = {kBatchFile};
+  UnwrapJobOptions here = job;
+  here.out_dir = dest.string();
+  for (const std::string& p : UnwrapJobOutputs(here)) ours.insert(fs::path(p).filename().string());
+  try {
+    const json record = json::parse(ReadTextFile((dest / kBatchFile).string()));
+    for (const json& o : record.at("outputs")) ours.insert(o.at("file").get<std::string>());
+  } catch (const std::exception&) {
+    // No record, or a damaged one: only the job's own names are known.
+  }
+  const fs::path inside = fs::weakly_canonical(dest, ec);
+  for (const fs::path& input : inputs) {
+    const auto mismatch = std::mismatch(inside.begin(), inside.end(), input.begin(), input.end());
+    if (mismatch.first == inside.end()) {
+      return dest.string() + " holds an input of the manifest (" + input.string() + ")" + keep;
+    }
+  }
+  for (const auto& e : fs::directory_iterator(dest, ec)) {
+    const std::string name = e.path().filename().string();
+    if (!e.is_regular_file(ec) || e.is_symlink(ec) || ours.count(name) == 0) {
+      return dest.string() + " holds '" + name + "', which batch did not write" + keep;
+    }
+  }
+  if (ec) return dest.string() + ": cannot list it: " + ec.message() + keep;
+  return "";
+}
+
 // Moves the finished folder into place. An older folder is moved aside
 // first (a directory can only be renamed onto an empty one) and removed
 // after; in between OUT/<id> is absent, which reads as "not done".
@@ -538,6 +594,7 @@ BatchResult RunBatch(const Manifest& manifest, const std::vector<BatchCapture>& 
   result.threads_per_capture = std::max(1, total_threads / options.jobs);
   result.captures.resize(mine.size());
 
+  const std::vector<fs::path> inputs = ManifestInputs(captures);
   MemoryBudget budget(result.memory_budget_mb);
   Progress progress(options.progress, static_cast<int>(mine.size()));
   std::atomic<size_t> next{0};
@@ -549,6 +606,10 @@ BatchResult RunBatch(const Manifest& manifest, const std::vector<BatchCapture>& 
     fs::path tmp;
     try {
       outcome->hash = CaptureHash(manifest, capture);
+      if (const std::string foreign = ForeignDestinationError(dest, capture.job, inputs);
+          !foreign.empty()) {
+        throw InputError(foreign, kExitOutputError);
+      }
       if (IsComplete(dest, outcome->hash)) {
         outcome->status = CaptureStatus::kSkipped;
       } else {

@@ -541,6 +541,35 @@ TEST_F(BatchTest, FailureInsideTheJobIsRecordedWithItsStatus) {
   EXPECT_FALSE(fs::exists(dir_ / "out/wrong"));
 }
 
+// A capture's folder is replaced as a whole, so a folder of that name that
+// holds anything batch did not write there, or an input of the manifest, is
+// never replaced: the capture fails with an output error and the folder
+// stays. (A damaged earlier output is redone: InterruptedOrDamagedOutputs.)
+TEST_F(BatchTest, FoldersBatchDidNotMakeAndFoldersHoldingInputsAreLeftAlone) {
+  fs::create_directories(dir_ / "out/a");
+  WriteFile(dir_ / "out/a/important.txt", "keep me");
+  // The photos of capture b kept in its own output folder, from an earlier
+  // run (its batch.json is there).
+  ASSERT_EQ(Run("first").done, 4);
+  fs::copy(dir_ / "first/b", dir_ / "out/b", fs::copy_options::recursive);
+  fs::copy_file(dir_ / "b.png", dir_ / "out/b/b.png");
+  fs::copy_file(dir_ / "b.json", dir_ / "out/b/b.json");
+  std::string text = kManifest;
+  text.replace(text.find(R"("photos": "b.png", "calib": "b.json")"), 36,
+               R"("photos": "out/b/b.png", "calib": "out/b/b.json")");
+  WriteFile(manifest_, text);
+  const BatchResult r = Run("out");
+  EXPECT_EQ(Statuses(r), (std::map<std::string, std::string>{
+                             {"a", "failed"}, {"b", "failed"}, {"c", "done"}, {"d", "done"}}));
+  EXPECT_EQ(r.captures[0].exit_status, kExitOutputError);
+  EXPECT_TRUE(Contains(r.captures[0].error, "holds 'important.txt', which batch did not write"))
+      << r.captures[0].error;
+  EXPECT_TRUE(Contains(r.captures[1].error, "holds an input")) << r.captures[1].error;
+  EXPECT_EQ(ReadTextFile((dir_ / "out/a/important.txt").string()), "keep me");
+  EXPECT_TRUE(fs::exists(dir_ / "out/b/b.png"));
+  EXPECT_TRUE(fs::exists(dir_ / "out/b/b.json"));
+}
+
 TEST_F(BatchTest, JobsTwoGivesTheSameBytesAsJobsOne) {
   // With a fifth capture whose ball is detected and fitted (no calibration;
   // it adds overlay.png): detection too must not depend on the threads.
