@@ -48,7 +48,7 @@ void AddBatchCommand(CLI::App& app) {
                   "the container's limit)");
   cmd->add_option("--manifest-format", *manifest_format,
                   "auto (default: from the extension), jsonl or csv");
-  cmd->add_flag("--quiet", *quiet, "No progress and no table; errors only");
+  cmd->add_flag("-q,--quiet", *quiet, "No progress and no table; errors only");
   SetAction(cmd, [=]() {
     if (!ParseShard(*shard, &opt->shard_index, &opt->shard_count)) {
       throw InputError("--shard must be I/N with 0 <= I < N, e.g. 0/4 (got '" + *shard + "')");

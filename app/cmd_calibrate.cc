@@ -26,6 +26,8 @@ void AddCalibrateCommand(CLI::App& app) {
   cmd->add_option("photos", opt->photos, "The photos (one or more, of one camera)")->required();
   cmd->add_option("--json", opt->json_path, "Write the calibration here");
   cmd->add_option("--overlay", opt->overlay_path, "Write a PNG of the fitted outline");
+  cmd->add_flag("-q,--quiet", opt->quiet,
+                "No warnings on stderr (the calibration still goes to stdout)");
   AddCalibrateFlags(cmd, flags.get());
   AddReadFlags(cmd, &opt->read);
   SetAction(cmd, [=]() {

@@ -54,7 +54,9 @@ void AddMergeCommand(CLI::App& app) {
                   "(value is a lower bound), 128 no usable sample");
   cmd->add_option("--json", opt->json_path, "Also write the merge report (JSON)");
   cmd->add_option("--compression", opt->compression, kExrCompressionHelp);
-  SetAction(cmd, [opt, exposures, response, no_align, region]() {
+  auto quiet = std::make_shared<bool>(false);
+  cmd->add_flag("-q,--quiet", *quiet, "No summary on stdout (warnings still go to stderr)");
+  SetAction(cmd, [opt, exposures, response, no_align, region, quiet]() {
     if (!exposures->empty()) opt->bracket.exposures_s = ParseExposures(*exposures);
     if (!ResponseMethodFromName(*response, &opt->bracket.response)) {
       throw InputError("--response must be auto, linear, srgb, debevec or robertson (got '" +
@@ -66,6 +68,7 @@ void AddMergeCommand(CLI::App& app) {
     }
     const MergedBracket m = RunMergeJob(*opt);
     for (const std::string& w : m.warnings) std::cerr << "mirrorball: warning: " << w << "\n";
+    if (*quiet) return;
     std::cout << "merge: " << m.frames.size() << " photo(s), " << m.radiance.width << " x "
               << m.radiance.height << ", response " << m.response_used << ", reference "
               << m.frames[m.reference_index].path << "\n";

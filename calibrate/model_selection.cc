@@ -769,15 +769,22 @@ ModelSelectionResult SelectCameraModel(const IntrinsicsPrior& prior,
     reason << " If the kept values are off by their typical uncertainty (";
     for (size_t i = 0; i < kept.size(); ++i) reason << (i ? ", " : "") << kept[i];
     reason << "), the map's directions move by " << Sig(out.kept_direction_error_median_deg)
-           << " deg (median over the ball), up to " << Sig(out.kept_direction_error_deg)
-           << " deg next to the rim band.";
+           << " deg (median over the ball), up to "
+           << (out.kept_direction_error_deg > 90.0 ? "more than 90 deg (root sum of squares " +
+                                                         Sig(out.kept_direction_error_deg) + ")"
+                                                   : Sig(out.kept_direction_error_deg) + " deg")
+           << " next to the rim band.";
   }
   double worst_fit = 0.0;
   for (const BallFit& b : fit.balls) {
     worst_fit = std::max(worst_fit, b.predicted_direction_error_deg);
   }
-  reason << " The fit's own uncertainty moves the map's directions by up to " << Sig(worst_fit)
-         << " deg (1 sigma, at worst next to the " << Sig(options.fit.rim_band_deg)
+  // Both are linearised: beyond a right angle they only say that the data do
+  // not determine the directions there.
+  reason << " The fit's own uncertainty moves the map's directions by up to "
+         << (worst_fit > 90.0 ? "more than 90 deg (linearised: " + Sig(worst_fit) + ")"
+                              : Sig(worst_fit) + " deg")
+         << " (1 sigma, at worst next to the " << Sig(options.fit.rim_band_deg)
          << "-degree rim band).";
   out.ok = true;
   out.chosen = fit.free.Name();

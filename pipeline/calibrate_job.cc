@@ -2,6 +2,7 @@
 
 #include <cmath>
 #include <filesystem>
+#include <iomanip>
 #include <iostream>
 #include <set>
 #include <sstream>
@@ -201,6 +202,20 @@ PhotoCalibration CalibratePhoto(const Image& photo, const std::string& photo_nam
   return out;
 }
 
+std::string AssumedFocalWarning(const std::string& what, const Calibration& calib,
+                                const CalibrateOptions& options) {
+  if (calib.focal_known) return "";
+  std::ostringstream os;
+  os << "mirrorball: warning: " << what
+     << ": the focal length is not known (no --focal-px or --focal-mm, none in EXIF) and the "
+        "ball's outline cannot tell it: a "
+     << options.intrinsics.assumed_focal_35mm << " mm-equivalent lens ("
+     << std::lround(calib.camera.fx()) << " px) is assumed; directions may be off by about "
+     << std::setprecision(2) << calib.kept_intrinsics_direction_error_median_deg
+     << " deg (median; calibration.model.kept_intrinsics_direction_error_deg)\n";
+  return os.str();
+}
+
 std::string RunCalibrateJob(const CalibrateJobOptions& options) {
   const std::string error = options.ValidationError();
   if (!error.empty()) throw InputError(error);
@@ -214,7 +229,9 @@ std::string RunCalibrateJob(const CalibrateJobOptions& options) {
   for (const std::string& path : options.photos) {
     loaded.push_back(ReadPhoto(path, options.read));
     const std::string repaired = loaded.back().repair.Summary(path);
-    if (!repaired.empty()) std::cerr << "mirrorball: warning: " << repaired << "\n";
+    if (!repaired.empty() && !options.quiet) {
+      std::cerr << "mirrorball: warning: " << repaired << "\n";
+    }
   }
   std::vector<CalibrationPhoto> photos;
   for (size_t i = 0; i < loaded.size(); ++i) {
@@ -227,6 +244,12 @@ std::string RunCalibrateJob(const CalibrateJobOptions& options) {
     photos.push_back(p);
   }
   const MultiPhotoCalibration result = CalibratePhotos(photos, options.calibrate);
+  if (!options.quiet) {
+    std::cerr << AssumedFocalWarning(options.photos.size() == 1
+                                         ? options.photos[0]
+                                         : std::to_string(options.photos.size()) + " photos",
+                                     result.calibration, options.calibrate);
+  }
   const std::string json = CalibrationToJson(result.calibration);
   if (!options.overlay_path.empty()) {
     for (size_t i = 0; i < photos.size(); ++i) {

@@ -67,6 +67,13 @@ MultiPhotoCalibration CalibratePhotos(const std::vector<CalibrationPhoto>& photo
 PhotoCalibration CalibratePhoto(const Image& photo_linear, const std::string& photo_name,
                                 const ExifFocal& exif, const CalibrateOptions& options);
 
+// The warning (one line, "mirrorball: warning: ...\n") for a calibration
+// whose focal length is not known (no --focal-px or --focal-mm, none in EXIF)
+// and that the outlines could not tell, so the default lens was assumed; ""
+// when the focal length is known. `what` names the photo(s).
+std::string AssumedFocalWarning(const std::string& what, const Calibration& calib,
+                                const CalibrateOptions& options);
+
 struct CalibrateJobOptions {
   std::vector<std::string> photos;
   CalibrateOptions calibrate;
@@ -74,7 +81,8 @@ struct CalibrateJobOptions {
   // Optional PNG of the detection: for several photos, one per photo with
   // "_<i>" before the extension (fit.png -> fit_0.png, fit_1.png, ...).
   std::string overlay_path;
-  ReadOptions read;  // pixel limit of the photos
+  ReadOptions read;    // pixel limit of the photos
+  bool quiet = false;  // no warnings on stderr (errors still throw)
   std::string ValidationError() const;
 };
 

@@ -400,17 +400,7 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
                             options.calibrate);
     calib = fitted->calibration;
     times.Add("detect_and_fit", t);
-    if (!calib.focal_known && !options.quiet) {
-      std::ostringstream os;
-      os << "mirrorball: warning: " << photo_path
-         << ": its focal length is not known (no --focal-px or --focal-mm, none in EXIF) and the "
-            "ball's outline cannot tell it: a "
-         << options.calibrate.intrinsics.assumed_focal_35mm << " mm-equivalent lens ("
-         << std::lround(calib.camera.fx()) << " px) is assumed; directions may be off by about "
-         << std::setprecision(2) << calib.kept_intrinsics_direction_error_median_deg
-         << " deg (median; calibration.model.kept_intrinsics_direction_error_deg)\n";
-      std::cerr << os.str();
-    }
+    if (!options.quiet) std::cerr << AssumedFocalWarning(photo_path, calib, options.calibrate);
   }
   ++steps_done;
   if (calib.camera.width() != photo.image.width || calib.camera.height() != photo.image.height) {

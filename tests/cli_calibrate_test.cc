@@ -177,6 +177,28 @@ TEST(CliCalibrateTest, SeveralPhotosShareTheCamera) {
   EXPECT_EQ(json::parse(r.out), calib);
 }
 
+// A focal length nobody gave, that EXIF does not hold and the outlines cannot
+// tell is assumed: calibrate says so on stderr, as unwrap does (-q: not).
+TEST(CliCalibrateTest, AnAssumedFocalLengthIsWarnedAbout) {
+  const std::string dir = FreshTempDir("t");
+  // Centred: the outline is a circle whatever the focal length.
+  const std::string a = RenderBall(dir, "centre.exr", 159.5, 119.5);
+  const auto assumed = RunMirrorball({"calibrate", a});
+  ASSERT_EQ(assumed.exit_status, 0) << assumed.err;
+  const json calib = json::parse(assumed.out);
+  ASSERT_FALSE(calib["camera"]["focal_known"].get<bool>()) << assumed.out;
+  EXPECT_TRUE(Contains(assumed.err, "warning: " + a + ": the focal length is not known"))
+      << assumed.err;
+  EXPECT_TRUE(Contains(assumed.err, "mm-equivalent lens")) << assumed.err;
+  const auto quiet = RunMirrorball({"calibrate", a, "-q"});
+  ASSERT_EQ(quiet.exit_status, 0) << quiet.err;
+  EXPECT_EQ(quiet.err, "");
+  EXPECT_EQ(json::parse(quiet.out), calib);
+  const auto given = RunMirrorball({"calibrate", a, "--focal-px", "400"});
+  ASSERT_EQ(given.exit_status, 0) << given.err;
+  EXPECT_FALSE(Contains(given.err, "warning")) << given.err;
+}
+
 TEST(CliCalibrateTest, UnwrapFindsEachPhotosBallInACalibrationOfSeveralPhotos) {
   const std::string dir = FreshTempDir("t");
   CalibrateJobOptions job;
