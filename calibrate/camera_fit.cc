@@ -29,6 +29,9 @@ constexpr double kRadToDeg = 180.0 / M_PI;
 // far below any real parameter's information, so it only bounds the variance
 // of directions the data do not determine (at ~1e6 times the residual scale).
 constexpr double kRidge = 1e-12;
+// Arcs of each outline whose edge errors may be correlated (the clusters of
+// the sandwich covariance): 16 arcs of 22.5 degrees.
+constexpr int kUncertaintyArcs = 16;
 // Disc sampled for direction errors: rings x azimuths.
 constexpr int kRings = 6;
 constexpr int kAzimuths = 12;
@@ -589,7 +592,7 @@ CameraFitResult Run(const Camera& start, const FreeIntrinsics& free,
   // (J^T J)^-1 and the covariance.
   const Eigen::MatrixXd normal_inv =
       scale.asDiagonal() * ldlt.solve(Eigen::MatrixXd::Identity(p, p)) * scale.asDiagonal();
-  const Eigen::MatrixXd cov = variance * normal_inv;
+  Eigen::MatrixXd cov = variance * normal_inv;
   if (!cov.allFinite()) return result;
   result.covariance_ok = true;
 
@@ -609,6 +612,61 @@ CameraFitResult Run(const Camera& start, const FreeIntrinsics& free,
       if (cols[c2] < kNumFitIntrinsics) result.correlation(k, cols[c2]) = rho;
     }
     result.max_abs_correlation[k] = worst;
+  }
+  // The balls' uncertainties (what the rim band and the predicted direction
+  // error come from). Edge errors are not independent from point to point:
+  // what the rim reflects (a bright band, a window, a dark doorway) biases
+  // the edge over whole arcs, which the residuals' variance over independent
+  // points understates by up to the square root of the points per arc. The
+  // cluster-robust (sandwich) covariance over arcs of each outline sees that;
+  // each parameter's sigma is the larger of the two, with the independent
+  // model's correlations (a covariance still: D R D). Only at a solution (the
+  // sandwich assumes the scores sum to zero), and not for the intrinsics'
+  // sigmas above, which say whether the data determine them.
+  if (solve) {
+    std::vector<int> cluster(n);
+    int row = 0, k = 0;
+    for (int b = 0; b < num_balls; ++b) {
+      const BallFit& ball = result.balls[b];
+      Eigen::Vector2d centre = Eigen::Vector2d::Zero();
+      for (const Eigen::Vector2d& px : edges[b])
+        centre += px / static_cast<double>(edges[b].size());
+      for (size_t i = 0; i < edges[b].size(); ++i, ++row) {
+        if (!ball.inlier[i]) continue;
+        const Eigen::Vector2d d = edges[b][i] - centre;
+        const double turn = (std::atan2(d.y(), d.x()) + M_PI) / (2.0 * M_PI);
+        const int arc = std::min(kUncertaintyArcs - 1, static_cast<int>(turn * kUncertaintyArcs));
+        cluster[k++] = b * kUncertaintyArcs + arc;
+      }
+    }
+    std::vector<Eigen::VectorXd> score(static_cast<size_t>(num_balls) * kUncertaintyArcs,
+                                       Eigen::VectorXd::Zero(p));
+    std::vector<bool> used(score.size(), false);
+    for (int i = 0; i < n; ++i) {
+      score[cluster[i]] += jf.row(i).transpose() * res(inlier_rows[i]);
+      used[cluster[i]] = true;
+    }
+    const int groups = static_cast<int>(std::count(used.begin(), used.end(), true));
+    if (groups > p) {
+      Eigen::MatrixXd meat = Eigen::MatrixXd::Zero(p, p);
+      for (size_t g = 0; g < score.size(); ++g) {
+        if (used[g]) meat += score[g] * score[g].transpose();
+      }
+      // The usual small-sample factor G / (G - 1) * (n - 1) / (n - p).
+      const double factor = groups / (groups - 1.0) * (n - 1.0) / (n - p);
+      const Eigen::MatrixXd robust = factor * normal_inv * meat * normal_inv;
+      if (robust.allFinite()) {
+        Eigen::VectorXd sd(p);
+        for (int c = 0; c < p; ++c) {
+          const double independent = std::max(cov(c, c), 0.0);
+          const double clustered = std::max(robust(c, c), 0.0);
+          sd(c) =
+              independent > 0.0 ? std::sqrt(std::max(independent, clustered) / independent) : 1.0;
+          result.arc_correlation_inflation = std::max(result.arc_correlation_inflation, sd(c));
+        }
+        cov = sd.asDiagonal() * cov * sd.asDiagonal();
+      }
+    }
   }
   // Per ball: cone sigmas and predicted direction error, by propagating the
   // covariance of the free intrinsics and the ball's 3 parameters through

@@ -137,6 +137,11 @@ struct CameraFitResult {
   // The residuals' standard deviation that scales the covariance (px; the
   // inliers' RMS corrected for the parameters fitted).
   double residual_sigma_px = 0.0;
+  // How much more (at most, over the fitted parameters) the arcs' correlated
+  // edge errors make a standard deviation than independent errors would (1:
+  // the residuals look independent along the outline). Applied to the balls'
+  // sigmas and predicted direction errors, not to `sigma` below.
+  double arc_correlation_inflation = 1.0;
   // One-sigma uncertainty of each intrinsic (kFocal in px of fx, kCx, kCy in
   // px, kK1, kK2 unitless); 0 for an intrinsic that was not fitted. Huge
   // (not infinite) when the data do not determine it.

@@ -1,6 +1,7 @@
 #include "calibrate/camera_fit.h"
 
 #include <cmath>
+#include <iostream>
 #include <random>
 
 #include <gtest/gtest.h>
@@ -111,6 +112,54 @@ TEST(CameraFitTest, OneOffAxisBallDeterminesTheFocalLength) {
   EXPECT_NEAR(fit.balls[0].rms_px, 0.1, 0.02);
   // The wrong focal length is visible in the residuals of the fixed fit.
   EXPECT_GT(fixed.balls[0].rms_px, 2.0 * fit.balls[0].rms_px);
+}
+
+// What the rim reflects biases the edge over whole arcs of the outline (a
+// bright window, a dark doorway): errors correlated along it, which the
+// residuals' variance over independent points understates by about the
+// square root of the points per arc. The balls' sigmas must cover the error
+// such a bias causes; with independent noise alone they stay about the
+// least-squares ones.
+TEST(CameraFitTest, SigmasCoverAnEdgeBiasOverAnArcOfTheOutline) {
+  const Camera camera(1600, 1200, 1500, 1500, 799.5, 599.5);
+  const MirrorBall ball = BallAt(10.0, 30.0, 0.1);
+  constexpr int kPoints = 1500;
+  const std::vector<Eigen::Vector2d> noisy = OutlinePixels(camera, ball, kPoints, 360, 0.05, 7);
+  // A bias of up to 1.5 px inwards over a 70-degree arc, smooth (a raised
+  // cosine), as a strong reflection edge next to the rim gives.
+  Eigen::Vector2d centre;
+  ASSERT_TRUE(camera.PixelFromRay(ball.axis_in_cam(), &centre));
+  std::vector<Eigen::Vector2d> biased = noisy;
+  constexpr double kArcDeg = 70.0, kBiasPx = 1.5;
+  for (int i = 0; i < kPoints; ++i) {
+    const double phi_deg = 360.0 * (i + 0.5) / kPoints;
+    if (phi_deg > kArcDeg) continue;
+    const double w = 0.5 - 0.5 * std::cos(2.0 * M_PI * phi_deg / kArcDeg);
+    biased[i] -= kBiasPx * w * (biased[i] - centre).normalized();
+  }
+  const CameraFitResult independent = FitCameraAndBalls(camera, {}, {noisy}, {});
+  const CameraFitResult correlated = FitCameraAndBalls(camera, {}, {biased}, {});
+  ASSERT_TRUE(independent.converged && correlated.converged) << correlated.message;
+  ASSERT_TRUE(independent.covariance_ok && correlated.covariance_ok);
+  // Independent noise: the clustered sigma is a noisy estimate of the same
+  // thing (16 arcs), so it may exceed the least-squares one a little.
+  constexpr double kIndependentInflationMax = 1.6;
+  EXPECT_LT(independent.arc_correlation_inflation, kIndependentInflationMax);
+  const BallFit& b = correlated.balls[0];
+  const double axis_error = AngleDeg(b.cone.axis_in_cam, ball.axis_in_cam());
+  const double eps_error = std::abs(b.cone.eps / ball.eps() - 1.0);
+  std::cout << "arc bias: axis error " << axis_error << " deg (sigma " << b.axis_sigma_deg
+            << "), eps error " << eps_error << " (sigma " << b.eps_sigma_rel << "), inflation "
+            << correlated.arc_correlation_inflation << "\n";
+  // The error is well above what independent errors of this RMS would give.
+  EXPECT_GT(correlated.arc_correlation_inflation, 3.0);
+  // Within 4 sigma. The sandwich estimates the spread of arc biases from 16
+  // arcs, of which one is biased here: the error is one draw (measured: 3.0
+  // sigma for the axis, 2.4 for eps; with the least-squares sigmas alone, 23
+  // and 17 sigma).
+  constexpr double kCoverSigmas = 4.0;
+  EXPECT_LT(axis_error, kCoverSigmas * b.axis_sigma_deg);
+  EXPECT_LT(eps_error, kCoverSigmas * b.eps_sigma_rel);
 }
 
 TEST(CameraFitTest, ACentredBallDoesNotDetermineTheFocalLength) {

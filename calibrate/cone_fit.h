@@ -14,9 +14,12 @@
 // length. Loss: Cauchy with the given scale.
 //
 // Uncertainties come from the Gauss-Newton covariance at the solution, scaled
-// by the residuals' variance (the loss's inliers), and are turned into the
-// predicted direction error of the map: the largest one-sigma change of the
-// direction a photo pixel of the disc shows (outside the rim band).
+// by the residuals' variance (the loss's inliers), each sigma raised to the
+// cluster-robust one over arcs of the outline where that is larger (edge
+// errors correlated along the rim; calibrate/camera_fit.cc), and are turned
+// into the predicted direction error of the map: the largest one-sigma
+// change of the direction a photo pixel of the disc shows (outside the rim
+// band).
 //
 // This is the one-ball, fixed-intrinsics case of calibrate/camera_fit.h
 // (FitCameraAndBalls), which also fits the camera and several balls.
