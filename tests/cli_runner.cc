@@ -1,11 +1,13 @@
 #include "tests/cli_runner.h"
 
 #include <fcntl.h>
+#include <poll.h>
 #include <signal.h>
 #include <sys/resource.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <cerrno>
 #include <cstdlib>
 #include <cstring>
 #include <filesystem>
@@ -27,13 +29,23 @@ std::string Slurp(const std::string& path) {
   return os.str();
 }
 
-pid_t Spawn(const std::vector<std::string>& args, const RunOptions& options,
-            const std::string& dir) {
+// Starts the binary with stdout and stderr going to files in `dir`, or, with
+// `pipes` (two pipe pairs, {read, write} each), to the pipes' write ends: a
+// file size limit (RLIMIT_FSIZE) applies to every regular file the process
+// writes, its captured stderr too, but not to pipes.
+pid_t Spawn(const std::vector<std::string>& args, const RunOptions& options, const std::string& dir,
+            const int (*pipes)[2] = nullptr) {
   const std::string out_path = dir + "/stdout", err_path = dir + "/stderr";
   const pid_t pid = fork();
   if (pid == 0) {
-    const int out_fd = open(out_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-    const int err_fd = open(err_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    const int out_fd =
+        pipes ? pipes[0][1] : open(out_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    const int err_fd =
+        pipes ? pipes[1][1] : open(err_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    if (pipes) {
+      close(pipes[0][0]);
+      close(pipes[1][0]);
+    }
     const int null_fd = open("/dev/null", O_RDONLY);
     dup2(out_fd, 1);
     dup2(err_fd, 2);
@@ -82,10 +94,42 @@ RunResult Collect(int status, const std::string& dir) {
 
 RunResult RunMirrorball(const std::vector<std::string>& args, const RunOptions& options) {
   const std::string dir = FreshTempDir("run_capture");
-  const pid_t pid = Spawn(args, options, dir);
+  int pipes[2][2];
+  if (pipe(pipes[0]) != 0 || pipe(pipes[1]) != 0) {
+    ADD_FAILURE() << "pipe: " << std::strerror(errno);
+    return {};
+  }
+  const pid_t pid = Spawn(args, options, dir, pipes);
+  close(pipes[0][1]);
+  close(pipes[1][1]);
+  // Both streams drained as they come (a full pipe would stall the child).
+  std::string captured[2];
+  pollfd fds[2] = {{pipes[0][0], POLLIN, 0}, {pipes[1][0], POLLIN, 0}};
+  int open_streams = 2;
+  char buffer[65536];
+  while (open_streams > 0) {
+    if (poll(fds, 2, -1) < 0) {
+      if (errno == EINTR) continue;
+      break;
+    }
+    for (int k = 0; k < 2; ++k) {
+      if (fds[k].fd < 0 || fds[k].revents == 0) continue;
+      const ssize_t n = read(fds[k].fd, buffer, sizeof buffer);
+      if (n > 0) {
+        captured[k].append(buffer, static_cast<size_t>(n));
+      } else if (n == 0 || errno != EINTR) {
+        close(fds[k].fd);
+        fds[k].fd = -1;
+        --open_streams;
+      }
+    }
+  }
   int status = 0;
   waitpid(pid, &status, 0);
-  return Collect(status, dir);
+  RunResult result = Collect(status, dir);
+  result.out = captured[0];
+  result.err = captured[1];
+  return result;
 }
 
 RunningMirrorball::RunningMirrorball(const std::vector<std::string>& args,
