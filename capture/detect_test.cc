@@ -515,6 +515,49 @@ TEST(DetectBallsTest, EnvironmentBehindTheBall) {
   EXPECT_LE(e.axes, kLowContrastRimTolPx);
 }
 
+// A noise-free float render (no sensor noise, no quantisation), as a
+// renderer writes it: `env` reflected and seen around the ball, the ball
+// centred at (0.5, -0.3, 10) in front of a 1500 px lens, radius 151 px.
+synth::Scene NoiseFreeScene(synth::EnvSource env) {
+  synth::Scene s;
+  s.image.width_px = s.image.height_px = 480;
+  s.camera.fx_px = s.camera.fy_px = 900.0;
+  s.camera.cx_px = s.camera.cy_px = 239.5;
+  s.ball.center_in_cam = Eigen::Vector3d(0.5, -0.3, 6.0);
+  s.env.source = env;
+  s.background.kind = synth::BackgroundKind::kEnv;
+  s.render.supersample = 2;
+  return s;
+}
+
+TEST(DetectBallsTest, NoiseFreeFloatRenderIsFound) {
+  // The noise estimate of such a render is its float rounding (4e-8); the
+  // levels' edge thresholds, multiples of it, fell to nothing, the tail of
+  // the derivative filter beside the rim counted as an edge and the
+  // consensus took a ring 9 px outside the ball: no ball. The levels are
+  // now taken to be no cleaner than one 8-bit code (kMinLevelNoise).
+  // Measured: direction 0.01 px (centre) and 0.02 px (axes); sky 0.04 and
+  // 0.02 px.
+  for (synth::EnvSource env : {synth::EnvSource::kDirection, synth::EnvSource::kSky}) {
+    SCOPED_TRACE(static_cast<int>(env));
+    const synth::Scene s = NoiseFreeScene(env);
+    const Ellipse truth = TruthEllipse(s);
+    ASSERT_GT(truth.semi_minor_px, 140.0);
+    synth::RenderOptions ro;
+    ro.threads = 2;
+    const Image photo = synth::Render(s, ro).linear_frames[0];
+    const DetectResult r = DetectBalls(photo);
+    ASSERT_GE(r.balls.size(), 1u);
+    EXPECT_LT(r.noise_sigma, 1e-5);  // 4e-8 (direction) and 6e-6 (sky)
+    const Errors e = Compare(r.balls[0], truth);
+    const std::string which = std::to_string(static_cast<int>(env));
+    RecordProperty("center_err_px_" + which, std::to_string(e.center));
+    RecordProperty("axes_err_px_" + which, std::to_string(e.axes));
+    EXPECT_LE(e.center, kPartialOutlineTolPx);
+    EXPECT_LE(e.axes, kPartialOutlineTolPx);
+  }
+}
+
 // A ball four radii from a 40-degree camera, the environment behind it,
 // exposed for a median luminance of 0.18 as a camera would meter it; the
 // photo `width` px wide (4:3), the ball's radius 0.354 of that.
