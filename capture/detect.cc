@@ -52,17 +52,19 @@ constexpr double kFinerLevelMaxRadius = 10.5;
 constexpr double kMinEdgeGradient = 0.01;
 constexpr double kEdgeGradientSnr = 4.0;
 // The least noise assumed of a pyramid level (encoded values, white = 1):
-// the rounding noise q / sqrt(12) of one 8-bit code, q = 1/255. The levels'
-// edge thresholds are multiples of their noise; on a noise-free photo (a
-// float render: 4e-8, a clean 8-bit render: 0) they fell to nothing and
-// every ripple of a smooth background (beside a rim, the tail of the
-// derivative filter: 1e-4 of the rim's strength) counted as an edge. The
-// consensus then took such a ring 9 px outside the ball for its outline. A
-// step below one 8-bit code is no edge a photo shows, and the candidate
-// voting already asks for 0.01 per px (kMinEdgeGradient). The passes on the
-// photo's own pixels keep the estimate: their edges are also judged against
-// the others' strength (kRelativeStrength, kOutermostEdgeFraction).
-constexpr double kMinLevelNoise = 1.0 / (255.0 * 3.4641016151377544);  // 1 / (255 sqrt(12))
+// the rounding noise q / sqrt(12) of a half float at white, q = 2^-11 (half
+// is what most renderers write). The levels' edge thresholds are multiples
+// of their noise; on a noise-free photo (a float render: 4e-8, a clean 8-bit
+// render: 0) they fell to nothing and every ripple of a smooth background
+// (beside a rim, the tail of the derivative filter: 1e-4 of the rim's
+// strength) counted as an edge. The consensus then took such a ring 9 px
+// outside the ball for its outline. Measured: a floor of 1e-5 still misses
+// the ball, 5e-5 finds it; one 8-bit code's rounding (1.1e-3) also finds it
+// but moves outlines on renders with the environment behind the ball. The
+// passes on the photo's own pixels keep the estimate: their edges are also
+// judged against the others' strength (kRelativeStrength,
+// kOutermostEdgeFraction).
+constexpr double kMinLevelNoise = 1.0 / (2048.0 * 3.4641016151377544);  // 2^-11 / sqrt(12)
 // An edge peak along a normal must exceed the derivative noise by this factor...
 constexpr double kEdgeSnr = 4.0;
 // ... and this fraction of the median peak strength of its pass (which drops

@@ -535,7 +535,7 @@ TEST(DetectBallsTest, NoiseFreeFloatRenderIsFound) {
   // levels' edge thresholds, multiples of it, fell to nothing, the tail of
   // the derivative filter beside the rim counted as an edge and the
   // consensus took a ring 9 px outside the ball: no ball. The levels are
-  // now taken to be no cleaner than one 8-bit code (kMinLevelNoise).
+  // now taken to be no cleaner than a half float's rounding at white (kMinLevelNoise).
   // Measured: direction 0.01 px (centre) and 0.02 px (axes); sky 0.04 and
   // 0.02 px.
   for (synth::EnvSource env : {synth::EnvSource::kDirection, synth::EnvSource::kSky}) {
