@@ -78,6 +78,42 @@ constexpr int kMidGreyLo = 96, kMidGreyHi = 160;
 // Recovery is ill-posed when the samples cover less than this fraction of
 // the usable codes.
 constexpr double kMinCodeCoverage = 0.5;
+// A recovered curve is determined by the data up to the highest unclipped
+// code that at least this many sample observations reach (per channel):
+// above it Debevec's curve rests on one or two samples of low weight and on
+// the smoothness term.
+constexpr int kMinTopSupport = 3;
+// The bracket's own evidence about the response and the exposure times
+// (ExposurePairs): pixels on a grid of about this many positions, compared
+// between frames adjacent in exposure where both stored values are in
+// [kWellExposedLo, clip level) in every channel. 0.1 of full scale: 8-bit
+// sRGB code 26 (linear 0.01), where quantisation and read noise stay at a
+// few per cent.
+constexpr double kPairCandidates = 40000.0;
+constexpr double kWellExposedLo = 0.1;
+// A pair needs this many such pixels to say anything.
+constexpr int kMinPairPixels = 50;
+// `auto` uses an exact decoding (sRGB, linear) when it explains the bracket
+// as well as the recovered curve does: its misfit (the spread of the
+// frame-to-frame ratios, ResponseMisfit) at most this much larger, relative,
+// plus kMisfitSlack absolute (noise-free renders have a misfit of a few
+// 1e-3). Measured misfits (EvaluatePairs, log units), exact against
+// recovered: sRGB renders, 8-bit PNG 0.0352 / 0.0351, JPEG 0.0279 / 0.0298
+// (samples/bracket) and 0.0433 / 0.0415 (sunrise, bracket_test), noise-free
+// sky 0.0102 / 0.0127; a gamma-2.2 camera: sRGB 0.064 / 0.037 (recovered
+// wins); 16-bit linear tagged sRGB: linear 0.0177 / 0.0278, sRGB 1.39.
+constexpr double kExactFitRel = 0.15;
+constexpr double kMisfitSlack = 0.003;
+// Exposure times against the pixels: the median ratio of two adjacent
+// frames' linear values against the ratio of their times. The measured
+// ratio is good to about 0.02 stop with the right response (sRGB renders:
+// at most 0.022 stop; with a recovered curve, gamma-2.2 camera: 0.07);
+// shutter times are nominal
+// (1/125 s is 1/128) and a third of a stop is a common error of real
+// cameras, so a disagreement above a quarter stop is warned about; a
+// longer exposure that is the darker photo (times swapped, a frame from
+// another bracket) is refused.
+constexpr double kExposureWarnStops = 0.25;
 
 struct Frame {
   cv::Mat data;  // CV_8UC3, CV_16UC3 or CV_32FC3, rows of RGB
@@ -658,8 +694,9 @@ PairShift EstimateShift(const AlignImage& a, const AlignImage& b, double max_shi
 struct ResponseSamples {
   std::vector<cv::Point> points;  // in the reference grid
   double code_coverage = 0.0;     // fraction of the usable codes seen
-  // Per channel, the lowest and highest code the samples show (in any frame):
-  // the recovered curve is determined by the data only between them.
+  // Per channel, the lowest code the samples show (in any frame) and the
+  // highest unclipped one that kMinTopSupport observations reach: the
+  // recovered curve is determined by the data only between them.
   std::array<int, 3> lowest{{255, 255, 255}};
   std::array<int, 3> highest{{0, 0, 0}};
 };
@@ -773,14 +810,26 @@ ResponseSamples ChooseSamples(const std::vector<Frame>& frames, const std::vecto
   }
   // Which usable codes the samples show (in any frame, any channel).
   std::vector<bool> seen(256, false);
+  std::array<std::vector<int>, 3> count_at;  // sample observations per code
+  for (auto& v : count_at) v.assign(256, 0);
   for (const cv::Point& q : out.points) {
     for (int i : order) {
       for (int c = 0; c < 3; ++c) {
         const int z = static_cast<int>(
             std::lround(CodeAt(frames[i], q.x + shifts[i].x(), q.y + shifts[i].y(), c)));
         seen[z] = true;
+        ++count_at[c][z];
         out.lowest[c] = std::min(out.lowest[c], z);
-        out.highest[c] = std::max(out.highest[c], z);
+      }
+    }
+  }
+  for (int c = 0; c < 3; ++c) {
+    int above = 0;
+    for (int z = std::min(clip_code, 256) - 1; z >= 0; --z) {
+      above += count_at[c][z];
+      if (above >= kMinTopSupport) {
+        out.highest[c] = z;
+        break;
       }
     }
   }
@@ -822,19 +871,217 @@ std::vector<cv::Mat> SampleImages(const std::vector<Frame>& frames, const std::v
   return images;
 }
 
+// ------------------------------------------- the bracket's own evidence
+
+// One pixel seen in two frames adjacent in exposure: its stored values (in
+// [0, 1] for 8/16-bit files, as stored for float ones), per channel.
+struct PairPixel {
+  std::array<float, 3> shorter, longer;
+};
+struct ExposurePair {
+  int shorter = 0, longer = 0;  // frame indices
+  std::vector<PairPixel> pixels;
+};
+
+// The stored value of a pixel (NaN where transparent).
+float StoredAt(const Frame& f, int x, int y, int c) {
+  if (!f.transparent.empty() && f.transparent.at<std::uint8_t>(y, x)) return kNaN;
+  switch (f.data.depth()) {
+    case CV_8U:
+      return f.data.ptr<std::uint8_t>(y)[3 * x + c] / 255.0f;
+    case CV_16U:
+      return f.data.ptr<std::uint16_t>(y)[3 * x + c] / 65535.0f;
+    default:
+      return f.data.ptr<float>(y)[3 * x + c];
+  }
+}
+
+// Whether the 3 x 3 neighbourhood of a pixel is nearly flat in every channel
+// (as for the response samples: a residual sub-pixel misalignment then does
+// not matter).
+bool Smooth3x3(const Frame& f, int x, int y) {
+  for (int c = 0; c < 3; ++c) {
+    int lo = 255, hi = 0;
+    for (int dy = -1; dy <= 1; ++dy) {
+      for (int dx = -1; dx <= 1; ++dx) {
+        const int z = Code8(f, x + dx, y + dy, c);
+        lo = std::min(lo, z);
+        hi = std::max(hi, z);
+      }
+    }
+    if (hi - lo > std::max(4, hi / 10)) return false;
+  }
+  return true;
+}
+
+// For each two frames adjacent in exposure, the pixels on a grid (aligned by
+// the rounded shifts) that are smooth, unclipped in every channel and
+// well-exposed (stored value >= kWellExposedLo) in some channel in both.
+std::vector<ExposurePair> CollectPairs(const std::vector<Frame>& frames,
+                                       const std::vector<int>& order,
+                                       const std::vector<Eigen::Vector2d>& shifts,
+                                       const MergeParams& p) {
+  std::vector<ExposurePair> pairs;
+  const int w = frames[0].data.cols, h = frames[0].data.rows;
+  if (w < 3 || h < 3) return pairs;
+  const bool float_linear = frames[0].linear && frames[0].data.depth() == CV_32F;
+  const double step = std::max(1.0, std::sqrt(static_cast<double>(w) * h / kPairCandidates));
+  for (size_t k = 0; k + 1 < order.size(); ++k) {
+    ExposurePair pair;
+    pair.shorter = order[k];
+    pair.longer = order[k + 1];
+    const Frame& a = frames[pair.shorter];
+    const Frame& b = frames[pair.longer];
+    for (double yf = 1.0; yf < h - 1; yf += step) {
+      for (double xf = 1.0; xf < w - 1; xf += step) {
+        const int x = static_cast<int>(xf), y = static_cast<int>(yf);
+        const int ax = x + static_cast<int>(std::lround(shifts[pair.shorter].x()));
+        const int ay = y + static_cast<int>(std::lround(shifts[pair.shorter].y()));
+        const int bx = x + static_cast<int>(std::lround(shifts[pair.longer].x()));
+        const int by = y + static_cast<int>(std::lround(shifts[pair.longer].y()));
+        if (std::min({ax, ay, bx, by}) < 1 || std::max(ax, bx) >= w - 1 ||
+            std::max(ay, by) >= h - 1) {
+          continue;
+        }
+        PairPixel px;
+        bool ok = true, exposed = false;
+        for (int c = 0; c < 3 && ok; ++c) {
+          px.shorter[c] = StoredAt(a, ax, ay, c);
+          px.longer[c] = StoredAt(b, bx, by, c);
+          const float lo = std::min(px.shorter[c], px.longer[c]);
+          const float hi = std::max(px.shorter[c], px.longer[c]);
+          ok = std::isfinite(lo) && std::isfinite(hi) && lo >= 0.0f &&
+               (float_linear || hi < p.clip_level);
+          exposed = exposed || (float_linear ? lo > 0.0f : lo >= kWellExposedLo);
+        }
+        if (!ok || !exposed) continue;
+        if (!float_linear && !(Smooth3x3(a, ax, ay) && Smooth3x3(b, bx, by))) continue;
+        pair.pixels.push_back(px);
+      }
+    }
+    pairs.push_back(std::move(pair));
+  }
+  return pairs;
+}
+
+// The order of brightness of two frames, which needs no response (any
+// monotonic one keeps the order of the codes): on a grid of pixels (aligned
+// by the rounded shifts) where the two differ by more than a 255th in the
+// sum of the channels, how many are brighter in `longer` and how many darker
+// (refused when more than twice as many are darker: noise splits the votes
+// of two nearly equal exposures).
+// Unlike the pairs' ratio this needs no pixel well-exposed in both, so it
+// also judges frames many stops apart (times swapped end to end).
+std::pair<int, int> BrightnessVotes(const std::vector<Frame>& frames, int shorter, int longer,
+                                    const std::vector<Eigen::Vector2d>& shifts) {
+  const int w = frames[0].data.cols, h = frames[0].data.rows;
+  const double step = std::max(1.0, std::sqrt(static_cast<double>(w) * h / kPairCandidates));
+  int brighter = 0, darker = 0;
+  for (double yf = 0.0; yf < h; yf += step) {
+    for (double xf = 0.0; xf < w; xf += step) {
+      const int x = static_cast<int>(xf), y = static_cast<int>(yf);
+      const int ax = x + static_cast<int>(std::lround(shifts[shorter].x()));
+      const int ay = y + static_cast<int>(std::lround(shifts[shorter].y()));
+      const int bx = x + static_cast<int>(std::lround(shifts[longer].x()));
+      const int by = y + static_cast<int>(std::lround(shifts[longer].y()));
+      if (std::min({ax, ay, bx, by}) < 0 || std::max(ax, bx) >= w || std::max(ay, by) >= h) {
+        continue;
+      }
+      double sa = 0.0, sb = 0.0;
+      for (int c = 0; c < 3; ++c) {
+        sa += StoredAt(frames[shorter], ax, ay, c);
+        sb += StoredAt(frames[longer], bx, by, c);
+      }
+      if (!std::isfinite(sa) || !std::isfinite(sb) || std::abs(sb - sa) <= 1.0 / 255) continue;
+      ++(sb > sa ? brighter : darker);
+    }
+  }
+  return {brighter, darker};
+}
+
+// What the pairs say under one linearisation.
+struct PairEvidence {
+  // Per pair: the median over its pixels and channels of
+  // log(v_longer / v_shorter) - log(t_longer / t_shorter) (NaN with fewer
+  // than kMinPairPixels), and how many values it rests on.
+  std::vector<double> median_log_error;
+  std::vector<int> values;
+  // The misfit: the mean absolute log error, pooled over the pairs (the
+  // worst 2 % left out as outliers: moving things, residual misalignment).
+  // The right decoding leaves noise only; a wrong one makes the ratio
+  // depend on the code, or differ from the times'. (Against the stated
+  // times, not each pair's median: with the ratios free, any power law
+  // x^g fits a constant-ratio bracket, and a small g compresses the noise.)
+  // NaN when no pair says anything.
+  double misfit = kNaN;
+};
+
+PairEvidence EvaluatePairs(const std::vector<ExposurePair>& pairs, const std::vector<Frame>& frames,
+                           const Linearization& lin) {
+  PairEvidence ev;
+  const bool float_linear = frames[0].linear && frames[0].data.depth() == CV_32F;
+  std::vector<double> deviations;
+  for (const ExposurePair& pair : pairs) {
+    const double log_t = std::log(frames[pair.longer].exposure_s / frames[pair.shorter].exposure_s);
+    std::vector<double> e;
+    e.reserve(pair.pixels.size() * 3);
+    for (const PairPixel& px : pair.pixels) {
+      for (int c = 0; c < 3; ++c) {
+        const double xa = px.shorter[c], xb = px.longer[c];
+        if (!float_linear && std::min(xa, xb) < kWellExposedLo) continue;
+        const double va = lin(xa, c), vb = lin(xb, c);
+        if (va > 0.0 && vb > 0.0) e.push_back(std::log(vb / va) - log_t);
+      }
+    }
+    ev.values.push_back(static_cast<int>(e.size()));
+    if (static_cast<int>(e.size()) < kMinPairPixels) {
+      ev.median_log_error.push_back(kNaN);
+      continue;
+    }
+    std::nth_element(e.begin(), e.begin() + e.size() / 2, e.end());
+    ev.median_log_error.push_back(e[e.size() / 2]);
+    for (double v : e) deviations.push_back(std::abs(v));
+  }
+  if (!deviations.empty()) {
+    std::sort(deviations.begin(), deviations.end());
+    const size_t keep = std::max<size_t>(1, deviations.size() * 98 / 100);
+    ev.misfit = std::accumulate(deviations.begin(), deviations.begin() + keep, 0.0) / keep;
+  }
+  return ev;
+}
+
+// How a recovered curve's shape compares with the exact decodings: the RMS
+// (log units, pooled over channels and the codes the samples determine, 26 to
+// 240) of the recovered log curve minus the decoding's, after the best scale.
+struct CurveShape {
+  double to_srgb = 0.0;
+  double to_linear = 0.0;
+  bool LinearLike() const { return to_linear < to_srgb; }
+  std::string Name() const { return LinearLike() ? "linear" : "srgb"; }
+};
+
 // Cleans a recovered curve (non-finite or non-positive entries, from codes
 // never seen, are interpolated in log; small dips are flattened), checks it,
-// and scales it to the sRGB decoding at mid-grey. Empty problem when fine.
-// Beyond the codes the samples show (`samples.lowest`, `highest`) the data
-// say nothing, and Debevec's smoothness term extends the log curve linearly:
-// on a bracket whose samples stop at code 146 that reads code 224 as 1.5
-// times its sRGB value. There the curve follows the sRGB decoding's shape
-// instead, continuous at the last code seen (the same prior as the mid-grey
-// scale).
-std::string FinishCurve(const cv::Mat& raw, const ResponseSamples& samples, Curve* curve) {
+// compares its shape with the sRGB and the linear decodings and scales it to
+// the closer one at mid-grey (codes 96..160; the scale of a recovered curve
+// is arbitrary, and a linear camera's read like sRGB was 2.3 times too
+// dark). Empty problem when fine.
+// Beyond the codes the samples determine (`samples.lowest`, `highest`) the
+// data say nothing, and Debevec's smoothness term extends the log curve
+// linearly (on a bracket whose samples stop at code 146 that read code 224
+// as 1.5 times its sRGB value). There the curve follows the closer
+// decoding's shape, continuous at the last code determined, and never reads
+// more than that decoding's top (1, full scale) unless the determined curve
+// already does. Clipped codes (>= clip_code) are a lower bound: the larger of
+// 1 and the last unclipped code's value, the same in every channel when the
+// curve stays below 1 (a clipped white stays white).
+std::string FinishCurve(const cv::Mat& raw, const ResponseSamples& samples, int clip_code,
+                        Curve* curve, CurveShape* shape) {
   curve->assign(kCodes, {0, 0, 0});
+  std::array<std::vector<double>, 3> logs;  // log response per channel
   for (int c = 0; c < 3; ++c) {
-    std::vector<double> g(kCodes, NAN);  // log response
+    std::vector<double>& g = logs[c];
+    g.assign(kCodes, NAN);
     for (int z = 0; z < kCodes; ++z) {
       const double v = raw.at<cv::Vec3f>(z, 0)[c];
       if (std::isfinite(v) && v > 0.0) g[z] = std::log(v);
@@ -868,20 +1115,54 @@ std::string FinishCurve(const cv::Mat& raw, const ResponseSamples& samples, Curv
              std::to_string(c) + ")";
     }
     for (int z = 1; z < kCodes; ++z) g[z] = std::max(g[z], g[z - 1]);
+  }
+  auto log_srgb = [](int z) { return std::log(SrgbToLinear(z / 255.0f)); };
+  auto log_linear = [](int z) { return std::log(z / 255.0); };
+  // The shape, over the determined codes where both decodings are finite
+  // and 8-bit noise is small.
+  double sum_srgb = 0.0, sum_linear = 0.0;
+  int n = 0;
+  for (int c = 0; c < 3; ++c) {
+    const int lo = std::max(samples.lowest[c], 26), hi = std::min(samples.highest[c], 240);
+    if (hi - lo < 8) continue;
+    for (const bool linear : {false, true}) {
+      double mean = 0.0, sq = 0.0;
+      for (int z = lo; z <= hi; ++z) mean += logs[c][z] - (linear ? log_linear(z) : log_srgb(z));
+      mean /= hi - lo + 1;
+      for (int z = lo; z <= hi; ++z) {
+        const double d = logs[c][z] - (linear ? log_linear(z) : log_srgb(z)) - mean;
+        sq += d * d;
+      }
+      (linear ? sum_linear : sum_srgb) += sq;
+    }
+    n += hi - lo + 1;
+  }
+  if (n == 0) return "the samples determine too few codes";
+  shape->to_srgb = std::sqrt(sum_srgb / n);
+  shape->to_linear = std::sqrt(sum_linear / n);
+  const bool linear = shape->LinearLike();
+  auto log_ref = [&](int z) { return linear ? log_linear(z) : log_srgb(z); };
+  for (int c = 0; c < 3; ++c) {
+    std::vector<double>& g = logs[c];
     const int lo = samples.lowest[c], hi = samples.highest[c];
     if (lo <= hi) {
-      auto log_srgb = [](int z) { return std::log(SrgbToLinear(z / 255.0f)); };
-      for (int z = hi + 1; z < kCodes; ++z) g[z] = g[hi] + log_srgb(z) - log_srgb(hi);
+      for (int z = hi + 1; z < kCodes; ++z) g[z] = g[hi] + log_ref(z) - log_ref(hi);
       if (lo > 0) {
-        for (int z = 0; z < lo; ++z) g[z] = g[lo] + log_srgb(z) - log_srgb(lo);  // code 0: 0
+        for (int z = 0; z < lo; ++z) g[z] = g[lo] + log_ref(z) - log_ref(lo);  // code 0: 0
       }
     }
     double offset = 0.0;
-    for (int z = kMidGreyLo; z <= kMidGreyHi; ++z) {
-      offset += std::log(SrgbToLinear(z / 255.0f)) - g[z];
-    }
+    for (int z = kMidGreyLo; z <= kMidGreyHi; ++z) offset += log_ref(z) - g[z];
     offset /= (kMidGreyHi - kMidGreyLo + 1);
     for (int z = 0; z < kCodes; ++z) (*curve)[z][c] = std::exp(g[z] + offset);
+    if (lo <= hi) {
+      const double top = std::max(1.0, (*curve)[hi][c]);
+      for (int z = hi + 1; z < kCodes; ++z) (*curve)[z][c] = std::min((*curve)[z][c], top);
+    }
+    const int first_clipped = std::clamp(clip_code, 1, kCodes);
+    for (int z = first_clipped; z < kCodes; ++z) {
+      (*curve)[z][c] = std::max(1.0, (*curve)[first_clipped - 1][c]);
+    }
   }
   return "";
 }
@@ -1232,6 +1513,47 @@ MergedBracket Merge(Plan plan, const BracketOptions& options) {
 
   out.timings.align_s = SecondsSince(stage);
   stage = Clock::now();
+  // The bracket's own evidence: frames adjacent in exposure compared on the
+  // same pixels. First a gross contradiction of the exposure times: a
+  // longer exposure that is the darker photo (BrightnessVotes).
+  const std::vector<ExposurePair> pairs =
+      count > 1 ? CollectPairs(frames, order, shifts, params) : std::vector<ExposurePair>();
+  auto stated_stops = [&](const ExposurePair& pair) {
+    return std::log2(frames[pair.longer].exposure_s / frames[pair.shorter].exposure_s);
+  };
+  for (int k = 0; k + 1 < count; ++k) {
+    const auto [brighter, darker] = BrightnessVotes(frames, order[k], order[k + 1], shifts);
+    if (darker > 2 * brighter && darker >= kMinPairPixels) {
+      const Frame& a = frames[order[k]];
+      const Frame& b = frames[order[k + 1]];
+      throw InputError(b.name + ": its exposure time (" + Num(b.exposure_s) + " s) is " +
+                       Num(b.exposure_s / a.exposure_s, 3) + " times that of " + a.name + " (" +
+                       Num(a.exposure_s) + " s), but it is the darker photo (" +
+                       std::to_string(darker) + " of " + std::to_string(brighter + darker) +
+                       " pixels that differ are darker in it): the exposure times contradict the "
+                       "photos (swapped, or not of this bracket?); give the right ones with "
+                       "--exposures, in the order of the photos");
+    }
+  }
+  const bool display_encoded = !linear_input && method != ResponseMethod::kLinear;
+  Linearization srgb_lin, identity_lin;
+  srgb_lin.kind = Linearization::kSrgb;
+  identity_lin.kind = Linearization::kIdentity;
+  auto misfit = [&](const Linearization& l) { return EvaluatePairs(pairs, frames, l).misfit; };
+  // Whether misfit `a` is clearly worse than `b` (NaN: cannot tell, no).
+  auto worse = [](double a, double b) { return a > b * (1.0 + kExactFitRel) + kMisfitSlack; };
+  if (!float_input && count > 1 && method == ResponseMethod::kAuto) {
+    out.response_check.misfit_srgb = misfit(srgb_lin);
+    out.response_check.misfit_linear = misfit(identity_lin);
+  }
+  const MergedBracket::ResponseCheck& check = out.response_check;
+  if (linear_input && !float_input && worse(check.misfit_linear, check.misfit_srgb)) {
+    out.warnings.push_back(frames[0].name +
+                           ": the files say they are linear, but the bracket fits "
+                           "the sRGB decoding better (misfit " +
+                           Num(check.misfit_srgb, 3) + " against " + Num(check.misfit_linear, 3) +
+                           " linear): if they are display-encoded, give --response srgb");
+  }
   // Response recovery.
   if (recover) {
     std::string problem;
@@ -1254,6 +1576,7 @@ MergedBracket Merge(Plan plan, const BracketOptions& options) {
       }
     }
     Curve curve;
+    CurveShape shape;
     if (problem.empty()) {
       std::vector<float> times;
       for (int i : order) times.push_back(static_cast<float>(frames[i].exposure_s));
@@ -1266,21 +1589,83 @@ MergedBracket Merge(Plan plan, const BracketOptions& options) {
         cv::createCalibrateDebevec(n * n, DebevecLambda(n * n, count), false)
             ->process(images, raw, times);
       }
-      problem = FinishCurve(raw, samples, &curve);
+      const int clip_code = static_cast<int>(std::ceil(params.clip_level * 255.0));
+      problem = FinishCurve(raw, samples, clip_code, &curve, &shape);
     }
     const std::string name = robertson ? "robertson" : "debevec";
+    Linearization recovered;
+    recovered.kind = Linearization::kCurve;
+    recovered.curve = curve;
     if (problem.empty()) {
-      lin.kind = Linearization::kCurve;
-      lin.curve = curve;
-      out.response_used = name + " (recovered)";
+      out.response_check.shape_to_srgb = shape.to_srgb;
+      out.response_check.shape_to_linear = shape.to_linear;
+      out.response_check.looks_like = shape.Name();
+      if (method == ResponseMethod::kAuto) out.response_check.misfit_recovered = misfit(recovered);
+    }
+    // auto: an exact decoding that explains the bracket as well as the
+    // recovered curve is more robust than the estimate (which wobbles
+    // between the codes its samples pin down); sRGB, unless the files are
+    // clearly linear.
+    const bool exact_linear =
+        method == ResponseMethod::kAuto && worse(check.misfit_srgb, check.misfit_linear);
+    const double exact_misfit = exact_linear ? check.misfit_linear : check.misfit_srgb;
+    const std::string exact_name = exact_linear ? "linear" : "srgb";
+    const std::string file_says_srgb =
+        frames[0].name +
+        ": the files say (or are taken to be) sRGB-encoded, but the bracket's "
+        "own response is linear";
+    if (problem.empty() && (method != ResponseMethod::kAuto || !std::isfinite(exact_misfit) ||
+                            worse(exact_misfit, check.misfit_recovered))) {
+      lin = recovered;
+      out.response_used = name + " (recovered, shaped like " + shape.Name() + ")";
+      if (shape.LinearLike()) {
+        out.warnings.push_back(file_says_srgb + " (the recovered curve is " +
+                               Num(shape.to_linear, 3) + " from the linear decoding's shape, " +
+                               Num(shape.to_srgb, 3) + " from sRGB's): scaled as linear");
+      }
+    } else if (problem.empty()) {
+      lin = exact_linear ? identity_lin : srgb_lin;
+      out.response_used = exact_name +
+                          " (fits the bracket as well as the recovered curve: misfit " +
+                          Num(exact_misfit, 3) + " against " + Num(check.misfit_recovered, 3) + ")";
     } else {
-      out.response_used = "srgb (fallback: " + name + " recovery is ill-posed: " + problem + ")";
+      lin = exact_linear ? identity_lin : srgb_lin;
+      out.response_used = exact_name + " (fallback: " + name +
+                          " recovery is ill-posed: " + problem +
+                          (exact_linear ? "; linear fits the bracket better than sRGB" : "") + ")";
       if (method != ResponseMethod::kAuto) {
         out.warnings.push_back("--response " + name + ": " + problem +
                                "; used the sRGB decoding instead");
       }
     }
+    if (lin.kind == Linearization::kIdentity && display_encoded) {
+      out.warnings.push_back(file_says_srgb + " (misfit " + Num(check.misfit_linear, 3) +
+                             " linear against " + Num(check.misfit_srgb, 3) +
+                             " sRGB): decoded as linear; give --response srgb to override");
+    }
     for (int i = 0; i < count; ++i) tables[i] = MakeTables(frames[i], lin, params);
+  }
+  // The exposure times against the pixels, with the response in use.
+  if (!pairs.empty()) {
+    const PairEvidence ev = EvaluatePairs(pairs, frames, lin);
+    for (size_t k = 0; k < pairs.size(); ++k) {
+      const double error_stops = ev.median_log_error[k] / std::log(2.0);
+      out.exposure_disagreement_stops.push_back(error_stops);
+      if (std::abs(error_stops) > kExposureWarnStops) {
+        const Frame& a = frames[pairs[k].shorter];
+        const Frame& b = frames[pairs[k].longer];
+        out.warnings.push_back(
+            b.name + " is " + Num(std::exp2(stated_stops(pairs[k]) + error_stops), 3) +
+            " times as bright as " + a.name + " (median of " + std::to_string(ev.values[k]) +
+            " well-exposed values), but their exposure times (" + Num(b.exposure_s) + " s, " +
+            Num(a.exposure_s) + " s) say " + Num(b.exposure_s / a.exposure_s, 3) + " (" +
+            Num(std::abs(error_stops), 2) + " stop" +
+            (error_stops > 0 ? "s brighter" : "s darker") + " than stated, more than the " +
+            Num(kExposureWarnStops) +
+            " stop that nominal shutter times explain): check the exposure times (EXIF, or "
+            "--exposures)");
+      }
+    }
   }
   if (!linear_input || frames[0].data.depth() != CV_32F) {
     out.response_curve.resize(kCodes);
@@ -1373,6 +1758,16 @@ MergedBracket Merge(Plan plan, const BracketOptions& options) {
       std::accumulate(band_clipped.begin(), band_clipped.end(), std::int64_t{0}) / pixels;
   out.invalid_fraction =
       std::accumulate(band_invalid.begin(), band_invalid.end(), std::int64_t{0}) / pixels;
+  if (out.clipped_fraction > 0.0) {
+    const std::int64_t clipped =
+        std::accumulate(band_clipped.begin(), band_clipped.end(), std::int64_t{0});
+    out.warnings.push_back(
+        std::to_string(clipped) + " pixels (" + Num(100 * out.clipped_fraction, 3) +
+        " % of the frame) are clipped in every frame, the shortest exposure (" +
+        frames[order.front()].name + ", " + Num(frames[order.front()].exposure_s) +
+        " s) included: their values are lower bounds (a sun or a lamp), the light there is "
+        "lower in the result than in the scene; a shorter exposure records it");
+  }
   out.timings.merge_s = SecondsSince(stage);
   out.seconds = SecondsSince(plan.start);
   return out;
@@ -1464,6 +1859,16 @@ nlohmann::json MergedBracket::ToJson() const {
   nlohmann::json curve = nlohmann::json::array();
   for (const auto& rgb : response_curve) curve.push_back({rgb[0], rgb[1], rgb[2]});
   j["response_curve"] = curve;
+  auto number = [](double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(); };
+  j["response_check"] = {{"misfit_srgb", number(response_check.misfit_srgb)},
+                         {"misfit_linear", number(response_check.misfit_linear)},
+                         {"misfit_recovered", number(response_check.misfit_recovered)},
+                         {"shape_to_srgb", number(response_check.shape_to_srgb)},
+                         {"shape_to_linear", number(response_check.shape_to_linear)},
+                         {"looks_like", response_check.looks_like}};
+  nlohmann::json disagreement = nlohmann::json::array();
+  for (double v : exposure_disagreement_stops) disagreement.push_back(number(v));
+  j["exposure_disagreement_stops"] = disagreement;
   j["warnings"] = warnings;
   j["seconds"] = seconds;
   j["timings_s"] = {{"read", timings.read_s},

@@ -15,15 +15,18 @@
 //    display-encoded input needs a response curve: the sRGB decoding, or one
 //    recovered from the bracket itself with OpenCV's Debevec-Malik (1997) or
 //    Robertson (2003) calibration. A recovered curve is defined only up to a
-//    scale; it is scaled so that mid-grey maps like the sRGB decoding (the
-//    geometric mean of curve / sRGB over codes 96..160 is 1), so for an sRGB
-//    camera the scale is right and for another camera mid-tones agree with
-//    the sRGB reading. The samples are pixels that are smooth in every
-//    (aligned) frame, spread evenly over the log radiance range. Codes
-//    above the brightest or below the darkest one the samples show are not
-//    determined by the data: there the curve follows the shape of the sRGB
-//    decoding from the last code seen (rather than Debevec's log-linear
-//    extension, which overshoots by tens of percent). With a
+//    scale; its shape is compared with the sRGB and the linear decodings and
+//    it is scaled to the closer one at mid-grey (the geometric mean of curve
+//    / decoding over codes 96..160 is 1). Under `auto` the exact decodings
+//    are also tried on the bracket's own evidence (frames adjacent in
+//    exposure, well-exposed unclipped pixels: the spread of their ratios
+//    against the times' ratio); one that fits as well as the recovered curve
+//    is used instead (bracket.cc kExactFitRel). The samples are pixels that
+//    are smooth in every (aligned) frame, spread evenly over the log radiance
+//    range. Codes above the highest unclipped one the samples reach or below
+//    the darkest are not determined by the data: there the curve follows the
+//    closer decoding's shape from the last code determined, never above 1
+//    (full scale), and clipped codes read 1 (a lower bound). With a
 //    constant exposure ratio (as cameras bracket) the data fix the curve only
 //    up to a wobble periodic in log exposure; Debevec's smoothness term
 //    removes it (its weight is tuned for that, see bracket.cc), Robertson has
@@ -67,6 +70,7 @@
 
 #include <array>
 #include <cstdint>
+#include <limits>
 #include <optional>
 #include <string>
 #include <vector>
@@ -166,6 +170,26 @@ struct MergedBracket {
   // 8/16-bit input: the linear value per 8-bit code (256 entries, R, G, B),
   // for 16-bit input interpolated between codes. Empty otherwise.
   std::vector<std::array<float, 3>> response_curve;
+  // What the bracket itself says about its response (8/16-bit input; NaN
+  // where not computed): the misfit of each decoding (log units: the mean
+  // absolute deviation of frame-to-frame ratios of well-exposed pixels from
+  // their pair's median; the right decoding leaves only noise), and how far
+  // the recovered curve's shape is from the sRGB and the linear decodings
+  // (RMS of the log difference after the best scale). `looks_like`: "srgb",
+  // "linear", or empty when nothing was compared.
+  struct ResponseCheck {
+    double misfit_srgb = std::numeric_limits<double>::quiet_NaN();
+    double misfit_linear = std::numeric_limits<double>::quiet_NaN();
+    double misfit_recovered = std::numeric_limits<double>::quiet_NaN();
+    double shape_to_srgb = std::numeric_limits<double>::quiet_NaN();
+    double shape_to_linear = std::numeric_limits<double>::quiet_NaN();
+    std::string looks_like;
+  } response_check;
+  // Per pair of frames adjacent in exposure (shortest first): the ratio of
+  // their pixels' linear values (median over well-exposed, unclipped pixels)
+  // against the ratio of their exposure times, in stops (log2 of measured /
+  // stated; NaN: too few pixels in common). Above 0.25 stop: a warning.
+  std::vector<double> exposure_disagreement_stops;
   double clipped_fraction = 0;  // of the pixels: clipped in every frame
   double invalid_fraction = 0;  // of the pixels: no usable sample
   // Things a user should know (a frame not aligned, a fallback); empty when

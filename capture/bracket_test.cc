@@ -424,8 +424,11 @@ TEST(BracketTest, RenderedSunClippedEverywhereIsFlagged) {
   // from the last code seen (FinishCurve), not Debevec's log-linear
   // extension (which read code 224 as 1.49 times its value here).
   constexpr double kRecoveredCurveRel = 0.05;
-  const MergedBracket d = MergeFrames(frames, s.sensor.exposure_times_s, {}, NoAlign());
-  ASSERT_EQ(d.response_used, "debevec (recovered)");
+  // (auto takes the exact sRGB decoding here: it fits as well.)
+  BracketOptions recover = NoAlign();
+  recover.response = ResponseMethod::kDebevec;
+  const MergedBracket d = MergeFrames(frames, s.sensor.exposure_times_s, {}, recover);
+  ASSERT_EQ(d.response_used, "debevec (recovered, shaped like srgb)");
   double worst = 0.0;
   for (int z = 32; z <= 224; ++z) {
     const double srgb = SrgbToLinear(z / 255.0f);
@@ -485,7 +488,8 @@ TEST(BracketTest, RenderedJpegBracketMergesToTheTruth) {
       Eigen::Vector3d(ball.outline_ellipse->center_px.x(), ball.outline_ellipse->center_px.y(),
                       ball.outline_ellipse->semi_major_px);
   const MergedBracket m = MergeBracket(written.image_paths, o);
-  EXPECT_EQ(m.response_used, "debevec (recovered)");
+  // auto: the exact sRGB decoding fits the bracket as well as a recovered curve.
+  EXPECT_EQ(m.response_used.rfind("srgb (fits the bracket", 0), 0u) << m.response_used;
   EXPECT_EQ(m.reference_index, 2);
   ASSERT_EQ(m.frames.size(), 5u);
   double worst_shift = 0.0, sun_frame_shift = 0.0;
@@ -562,7 +566,175 @@ TEST(BracketTest, RenderedJpegBracketMergesToTheTruth) {
   const nlohmann::json j = m.ToJson();
   EXPECT_EQ(j["frames"].size(), 5u);
   EXPECT_EQ(j["response_curve"].size(), 256u);
-  EXPECT_EQ(j["response_used"], "debevec (recovered)");
+  EXPECT_EQ(j["response_used"], m.response_used);
+  EXPECT_EQ(j["response_check"]["looks_like"], "srgb");
+}
+
+// ---------------------------------------------------------------------------
+// The response under `auto` (and what the bracket says about its exposure
+// times), on rendered brackets of a ball reflecting the courtyard HDRI with
+// a sun clipped in every frame: the review's 640 x 480 repro, at half size.
+
+synth::Scene CourtyardBracket(synth::ResponseKind response) {
+  synth::Scene s;
+  s.image = {320, 240};
+  s.camera.fx_px = s.camera.fy_px = 450;
+  s.camera.cx_px = 159.5;
+  s.camera.cy_px = 119.5;
+  s.ball.center_in_cam = Eigen::Vector3d(0.0, 0.0, 8.0);  // about 56 px in radius
+  s.env.source = synth::EnvSource::kFile;
+  s.env.file = std::string(MB_TEST_DATA_DIR) + "/hdri/courtyard.exr";
+  s.background.kind = synth::BackgroundKind::kConstant;
+  s.background.rgb = Eigen::Vector3d::Constant(0.25);
+  s.sensor.exposure_times_s = {1.0 / 16, 1.0 / 4, 1.0, 4.0, 16.0};
+  s.sensor.response.kind = response;
+  s.sensor.noise.photons_at_full_scale = 20000;
+  s.sensor.noise.read_sigma = 0.002;
+  s.sensor.seed = 3;
+  s.render.supersample = 2;
+  return s;
+}
+
+struct BallEnergy {
+  Eigen::Vector3d ratio = Eigen::Vector3d::Zero();  // merged / truth per channel, over the ball
+  double median_rel = 0.0;  // over unclipped ball pixels and channels with truth > 0.02
+};
+
+BallEnergy CompareOnBall(const synth::Scene& s, const Image& truth, const MergedBracket& m) {
+  const synth::BallTruth ball = synth::ComputeBallTruth(s, 0);
+  const Ellipse& e = *ball.outline_ellipse;
+  Eigen::Vector3d sum_m = Eigen::Vector3d::Zero(), sum_t = Eigen::Vector3d::Zero();
+  std::vector<double> rel;
+  for (int y = 0; y < truth.height; ++y) {
+    for (int x = 0; x < truth.width; ++x) {
+      const Eigen::Vector2d d = Eigen::Vector2d(x, y) - e.center_px;
+      if (d.norm() > e.semi_minor_px - 2) continue;
+      for (int c = 0; c < 3; ++c) {
+        const double tv = truth.at(x, y, c), mv = m.radiance.at(x, y, c);
+        sum_m[c] += mv;
+        sum_t[c] += tv;
+        if (m.mask[y * truth.width + x] == kMaskOk && tv > 0.02) {
+          rel.push_back(std::abs(mv - tv) / tv);
+        }
+      }
+    }
+  }
+  BallEnergy out;
+  out.ratio = sum_m.cwiseQuotient(sum_t);
+  std::sort(rel.begin(), rel.end());
+  out.median_rel = rel.empty() ? 1.0 : rel[rel.size() / 2];
+  return out;
+}
+
+bool HasWarning(const MergedBracket& m, const std::string& text) {
+  return std::any_of(m.warnings.begin(), m.warnings.end(),
+                     [&](const std::string& w) { return w.find(text) != std::string::npos; });
+}
+
+// Energy on the ball under auto: the sun is clipped in every frame (its
+// light is lost), so red is below 1; the old curve's clipped top read
+// 1.14, 1.13, 1.39 (clipped pixels up to 4.6 times the bound). Measured with
+// the fix: 0.94, 1.00, 1.00.
+constexpr double kAutoEnergyLo = 0.85, kAutoEnergyHi = 1.02;
+// Median relative error over unclipped ball pixels: 1.4 % with the fix (the
+// exact sRGB decoding), 3.8 % with the old recovered curve.
+constexpr double kAutoMedianRel = 0.03;
+// A value clipped in every frame is a lower bound: at most the top code's
+// value (1, full scale) over the shortest exposure (float rounding).
+constexpr double kClippedBoundRel = 1e-5;
+
+TEST(BracketTest, AutoResponseKeepsClippedPixelsAtTheirBound) {
+  const std::string dir = TestDir();
+  const synth::Scene s = CourtyardBracket(synth::ResponseKind::kSrgb);
+  const synth::RenderResult r = synth::Render(s);
+  const synth::WrittenRender written = synth::WriteRender(s, r, dir + "/b.png");
+  BracketOptions o = NoAlign();
+  const MergedBracket m = MergeBracket(written.image_paths, o);
+  const double t0 = s.sensor.exposure_times_s[0];
+  int clipped = 0;
+  double worst = 0.0;
+  for (int y = 0; y < m.radiance.height; ++y) {
+    for (int x = 0; x < m.radiance.width; ++x) {
+      if (m.mask[y * m.radiance.width + x] != kMaskClipped) continue;
+      ++clipped;
+      for (int c = 0; c < 3; ++c) worst = std::max(worst, m.radiance.at(x, y, c) * t0);
+    }
+  }
+  const BallEnergy energy = CompareOnBall(s, r.radiance, m);
+  std::cout << "courtyard 8-bit sRGB bracket, auto: " << m.response_used << "; " << clipped
+            << " pixels clipped in every frame, their largest value " << worst
+            << " x 1/t0; energy on the ball " << energy.ratio.transpose() << ", median error "
+            << energy.median_rel << "\n";
+  ASSERT_GT(clipped, 0);
+  EXPECT_LE(worst, 1.0 + kClippedBoundRel);
+  for (int c = 0; c < 3; ++c) {
+    EXPECT_GT(energy.ratio[c], kAutoEnergyLo) << c;
+    EXPECT_LT(energy.ratio[c], kAutoEnergyHi) << c;
+  }
+  EXPECT_LT(energy.median_rel, kAutoMedianRel);
+  // The sun clipped in every frame is said, and the times (right) are not.
+  EXPECT_TRUE(HasWarning(m, "clipped in every frame")) << ::testing::PrintToString(m.warnings);
+  EXPECT_FALSE(HasWarning(m, "exposure time")) << ::testing::PrintToString(m.warnings);
+  for (double stops : m.exposure_disagreement_stops) {
+    if (std::isfinite(stops)) EXPECT_LT(std::abs(stops), 0.1);  // NaN: too few pixels in common
+  }
+}
+
+// A 16-bit linear bracket whose files say sRGB (as a raw converter's TIFF
+// without a colour-space tag is read): the old auto read it 2.3 times too
+// dark (0.44). Measured with the fix: 0.95, 1.01, 1.02 (red loses the
+// clipped sun, as under --response linear).
+constexpr double kLinearEnergyLo = 0.90, kLinearEnergyHi = 1.04;
+
+TEST(BracketTest, AutoResponseReadsAnUntaggedLinearBracketAsLinear) {
+  const std::string dir = TestDir();
+  synth::Scene s = CourtyardBracket(synth::ResponseKind::kLinear);
+  const synth::RenderResult r = synth::Render(s);
+  std::vector<std::string> paths;
+  for (size_t i = 0; i < r.linear_frames.size(); ++i) {
+    WriteOptions wo;
+    wo.format = PixelFormat::kUint16;
+    wo.exposure_time_s = s.sensor.exposure_times_s[i];  // tagged sRGB, as WriteImage does
+    paths.push_back(dir + "/lin_" + std::to_string(i) + ".tif");
+    WriteImage(paths.back(), synth::EncodeFrame(r.linear_frames[i], s.sensor.response, 16), wo);
+  }
+  const MergedBracket m = MergeBracket(paths, NoAlign());
+  const BallEnergy energy = CompareOnBall(s, r.radiance, m);
+  std::cout << "courtyard 16-bit linear bracket tagged sRGB, auto: " << m.response_used
+            << "; energy on the ball " << energy.ratio.transpose() << ", median error "
+            << energy.median_rel << "\n";
+  for (int c = 0; c < 3; ++c) {
+    EXPECT_GT(energy.ratio[c], kLinearEnergyLo) << c;
+    EXPECT_LT(energy.ratio[c], kLinearEnergyHi) << c;
+  }
+  EXPECT_TRUE(HasWarning(m, "own response is linear")) << ::testing::PrintToString(m.warnings);
+}
+
+// Exposure times that contradict the pixels: swapped (the longest stated
+// time on the darkest photo) is refused naming the photos; one frame a stop
+// off is warned about (a quarter stop is the tolerance; bracket.cc).
+TEST(BracketTest, ExposureTimesThatContradictThePixelsAreCaught) {
+  const std::string dir = TestDir();
+  const synth::Scene s = CourtyardBracket(synth::ResponseKind::kSrgb);
+  const synth::RenderResult r = synth::Render(s);
+  const synth::WrittenRender written = synth::WriteRender(s, r, dir + "/b.png");
+  BracketOptions swapped = NoAlign();
+  swapped.exposures_s = {16, 0.25, 1, 4, 0.0625};
+  try {
+    MergeBracket(written.image_paths, swapped);
+    ADD_FAILURE() << "swapped exposure times were accepted";
+  } catch (const InputError& e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find("contradict"), std::string::npos) << what;
+    EXPECT_NE(what.find("b_1.png"), std::string::npos) << what;  // darker than b_4.png
+  }
+  BracketOptions stop_off = NoAlign();
+  stop_off.exposures_s = {0.0625, 0.25, 2, 4, 16};  // the middle frame was 1 s
+  const MergedBracket m = MergeBracket(written.image_paths, stop_off);
+  std::cout << "one frame a stop off: disagreement (stops)";
+  for (double v : m.exposure_disagreement_stops) std::cout << " " << v;
+  std::cout << "\n";
+  EXPECT_TRUE(HasWarning(m, "check the exposure times")) << ::testing::PrintToString(m.warnings);
 }
 
 }  // namespace

@@ -166,6 +166,37 @@ ClippedOnBall CountClippedOnBall(const Image& photo, const Ellipse& e) {
   return c;
 }
 
+// The pixels inside the outline whose mask value is `value`.
+ClippedOnBall CountMaskedOnBall(const std::vector<std::uint8_t>& mask, int width, int height,
+                                const Ellipse& e, std::uint8_t value) {
+  ClippedOnBall c;
+  const double a = e.semi_major_px, b = e.semi_minor_px;
+  const double t = e.angle_deg * M_PI / 180.0;
+  const double ct = std::cos(t), st = std::sin(t);
+  const int x0 = std::max(0, static_cast<int>(std::floor(e.center_px.x() - a)));
+  const int x1 = std::min(width - 1, static_cast<int>(std::ceil(e.center_px.x() + a)));
+  const int y0 = std::max(0, static_cast<int>(std::floor(e.center_px.y() - a)));
+  const int y1 = std::min(height - 1, static_cast<int>(std::ceil(e.center_px.y() + a)));
+  for (int y = y0; y <= y1; ++y) {
+    for (int x = x0; x <= x1; ++x) {
+      const double dx = x - e.center_px.x(), dy = y - e.center_px.y();
+      const double u = (ct * dx + st * dy) / a, v = (-st * dx + ct * dy) / b;
+      if (u * u + v * v > 1.0) continue;
+      ++c.ball_pixels;
+      if (mask[static_cast<size_t>(y) * width + x] == value) ++c.pixels;
+    }
+  }
+  return c;
+}
+
+std::string ShortestExposureName(const MergedBracket& m) {
+  const auto it = std::min_element(m.frames.begin(), m.frames.end(),
+                                   [](const BracketFrameInfo& a, const BracketFrameInfo& b) {
+                                     return a.exposure_s < b.exposure_s;
+                                   });
+  return it == m.frames.end() ? "" : it->path;
+}
+
 std::string Percent(double fraction) {
   std::ostringstream os;
   os.precision(fraction < 0.001 ? 2 : 3);
@@ -439,6 +470,21 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
                 << " pixels of the ball (" << Percent(clipped.Fraction())
                 << ") are at the file's maximum (clipped): the light there, a sun or a lamp, "
                    "is lower in the maps than in the scene; a bracket of exposures records it\n";
+    }
+  }
+  // A bracket: pixels of the ball clipped in every frame, the shortest
+  // included (the merge's mask), are lower bounds, as a single photo's
+  // clipped pixels are.
+  if (is_bracket && ellipse) {
+    clipped = CountMaskedOnBall(merged->mask, photo.image.width, photo.image.height, *ellipse,
+                                kMaskClipped);
+    if (clipped.pixels > 0 && !options.quiet) {
+      std::cerr << "mirrorball: warning: " << clipped.pixels << " pixels of the ball ("
+                << Percent(clipped.Fraction())
+                << ") are clipped in every frame of the bracket, the shortest exposure ("
+                << ShortestExposureName(*merged)
+                << ") included: the light there, a sun or a lamp, is lower in the maps than in "
+                   "the scene; a shorter exposure records it\n";
     }
   }
 

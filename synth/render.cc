@@ -429,6 +429,14 @@ WrittenRender WriteRender(const Scene& scene, const RenderResult& result,
     const double exposure_s = scene.sensor.exposure_times_s[i];
     wo.attributes["mirrorball:version"] = kVersion;
     wo.attributes["mirrorball:truth"] = truth_name;
+    // Tag what is written: a linear response's 8/16-bit codes are linear
+    // (WriteImage tags integer files sRGB otherwise, and mirrorball read its
+    // own linear render as sRGB). Gamma and table responses keep the sRGB
+    // tag, as a camera's JPEG does whatever its tone curve.
+    if (plan.bits != 32 && scene.sensor.response.kind == ResponseKind::kLinear) {
+      wo.attributes["oiio:ColorSpace"] = "Linear";
+      wo.int_attributes["Exif:ColorSpace"] = 65535;  // uncalibrated: not sRGB
+    }
     const std::string ext = Lower(fs::path(plan.image_paths[i]).extension().string());
     if (ext == ".png") {
       // OIIO's PNG writer keeps only string attributes (as text chunks), so

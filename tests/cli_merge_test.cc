@@ -146,6 +146,8 @@ TEST(CliMergeTest, ASunClippedInEveryFrameIsInTheMask) {
     }
   }
   EXPECT_GT(clipped, 0);
+  // Said, as a single photo's clipped pixels are.
+  EXPECT_NE(r.err.find("clipped in every frame"), std::string::npos) << r.err;
 }
 
 TEST(CliMergeTest, MixedSizesAreRefusedNamingTheFile) {
