@@ -93,11 +93,12 @@ constexpr double kPairCandidates = 40000.0;
 constexpr double kWellExposedLo = 0.1;
 // A pair needs this many such pixels to say anything.
 constexpr int kMinPairPixels = 50;
-// `auto` uses an exact decoding (sRGB, linear) when it explains the bracket
-// as well as the recovered curve does: its misfit (the spread of the
-// frame-to-frame ratios, ResponseMisfit) at most this much larger, relative,
-// plus kMisfitSlack absolute (noise-free renders have a misfit of a few
-// 1e-3). Measured misfits (EvaluatePairs, log units), exact against
+// Whether one decoding fits the bracket clearly worse than another: its
+// misfit (the spread of the frame-to-frame ratios, EvaluatePairs) more than
+// this much larger, relative, plus kMisfitSlack absolute (noise-free renders
+// have a misfit of a few 1e-3). Decides linear against sRGB for the files'
+// own encoding (a warning when it contradicts their tag) and for the
+// fallback when recovery is ill-posed. Measured misfits (EvaluatePairs, log units), exact against
 // recovered: sRGB renders, 8-bit PNG 0.0352 / 0.0351, JPEG 0.0279 / 0.0298
 // (samples/bracket) and 0.0433 / 0.0415 (sunrise, bracket_test), noise-free
 // sky 0.0102 / 0.0127; a gamma-2.2 camera: sRGB 0.064 / 0.037 (recovered
@@ -1602,20 +1603,22 @@ MergedBracket Merge(Plan plan, const BracketOptions& options) {
       out.response_check.looks_like = shape.Name();
       if (method == ResponseMethod::kAuto) out.response_check.misfit_recovered = misfit(recovered);
     }
-    // auto: an exact decoding that explains the bracket as well as the
-    // recovered curve is more robust than the estimate (which wobbles
-    // between the codes its samples pin down); sRGB, unless the files are
-    // clearly linear.
+    // auto: the recovered curve, bounded and scaled like the exact decoding
+    // its shape is closer to; the exact decoding only where recovery is
+    // ill-posed (sRGB, unless the files are clearly linear). Preferring an
+    // exact decoding that fits as well (misfits within kExactFitRel) was
+    // tried: on the sample bracket the ball fitted on that merge was worse
+    // (outline rms 0.65 against 0.31 px; its clipped pixels, all at the
+    // bound, drop the edge points beside them) and the map's median error
+    // went from 4.1 to 7.4 %.
     const bool exact_linear =
         method == ResponseMethod::kAuto && worse(check.misfit_srgb, check.misfit_linear);
-    const double exact_misfit = exact_linear ? check.misfit_linear : check.misfit_srgb;
     const std::string exact_name = exact_linear ? "linear" : "srgb";
     const std::string file_says_srgb =
         frames[0].name +
         ": the files say (or are taken to be) sRGB-encoded, but the bracket's "
         "own response is linear";
-    if (problem.empty() && (method != ResponseMethod::kAuto || !std::isfinite(exact_misfit) ||
-                            worse(exact_misfit, check.misfit_recovered))) {
+    if (problem.empty()) {
       lin = recovered;
       out.response_used = name + " (recovered, shaped like " + shape.Name() + ")";
       if (shape.LinearLike()) {
@@ -1623,11 +1626,6 @@ MergedBracket Merge(Plan plan, const BracketOptions& options) {
                                Num(shape.to_linear, 3) + " from the linear decoding's shape, " +
                                Num(shape.to_srgb, 3) + " from sRGB's): scaled as linear");
       }
-    } else if (problem.empty()) {
-      lin = exact_linear ? identity_lin : srgb_lin;
-      out.response_used = exact_name +
-                          " (fits the bracket as well as the recovered curve: misfit " +
-                          Num(exact_misfit, 3) + " against " + Num(check.misfit_recovered, 3) + ")";
     } else {
       lin = exact_linear ? identity_lin : srgb_lin;
       out.response_used = exact_name + " (fallback: " + name +

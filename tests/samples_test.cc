@@ -61,13 +61,8 @@ constexpr double kShiftTolPx = 0.1;
 // target test on a larger ball). Measured here: 6.5 % on the default
 // 282 px wide map of this 113 px ball, whose texels are box means of 8-bit
 // JPEG pixels; the guard is that value with a margin, so that a broken merge
-// (a wrong response, unaligned frames: 15 % and more) fails. Raised from
-// 0.08 to 0.09 when `auto` began to take the exact sRGB decoding for this
-// bracket (it fits as well as the recovered curve): the ball fitted on that
-// merge has an outline rms of 0.65 px against 0.33 px before, and the map's
-// median is 8.1 %; the radiometry itself improved (with the truth's
-// calibration, `--calib`: 3.7 % against 4.0 %, energy 0.95 against 1.14).
-constexpr double kSampleMedianRelTol = 0.09;
+// (a wrong response, unaligned frames: 15 % and more) fails.
+constexpr double kSampleMedianRelTol = 0.08;
 
 TEST(SampleBracketTest, MergesAlignsAndUnwrapsToItsTruth) {
   const std::string out = FreshTempDir("sample_bracket");
