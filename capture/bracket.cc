@@ -1965,6 +1965,11 @@ MergedBracket MergeBracket(const std::vector<std::string>& paths, const BracketO
       f.exposure_s = 1.0;
       plan.exposure_source.push_back("assumed");
       plan.warnings.push_back(f.name + ": no exposure time in its metadata; assumed 1 s");
+    } else if (!m.invalid_exposure_time.empty()) {
+      throw InputError(f.name + ": its exposure time in the metadata (EXIF ExposureTime) is " +
+                       m.invalid_exposure_time +
+                       ", not a positive number of seconds; give the times of all photos with "
+                       "--exposures T1,T2,... (seconds, in the order of the photos)");
     } else {
       throw InputError(f.name +
                        ": has no exposure time in its metadata (EXIF ExposureTime); give the "

@@ -117,6 +117,19 @@ std::unique_ptr<ImageInput> OpenInput(const std::string& path, ImageSpec* spec) 
 ImageMetadata MetadataFromSpec(const ImageInput& in, const ImageSpec& spec) {
   ImageMetadata m;
   m.exposure_time_s = FloatAttribute(spec, "ExposureTime");
+  if (m.exposure_time_s && !(*m.exposure_time_s > 0.0)) m.exposure_time_s.reset();
+  if (!m.exposure_time_s && spec.find_attribute("ExposureTime") != nullptr) {
+    const double raw = spec.get_float_attribute("ExposureTime", NAN);
+    if (std::isinf(raw)) {
+      m.invalid_exposure_time = "infinite (a rational n/0)";
+    } else if (std::isnan(raw)) {
+      m.invalid_exposure_time = "not a number";
+    } else {
+      std::ostringstream os;
+      os << raw << " s";
+      m.invalid_exposure_time = os.str();
+    }
+  }
   m.f_number = FloatAttribute(spec, "FNumber");
   m.iso = FloatAttribute(spec, "Exif:PhotographicSensitivity");
   if (!m.iso) m.iso = FloatAttribute(spec, "Exif:ISOSpeedRatings");

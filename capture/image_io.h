@@ -32,6 +32,10 @@ namespace mb {
 
 struct ImageMetadata {
   std::optional<double> exposure_time_s;
+  // The file has an ExposureTime that is not a positive finite number (OIIO
+  // 2.4 itself writes 1/16384 s and shorter as 1/0 into a JPEG's EXIF):
+  // exposure_time_s is then unset. The text as read, for messages.
+  std::string invalid_exposure_time;
   std::optional<double> f_number;
   std::optional<double> iso;
   std::optional<double> focal_length_mm;

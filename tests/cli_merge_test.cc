@@ -8,6 +8,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <limits>
 #include <sstream>
 
 #include "capture/image_io.h"
@@ -160,6 +161,28 @@ TEST(CliMergeTest, MixedSizesAreRefusedNamingTheFile) {
   EXPECT_TRUE(Contains(r.err, "same size")) << r.err;
   EXPECT_FALSE(fs::exists(dir + "/o.exr"));
   EXPECT_EQ(FileCount(dir), 2u);  // no temporary left either
+}
+
+// An exposure time that is there but no time (OIIO 2.4 itself writes
+// 1/16384 s as the rational 1/0 into a JPEG's EXIF) is said to be invalid,
+// not missing.
+TEST(CliMergeTest, AnInvalidExposureTimeIsNamedAsSuch) {
+  const std::string dir = FreshTempDir("merge_badexif");
+  std::vector<std::string> photos = Bracket(dir, true);
+  for (const float bad : {std::numeric_limits<float>::infinity(), 0.0f}) {
+    const LoadedImage frame = ReadImage(photos[1], Raw());
+    WriteOptions o;
+    o.format = PixelFormat::kUint8;
+    o.float_attributes["ExposureTime"] = bad;
+    WriteImage(photos[1], frame.image, o);
+    const auto r = RunMirrorball(Args(photos, {"--out", dir + "/o.exr"}));
+    EXPECT_EQ(r.exit_status, kExitUsage);
+    EXPECT_TRUE(Contains(r.err, photos[1] + ": its exposure time in the metadata")) << r.err;
+    // (TIFF stores a rational: infinity comes back as 0 s.)
+    EXPECT_TRUE(Contains(r.err, "not a positive number of seconds")) << r.err;
+    EXPECT_TRUE(Contains(r.err, "--exposures")) << r.err;
+    EXPECT_FALSE(fs::exists(dir + "/o.exr"));
+  }
 }
 
 TEST(CliMergeTest, MissingExposureTimesNeedExposures) {
