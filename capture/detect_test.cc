@@ -56,6 +56,10 @@ constexpr double kAnnotationAbsTolPx = 3.0;
 // partial outlines is not met on such scenes, so this guards the figure
 // reached, not the target.
 constexpr double kLowContrastRimTolPx = 0.5;
+// The largest difference of the axes (px) fitted to a centred ball's outline
+// (a circle) where its rim fades: a free ellipse took 0.25 and 0.46 px there
+// in 2 of 6 views.
+constexpr double kCentredAxisDifferenceTolPx = 0.1;
 // The same over 24 views (two environments, twelve turns of each): medians
 // over the balls found, and how many are found. Measured 21 found, centre
 // median 0.35 px and 75th percentile 0.78 px, axes median 0.25 px. Before
@@ -726,9 +730,45 @@ TEST(DetectBallsTest, TextureCandidatesAreDroppedBeforeTheBlurEstimate) {
   const DetectResult r = DetectBalls(RenderPhoto(s));
   ASSERT_GE(r.balls.size(), 1u);
   RecordProperty("blur_estimates", std::to_string(r.num_blur_estimates));
+
   EXPECT_LE(Compare(r.balls[0], truth).center, kLowContrastRimTolPx);
   EXPECT_GE(r.num_blur_estimates, 1);
   EXPECT_LE(r.num_blur_estimates, kMaxBlurEstimatesTextured);
+}
+
+TEST(DetectBallsTest, CentredBallWithAFadingRimIsNotFittedWithAFreeEllipse) {
+  // A ball on the optical axis has a circle for its outline. Where the rim
+  // reflects what lies just behind the ball its edges fade and shift, and
+  // with hundreds of points the information criterion alone takes a free
+  // ellipse for those systematic errors; held out, its arcs say otherwise.
+  const fs::path hdri = fs::path(MB_TEST_DATA_DIR).parent_path().parent_path() / "samples" / "hdri";
+  std::vector<double> axis_difference, axes_err;
+  for (int yaw = 0; yaw < 360; yaw += 60) {
+    synth::Scene s = ChromeScene(480, 360, 40.0, Eigen::Vector2d(239.5, 179.5), 1.0, 1);
+    s.ball.center_in_cam = synth::BallCenterFromPixel(s, Eigen::Vector2d(239.5, 179.5), 4.0, 1.0);
+    s.env.source = synth::EnvSource::kFile;
+    s.env.file = (hdri / "courtyard.exr").string();
+    s.env.rotation.yaw_deg = yaw;
+    s.background.kind = synth::BackgroundKind::kEnv;
+    s.sensor.gain = 1.0;
+    s.sensor.exposure_times_s = {0.5};
+    s.render.supersample = 2;
+    const Ellipse truth = TruthEllipse(s);
+    const DetectResult r = DetectBalls(RenderPhoto(s));
+    if (r.balls.empty() ||
+        (r.balls[0].ellipse.center_px - truth.center_px).norm() > 0.1 * truth.semi_minor_px) {
+      continue;
+    }
+    axis_difference.push_back(r.balls[0].ellipse.semi_major_px - r.balls[0].ellipse.semi_minor_px);
+    axes_err.push_back(Compare(r.balls[0], truth).axes);
+    RecordProperty("yaw" + std::to_string(yaw) + "_axis_difference_px",
+                   std::to_string(axis_difference.back()));
+    RecordProperty("yaw" + std::to_string(yaw) + "_axes_err_px", std::to_string(axes_err.back()));
+  }
+  ASSERT_GE(axis_difference.size(), 5u);
+  RecordProperty("median_axes_err_px", std::to_string(Median(axes_err)));
+  EXPECT_LE(*std::max_element(axis_difference.begin(), axis_difference.end()),
+            kCentredAxisDifferenceTolPx);
 }
 
 TEST(DetectBallsTest, EnvironmentBehindTheBallOverManyViews) {
