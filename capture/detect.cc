@@ -161,12 +161,12 @@ constexpr double kClipReachSigmas = 3.0;
 // of a sparse sample of its pixels reach it (8- and 16-bit photos decoded).
 constexpr double kMinClippedFraction = 1e-3;
 // Arcs of equal angle held out in turn to check that an ellipse preferred by
-// the information criterion predicts what it was not fitted to. 22.5
-// degrees: with 45 the free ellipse, bridging the gap of a held-out arc next
-// to the gap of a clipped or faded one, lost a true ellipse of a partial
-// outline (1.5 px between the axes over 200 degrees; centre error 0.6 ->
-// 1.8 px) and one of the real photos; with 11.25 fewer of the faded rims'
-// false ellipses were found.
+// the information criterion predicts what it was not fitted to: 22.5
+// degrees. Measured with robust refits of the rest: with 45 degrees the free
+// ellipse, bridging a held-out arc next to a clipped or faded one, lost a
+// true ellipse of a partial outline (1.5 px between the axes over 200
+// degrees; centre error 0.6 -> 1.8 px) and one of the real photos; with 11.25
+// fewer of the faded rims' false ellipses were rejected.
 constexpr int kHeldOutArcs = 16;
 // Sanity bounds on a refined outline relative to its candidate.
 constexpr double kMaxAxisRatio = 3.0;
@@ -535,52 +535,26 @@ bool NearClipped(const Image& photo, const Eigen::Vector2d& p, const Eigen::Vect
   return false;
 }
 
-// True if the ellipse predicts arcs of the outline left out of its fit better
-// than the circle does. Systematic edge errors (a rim fading where it
-// reflects what lies behind the ball, edges dropped beside clipped pixels)
-// let a free ellipse lower the residual of a partial outline, and with many
-// points the information criterion then takes it; an ellipse that the data
-// determines also predicts the arcs it was not fitted to. The ellipse's
-// inliers are split into kHeldOutArcs arcs of equal angle about its centre;
-// each arc with points is predicted by the ellipse and by the circle fitted
-// to the others, and the summed squared distances compare.
+// True if the ellipse predicts arcs of the outline left out of its fit at
+// least as well as the circle does (PredictHeldOutArcs, on the ellipse's
+// inliers). Systematic edge errors (a rim fading where it reflects what lies
+// behind the ball, edges dropped beside clipped pixels) let a free ellipse
+// lower the residual of a partial outline, and with many points the
+// information criterion then takes it; an ellipse that the data determines
+// also predicts the arcs it was not fitted to.
 bool EllipsePredictsHeldOutArcs(const std::vector<Eigen::Vector2d>& points,
                                 const EllipseFitResult& ellipse_fit,
-                                const EllipseFitOptions& fit_options) {
-  const Eigen::Vector2d c = ellipse_fit.ellipse.center_px;
-  std::vector<int> arc_of(points.size(), -1);
-  std::vector<int> per_arc(kHeldOutArcs, 0);
+                                const EllipseFitResult& circle_fit) {
+  std::vector<Eigen::Vector2d> inliers;
+  inliers.reserve(points.size());
   for (size_t i = 0; i < points.size(); ++i) {
-    if (std::abs(ellipse_fit.residuals_px[i]) > ellipse_fit.threshold_px) continue;
-    const Eigen::Vector2d d = points[i] - c;
-    const double t = std::atan2(d.y(), d.x()) + M_PI;  // [0, 2 pi]
-    arc_of[i] = std::min(kHeldOutArcs - 1, static_cast<int>(t / (2.0 * M_PI) * kHeldOutArcs));
-    ++per_arc[arc_of[i]];
-  }
-  double sse_ellipse = 0.0, sse_circle = 0.0;
-  std::vector<Eigen::Vector2d> train;
-  for (int a = 0; a < kHeldOutArcs; ++a) {
-    if (per_arc[a] == 0) continue;
-    train.clear();
-    for (size_t i = 0; i < points.size(); ++i) {
-      if (arc_of[i] >= 0 && arc_of[i] != a) train.push_back(points[i]);
-    }
-    EllipseFitOptions eo = fit_options, co = fit_options;
-    eo.circle_only = false;
-    co.circle_only = true;
-    const EllipseFitResult fe = detect_internal::FitEllipseRobust(train, ellipse_fit.ellipse, eo);
-    const EllipseFitResult fc = detect_internal::FitEllipseRobust(train, ellipse_fit.ellipse, co);
-    // An arc whose complement no longer fits says nothing about the choice.
-    if (!fe.ok || !fc.ok) continue;
-    for (size_t i = 0; i < points.size(); ++i) {
-      if (arc_of[i] != a) continue;
-      const double de = detect_internal::EllipseSampsonDistance(fe.ellipse, points[i]);
-      const double dc = detect_internal::EllipseSampsonDistance(fc.ellipse, points[i]);
-      sse_ellipse += de * de;
-      sse_circle += dc * dc;
+    if (std::abs(ellipse_fit.residuals_px[i]) <= ellipse_fit.threshold_px) {
+      inliers.push_back(points[i]);
     }
   }
-  return sse_ellipse < sse_circle;
+  const detect_internal::HeldOutArcErrors e = detect_internal::PredictHeldOutArcs(
+      inliers, ellipse_fit.ellipse, circle_fit.ellipse, kHeldOutArcs);
+  return e.ellipse_sse_px2 <= e.circle_sse_px2;
 }
 
 // The rim model's window beyond its search range for a blur (px): a few
@@ -660,7 +634,7 @@ PassResult RefinePass(const LumaSampler& luma, const LumaPlane* plane, const Ell
       if (n_in > 8) {
         const double bic_e = n_in * std::log(std::max(rss_e, 1e-300) / n_in) + 5.0 * std::log(n_in);
         const double bic_c = n_in * std::log(std::max(rss_c, 1e-300) / n_in) + 3.0 * std::log(n_in);
-        if (bic_c <= bic_e || !EllipsePredictsHeldOutArcs(level_points, fit, fo)) {
+        if (bic_c <= bic_e || !EllipsePredictsHeldOutArcs(level_points, fit, cfit)) {
           fit = std::move(cfit);
           out.circle = true;
         }

@@ -279,6 +279,76 @@ std::vector<double> EllipseEvenArcParameters(const Ellipse& e, int n) {
   return ts;
 }
 
+namespace {
+
+// The held-out-arc sums for one model of N parameters: per arc the normal
+// equations' share, then for each arc the step fitted to the rest.
+template <int N, typename ResidualFn>
+double HeldOutSse(const std::vector<Eigen::Vector2d>& q, const std::vector<int>& arc_of,
+                  int num_arcs, const Eigen::Matrix<double, N, 1>& x, ResidualFn residual) {
+  using VecN = Eigen::Matrix<double, N, 1>;
+  using MatN = Eigen::Matrix<double, N, N>;
+  const size_t n = q.size();
+  std::vector<double> r(n);
+  std::vector<VecN> jac(n);
+  std::vector<MatN> arc_jtj(num_arcs, MatN::Zero());
+  std::vector<VecN> arc_jtr(num_arcs, VecN::Zero());
+  MatN jtj = MatN::Zero();
+  VecN jtr = VecN::Zero();
+  for (size_t i = 0; i < n; ++i) {
+    r[i] = residual(x, q[i], &jac[i]);
+    arc_jtj[arc_of[i]] += jac[i] * jac[i].transpose();
+    arc_jtr[arc_of[i]] += jac[i] * r[i];
+  }
+  for (int a = 0; a < num_arcs; ++a) {
+    jtj += arc_jtj[a];
+    jtr += arc_jtr[a];
+  }
+  double sse = 0.0;
+  for (int a = 0; a < num_arcs; ++a) {
+    const MatN h = jtj - arc_jtj[a];
+    const Eigen::LDLT<MatN> ldlt(h);
+    VecN step = VecN::Zero();
+    if (ldlt.info() == Eigen::Success) step = -ldlt.solve(jtr - arc_jtr[a]);
+    // A rest that does not determine the model: it predicts nothing, and the
+    // arc counts with its residuals to the fit to all.
+    if (!step.allFinite()) step.setZero();
+    for (size_t i = 0; i < n; ++i) {
+      if (arc_of[i] != a) continue;
+      const double d = r[i] + jac[i].dot(step);
+      sse += d * d;
+    }
+  }
+  return sse;
+}
+
+}  // namespace
+
+HeldOutArcErrors PredictHeldOutArcs(const std::vector<Eigen::Vector2d>& points_px,
+                                    const Ellipse& ellipse, const Ellipse& circle, int num_arcs) {
+  MB_CHECK_GT(num_arcs, 1);
+  HeldOutArcErrors out;
+  if (points_px.empty() || !(ellipse.semi_minor_px > 0.0) || !(circle.semi_minor_px > 0.0)) {
+    return out;
+  }
+  const Frame f{ellipse.center_px, ellipse.EquivalentRadius()};
+  std::vector<Eigen::Vector2d> q(points_px.size());
+  std::vector<int> arc_of(points_px.size());
+  for (size_t i = 0; i < q.size(); ++i) {
+    q[i] = (points_px[i] - f.origin) / f.unit;
+    const double t = std::atan2(q[i].y(), q[i].x()) + M_PI;  // [0, 2 pi]
+    arc_of[i] = std::min(num_arcs - 1, static_cast<int>(t / (2.0 * M_PI) * num_arcs));
+  }
+  const Vec5 xe = ConicFromEllipse(ellipse, f);
+  const Eigen::Vector3d xc((circle.center_px - f.origin).x() / f.unit,
+                           (circle.center_px - f.origin).y() / f.unit,
+                           circle.EquivalentRadius() / f.unit);
+  const double unit2 = f.unit * f.unit;
+  out.ellipse_sse_px2 = unit2 * HeldOutSse<5>(q, arc_of, num_arcs, xe, ConicResidual);
+  out.circle_sse_px2 = unit2 * HeldOutSse<3>(q, arc_of, num_arcs, xc, CircleResidual);
+  return out;
+}
+
 double EllipseSampsonDistance(const Ellipse& ellipse, const Eigen::Vector2d& point_px) {
   const Frame f{ellipse.center_px, std::max(ellipse.EquivalentRadius(), 1e-12)};
   const Vec5 x = ConicFromEllipse(ellipse, f);

@@ -61,6 +61,22 @@ struct EllipseFitResult {
 EllipseFitResult FitEllipseRobust(const std::vector<Eigen::Vector2d>& points_px,
                                   const Ellipse& initial, const EllipseFitOptions& options);
 
+// Squared distances (px^2) of points to the outline fitted without the arc
+// they lie on, summed over all arcs: the points are split into `num_arcs`
+// arcs of equal angle about the ellipse's centre, and for each arc the
+// outline fitted to the other points is predicted by one Gauss-Newton step of
+// unweighted least squares from the fit to all (the points' own, a nearly
+// converged start). The ellipse's five parameters and the circle's three
+// (from `circle`, its own fit) are each checked this way: an ellipse that the
+// data determines predicts the arcs it was not fitted to at least as well as
+// the circle does. O(points) in all.
+struct HeldOutArcErrors {
+  double ellipse_sse_px2 = 0.0;
+  double circle_sse_px2 = 0.0;
+};
+HeldOutArcErrors PredictHeldOutArcs(const std::vector<Eigen::Vector2d>& points_px,
+                                    const Ellipse& ellipse, const Ellipse& circle, int num_arcs);
+
 // The Sampson distance (px) of a point to an ellipse, signed, positive outside.
 double EllipseSampsonDistance(const Ellipse& ellipse, const Eigen::Vector2d& point_px);
 

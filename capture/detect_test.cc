@@ -56,6 +56,9 @@ constexpr double kAnnotationAbsTolPx = 3.0;
 // partial outlines is not met on such scenes, so this guards the figure
 // reached, not the target.
 constexpr double kLowContrastRimTolPx = 0.5;
+// Linearised held-out-arc sums against explicit refits (one Gauss-Newton
+// step from the fit to all points, on a full outline).
+constexpr double kHeldOutLinearisationRelTol = 0.02;
 // The largest difference of the axes (px) fitted to a centred ball's outline
 // (a circle) where its rim fades: a free ellipse took 0.25 and 0.46 px there
 // in 2 of 6 views.
@@ -242,6 +245,74 @@ TEST(DetectEllipseFit, RecoversAnExactEllipseDespiteOutliers) {
   for (size_t i = 0; i < pts.size(); ++i)
     rejected += std::abs(fit.residuals_px[i]) > fit.threshold_px;
   EXPECT_EQ(rejected, 60);
+}
+
+// Points on an ellipse at eccentric anomalies [t0, t1), each moved along the
+// normal by bias(t) and by Gaussian noise of sigma px.
+std::vector<Eigen::Vector2d> ArcPoints(const Ellipse& e, int n, double t0, double t1, double sigma,
+                                       const std::function<double(double)>& bias, int seed) {
+  std::mt19937 rng(seed);
+  std::normal_distribution<double> noise(0.0, sigma);
+  std::vector<Eigen::Vector2d> pts;
+  for (int i = 0; i < n; ++i) {
+    const double t = t0 + (t1 - t0) * (i + 0.5) / n;
+    Eigen::Vector2d p, nrm;
+    detect_internal::EllipsePointAndNormal(e, t, &p, &nrm);
+    pts.push_back(p + (bias(t) + (sigma > 0.0 ? noise(rng) : 0.0)) * nrm);
+  }
+  return pts;
+}
+
+Ellipse CircleOf(const Ellipse& e) {
+  Ellipse c = e;
+  c.semi_major_px = c.semi_minor_px = e.EquivalentRadius();
+  c.angle_deg = 0.0;
+  return c;
+}
+
+TEST(DetectEllipseFit, HeldOutArcsMatchRefitsAndFavourTheTrueModel) {
+  // A full noisy outline of a true ellipse (2 px between the axes): the
+  // linearised leave-one-arc-out sums agree with explicit refits to the other
+  // arcs, and the ellipse predicts the arcs better than the circle.
+  Ellipse truth;
+  truth.center_px = Eigen::Vector2d(500.3, 401.7);
+  truth.semi_major_px = 201.0;
+  truth.semi_minor_px = 199.0;
+  truth.angle_deg = 30.0;
+  const auto zero = [](double) { return 0.0; };
+  const std::vector<Eigen::Vector2d> pts = ArcPoints(truth, 800, 0.0, 2.0 * M_PI, 0.2, zero, 3);
+  EllipseFitOptions lsq;  // as good as least squares on Gaussian noise
+  lsq.tukey_c = lsq.huber_k = 1e6;
+  EllipseFitOptions circle_lsq = lsq;
+  circle_lsq.circle_only = true;
+  const auto fe = FitEllipseRobust(pts, truth, lsq);
+  const auto fc = FitEllipseRobust(pts, CircleOf(truth), circle_lsq);
+  ASSERT_TRUE(fe.ok && fc.ok);
+  constexpr int kArcs = 16;
+  const detect_internal::HeldOutArcErrors lin =
+      detect_internal::PredictHeldOutArcs(pts, fe.ellipse, fc.ellipse, kArcs);
+  double refit_e = 0.0, refit_c = 0.0;
+  for (int a = 0; a < kArcs; ++a) {
+    std::vector<Eigen::Vector2d> rest, held;
+    for (const Eigen::Vector2d& p : pts) {
+      const Eigen::Vector2d d = (p - fe.ellipse.center_px) / fe.ellipse.EquivalentRadius();
+      const int arc = std::min(
+          kArcs - 1, static_cast<int>((std::atan2(d.y(), d.x()) + M_PI) / (2.0 * M_PI) * kArcs));
+      (arc == a ? held : rest).push_back(p);
+    }
+    const auto re = FitEllipseRobust(rest, fe.ellipse, lsq);
+    const auto rc = FitEllipseRobust(rest, fc.ellipse, circle_lsq);
+    ASSERT_TRUE(re.ok && rc.ok);
+    for (const Eigen::Vector2d& p : held) {
+      refit_e += std::pow(detect_internal::EllipseSampsonDistance(re.ellipse, p), 2);
+      refit_c += std::pow(detect_internal::EllipseSampsonDistance(rc.ellipse, p), 2);
+    }
+  }
+  RecordProperty("linearised_ellipse_sse", std::to_string(lin.ellipse_sse_px2));
+  RecordProperty("refit_ellipse_sse", std::to_string(refit_e));
+  EXPECT_NEAR(lin.ellipse_sse_px2, refit_e, kHeldOutLinearisationRelTol * refit_e);
+  EXPECT_NEAR(lin.circle_sse_px2, refit_c, kHeldOutLinearisationRelTol * refit_c);
+  EXPECT_LT(lin.ellipse_sse_px2, lin.circle_sse_px2);
 }
 
 // White noise smoothed (circularly) by a Gaussian of `length` samples, scaled
