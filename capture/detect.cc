@@ -124,6 +124,9 @@ constexpr double kHintPreference = 1.0 / 3.0;
 // its score (confidence) is at least this fraction of the best of them: a
 // ball may contain the outlines of round reflections.
 constexpr double kEnclosingWinsAt = 0.5;
+// ... and so does one with no more than this fraction of its radius whose
+// centre lies inside it (AccountsFor).
+constexpr double kStraddlingRadiusFraction = 0.5;
 // A ball's outline may have less support than a ring reflected inside it (a
 // ring lamp around the photographer, a dome mirror's ceiling lamps) and so
 // not be a candidate of its own. Outside each of the best outlines the
@@ -847,7 +850,9 @@ struct CoarseBall {
   double score = 0.0;   // dominance, less for balls mostly outside the frame
   double detail = 0.0;  // ReflectedDetail
   bool is_chrome = false;
-  std::vector<CoarseBall> replaced;  // the outlines inside it that it replaced, best first
+  // Its alternatives (MergeOverlapping): the outlines it replaced, then those
+  // it kept out of the merge.
+  std::vector<CoarseBall> replaced;
   // An outline enclosing it with less support (none or one), refined if
   // this one holds.
   std::vector<CoarseBall> enclosing;
@@ -1019,6 +1024,17 @@ bool Contains(const Ellipse& outer, const Ellipse& inner) {
          inner.EquivalentRadius() < 0.95 * outer.EquivalentRadius();
 }
 
+// True if `outer` accounts for `inner` when outlines are merged: it contains
+// it, or `inner` is at most kStraddlingRadiusFraction of its size with its
+// centre inside it. Circles of a few edges of the rim and a few of the
+// reflection beside it straddle the rim, and a strong arc of the rim gives
+// them more dominance than the whole outline has.
+bool AccountsFor(const Ellipse& outer, const Ellipse& inner) {
+  if (Contains(outer, inner)) return true;
+  return inner.EquivalentRadius() <= kStraddlingRadiusFraction * outer.EquivalentRadius() &&
+         EllipseAlgebraicDistance(outer, inner.center_px) < 0.0;
+}
+
 // True if the two outlines claim the same ball: their discs overlap by much,
 // or one lies inside the other.
 bool Overlap(const Ellipse& a, const Ellipse& b) {
@@ -1028,16 +1044,18 @@ bool Overlap(const Ellipse& a, const Ellipse& b) {
 }
 
 // Merges detections of one ball, best first (`items` sorted by score,
-// descending): an item overlapping kept ones is dropped, unless it encloses
-// all of them with at least half the best one's score (a ball may contain the
-// outlines of round reflections), when it replaces them. If `replaced` is
-// given, (*replaced)[i] receives what kept[i] replaced: those it replaced
-// directly, best first, then those these had replaced, best first.
+// descending): an item overlapping kept ones is dropped, unless it accounts
+// for all of them (AccountsFor) with at least half the best one's score (a
+// ball may contain the outlines of round reflections), when it replaces them.
+// If `replaced` is given, (*replaced)[i] receives the alternatives to kept[i]:
+// those it replaced directly, best first, then those these had replaced or
+// kept out, best first, then those it kept out itself (items overlapping it
+// that did not replace it), best first.
 template <typename T, typename EllipseOf, typename ScoreOf>
 std::vector<T> MergeOverlapping(std::vector<T> items, EllipseOf ellipse_of, ScoreOf score_of,
                                 std::vector<std::vector<T>>* replaced = nullptr) {
   std::vector<T> kept;
-  std::vector<std::vector<T>> gone;
+  std::vector<std::vector<T>> gone, blocked;
   for (T& b : items) {
     std::vector<size_t> overlapping;
     bool encloses_all = true;
@@ -1045,12 +1063,13 @@ std::vector<T> MergeOverlapping(std::vector<T> items, EllipseOf ellipse_of, Scor
     for (size_t i = 0; i < kept.size(); ++i) {
       if (!Overlap(ellipse_of(b), ellipse_of(kept[i]))) continue;
       overlapping.push_back(i);
-      encloses_all = encloses_all && Contains(ellipse_of(b), ellipse_of(kept[i]));
+      encloses_all = encloses_all && AccountsFor(ellipse_of(b), ellipse_of(kept[i]));
       best = std::max(best, score_of(kept[i]));
     }
     if (overlapping.empty()) {
       kept.push_back(std::move(b));
       gone.emplace_back();
+      blocked.emplace_back();
     } else if (encloses_all && score_of(b) >= kEnclosingWinsAt * best) {
       // In the place of the first one it replaces (the order stays by score).
       // The outlines it replaces directly come first, then what they had
@@ -1059,6 +1078,7 @@ std::vector<T> MergeOverlapping(std::vector<T> items, EllipseOf ellipse_of, Scor
       for (size_t i : overlapping) {
         now_gone.push_back(std::move(kept[i]));
         for (T& g : gone[i]) deeper.push_back(std::move(g));
+        for (T& g : blocked[i]) deeper.push_back(std::move(g));
       }
       auto by_score = [&](const T& x, const T& y) { return score_of(x) > score_of(y); };
       std::stable_sort(now_gone.begin(), now_gone.end(), by_score);
@@ -1068,12 +1088,22 @@ std::vector<T> MergeOverlapping(std::vector<T> items, EllipseOf ellipse_of, Scor
       for (size_t k = overlapping.size(); k-- > 1;) {
         kept.erase(kept.begin() + overlapping[k]);
         gone.erase(gone.begin() + overlapping[k]);
+        blocked.erase(blocked.begin() + overlapping[k]);
       }
       kept[first] = std::move(b);
       gone[first] = std::move(now_gone);
+      blocked[first].clear();
+    } else {
+      // Kept only as an alternative to the first kept one it overlaps.
+      blocked[overlapping.front()].push_back(std::move(b));
     }
   }
-  if (replaced) *replaced = std::move(gone);
+  if (replaced) {
+    for (size_t i = 0; i < kept.size(); ++i) {
+      for (T& g : blocked[i]) gone[i].push_back(std::move(g));
+    }
+    *replaced = std::move(gone);
+  }
   return kept;
 }
 
@@ -1306,8 +1336,10 @@ DetectResult DetectBalls(const Image& photo, const DetectOptions& options) {
   for (CoarseBall& c : coarse_kept) {
     if (c.replaced.size() > refine_limit) c.replaced.resize(refine_limit);
     if (refine_with_enclosing(c)) continue;
-    // An enclosing outline that does not hold up gives way to the outlines
-    // it replaced (a circle of texture around the ball, larger than the frame).
+    // An outline that does not hold up gives way to its alternatives: the
+    // outlines it replaced (it was a circle of texture around the ball,
+    // larger than the frame), then those it kept out of the merge (it was a
+    // small circle of texture across the rim, with more dominance).
     for (const CoarseBall& inner : c.replaced) {
       // One already found there (a near-identical outline kept apart).
       const bool found = std::any_of(balls.begin(), balls.end(), [&](const DetectedBall& f) {

@@ -56,6 +56,10 @@ constexpr double kAnnotationAbsTolPx = 3.0;
 // partial outlines is not met on such scenes, so this guards the figure
 // reached, not the target.
 constexpr double kLowContrastRimTolPx = 0.5;
+// A ball whose reflection clips along part of its rim: the edge points there
+// are dropped (they lie where the clipping ends), and what remains of the
+// outline is less than half of it.
+constexpr double kClippedRimTolPx = 2.0;
 // Linearised held-out-arc sums against explicit refits (one Gauss-Newton
 // step from the fit to all points, on a full outline).
 constexpr double kHeldOutLinearisationRelTol = 0.02;
@@ -925,6 +929,59 @@ TEST(DetectBallsTest, BlurredSmallBall) {
   RecordProperty("median_axes_err_px", std::to_string(Median(axes_err)));
   EXPECT_LE(Median(center_err), kBlurredSmallCentreTolPx);
   EXPECT_LE(Median(axes_err), kBlurredSmallAxesTolPx);
+}
+
+TEST(DetectBallsTest, BallOnAPlainBackdropOutranksCirclesAcrossItsRim) {
+  // A chrome ball off-centre in front of a plain grey backdrop, its bright
+  // reflection clipped along part of the rim. Small circles through a strong
+  // arc of the rim and the reflection's edges beside it straddle the rim and
+  // have more edge dominance than the whole outline. The outline accounts
+  // for the small ones when outlines are merged (the first view was 46 px
+  // off, the second missed), and one that a larger circle of texture kept
+  // out of the merge is refined when that circle does not hold (the third,
+  // centred, was missed). Views: with noise at 90 degrees of lens, without
+  // at 62 degrees.
+  struct View {
+    double fx_px;
+    Eigen::Vector3d center_in_cam;
+    double photons;
+    double read_sigma;
+  };
+  const View views[] = {{600.0, {-3.3, -2.2, 9.0}, 20000.0, 0.002},
+                        {1000.0, {-2.6, -1.7, 8.0}, 0.0, 0.0},
+                        {1000.0, {0.0, 0.0, 8.0}, 0.0, 0.0}};
+  const fs::path hdri = fs::path(MB_TEST_DATA_DIR).parent_path().parent_path() / "samples" / "hdri";
+  int k = 0;
+  for (const View& v : views) {
+    synth::Scene s;
+    s.image.width_px = 1200;
+    s.image.height_px = 900;
+    s.camera.fx_px = s.camera.fy_px = v.fx_px;
+    s.camera.cx_px = 599.5;
+    s.camera.cy_px = 449.5;
+    s.ball.radius = 1.0;
+    s.ball.center_in_cam = v.center_in_cam;
+    s.env.source = synth::EnvSource::kFile;
+    s.env.file = (hdri / "courtyard.exr").string();
+    s.background.kind = synth::BackgroundKind::kConstant;
+    s.background.rgb = Eigen::Vector3d::Constant(0.25);
+    s.sensor.gain = 1.0;
+    s.sensor.exposure_times_s = {1.0};
+    s.sensor.noise.photons_at_full_scale = v.photons;
+    s.sensor.noise.read_sigma = v.read_sigma;
+    s.sensor.seed = 2;
+    s.sensor.bits = 8;
+    s.render.supersample = 2;
+    const Ellipse truth = TruthEllipse(s);
+    const DetectResult r = DetectBalls(RenderPhoto(s));
+    const std::string name = "view" + std::to_string(k++);
+    ASSERT_GE(r.balls.size(), 1u) << name;
+    const Errors e = Compare(r.balls[0], truth);
+    RecordProperty(name + "_center_err_px", std::to_string(e.center));
+    RecordProperty(name + "_axes_err_px", std::to_string(e.axes));
+    EXPECT_LE(e.center, kClippedRimTolPx) << name;
+    EXPECT_LE(e.axes, kClippedRimTolPx) << name;
+  }
 }
 
 TEST(DetectBallsTest, ChromeBallIsRankedBeforeAGreyBall) {
