@@ -183,11 +183,20 @@ constexpr double kRmsRefPerRadius = 0.003;
 // min_confidence is dropped (RefineCandidate).
 constexpr double kProvisionalConfidenceFactor = 0.5;
 // Edge dominance is measured on the coarsest level where the ball has at
-// least this radius (level px), within +-kDominanceWindowPx, an edge counting
-// when it lies within kDominanceTolPx of the outline.
+// least this radius (level px), within kDominanceWindowPx outside the
+// outline, an edge counting when it lies within kDominanceTolPx of it.
 constexpr double kDominanceLevelRadius = 60.0;
 constexpr double kDominanceWindowPx = 4.0;
 constexpr double kDominanceTolPx = 1.25;
+// ... but the window reaches only this many tolerances inside the outline.
+// Just inside a mirror ball's rim what lies behind the ball is reflected
+// compressed without bound, and its edges (a bright band against a dark
+// reflection) are often stronger than the rim against what the photo shows
+// beside the ball: with the full window inwards, a ball on a plain backdrop
+// had a dominance of 0.3 to 0.5, below the circles of texture inside it. A
+// ring reflected farther in (a ring lamp at 0.91 of the radius) stays
+// outside this reach.
+constexpr double kDominanceInnerTols = 2.0;
 // Chrome score: the reflected detail (ReflectedDetail, encoded units) that
 // maps to 0.5; detail d gives d / (d + kChromeHalfDetail).
 constexpr double kChromeHalfDetail = 0.05;
@@ -776,8 +785,9 @@ const LumaPlane& LevelForRadius(const Pyramid& pyr, double photo_radius, double 
   return pyr.levels[*index];
 }
 
-// The fraction of in-frame normals whose strongest edge within
-// +-kDominanceWindowPx lies within kDominanceTolPx of the outline: a true
+// The fraction of in-frame normals whose strongest edge within the window
+// (kDominanceWindowPx outwards, kDominanceInnerTols tolerances inwards) lies
+// within kDominanceTolPx of the outline: a true
 // outline wins nearly everywhere it has contrast, a circle through texture
 // only where a peak falls near it by chance. Where the photo's blur at the
 // outline (`blur_px`, photo px; 0 if not known yet) is wider than the
@@ -801,11 +811,18 @@ double EdgeDominance(const Pyramid& pyr, const Ellipse& photo_ellipse, DetectTim
   s.sigma_px = 1.0;
   s.step_px = 0.5;
   s.min_strength = kEdgeSnr * detect_internal::DerivativeNoiseSigma(pyr.noise[li], 1.0);
+  // The window reaches kDominanceInnerTols tolerances inwards and its full
+  // width outwards: searched as a symmetric window about points moved out
+  // by half the difference.
+  const double outer = s.search_px, inner = kDominanceInnerTols * tol_px;
+  const double shift = 0.5 * (outer - inner);
+  s.search_px = 0.5 * (outer + inner);
+  for (size_t i = 0; i < pts.size(); ++i) pts[i] += shift * nrm[i];
   const std::vector<EdgeHit> hits = detect_internal::FindEdgesAlongNormals(plane, pts, nrm, s);
   int in = 0, near = 0;
   for (const EdgeHit& h : hits) {
     in += h.in_frame;
-    near += h.found && std::abs(h.offset_px) <= tol_px;
+    near += h.found && std::abs(h.offset_px + shift) <= tol_px;
   }
   timings->edges_ms += MsSince(t0);
   return in > 0 ? static_cast<double>(near) / in : 0.0;
@@ -961,14 +978,16 @@ std::optional<DetectedBall> RefineCandidate(const PhotoLuma& photo_luma, const P
   for (int i = 0; i < opt.refine_iterations; ++i) {
     const bool last = i + 1 == opt.refine_iterations;
     if (last && psf <= 0.0) {
-      // The confidence so far, with edges not yet located by the rim model:
-      // a candidate far below min_confidence (texture) is dropped before
-      // the costly blur estimate. The rim model lowers the RMS residual;
-      // over 147 candidates of 48 renders the final confidence was at most
-      // 1 / 0.55 of this.
+      // The confidence so far, with edges not yet located by the rim model
+      // (the edge dominance of the outline the photo's passes have found so
+      // far): a candidate far below min_confidence (texture) is dropped
+      // before the costly blur estimate. The rim model lowers the RMS
+      // residual; over the 72 candidates of the 48 renders that reached it,
+      // the final confidence was at most 1.39 times this, and the balls
+      // that held had at least 0.28.
       if (i > 0) {
         const double provisional =
-            level_dominance * ResidualFactor(InlierRms(pass), e.EquivalentRadius()) *
+            EdgeDominance(pyr, e, timings) * ResidualFactor(InlierRms(pass), e.EquivalentRadius()) *
             FrameFactor(static_cast<double>(pass.num_in_frame) / pass.num_normals);
         if (provisional < kProvisionalConfidenceFactor * min_confidence) return std::nullopt;
       }
@@ -1320,18 +1339,21 @@ DetectResult DetectBalls(const Image& photo, const DetectOptions& options) {
   // merge below then judges the two). True if it held.
   auto refine_with_enclosing = [&](const CoarseBall& c) {
     std::optional<DetectedBall> b = refine(c);
-    if (!b) return false;
-    const bool held = b->confidence >= options.min_confidence;
-    balls.push_back(std::move(*b));
-    if (held) {
-      // Refined only as far as it can still win the merge.
-      const double to_win = kEnclosingWinsAt * balls.back().confidence;
-      for (const CoarseBall& e : c.enclosing) {
-        std::optional<DetectedBall> eb = refine(e, std::max(options.min_confidence, to_win));
-        if (eb) balls.push_back(std::move(*eb));
-      }
+    const bool held = b && b->confidence >= options.min_confidence;
+    // The enclosing outline is refined only as far as it can still win the
+    // merge; if the inner one does not hold, it may be the ball itself (a
+    // faint rim around a ring lamp reflected inside it).
+    double to_win = options.min_confidence;
+    if (held) to_win = std::max(to_win, kEnclosingWinsAt * b->confidence);
+    if (b) balls.push_back(std::move(*b));
+    bool enclosing_held = false;
+    for (const CoarseBall& e : c.enclosing) {
+      std::optional<DetectedBall> eb = refine(e, to_win);
+      if (!eb) continue;
+      enclosing_held = enclosing_held || eb->confidence >= options.min_confidence;
+      balls.push_back(std::move(*eb));
     }
-    return held;
+    return held || enclosing_held;
   };
   for (CoarseBall& c : coarse_kept) {
     if (c.replaced.size() > refine_limit) c.replaced.resize(refine_limit);

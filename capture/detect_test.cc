@@ -60,6 +60,9 @@ constexpr double kLowContrastRimTolPx = 0.5;
 // are dropped (they lie where the clipping ends), and what remains of the
 // outline is less than half of it.
 constexpr double kClippedRimTolPx = 2.0;
+// A ball in a forest, the environment behind it: its rim has little
+// contrast against the foliage beside it (0.60 and 0.34 px measured).
+constexpr double kForestRimTolPx = 1.0;
 // Linearised held-out-arc sums against explicit refits (one Gauss-Newton
 // step from the fit to all points, on a full outline).
 constexpr double kHeldOutLinearisationRelTol = 0.02;
@@ -844,6 +847,27 @@ TEST(DetectBallsTest, CentredBallWithAFadingRimIsNotFittedWithAFreeEllipse) {
   RecordProperty("median_axes_err_px", std::to_string(Median(axes_err)));
   EXPECT_LE(*std::max_element(axis_difference.begin(), axis_difference.end()),
             kCentredAxisDifferenceTolPx);
+}
+
+TEST(DetectBallsTest, RimBesideAStrongerReflectionInsideIsTheOutline) {
+  // The forest behind the ball (radius 170 px, 8-bit, noisy): just inside
+  // the rim the foliage is reflected compressed, with edges stronger than
+  // the rim's against the foliage beside the ball. With the edge dominance's
+  // window reaching 4 level px inwards the ball scored below circles of
+  // foliage and both views were missed.
+  const std::string forest = (fs::path(MB_TEST_DATA_DIR) / "hdri" / "forest.exr").string();
+  for (const double yaw : {30.0, 150.0}) {
+    const synth::Scene s = EnvironmentScene(forest, yaw, 480);
+    const Ellipse truth = TruthEllipse(s);
+    const DetectResult r = DetectBalls(RenderPhoto(s));
+    const std::string name = "yaw" + std::to_string(static_cast<int>(yaw));
+    ASSERT_GE(r.balls.size(), 1u) << name;
+    const Errors e = Compare(r.balls[0], truth);
+    RecordProperty(name + "_center_err_px", std::to_string(e.center));
+    RecordProperty(name + "_axes_err_px", std::to_string(e.axes));
+    EXPECT_LE(e.center, kForestRimTolPx) << name;
+    EXPECT_LE(e.axes, kForestRimTolPx) << name;
+  }
 }
 
 TEST(DetectBallsTest, EnvironmentBehindTheBallOverManyViews) {
