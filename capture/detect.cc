@@ -132,8 +132,9 @@ constexpr double kStraddlingRadiusFraction = 0.5;
 // not be a candidate of its own. Outside each of the best outlines the
 // consensus looks for one that encloses it, between these multiples of its
 // radius. One with more support than the inner outline competes in its own
-// right; one with less is refined only if the inner one holds, and the merge
-// then judges the two (kEnclosingWinsAt).
+// right; one with less is refined after the inner outline (as far as it can
+// still win the merge if that holds), and the merge then judges the two
+// (kEnclosingWinsAt).
 constexpr double kEnclosingInner = 1.04;
 constexpr double kEnclosingOuter = 1.5;
 // ... with its centre within this many radii of the inner one's, and at
@@ -870,8 +871,8 @@ struct CoarseBall {
   // Its alternatives (MergeOverlapping): the outlines it replaced, then those
   // it kept out of the merge.
   std::vector<CoarseBall> replaced;
-  // An outline enclosing it with less support (none or one), refined if
-  // this one holds.
+  // An outline enclosing it with less support (none or one), refined after
+  // this one, as far as it can still win the merge if this one holds.
   std::vector<CoarseBall> enclosing;
 };
 
@@ -1288,7 +1289,7 @@ DetectResult DetectBalls(const Image& photo, const DetectOptions& options) {
         continue;
       }
       // One with more support than the outline inside it competes in its own
-      // right; one with less is refined only if the inner one holds.
+      // right; one with less is refined after the inner one.
       if (outer[i]->score >= seed.score) {
         better.push_back(std::move(*outer[i]));
       } else {
