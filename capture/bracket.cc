@@ -1759,12 +1759,13 @@ MergedBracket Merge(Plan plan, const BracketOptions& options) {
   if (out.clipped_fraction > 0.0) {
     const std::int64_t clipped =
         std::accumulate(band_clipped.begin(), band_clipped.end(), std::int64_t{0});
-    out.warnings.push_back(
+    out.clipped_warning =
         std::to_string(clipped) + " pixels (" + Num(100 * out.clipped_fraction, 3) +
         " % of the frame) are clipped in every frame, the shortest exposure (" +
         frames[order.front()].name + ", " + Num(frames[order.front()].exposure_s) +
         " s) included: their values are lower bounds (a sun or a lamp), the light there is "
-        "lower in the result than in the scene; a shorter exposure records it");
+        "lower in the result than in the scene; a shorter exposure records it";
+    out.warnings.push_back(out.clipped_warning);
   }
   out.timings.merge_s = SecondsSince(stage);
   out.seconds = SecondsSince(plan.start);

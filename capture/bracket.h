@@ -195,6 +195,9 @@ struct MergedBracket {
   // Things a user should know (a frame not aligned, a fallback); empty when
   // all went as planned.
   std::vector<std::string> warnings;
+  // The one of `warnings` about pixels clipped in every frame, of the whole
+  // frame (empty: none). `unwrap` says it of the ball instead.
+  std::string clipped_warning;
   double seconds = 0;  // wall-clock time of the whole call
   struct Timings {
     double read_s = 0;      // reading and converting the photos (MergeFrames: converting)

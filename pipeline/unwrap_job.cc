@@ -402,6 +402,8 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
     photo.image = merged->radiance;
     if (!options.quiet) {
       for (const std::string& w : merged->warnings) {
+        // Said below of the ball's pixels, which the maps are made of.
+        if (w == merged->clipped_warning) continue;
         std::cerr << "mirrorball: warning: " << w << "\n";
       }
     }

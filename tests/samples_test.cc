@@ -102,6 +102,30 @@ TEST(SampleBracketTest, MergesAlignsAndUnwrapsToItsTruth) {
   EXPECT_LE(median, kSampleMedianRelTol);
 }
 
+// The sun is clipped in every frame of the sample bracket: unwrap says so
+// once, of the ball's pixels (the maps are made of them), not also of the
+// whole frame as `merge` does.
+TEST(SampleBracketTest, ClippingInEveryFrameIsSaidOnce) {
+  const std::string out = FreshTempDir("sample_bracket_warnings");
+  std::vector<std::string> args = {"unwrap"};
+  for (int i = 0; i < 5; ++i) {
+    args.push_back(kSamples + "/bracket/courtyard_" + std::to_string(i) + ".jpg");
+  }
+  for (const std::string& a :
+       {std::string("--out"), out, std::string("--no-preview"), std::string("--no-cube")}) {
+    args.push_back(a);
+  }
+  const auto r = RunMirrorball(args);
+  ASSERT_EQ(r.exit_status, kExitOk) << r.err;
+  size_t said = 0;
+  for (size_t at = r.err.find("clipped in every frame"); at != std::string::npos;
+       at = r.err.find("clipped in every frame", at + 1)) {
+    ++said;
+  }
+  EXPECT_EQ(said, 1u) << r.err;
+  EXPECT_NE(r.err.find("pixels of the ball"), std::string::npos) << r.err;
+}
+
 // The bracket with real shutter times (1/4096 s to 1/16 s, the EXIF times /
 // 256): its maps are in sensor value per second, 256 times the EXIF run's.
 // The previews start from the reference frame's exposure and look like that
