@@ -74,7 +74,7 @@ constexpr double kRelativeStrength = 0.3;
 // strength (detect_edges.h ProfileSearch::outermost_fraction): what lies
 // behind the ball is reflected compressed towards the rim, its edges a pixel
 // or a few inside the outline. On renders with the environment behind the
-// ball the median centre error drops from 0.9 to 0.26 px (README).
+// ball the median centre error drops from 0.9 to 0.26 px (docs/detect.md).
 constexpr double kOutermostEdgeFraction = 0.3;
 // Candidates refined per requested ball (the rest are texture that the
 // circle voting ranked lower).
