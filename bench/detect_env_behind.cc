@@ -113,10 +113,10 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "usage: %s [--repeat N] ENV.exr [ENV.exr ...]\n", argv[0]);
     return 2;
   }
-  std::vector<double> center_err, axes_err, times;
+  std::vector<double> center_err, axes_err, center_z, radius_z, times;
   int renders = 0;
-  std::printf("%-28s %6s %5s %10s %10s %10s %9s\n", "environment", "radius", "yaw", "centre_px",
-              "axes_px", "confidence", "detect_ms");
+  std::printf("%-28s %6s %5s %10s %10s %10s %9s %8s %9s\n", "environment", "radius", "yaw",
+              "centre_px", "axes_px", "confidence", "sigma_px", "visible", "detect_ms");
   for (const std::string& env : envs) {
     const std::string name = env.substr(env.find_last_of('/') + 1);
     for (int scale : {1, 3}) {
@@ -146,8 +146,8 @@ int main(int argc, char** argv) {
                            (r.balls[0].ellipse.center_px - truth->center_px).norm() <
                                kMissFraction * truth->semi_minor_px;
         if (!found) {
-          std::printf("%-28s %6.0f %5.0f %10s %10s %10s %9.0f\n", name.c_str(),
-                      truth ? truth->semi_minor_px : 0.0, yaw, "missed", "-", "-", ms);
+          std::printf("%-28s %6.0f %5.0f %10s %10s %10s %9s %8s %9.0f\n", name.c_str(),
+                      truth ? truth->semi_minor_px : 0.0, yaw, "missed", "-", "-", "-", "-", ms);
           continue;
         }
         const Ellipse& e = r.balls[0].ellipse;
@@ -156,8 +156,13 @@ int main(int argc, char** argv) {
                                    std::abs(e.semi_minor_px - truth->semi_minor_px));
         center_err.push_back(dc);
         axes_err.push_back(da);
-        std::printf("%-28s %6.0f %5.0f %10.3f %10.3f %10.2f %9.0f\n", name.c_str(),
-                    truth->semi_minor_px, yaw, dc, da, r.balls[0].confidence, ms);
+        const double sigma = r.balls[0].center_sigma_px;
+        center_z.push_back(dc / std::max(sigma, 1e-12));
+        radius_z.push_back(std::abs(e.EquivalentRadius() - truth->EquivalentRadius()) /
+                           std::max(r.balls[0].radius_sigma_px, 1e-12));
+        std::printf("%-28s %6.0f %5.0f %10.3f %10.3f %10.2f %9.3f %8.2f %9.0f\n", name.c_str(),
+                    truth->semi_minor_px, yaw, dc, da, r.balls[0].confidence, sigma,
+                    r.balls[0].visible_fraction, ms);
       }
     }
   }
@@ -168,6 +173,16 @@ int main(int argc, char** argv) {
               Percentile(center_err, 1.0));
   std::printf("%-8s %8.2f %8.2f %8.2f %8.2f\n", "axes", Median(axes_err),
               Percentile(axes_err, 0.75), Percentile(axes_err, 0.9), Percentile(axes_err, 1.0));
+  // The errors in units of the reported one-sigma uncertainties (for
+  // Gaussian errors: the centre's, a 2-D error, has median 1.18 and 99 % under
+  // 3.03; the radius's median 0.67 and 99.7 % under 3).
+  auto within3 = [](const std::vector<double>& z) {
+    return std::count_if(z.begin(), z.end(), [](double v) { return v <= 3.0; });
+  };
+  std::printf("centre error / center_sigma_px: median %.2f, %td of %zu within 3\n",
+              Median(center_z), within3(center_z), center_z.size());
+  std::printf("radius error / radius_sigma_px: median %.2f, %td of %zu within 3\n",
+              Median(radius_z), within3(radius_z), radius_z.size());
   std::printf("detect time: median %.0f ms\n", Median(times));
   return 0;
 }

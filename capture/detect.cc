@@ -1,6 +1,7 @@
 #include "capture/detect.h"
 
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <limits>
@@ -172,6 +173,14 @@ constexpr double kMinClippedFraction = 1e-3;
 // degrees; centre error 0.6 -> 1.8 px) and one of the real photos; with 11.25
 // fewer of the faded rims' false ellipses were rejected.
 constexpr int kHeldOutArcs = 16;
+// The reported uncertainties are the largest of the fit's and of
+// delete-one-arc jackknifes with arcs of these counts (22.5, 45 and 90
+// degrees): edge errors persist along arcs of every length (a clipped
+// stretch, a side of the rim that fades into what it reflects). On the 48
+// renders of bench/detect_env_behind the centre errors were 2.1 times the
+// fit's own (median; 29 of 46 within 3), 1.5 times with 16 arcs alone (35),
+// 1.1 times with all three (41; for Gaussian errors 1.18 and 45.5).
+constexpr std::array<int, 3> kJackknifeArcs = {16, 8, 4};
 // Sanity bounds on a refined outline relative to its candidate.
 constexpr double kMaxAxisRatio = 3.0;
 constexpr double kMaxRadiusChange = 1.8;
@@ -1022,9 +1031,20 @@ std::optional<DetectedBall> RefineCandidate(const PhotoLuma& photo_luma, const P
   const size_t inliers = ball.edge_points_px.size();
   ball.rms_px = inliers > 0 ? std::sqrt(sum2 / inliers) : 0.0;
   ball.residual_scale_px = pass.fit.scale_px;
-  ball.center_sigma_px =
-      std::sqrt(std::max(0.0, 0.5 * (pass.fit.covariance(0, 0) + pass.fit.covariance(1, 1))));
-  ball.radius_sigma_px = std::sqrt(std::max(0.0, pass.fit.covariance(2, 2)));
+  // The largest of the fit's own uncertainty and the delete-one-arc
+  // jackknifes', which see edge errors that persist along arcs of the rim.
+  double center_var = 0.5 * (pass.fit.covariance(0, 0) + pass.fit.covariance(1, 1));
+  double radius_var = pass.fit.covariance(2, 2);
+  for (int arcs : kJackknifeArcs) {
+    if (std::getenv("MB_NOJACK")) break;
+    const detect_internal::ArcJackknife jack =
+        detect_internal::ArcJackknifeCovariance(ball.edge_points_px, e, pass.circle, arcs);
+    if (!jack.ok) continue;
+    center_var = std::max(center_var, 0.5 * (jack.covariance(0, 0) + jack.covariance(1, 1)));
+    radius_var = std::max(radius_var, jack.covariance(2, 2));
+  }
+  ball.center_sigma_px = std::sqrt(std::max(0.0, center_var));
+  ball.radius_sigma_px = std::sqrt(std::max(0.0, radius_var));
   ball.num_normals = pass.num_normals;
   ball.visible_fraction = static_cast<double>(inliers) / pass.num_normals;
   ball.in_frame_fraction = static_cast<double>(pass.num_in_frame) / pass.num_normals;

@@ -151,13 +151,16 @@ struct DetectedBall {
   double rms_px = 0.0;
   // Robust scale of the residuals (1.4826 MAD, photo px).
   double residual_scale_px = 0.0;
-  // 1-sigma uncertainty of the centre (per axis) and of the equivalent
-  // radius from the fit's covariance (photo px), inflated for edge errors
-  // correlated along the outline (detect_ellipse_fit.h
-  // correlation_inflation). A bias shared by the whole outline is not in it:
-  // a rim that fades into the background it reflects is found inside the
-  // outline all round (renders with the environment behind the ball: the
-  // centre up to 7.2 px off at radius 510 px, 0.24 px reported).
+  // 1-sigma uncertainty of the centre (per axis, the RMS of the two) and of
+  // the equivalent radius (photo px): the largest of the fit's covariance,
+  // inflated for edge errors correlated along the outline
+  // (detect_ellipse_fit.h correlation_inflation), and delete-one-arc
+  // jackknifes with 16, 8 and 4 arcs (ArcJackknifeCovariance), which see
+  // errors that persist along a stretch of the rim. A bias shared by the
+  // whole outline is not in it: a rim that fades into the background it
+  // reflects all round is found inside the outline (renders with the
+  // environment behind the ball: the centre 4.3 px off at radius 511 px,
+  // 0.73 px reported).
   double center_sigma_px = 0.0;
   double radius_sigma_px = 0.0;
   // Fraction of the outline's length that lies inside the frame and has an

@@ -14,6 +14,9 @@ namespace mb::detect_internal {
 namespace {
 
 constexpr double kMadToSigma = 1.4826;  // 1 / Phi^-1(3/4): MAD -> sigma for Gaussian noise
+// A rest whose normal matrix has a reciprocal condition number below this
+// does not determine the model (numerically singular).
+constexpr double kMinRestRcond = 1e-12;
 
 // Conic parameters in normalised coordinates q = (p - origin) / unit:
 // x = (cx, cy, a11, a12, a22) with F(q) = (q - c)^T A (q - c) - 1, or, for a
@@ -281,45 +284,78 @@ std::vector<double> EllipseEvenArcParameters(const Ellipse& e, int n) {
 
 namespace {
 
-// The held-out-arc sums for one model of N parameters: per arc the normal
-// equations' share, then for each arc the step fitted to the rest.
+// One Gauss-Newton step of unweighted least squares per arc, from x (the
+// fit to all points) to the fit without that arc's points: the normal
+// equations' share of each arc, subtracted from the whole. `determined[a]`
+// is false where the rest does not determine the model (its step is 0).
+// Also returns the residuals and gradients at x.
 template <int N, typename ResidualFn>
-double HeldOutSse(const std::vector<Eigen::Vector2d>& q, const std::vector<int>& arc_of,
-                  int num_arcs, const Eigen::Matrix<double, N, 1>& x, ResidualFn residual) {
+void HeldOutSteps(const std::vector<Eigen::Vector2d>& q, const std::vector<int>& arc_of,
+                  int num_arcs, const Eigen::Matrix<double, N, 1>& x, ResidualFn residual,
+                  std::vector<double>* r, std::vector<Eigen::Matrix<double, N, 1>>* jac,
+                  std::vector<Eigen::Matrix<double, N, 1>>* steps, std::vector<bool>* determined) {
   using VecN = Eigen::Matrix<double, N, 1>;
   using MatN = Eigen::Matrix<double, N, N>;
   const size_t n = q.size();
-  std::vector<double> r(n);
-  std::vector<VecN> jac(n);
+  r->assign(n, 0.0);
+  jac->assign(n, VecN::Zero());
   std::vector<MatN> arc_jtj(num_arcs, MatN::Zero());
   std::vector<VecN> arc_jtr(num_arcs, VecN::Zero());
   MatN jtj = MatN::Zero();
   VecN jtr = VecN::Zero();
   for (size_t i = 0; i < n; ++i) {
-    r[i] = residual(x, q[i], &jac[i]);
-    arc_jtj[arc_of[i]] += jac[i] * jac[i].transpose();
-    arc_jtr[arc_of[i]] += jac[i] * r[i];
+    (*r)[i] = residual(x, q[i], &(*jac)[i]);
+    arc_jtj[arc_of[i]] += (*jac)[i] * (*jac)[i].transpose();
+    arc_jtr[arc_of[i]] += (*jac)[i] * (*r)[i];
   }
   for (int a = 0; a < num_arcs; ++a) {
     jtj += arc_jtj[a];
     jtr += arc_jtr[a];
   }
-  double sse = 0.0;
+  steps->assign(num_arcs, VecN::Zero());
+  determined->assign(num_arcs, false);
   for (int a = 0; a < num_arcs; ++a) {
     const MatN h = jtj - arc_jtj[a];
     const Eigen::LDLT<MatN> ldlt(h);
     VecN step = VecN::Zero();
     if (ldlt.info() == Eigen::Success) step = -ldlt.solve(jtr - arc_jtr[a]);
-    // A rest that does not determine the model: it predicts nothing, and the
-    // arc counts with its residuals to the fit to all.
     if (!step.allFinite()) step.setZero();
-    for (size_t i = 0; i < n; ++i) {
+    (*steps)[a] = step;
+    (*determined)[a] = ldlt.info() == Eigen::Success && ldlt.isPositive() && step.allFinite() &&
+                       ldlt.rcond() > kMinRestRcond;
+  }
+}
+
+// The held-out-arc sums for one model of N parameters.
+template <int N, typename ResidualFn>
+double HeldOutSse(const std::vector<Eigen::Vector2d>& q, const std::vector<int>& arc_of,
+                  int num_arcs, const Eigen::Matrix<double, N, 1>& x, ResidualFn residual) {
+  using VecN = Eigen::Matrix<double, N, 1>;
+  std::vector<double> r;
+  std::vector<VecN> jac, steps;
+  std::vector<bool> determined;
+  HeldOutSteps<N>(q, arc_of, num_arcs, x, residual, &r, &jac, &steps, &determined);
+  double sse = 0.0;
+  for (int a = 0; a < num_arcs; ++a) {
+    // A rest that does not determine the model predicts nothing (a zero
+    // step): the arc counts with its residuals to the fit to all.
+    for (size_t i = 0; i < q.size(); ++i) {
       if (arc_of[i] != a) continue;
-      const double d = r[i] + jac[i].dot(step);
+      const double d = r[i] + jac[i].dot(steps[a]);
       sse += d * d;
     }
   }
   return sse;
+}
+
+// The arc (of num_arcs equal angles about the origin of q) of each point.
+std::vector<int> ArcsOf(const std::vector<Eigen::Vector2d>& q, int num_arcs) {
+  std::vector<int> arc_of(q.size());
+  for (size_t i = 0; i < q.size(); ++i) {
+    const double t = std::atan2(q[i].y(), q[i].x()) + M_PI;  // [0, 2 pi]
+    arc_of[i] = std::min(num_arcs - 1, static_cast<int>(t / (2.0 * M_PI) * num_arcs));
+  }
+  return arc_of;
 }
 
 }  // namespace
@@ -333,12 +369,8 @@ HeldOutArcErrors PredictHeldOutArcs(const std::vector<Eigen::Vector2d>& points_p
   }
   const Frame f{ellipse.center_px, ellipse.EquivalentRadius()};
   std::vector<Eigen::Vector2d> q(points_px.size());
-  std::vector<int> arc_of(points_px.size());
-  for (size_t i = 0; i < q.size(); ++i) {
-    q[i] = (points_px[i] - f.origin) / f.unit;
-    const double t = std::atan2(q[i].y(), q[i].x()) + M_PI;  // [0, 2 pi]
-    arc_of[i] = std::min(num_arcs - 1, static_cast<int>(t / (2.0 * M_PI) * num_arcs));
-  }
+  for (size_t i = 0; i < q.size(); ++i) q[i] = (points_px[i] - f.origin) / f.unit;
+  const std::vector<int> arc_of = ArcsOf(q, num_arcs);
   const Vec5 xe = ConicFromEllipse(ellipse, f);
   const Eigen::Vector3d xc((circle.center_px - f.origin).x() / f.unit,
                            (circle.center_px - f.origin).y() / f.unit,
@@ -346,6 +378,61 @@ HeldOutArcErrors PredictHeldOutArcs(const std::vector<Eigen::Vector2d>& points_p
   const double unit2 = f.unit * f.unit;
   out.ellipse_sse_px2 = unit2 * HeldOutSse<5>(q, arc_of, num_arcs, xe, ConicResidual);
   out.circle_sse_px2 = unit2 * HeldOutSse<3>(q, arc_of, num_arcs, xc, CircleResidual);
+  return out;
+}
+
+ArcJackknife ArcJackknifeCovariance(const std::vector<Eigen::Vector2d>& points_px,
+                                    const Ellipse& fit, bool circle, int num_arcs) {
+  MB_CHECK_GT(num_arcs, 1);
+  ArcJackknife out;
+  if (points_px.empty() || !(fit.semi_minor_px > 0.0)) return out;
+  const Frame f{fit.center_px, fit.EquivalentRadius()};
+  std::vector<Eigen::Vector2d> q(points_px.size());
+  for (size_t i = 0; i < q.size(); ++i) q[i] = (points_px[i] - f.origin) / f.unit;
+  const std::vector<int> arc_of = ArcsOf(q, num_arcs);
+  std::vector<int> count(num_arcs, 0);
+  for (int a : arc_of) ++count[a];
+  // (cx, cy, equivalent radius) in px of each replicate: the fit without
+  // one arc, for every arc with points.
+  std::vector<Eigen::Vector3d> reps;
+  bool all_determined = true;
+  auto collect = [&](auto x, auto residual, auto params) {
+    using Vec = decltype(x);
+    constexpr int kN = Vec::RowsAtCompileTime;
+    std::vector<double> r;
+    std::vector<Vec> jac, steps;
+    std::vector<bool> determined;
+    HeldOutSteps<kN>(q, arc_of, num_arcs, x, residual, &r, &jac, &steps, &determined);
+    for (int a = 0; a < num_arcs; ++a) {
+      if (count[a] == 0) continue;
+      all_determined = all_determined && determined[a];
+      reps.push_back(params(Vec(x + steps[a])));
+    }
+  };
+  if (circle) {
+    const Eigen::Vector3d x(0.0, 0.0, 1.0);  // the fit, in its own frame
+    collect(x, CircleResidual, [&](const Eigen::Vector3d& v) {
+      return Eigen::Vector3d(f.origin.x() + f.unit * v(0), f.origin.y() + f.unit * v(1),
+                             f.unit * v(2));
+    });
+  } else {
+    collect(ConicFromEllipse(fit, f), ConicResidual, [&](const Vec5& v) {
+      // r_eq = det(A)^(-1/4) in the frame's units.
+      const double det = v(2) * v(4) - v(3) * v(3);
+      const double r_eq = det > 0.0 ? std::pow(det, -0.25) : 0.0;
+      return Eigen::Vector3d(f.origin.x() + f.unit * v(0), f.origin.y() + f.unit * v(1),
+                             f.unit * r_eq);
+    });
+  }
+  out.arcs = static_cast<int>(reps.size());
+  if (!all_determined || out.arcs < 2) return out;
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+  for (const Eigen::Vector3d& p : reps) mean += p;
+  mean /= out.arcs;
+  Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
+  for (const Eigen::Vector3d& p : reps) cov += (p - mean) * (p - mean).transpose();
+  out.covariance = cov * (static_cast<double>(out.arcs - 1) / out.arcs);
+  out.ok = out.covariance.allFinite();
   return out;
 }
 

@@ -77,6 +77,26 @@ struct HeldOutArcErrors {
 HeldOutArcErrors PredictHeldOutArcs(const std::vector<Eigen::Vector2d>& points_px,
                                     const Ellipse& ellipse, const Ellipse& circle, int num_arcs);
 
+// The delete-one-arc jackknife of the outline: the points are split into
+// `num_arcs` arcs of equal angle about the fit's centre, the outline is
+// refitted without each arc that has points (one Gauss-Newton step from
+// `fit`, as in PredictHeldOutArcs; the circle's three parameters if
+// `circle`, else the ellipse's five), and the covariance of (cx, cy,
+// equivalent radius) in px^2 is (g - 1) / g times the sum of the
+// replicates' outer products about their mean (g arcs with points). Edge
+// errors that persist along an arc (a side of the rim that fades, texture,
+// a clipped stretch) move the replicates apart, however densely the arc is
+// sampled; the fit's own covariance sees them only through the residuals'
+// lowest modes. Not ok if fewer than two arcs have points or the rest
+// without some arc does not determine the model.
+struct ArcJackknife {
+  bool ok = false;
+  int arcs = 0;  // arcs with points
+  Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();
+};
+ArcJackknife ArcJackknifeCovariance(const std::vector<Eigen::Vector2d>& points_px,
+                                    const Ellipse& fit, bool circle, int num_arcs);
+
 // The Sampson distance (px) of a point to an ellipse, signed, positive outside.
 double EllipseSampsonDistance(const Ellipse& ellipse, const Eigen::Vector2d& point_px);
 

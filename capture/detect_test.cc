@@ -5,6 +5,7 @@
 #include <filesystem>
 #include <fstream>
 #include <functional>
+#include <map>
 #include <random>
 
 #include <gtest/gtest.h>
@@ -83,6 +84,13 @@ constexpr int kManyViewsMinFound = 20;
 constexpr double kManyViewsMedianCentreTolPx = 0.5;
 constexpr double kManyViewsP75CentreTolPx = 1.5;
 constexpr double kManyViewsMedianAxesTolPx = 0.6;
+// The reported uncertainties on those views. For Gaussian errors 99 % of
+// the centre errors lie within 3 sigmas and the median radius error is 0.67
+// sigmas. With the fit's own uncertainty alone: 59 % within 3 sigmas and a
+// median of 2.28 sigmas; with the arc jackknifes 77 % and 1.35 (the rest
+// are errors the whole outline shares, which no fit sees).
+constexpr double kManyViewsMinCentreWithin3Sigmas = 0.7;
+constexpr double kManyViewsMaxMedianRadiusSigmas = 1.75;
 // A clipped sky behind the top of the rim (night.exr): the end of the
 // clipping inside the ball is not the outline. 7.2 px off (centre) and 7.9 px
 // (axes) when edges 3 px from a clipped pixel were kept; 1.9 and 2.3 px now.
@@ -139,6 +147,16 @@ constexpr double kRenderBlurPx = 0.5;
 // the correlation the uncertainty was 7 (600 points) and 14 (2400 points)
 // times too small.
 constexpr double kUncertaintyRatioTol = 1.5;
+// The reported uncertainty (the largest of the fit's and of delete-one-arc
+// jackknifes of 16, 8 and 4 arcs) against the RMS error over 200 outlines
+// of 600 points, within this factor either way. One sector of 45 to 135
+// degrees offset by 1 px (sd), and 0.05 px of white noise: measured 0.83
+// (centre) and 0.72 (radius) times the error for a circle, 0.55 and 0.58
+// for an ellipse, whose shape takes up part of the sector's error; the
+// fit's own uncertainty alone gave 0.12 to 0.18. The jackknife is
+// conservative for white noise (removing a quarter of a five-parameter
+// outline): 1.51 and 1.45 (circle), 1.96 and 2.23 (ellipse).
+constexpr double kJackknifeRatioTol = 2.5;
 // Exact synthetic points: the fit reproduces the ellipse to rounding.
 constexpr double kExactFitTolPx = 1e-6;
 
@@ -393,6 +411,94 @@ TEST(DetectEllipseFit, CentreUncertaintyCoversCorrelatedEdgeErrors) {
   }
 }
 
+TEST(DetectEllipseFit, ArcJackknifeCoversEdgeErrorsThatPersistAlongArcs) {
+  // A stretch of the rim whose edges are all off by the same amount (a side
+  // that fades into what it reflects, edges beside clipped pixels): one
+  // sector of 45 to 135 degrees, anywhere, offset by a Gaussian amount. The
+  // fit's own uncertainty sees such errors only through the residuals'
+  // lowest free modes; the largest of it and the delete-one-arc jackknifes
+  // (what DetectBalls reports) must match the scatter of the centre and the
+  // radius over many outlines. A smooth error of the lowest modes alone
+  // (the whole rim found inside, or a shift) is the outline to any fit and
+  // is not in either.
+  Ellipse truth;
+  truth.center_px = Eigen::Vector2d(300.5, 250.25);
+  truth.semi_major_px = 210.0;
+  truth.semi_minor_px = 190.0;
+  truth.angle_deg = 20.0;
+  std::mt19937 rng(11);
+  struct Case {
+    double sector_px;  // standard deviation of the sector's offset
+    double white_px;
+    bool circle;
+  };
+  for (const Case& c : {Case{1.0, 0.05, true}, Case{1.0, 0.05, false}, Case{0.0, 0.3, false},
+                        Case{0.0, 0.3, true}}) {
+    constexpr int kPoints = 600;
+    Ellipse shape = truth;
+    if (c.circle) shape.semi_major_px = shape.semi_minor_px = 200.0;
+    std::vector<double> cx, cy, r, fit_sigma, sigma, fit_rsigma, rsigma;
+    std::map<int, std::vector<double>> per_scale;
+    std::uniform_real_distribution<double> start(0.0, 2.0 * M_PI), length(M_PI / 4, 3 * M_PI / 4);
+    std::normal_distribution<double> offset(0.0, c.sector_px), white(0.0, c.white_px);
+    for (int trial = 0; trial < 200; ++trial) {
+      const double t0 = start(rng), len = length(rng), off = offset(rng);
+      std::vector<Eigen::Vector2d> pts;
+      for (int i = 0; i < kPoints; ++i) {
+        const double t = 2.0 * M_PI * i / kPoints;
+        const bool in_sector = std::remainder(t - t0 - 0.5 * len, 2.0 * M_PI) <= 0.5 * len &&
+                               std::remainder(t - t0 - 0.5 * len, 2.0 * M_PI) >= -0.5 * len;
+        Eigen::Vector2d p, nrm;
+        detect_internal::EllipsePointAndNormal(shape, t, &p, &nrm);
+        pts.push_back(p + ((in_sector ? off : 0.0) + white(rng)) * nrm);
+      }
+      EllipseFitOptions o;
+      o.circle_only = c.circle;
+      const auto fit = FitEllipseRobust(pts, shape, o);
+      ASSERT_TRUE(fit.ok);
+      cx.push_back(fit.ellipse.center_px.x() - shape.center_px.x());
+      cy.push_back(fit.ellipse.center_px.y() - shape.center_px.y());
+      r.push_back(fit.ellipse.EquivalentRadius() - shape.EquivalentRadius());
+      double center_var = 0.5 * (fit.covariance(0, 0) + fit.covariance(1, 1));
+      double radius_var = fit.covariance(2, 2);
+      fit_sigma.push_back(std::sqrt(center_var));
+      fit_rsigma.push_back(std::sqrt(radius_var));
+      for (int arcs : {16, 8, 4}) {
+        const auto jack = detect_internal::ArcJackknifeCovariance(pts, fit.ellipse, c.circle, arcs);
+        ASSERT_TRUE(jack.ok);
+        ASSERT_EQ(jack.arcs, arcs);
+        per_scale[arcs].push_back(std::sqrt(0.5 * (jack.covariance(0, 0) + jack.covariance(1, 1))));
+        center_var = std::max(center_var, 0.5 * (jack.covariance(0, 0) + jack.covariance(1, 1)));
+        radius_var = std::max(radius_var, jack.covariance(2, 2));
+      }
+      sigma.push_back(std::sqrt(center_var));
+      rsigma.push_back(std::sqrt(radius_var));
+    }
+    // Root mean squares: the errors' about the truth, the sigmas' (their
+    // means would be biased low by the sigmas' own spread).
+    auto rms = [](const std::vector<double>& v) {
+      double ss = 0.0;
+      for (double x : v) ss += x * x;
+      return std::sqrt(ss / v.size());
+    };
+    const double scatter = std::sqrt(0.5 * (rms(cx) * rms(cx) + rms(cy) * rms(cy)));
+    const std::string tag =
+        std::string(c.circle ? "circle" : "ellipse") + (c.sector_px > 0.0 ? "_sector" : "_white");
+    RecordProperty(tag + "_center_scatter_px", std::to_string(scatter));
+    RecordProperty(tag + "_center_fit_sigma_px", std::to_string(rms(fit_sigma)));
+    RecordProperty(tag + "_center_reported_px", std::to_string(rms(sigma)));
+    for (const auto& [k, v] : per_scale)
+      RecordProperty(tag + "_center_jack" + std::to_string(k), std::to_string(rms(v)));
+    RecordProperty(tag + "_radius_scatter_px", std::to_string(rms(r)));
+    RecordProperty(tag + "_radius_fit_sigma_px", std::to_string(rms(fit_rsigma)));
+    RecordProperty(tag + "_radius_reported_px", std::to_string(rms(rsigma)));
+    EXPECT_GT(rms(sigma), scatter / kJackknifeRatioTol) << tag;
+    EXPECT_LT(rms(sigma), scatter * kJackknifeRatioTol) << tag;
+    EXPECT_GT(rms(rsigma), rms(r) / kJackknifeRatioTol) << tag;
+    EXPECT_LT(rms(rsigma), rms(r) * kJackknifeRatioTol) << tag;
+  }
+}
+
 TEST(DetectEllipseFit, SampsonDistanceIsTheRadialDistanceOnACircle) {
   Ellipse c;
   c.center_px = Eigen::Vector2d(10.0, 20.0);
@@ -493,6 +599,10 @@ TEST(DetectBallsTest, FullOutlineLargeBall) {
     EXPECT_TRUE(r.balls[0].is_chrome);
     RecordProperty("seed" + std::to_string(seed) + "_center_err_px", std::to_string(e.center));
     RecordProperty("seed" + std::to_string(seed) + "_axes_err_px", std::to_string(e.axes));
+    RecordProperty("seed" + std::to_string(seed) + "_center_sigma_px",
+                   std::to_string(r.balls[0].center_sigma_px));
+    RecordProperty("seed" + std::to_string(seed) + "_radius_sigma_px",
+                   std::to_string(r.balls[0].radius_sigma_px));
   }
   EXPECT_LE(Median(center_err), kFullOutlineTolPx);
   EXPECT_LE(Median(axes_err), kFullOutlineTolPx);
@@ -877,7 +987,7 @@ TEST(DetectBallsTest, EnvironmentBehindTheBallOverManyViews) {
   GTEST_SKIP() << "statistics over 24 renders: release builds only";
 #endif
   const fs::path hdri = fs::path(MB_TEST_DATA_DIR).parent_path().parent_path() / "samples" / "hdri";
-  std::vector<double> center_err, axes_err;
+  std::vector<double> center_err, axes_err, center_z, radius_z;
   for (const char* env : {"courtyard.exr", "studio.exr"}) {
     for (int yaw = 0; yaw < 360; yaw += 30) {
       const synth::Scene s = EnvironmentScene((hdri / env).string(), yaw);
@@ -891,10 +1001,26 @@ TEST(DetectBallsTest, EnvironmentBehindTheBallOverManyViews) {
       const Errors e = Compare(r.balls[0], truth);
       center_err.push_back(e.center);
       axes_err.push_back(e.axes);
+      // The errors in units of the reported uncertainties.
+      center_z.push_back(e.center / r.balls[0].center_sigma_px);
+      radius_z.push_back(
+          std::abs(r.balls[0].ellipse.EquivalentRadius() - truth.EquivalentRadius()) /
+          r.balls[0].radius_sigma_px);
     }
   }
   RecordProperty("found", std::to_string(center_err.size()));
   ASSERT_GE(static_cast<int>(center_err.size()), kManyViewsMinFound);
+  auto within3 = [](const std::vector<double>& z) {
+    return static_cast<double>(
+               std::count_if(z.begin(), z.end(), [](double v) { return v <= 3.0; })) /
+           z.size();
+  };
+  RecordProperty("median_center_err_in_sigmas", std::to_string(Median(center_z)));
+  RecordProperty("median_radius_err_in_sigmas", std::to_string(Median(radius_z)));
+  RecordProperty("center_within_3_sigmas", std::to_string(within3(center_z)));
+  RecordProperty("radius_within_3_sigmas", std::to_string(within3(radius_z)));
+  EXPECT_GE(within3(center_z), kManyViewsMinCentreWithin3Sigmas);
+  EXPECT_LE(Median(radius_z), kManyViewsMaxMedianRadiusSigmas);
   std::vector<double> sorted = center_err;
   std::sort(sorted.begin(), sorted.end());
   const double p75 = sorted[(3 * sorted.size()) / 4];
