@@ -3,7 +3,7 @@
 // rim reflects what the photo shows beside it, so the outline has little
 // contrast there, and the ball's reflection crowds edges just inside it.
 //
-//   build/bench/detect_env_behind [--repeat N] samples/hdri/*.exr
+//   build/bench/detect_env_behind [--repeat N] [--write DIR] samples/hdri/*.exr
 //
 // For each environment, ball radius (170 and 510 px: 480 x 360 and
 // 1440 x 1080 renders, 40-degree lens, ball four radii away) and turn of the
@@ -12,7 +12,9 @@
 // Prints one row per render and the medians and percentiles of the errors
 // against the true outline over the balls found (a ball whose centre is more
 // than a tenth of its radius off counts as not found). The time of a render
-// is the median of N detections (default 1).
+// is the median of N detections (default 1). --write DIR saves each render
+// as DIR/ENV_RADIUS_YAW.png (the 8-bit photo detected), to look at or to
+// run `mirrorball detect` on.
 
 #include <algorithm>
 #include <chrono>
@@ -23,6 +25,7 @@
 #include <vector>
 
 #include "capture/detect.h"
+#include "capture/image_io.h"
 #include "core/image.h"
 #include "core/mirror_ball.h"
 #include "core/outline.h"
@@ -100,17 +103,20 @@ mb::synth::Scene MakeScene(const std::string& env, int scale, double yaw_deg) {
 
 int main(int argc, char** argv) {
   int repeat = 1;
+  std::string write_dir;
   std::vector<std::string> envs;
   for (int a = 1; a < argc; ++a) {
     const std::string arg = argv[a];
     if (arg == "--repeat" && a + 1 < argc) {
       repeat = std::max(1, std::atoi(argv[++a]));
+    } else if (arg == "--write" && a + 1 < argc) {
+      write_dir = argv[++a];
     } else {
       envs.push_back(arg);
     }
   }
   if (envs.empty()) {
-    std::fprintf(stderr, "usage: %s [--repeat N] ENV.exr [ENV.exr ...]\n", argv[0]);
+    std::fprintf(stderr, "usage: %s [--repeat N] [--write DIR] ENV.exr [ENV.exr ...]\n", argv[0]);
     return 2;
   }
   std::vector<double> center_err, axes_err, center_z, radius_z, times;
@@ -130,6 +136,15 @@ int main(int argc, char** argv) {
         Image photo = mb::synth::EncodeFrame(rr.linear_frames[0], s.sensor.response, 8);
         for (float& v : photo.pixels) v = mb::SrgbToLinear(v);
         photo.encoding = mb::Encoding::kLinear;
+        if (!write_dir.empty()) {
+          mb::WriteOptions wo;
+          wo.format = mb::PixelFormat::kUint8;
+          const std::string stem = name.substr(0, name.find_last_of('.'));
+          mb::WriteImage(write_dir + "/" + stem + "_" +
+                             std::to_string(static_cast<int>(std::lround(170.0 * scale))) + "_" +
+                             std::to_string(static_cast<int>(yaw)) + ".png",
+                         photo, wo);
+        }
         DetectResult r;
         std::vector<double> runs;
         for (int k = 0; k < repeat; ++k) {
