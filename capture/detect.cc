@@ -158,9 +158,11 @@ constexpr double kCoarseScoreMargin = 0.8;
 // one).
 constexpr double kPhotoPriorPerFactor = 1.0;
 // Edge points with a clipped pixel within ClipReachPx along their normal are
-// dropped: the edge of the clipping, not the rim. The derivative that
-// locates an edge sees kClipReachSigmas of its Gaussian each side, and the
-// point itself is good to a pixel.
+// bounds, not measurements: the edge of the clipping, at the rim or inside
+// it. The derivative that locates an edge sees kClipReachSigmas of its
+// Gaussian each side, and the point itself is good to a pixel. Dropped
+// instead (until 2026-12-21), the fit rested on the rest: a ball in front
+// of a clipped window, 6 % of it measured, was fitted 6.8 px inside.
 constexpr double kClipReachSigmas = 3.0;
 // A photo is clipped at its largest channel value if at least this fraction
 // of a sparse sample of its pixels reach it (8- and 16-bit photos decoded).
@@ -529,7 +531,10 @@ struct PassResult {
   Ellipse ellipse;                         // photo px
   std::vector<Eigen::Vector2d> points_px;  // edge points found (photo px)
   std::vector<double> residuals_px;        // of points_px to the fit (photo px)
-  EllipseFitResult fit;                    // residual scale and threshold in photo px
+  // Per point: an edge against clipped pixels, a bound the outline encloses
+  // (EllipseFitOptions::one_sided) rather than a measurement of it.
+  std::vector<bool> bound;
+  EllipseFitResult fit;  // residual scale and threshold in photo px
   int num_normals = 0;
   int num_in_frame = 0;
   bool circle = false;
@@ -565,12 +570,12 @@ bool NearClipped(const Image& photo, const Eigen::Vector2d& p, const Eigen::Vect
 // information criterion then takes it; an ellipse that the data determines
 // also predicts the arcs it was not fitted to.
 bool EllipsePredictsHeldOutArcs(const std::vector<Eigen::Vector2d>& points,
-                                const EllipseFitResult& ellipse_fit,
+                                const std::vector<bool>& bound, const EllipseFitResult& ellipse_fit,
                                 const EllipseFitResult& circle_fit) {
   std::vector<Eigen::Vector2d> inliers;
   inliers.reserve(points.size());
   for (size_t i = 0; i < points.size(); ++i) {
-    if (std::abs(ellipse_fit.residuals_px[i]) <= ellipse_fit.threshold_px) {
+    if (!bound[i] && std::abs(ellipse_fit.residuals_px[i]) <= ellipse_fit.threshold_px) {
       inliers.push_back(points[i]);
     }
   }
@@ -614,27 +619,32 @@ PassResult RefinePass(const LumaSampler& luma, const LumaPlane* plane, const Ell
     if (h.found) strengths.push_back(h.strength);
   }
   const double min_strength = kRelativeStrength * MedianOf(strengths);
-  std::vector<Eigen::Vector2d> level_points;
+  std::vector<Eigen::Vector2d> level_points, measured;
+  std::vector<bool> bound;
   for (size_t i = 0; i < hits.size(); ++i) {
     const EdgeHit& h = hits[i];
     if (!h.found || h.strength < min_strength) continue;
-    // An edge against clipped pixels is where the clipping ends, not the rim
-    // (which, reflecting what lies just behind the ball, is clipped too
-    // where the background is).
-    if (plane == nullptr && clip_value > 0.0f &&
-        NearClipped(*photo, h.point_px, nrm[i], clip_value, ClipReachPx(sigma_px))) {
-      continue;
-    }
+    // An edge against clipped pixels is where the clipping ends: at the rim,
+    // or inside it where the rim, reflecting what lies just behind the ball,
+    // clips too. Not a measurement of the outline but a bound on it: the
+    // outline encloses it (within EllipseFitOptions::one_sided_margin; a
+    // blurred step far brighter than the clip reaches it a little outside).
+    const bool is_bound =
+        plane == nullptr && clip_value > 0.0f &&
+        NearClipped(*photo, h.point_px, nrm[i], clip_value, ClipReachPx(sigma_px));
     level_points.push_back(h.point_px);
+    bound.push_back(is_bound);
+    if (!is_bound) measured.push_back(h.point_px);
   }
   timings->edges_ms += MsSince(t0);
   t0 = std::chrono::steady_clock::now();
   EllipseFitOptions fo;
-  const double found_fraction = static_cast<double>(level_points.size()) / n;
+  const double found_fraction = static_cast<double>(measured.size()) / n;
   out.circle = opt.circle_only || found_fraction < opt.min_arc_for_ellipse;
   fo.circle_only = out.circle;
   // The scale floor: 0.1 px on the photo, 0.05 level px on a level.
   fo.min_scale_px = plane == nullptr ? 0.1 : 0.05;
+  fo.one_sided = bound;
   EllipseFitResult fit = detect_internal::FitEllipseRobust(level_points, e, fo);
   if (fit.ok && !out.circle) {
     // Model choice on the ellipse's inliers: the ellipse's two extra
@@ -648,7 +658,7 @@ PassResult RefinePass(const LumaSampler& luma, const LumaPlane* plane, const Ell
       double rss_e = 0.0, rss_c = 0.0;
       int n_in = 0;
       for (size_t i = 0; i < level_points.size(); ++i) {
-        if (std::abs(fit.residuals_px[i]) > fit.threshold_px) continue;
+        if (bound[i] || std::abs(fit.residuals_px[i]) > fit.threshold_px) continue;
         ++n_in;
         rss_e += fit.residuals_px[i] * fit.residuals_px[i];
         rss_c += cfit.residuals_px[i] * cfit.residuals_px[i];
@@ -656,7 +666,7 @@ PassResult RefinePass(const LumaSampler& luma, const LumaPlane* plane, const Ell
       if (n_in > 8) {
         const double bic_e = n_in * std::log(std::max(rss_e, 1e-300) / n_in) + 5.0 * std::log(n_in);
         const double bic_c = n_in * std::log(std::max(rss_c, 1e-300) / n_in) + 3.0 * std::log(n_in);
-        if (bic_c <= bic_e || !EllipsePredictsHeldOutArcs(level_points, fit, cfit)) {
+        if (bic_c <= bic_e || !EllipsePredictsHeldOutArcs(level_points, bound, fit, cfit)) {
           fit = std::move(cfit);
           out.circle = true;
         }
@@ -673,6 +683,7 @@ PassResult RefinePass(const LumaSampler& luma, const LumaPlane* plane, const Ell
     out.points_px.push_back(plane == nullptr ? level_points[i] : plane->ToPhoto(level_points[i]));
     out.residuals_px.push_back(fit.residuals_px[i] * f);
   }
+  out.bound = std::move(bound);
   fit.threshold_px *= f;
   fit.scale_px *= f;
   out.fit = std::move(fit);
@@ -943,8 +954,9 @@ std::optional<CoarseBall> CoarseStage(const Pyramid& pyr, const Candidate& cand,
 double InlierRms(const PassResult& pass) {
   double sum2 = 0.0;
   size_t n = 0;
-  for (double r : pass.residuals_px) {
-    if (std::abs(r) > pass.fit.threshold_px) continue;
+  for (size_t i = 0; i < pass.residuals_px.size(); ++i) {
+    const double r = pass.residuals_px[i];
+    if (pass.bound[i] || std::abs(r) > pass.fit.threshold_px) continue;
     sum2 += r * r;
     ++n;
   }
@@ -1019,24 +1031,29 @@ std::optional<DetectedBall> RefineCandidate(const PhotoLuma& photo_luma, const P
   ball.equivalent_radius_px = e.EquivalentRadius();
   ball.model = pass.circle ? "circle" : "ellipse";
   ball.edge_blur_px = psf;
+  // The RMS on the measured inliers; bounds on the outline count as seen
+  // (and in the jackknifes: they hold the outline where they are).
   double sum2 = 0.0;
+  std::vector<Eigen::Vector2d> measured;
   for (size_t i = 0; i < pass.points_px.size(); ++i) {
     if (std::abs(pass.residuals_px[i]) <= pass.fit.threshold_px) {
       ball.edge_points_px.push_back(pass.points_px[i]);
-      sum2 += pass.residuals_px[i] * pass.residuals_px[i];
+      if (!pass.bound[i]) {
+        measured.push_back(pass.points_px[i]);
+        sum2 += pass.residuals_px[i] * pass.residuals_px[i];
+      }
     } else {
       ball.rejected_points_px.push_back(pass.points_px[i]);
     }
   }
   const size_t inliers = ball.edge_points_px.size();
-  ball.rms_px = inliers > 0 ? std::sqrt(sum2 / inliers) : 0.0;
+  ball.rms_px = measured.empty() ? 0.0 : std::sqrt(sum2 / measured.size());
   ball.residual_scale_px = pass.fit.scale_px;
   // The largest of the fit's own uncertainty and the delete-one-arc
   // jackknifes', which see edge errors that persist along arcs of the rim.
   double center_var = 0.5 * (pass.fit.covariance(0, 0) + pass.fit.covariance(1, 1));
   double radius_var = pass.fit.covariance(2, 2);
   for (int arcs : kJackknifeArcs) {
-    if (std::getenv("MB_NOJACK")) break;
     const detect_internal::ArcJackknife jack =
         detect_internal::ArcJackknifeCovariance(ball.edge_points_px, e, pass.circle, arcs);
     if (!jack.ok) continue;

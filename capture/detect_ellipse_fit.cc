@@ -112,18 +112,42 @@ bool RunIrls(const std::vector<Eigen::Vector2d>& q, const EllipseFitOptions& opt
   const double min_scale = opt.min_scale_px / unit;
   double lambda = 1e-6;
   std::vector<double> abs_res(n);
+  const bool any_one_sided =
+      std::find(opt.one_sided.begin(), opt.one_sided.end(), true) != opt.one_sided.end();
+  auto bound = [&](size_t i) { return any_one_sided && opt.one_sided[i]; };
+  size_t num_two_sided = n;
+  if (any_one_sided) {
+    num_two_sided =
+        static_cast<size_t>(std::count(opt.one_sided.begin(), opt.one_sided.end(), false));
+  }
+  std::vector<double> two_sided_abs;
+  // The residual a point contributes: a bound only beyond the margin.
+  double margin = 0.0;
+  auto effective = [&](size_t i, double r) {
+    if (!bound(i)) return r;
+    return r > margin ? r - margin : 0.0;
+  };
   for (int it = 0; it < opt.max_iterations; ++it) {
     *iterations = it + 1;
+    two_sided_abs.clear();
     for (size_t i = 0; i < n; ++i) {
       (*res)[i] = residual(*x, q[i], nullptr);
       abs_res[i] = std::abs((*res)[i]);
+      if (!bound(i)) two_sided_abs.push_back(abs_res[i]);
     }
-    *scale = kMadToSigma * Median(abs_res);
+    // The scale from the measurements when there are enough of them.
+    *scale =
+        kMadToSigma * Median(num_two_sided >= static_cast<size_t>(2 * N) ? two_sided_abs : abs_res);
     const double s = std::max(*scale, min_scale);
+    margin = opt.one_sided_margin * s;
     const bool huber = it < opt.huber_iterations;
     int num_weighted = 0;
     for (size_t i = 0; i < n; ++i) {
-      const double u = abs_res[i] / s;
+      if (bound(i) && !((*res)[i] > margin)) {
+        (*w)[i] = 0.0;
+        continue;
+      }
+      const double u = std::abs(effective(i, (*res)[i])) / s;
       double wi;
       if (huber) {
         wi = u <= opt.huber_k ? 1.0 : opt.huber_k / u;
@@ -141,7 +165,7 @@ bool RunIrls(const std::vector<Eigen::Vector2d>& q, const EllipseFitOptions& opt
     VecN jac;
     for (size_t i = 0; i < n; ++i) {
       if ((*w)[i] == 0.0) continue;
-      const double r = residual(*x, q[i], &jac);
+      const double r = effective(i, residual(*x, q[i], &jac));
       h.noalias() += (*w)[i] * jac * jac.transpose();
       g.noalias() += (*w)[i] * r * jac;
       cost += (*w)[i] * r * r;
@@ -166,7 +190,7 @@ bool RunIrls(const std::vector<Eigen::Vector2d>& q, const EllipseFitOptions& opt
       double trial_cost = 0.0;
       for (size_t i = 0; i < n; ++i) {
         if ((*w)[i] == 0.0) continue;
-        const double r = residual(trial, q[i], nullptr);
+        const double r = effective(i, residual(trial, q[i], nullptr));
         trial_cost += (*w)[i] * r * r;
       }
       if (trial_cost <= cost * (1.0 + 1e-12)) {
@@ -446,6 +470,7 @@ EllipseFitResult FitEllipseRobust(const std::vector<Eigen::Vector2d>& points_px,
                                   const Ellipse& initial, const EllipseFitOptions& options) {
   EllipseFitResult out;
   const int num_params = options.circle_only ? 3 : 5;
+  MB_CHECK(options.one_sided.empty() || options.one_sided.size() == points_px.size());
   if (static_cast<int>(points_px.size()) < num_params + 2) return out;
   MB_CHECK_GT(initial.semi_minor_px, 0.0);
   const Frame f{initial.center_px, initial.EquivalentRadius()};

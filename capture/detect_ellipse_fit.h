@@ -34,6 +34,13 @@ struct EllipseFitOptions {
   // Floor of the robust scale (px): keeps clean renders (scale ~0.01 px) from
   // down-weighting points for residuals nobody would call outliers.
   double min_scale_px = 0.1;
+  // Per point (empty: none): a bound, not a measurement. The outline must
+  // enclose it, within one_sided_margin robust scales; inside the outline
+  // it counts for nothing. Edges against clipped pixels are such bounds: the
+  // clipping ends at the rim or, where the rim's reflection clips too,
+  // inside it.
+  std::vector<bool> one_sided;
+  double one_sided_margin = 2.0;
 };
 
 struct EllipseFitResult {

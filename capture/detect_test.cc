@@ -93,8 +93,14 @@ constexpr double kManyViewsMinCentreWithin3Sigmas = 0.7;
 constexpr double kManyViewsMaxMedianRadiusSigmas = 1.75;
 // A clipped sky behind the top of the rim (night.exr): the end of the
 // clipping inside the ball is not the outline. 7.2 px off (centre) and 7.9 px
-// (axes) when edges 3 px from a clipped pixel were kept; 1.9 and 2.3 px now.
-constexpr double kClippedSkyTolPx = 3.0;
+// (axes) when edges 3 px from a clipped pixel were kept as measurements; 1.6
+// and 1.9 px when edges 4 px from one were dropped; 0.55 and 0.77 px with
+// them as bounds the outline encloses (2026-12-21).
+constexpr double kClippedSkyTolPx = 1.0;
+// A ball in front of a clipped background (interior.exr, turn 150, radius
+// 170 px): 6.8 px off (centre and axes) when the edges against clipped
+// pixels were dropped (6 % of the outline left), 0.85 and 0.54 px as bounds.
+constexpr double kClippedBackgroundTolPx = 1.5;
 // Balls among circles of texture (city.exr, 8-bit renders with the
 // environment behind the ball). Radius 170 px, turn 270: 0.15 px (centre)
 // and 0.27 px (axes); missed when each level's quota went by the score
@@ -800,6 +806,24 @@ TEST(DetectBallsTest, ClippedSkyBehindTheRim) {
   RecordProperty("axes_err_px", std::to_string(e.axes));
   EXPECT_LE(e.center, kClippedSkyTolPx);
   EXPECT_LE(e.axes, kClippedSkyTolPx);
+}
+
+TEST(DetectBallsTest, BallInFrontOfAClippedWindowIsFittedOnItsRim) {
+  // Radius 170 px in front of white curtains lit by a window, clipped by the
+  // metered exposure nearly all round the ball: the rim's edges are against
+  // clipped pixels. As bounds they hold the outline at the rim; dropped,
+  // the fit rested on the 6 % of the outline left and lay inside the rim.
+  const synth::Scene s =
+      EnvironmentScene((fs::path(MB_TEST_DATA_DIR) / "hdri" / "interior.exr").string(), 150.0, 480);
+  const Ellipse truth = TruthEllipse(s);
+  const DetectResult r = DetectBalls(RenderPhoto(s));
+  ASSERT_GE(r.balls.size(), 1u);
+  const Errors e = Compare(r.balls[0], truth);
+  RecordProperty("center_err_px", std::to_string(e.center));
+  RecordProperty("axes_err_px", std::to_string(e.axes));
+  RecordProperty("visible_fraction", std::to_string(r.balls[0].visible_fraction));
+  EXPECT_LE(e.center, kClippedBackgroundTolPx);
+  EXPECT_LE(e.axes, kClippedBackgroundTolPx);
 }
 
 TEST(DetectBallsTest, BallOutranksShortArcsOfTextureOnItsLevel) {
