@@ -163,6 +163,9 @@ constexpr double kUncertaintyRatioTol = 1.5;
 // conservative for white noise (removing a quarter of a five-parameter
 // outline): 1.51 and 1.45 (circle), 1.96 and 2.23 (ellipse).
 constexpr double kJackknifeRatioTol = 2.5;
+// Bounds lie at most this many noise sigmas outside the outline fitted to
+// them (beyond its margin): the noise of 620 bounds reaches about 3.2.
+constexpr double kBoundNoiseSigmas = 4.0;
 // Exact synthetic points: the fit reproduces the ellipse to rounding.
 constexpr double kExactFitTolPx = 1e-6;
 
@@ -502,6 +505,94 @@ TEST(DetectEllipseFit, ArcJackknifeCoversEdgeErrorsThatPersistAlongArcs) {
     EXPECT_LT(rms(sigma), scatter * kJackknifeRatioTol) << tag;
     EXPECT_GT(rms(rsigma), rms(r) / kJackknifeRatioTol) << tag;
     EXPECT_LT(rms(rsigma), rms(r) * kJackknifeRatioTol) << tag;
+  }
+}
+
+TEST(DetectEllipseFit, BoundsHoldTheOutlineWhereTheyAreAndNothingElse) {
+  // Edges against clipped pixels are bounds: the outline encloses them.
+  Ellipse truth;
+  truth.center_px = Eigen::Vector2d(400.25, 300.5);
+  truth.semi_major_px = truth.semi_minor_px = 150.0;
+  std::mt19937 rng(3);
+  std::normal_distribution<double> noise(0.0, 0.1);
+  std::uniform_real_distribution<double> inside(0.0, 0.3);
+  auto on_outline = [&](double t, double offset) {
+    Eigen::Vector2d p, n;
+    detect_internal::EllipsePointAndNormal(truth, t, &p, &n);
+    return Eigen::Vector2d(p + offset * n);
+  };
+  Ellipse start = truth;
+  start.center_px += Eigen::Vector2d(1.5, -1.0);
+  start.semi_major_px = start.semi_minor_px = 148.0;
+  EllipseFitOptions o;
+  o.circle_only = true;
+  // 1. A 60-degree arc measured 0.8 px inside the rim (a rim that fades
+  // into what it reflects is found inside); the rest of the rim against
+  // clipped pixels, bounds at it or up to 0.3 px inside. The arc alone gives
+  // an outline inside the bounds; with them it encloses every bound to
+  // within the margin (2 robust scales) and the noise. (It is then 1.5 px
+  // too large, off-centre: the measured arc is wrong, and no outline
+  // through it encloses the bounds.)
+  {
+    std::vector<Eigen::Vector2d> measured, pts;
+    std::vector<bool> bound;
+    for (int i = 0; i < 720; ++i) {
+      const double t = 2.0 * M_PI * i / 720;
+      const bool is_bound = t >= M_PI / 3.0;
+      const Eigen::Vector2d p = on_outline(t, (is_bound ? -inside(rng) : -0.8) + noise(rng));
+      pts.push_back(p);
+      bound.push_back(is_bound);
+      if (!is_bound) measured.push_back(p);
+    }
+    const auto measured_only = FitEllipseRobust(measured, start, o);
+    EllipseFitOptions ob = o;
+    ob.one_sided = bound;
+    const auto held = FitEllipseRobust(pts, start, ob);
+    ASSERT_TRUE(measured_only.ok);
+    ASSERT_TRUE(held.ok);
+    auto worst_bound = [&](const Ellipse& e) {
+      double worst = -1e9;
+      for (size_t i = 0; i < pts.size(); ++i) {
+        if (bound[i]) worst = std::max(worst, detect_internal::EllipseSampsonDistance(e, pts[i]));
+      }
+      return worst;
+    };
+    const double allowed = ob.one_sided_margin * std::max(held.scale_px, ob.min_scale_px) +
+                           kBoundNoiseSigmas * noise.stddev();
+    RecordProperty("measured_only_worst_bound_px",
+                   std::to_string(worst_bound(measured_only.ellipse)));
+    RecordProperty("with_bounds_worst_bound_px", std::to_string(worst_bound(held.ellipse)));
+    RecordProperty("measured_only_radius_err_px",
+                   std::to_string(measured_only.ellipse.semi_major_px - 150.0));
+    RecordProperty("with_bounds_radius_err_px", std::to_string(held.ellipse.semi_major_px - 150.0));
+    EXPECT_GT(worst_bound(measured_only.ellipse), allowed);
+    EXPECT_LE(worst_bound(held.ellipse), allowed);
+  }
+  // 2. A whole outline measured and bounds well inside it (where a clipped
+  // reflection ends): they change nothing.
+  {
+    std::vector<Eigen::Vector2d> measured, pts;
+    std::vector<bool> bound;
+    for (int i = 0; i < 720; ++i) {
+      const double t = 2.0 * M_PI * i / 720;
+      const Eigen::Vector2d p = on_outline(t, noise(rng));
+      measured.push_back(p);
+      pts.push_back(p);
+      bound.push_back(false);
+      if (i % 3 == 0) {
+        pts.push_back(on_outline(t, -2.0 - inside(rng)));
+        bound.push_back(true);
+      }
+    }
+    const auto plain = FitEllipseRobust(measured, start, o);
+    EllipseFitOptions ob = o;
+    ob.one_sided = bound;
+    const auto with_inner = FitEllipseRobust(pts, start, ob);
+    ASSERT_TRUE(plain.ok);
+    ASSERT_TRUE(with_inner.ok);
+    EXPECT_NEAR(with_inner.ellipse.center_px.x(), plain.ellipse.center_px.x(), kExactFitTolPx);
+    EXPECT_NEAR(with_inner.ellipse.center_px.y(), plain.ellipse.center_px.y(), kExactFitTolPx);
+    EXPECT_NEAR(with_inner.ellipse.semi_major_px, plain.ellipse.semi_major_px, kExactFitTolPx);
   }
 }
 
