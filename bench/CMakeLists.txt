@@ -9,3 +9,5 @@ endif()
 mb_add_benchmark(bench_fit SRCS bench_fit.cc DEPS mb_calibrate)
 mb_add_benchmark(bench_bracket SRCS bench_bracket.cc DEPS mb_capture)
 mb_add_benchmark(detect_env_behind SRCS detect_env_behind.cc DEPS mb_capture mb_synth)
+# Development probes (not benchmarks): inspect the detector's stages on a set.
+mb_add_benchmark(detect_probe SRCS dev/detect_probe.cc DEPS mb_capture nlohmann_json::nlohmann_json)

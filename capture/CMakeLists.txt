@@ -1,6 +1,7 @@
 # nlohmann_json is public: MergedBracket::ToJson (bracket.h) returns a json.
 mb_add_library(mb_capture
   SRCS image_io.cc bracket.cc detect.cc detect_candidates.cc detect_edges.cc detect_ellipse_fit.cc
+       internal/pyramid.cc internal/proposals.cc internal/refine.cc internal/verify.cc
   PUBLIC_DEPS mb_core nlohmann_json::nlohmann_json
   PRIVATE_DEPS OpenImageIO::OpenImageIO ${OpenCV_LIBS} Threads::Threads)
 
