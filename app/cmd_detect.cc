@@ -87,8 +87,12 @@ void AddDetectCommand(CLI::App& app) {
       throw InputError(args->photo + ": " + e.what(), e.exit_status());
     }
     if (result.balls.empty()) {
-      throw InputError(args->photo + ": no mirror ball found (" +
-                           NoBallAdvice(opt, loaded.image.width, loaded.image.height) + ")",
+      if (!args->overlay_path.empty() && !result.alternatives.empty()) {
+        WriteOptions wo;
+        wo.format = PixelFormat::kUint8;
+        WriteImage(args->overlay_path, DrawDetectOverlay(loaded.image, result), wo);
+      }
+      throw InputError(args->photo + ": no mirror ball found (" + NoBallAdvice(opt, result) + ")",
                        kExitNoBall);
     }
     if (!args->json_path.empty()) {

@@ -1,9 +1,9 @@
 # nlohmann_json is public: MergedBracket::ToJson (bracket.h) returns a json.
 mb_add_library(mb_capture
   SRCS image_io.cc bracket.cc detect.cc detect_candidates.cc detect_edges.cc detect_ellipse_fit.cc
-       internal/pyramid.cc internal/proposals.cc internal/refine.cc internal/verify.cc
+       internal/pyramid.cc internal/arcs.cc internal/concentric.cc internal/outline_search.cc internal/outlines.cc internal/pipeline.cc internal/score.cc internal/proposals.cc internal/refine.cc internal/rim_fit.cc internal/verify.cc
   PUBLIC_DEPS mb_core nlohmann_json::nlohmann_json
-  PRIVATE_DEPS OpenImageIO::OpenImageIO ${OpenCV_LIBS} Threads::Threads)
+  PRIVATE_DEPS OpenImageIO::OpenImageIO ${OpenCV_LIBS} Ceres::ceres Threads::Threads)
 
 mb_add_test(capture_test
   SRCS image_io_test.cc
@@ -13,7 +13,7 @@ mb_add_test(capture_test
 # Ball detection against synthetic renders (mb_synth; OpenCV blurs them) and
 # annotated photos.
 mb_add_test(detect_test
-  SRCS detect_test.cc
+  SRCS detect_test.cc internal/stages_test.cc
   DEPS mb_capture mb_synth mb_mapgen mb_core nlohmann_json::nlohmann_json ${OpenCV_LIBS}
   LABELS unit)
 

@@ -206,6 +206,12 @@ struct DetectResult {
   int image_height = 0;
   // Best first: chrome balls before smooth ones, then by confidence.
   std::vector<DetectedBall> balls;
+  // Outlines that were refined but are not reported, best first: below
+  // min_confidence, or the best outline of a ball whose concentric
+  // alternative (a ring inside it, a wall's reflection around it) is about
+  // as likely, and the other outlines of the balls reported. What to try as
+  // --hint when no ball is reported.
+  std::vector<DetectedBall> alternatives;
   // Circle candidates found on the levels (and the hint's).
   int num_candidates = 0;
   // Outlines that got the blur estimate for the last pass on the photo: the
@@ -239,11 +245,15 @@ std::string DetectResultToJson(const DetectResult& result, const DetectJsonOptio
 // check it (its centre in photo pixels, possibly outside the photo for a
 // ball cut by the frame) or lower --min-confidence; likewise a region.
 std::string NoBallAdvice(const DetectOptions& options, int width, int height);
+// The same, followed by the result's alternatives as "--hint X,Y,R" lines
+// with their confidences, ready to paste.
+std::string NoBallAdvice(const DetectOptions& options, const DetectResult& result);
 
 // A copy of the photo (linear, RGB, for a PNG preview: HDR photos are scaled
 // so that their 99th luminance percentile is 0.9) with, for each ball, the
 // fitted outline (green for the first ball, cyan for the others), its centre,
-// the accepted edge points (yellow, every few) and the rejected ones (red).
+// the accepted edge points (yellow, every few) and the rejected ones (red);
+// the alternatives not reported dashed in magenta with their confidence.
 Image DrawDetectOverlay(const Image& photo, const DetectResult& result);
 
 }  // namespace mb

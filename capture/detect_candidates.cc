@@ -523,22 +523,25 @@ ConsensusCircle FinishCircle(const LumaSampler& luma, const RayEdges& edges,
 
 }  // namespace
 
-ConsensusCircle FindConsensusCircle(const LumaSampler& luma, const Eigen::Vector2d& center_px,
-                                    double radius_px, const ConsensusSearch& search) {
-  MB_CHECK_GT(radius_px, 0.0);
-  MB_CHECK_GT(search.step_px, 0.0);
-  const RayEdges edges = FindRayEdges(luma, center_px, radius_px, search);
-  if (edges.rays_with_peaks.size() < 8) return {};
+namespace {
+
+struct Hypothesis {
+  int count;
+  Eigen::Vector2d c;
+  double r;
+};
+
+// Circles through edges on three rays far apart, best supported first, and
+// of those with at least min_ratio of the best support the distinct ones
+// (at most max_distinct).
+std::vector<Hypothesis> DistinctConsensus(const RayEdges& edges, const Eigen::Vector2d& center_px,
+                                          double radius_px, const ConsensusSearch& search,
+                                          double min_ratio, size_t max_distinct) {
   const double max_offset = search.inner < 1.0 ? 1.0 - search.inner : search.max_center_offset;
   const int n = search.num_rays;
   std::mt19937 rng(search.seed);
   std::uniform_int_distribution<int> pick_ray(0, n - 1);
   std::uniform_int_distribution<int> jitter(-n / 12, n / 12);
-  struct Hypothesis {
-    int count;
-    Eigen::Vector2d c;
-    double r;
-  };
   std::vector<Hypothesis> hyps;
   for (int it = 0; it < search.hypotheses; ++it) {
     const int i0 = pick_ray(rng);
@@ -562,29 +565,61 @@ ConsensusCircle FindConsensusCircle(const LumaSampler& luma, const Eigen::Vector
     if ((c - center_px).norm() > max_offset * radius_px) continue;
     hyps.push_back({CircleSupport(edges, search, c, r, nullptr), c, r});
   }
-  if (hyps.empty()) return {};
+  std::vector<Hypothesis> distinct;
+  if (hyps.empty()) return distinct;
   std::stable_sort(hyps.begin(), hyps.end(),
                    [](const Hypothesis& a, const Hypothesis& b) { return a.count > b.count; });
-  // Distinct circles, best first; of those with nearly the best support the
-  // outermost is the ball (the rings inside a mirror ball are concentric
-  // with its outline and can have as much support).
-  std::vector<Hypothesis> distinct;
   for (const Hypothesis& hyp : hyps) {
-    if (hyp.count < kOuterSupportRatio * hyps.front().count) break;
+    if (hyp.count < min_ratio * hyps.front().count) break;
     bool dup = false;
     for (const Hypothesis& d : distinct) {
       dup = dup ||
             ((hyp.c - d.c).norm() + std::abs(hyp.r - d.r) < 3.0 * SupportTolerance(search, d.r));
     }
     if (!dup) distinct.push_back(hyp);
-    if (distinct.size() >= 6) break;
+    if (distinct.size() >= max_distinct) break;
   }
+  return distinct;
+}
+
+}  // namespace
+
+ConsensusCircle FindConsensusCircle(const LumaSampler& luma, const Eigen::Vector2d& center_px,
+                                    double radius_px, const ConsensusSearch& search) {
+  MB_CHECK_GT(radius_px, 0.0);
+  MB_CHECK_GT(search.step_px, 0.0);
+  const RayEdges edges = FindRayEdges(luma, center_px, radius_px, search);
+  if (edges.rays_with_peaks.size() < 8) return {};
+  // Distinct circles, best first; of those with nearly the best support the
+  // outermost is the ball (the rings inside a mirror ball are concentric
+  // with its outline and can have as much support).
+  const std::vector<Hypothesis> distinct =
+      DistinctConsensus(edges, center_px, radius_px, search, kOuterSupportRatio, 6);
+  if (distinct.empty()) return {};
   const Hypothesis* chosen = &distinct.front();
   for (const Hypothesis& d : distinct) {
     if (d.r > chosen->r + 3.0 * SupportTolerance(search, chosen->r)) chosen = &d;
   }
   if (chosen->count < 8) return {};
   return FinishCircle(luma, edges, search, chosen->c, chosen->r);
+}
+
+std::vector<ConsensusCircle> FindConsensusCircles(const LumaSampler& luma,
+                                                  const Eigen::Vector2d& center_px,
+                                                  double radius_px, const ConsensusSearch& search,
+                                                  double min_ratio, int max_circles) {
+  MB_CHECK_GT(radius_px, 0.0);
+  MB_CHECK_GT(search.step_px, 0.0);
+  std::vector<ConsensusCircle> out;
+  const RayEdges edges = FindRayEdges(luma, center_px, radius_px, search);
+  if (edges.rays_with_peaks.size() < 8) return out;
+  for (const Hypothesis& d :
+       DistinctConsensus(edges, center_px, radius_px, search, min_ratio, max_circles)) {
+    if (d.count < 8) continue;
+    ConsensusCircle c = FinishCircle(luma, edges, search, d.c, d.r);
+    if (c.ok) out.push_back(c);
+  }
+  return out;
 }
 
 ConsensusCircle FindHintedCircle(const LumaSampler& luma, const Eigen::Vector2d& center_px,

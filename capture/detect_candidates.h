@@ -93,6 +93,16 @@ struct ConsensusCircle {
 ConsensusCircle FindConsensusCircle(const LumaSampler& luma, const Eigen::Vector2d& center_px,
                                     double radius_px, const ConsensusSearch& search);
 
+// All the distinct consensus circles with at least min_ratio of the best
+// one's support (at most max_circles, best supported first), each refined
+// like FindConsensusCircle's choice: the concentric alternatives (a ball's
+// rim and the rings reflected inside it, or a wall's reflection beside it)
+// for a later judge.
+std::vector<ConsensusCircle> FindConsensusCircles(const LumaSampler& luma,
+                                                  const Eigen::Vector2d& center_px,
+                                                  double radius_px, const ConsensusSearch& search,
+                                                  double min_ratio, int max_circles);
+
 // The outline the user pointed at (a hint): the same edges along rays, but
 // every circle with its centre within max_center_offset radii of the given
 // one and its radius within [inner, outer] times the given one is scored (a

@@ -17,6 +17,7 @@ PACKAGES=(
   libopencv-dev libceres-dev libopenimageio-dev openimageio-tools
   libopenexr-dev openexr libeigen3-dev
   pfstools python3  # bench/compare_pfspanoramic.sh
+  povray  # tests/povray: renders by an independent ray tracer
   libcli11-dev nlohmann-json3-dev libssl-dev
   libgtest-dev libgmock-dev libbenchmark-dev
   clang-format ccache time

@@ -106,3 +106,31 @@ mb_add_test(samples_test
   DEPS mb_core mb_capture nlohmann_json::nlohmann_json
   LABELS integration)
 add_dependencies(samples_test mirrorball)
+
+# Renders by an independent ray tracer (POV-Ray, tests/povray/): the scenes
+# and their truth are written by a script that uses no code of the project,
+# rendered once per build tree, and `mirrorball detect` is run on them as a
+# user runs it (no options; the exit status and the JSON). Not under the
+# sanitizers: the detector's code paths are covered by the unit tests, and
+# 37 photos under ASan would take most of the CI's time.
+find_program(MB_POVRAY povray)
+find_program(MB_OIIOTOOL oiiotool)
+find_package(Python3 COMPONENTS Interpreter)
+if(MB_POVRAY AND MB_OIIOTOOL AND Python3_Interpreter_FOUND AND NOT MB_SANITIZE)
+  set(MB_POVRAY_CI_DIR "${CMAKE_BINARY_DIR}/povray/ci")
+  add_test(NAME povray_render_ci
+    COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/tests/povray/make_set.py --set ci
+            --hdri-dir ${MB_TEST_DATA_DIR}/hdri --out ${MB_POVRAY_CI_DIR})
+  set_tests_properties(povray_render_ci PROPERTIES FIXTURES_SETUP povray_ci LABELS integration
+                       TIMEOUT 1200)
+  add_test(NAME povray_detect_ci
+    COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/tests/povray/evaluate.py
+            --set ${MB_POVRAY_CI_DIR} --mirrorball $<TARGET_FILE:mirrorball>
+            --require-no-wrong --require-found 0.6
+            --table ${CMAKE_BINARY_DIR}/povray/ci_table.md)
+  set_tests_properties(povray_detect_ci PROPERTIES FIXTURES_REQUIRED povray_ci
+                       LABELS integration TIMEOUT 1200)
+elseif(NOT MB_SANITIZE)
+  message(WARNING "povray, oiiotool or python3 not found: the POV-Ray tests are left out "
+                  "(scripts/setup.sh installs them)")
+endif()

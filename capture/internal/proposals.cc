@@ -2,9 +2,15 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
 #include <numeric>
+#include <string>
+
+#include <opencv2/imgproc.hpp>
 
 #include "capture/detect_candidates.h"
+#include "capture/internal/arcs.h"
+#include "capture/internal/concentric.h"
 
 namespace mb::detect_internal {
 namespace {
@@ -15,8 +21,9 @@ namespace {
 constexpr double kMinLevelRadius = 5.0;
 constexpr double kMinFineLevelRadius = 4.0;
 // A level finer than the coarsest searches radii up to this (level px):
-// larger ones have at least kMinLevelRadius on the next coarser level.
-constexpr double kFinerLevelMaxRadius = 10.5;
+// larger ones have at least 24 px on the next coarser level, where the
+// voting is cheaper and as reliable.
+constexpr double kLevelMaxRadius = 48.0;
 // Edge pixels of the circle voting: gradient of the encoded luminance at
 // least this (per px: a step of 2 % spread over two pixels) and this many
 // times the noise of the gradient.
@@ -24,13 +31,130 @@ constexpr double kMinEdgeGradient = 0.01;
 constexpr double kEdgeGradientSnr = 4.0;
 // Candidates refined per requested ball (the rest are texture that the
 // circle voting ranked lower).
-constexpr int kCandidatesPerBall = 3;
-constexpr int kMinCandidates = 8;
+// Candidates this close (fraction of the smaller radius, in centre and in
+// radius) are one; closer than the rings inside a ball are to its rim.
+constexpr double kSameCandidate = 0.05;
+constexpr int kCandidatesPerBall = 6;
+constexpr int kMinCandidates = 24;
 // The kCandidatesPerLevel most significant candidates of each level (by
 // score * sqrt(radius)) are ranked before all others (scores are in [0, 1],
 // the bonus lifts them above).
 constexpr int kCandidatesPerLevel = 3;
 constexpr double kLevelQuotaBonus = 1.0;
+// Edge pixels of the texture channel's voting are at least this steep (per
+// px: e^0.12 in energy).
+constexpr double kMinTextureGradient = 0.01;
+// Arc proposals: on the kArcLevels finest levels, radii from kArcMinRadius
+// level px to kArcMaxRadiusFraction of the long side, Canny's low threshold
+// a step of kArcLowStep (or kArcNoiseSteps noise sigmas) on luminance and
+// kArcTextureLowStep on the texture channel; the kArcsPerSearch best of
+// each search ranked with the quotas.
+constexpr int kArcLevels = 2;
+constexpr double kArcMinRadius = 5.0;
+constexpr double kArcMaxRadiusFraction = 0.8;
+constexpr double kArcLowStep = 0.02;
+constexpr double kArcNoiseSteps = 4.0;
+constexpr double kArcTextureLowStep = 0.04;
+constexpr int kArcsPerSearch = 3;
+// Concentric proposals (internal/concentric.h) on every level, for radii in
+// this range of level px (on the coarsest up to kConcentricCoarsestMax of its
+// long side: a ball that fills the frame), the best kConcentricPerLevel of
+// each level ranked with the levels' quotas.
+constexpr double kConcentricMinRadius = 6.0;
+constexpr double kConcentricMaxRadius = 48.0;
+constexpr double kConcentricCoarsestMax = 0.8;
+constexpr int kConcentricPerLevel = 3;
+
+// Arc proposals (internal/arcs.h) on the fine level and the next, on
+// luminance and on the texture channel, the best kArcsPerSearch of each
+// ranked with the levels' quotas.
+std::vector<Candidate> ArcCandidates(const Pyramid& pyr, const DetectOptions& opt, double min_r,
+                                     double max_r, int threads) {
+  struct Search {
+    int level;
+    bool texture;
+    ArcSearch as;
+  };
+  std::vector<Search> searches;
+  const int num_levels = static_cast<int>(pyr.levels.size());
+  for (int li = 0; li < std::min(num_levels, kArcLevels); ++li) {
+    const LumaPlane& plane = pyr.levels[li];
+    ArcSearch as;
+    as.min_radius_px = std::max(kArcMinRadius, min_r / plane.factor);
+    as.max_radius_px = std::min(max_r / plane.factor, kArcMaxRadiusFraction * std::max(plane.w, plane.h));
+    if (as.max_radius_px <= as.min_radius_px) continue;
+    const double noise_step = kArcNoiseSteps * pyr.noise[li];
+    as.low_step = std::max(kArcLowStep, noise_step);
+    as.high_step = 2.0 * as.low_step;
+    searches.push_back({li, false, as});
+    as.low_step = kArcTextureLowStep;
+    as.high_step = 2.0 * as.low_step;
+    searches.push_back({li, true, as});
+  }
+  std::vector<std::vector<CircleCandidate>> found(searches.size());
+  ParallelFor(searches.size(), threads, [&](size_t b, size_t e) {
+    for (size_t k = b; k < e; ++k) {
+      const Search& sr = searches[k];
+      found[k] = FindArcCircles(sr.texture ? pyr.texture[sr.level] : pyr.levels[sr.level], sr.as);
+    }
+  });
+  std::vector<Candidate> out;
+  for (size_t k = 0; k < searches.size(); ++k) {
+    const LumaPlane& plane = pyr.levels[searches[k].level];
+    int taken = 0;
+    for (const CircleCandidate& c : found[k]) {
+      Candidate cand;
+      cand.center_px = plane.ToPhoto(c.center_px);
+      cand.radius_px = c.radius_px * plane.factor;
+      cand.level = searches[k].level;
+      cand.score = c.score;
+      if (!InsideRegion(opt, cand.center_px)) continue;
+      if (!AgreesWithHint(opt, cand.center_px, cand.radius_px)) continue;
+      if (taken++ < kArcsPerSearch) {
+        cand.score += kLevelQuotaBonus;
+        cand.quota = true;
+      }
+      out.push_back(cand);
+    }
+  }
+  return out;
+}
+
+// The concentric proposals of every level (photo px), each level's best few
+// marked as quota.
+std::vector<Candidate> ConcentricCandidates(const Pyramid& pyr, const DetectOptions& opt,
+                                            double min_r, double max_r) {
+  std::vector<Candidate> out;
+  const int num_levels = static_cast<int>(pyr.levels.size());
+  for (int li = 0; li < num_levels; ++li) {
+    const LumaPlane& plane = pyr.levels[li];
+    const double f = plane.factor;
+    ConcentricSearch cs;
+    cs.min_radius_px = std::max(kConcentricMinRadius, min_r / f);
+    cs.max_radius_px =
+        li + 1 == num_levels ? kConcentricCoarsestMax * std::max(plane.w, plane.h)
+                             : kConcentricMaxRadius;
+    cs.max_radius_px = std::min(cs.max_radius_px, max_r / f);
+    if (cs.max_radius_px <= cs.min_radius_px) continue;
+    cs.min_gradient = std::max(kMinEdgeGradient, kEdgeGradientSnr * 0.3 * pyr.noise[li]);
+    int taken = 0;
+    for (const CircleCandidate& c : FindConcentricCandidates(plane, cs)) {
+      Candidate cand;
+      cand.center_px = plane.ToPhoto(c.center_px);
+      cand.radius_px = c.radius_px * f;
+      cand.level = li;
+      cand.score = c.coverage;
+      if (!InsideRegion(opt, cand.center_px)) continue;
+      if (!AgreesWithHint(opt, cand.center_px, cand.radius_px)) continue;
+      if (taken++ < kConcentricPerLevel) {
+        cand.score += kLevelQuotaBonus;
+        cand.quota = true;
+      }
+      out.push_back(cand);
+    }
+  }
+  return out;
+}
 
 }  // namespace
 
@@ -58,9 +182,15 @@ std::vector<Candidate> FindCandidates(const Pyramid& pyr, const DetectOptions& o
     max_r = std::min(max_r, 1.5 * opt.hint->radius_px);
     min_r = std::max(min_r, opt.hint->radius_px / 1.5);
   }
+  const char* env = std::getenv("MB_PROPOSALS");
+  const std::string sources = env ? env : "luma,texture,concentric,arcs";
   // Coarsest level first; a finer level only for radii the coarser missed.
-  std::vector<int> search_levels;
-  std::vector<CandidateSearch> searches;
+  struct Search {
+    int level;
+    bool texture;
+    CandidateSearch cs;
+  };
+  std::vector<Search> searches;
   for (int li = num_levels - 1; li >= 0; --li) {
     const LumaPlane& plane = pyr.levels[li];
     const double f = plane.factor;
@@ -68,42 +198,33 @@ std::vector<Candidate> FindCandidates(const Pyramid& pyr, const DetectOptions& o
     CandidateSearch cs;
     cs.min_radius_px = std::max(level_min, min_r / f);
     cs.max_radius_px = std::min(max_r / f, static_cast<double>(std::max(plane.w, plane.h)));
-    if (li != num_levels - 1) cs.max_radius_px = std::min(cs.max_radius_px, kFinerLevelMaxRadius);
+    if (li != num_levels - 1) cs.max_radius_px = std::min(cs.max_radius_px, kLevelMaxRadius);
     if (cs.min_radius_px < cs.max_radius_px) {
       // The voting's smoothed central differences have about 0.3 of the
       // pixel noise; an edge pixel stands well above that.
       cs.min_gradient = std::max(kMinEdgeGradient, kEdgeGradientSnr * 0.3 * pyr.noise[li]);
       cs.max_edge_pixels = std::max(20000, plane.w * plane.h / 8);
-      search_levels.push_back(li);
-      searches.push_back(cs);
-    }
-    if (min_r / f >= level_min) break;  // the levels so far cover the smallest radius
-  }
-  // The levels are independent; the finest (the largest) on one thread, the
-  // others on the rest.
-  std::vector<std::vector<CircleCandidate>> found(search_levels.size());
-  auto search = [&](size_t b, size_t e) {
-    for (size_t k = b; k < e; ++k) {
-      const LumaPlane& plane = pyr.levels[search_levels[k]];
-      found[k] = FindCircleCandidates(plane.values, plane.w, plane.h, searches[k]);
-    }
-  };
-  // Two tasks: the finest level (the largest) and all the others.
-  const size_t n_levels = search_levels.size();
-  if (threads > 1 && n_levels > 1) {
-    ParallelFor(2, 2, [&](size_t b, size_t e) {
-      for (size_t task = b; task < e; ++task) {
-        if (task == 0)
-          search(n_levels - 1, n_levels);
-        else
-          search(0, n_levels - 1);
+      if (sources.find("luma") != std::string::npos) searches.push_back({li, false, cs});
+      if (sources.find("texture") != std::string::npos) {
+        cs.min_gradient = kMinTextureGradient;
+        searches.push_back({li, true, cs});
       }
-    });
-  } else {
-    search(0, n_levels);
+    }
   }
-  for (size_t k = 0; k < search_levels.size(); ++k) {
-    const int li = search_levels[k];
+  std::vector<std::vector<CircleCandidate>> found(searches.size());
+  ParallelFor(searches.size(), threads, [&](size_t b, size_t e) {
+    for (size_t k = b; k < e; ++k) {
+      const LumaPlane& plane = pyr.levels[searches[k].level];
+      if (searches[k].texture) {
+        found[k] = FindCircleCandidates(pyr.texture[searches[k].level].values, plane.w, plane.h,
+                                        searches[k].cs);
+      } else {
+        found[k] = FindCircleCandidates(plane.values, plane.w, plane.h, searches[k].cs);
+      }
+    }
+  });
+  for (size_t k = 0; k < searches.size(); ++k) {
+    const int li = searches[k].level;
     const LumaPlane& plane = pyr.levels[li];
     // Each level's most significant few are refined whatever the other
     // levels found. The score is a fraction of the circumference; texture
@@ -133,6 +254,12 @@ std::vector<Candidate> FindCandidates(const Pyramid& pyr, const DetectOptions& o
       }
       all.push_back(cand);
     }
+  }
+  if (sources.find("arcs") != std::string::npos) {
+    for (Candidate& c : ArcCandidates(pyr, opt, min_r, max_r, threads)) all.push_back(c);
+  }
+  if (sources.find("concentric") != std::string::npos) {
+    for (Candidate& c : ConcentricCandidates(pyr, opt, min_r, max_r)) all.push_back(c);
   }
   if (opt.hint) {
     Candidate h;
@@ -164,8 +291,8 @@ std::vector<Candidate> FindCandidates(const Pyramid& pyr, const DetectOptions& o
     for (const Candidate& k : kept) {
       if (k.hinted) continue;
       const double rmin = std::min(c.radius_px, k.radius_px);
-      if ((c.center_px - k.center_px).norm() < 0.25 * rmin &&
-          std::abs(c.radius_px - k.radius_px) < 0.15 * rmin) {
+      if ((c.center_px - k.center_px).norm() < kSameCandidate * rmin &&
+          std::abs(c.radius_px - k.radius_px) < kSameCandidate * rmin) {
         dup = true;
         break;
       }

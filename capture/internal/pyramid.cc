@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <cmath>
 
+#include <opencv2/imgproc.hpp>
+
 namespace mb::detect_internal {
 namespace {
 
@@ -39,6 +41,50 @@ class SrgbEncoder {
   std::vector<float> table_;
 };
 
+// The texture channel and structure tensor (StructureAndTexture): squared gradients smoothed by this
+// sigma (level px), with this floor (a gradient of 0.3 % per px: flat), on
+// a log scale of this range (e^12 above the floor is 1), and its edge
+// pixels at least this steep.
+constexpr double kTextureSigma = 1.5;
+constexpr double kTextureFloor = 1e-5;
+constexpr double kTextureLogRange = 12.0;
+// The texture channel of a level is the local gradient energy (the trace of
+// the structure tensor), as (log(energy + floor) - log(floor)) /
+// kTextureLogRange. A mirror ball is
+// bounded by a change of texture whether or not its rim has a brightness
+// step: inside, the whole environment in one disc, sharp; outside, what the
+// photo shows beside it, often out of focus, or fine texture the rim
+// averages away.
+// The structure tensor of a level (squared gradients, smoothed by
+// kTextureSigma) and its texture channel from the tensor's trace.
+void StructureAndTexture(const LumaPlane& plane, double noise, StructureTensor* st,
+                         LumaPlane* texture) {
+  const int w = plane.w, h = plane.h;
+  cv::Mat v(h, w, CV_32F, const_cast<float*>(plane.values.data()));
+  cv::Mat gx, gy;
+  cv::Sobel(v, gx, CV_32F, 1, 0, 3, 1.0 / 8.0, 0.0, cv::BORDER_REPLICATE);
+  cv::Sobel(v, gy, CV_32F, 0, 1, 3, 1.0 / 8.0, 0.0, cv::BORDER_REPLICATE);
+  cv::Mat jxx = gx.mul(gx), jxy = gx.mul(gy), jyy = gy.mul(gy);
+  for (cv::Mat* m : {&jxx, &jxy, &jyy}) {
+    cv::GaussianBlur(*m, *m, cv::Size(0, 0), kTextureSigma, 0.0, cv::BORDER_REPLICATE);
+  }
+  st->w = w;
+  st->h = h;
+  st->xx.assign(jxx.begin<float>(), jxx.end<float>());
+  st->xy.assign(jxy.begin<float>(), jxy.end<float>());
+  st->yy.assign(jyy.begin<float>(), jyy.end<float>());
+  const double floor = std::max(kTextureFloor, 4.0 * noise * noise);
+  texture->w = w;
+  texture->h = h;
+  texture->factor = plane.factor;
+  texture->values.resize(static_cast<size_t>(w) * h);
+  const double log_floor = std::log(floor);
+  for (size_t i = 0; i < texture->values.size(); ++i) {
+    texture->values[i] =
+        static_cast<float>((std::log(st->xx[i] + st->yy[i] + floor) - log_floor) / kTextureLogRange);
+  }
+}
+
 }  // namespace
 
 Pyramid BuildPyramid(const Image& photo, int coarse_size_px, int threads) {
@@ -66,6 +112,11 @@ Pyramid BuildPyramid(const Image& photo, int coarse_size_px, int threads) {
   for (const LumaPlane& p : pyr.levels) {
     pyr.noise.push_back(std::max(kMinLevelNoise, EstimateNoiseSigma(p)));
   }
+  pyr.texture.resize(pyr.levels.size());
+  pyr.structure.resize(pyr.levels.size());
+  for (size_t li = 0; li < pyr.levels.size(); ++li) {
+    StructureAndTexture(pyr.levels[li], pyr.noise[li], &pyr.structure[li], &pyr.texture[li]);
+  }
   return pyr;
 }
 
@@ -91,6 +142,20 @@ float ClipValue(const Image& photo) {
   }
   if (max_v <= 0.0f || static_cast<double>(at_max) < kMinClippedFraction * total) return 0.0f;
   return max_v;
+}
+
+void StructureTensor::Energies(double x, double y, double ux, double uy, double* along,
+                               double* across) const {
+  const int x0 = std::clamp(static_cast<int>(std::floor(x)), 0, w - 2);
+  const int y0 = std::clamp(static_cast<int>(std::floor(y)), 0, h - 2);
+  const double fx = x - x0, fy = y - y0;
+  auto bil = [&](const std::vector<float>& p) {
+    const size_t i = static_cast<size_t>(y0) * w + x0;
+    return (1 - fy) * ((1 - fx) * p[i] + fx * p[i + 1]) + fy * ((1 - fx) * p[i + w] + fx * p[i + w + 1]);
+  };
+  const double a = bil(xx), b = bil(xy), c = bil(yy);
+  *along = a * ux * ux + 2 * b * ux * uy + c * uy * uy;
+  *across = a * uy * uy - 2 * b * ux * uy + c * ux * ux;
 }
 
 const LumaPlane& LevelForRadius(const Pyramid& pyr, double photo_radius, double radius,

@@ -21,9 +21,24 @@ namespace mb::detect_internal {
 // resolution, is searched on about the same levels.
 inline constexpr int kFineMaxSide = 1024;
 
+// The structure tensor of a level: smoothed squared gradients gx^2, gx gy,
+// gy^2 (encoded units per px, squared), row-major.
+struct StructureTensor {
+  int w = 0, h = 0;
+  std::vector<float> xx, xy, yy;
+  // The energy of the gradients along the unit direction (ux, uy) and
+  // across it, bilinearly at (x, y) (level px, inside the level).
+  void Energies(double x, double y, double ux, double uy, double* along, double* across) const;
+};
+
 struct Pyramid {
   std::vector<LumaPlane> levels;  // finest (block factor F) first, coarsest last
   std::vector<double> noise;      // per level, of its encoded values
+  // Per level, its texture channel: log local gradient energy (see
+  // pyramid.cc TextureChannel), on which a rim without a brightness step
+  // (a perfect mirror before what it reflects) is still an edge.
+  std::vector<LumaPlane> texture;
+  std::vector<StructureTensor> structure;  // per level
   double white = 1.0;             // linear luminance encoded as 1
   double photo_noise = 0.0;       // of the photo's linear luminance
   float clip_value = 0.0f;        // channel value of clipped pixels (0: none, HDR)

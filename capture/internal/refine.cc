@@ -3,10 +3,13 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <cstdio>
+#include <cstdlib>
 #include <limits>
 
 #include "capture/detect_candidates.h"
 #include "capture/detect_ellipse_fit.h"
+#include "capture/internal/outline_search.h"
 
 namespace mb::detect_internal {
 namespace {
@@ -58,6 +61,19 @@ constexpr double kHintLevelPriorPx = 1.0;
 // still win the merge if that holds), and the merge then judges the two
 // (kEnclosingWinsAt).
 constexpr double kEnclosingInner = 1.04;
+// CoarseHypotheses: the consensus circles with at least this fraction of
+// the best one's support, at most kLumaHypotheses of luminance edges and
+// kTextureHypotheses of texture edges (an edge there steps by at least
+// kTextureEdgeStrength per level px), enclosing ones up to this radius.
+constexpr double kHypothesisSupportRatio = 0.4;
+constexpr int kLumaHypotheses = 4;
+constexpr int kTextureHypotheses = 2;
+constexpr double kTextureEdgeStrength = 0.02;
+// The anisotropy channel (outline_search.h EdgeChannel::structure): an edge
+// there steps by at least this per level px; its energy floor.
+constexpr double kAnisotropyEdgeStrength = 0.05;
+constexpr double kAnisotropyFloor = 1e-5;
+constexpr double kHypothesisEnclosingOuter = 1.6;
 constexpr double kEnclosingOuter = 1.5;
 // ... with its centre within this many radii of the inner one's, and at
 // least this fraction of it inside the frame: an outline that the frame
@@ -68,6 +84,17 @@ constexpr double kEnclosingCenterOffset = 0.15;
 // weight of this many fine-level pixels (the coarser fit is good to half of
 // one).
 constexpr double kPhotoPriorPerFactor = 1.0;
+// An ellipse counts as pointing at the frame's centre (PointsAtFrameCentre)
+// with its axes at least this far apart, its centre at least this fraction
+// of the half-diagonal from the frame's centre, and its major axis within
+// this many degrees of the line to it.
+constexpr double kMinTellingAxisRatio = 1.02;
+constexpr double kMinTellingOffset = 0.1;
+constexpr double kMaxAxisMisalignmentDeg = 12.0;
+// A pass that moves the outline anywhere by more than this many times its
+// search window is not taken: a partial outline's robust fit can jump to
+// another circle through part of its edges, far from the one it refines.
+constexpr double kMaxPassMoveWindows = 2.0;
 // Edge points with a clipped pixel within ClipReachPx along their normal are
 // bounds, not measurements: the edge of the clipping, at the rim or inside
 // it. The derivative that locates an edge sees kClipReachSigmas of its
@@ -224,6 +251,34 @@ bool EllipsePredictsHeldOutArcs(const std::vector<Eigen::Vector2d>& points,
   return e.ellipse_sse_px2 <= e.circle_sse_px2;
 }
 
+// True if an elongated ellipse's major axis points at the frame's centre, as
+// a ball's outline does at the principal point (at the centre for all but
+// cropped photos): the physical reason for an ellipse, which a free fit to
+// a rim's systematic errors has not. Outlines near the centre, or nearly
+// circles, do not tell.
+bool PointsAtFrameCentre(const Ellipse& e, const Eigen::Vector2d& centre) {
+  const Eigen::Vector2d d = e.center_px - centre;
+  if (e.semi_major_px < kMinTellingAxisRatio * e.semi_minor_px ||
+      d.norm() < kMinTellingOffset * centre.norm()) {
+    return false;
+  }
+  const double th = e.angle_deg * M_PI / 180.0;
+  const double cos_angle = std::abs(std::cos(th) * d.x() + std::sin(th) * d.y()) / d.norm();
+  return cos_angle >= std::cos(kMaxAxisMisalignmentDeg * M_PI / 180.0);
+}
+
+// The largest distance (px) between two outlines along 64 directions from
+// the first's centre.
+double OutlineMove(const Ellipse& a, const Ellipse& b) {
+  double worst = 0.0;
+  for (int i = 0; i < 64; ++i) {
+    Eigen::Vector2d p, n;
+    EllipsePointAndNormal(a, 2.0 * M_PI * i / 64, &p, &n);
+    worst = std::max(worst, std::abs(EllipseSampsonDistance(b, p)));
+  }
+  return worst;
+}
+
 // The rim model's window beyond its search range for a blur (px): a few
 // blurs, at least the margin that sharp photos need.
 double ModelMargin(double blur) { return std::max(kMinModelMarginPx, kModelMarginPerBlur * blur); }
@@ -281,6 +336,10 @@ PassResult RefinePass(const LumaSampler& luma, const LumaPlane* plane, const Ell
   EllipseFitOptions fo;
   const double found_fraction = static_cast<double>(measured.size()) / n;
   out.circle = opt.circle_only || found_fraction < opt.min_arc_for_ellipse;
+  if (std::getenv("MB_REFINE_DEBUG")) {
+    std::fprintf(stderr, "  found %zu of %d (%.2f) circle %d\n", measured.size(), n, found_fraction,
+                 out.circle);
+  }
   fo.circle_only = out.circle;
   // The scale floor: 0.1 px on the photo, 0.05 level px on a level.
   fo.min_scale_px = plane == nullptr ? 0.1 : 0.05;
@@ -306,7 +365,9 @@ PassResult RefinePass(const LumaSampler& luma, const LumaPlane* plane, const Ell
       if (n_in > 8) {
         const double bic_e = n_in * std::log(std::max(rss_e, 1e-300) / n_in) + 5.0 * std::log(n_in);
         const double bic_c = n_in * std::log(std::max(rss_c, 1e-300) / n_in) + 3.0 * std::log(n_in);
-        if (bic_c <= bic_e || !EllipsePredictsHeldOutArcs(level_points, bound, fit, cfit)) {
+        const Eigen::Vector2d frame_centre(0.5 * (luma.width() - 1), 0.5 * (luma.height() - 1));
+        if (bic_c <= bic_e || (!EllipsePredictsHeldOutArcs(level_points, bound, fit, cfit) &&
+                               !PointsAtFrameCentre(fit.ellipse, frame_centre))) {
           fit = std::move(cfit);
           out.circle = true;
         }
@@ -565,6 +626,88 @@ std::optional<CoarseBall> CoarseStage(const Pyramid& pyr, const Candidate& cand,
   return out;
 }
 
+// The level passes from an outline (level px) of plane li: a coarse ball,
+// or nullopt if the passes fail.
+std::optional<CoarseBall> PassesOnLevel(const Pyramid& pyr, int li, const Candidate& cand,
+                                        const Ellipse& level_ellipse, const DetectOptions& opt,
+                                        DetectTimings* timings) {
+  const LumaPlane& plane = pyr.levels[li];
+  CoarseBall out;
+  out.cand = cand;
+  Ellipse e = ToPhoto(level_ellipse, &plane);
+  out.cand.center_px = e.center_px;
+  out.cand.radius_px = e.EquivalentRadius();
+  out.cand.level = li;
+  PassResult pass;
+  for (int i = 0; i < kCandidateLevelPasses; ++i) {
+    const double prior = i == 0 ? 2.0 : cand.hinted ? kHintLevelPriorPx : 0.0;
+    pass = RefinePass(plane, &plane, e, 64, 720, kLevelSearchPx, prior, 1.0, pyr.noise[li], opt,
+                      timings);
+    if (!pass.ok || !Plausible(pass.ellipse, out.cand)) return std::nullopt;
+    e = pass.ellipse;
+  }
+  out.ellipse = e;
+  out.in_frame =
+      pass.num_normals > 0 ? static_cast<double>(pass.num_in_frame) / pass.num_normals : 0.0;
+  out.dominance = EdgeDominance(pyr, e, timings);
+  out.score = out.dominance * std::min(1.0, out.in_frame / 0.25);
+  return out;
+}
+
+std::vector<CoarseBall> CoarseHypotheses(const Pyramid& pyr, const Candidate& cand,
+                                         const DetectOptions& opt, bool enclosing,
+                                         DetectTimings* timings) {
+  auto t0 = std::chrono::steady_clock::now();
+  int li = 0;
+  const LumaPlane& plane = LevelForRadius(pyr, cand.radius_px, kConsensusLevelRadius, &li);
+  const double level_r = cand.radius_px / plane.factor;
+  OutlineSearch os;
+  os.num_rays = std::clamp(static_cast<int>(std::lround(2.0 * M_PI * level_r)), 90, 360);
+  if (std::getenv("MB_WIDE")) {
+    os.outer = kHypothesisEnclosingOuter;
+    os.max_outlines = 6;
+  }
+  if (enclosing) {
+    os.inner = kEnclosingInner;
+    os.outer = kHypothesisEnclosingOuter;
+    os.max_center_offset = kEnclosingCenterOffset;
+  }
+  const double noise = pyr.noise[li];
+  // Enclosing outlines are sought where the texture changes (the outer edge
+  // of a wall's reflection inside the rim is no brightness edge).
+  std::vector<EdgeChannel> channels = {{&pyr.texture[li], kTextureEdgeStrength}};
+  if (!enclosing) {
+    channels.insert(channels.begin(), {&plane, kEdgeSnr * DerivativeNoiseSigma(noise, 1.0)});
+  }
+  if (!std::getenv("MB_NO_ANISO")) {
+    channels.push_back({&plane, kAnisotropyEdgeStrength, &pyr.structure[li],
+                        kAnisotropyFloor + 4.0 * noise * noise});
+  }
+  const std::vector<OutlineHypothesis> found =
+      FindOutlines(channels, plane.FromPhoto(cand.center_px), level_r, os);
+  timings->edges_ms += MsSince(t0);
+  std::vector<CoarseBall> out;
+  const bool passes = std::getenv("MB_NO_LEVEL_PASSES") == nullptr;
+  for (const OutlineHypothesis& h : found) {
+    if (passes) {
+      std::optional<CoarseBall> b = PassesOnLevel(pyr, li, cand, h.ellipse, opt, timings);
+      if (b) out.push_back(std::move(*b));
+      continue;
+    }
+    CoarseBall b;
+    b.cand = cand;
+    b.ellipse = ToPhoto(h.ellipse, &plane);
+    b.cand.center_px = b.ellipse.center_px;
+    b.cand.radius_px = b.ellipse.EquivalentRadius();
+    b.cand.level = li;
+    b.in_frame = h.in_frame;
+    b.dominance = h.support;
+    b.score = h.support * std::min(1.0, h.in_frame / 0.25);
+    out.push_back(std::move(b));
+  }
+  return out;
+}
+
 namespace {
 
 // RMS residual (px) of a pass's inliers, 0 if none.
@@ -602,7 +745,13 @@ std::optional<DetectedBall> RefineCandidate(const PhotoLuma& photo_luma, const P
     const LumaPlane& level = pyr.levels[li];
     pass = RefinePass(level, &level, e, 64, 1000, kLevelSearchPx,
                       cand.hinted ? kHintLevelPriorPx : 0.0, 1.0, pyr.noise[li], opt, timings);
+    if (std::getenv("MB_REFINE_DEBUG")) {
+      std::fprintf(stderr, "level %d pass: (%.2f %.2f) %.2f x %.2f ok %d\n", li,
+                   pass.ellipse.center_px.x(), pass.ellipse.center_px.y(),
+                   pass.ellipse.semi_major_px, pass.ellipse.semi_minor_px, pass.ok);
+    }
     if (!pass.ok || !Plausible(pass.ellipse, cand)) return std::nullopt;
+    if (OutlineMove(e, pass.ellipse) > kMaxPassMoveWindows * kLevelSearchPx * level.factor) break;
     e = pass.ellipse;
   }
   // Confidence never exceeds the edge dominance: a candidate that cannot
@@ -642,7 +791,22 @@ std::optional<DetectedBall> RefineCandidate(const PhotoLuma& photo_luma, const P
     pass = RefinePass(photo_luma, nullptr, e, 360, opt.max_normals, search,
                       kPhotoPriorPerFactor * fine_factor, sigma, pyr.photo_noise, opt, timings,
                       last ? psf : 0.0, &photo_luma.photo(), pyr.clip_value);
+    if (std::getenv("MB_REFINE_DEBUG")) {
+      std::fprintf(stderr, "photo pass %d: (%.2f %.2f) %.2f x %.2f ok %d pts %zu psf %.2f\n", i,
+                   pass.ellipse.center_px.x(), pass.ellipse.center_px.y(),
+                   pass.ellipse.semi_major_px, pass.ellipse.semi_minor_px, pass.ok,
+                   pass.points_px.size(), psf);
+    }
     if (!pass.ok || !Plausible(pass.ellipse, cand)) return std::nullopt;
+    if (OutlineMove(e, pass.ellipse) > kMaxPassMoveWindows * search) {
+      // Kept from the pass before; the last pass's edges and fit are then
+      // those of a refit on the kept outline with the rim model.
+      if (!last) continue;
+      pass = RefinePass(photo_luma, nullptr, e, 360, opt.max_normals, 0.5 * search,
+                        kPhotoPriorPerFactor * fine_factor, sigma, pyr.photo_noise, opt, timings,
+                        psf, &photo_luma.photo(), pyr.clip_value);
+      if (!pass.ok) return std::nullopt;
+    }
     e = pass.ellipse;
   }
   DetectedBall ball;

@@ -58,6 +58,14 @@ struct CoarseBall {
 std::optional<CoarseBall> CoarseStage(const Pyramid& pyr, const Candidate& cand,
                                       const DetectOptions& opt, DetectTimings* timings);
 
+// Every outline a candidate may lead to (photo px): the distinct consensus
+// circles on luminance and on the texture channel, on the level where the
+// candidate has about 96 px of radius, each after a few passes on that
+// level. With `enclosing`, circles 1.04 to 1.6 times the candidate's radius.
+std::vector<CoarseBall> CoarseHypotheses(const Pyramid& pyr, const Candidate& cand,
+                                         const DetectOptions& opt, bool enclosing,
+                                         DetectTimings* timings);
+
 // The candidate refined down to the photo's pixels; nullopt if it fails on
 // the way or cannot reach opt.min_confidence (times kHintConfidenceFactor
 // for a hinted one). *blur_estimates counts the costly blur estimates.

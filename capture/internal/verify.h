@@ -28,6 +28,8 @@
 namespace mb::detect_internal {
 
 inline constexpr double kVerifyLevelRadius = 64.0;
+// The bands measured reach this fraction of the radius inside and outside.
+inline constexpr double kVerifyReach = 0.3;
 
 // Samples of a level along the outline's normals: values(j, k) at point j
 // (even in arc length, about one level px apart) and offset t_k = k0 + k px
@@ -66,9 +68,54 @@ struct OutlineEvidence {
   // Gradient energy (encoded units^2 per px^2, noise removed) inside over
   // outside: the ball shows the whole environment in one disc.
   double detail_ratio = 0.0;
+  // Tangential gradient energy just inside over just outside (log): the
+  // rim averages what it reflects radially, so fine texture beside the
+  // ball is smoothed inside it (negative); a sharp ball before a blurred
+  // background gives the opposite sign.
+  double texture_change = 0.0;
+  // Fractions of the in-frame normals with a radial edge (a local maximum
+  // of the radial difference, above the noise) within 1.5 level px of the
+  // outline; the largest such fraction for a concentric curve outside it
+  // (3 px to kFarBand of the radius beyond) and inside it; and the median
+  // over all offsets (what texture gives by chance).
+  // The rim reflects what lies just behind the ball, which the photo shows
+  // around it: per sector of the outline, the mean linear luminance just
+  // inside it against the mean over a ring outside, as rho * outside with
+  // one gain rho (the ball's reflectance near grazing, fitted) and the ring
+  // that fits best (the reflection there averages the surroundings over a
+  // range that grows with depth). rim_mismatch: the median |log| misfit
+  // over the sectors; rim_spread: the median |log| deviation of the
+  // outside sectors from their median (how much there was to match).
+  double rim_mismatch = 0.0;
+  double rim_spread = 0.0;
+  double rim_gain = 0.0;
+  double support = 0.0;
+  double outer_support = 0.0;
+  double inner_support = 0.0;
+  double chance_support = 0.0;
   int num_normals = 0;
 };
 
 OutlineEvidence MeasureOutline(const Pyramid& pyr, const Ellipse& photo_ellipse);
+
+}  // namespace mb::detect_internal
+
+namespace mb::detect_internal {
+
+// The photo's colour in and around an outline (linear RGB, sparse samples):
+// a mirror shows its surroundings, so its colours and its range of
+// brightness are theirs; an orange, a lamp, a painted disc are of one hue.
+struct ColourEvidence {
+  double saturation_in = 0.0;   // mean (max - min) / max of the channels inside
+  double saturation_out = 0.0;  // the same over a ring outside (1.1 to 1.6 radii)
+  double range_in = 0.0;        // log10(p95 / p5) of the luminance inside
+  double range_out = 0.0;       // ... outside
+  // Spread of the chromaticity (r, g) / (r + g + b) (RMS distance from
+  // its mean): a mirror's colours are its surroundings', a painted or
+  // diffuse disc's are one hue.
+  double chroma_spread_in = 0.0;
+  double chroma_spread_out = 0.0;
+};
+ColourEvidence MeasureColour(const Image& photo, const Ellipse& photo_ellipse);
 
 }  // namespace mb::detect_internal

@@ -67,14 +67,16 @@ def evaluate(set_dir, mirrorball, extra, jobs):
         with open(os.path.join(set_dir, item["truth"])) as fp:
             truth = json.load(fp)
         status, result, stderr = _detect(mirrorball, os.path.join(set_dir, item["image"]), extra)
-        row = {"image": item["image"], "kind": item["kind"], "status": status,
-               "radius_px": truth["ball"]["equivalent_radius_px"],
-               "in_frame": truth["ball"]["in_frame_fraction"],
-               "dr": truth["ball"]["distance_over_radius"],
-               "off_axis_deg": truth["ball"]["off_axis_deg"],
-               "background": truth["scene"].get("background", "env")}
+        ball = truth.get("ball") or {}
+        expect = truth.get("expect", "find")
+        row = {"image": item["image"], "kind": item["kind"], "status": status, "expect": expect,
+               "radius_px": ball.get("equivalent_radius_px", 0.0),
+               "in_frame": ball.get("in_frame_fraction", 0.0),
+               "dr": ball.get("distance_over_radius", 0.0),
+               "off_axis_deg": ball.get("off_axis_deg", 0.0),
+               "background": truth.get("scene", {}).get("background", "env")}
         if status == 3:
-            row["outcome"] = "refused"
+            row["outcome"] = "refused" if expect == "find" else "rightly refused"
             row["message"] = stderr.strip().splitlines()[-1] if stderr.strip() else ""
         elif status != 0 or not result or not result.get("balls"):
             row["outcome"] = "error"
@@ -82,8 +84,8 @@ def evaluate(set_dir, mirrorball, extra, jobs):
         else:
             b = result["balls"][0]
             row["confidence"] = b.get("confidence")
-            m = _match(b, truth["balls"])
-            extras = [x for x in result["balls"][1:] if _match(x, truth["balls"]) is None]
+            m = _match(b, truth.get("balls", []))
+            extras = [x for x in result["balls"][1:] if _match(x, truth.get("balls", [])) is None]
             row["false_extra"] = len(extras)
             if m is None:
                 row["outcome"] = "wrong"
@@ -114,11 +116,12 @@ def _pct(values, q):
 def summary(rows):
     n = len(rows)
     count = {k: sum(1 for r in rows if r["outcome"] == k) for k in
-             ("found", "wrong", "refused", "error")}
+             ("found", "wrong", "refused", "rightly refused", "error")}
     found = [r for r in rows if r["outcome"] == "found"]
     sub = [r for r in found if r["truth_radius_px"] >= 100 and r["in_frame"] >= 0.5]
     s = {"images": n, **count,
-         "found_fraction": count["found"] / n if n else 0.0,
+         "found_fraction": (count["found"] / sum(1 for r in rows if r["expect"] == "find")
+                            if any(r["expect"] == "find" for r in rows) else 1.0),
          "center_err_median_px": _pct([r["center_err_px"] for r in found], 0.5),
          "axes_err_median_px": _pct([r["axes_err_px"] for r in found], 0.5),
          "r100_center_median_px": _pct([r["center_err_px"] for r in sub], 0.5),

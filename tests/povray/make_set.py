@@ -120,7 +120,7 @@ def _scene(name, rng, r_px, dr, width, height, visible=1.0, off_axis_corner=Fals
     return sc.Scene(name, spec)
 
 
-def matrix_set(seed=27):
+def matrix_set(seed=27, prefix=""):
     """The independent matrix: D/r 1.5 to 200, radius 20 to 1500 px, off axis
     to 35 degrees, 50 to 100 % of the outline in the frame, the environment,
     near textured walls and plain backdrops, stands, objects beside the ball,
@@ -137,7 +137,7 @@ def matrix_set(seed=27):
         r_px = min(r_px, 0.42 * min(w, h))
         visible = 1.0 if rng.random() < 0.75 else rng.uniform(0.5, 0.95)
         finish = "chrome" if rng.random() < 0.2 else "mirror"
-        scenes.append(_scene("m%02d" % i, rng, r_px, dr, w, h, visible, finish=finish,
+        scenes.append(_scene(prefix + "m%02d" % i, rng, r_px, dr, w, h, visible, finish=finish,
                              probs=probs))
     # Close and off axis: D/r 1.5..6, near a corner, up to 35 degrees.
     for i in range(16):
@@ -145,14 +145,90 @@ def matrix_set(seed=27):
         w, h = rng.choice([(1600, 1200), (2048, 1536), (1920, 1080)])
         r_px = rng.uniform(100, 0.3 * h)
         finish = "chrome" if rng.random() < 0.2 else "mirror"
-        scenes.append(_scene("w%02d" % i, rng, r_px, dr, w, h, 1.0 if i % 3 else 0.8,
+        scenes.append(_scene(prefix + "w%02d" % i, rng, r_px, dr, w, h, 1.0 if i % 3 else 0.8,
                              off_axis_corner=True, finish=finish, probs=probs))
     # Tiny balls in a large frame.
     for i in range(6):
         r_px = rng.uniform(20, 40)
         dr = math.exp(rng.uniform(math.log(3), math.log(100)))
-        scenes.append(_scene("t%02d" % i, rng, r_px, dr, 1600, 1200, probs=probs))
+        scenes.append(_scene(prefix + "t%02d" % i, rng, r_px, dr, 1600, 1200, probs=probs))
+    # Two balls: a second mirror ball, or a diffuse grey one (as capture kits
+    # have), beside the first.
+    for i in range(8):
+        r_px = rng.uniform(60, 260)
+        dr = math.exp(rng.uniform(math.log(4), math.log(40)))
+        w, h = 1600, 1200
+        sc_ = _scene(prefix + "b%02d" % i, rng, r_px, dr, w, h, probs=probs)
+        _add_second_ball(sc_, rng, "grey" if i % 2 else "mirror")
+        scenes.append(sc_)
+    # Cropped to the ball, as light-probe photos often are: the ball nearly
+    # fills a square frame.
+    for i in range(8):
+        size = rng.choice([1024, 1536, 2048])
+        r_px = size * rng.uniform(0.40, 0.47)
+        dr = math.exp(rng.uniform(math.log(4), math.log(60)))
+        sc_ = _scene(prefix + "f%02d" % i, rng, r_px, dr, size, size, probs=probs)
+        b = sc_.spec["balls"][0]
+        f = sc_.spec["focal_px"]
+        c = (size - 1) / 2.0
+        sc_.spec["balls"][0] = sc.ball_for_pixel(f, c, c, c + rng.uniform(-0.03, 0.03) * size,
+                                                 c + rng.uniform(-0.03, 0.03) * size,
+                                                 math.sqrt(sum(x * x for x in b.center)))
+        sc_.spec["balls"][0].finish = b.finish
+        scenes.append(sc_)
     return scenes
+
+
+def _add_second_ball(scene, rng, finish):
+    """A second ball beside the first, at the same depth, its radius 0.5 to
+    1.3 times, placed towards the frame's centre so that both show."""
+    s = scene.spec
+    main = s["balls"][0]
+    f = s["focal_px"]
+    cx, cy = (s["width"] - 1) / 2.0, (s["height"] - 1) / 2.0
+    k = rng.uniform(0.5, 1.3)
+    z = main.center[2]
+    u = f * main.center[0] / z + cx
+    v = f * main.center[1] / z + cy
+    # Step towards the centre (or sideways if at it), by the two radii and a gap.
+    dx, dy = cx - u, cy - v
+    n = math.hypot(dx, dy)
+    if n < 1e-6:
+        dx, dy, n = 1.0, 0.0, 1.0
+    gap = (1.0 + k) * main.radius * rng.uniform(1.3, 2.0)
+    c = [main.center[0] + gap * dx / n, main.center[1] + gap * dy / n, z]
+    s["balls"].append(sc.Ball(c, k * main.radius, finish))
+
+
+def negative_set():
+    """Photos without a mirror ball: a diffuse grey ball, an orange on its
+    own, a view from inside a ball's reflection (the ball fills the frame);
+    the detector must refuse every one (exit 3). The HDRIs themselves, given
+    as photos, are added by main() (--with-hdris)."""
+    rng = random.Random(99)
+    out = []
+    for i in range(4):
+        s = _scene("n_grey%d" % i, rng, rng.uniform(80, 250), rng.uniform(5, 30), 1280, 960)
+        s.spec["balls"][0].finish = "grey"
+        out.append(s)
+    for i in range(2):
+        s = _scene("n_orange%d" % i, rng, rng.uniform(80, 200), rng.uniform(5, 30), 1280, 960)
+        s.spec["balls"][0].finish = "grey"
+        s.spec["orange"] = True
+        out.append(s)
+    for i in range(3):
+        # A ball much larger than the frame, seen from close by: only its
+        # reflection shows.
+        s = _scene("n_inside%d" % i, rng, 2500, rng.uniform(2.0, 4.0), 960, 720)
+        w, h, f = s.spec["width"], s.spec["height"], s.spec["focal_px"]
+        dr = s.spec["balls"][0].center[2]  # the ball's distance in radii (radius 1)
+        s.spec["balls"][0] = sc.ball_for_pixel(f, (w - 1) / 2.0, (h - 1) / 2.0,
+                                               (w - 1) / 2.0 + rng.uniform(-50, 50),
+                                               (h - 1) / 2.0 + rng.uniform(-50, 50), dr)
+        out.append(s)
+    for s in out:
+        s.spec["degrade"] = "none"
+    return out
 
 
 def ci_set(seed=7):
@@ -191,10 +267,20 @@ def ci_set(seed=7):
     add("chrome", 240, 12, 1280, 960, finish="chrome", background="env", hdri="sunrise",
         degrade="none", lamp=True)
     add("big", 420, 25, 1280, 960, background="env", hdri="interior", degrade="jpeg")
+    add("two", 150, 12, 1280, 960, background="env", hdri="city", degrade="none")
+    _add_second_ball(out[-1], rng, "mirror")
+    add("kit", 170, 10, 1280, 960, background="env", hdri="courtyard", degrade="none")
+    _add_second_ball(out[-1], rng, "grey")
     return out
 
 
-SETS = {"ci": ci_set, "matrix": matrix_set}
+def train_set():
+    """Scenes of the matrix's kinds from another seed: for fitting the
+    detector's verification score, never for measuring it."""
+    return matrix_set(seed=1001, prefix="tr_")
+
+
+SETS = {"ci": ci_set, "matrix": matrix_set, "train": train_set, "negatives": negative_set}
 
 
 # ------------------------------------------------------------- rendering
@@ -283,6 +369,8 @@ def main():
     ap.add_argument("--out", required=True)
     ap.add_argument("--hdri-dir", required=True, help="folder with the HDRIs (NAME.exr)")
     ap.add_argument("--only", default="", help="render only scenes whose name matches")
+    ap.add_argument("--with-hdris", action="store_true",
+                    help="also the HDRIs themselves as photos (no ball: to be refused)")
     args = ap.parse_args()
     os.makedirs(args.out, exist_ok=True)
     index = []
@@ -295,9 +383,34 @@ def main():
             return 2
         index += render(s, args.out, args.hdri_dir)
         print("rendered", s.name, flush=True)
+    if args.with_hdris:
+        index += hdri_photos(args.hdri_dir, args.out)
     with open(os.path.join(args.out, "index.json"), "w") as fp:
         json.dump(index, fp, indent=1)
     return 0
+
+
+def hdri_photos(hdri_dir, out_dir):
+    """Each HDRI as a photo (its EXR, and an 8-bit sRGB PNG metered like the
+    renders): a lat-long panorama with lamps and suns, no ball."""
+    images = []
+    for name in HDRIS:
+        src = os.path.join(hdri_dir, name + ".exr")
+        if not os.path.exists(src):
+            continue
+        base = "n_hdri_" + name
+        _run(["oiiotool", src, "-o", os.path.join(out_dir, base + ".exr")])
+        exposure = 0.18 / _median_luminance(src)
+        _run(["oiiotool", src, "--mulc", "%.6g" % exposure, "--colorconvert", "linear", "sRGB",
+              "-d", "uint8", "-o", os.path.join(out_dir, base + ".png")])
+        w, h = 1024, 512
+        truth = {"format": "mirrorball-synth-scene", "version": 1, "generator": "an HDRI as a photo",
+                 "image": {"width": w, "height": h}, "ball": None, "balls": [],
+                 "expect": "refuse", "scene": {"background": "hdri", "hdri": name}}
+        sc.write_truth(os.path.join(out_dir, base + ".json"), truth)
+        for ext, kind in ((".exr", "float"), (".png", "8bit")):
+            images.append({"image": base + ext, "truth": base + ".json", "kind": kind})
+    return images
 
 
 if __name__ == "__main__":

@@ -184,6 +184,13 @@ class Scene:
         else:
             out.append("background { rgb %.6g }" % s.get("sky_level", 0.5))
         for b in s["balls"]:
+            if b.finish == "grey":
+                # A diffuse grey ball (not a mirror: no outline truth), lit
+                # by the scene's light.
+                out.append("sphere { %s, %.10g texture { pigment { rgb 0.45 } "
+                           "finish { ambient 0 diffuse 0.85 emission 0.05 } } }" %
+                           (_vec(_pov_point(b.center)), b.radius))
+                continue
             fin, inter = (MIRROR, "") if b.finish == "mirror" else (CHROME, CHROME_INTERIOR)
             out.append("sphere { %s, %.10g texture { pigment { rgb 0 } %s } %s }" %
                        (_vec(_pov_point(b.center)), b.radius, fin, inter))
@@ -228,6 +235,9 @@ class Scene:
             out.append("torus { %.6g, %.6g rotate x*90 texture { pigment { rgb 1 } "
                        "finish { ambient 0 diffuse 0 emission 30 } } translate <0,0,-0.05> }" %
                        (s.get("ring_radius", 0.6) * r, 0.04 * r))
+        if s.get("light") or any(b.finish == "grey" for b in s["balls"]):
+            out.append("light_source { %s rgb 1.5 }" % _vec(_pov_point((c[0] - 5 * r, c[1] - 7 * r,
+                                                                        0.5 * c[2]))))
         if s.get("photographer"):
             out.append("box { <-0.8,-3.5,-1.2>, <0.8,1.2,-0.9> scale %.6g translate <%.6g,0,0> "
                        "texture { pigment { rgb 0.03 } finish { ambient 0 diffuse 0 "
@@ -241,6 +251,8 @@ class Scene:
         cx, cy = self.principal
         balls = []
         for b in s["balls"]:
+            if b.finish == "grey":
+                continue  # not a mirror ball: nothing the detector should report
             d = math.sqrt(sum(x * x for x in b.center))
             el = sphere_outline(b.center, b.radius, f, cx, cy)
             balls.append({
@@ -268,8 +280,11 @@ class Scene:
                        "distortion": [0.0, 0.0, 0.0, 0.0, 0.0],
                        "hfov_deg": math.degrees(2 * math.atan(w / 2.0 / f)),
                        "vfov_deg": math.degrees(2 * math.atan(h / 2.0 / f))},
-            "ball": balls[0],
+            "ball": balls[0] if balls else None,
             "balls": balls,
+            # No outline to find (no mirror ball, or one whose outline is
+            # mostly outside the frame): the detector must refuse.
+            "expect": "find" if any(b["in_frame_fraction"] >= 0.3 for b in balls) else "refuse",
             "scene": {k: v for k, v in s.items() if k not in ("balls",)},
         }
         return t
