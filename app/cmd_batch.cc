@@ -78,10 +78,10 @@ void AddBatchCommand(CLI::App& app) {
           ids += (ids.empty() ? "" : ", ") + o.id;
         }
       }
-      throw InputError(std::to_string(result.failed) + " of " +
-                           std::to_string(result.captures.size()) + " captures failed (" + ids +
-                           "); see " + result.summary_path + "; re-running retries them",
-                       result.ExitStatus());
+      throw OutcomeError(std::to_string(result.failed) + " of " +
+                             std::to_string(result.captures.size()) + " captures failed (" + ids +
+                             "); see " + result.summary_path + "; re-running retries them",
+                         result.ExitStatus());
     }
   });
 }

@@ -9,9 +9,9 @@
 #include "app/commands.h"
 #include "app/common_options.h"
 #include "capture/detect.h"
-#include "capture/image_io.h"
 #include "core/error.h"
 #include "core/file_util.h"
+#include "core/image_io.h"
 
 namespace mb::app {
 void AddDetectCommand(CLI::App& app) {

@@ -9,7 +9,7 @@
 
 #include <CLI/CLI.hpp>
 
-#include "capture/image_io.h"
+#include "core/image_io.h"
 #include "pipeline/calibrate_job.h"
 
 namespace mb::app {

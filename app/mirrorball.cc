@@ -64,7 +64,7 @@ int main(int argc, char** argv) {
               << "Run 'mirrorball --help' for the list of commands and "
                  "'mirrorball COMMAND --help' for a command's options.\n";
     return mb::kExitUsage;
-  } catch (const mb::InputError& e) {
+  } catch (const mb::Error& e) {
     std::cerr << "mirrorball: error: " << e.what() << "\n";
     discarded();
     return e.exit_status();

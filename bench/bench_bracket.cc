@@ -19,7 +19,7 @@
 #include <benchmark/benchmark.h>
 
 #include "capture/bracket.h"
-#include "capture/image_io.h"
+#include "core/image_io.h"
 
 namespace {
 

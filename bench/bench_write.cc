@@ -1,4 +1,4 @@
-// Speed of writing the maps (mapgen/map_writer.h): a 4096 x 2048 RGBA half
+// Speed of writing the maps (core/map_io.h): a 4096 x 2048 RGBA half
 // lat-long, per OpenEXR compression, and its 8-bit PNG preview. This is
 // `unwrap`'s "write" stage; for a 16-megapixel photo it writes a map this size
 // and a 1232 px cube (about the same number of pixels) and both previews.
@@ -25,9 +25,9 @@
 #include <string>
 #include <vector>
 
-#include "capture/image_io.h"
 #include "core/image.h"
-#include "mapgen/map_writer.h"
+#include "core/image_io.h"
+#include "core/map_io.h"
 #include "mapgen/projection.h"
 
 namespace mb {

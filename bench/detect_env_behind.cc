@@ -25,8 +25,8 @@
 #include <vector>
 
 #include "capture/detect.h"
-#include "capture/image_io.h"
 #include "core/image.h"
+#include "core/image_io.h"
 #include "core/mirror_ball.h"
 #include "core/outline.h"
 #include "synth/render.h"

@@ -10,6 +10,7 @@
 
 #include "core/error.h"
 #include "core/file_util.h"
+#include "core/json_util.h"
 #include "mb/version.h"
 
 namespace mb {
@@ -21,37 +22,14 @@ using nlohmann::json;
 // lengths.
 constexpr double kFullFrameDiagonalMm = 43.2666;
 
-double Number(const json& j, const char* key, const std::string& where) {
-  if (!j.contains(key)) throw InputError(where + ": missing field '" + key + "'");
-  const json& v = j.at(key);
-  if (!v.is_number()) throw InputError(where + ": field '" + key + "' must be a number");
-  const double d = v.get<double>();
-  if (!std::isfinite(d)) throw InputError(where + ": field '" + key + "' is not finite");
-  return d;
-}
-
-Eigen::Vector3d Vector3(const json& j, const char* key, const std::string& where) {
-  if (!j.contains(key) || !j.at(key).is_array() || j.at(key).size() != 3) {
-    throw InputError(where + ": field '" + key + "' must be an array of 3 numbers");
-  }
-  Eigen::Vector3d v;
-  for (int i = 0; i < 3; ++i) {
-    if (!j.at(key)[i].is_number()) {
-      throw InputError(where + ": field '" + key + "' must be an array of 3 numbers");
-    }
-    v[i] = j.at(key)[i].get<double>();
-  }
-  if (!v.allFinite()) throw InputError(where + ": field '" + key + "' is not finite");
-  return v;
-}
-
 Camera CameraFromJson(const json& root, const std::string& where) {
   if (!root.contains("image") || !root.contains("camera")) {
     throw InputError(where + ": not a calibration (needs 'image' and 'camera')");
   }
   const json& image = root.at("image");
   const json& cam = root.at("camera");
-  const double w = Number(image, "width", where + " image"), h = Number(image, "height", where);
+  const double w = JsonNumber(image, "width", where + " image"),
+               h = JsonNumber(image, "height", where);
   std::array<double, 5> dist{0, 0, 0, 0, 0};
   if (cam.contains("distortion")) {
     const json& d = cam.at("distortion");
@@ -63,8 +41,8 @@ Camera CameraFromJson(const json& root, const std::string& where) {
       dist[i] = d[i].get<double>();
     }
   }
-  const double fx = Number(cam, "fx", where + " camera"), fy = Number(cam, "fy", where);
-  const double cx = Number(cam, "cx", where), cy = Number(cam, "cy", where);
+  const double fx = JsonNumber(cam, "fx", where + " camera"), fy = JsonNumber(cam, "fy", where);
+  const double cx = JsonNumber(cam, "cx", where), cy = JsonNumber(cam, "cy", where);
   // Before any conversion to int (out of range it is undefined behaviour).
   if (!(w >= 1 && h >= 1 && w <= 1e6 && h <= 1e6) || w != std::floor(w) || h != std::floor(h)) {
     throw InputError(where + ": image size must be whole numbers of pixels, 1 to 1000000");
@@ -154,12 +132,7 @@ std::string CalibrationToJson(const Calibration& c) {
 }
 
 Calibration CalibrationFromJson(const std::string& text, const std::string& where) {
-  json root;
-  try {
-    root = json::parse(text);
-  } catch (const json::exception& e) {
-    throw InputError(where + ": not valid JSON: " + e.what());
-  }
+  const json root = ParseJson(text, where);
   if (!root.is_object()) throw InputError(where + ": not a JSON object");
   Calibration c;
   c.camera = CameraFromJson(root, where);
@@ -172,7 +145,7 @@ Calibration CalibrationFromJson(const std::string& text, const std::string& wher
     for (size_t i = 0; i < balls.size(); ++i) {
       const std::string w = where + " balls[" + std::to_string(i) + "]";
       BallCalibration b;
-      const Eigen::Vector3d axis = Vector3(balls[i], "axis_in_cam", w);
+      const Eigen::Vector3d axis = JsonVector3(balls[i], "axis_in_cam", w);
       if (std::abs(axis.norm() - 1.0) > 1e-6)
         throw InputError(w + ": axis_in_cam is not a unit vector");
       // Normalised only when it is not already a unit vector to rounding:
@@ -182,8 +155,8 @@ Calibration CalibrationFromJson(const std::string& text, const std::string& wher
           std::abs(axis.squaredNorm() - 1.0) <= 8 * std::numeric_limits<double>::epsilon()
               ? axis
               : axis.normalized();
-      b.eps = Number(balls[i], "eps", w);
-      if (balls[i].contains("radius_mm")) b.radius_mm = Number(balls[i], "radius_mm", w);
+      b.eps = JsonNumber(balls[i], "eps", w);
+      if (balls[i].contains("radius_mm")) b.radius_mm = JsonNumber(balls[i], "radius_mm", w);
       if (balls[i].contains("photo")) {
         if (!balls[i].at("photo").is_string()) throw InputError(w + ": 'photo' must be a string");
         b.photo = balls[i].at("photo").get<std::string>();
@@ -192,20 +165,20 @@ Calibration CalibrationFromJson(const std::string& text, const std::string& wher
       // rim band widens where the uncertainty predicts errors (without them
       // it would be only the --rim-band-deg floor).
       const json& jb = balls[i];
-      if (jb.contains("off_axis_deg")) b.off_axis_deg = Number(jb, "off_axis_deg", w);
-      if (jb.contains("rms_px")) b.rms_px = Number(jb, "rms_px", w);
+      if (jb.contains("off_axis_deg")) b.off_axis_deg = JsonNumber(jb, "off_axis_deg", w);
+      if (jb.contains("rms_px")) b.rms_px = JsonNumber(jb, "rms_px", w);
       if (jb.contains("num_edge_points")) {
-        b.num_edge_points = static_cast<int>(Number(jb, "num_edge_points", w));
+        b.num_edge_points = static_cast<int>(JsonNumber(jb, "num_edge_points", w));
       }
       if (jb.contains("num_inliers"))
-        b.num_inliers = static_cast<int>(Number(jb, "num_inliers", w));
+        b.num_inliers = static_cast<int>(JsonNumber(jb, "num_inliers", w));
       if (jb.contains("uncertainty") && jb.at("uncertainty").is_object()) {
         const json& u = jb.at("uncertainty");
         const std::string wu = w + ".uncertainty";
-        if (u.contains("axis_deg")) b.axis_sigma_deg = Number(u, "axis_deg", wu);
-        if (u.contains("eps_rel")) b.eps_sigma_rel = Number(u, "eps_rel", wu);
+        if (u.contains("axis_deg")) b.axis_sigma_deg = JsonNumber(u, "axis_deg", wu);
+        if (u.contains("eps_rel")) b.eps_sigma_rel = JsonNumber(u, "eps_rel", wu);
         if (u.contains("predicted_direction_error_deg")) {
-          b.predicted_direction_error_deg = Number(u, "predicted_direction_error_deg", wu);
+          b.predicted_direction_error_deg = JsonNumber(u, "predicted_direction_error_deg", wu);
         }
         if (b.axis_sigma_deg < 0.0 || b.eps_sigma_rel < 0.0 ||
             b.predicted_direction_error_deg < 0.0) {
@@ -217,8 +190,8 @@ Calibration CalibrationFromJson(const std::string& text, const std::string& wher
     }
   } else if (root.contains("ball")) {  // a render's truth JSON
     const json& ball = root.at("ball");
-    const Eigen::Vector3d centre = Vector3(ball, "center_in_cam", where + " ball");
-    const double radius = Number(ball, "radius", where + " ball");
+    const Eigen::Vector3d centre = JsonVector3(ball, "center_in_cam", where + " ball");
+    const double radius = JsonNumber(ball, "radius", where + " ball");
     if (!(radius > 0.0) || !(centre.norm() > radius)) {
       throw InputError(where + ": the ball must have a positive radius and not contain the camera");
     }
@@ -241,8 +214,8 @@ Calibration CalibrationFromJson(const std::string& text, const std::string& wher
       const json& k = m.at("kept_intrinsics_direction_error_deg");
       const std::string wk = where + " model.kept_intrinsics_direction_error_deg";
       if (k.contains("median"))
-        c.kept_intrinsics_direction_error_median_deg = Number(k, "median", wk);
-      if (k.contains("max")) c.kept_intrinsics_direction_error_deg = Number(k, "max", wk);
+        c.kept_intrinsics_direction_error_median_deg = JsonNumber(k, "median", wk);
+      if (k.contains("max")) c.kept_intrinsics_direction_error_deg = JsonNumber(k, "max", wk);
     }
   }
   const json& cam = root.at("camera");
@@ -254,11 +227,11 @@ Calibration CalibrationFromJson(const std::string& text, const std::string& wher
   if (cam.contains("uncertainty") && cam.at("uncertainty").is_object()) {
     const json& u = cam.at("uncertainty");
     const std::string w = where + " camera.uncertainty";
-    if (u.contains("fx_px")) c.fx_sigma_px = Number(u, "fx_px", w);
-    if (u.contains("cx_px")) c.cx_sigma_px = Number(u, "cx_px", w);
-    if (u.contains("cy_px")) c.cy_sigma_px = Number(u, "cy_px", w);
-    if (u.contains("k1")) c.k1_sigma = Number(u, "k1", w);
-    if (u.contains("k2")) c.k2_sigma = Number(u, "k2", w);
+    if (u.contains("fx_px")) c.fx_sigma_px = JsonNumber(u, "fx_px", w);
+    if (u.contains("cx_px")) c.cx_sigma_px = JsonNumber(u, "cx_px", w);
+    if (u.contains("cy_px")) c.cy_sigma_px = JsonNumber(u, "cy_px", w);
+    if (u.contains("k1")) c.k1_sigma = JsonNumber(u, "k1", w);
+    if (u.contains("k2")) c.k2_sigma = JsonNumber(u, "k2", w);
   }
   return c;
 }

@@ -122,7 +122,7 @@ struct IntrinsicsOptions {
 struct ExifFocal {
   std::optional<double> focal_mm;
   std::optional<double> focal_35mm;
-  // The photo is this crop of the camera's frame (capture/image_io.h
+  // The photo is this crop of the camera's frame (core/image_io.h
   // ImageMetadata::crop): the focal length's conversion to pixels (35 mm
   // equivalent, --focal-mm with --sensor-mm) uses the whole frame, and the
   // principal point is the frame's centre, unless given.

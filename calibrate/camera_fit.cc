@@ -15,6 +15,7 @@
 
 #include "core/check.h"
 #include "core/error.h"
+#include "core/math_util.h"
 
 namespace mb {
 namespace {
@@ -24,7 +25,6 @@ using internal::PixelConeResidual;
 using internal::RayConeResidual;
 using internal::UndistortNormalized;
 
-constexpr double kRadToDeg = 180.0 / M_PI;
 // Relative ridge added to the Jacobi-scaled normal matrix before inverting:
 // far below any real parameter's information, so it only bounds the variance
 // of directions the data do not determine (at ~1e6 times the residual scale).
@@ -93,12 +93,6 @@ std::string CameraError(const Setup& s, const State& st) {
 Camera CameraOf(const Setup& s, const State& st) {
   return Camera(s.width, s.height, st.focal, st.focal * s.aspect, st.principal[0], st.principal[1],
                 {st.k1, st.k2, s.fixed_p1_p2_k3[0], s.fixed_p1_p2_k3[1], s.fixed_p1_p2_k3[2]});
-}
-
-double Median(std::vector<double> v) {
-  if (v.empty()) return 0.0;
-  std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
-  return v[v.size() / 2];
 }
 
 // The unit axis whose image is `axis_px` under intrinsics (f, cx, cy, k1, k2).

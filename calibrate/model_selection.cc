@@ -5,11 +5,11 @@
 #include <sstream>
 
 #include "core/error.h"
+#include "core/math_util.h"
 
 namespace mb {
 namespace {
 
-constexpr double kRadToDeg = 180.0 / M_PI;
 constexpr double kTruncation = 3.0;       // robust standard deviations
 constexpr double kMinScalePx = 1e-3;      // floor of the robust scale
 constexpr double kExifFocalSigma = 0.03;  // see the header

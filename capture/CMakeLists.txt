@@ -1,13 +1,8 @@
 # nlohmann_json is public: MergedBracket::ToJson (bracket.h) returns a json.
 mb_add_library(mb_capture
-  SRCS image_io.cc bracket.cc detect.cc detect_candidates.cc detect_edges.cc detect_ellipse_fit.cc
+  SRCS bracket.cc detect.cc detect_candidates.cc detect_edges.cc detect_ellipse_fit.cc
   PUBLIC_DEPS mb_core nlohmann_json::nlohmann_json
-  PRIVATE_DEPS OpenImageIO::OpenImageIO ${OpenCV_LIBS} Threads::Threads)
-
-mb_add_test(capture_test
-  SRCS image_io_test.cc
-  DEPS mb_capture OpenImageIO::OpenImageIO OpenEXR::OpenEXR
-  LABELS unit)
+  PRIVATE_DEPS ${OpenCV_LIBS} Threads::Threads)
 
 # Ball detection against synthetic renders (mb_synth; OpenCV blurs them) and
 # annotated photos.

@@ -14,9 +14,10 @@
 #include <opencv2/photo.hpp>
 #include <opencv2/video/tracking.hpp>
 
-#include "capture/image_io.h"
 #include "core/check.h"
 #include "core/error.h"
+#include "core/image_io.h"
+#include "core/timer.h"
 
 namespace mb {
 namespace {
@@ -1357,7 +1358,6 @@ void Accumulate(const Stencil& st, int w, int h, int y0, int y1, int r0, const f
   }
 }
 
-using Clock = std::chrono::steady_clock;
 double SecondsSince(Clock::time_point t) {
   return std::chrono::duration<double>(Clock::now() - t).count();
 }

@@ -61,7 +61,7 @@
 //    clipped area is grown by clip_grow_px to cover JPEG ringing and
 //    resampling), for samples under the noise floor, and for NaN, infinite
 //    or negative input and transparent pixels (alpha 0 in a file with alpha:
-//    no data, as capture/image_io.h ReadPhoto masks them for a single photo;
+//    no data, as core/image_io.h ReadPhoto masks them for a single photo;
 //    `mirrorball merge` and `unwrap` with several photos both merge here). For float linear input
 //    (hat = 1) the mean is sum(v) / sum(t), exact for noise-free data. A pixel with no usable
 //    sample gets, in that order: the darkest frame's value when it is clipped there (a lower bound;
@@ -78,8 +78,8 @@
 #include <Eigen/Core>
 #include <nlohmann/json_fwd.hpp>
 
-#include "capture/image_io.h"
 #include "core/image.h"
+#include "core/image_io.h"
 
 namespace mb {
 

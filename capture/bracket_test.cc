@@ -13,8 +13,8 @@
 
 #include <opencv2/imgproc.hpp>
 
-#include "capture/image_io.h"
 #include "core/error.h"
+#include "core/image_io.h"
 #include "synth/render.h"
 #include "synth/sensor.h"
 #include "tests/scratch_dir.h"

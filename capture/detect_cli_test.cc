@@ -7,8 +7,8 @@
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
-#include "capture/image_io.h"
 #include "core/error.h"
+#include "core/image_io.h"
 #include "tests/cli_runner.h"
 
 namespace mb {

@@ -84,7 +84,7 @@ bool StatFile(const std::string& path, std::uint64_t* device, std::uint64_t* ino
 }
 
 [[noreturn]] void ThrowOutputError(const std::string& dest, const std::string& why) {
-  throw InputError(dest + ": cannot write: " + why, kExitOutputError);
+  throw OutputError(dest + ": cannot write: " + why);
 }
 
 void RenameOrThrow(const std::string& temp, const std::string& dest) {
@@ -189,8 +189,7 @@ void CheckOutputPath(const std::string& dest_path) {
   }
   if (fs::is_directory(dest, ec)) ThrowOutputError(dest_path, "it is a folder");
   if (IsInputFile(dest_path)) {
-    throw InputError(dest_path + ": refusing to overwrite an input of this command",
-                     kExitOutputError);
+    throw OutputError(dest_path + ": refusing to overwrite an input of this command");
   }
 }
 
@@ -287,8 +286,8 @@ std::vector<std::string> MakeOutputFolder(const std::string& dir) {
     p = p.parent_path();
   }
   if (!p.empty() && fs::exists(p, ec) && !fs::is_directory(p, ec)) {
-    throw InputError(dir + ": cannot create the output folder: " + p.string() + " is not a folder",
-                     kExitOutputError);
+    throw OutputError(dir + ": cannot create the output folder: " + p.string() +
+                      " is not a folder");
   }
   std::vector<std::string> made;
   for (const fs::path& m : missing) {
@@ -300,8 +299,7 @@ std::vector<std::string> MakeOutputFolder(const std::string& dir) {
         fs::remove(*it, ec);
         UnregisterTempFile(*it);
       }
-      throw InputError(dir + ": cannot create the output folder " + m.string() + ": " + why,
-                       kExitOutputError);
+      throw OutputError(dir + ": cannot create the output folder " + m.string() + ": " + why);
     }
     made.push_back(m.string());
     RegisterTemp(m.string(), /*folder=*/true);

@@ -20,7 +20,7 @@
 // Test hook: the environment variable MB_TEST_FAIL_WRITE_AFTER_BYTES=N makes
 // the process behave as if the disk filled up after N bytes of outputs: the
 // output that would cross N fails as a full disk does (its temporary removed,
-// InputError(kExitOutputError)). It exists to test the clean-up paths.
+// OutputError). It exists to test the clean-up paths.
 
 #include <cstddef>
 #include <cstdint>
@@ -31,7 +31,7 @@
 namespace mb {
 
 // Writes `size` bytes to `path` (temporary file, every write checked, then
-// FinishTempFile). Throws InputError(kExitOutputError) naming the file when
+// FinishTempFile). Throws OutputError naming the file when
 // it cannot write; nothing is left behind then.
 void WriteFileAtomic(const std::string& path, const void* data, std::size_t size);
 void WriteTextFileAtomic(const std::string& path, const std::string& contents);
@@ -42,7 +42,7 @@ std::string ReadTextFile(const std::string& path);
 
 // --- Temporary files -------------------------------------------------------
 
-// Throws InputError(kExitOutputError) naming dest_path when it cannot be an
+// Throws OutputError naming dest_path when it cannot be an
 // output: its folder does not exist, is not a folder or is not writable, it
 // is a folder itself, or it is an input (see above). For checking outputs
 // before a long computation; the writers check again.
@@ -61,7 +61,7 @@ void UnregisterTempFile(const std::string& path);
 void DiscardTempFile(const std::string& path);
 
 // A complete temporary becomes `dest_path`: renamed now, or staged in the
-// current OutputTransaction of this thread. Throws InputError(kExitOutputError)
+// current OutputTransaction of this thread. Throws OutputError
 // naming dest_path (and removes the temporary) when that fails.
 void FinishTempFile(const std::string& temp_path, const std::string& dest_path);
 
@@ -86,7 +86,7 @@ class OutputTransaction {
   OutputTransaction& operator=(const OutputTransaction&) = delete;
 
   // Renames every staged temporary over its destination (interrupts blocked
-  // meanwhile). Throws InputError(kExitOutputError) if a rename fails (the
+  // meanwhile). Throws OutputError if a rename fails (the
   // remaining temporaries are removed).
   void Commit();
   // Destinations staged so far, in order.
@@ -110,7 +110,7 @@ bool InOutputTransaction();
 // Makes the output folder `dir` and any missing folders above it (like
 // mkdir -p); returns the folders it made, outermost first (none if `dir`
 // exists). They are removed again, if empty, when the current transaction is
-// not committed, and by an interrupt. Throws InputError(kExitOutputError)
+// not committed, and by an interrupt. Throws OutputError
 // naming `dir` when a part of the path is a file or a folder cannot be made.
 std::vector<std::string> MakeOutputFolder(const std::string& dir);
 

@@ -105,7 +105,7 @@ TEST_F(FileUtilTest, OutputFoldersAreMadeAndRemovedIfTheTransactionFails) {
   try {
     MakeOutputFolder(Path("file/maps"));
     ADD_FAILURE() << "no error";
-  } catch (const InputError& e) {
+  } catch (const OutputError& e) {
     EXPECT_NE(std::string(e.what()).find(Path("file") + " is not a folder"), std::string::npos)
         << e.what();
     EXPECT_EQ(e.exit_status(), kExitOutputError);
@@ -143,7 +143,7 @@ TEST_F(FileUtilTest, InputsOfTheTransactionAreNeverOverwritten) {
     try {
       WriteTextFileAtomic(Path(name), "output");
       ADD_FAILURE() << name << " was overwritten";
-    } catch (const InputError& e) {
+    } catch (const OutputError& e) {
       EXPECT_EQ(e.exit_status(), kExitOutputError);
       EXPECT_NE(std::string(e.what()).find(Path(name)), std::string::npos) << e.what();
       EXPECT_NE(std::string(e.what()).find("overwrite"), std::string::npos) << e.what();
@@ -166,7 +166,7 @@ TEST_F(FileUtilTest, OutputChecksNameTheFileAndTheProblem) {
     try {
       WriteTextFileAtomic(path, "x");
       ADD_FAILURE() << path;
-    } catch (const InputError& e) {
+    } catch (const OutputError& e) {
       EXPECT_EQ(e.exit_status(), kExitOutputError);
       EXPECT_NE(std::string(e.what()).find(path), std::string::npos) << e.what();
       EXPECT_NE(std::string(e.what()).find(problem), std::string::npos) << e.what();

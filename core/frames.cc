@@ -5,13 +5,13 @@
 #include <Eigen/Geometry>
 
 #include "core/check.h"
+#include "core/math_util.h"
 
 namespace mb {
 
 Eigen::Matrix3d WorldFromCam() { return Eigen::Vector3d(1.0, -1.0, -1.0).asDiagonal(); }
 
 Eigen::Matrix3d RotationFromYawPitchRoll(double yaw_deg, double pitch_deg, double roll_deg) {
-  constexpr double kDegToRad = M_PI / 180.0;
   return (Eigen::AngleAxisd(yaw_deg * kDegToRad, Eigen::Vector3d::UnitY()) *
           Eigen::AngleAxisd(pitch_deg * kDegToRad, Eigen::Vector3d::UnitX()) *
           Eigen::AngleAxisd(roll_deg * kDegToRad, Eigen::Vector3d::UnitZ()))

@@ -4,11 +4,20 @@
 
 #include <algorithm>
 #include <cstdio>
-#include <sstream>
 
 namespace mb {
 
 bool StderrIsTerminal() { return isatty(STDERR_FILENO) == 1; }
+
+void DrawStatusLine(const std::string& text) {
+  std::fprintf(stderr, "\r\033[K%s", text.c_str());
+  std::fflush(stderr);
+}
+
+void EndStatusLine() {
+  std::fprintf(stderr, "\n");
+  std::fflush(stderr);
+}
 
 Progress::Progress(std::string label, int total, bool enabled)
     : label_(std::move(label)), total_(std::max(total, 1)), enabled_(enabled) {}
@@ -35,36 +44,6 @@ void Progress::Finish() {
   std::fprintf(stderr, "\r\033[K");
   std::fflush(stderr);
   drawn_ = false;
-}
-
-void StageTimes::Add(const std::string& name, Clock::time_point since) {
-  AddSeconds(name, std::chrono::duration<double>(Clock::now() - since).count());
-}
-
-void StageTimes::AddSeconds(const std::string& name, double seconds) {
-  for (auto& [n, s] : stages_) {
-    if (n == name) {
-      s += seconds;
-      return;
-    }
-  }
-  stages_.emplace_back(name, seconds);
-}
-
-double StageTimes::Seconds(const std::string& name) const {
-  for (const auto& [n, s] : stages_) {
-    if (n == name) return s;
-  }
-  return 0.0;
-}
-
-std::string StageTimes::Summary() const {
-  std::ostringstream os;
-  os.precision(3);
-  for (size_t i = 0; i < stages_.size(); ++i) {
-    os << (i ? ", " : "") << stages_[i].first << " " << stages_[i].second << " s";
-  }
-  return os.str();
 }
 
 }  // namespace mb

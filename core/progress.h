@@ -1,20 +1,22 @@
 #pragma once
-// Progress of long work on a terminal, and the time each stage took.
+// Progress of long work on a terminal.
 //
 // Progress draws a one-line bar on stderr ("unwrap [######    ] 3/5 cube map")
 // only when stderr is a terminal and the user did not ask for quiet; it is
-// silent otherwise, so logs and pipes stay clean. StageTimes collects the
-// wall time of named stages for the report and the summary line.
+// silent otherwise, so logs and pipes stay clean. (The time each stage took:
+// core/timer.h.)
 
-#include <chrono>
 #include <string>
-#include <utility>
-#include <vector>
 
 namespace mb {
 
 // Whether stderr is a terminal (isatty).
 bool StderrIsTerminal();
+
+// A status line redrawn in place ("\r", erase line, `text`; no newline), and
+// its end (a newline). For terminals only: callers check StderrIsTerminal().
+void DrawStatusLine(const std::string& text);
+void EndStatusLine();
 
 class Progress {
  public:
@@ -35,21 +37,6 @@ class Progress {
   int total_;
   bool enabled_;
   bool drawn_ = false;
-};
-
-class StageTimes {
- public:
-  using Clock = std::chrono::steady_clock;
-  // Adds the time since `since` to stage `name` (stages keep first-use order).
-  void Add(const std::string& name, Clock::time_point since);
-  void AddSeconds(const std::string& name, double seconds);
-  double Seconds(const std::string& name) const;  // 0 when absent
-  const std::vector<std::pair<std::string, double>>& stages() const { return stages_; }
-  // "read 0.21 s, detect+fit 0.35 s, resample 0.80 s" (3 significant digits).
-  std::string Summary() const;
-
- private:
-  std::vector<std::pair<std::string, double>> stages_;
 };
 
 }  // namespace mb

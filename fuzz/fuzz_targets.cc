@@ -15,11 +15,11 @@
 
 #include "calibrate/calibration.h"
 #include "capture/detect.h"
-#include "capture/image_io.h"
 #include "core/camera.h"
 #include "core/check.h"
 #include "core/error.h"
 #include "core/frames.h"
+#include "core/image_io.h"
 #include "core/mirror_ball.h"
 #include "core/outline.h"
 #include "synth/scene.h"

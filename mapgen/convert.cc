@@ -5,9 +5,10 @@
 #include <iostream>
 #include <sstream>
 
-#include "capture/image_io.h"
+#include "core/diagnostics.h"
 #include "core/error.h"
 #include "core/file_util.h"
+#include "core/image_io.h"
 #include "mapgen/cube_layout.h"
 #include "mapgen/env_resample.h"
 
@@ -65,11 +66,11 @@ ConvertResult RunConvert(const ConvertOptions& options) {
   if (!error.empty()) throw InputError(error);
   std::error_code ec;
   if (fs::exists(options.out_dir, ec) && !fs::is_directory(options.out_dir, ec)) {
-    throw InputError(options.out_dir + ": cannot write: it is not a folder", kExitOutputError);
+    throw OutputError(options.out_dir + ": cannot write: it is not a folder");
   }
   const LoadedImage env = ReadPhoto(options.input_path, options.read);
   const std::string repaired = env.repair.Summary(options.input_path);
-  if (!repaired.empty()) std::cerr << "mirrorball: warning: " << repaired << "\n";
+  if (!repaired.empty()) DiagnosticsOrDefault(options.diagnostics).Warn(repaired);
   if (env.image.width < 2 || env.image.height < 2) {
     throw InputError(options.input_path + ": too small for a lat-long environment");
   }
@@ -105,7 +106,7 @@ ConvertResult RunConvert(const ConvertOptions& options) {
   auto emit = [&](const std::string& stem, const Image& map, MapType type) {
     const fs::path path = fs::path(options.out_dir) / (stem + ext);
     if (fs::weakly_canonical(path, ec) == input_abs) {
-      throw InputError(path.string() + ": refusing to overwrite the input", kExitOutputError);
+      throw OutputError(path.string() + ": refusing to overwrite the input");
     }
     WriteMap(path.string(), map, type, write);
     result.written.push_back(path.string());

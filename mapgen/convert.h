@@ -7,8 +7,9 @@
 #include <string>
 #include <vector>
 
-#include "capture/image_io.h"
-#include "mapgen/map_writer.h"
+#include "core/diagnostics.h"
+#include "core/image_io.h"
+#include "core/map_io.h"
 
 namespace mb {
 
@@ -22,7 +23,7 @@ struct ConvertOptions {
   int sphere_size = 0;                // sphere map side in px; 0 = none
   Eigen::Matrix3d rotation = Eigen::Matrix3d::Identity();  // dir_out = R * dir_in
   MapFileFormat format = MapFileFormat::kExrHalf;
-  std::string compression = kDefaultExrCompression;  // OpenEXR (capture/image_io.h)
+  std::string compression = kDefaultExrCompression;  // OpenEXR (core/image_io.h)
   bool preview = false;                              // also write an sRGB PNG of each map
   double preview_exposure = 0;                       // stops, for previews
   int threads = 0;                                   // 0 = all cores
@@ -30,6 +31,8 @@ struct ConvertOptions {
   // NaN / infinite / transparent pixels masked: alpha 0 in every map that
   // samples them, negative values clamped to 0).
   ReadOptions read;
+  // Where warnings go (core/diagnostics.h); nullptr: stderr.
+  Diagnostics* diagnostics = nullptr;
 
   // Empty if usable, otherwise what is wrong (naming the option).
   std::string ValidationError() const;
@@ -39,8 +42,8 @@ struct ConvertResult {
   std::vector<std::string> written;  // paths, in the order written
 };
 
-// Throws InputError for bad options or input, and for outputs that cannot be
-// written. Never overwrites the input.
+// Throws InputError for bad options or input, and OutputError for outputs
+// that cannot be written. Never overwrites the input.
 ConvertResult RunConvert(const ConvertOptions& options);
 
 }  // namespace mb

@@ -3,11 +3,11 @@
 #include <algorithm>
 #include <cmath>
 #include <string>
-#include <thread>
 #include <vector>
 
 #include "core/check.h"
 #include "core/error.h"
+#include "core/parallel.h"
 
 namespace mb {
 namespace {
@@ -73,9 +73,9 @@ Image ResampleLatLong(const Image& latlong, const MapProjection& target,
   const double source_texel_rad = M_PI / (latlong.height - 1);
   const Eigen::Matrix3d source_from_output = options.rotation.transpose();
 
-  auto do_rows = [&](int first_row, int row_step) {
+  auto do_rows = [&](size_t row_begin, size_t row_end) {
     std::vector<float> sample(4), sum(4);
-    for (int y = first_row; y < out.height; y += row_step) {
+    for (int y = static_cast<int>(row_begin); y < static_cast<int>(row_end); ++y) {
       for (int x = 0; x < out.width; ++x) {
         const Eigen::Vector2d px(x, y);
         Eigen::Vector3d centre_dir;
@@ -102,13 +102,8 @@ Image ResampleLatLong(const Image& latlong, const MapProjection& target,
       }
     }
   };
-  int threads =
-      options.threads > 0 ? options.threads : static_cast<int>(std::thread::hardware_concurrency());
-  threads = std::clamp(threads, 1, 64);
-  std::vector<std::thread> pool;
-  for (int t = 1; t < threads; ++t) pool.emplace_back(do_rows, t, threads);
-  do_rows(0, threads);
-  for (auto& th : pool) th.join();
+  // Pixels are independent: the map is the same at any thread count.
+  ParallelFor(out.height, std::min(ResolveThreads(options.threads), 64), do_rows);
   return out;
 }
 

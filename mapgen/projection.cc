@@ -87,36 +87,6 @@ CubeLayoutInfo MakeLayoutInfo(int cols, int rows,
 
 }  // namespace
 
-std::string MapTypeName(MapType type) {
-  switch (type) {
-    case MapType::kLatLong:
-      return "latlong";
-    case MapType::kCube:
-      return "cube";
-    case MapType::kCubeHorizontalCross:
-      return "cube_hcross";
-    case MapType::kCubeVerticalCross:
-      return "cube_vcross";
-    case MapType::kAngular:
-      return "angular";
-    case MapType::kSphere:
-      return "sphere";
-  }
-  MB_CHECK(false);  // not a MapType
-  return {};
-}
-
-bool MapTypeFromName(const std::string& name, MapType* type) {
-  for (MapType candidate : {MapType::kLatLong, MapType::kCube, MapType::kCubeHorizontalCross,
-                            MapType::kCubeVerticalCross, MapType::kAngular, MapType::kSphere}) {
-    if (name == MapTypeName(candidate)) {
-      *type = candidate;
-      return true;
-    }
-  }
-  return false;
-}
-
 std::unique_ptr<MapProjection> MakeProjection(MapType type, int size_px) {
   MB_CHECK_GE(size_px, 2);
   switch (type) {

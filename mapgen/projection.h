@@ -139,21 +139,9 @@
 #include <memory>
 #include <string>
 
+#include "core/map_io.h"
+
 namespace mb {
-
-enum class MapType {
-  kLatLong,              // "latlong"
-  kCube,                 // "cube": OpenEXR's N x 6N strip
-  kCubeHorizontalCross,  // "cube_hcross": 4N x 3N
-  kCubeVerticalCross,    // "cube_vcross": 3N x 4N
-  kAngular,              // "angular"
-  kSphere,               // "sphere"
-};
-
-// The names in the comments above (used by the CLI and in reports).
-std::string MapTypeName(MapType type);
-// The inverse of MapTypeName; false (and *type untouched) for unknown names.
-bool MapTypeFromName(const std::string& name, MapType* type);
 
 class MapProjection {
  public:

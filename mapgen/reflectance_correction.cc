@@ -1,11 +1,11 @@
 #include "mapgen/reflectance_correction.h"
 
 #include <algorithm>
-#include <thread>
 #include <vector>
 
 #include "core/check.h"
 #include "core/frames.h"
+#include "core/parallel.h"
 
 namespace mb {
 
@@ -17,12 +17,9 @@ void CorrectReflectance(const MapProjection& projection, const Eigen::Matrix3d& 
   if (reflectance.model == Reflectance::Model::kNone) return;
   const Eigen::Matrix3d cam_from_output =
       WorldFromCam().transpose() * output_from_world.transpose();
-  // Rows are independent: split them between threads (the result does not
-  // depend on the split).
-  const int threads = std::clamp(static_cast<int>(std::thread::hardware_concurrency()), 1,
-                                 std::max(1, map->height / 16));
-  auto rows = [&](int y_begin, int y_end) {
-    for (int y = y_begin; y < y_end; ++y) {
+  // Rows are independent: the result does not depend on the threads.
+  auto rows = [&](size_t y_begin, size_t y_end) {
+    for (int y = static_cast<int>(y_begin); y < static_cast<int>(y_end); ++y) {
       for (int x = 0; x < map->width; ++x) {
         if (!(map->at(x, y, 3) > 0.0f)) continue;
         Eigen::Vector3d dir;
@@ -37,12 +34,7 @@ void CorrectReflectance(const MapProjection& projection, const Eigen::Matrix3d& 
       }
     }
   };
-  std::vector<std::thread> pool;
-  for (int i = 1; i < threads; ++i) {
-    pool.emplace_back(rows, map->height * i / threads, map->height * (i + 1) / threads);
-  }
-  rows(0, map->height / threads);
-  for (std::thread& th : pool) th.join();
+  ParallelFor(map->height, /*threads=*/0, rows, /*grain=*/16);
 }
 
 }  // namespace mb

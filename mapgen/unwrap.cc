@@ -6,7 +6,6 @@
 #include <cmath>
 #include <optional>
 #include <sstream>
-#include <thread>
 #include <vector>
 
 #if defined(__linux__)
@@ -16,13 +15,14 @@
 #include "core/check.h"
 #include "core/error.h"
 #include "core/frames.h"
+#include "core/math_util.h"
 #include "core/outline.h"
+#include "core/parallel.h"
 #include "mapgen/forward_map.h"
 
 namespace mb {
 namespace {
 
-constexpr double kDegToRad = M_PI / 180.0;
 constexpr double kPi = 3.14159265358979323846;  // as mapgen/projection.cc
 
 // Per-pixel classes; the first five are accumulated by solid angle.
@@ -678,23 +678,15 @@ Image UnwrapBall(const Image& photo, const Camera& camera, const MirrorBall& bal
     if (need_edges) std::swap(r.above, r.below);
   };
 
-  int threads =
-      options.threads > 0 ? options.threads : static_cast<int>(std::thread::hardware_concurrency());
-  threads = std::clamp(threads, 1, 64);
-  const int num_blocks = (out.height + kRowsPerBlock - 1) / kRowsPerBlock;
-  threads = std::min(threads, num_blocks);
-  std::atomic<int> next_block{0};
-  auto worker = [&]() {
-    Rows rows;
-    for (int b = next_block++; b < num_blocks; b = next_block++) {
-      const int y_end = std::min(out.height, (b + 1) * kRowsPerBlock);
-      for (int y = b * kRowsPerBlock; y < y_end; ++y) do_row(y, rows, y > b * kRowsPerBlock);
-    }
-  };
-  std::vector<std::thread> pool;
-  for (int t = 1; t < threads; ++t) pool.emplace_back(worker);
-  worker();
-  for (auto& th : pool) th.join();
+  // Each row's values and statistics are its own: the map is the same at
+  // any thread count.
+  ParallelFor(
+      out.height, std::min(ResolveThreads(options.threads), 64),
+      [&](size_t begin, size_t end) {
+        Rows rows;
+        for (size_t y = begin; y < end; ++y) do_row(static_cast<int>(y), rows, y > begin);
+      },
+      kRowsPerBlock);
 
   if (stats) {
     std::array<double, kNumCounted + 1> total{};

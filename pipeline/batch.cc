@@ -25,10 +25,13 @@
 #include <openssl/evp.h>
 #include <nlohmann/json.hpp>
 
-#include "capture/image_io.h"
 #include "core/check.h"
 #include "core/error.h"
 #include "core/file_util.h"
+#include "core/image_io.h"
+#include "core/parallel.h"
+#include "core/progress.h"
+#include "core/timer.h"
 #include "mb/version.h"
 
 namespace mb {
@@ -36,17 +39,12 @@ namespace {
 
 namespace fs = std::filesystem;
 using nlohmann::json;
-using Clock = std::chrono::steady_clock;
 
 constexpr int kMaxJobs = 64;
 constexpr const char* kBatchFile = "batch.json";
 constexpr const char* kReportFile = "report.json";
 // Part of every hash: bump it when what the hash covers changes.
 constexpr const char* kHashFormat = "mirrorball-batch-hash 1";
-
-double Seconds(Clock::time_point since) {
-  return std::chrono::duration<double>(Clock::now() - since).count();
-}
 
 std::string Where(const std::string& path, int line) {
   return path + ":" + std::to_string(line) + ": ";
@@ -178,9 +176,8 @@ fs::path MakeTempDir(const fs::path& parent, const std::string& prefix) {
     if (fs::create_directory(path, ec)) return path;
     if (ec) break;  // not "already exists": a real error
   }
-  throw InputError((parent / prefix).string() + "...: cannot create a temporary folder" +
-                       (ec ? ": " + ec.message() : ""),
-                   kExitOutputError);
+  throw OutputError((parent / prefix).string() + "...: cannot create a temporary folder" +
+                    (ec ? ": " + ec.message() : ""));
 }
 
 std::string TempPrefix(const std::string& id) { return "." + id + ".tmp-"; }
@@ -253,21 +250,18 @@ void Publish(const fs::path& tmp, const fs::path& dest, const std::string& id) {
     if (std::rename(dest.c_str(), old.c_str()) != 0) {
       const std::string why = std::strerror(errno);
       fs::remove(old, ec);
-      throw InputError(dest.string() + ": cannot replace the older outputs: " + why,
-                       kExitOutputError);
+      throw OutputError(dest.string() + ": cannot replace the older outputs: " + why);
     }
     if (std::rename(tmp.c_str(), dest.c_str()) != 0) {
-      throw InputError(
-          dest.string() + ": cannot move the outputs into place: " + std::strerror(errno),
-          kExitOutputError);
+      throw OutputError(dest.string() +
+                        ": cannot move the outputs into place: " + std::strerror(errno));
     }
     fs::remove_all(old, ec);
     return;
   }
   if (std::rename(tmp.c_str(), dest.c_str()) != 0) {
-    throw InputError(
-        dest.string() + ": cannot move the outputs into place: " + std::strerror(errno),
-        kExitOutputError);
+    throw OutputError(dest.string() +
+                      ": cannot move the outputs into place: " + std::strerror(errno));
   }
 }
 
@@ -305,9 +299,9 @@ class MemoryBudget {
   std::uint64_t next_ticket_ = 0, serving_ = 0;
 };
 
-class Progress {
+class BatchProgress {
  public:
-  Progress(bool enabled, int total) : enabled_(enabled), total_(total), start_(Clock::now()) {}
+  BatchProgress(bool enabled, int total) : enabled_(enabled), total_(total), start_(Clock::now()) {}
   void Started() {
     std::lock_guard<std::mutex> lock(mutex_);
     ++running_;
@@ -327,7 +321,7 @@ class Progress {
     Clock::time_point drawn = Clock::now() - std::chrono::seconds(1);
     while (finished_ < total_) {
       // At most five times a second (thousands of skips take no time).
-      if (enabled_ && Seconds(drawn) > 0.2) {
+      if (enabled_ && SecondsSince(drawn) > 0.2) {
         Draw();
         drawn = Clock::now();
       }
@@ -335,19 +329,18 @@ class Progress {
     }
     if (enabled_) {
       Draw();
-      std::cerr << "\n";
+      EndStatusLine();
     }
   }
 
  private:
   void Draw() const {
-    const double elapsed_s = Seconds(start_);
+    const double elapsed_s = SecondsSince(start_);
     const int worked = done_ + failed_;  // skips take no time: not in the rate
     const int remaining = total_ - finished_;
     std::ostringstream os;
-    os << "\r\033[Kbatch: " << finished_ << "/" << total_ << "  done " << done_ << ", skipped "
-       << skipped_ << ", failed " << failed_ << ", running " << running_ << ", remaining "
-       << remaining;
+    os << "batch: " << finished_ << "/" << total_ << "  done " << done_ << ", skipped " << skipped_
+       << ", failed " << failed_ << ", running " << running_ << ", remaining " << remaining;
     if (worked > 0 && elapsed_s > 0) {
       const double per_min = 60.0 * worked / elapsed_s;
       os << std::fixed << std::setprecision(1) << "  |  " << per_min << " captures/min";
@@ -362,7 +355,7 @@ class Progress {
         }
       }
     }
-    std::cerr << os.str() << std::flush;
+    DrawStatusLine(os.str());
   }
 
   std::mutex mutex_;
@@ -588,16 +581,13 @@ BatchResult RunBatch(const Manifest& manifest, const std::vector<BatchCapture>& 
   BatchResult result;
   result.memory_budget_mb =
       options.memory_budget_mb > 0 ? options.memory_budget_mb : DefaultMemoryBudgetMb();
-  const int total_threads =
-      options.threads > 0 ? options.threads
-                          : std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
+  const int total_threads = ResolveThreads(options.threads);
   result.threads_per_capture = std::max(1, total_threads / options.jobs);
   result.captures.resize(mine.size());
 
   const std::vector<fs::path> inputs = ManifestInputs(captures);
   MemoryBudget budget(result.memory_budget_mb);
-  Progress progress(options.progress, static_cast<int>(mine.size()));
-  std::atomic<size_t> next{0};
+  BatchProgress progress(options.progress, static_cast<int>(mine.size()));
 
   auto process = [&](const BatchCapture& capture, CaptureOutcome* outcome) {
     const Clock::time_point t0 = Clock::now();
@@ -608,7 +598,7 @@ BatchResult RunBatch(const Manifest& manifest, const std::vector<BatchCapture>& 
       outcome->hash = CaptureHash(manifest, capture);
       if (const std::string foreign = ForeignDestinationError(dest, capture.job, inputs);
           !foreign.empty()) {
-        throw InputError(foreign, kExitOutputError);
+        throw OutputError(foreign);
       }
       if (IsComplete(dest, outcome->hash)) {
         outcome->status = CaptureStatus::kSkipped;
@@ -630,7 +620,7 @@ BatchResult RunBatch(const Manifest& manifest, const std::vector<BatchCapture>& 
         tmp.clear();
         outcome->status = CaptureStatus::kDone;
       }
-    } catch (const InputError& e) {
+    } catch (const Error& e) {
       outcome->status = CaptureStatus::kFailed;
       outcome->error = e.what();
       outcome->exit_status = e.exit_status();
@@ -641,15 +631,18 @@ BatchResult RunBatch(const Manifest& manifest, const std::vector<BatchCapture>& 
     }
     if (!tmp.empty()) fs::remove_all(tmp, ec);
     if (running) budget.Release(outcome->memory_estimate_mb);
-    outcome->seconds = Seconds(t0);
+    outcome->seconds = SecondsSince(t0);
     progress.Finished(outcome->status, running);
   };
 
-  const int workers = std::min<int>(options.jobs, static_cast<int>(mine.size()));
-  std::vector<std::thread> threads;
-  for (int w = 0; w < workers; ++w) {
-    threads.emplace_back([&] {
-      for (size_t i = next++; i < mine.size(); i = next++) {
+  // `jobs` captures at a time, each one its own block, while this thread
+  // draws the progress line. The captures run off this thread, outside the
+  // caller's OutputTransaction (core/file_util.h: transactions belong to
+  // threads): each publishes its own folder. Every outcome lands in its own
+  // slot: the summary lists them in manifest order whatever finished first.
+  std::thread runner([&] {
+    ParallelFor(mine.size(), options.jobs, [&](size_t begin, size_t end) {
+      for (size_t i = begin; i < end; ++i) {
         const BatchCapture& capture = captures[mine[i]];
         CaptureOutcome* outcome = &result.captures[i];
         outcome->id = capture.entry.id;
@@ -657,9 +650,9 @@ BatchResult RunBatch(const Manifest& manifest, const std::vector<BatchCapture>& 
         process(capture, outcome);
       }
     });
-  }
+  });
   progress.WaitAndDraw();
-  for (std::thread& t : threads) t.join();
+  runner.join();
 
   json list = json::array();
   for (const CaptureOutcome& o : result.captures) {
@@ -678,7 +671,7 @@ BatchResult RunBatch(const Manifest& manifest, const std::vector<BatchCapture>& 
     if (o.memory_estimate_mb > 0) c["memory_estimate_mb"] = o.memory_estimate_mb;
     list.push_back(c);
   }
-  result.seconds = Seconds(start);
+  result.seconds = SecondsSince(start);
   json summary;
   summary["tool"] = std::string("mirrorball ") + kVersion;
   summary["manifest"] = manifest.path;

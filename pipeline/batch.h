@@ -117,7 +117,7 @@ struct BatchResult {
 // Runs this shard's captures and writes the summary. `captures` are all of
 // the manifest's (PrepareCaptures). Throws InputError for bad options or an
 // output folder that cannot be made (before any work), and
-// InputError(kExitOutputError) when the summary cannot be written.
+// OutputError when the summary cannot be written.
 BatchResult RunBatch(const Manifest& manifest, const std::vector<BatchCapture>& captures,
                      const BatchOptions& options);
 

@@ -7,10 +7,11 @@
 #include <set>
 #include <sstream>
 
-#include "capture/image_io.h"
+#include "core/diagnostics.h"
 #include "core/error.h"
 #include "core/file_util.h"
-#include "mapgen/map_writer.h"
+#include "core/image_io.h"
+#include "core/map_io.h"
 
 namespace mb {
 namespace {
@@ -110,9 +111,9 @@ MultiPhotoCalibration CalibratePhotos(const std::vector<CalibrationPhoto>& photo
       throw InputError(p.name + ": " + e.what(), e.exit_status());
     }
     if (detected.balls.empty()) {
-      throw InputError(p.name + ": no mirror ball found (" +
-                           NoBallAdvice(options.detect, p.image->width, p.image->height) + ")",
-                       kExitNoBall);
+      throw OutcomeError(p.name + ": no mirror ball found (" +
+                             NoBallAdvice(options.detect, p.image->width, p.image->height) + ")",
+                         kExitNoBall);
     }
     out.detections.push_back(detected.balls[0]);
     edges.push_back(detected.balls[0].edge_points_px);
@@ -128,8 +129,8 @@ MultiPhotoCalibration CalibratePhotos(const std::vector<CalibrationPhoto>& photo
   if (!out.selection.ok) {
     std::string names;
     for (const CalibrationPhoto& p : photos) names += (names.empty() ? "" : ", ") + p.name;
-    throw InputError(names + ": the ball's outline could not be fitted: " + out.selection.message,
-                     kExitFailure);
+    throw OutcomeError(names +
+                       ": the ball's outline could not be fitted: " + out.selection.message);
   }
 
   const CameraFitResult& fit = out.selection.fit;
@@ -206,17 +207,18 @@ std::string AssumedFocalWarning(const std::string& what, const Calibration& cali
                                 const CalibrateOptions& options) {
   if (calib.focal_known) return "";
   std::ostringstream os;
-  os << "mirrorball: warning: " << what
+  os << what
      << ": the focal length is not known (no --focal-px or --focal-mm, none in EXIF) and the "
         "ball's outline cannot tell it: a "
      << options.intrinsics.assumed_focal_35mm << " mm-equivalent lens ("
      << std::lround(calib.camera.fx()) << " px) is assumed; directions may be off by about "
      << std::setprecision(2) << calib.kept_intrinsics_direction_error_median_deg
-     << " deg (median; calibration.model.kept_intrinsics_direction_error_deg)\n";
+     << " deg (median; calibration.model.kept_intrinsics_direction_error_deg)";
   return os.str();
 }
 
 std::string RunCalibrateJob(const CalibrateJobOptions& options) {
+  Diagnostics& diag = DiagnosticsOrDefault(options.diagnostics);
   const std::string error = options.ValidationError();
   if (!error.empty()) throw InputError(error);
   // Everything that can be wrong with the inputs and outputs is checked
@@ -229,9 +231,7 @@ std::string RunCalibrateJob(const CalibrateJobOptions& options) {
   for (const std::string& path : options.photos) {
     loaded.push_back(ReadPhoto(path, options.read));
     const std::string repaired = loaded.back().repair.Summary(path);
-    if (!repaired.empty() && !options.quiet) {
-      std::cerr << "mirrorball: warning: " << repaired << "\n";
-    }
+    if (!repaired.empty() && !options.quiet) diag.Warn(repaired);
   }
   std::vector<CalibrationPhoto> photos;
   for (size_t i = 0; i < loaded.size(); ++i) {
@@ -244,12 +244,11 @@ std::string RunCalibrateJob(const CalibrateJobOptions& options) {
     photos.push_back(p);
   }
   const MultiPhotoCalibration result = CalibratePhotos(photos, options.calibrate);
-  if (!options.quiet) {
-    std::cerr << AssumedFocalWarning(options.photos.size() == 1
-                                         ? options.photos[0]
-                                         : std::to_string(options.photos.size()) + " photos",
-                                     result.calibration, options.calibrate);
-  }
+  const std::string assumed = AssumedFocalWarning(
+      options.photos.size() == 1 ? options.photos[0]
+                                 : std::to_string(options.photos.size()) + " photos",
+      result.calibration, options.calibrate);
+  if (!options.quiet && !assumed.empty()) diag.Warn(assumed);
   const std::string json = CalibrationToJson(result.calibration);
   if (!options.overlay_path.empty()) {
     for (size_t i = 0; i < photos.size(); ++i) {

@@ -21,8 +21,9 @@
 #include "calibrate/cone_fit.h"
 #include "calibrate/model_selection.h"
 #include "capture/detect.h"
-#include "capture/image_io.h"
+#include "core/diagnostics.h"
 #include "core/image.h"
+#include "core/image_io.h"
 
 namespace mb {
 
@@ -67,7 +68,7 @@ MultiPhotoCalibration CalibratePhotos(const std::vector<CalibrationPhoto>& photo
 PhotoCalibration CalibratePhoto(const Image& photo_linear, const std::string& photo_name,
                                 const ExifFocal& exif, const CalibrateOptions& options);
 
-// The warning (one line, "mirrorball: warning: ...\n") for a calibration
+// The warning (one line, for Diagnostics::Warn) for a calibration
 // whose focal length is not known (no --focal-px or --focal-mm, none in EXIF)
 // and that the outlines could not tell, so the default lens was assumed; ""
 // when the focal length is known. `what` names the photo(s).
@@ -82,7 +83,9 @@ struct CalibrateJobOptions {
   // "_<i>" before the extension (fit.png -> fit_0.png, fit_1.png, ...).
   std::string overlay_path;
   ReadOptions read;    // pixel limit of the photos
-  bool quiet = false;  // no warnings on stderr (errors still throw)
+  bool quiet = false;  // no warnings (errors still throw)
+  // Where warnings go (core/diagnostics.h); nullptr: stderr.
+  Diagnostics* diagnostics = nullptr;
   std::string ValidationError() const;
 };
 

@@ -9,9 +9,9 @@
 
 #include <nlohmann/json.hpp>
 
-#include "capture/image_io.h"
 #include "core/error.h"
 #include "core/file_util.h"
+#include "core/image_io.h"
 #include "mb/version.h"
 
 namespace mb {
@@ -95,7 +95,7 @@ MergedBracket RunMergeJob(const MergeJobOptions& options) {
   const std::string error = options.ValidationError();
   if (!error.empty()) throw InputError(error);
   const std::string overwrite = options.OverwriteError();
-  if (!overwrite.empty()) throw InputError(overwrite, kExitOutputError);
+  if (!overwrite.empty()) throw OutputError(overwrite);
   // The output folders before the (possibly long) merge: missing, not a
   // folder, not writable (the writers check again).
   for (const auto& output : Outputs(options)) CheckOutputPath(output.second);

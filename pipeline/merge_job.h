@@ -18,7 +18,7 @@
 #include <vector>
 
 #include "capture/bracket.h"
-#include "capture/image_io.h"
+#include "core/image_io.h"
 
 namespace mb {
 
@@ -27,7 +27,7 @@ struct MergeJobOptions {
   std::string out_path;                              // .exr or .hdr (required)
   std::string mask_path;                             // .png; empty = none
   std::string json_path;                             // empty = none
-  std::string compression = kDefaultExrCompression;  // of an .exr (capture/image_io.h)
+  std::string compression = kDefaultExrCompression;  // of an .exr (core/image_io.h)
   BracketOptions bracket;
 
   // Empty when valid; else what is wrong, naming the option (the options
@@ -46,7 +46,7 @@ inline constexpr int kMaskPngInvalid = 128;
 // one of the photos and checks the output folders (kExitOutputError: missing,
 // not a folder, not writable), merges (InputError naming the photo for bad
 // input, kExitUsage) and writes the outputs (kExitOutputError), each to a
-// temporary file renamed when complete (capture/image_io.h WriteImage,
+// temporary file renamed when complete (core/image_io.h WriteImage,
 // core/file_util.h). Inside an OutputTransaction (the CLI runs every command
 // in one) the outputs appear together only when the whole job succeeded, and
 // a photo read cannot be overwritten even through a hard link. Returns the

@@ -13,12 +13,14 @@
 
 #include <nlohmann/json.hpp>
 
-#include "capture/image_io.h"
+#include "core/diagnostics.h"
 #include "core/error.h"
 #include "core/file_util.h"
 #include "core/frames.h"
+#include "core/image_io.h"
 #include "core/outline.h"
 #include "core/progress.h"
+#include "core/timer.h"
 #include "mapgen/cube_layout.h"
 #include "mapgen/projection.h"
 #include "mapgen/reflectance_correction.h"
@@ -29,17 +31,12 @@ namespace {
 
 namespace fs = std::filesystem;
 using nlohmann::json;
-using Clock = std::chrono::steady_clock;
 
 // Largest sizes, px: every map stays within mapgen's kMaxUnwrapMapPixels
 // (16384 x 8192, about 2 GB of float RGBA).
 constexpr int kMaxMapSize = 16384;     // lat-long width
 constexpr int kMaxCubeFace = 4096;     // cube face (the strip is 4096 x 24576)
 constexpr int kMaxDiscMapSize = 8192;  // angular and sphere maps
-
-double Seconds(Clock::time_point since) {
-  return std::chrono::duration<double>(Clock::now() - since).count();
-}
 
 // 0 = not asked for; the smallest map a projection can have is 2 px (a
 // lat-long of width 4: its height is width / 2).
@@ -59,7 +56,7 @@ void CheckWritable(const std::string& dir) {
   }
   std::error_code ec;
   fs::remove(probe, ec);
-  if (!ok) throw InputError(dir + ": cannot write in the output folder", kExitOutputError);
+  if (!ok) throw OutputError(dir + ": cannot write in the output folder");
 }
 
 // The file stems of the cube map in a layout ("faces": one file per face, in
@@ -110,9 +107,8 @@ void CheckOutputsAreNotInputs(const UnwrapJobOptions& o) {
     if (!fs::exists(out, ec)) continue;
     for (const auto& [in, what] : inputs) {
       if (fs::equivalent(out, in, ec)) {
-        throw InputError(out + ": refusing to overwrite an input of this command (" + what + " " +
-                             in + "); choose another --out or move the input",
-                         kExitOutputError);
+        throw OutputError(out + ": refusing to overwrite an input of this command (" + what + " " +
+                          in + "); choose another --out or move the input");
       }
     }
   }
@@ -365,13 +361,15 @@ std::string UnwrapJobOptions::ValidationError() const {
 
 UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
   const Clock::time_point start = Clock::now();
+  Diagnostics& diag = DiagnosticsOrDefault(options.diagnostics);
   const std::string error = options.ValidationError();
   if (!error.empty()) throw InputError(error);
   CheckOutputsAreNotInputs(options);
   if (options.format == MapFileFormat::kHdr) {
-    std::cerr << "mirrorball: warning: --format hdr: Radiance HDR holds RGB only; the maps' "
-                 "alpha (where the ball shows a direction), the other channels and the "
-                 "mirrorball:* header are left out (validate needs --projection)\n";
+    diag.Warn(
+        "--format hdr: Radiance HDR holds RGB only; the maps' alpha (where the ball shows a "
+        "direction), the other channels and the mirrorball:* header are left out (validate "
+        "needs --projection)");
   }
   const bool is_bracket = options.photos.size() > 1;
   const int map_count = (options.latlong ? 1 : 0) + (options.cube ? 1 : 0) +
@@ -395,7 +393,7 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
                        "linear (give --response linear or leave it out)");
     }
     const std::string repaired = photo.repair.Summary(options.photos[0]);
-    if (!repaired.empty()) std::cerr << "mirrorball: warning: " << repaired << "\n";
+    if (!repaired.empty()) diag.Warn(repaired);
   } else {
     progress.Step(steps_done, "merging " + std::to_string(options.photos.size()) + " exposures");
     merged = MergeBracketOnBall(options, &photo.metadata, &times);
@@ -404,7 +402,7 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
       for (const std::string& w : merged->warnings) {
         // Said below of the ball's pixels, which the maps are made of.
         if (w == merged->clipped_warning) continue;
-        std::cerr << "mirrorball: warning: " << w << "\n";
+        diag.Warn(w);
       }
     }
   }
@@ -414,7 +412,7 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
       is_bracket ? options.photos[merged->reference_index] : options.photos[0];
   if (const std::string icc = IccProfileNote(photo_path, photo.metadata);
       !icc.empty() && !options.quiet) {
-    std::cerr << "mirrorball: warning: " << icc << "\n";
+    diag.Warn(icc);
   }
   ++steps_done;
   Calibration calib;
@@ -433,7 +431,8 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
                             options.calibrate);
     calib = fitted->calibration;
     times.Add("detect_and_fit", t);
-    if (!options.quiet) std::cerr << AssumedFocalWarning(photo_path, calib, options.calibrate);
+    const std::string assumed = AssumedFocalWarning(photo_path, calib, options.calibrate);
+    if (!options.quiet && !assumed.empty()) diag.Warn(assumed);
   }
   ++steps_done;
   if (calib.camera.width() != photo.image.width || calib.camera.height() != photo.image.height) {
@@ -458,10 +457,10 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
   if (!is_bracket && !photo.metadata.is_float_file && ellipse) {
     clipped = CountClippedOnBall(photo.image, *ellipse);
     if (clipped.pixels > 0 && !options.quiet) {
-      std::cerr << "mirrorball: warning: " << photo_path << ": " << clipped.pixels
-                << " pixels of the ball (" << Percent(clipped.Fraction())
-                << ") are at the file's maximum (clipped): the light there, a sun or a lamp, "
-                   "is lower in the maps than in the scene; a bracket of exposures records it\n";
+      diag.Warn(photo_path + ": " + std::to_string(clipped.pixels) + " pixels of the ball (" +
+                Percent(clipped.Fraction()) +
+                ") are at the file's maximum (clipped): the light there, a sun or a lamp, is "
+                "lower in the maps than in the scene; a bracket of exposures records it");
     }
   }
   // A bracket: pixels of the ball clipped in every frame, the shortest
@@ -471,12 +470,12 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
     clipped = CountMaskedOnBall(merged->mask, photo.image.width, photo.image.height, *ellipse,
                                 kMaskClipped);
     if (clipped.pixels > 0 && !options.quiet) {
-      std::cerr << "mirrorball: warning: " << clipped.pixels << " pixels of the ball ("
-                << Percent(clipped.Fraction())
-                << ") are clipped in every frame of the bracket, the shortest exposure ("
-                << ShortestExposureName(*merged)
-                << ") included: the light there, a sun or a lamp, is lower in the maps than in "
-                   "the scene; a shorter exposure records it\n";
+      diag.Warn(std::to_string(clipped.pixels) + " pixels of the ball (" +
+                Percent(clipped.Fraction()) +
+                ") are clipped in every frame of the bracket, the shortest exposure (" +
+                ShortestExposureName(*merged) +
+                ") included: the light there, a sun or a lamp, is lower in the maps than in the "
+                "scene; a shorter exposure records it");
     }
   }
 
@@ -492,7 +491,7 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
   // pixel and to where the fit's uncertainty predicts errors above 0.25 deg
   // (mapgen/unwrap.h RimBandFromFit).
   UnwrapOptions unwrap = options.unwrap;
-  // Pixels that hold no data (NaN, Inf, transparent: capture/image_io.h
+  // Pixels that hold no data (NaN, Inf, transparent: core/image_io.h
   // PhotoRepair) get no weight in the maps (mapgen/unwrap.h photo mask).
   std::vector<std::uint8_t> photo_mask;
   if (!photo.repair.invalid_mask.empty()) {
@@ -675,7 +674,7 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
     const fs::path path = fs::path(options.out_dir) / (stem + ext);
     const fs::path path_abs = fs::weakly_canonical(path, ec);
     if (std::find(inputs_abs.begin(), inputs_abs.end(), path_abs) != inputs_abs.end()) {
-      throw InputError(path.string() + ": refusing to overwrite the input", kExitOutputError);
+      throw OutputError(path.string() + ": refusing to overwrite the input");
     }
     write.channel_names = stats.channel_names;
     // The density D (photo pixels per steradian, often above 1e5) is stored
@@ -694,10 +693,11 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
         clamped += stored_half[i % map.channels] && map.pixels[i] > kHalfMax ? 1 : 0;
       }
       if (clamped > 0 && !options.quiet) {
-        std::cerr << "mirrorball: warning: " << path.string() << ": " << clamped << " values above "
-                  << kHalfMax
-                  << " (the largest half float) are stored as that: give --format exr-float to "
-                     "keep them\n";
+        std::ostringstream os;
+        os << path.string() << ": " << clamped << " values above " << kHalfMax
+           << " (the largest half float) are stored as that: give --format exr-float to keep "
+              "them";
+        diag.Warn(os.str());
       }
     }
     WriteMap(path.string(), map, type, write);
@@ -714,7 +714,7 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
                     {"height", map.height},
                     {"coverage", StatsJson(stats)},
                     {"values_clamped_to_half_max", clamped}});
-    if (!options.quiet && !progress.enabled()) std::cerr << "wrote " << path.string() << "\n";
+    if (!options.quiet && !progress.enabled()) diag.Note("wrote " + path.string());
   };
   auto unwrap_to = [&](const MapProjection& proj, UnwrapStats* stats) {
     progress.Step(steps_done++, proj.name() + " map");
@@ -882,7 +882,7 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
   report["maps"] = maps;
   json timings = json::object();
   for (const auto& [name, seconds] : times.stages()) timings[name + "_s"] = seconds;
-  timings["total_s"] = Seconds(start);
+  timings["total_s"] = SecondsSince(start);
   report["timings"] = timings;
   result.report_path = (fs::path(options.out_dir) / "report.json").string();
   WriteTextFileAtomic(result.report_path, report.dump(2) + "\n");
@@ -890,8 +890,10 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
   cleanup.done = true;
   progress.Finish();
   if (!options.quiet) {
-    std::cerr << "mirrorball: " << result.written.size() << " files in " << options.out_dir << " ("
-              << times.Summary() << ", total " << std::setprecision(3) << Seconds(start) << " s)\n";
+    std::ostringstream os;
+    os << "mirrorball: " << result.written.size() << " files in " << options.out_dir << " ("
+       << times.Summary() << ", total " << std::setprecision(3) << SecondsSince(start) << " s)";
+    diag.Note(os.str());
   }
   return result;
 }

@@ -12,9 +12,10 @@
 
 #include "calibrate/calibration.h"
 #include "capture/bracket.h"
-#include "capture/image_io.h"
+#include "core/diagnostics.h"
+#include "core/image_io.h"
+#include "core/map_io.h"
 #include "core/reflectance.h"
-#include "mapgen/map_writer.h"
 #include "mapgen/unwrap.h"
 #include "pipeline/calibrate_job.h"
 
@@ -47,12 +48,14 @@ struct UnwrapJobOptions {
   // Default none: the maps hold what the ball reflects.
   Reflectance reflectance;
   MapFileFormat format = MapFileFormat::kExrHalf;
-  std::string compression = kDefaultExrCompression;  // OpenEXR (capture/image_io.h)
+  std::string compression = kDefaultExrCompression;  // OpenEXR (core/image_io.h)
   bool preview = true;                               // sRGB PNG previews of each map
   double preview_exposure = 0.0;                     // stops
   // No progress bar (drawn on stderr only when it is a terminal) and no
   // summary line; errors still reach the caller as exceptions.
   bool quiet = false;
+  // Where warnings and notes go (core/diagnostics.h); nullptr: stderr.
+  Diagnostics* diagnostics = nullptr;
   // What the ball reflects that is not the environment: the camera and the
   // photographer (around the direction back to the camera), the stand.
   // - `mask_path`: an image the size of the photo (a bracket: of its frames),
@@ -64,7 +67,7 @@ struct UnwrapJobOptions {
   std::string mask_path;
   double mask_camera_deg = 0.0;
   // The photo's pixel limit. NaN / infinite / transparent photo pixels are
-  // masked (alpha 0 wherever a map samples them; capture/image_io.h ReadPhoto).
+  // masked (alpha 0 wherever a map samples them; core/image_io.h ReadPhoto).
   ReadOptions read;
 
   std::string ValidationError() const;

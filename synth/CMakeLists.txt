@@ -4,7 +4,7 @@
 # outputs with the truth and may use them.
 mb_add_library(mb_synth
   SRCS environment.cc render.cc scene.cc scene_json.cc sensor.cc
-  PUBLIC_DEPS mb_core mb_capture
+  PUBLIC_DEPS mb_core
   PRIVATE_DEPS nlohmann_json::nlohmann_json Threads::Threads)
 
 mb_add_library(mb_validate

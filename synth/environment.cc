@@ -4,15 +4,15 @@
 #include <cmath>
 #include <string>
 
-#include "capture/image_io.h"
 #include "core/check.h"
 #include "core/error.h"
+#include "core/image_io.h"
+#include "core/math_util.h"
 
 namespace mb::synth {
 namespace {
 
 constexpr double kTwoPi = 2.0 * M_PI;
-constexpr double kDegToRad = M_PI / 180.0;
 // Lat-long files must be roughly 2:1; a cube strip (1:6) or a photo passed by
 // mistake is refused instead of being wrapped onto the sphere.
 constexpr double kMinLatLongAspect = 1.5;

@@ -6,8 +6,8 @@
 #include <iostream>
 #include <random>
 
-#include "capture/image_io.h"
 #include "core/error.h"
+#include "core/image_io.h"
 
 namespace mb::synth {
 namespace {

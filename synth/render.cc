@@ -13,11 +13,12 @@
 #include <sstream>
 #include <thread>
 
-#include "capture/image_io.h"
 #include "core/check.h"
 #include "core/error.h"
 #include "core/file_util.h"
 #include "core/frames.h"
+#include "core/image_io.h"
+#include "core/parallel.h"
 #include "mb/version.h"
 #include "synth/environment.h"
 #include "synth/scene_json.h"
@@ -233,19 +234,15 @@ void RenderRadiance(const Scene& scene, const Camera& camera, const Environment&
   const int w = scene.image.width_px, h = scene.image.height_px;
   *radiance = Image(w, h, 3, Encoding::kLinear);
   *coverage = Image(w, h, 1, Encoding::kLinear);
-  std::atomic<int> next_row{0};
-  auto work = [&]() {
-    RowRenderer row(scene, camera, env, &background);
-    for (int y = next_row++; y < h; y = next_row++) row.Render(y, radiance, coverage);
-  };
-  if (threads == 1) {
-    work();
-  } else {
-    std::vector<std::thread> pool;
-    pool.reserve(threads);
-    for (int t = 0; t < threads; ++t) pool.emplace_back(work);
-    for (auto& t : pool) t.join();
-  }
+  // Each row is rendered on its own: the photo is the same at any thread
+  // count.
+  ParallelFor(
+      h, threads,
+      [&](size_t begin, size_t end) {
+        RowRenderer row(scene, camera, env, &background);
+        for (size_t y = begin; y < end; ++y) row.Render(static_cast<int>(y), radiance, coverage);
+      },
+      /*grain=*/4);
 }
 
 }  // namespace
@@ -264,8 +261,7 @@ RenderResult Render(const Scene& scene, const RenderOptions& options) {
   const int w = scene.image.width_px, h = scene.image.height_px;
   RenderResult result;
   int threads = options.threads;
-  if (threads == 0) threads = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
-  threads = std::min(threads, h);
+  threads = std::min(ResolveThreads(threads), h);
   RenderRadiance(scene, MakeCamera(scene), env, background, threads, &result.radiance,
                  &result.coverage);
   int renders = 1;
@@ -371,8 +367,7 @@ OutputPlan PlanOutputs(const Scene& scene, const std::string& out_path,
   for (const std::string& p : all) {
     for (const std::string& in : inputs) {
       if (!in.empty() && SamePath(p, in)) {
-        throw InputError(p + ": would overwrite an input file; choose another output name",
-                         kExitOutputError);
+        throw OutputError(p + ": would overwrite an input file; choose another output name");
       }
     }
   }

@@ -11,9 +11,9 @@
 
 #include <Eigen/Eigenvalues>
 
-#include "capture/image_io.h"
 #include "core/error.h"
 #include "core/frames.h"
+#include "core/image_io.h"
 #include "synth/scene_json.h"
 #include "synth/sensor.h"
 #include "tests/scratch_dir.h"
@@ -842,7 +842,7 @@ TEST(RenderTest, RefusesToOverwriteInputs) {
   try {
     WriteRender(s, r, env_path);
     ADD_FAILURE() << "overwrote the environment";
-  } catch (const InputError& e) {
+  } catch (const OutputError& e) {
     EXPECT_NE(std::string(e.what()).find("would overwrite an input"), std::string::npos);
   }
   EXPECT_EQ(std::distance(fs::directory_iterator(dir), fs::directory_iterator()), 1);

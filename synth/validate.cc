@@ -19,11 +19,14 @@
 #include <Eigen/LU>
 
 #include "calibrate/calibration.h"
-#include "capture/image_io.h"
 #include "core/check.h"
 #include "core/error.h"
 #include "core/file_util.h"
 #include "core/frames.h"
+#include "core/image_io.h"
+#include "core/json_util.h"
+#include "core/math_util.h"
+#include "core/parallel.h"
 #include "mb/version.h"
 #include "synth/environment.h"
 #include "synth/render.h"
@@ -35,8 +38,6 @@ namespace {
 
 namespace fs = std::filesystem;
 
-constexpr double kDegToRad = M_PI / 180.0;
-constexpr double kRadToDeg = 180.0 / M_PI;
 constexpr double kFourPi = 4.0 * M_PI;
 constexpr int kMaxThreads = 256;
 constexpr double kMaxRimBandDeg = 45.0;
@@ -80,23 +81,12 @@ std::string Num(double v, int precision = 6) {
 
 std::string Size(int w, int h) { return std::to_string(w) + " x " + std::to_string(h); }
 
+// fn(y) for every row, on ParallelFor (core/parallel.h).
 template <typename Fn>
 void ParallelRows(int rows, int threads, const Fn& fn) {
-  int n = threads > 0 ? threads : static_cast<int>(std::thread::hardware_concurrency());
-  n = std::clamp(n, 1, std::max(1, rows));
-  if (n == 1) {
-    for (int y = 0; y < rows; ++y) fn(y);
-    return;
-  }
-  std::atomic<int> next{0};
-  std::vector<std::thread> pool;
-  pool.reserve(n);
-  for (int t = 0; t < n; ++t) {
-    pool.emplace_back([&] {
-      for (int y = next++; y < rows; y = next++) fn(y);
-    });
-  }
-  for (std::thread& th : pool) th.join();
+  ParallelFor(rows, threads, [&](size_t begin, size_t end) {
+    for (size_t y = begin; y < end; ++y) fn(static_cast<int>(y));
+  });
 }
 
 bool IsRotation(const Eigen::Matrix3d& m) {
@@ -597,46 +587,16 @@ Eigen::Matrix3d ParseOutputFromWorld(const std::string& text, const std::string&
   return m;
 }
 
-const json& Field(const json& j, const char* key, const std::string& where) {
-  if (!j.is_object() || !j.contains(key)) {
-    throw InputError(where + ": missing field '" + key + "'");
-  }
-  return j.at(key);
-}
-
-double NumberField(const json& j, const char* key, const std::string& where) {
-  const json& v = Field(j, key, where);
-  if (!v.is_number() || !std::isfinite(v.get<double>())) {
-    throw InputError(where + ": field '" + key + "' must be a finite number");
-  }
-  return v.get<double>();
-}
-
-Eigen::Vector2d Pair(const json& j, const char* key, const std::string& where) {
-  const json& v = Field(j, key, where);
-  if (!v.is_array() || v.size() != 2 || !v[0].is_number() || !v[1].is_number()) {
-    throw InputError(where + ": field '" + key + "' must be an array of 2 numbers");
-  }
-  Eigen::Vector2d p(v[0].get<double>(), v[1].get<double>());
-  if (!p.allFinite()) throw InputError(where + ": field '" + key + "' is not finite");
-  return p;
-}
-
 // balls[0].ellipse of a `mirrorball detect` JSON (capture/detect.h).
 Ellipse ReadDetection(const std::string& path, const Scene& truth) {
   const std::string text = ReadTextFile(path);
-  json root;
-  try {
-    root = json::parse(text);
-  } catch (const json::exception& e) {
-    throw InputError(path + ": not valid JSON: " + e.what());
-  }
+  const json root = ParseJson(text, path);
   if (!root.is_object()) throw InputError(path + ": not a JSON object");
   if (root.contains("image") && root.at("image").is_object()) {
     const json& image = root.at("image");
     if (image.contains("width") && image.contains("height")) {
-      const double w = NumberField(image, "width", path + " image");
-      const double h = NumberField(image, "height", path + " image");
+      const double w = JsonNumber(image, "width", path + " image");
+      const double h = JsonNumber(image, "height", path + " image");
       if (w != truth.image.width_px || h != truth.image.height_px) {
         throw InputError(path + ": the detection is for a " + Num(w) + " x " + Num(h) +
                          " photo, but the truth photo is " +
@@ -644,18 +604,18 @@ Ellipse ReadDetection(const std::string& path, const Scene& truth) {
       }
     }
   }
-  const json& balls = Field(root, "balls", path);
+  const json& balls = JsonField(root, "balls", path);
   if (!balls.is_array() || balls.empty()) {
     throw InputError(path + ": 'balls' must be a non-empty array (no ball was detected)");
   }
   const std::string where = path + " balls[0].ellipse";
-  const json& e = Field(balls[0], "ellipse", path + " balls[0]");
+  const json& e = JsonField(balls[0], "ellipse", path + " balls[0]");
   Ellipse out;
-  out.center_px = Pair(e, "center", where);
-  const Eigen::Vector2d axes = Pair(e, "axes", where);
+  out.center_px = JsonVector2(e, "center", where);
+  const Eigen::Vector2d axes = JsonVector2(e, "axes", where);
   out.semi_major_px = axes[0];
   out.semi_minor_px = axes[1];
-  out.angle_deg = NumberField(e, "angle_deg", where);
+  out.angle_deg = JsonNumber(e, "angle_deg", where);
   if (!(out.semi_minor_px > 0.0) || out.semi_major_px < out.semi_minor_px) {
     throw InputError(where +
                      ": axes must be [semi_major, semi_minor] with semi_major >= "
@@ -670,18 +630,17 @@ void CheckOutputPath(const std::string& path, const std::string& flag,
   const fs::path dir = p.has_parent_path() ? p.parent_path() : fs::path(".");
   std::error_code ec;
   if (!fs::is_directory(dir, ec)) {
-    throw InputError(flag + " " + path + ": folder " + dir.string() +
-                         (fs::exists(dir, ec) ? " is not a folder" : " does not exist"),
-                     kExitOutputError);
+    throw OutputError(flag + " " + path + ": folder " + dir.string() +
+                      (fs::exists(dir, ec) ? " is not a folder" : " does not exist"));
   }
   if (fs::is_directory(p, ec)) {
-    throw InputError(flag + " " + path + ": is a folder", kExitOutputError);
+    throw OutputError(flag + " " + path + ": is a folder");
   }
   const fs::path canonical = fs::weakly_canonical(p, ec);
   const std::string overwrite = flag + " " + path + ": refusing to overwrite an input";
   for (const std::string& input : inputs) {
     if (input.empty()) continue;
-    if (fs::weakly_canonical(input, ec) == canonical) throw InputError(overwrite, kExitOutputError);
+    if (fs::weakly_canonical(input, ec) == canonical) throw OutputError(overwrite);
   }
 }
 
@@ -700,18 +659,16 @@ json StatsJson(const ErrorStats& s) {
           {"weighted_mean", s.weighted_mean}};
 }
 
-json Vec3Json(const Eigen::Vector3d& v) { return json::array({v[0], v[1], v[2]}); }
-
 json EnergyJson(const EnergyStats& e) {
   return {{"ratio", e.ratio},
-          {"ratio_rgb", Vec3Json(e.ratio_rgb)},
+          {"ratio_rgb", ToJson(e.ratio_rgb)},
           {"pixels", e.pixels},
           {"solid_angle_sr", e.solid_angle_sr},
           {"truth_energy_fraction", e.truth_energy_fraction},
           {"truth_luminance", e.truth_luminance},
           {"map_luminance", e.map_luminance},
-          {"truth_rgb", Vec3Json(e.truth_rgb)},
-          {"map_rgb", Vec3Json(e.map_rgb)}};
+          {"truth_rgb", ToJson(e.truth_rgb)},
+          {"map_rgb", ToJson(e.map_rgb)}};
 }
 
 json CountJson(const DirectionCount& c) {

@@ -140,9 +140,9 @@
 
 #include <Eigen/Core>
 
-#include "capture/image_io.h"
 #include "core/camera.h"
 #include "core/image.h"
+#include "core/image_io.h"
 #include "core/mirror_ball.h"
 #include "core/outline.h"
 #include "mapgen/projection.h"

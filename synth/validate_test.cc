@@ -11,12 +11,12 @@
 #include <nlohmann/json.hpp>
 
 #include "calibrate/calibration.h"
-#include "capture/image_io.h"
 #include "core/error.h"
 #include "core/file_util.h"
 #include "core/frames.h"
+#include "core/image_io.h"
+#include "core/map_io.h"
 #include "core/mirror_ball.h"
-#include "mapgen/map_writer.h"
 #include "synth/environment.h"
 #include "synth/sensor.h"
 #include "tests/scratch_dir.h"

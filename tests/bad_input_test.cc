@@ -27,8 +27,8 @@
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
-#include "capture/image_io.h"
 #include "core/error.h"
+#include "core/image_io.h"
 #include "synth/render.h"
 #include "synth/scene.h"
 #include "tests/cli_runner.h"

@@ -634,7 +634,7 @@ TEST_F(BatchTest, BadBatchOptionsAreRejectedBeforeAnyWork) {
   try {
     RunBatch(m, captures, o);
     ADD_FAILURE() << "accepted a folder under a file";
-  } catch (const InputError& e) {
+  } catch (const OutputError& e) {
     EXPECT_EQ(e.exit_status(), kExitOutputError);
     EXPECT_TRUE(std::string(e.what()).find("a_file is not a folder") != std::string::npos)
         << e.what();

@@ -8,8 +8,8 @@
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
-#include "capture/image_io.h"
 #include "core/error.h"
+#include "core/image_io.h"
 #include "pipeline/calibrate_job.h"
 #include "synth/render.h"
 #include "synth/scene.h"

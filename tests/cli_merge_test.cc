@@ -11,8 +11,8 @@
 #include <limits>
 #include <sstream>
 
-#include "capture/image_io.h"
 #include "core/error.h"
+#include "core/image_io.h"
 #include "tests/cli_runner.h"
 
 namespace mb {

@@ -8,7 +8,7 @@
 
 #include <gtest/gtest.h>
 
-#include "capture/image_io.h"
+#include "core/image_io.h"
 #include "mapgen/convert.h"
 #include "tests/cli_runner.h"
 

@@ -14,7 +14,7 @@
 //    (mapgen/unwrap.cc);
 //  - maps written as EXR half (the default --format exr): 11 significant bits,
 //    a relative radiance error up to 2^-11 and about 0.015 degrees of
-//    direction-code quantisation (capture/image_io_test.cc checks the bits).
+//    direction-code quantisation (core/image_io_test.cc checks the bits).
 // Sample positions, directions, camera and ball geometry are double; the
 // coordinate-coded tests below check that they stay accurate to 1e-4 px even
 // where the photo coordinates are large (a ball of radius 5000 px).
@@ -34,10 +34,10 @@
 
 #include "calibrate/cone_fit.h"
 #include "capture/detect.h"
-#include "capture/image_io.h"
 #include "core/camera.h"
 #include "core/error.h"
 #include "core/frames.h"
+#include "core/image_io.h"
 #include "core/mirror_ball.h"
 #include "core/outline.h"
 #include "mapgen/projection.h"
@@ -706,7 +706,7 @@ FitErrors CalibrateAgainstTruth(const synth::Scene& s, const Image& photo,
   PhotoCalibration cal;
   try {
     cal = CalibratePhoto(photo, "render", ExifFocal{}, opt);
-  } catch (const InputError& error) {
+  } catch (const OutcomeError& error) {
     // No ball (exit 3) or no fit (exit 1): a reported outcome.
     EXPECT_TRUE(error.exit_status() == kExitNoBall || error.exit_status() == kExitFailure)
         << error.what();
@@ -1016,7 +1016,7 @@ bool AllFinite(const Image& img) {
 }
 
 // KNOWN FAILURE at 9c890dc: NaN and Inf photo pixels are read as they are
-// (capture/image_io.cc); with --calib the resampler interpolates them into
+// (core/image_io.cc); with --calib the resampler interpolates them into
 // the maps (mapgen/unwrap.cc), and without it detection crashes (SIGSEGV in
 // BuildPyramid, capture/detect.cc: SrgbEncoder casts a NaN position to int).
 // Issue 9 (hardening) asks for them to be masked and reported. The assertion

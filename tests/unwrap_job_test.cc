@@ -16,10 +16,10 @@
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
-#include "capture/image_io.h"
 #include "cli_runner.h"
 #include "core/error.h"
 #include "core/file_util.h"
+#include "core/image_io.h"
 #include "mapgen/projection.h"
 #include "synth/render.h"
 #include "synth/scene.h"

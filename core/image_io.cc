@@ -1,4 +1,4 @@
-#include "capture/image_io.h"
+#include "core/image_io.h"
 
 #include <unistd.h>
 
@@ -776,9 +776,8 @@ void WriteImage(const std::string& path, const Image& image, const WriteOptions&
   CheckOutputPath(path);
   auto out = ImageOutput::create(path);
   if (!out) {
-    throw InputError(
-        path + ": cannot write: no image format for extension '" + dest.extension().string() + "'",
-        kExitOutputError);
+    throw OutputError(path + ": cannot write: no image format for extension '" +
+                      dest.extension().string() + "'");
   }
   TypeDesc type = TypeDesc::HALF;
   switch (options.format) {
@@ -945,8 +944,7 @@ void WriteImage(const std::string& path, const Image& image, const WriteOptions&
   }
   if (!ok) {
     if (!tmp.empty()) DiscardTempFile(tmp);
-    throw InputError(path + ": cannot write: " + (why.empty() ? "write failed" : why),
-                     kExitOutputError);
+    throw OutputError(path + ": cannot write: " + (why.empty() ? "write failed" : why));
   }
   if (in_memory) {
     WriteFileAtomic(path, encoded.data(), encoded.size());

@@ -1,19 +1,33 @@
 #pragma once
-// Writing maps: EXR (half or float) with the OpenEXR `envmap` attribute for the
-// two layouts OpenEXR defines (lat-long, the N x 6N cube strip) and the
-// projection's name in `mirrorball:projection` for every map; Radiance HDR;
-// and sRGB previews. All writes go through mb::WriteImage (temporary file,
-// then rename).
+// Map files: the map types mirrorball writes (their projections are in
+// mapgen/projection.h), and writing them: EXR (half or float) with the
+// OpenEXR `envmap` attribute for the two layouts OpenEXR defines (lat-long,
+// the N x 6N cube strip) and the projection's name in `mirrorball:projection`
+// for every map; Radiance HDR; and sRGB previews. All writes go through
+// mb::WriteImage (core/image_io.h: temporary file, then rename).
 
 #include <map>
 #include <string>
 #include <vector>
 
-#include "capture/image_io.h"
 #include "core/image.h"
-#include "mapgen/projection.h"
+#include "core/image_io.h"
 
 namespace mb {
+
+enum class MapType {
+  kLatLong,              // "latlong"
+  kCube,                 // "cube": OpenEXR's N x 6N strip
+  kCubeHorizontalCross,  // "cube_hcross": 4N x 3N
+  kCubeVerticalCross,    // "cube_vcross": 3N x 4N
+  kAngular,              // "angular"
+  kSphere,               // "sphere"
+};
+
+// The names in the comments above (used by the CLI and in reports).
+std::string MapTypeName(MapType type);
+// The inverse of MapTypeName; false (and *type untouched) for unknown names.
+bool MapTypeFromName(const std::string& name, MapType* type);
 
 enum class MapFileFormat { kExrHalf, kExrFloat, kHdr };
 
@@ -30,11 +44,11 @@ struct MapWriteOptions {
   std::map<std::string, float> float_attributes;
   // Channels stored as 32-bit float in a half map (the density D).
   std::vector<std::string> float_channels;
-  // OpenEXR compression (capture/image_io.h: ExrCompressionNames()).
+  // OpenEXR compression (core/image_io.h: ExrCompressionNames()).
   std::string compression = kDefaultExrCompression;
 };
 
-// Writes one map; throws InputError(kExitOutputError) if it cannot.
+// Writes one map; throws OutputError if it cannot.
 void WriteMap(const std::string& path, const Image& map, MapType type,
               const MapWriteOptions& options);
 

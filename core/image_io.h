@@ -222,7 +222,7 @@ inline constexpr const char* kExrCompressionHelp =
     "OpenEXR compression: piz (default), zip, zips, rle or none (lossless); pxr24, b44, b44a, "
     "dwaa or dwab (lossy)";
 
-// Throws InputError(kExitOutputError) naming the file when it cannot be
+// Throws OutputError naming the file when it cannot be
 // written; never leaves a partial file. Half-float files hold at most 65504:
 // larger values are clamped to it (not written as infinity), NaN becomes 0.
 void WriteImage(const std::string& path, const Image& image, const WriteOptions& options = {});

@@ -1,12 +1,42 @@
-#include "mapgen/map_writer.h"
+#include "core/map_io.h"
 
 #include <algorithm>
 
-#include "capture/image_io.h"
 #include "core/check.h"
+#include "core/image_io.h"
 #include "mb/version.h"
 
 namespace mb {
+
+std::string MapTypeName(MapType type) {
+  switch (type) {
+    case MapType::kLatLong:
+      return "latlong";
+    case MapType::kCube:
+      return "cube";
+    case MapType::kCubeHorizontalCross:
+      return "cube_hcross";
+    case MapType::kCubeVerticalCross:
+      return "cube_vcross";
+    case MapType::kAngular:
+      return "angular";
+    case MapType::kSphere:
+      return "sphere";
+  }
+  MB_CHECK(false);  // not a MapType
+  return {};
+}
+
+bool MapTypeFromName(const std::string& name, MapType* type) {
+  for (MapType candidate : {MapType::kLatLong, MapType::kCube, MapType::kCubeHorizontalCross,
+                            MapType::kCubeVerticalCross, MapType::kAngular, MapType::kSphere}) {
+    if (name == MapTypeName(candidate)) {
+      *type = candidate;
+      return true;
+    }
+  }
+  return false;
+}
 
 bool MapFileFormatFromName(const std::string& name, MapFileFormat* format) {
   if (name == "exr" || name == "exr-half" || name == "half") {

@@ -1,4 +1,4 @@
-#include "capture/image_io.h"
+#include "core/image_io.h"
 
 #include <cmath>
 #include <filesystem>
@@ -485,7 +485,7 @@ TEST_F(ImageIoTest, MissingEmptyAndTruncatedFilesNameTheFile) {
 }
 
 // A PNG cut anywhere after its header is refused from its chunk list,
-// before the decoder runs (capture/image_io.cc, PngChunkError), and a PNG
+// before the decoder runs (core/image_io.cc, PngChunkError), and a PNG
 // whose last byte is missing too; the whole file still reads.
 TEST_F(ImageIoTest, TruncatedPngIsRefusedAtEveryLength) {
   WriteOptions opt;
@@ -560,8 +560,8 @@ TEST_F(ImageIoTest, PixelLimitIsEnforcedBeforeReading) {
 }
 
 TEST_F(ImageIoTest, FailedWriteLeavesNothingBehind) {
-  EXPECT_THROW(WriteImage(Path("no/such/folder/x.exr"), Gradient(4, 4, 3)), InputError);
-  EXPECT_THROW(WriteImage(Path("x.unknownext"), Gradient(4, 4, 3)), InputError);
+  EXPECT_THROW(WriteImage(Path("no/such/folder/x.exr"), Gradient(4, 4, 3)), OutputError);
+  EXPECT_THROW(WriteImage(Path("x.unknownext"), Gradient(4, 4, 3)), OutputError);
   EXPECT_EQ(FileCount(), 0u);
   WriteImage(Path("ok.exr"), Gradient(4, 4, 3));
   EXPECT_EQ(FileCount(), 1u);  // no temporary left next to it

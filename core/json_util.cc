@@ -1,0 +1,66 @@
+#include "core/json_util.h"
+
+#include <cmath>
+
+#include "core/error.h"
+#include "core/file_util.h"
+
+namespace mb {
+
+Json ParseJson(const std::string& text, const std::string& where) {
+  try {
+    return Json::parse(text);
+  } catch (const Json::exception& e) {  // parse_error, or out_of_range for 1e999
+    throw InputError(where + ": not valid JSON: " + e.what());
+  }
+}
+
+Json ReadJsonFile(const std::string& path) { return ParseJson(ReadTextFile(path), path); }
+
+const Json& JsonField(const Json& j, const char* key, const std::string& where) {
+  if (!j.is_object() || !j.contains(key)) {
+    throw InputError(where + ": missing field '" + key + "'");
+  }
+  return j.at(key);
+}
+
+double JsonNumber(const Json& j, const char* key, const std::string& where) {
+  const Json& v = JsonField(j, key, where);
+  if (!v.is_number()) throw InputError(where + ": field '" + key + "' must be a number");
+  const double d = v.get<double>();
+  if (!std::isfinite(d)) throw InputError(where + ": field '" + key + "' is not finite");
+  return d;
+}
+
+namespace {
+
+template <int N>
+Eigen::Matrix<double, N, 1> JsonVector(const Json& j, const char* key, const std::string& where) {
+  const std::string shape = "must be an array of " + std::to_string(N) + " numbers";
+  if (!j.is_object() || !j.contains(key) || !j.at(key).is_array() || j.at(key).size() != N) {
+    throw InputError(where + ": field '" + key + "' " + shape);
+  }
+  Eigen::Matrix<double, N, 1> v;
+  for (int i = 0; i < N; ++i) {
+    if (!j.at(key)[i].is_number()) throw InputError(where + ": field '" + key + "' " + shape);
+    v[i] = j.at(key)[i].get<double>();
+  }
+  if (!v.allFinite()) throw InputError(where + ": field '" + key + "' is not finite");
+  return v;
+}
+
+}  // namespace
+
+Eigen::Vector2d JsonVector2(const Json& j, const char* key, const std::string& where) {
+  return JsonVector<2>(j, key, where);
+}
+
+Eigen::Vector3d JsonVector3(const Json& j, const char* key, const std::string& where) {
+  return JsonVector<3>(j, key, where);
+}
+
+Json ToJson(const Eigen::Vector2d& v) { return Json::array({v.x(), v.y()}); }
+Json ToJson(const Eigen::Vector3d& v) { return Json::array({v.x(), v.y(), v.z()}); }
+Json FiniteOrNull(double v) { return std::isfinite(v) ? Json(v) : Json(); }
+
+}  // namespace mb
