@@ -3,7 +3,7 @@
 mb_add_library(mb_calibrate
   SRCS calibration.cc camera_fit.cc cone_fit.cc model_selection.cc
   PUBLIC_DEPS mb_core
-  PRIVATE_DEPS Ceres::ceres nlohmann_json::nlohmann_json ${OpenCV_LIBS})
+  PRIVATE_DEPS Ceres::ceres ${OpenCV_LIBS})
 
 mb_add_test(calibrate_test
   SRCS calibration_test.cc camera_fit_test.cc cone_fit_test.cc model_selection_test.cc

@@ -69,7 +69,7 @@ void CheckBall(const BallCalibration& b, const std::string& where) {
 
 }  // namespace
 
-std::string CalibrationToJson(const Calibration& c) {
+nlohmann::json ToJson(const Calibration& c) {
   json root;
   root["tool"] = std::string("mirrorball ") + kVersion;
   root["image"] = {{"width", c.camera.width()}, {"height", c.camera.height()}};
@@ -128,8 +128,10 @@ std::string CalibrationToJson(const Calibration& c) {
     balls.push_back(jb);
   }
   root["balls"] = balls;
-  return root.dump(2) + "\n";
+  return root;
 }
+
+std::string CalibrationToJson(const Calibration& c) { return ToJson(c).dump(2) + "\n"; }
 
 Calibration CalibrationFromJson(const std::string& text, const std::string& where) {
   const json root = ParseJson(text, where);

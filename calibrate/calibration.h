@@ -44,6 +44,7 @@
 #include <vector>
 
 #include <Eigen/Core>
+#include <nlohmann/json.hpp>
 
 #include "core/camera.h"
 #include "core/mirror_ball.h"
@@ -96,6 +97,9 @@ struct Calibration {
 const BallCalibration& BallForPhoto(const Calibration& calibration, const std::string& photo_path,
                                     const std::string& calibration_name);
 
+// The JSON above (docs/formats/calibration.schema.json); CalibrationToJson is
+// its text, as `calibrate` writes it.
+nlohmann::json ToJson(const Calibration& calibration);
 std::string CalibrationToJson(const Calibration& calibration);
 // Throws InputError naming the file and the field for anything malformed or
 // absurd (non-positive focal length, eps outside (0, 1), a non-unit axis...).
