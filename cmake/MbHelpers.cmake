@@ -27,6 +27,7 @@ function(mb_add_test NAME)
   target_compile_options(${NAME} PRIVATE ${MB_WARNING_FLAGS})
   target_compile_definitions(${NAME} PRIVATE
     MB_TEST_DATA_DIR="${MB_TEST_DATA_DIR}"
+    MB_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
     MB_BINARY_DIR="${PROJECT_BINARY_DIR}")
   gtest_discover_tests(${NAME} DISCOVERY_TIMEOUT 60
     PROPERTIES LABELS "${ARG_LABELS}")

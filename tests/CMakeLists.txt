@@ -25,6 +25,12 @@ mb_add_test(accuracy_test
   DEPS mb_mapgen mb_synth
   LABELS integration)
 
+# report.json against its JSON Schema in docs/formats/, both ways.
+mb_add_test(report_schema_test
+  SRCS report_schema_test.cc json_schema.cc
+  DEPS mb_pipeline
+  LABELS integration)
+
 # The main job end to end on small renders.
 mb_add_test(unwrap_job_test
   SRCS unwrap_job_test.cc cli_runner.cc
