@@ -63,12 +63,14 @@ configure_file(core/version.h.in "${CMAKE_CURRENT_BINARY_DIR}/generated/mb/versi
 # Test data is found through this path, never the current directory.
 set(MB_TEST_DATA_DIR "${CMAKE_CURRENT_SOURCE_DIR}/tests/data")
 
-# Modules, bottom to top: core <- capture, calibrate, mapgen <- synth, pipeline <- app.
+# Modules, bottom to top (docs/development.md): core <- capture, calibrate, mapgen <- synth
+# <- validate <- pipeline <- app.
 add_subdirectory(core)
 add_subdirectory(capture)
 add_subdirectory(calibrate)
 add_subdirectory(mapgen)
 add_subdirectory(synth)
+add_subdirectory(validate)
 add_subdirectory(pipeline)
 add_subdirectory(app)
 add_subdirectory(fuzz)

@@ -1,4 +1,4 @@
-// mirrorball convert: lat-long environment -> other maps (mapgen/convert.h).
+// mirrorball convert: lat-long environment -> other maps (pipeline/convert_job.h).
 
 #include <iostream>
 
@@ -6,7 +6,7 @@
 #include "app/common_options.h"
 #include "core/error.h"
 #include "core/frames.h"
-#include "mapgen/convert.h"
+#include "pipeline/convert_job.h"
 
 namespace mb::app {
 

@@ -1,5 +1,5 @@
 // mirrorball validate: compare a recovered map, a detection or a calibration
-// with the truth of a synthetic render (synth/validate.h).
+// with the truth of a synthetic render (pipeline/validate_job.h).
 
 #include <cerrno>
 #include <cmath>
@@ -10,12 +10,12 @@
 
 #include "app/commands.h"
 #include "core/error.h"
-#include "synth/validate.h"
+#include "pipeline/validate_job.h"
 
 namespace mb::app {
 
 void AddValidateCommand(CLI::App& app) {
-  auto opt = std::make_shared<synth::ValidateOptions>();
+  auto opt = std::make_shared<ValidateOptions>();
   auto scale = std::make_shared<std::string>("1");
   auto reflectance_corrected = std::make_shared<bool>(false);
   auto quiet = std::make_shared<bool>(false);
@@ -28,7 +28,7 @@ void AddValidateCommand(CLI::App& app) {
       "Map conventions come from the map's metadata (mirrorball:projection, the OpenEXR\n"
       "envmap attribute, mirrorball:output_from_world) unless --projection is given.\n"
       "The geometric error needs a truth rendered with --env-generator direction.\n"
-      "Definitions of every number: synth/validate.h. Example:\n"
+      "Definitions of every number: docs/commands/validate.md. Example:\n"
       "  mirrorball validate --truth photo.json --map maps/latlong.exr --json val.json");
   cmd->add_option("--truth", opt->truth_path,
                   "Truth JSON written by 'mirrorball render' (required)");
@@ -67,9 +67,9 @@ void AddValidateCommand(CLI::App& app) {
       opt->map.radiance_scale = v;
     }
     opt->map.truth_includes_reflectance = !*reflectance_corrected;
-    const std::string report = synth::RunValidate(*opt);
+    const std::string report = RunValidate(*opt);
     if (!*quiet) {
-      std::cout << synth::ValidationTableFromJson(report);
+      std::cout << ValidationTableFromJson(report);
       if (!opt->heatmap_path.empty()) std::cout << "wrote " << opt->heatmap_path << "\n";
       if (!opt->json_path.empty()) std::cout << "wrote " << opt->json_path << "\n";
     }

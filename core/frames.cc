@@ -24,4 +24,14 @@ Eigen::Matrix3d RotationFromUp(const Eigen::Vector3d& up_in_world) {
       .toRotationMatrix();
 }
 
+double AngleBetweenRad(const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
+  return std::atan2(a.cross(b).norm(), a.dot(b));
+}
+
+bool IsRotation(const Eigen::Matrix3d& m, double tolerance) {
+  return m.allFinite() &&
+         (m * m.transpose() - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff() <= tolerance &&
+         std::abs(m.determinant() - 1.0) <= tolerance;
+}
+
 }  // namespace mb

@@ -27,4 +27,12 @@ Eigen::Matrix3d RotationFromYawPitchRoll(double yaw_deg, double pitch_deg, doubl
 // +Y, so that it becomes "up" in the output maps. CHECKs a non-zero vector.
 Eigen::Matrix3d RotationFromUp(const Eigen::Vector3d& up_in_world);
 
+// The angle between two directions of any non-zero length, radians: atan2 of
+// |a x b| and a . b, accurate near 0 and pi (acos of the dot product is not).
+double AngleBetweenRad(const Eigen::Vector3d& a, const Eigen::Vector3d& b);
+
+// Whether `m` is a rotation: finite, m m^T = I and det m = 1 to `tolerance`
+// per element.
+bool IsRotation(const Eigen::Matrix3d& m, double tolerance);
+
 }  // namespace mb

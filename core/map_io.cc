@@ -2,7 +2,10 @@
 
 #include <algorithm>
 
+#include <OpenImageIO/imageio.h>
+
 #include "core/check.h"
+#include "core/error.h"
 #include "core/image_io.h"
 #include "mb/version.h"
 
@@ -86,6 +89,21 @@ void WritePreview(const std::string& path, const Image& map, double exposure_sto
   w.exposure_stops = exposure_stops;
   w.colour_only = true;
   WriteImage(path, map, w);
+}
+
+MapHeader ReadMapHeader(const std::string& path) {
+  auto in = OIIO::ImageInput::open(path);
+  if (!in) throw InputError(path + ": cannot read the image header: " + OIIO::geterror());
+  const OIIO::ImageSpec& spec = in->spec();
+  MapHeader h;
+  h.projection = std::string(spec.get_string_attribute("mirrorball:projection"));
+  h.textureformat = std::string(spec.get_string_attribute("textureformat"));
+  h.output_from_world = std::string(spec.get_string_attribute("mirrorball:output_from_world"));
+  h.rim_band_deg = std::string(spec.get_string_attribute("mirrorball:rim_band_deg"));
+  h.cube_face = std::string(spec.get_string_attribute("mirrorball:cube_face"));
+  h.channel_names = spec.channelnames;
+  in->close();
+  return h;
 }
 
 }  // namespace mb

@@ -52,6 +52,21 @@ struct MapWriteOptions {
 void WriteMap(const std::string& path, const Image& map, MapType type,
               const MapWriteOptions& options);
 
+// What a map file's header says about the map (empty strings where it has
+// no such attribute): the attributes WriteMap writes, and OpenEXR's envmap
+// attribute (as OpenImageIO names it: "LatLong Environment", "CubeFace
+// Environment").
+struct MapHeader {
+  std::string projection;         // mirrorball:projection
+  std::string textureformat;      // OpenEXR's envmap attribute
+  std::string output_from_world;  // mirrorball:output_from_world
+  std::string rim_band_deg;       // mirrorball:rim_band_deg
+  std::string cube_face;          // mirrorball:cube_face
+  std::vector<std::string> channel_names;
+};
+// Throws InputError naming the file when its header cannot be read.
+MapHeader ReadMapHeader(const std::string& path);
+
 // An 8-bit sRGB preview (colour channels only) of a linear map, exposure in
 // stops applied; the extension picks PNG or JPEG.
 void WritePreview(const std::string& path, const Image& map, double exposure_stops);

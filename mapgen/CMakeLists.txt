@@ -1,6 +1,6 @@
 mb_add_library(mb_mapgen
   SRCS projection.cc cube_layout.cc env_resample.cc forward_map.cc unwrap.cc
-       convert.cc reflectance_correction.cc
+       reflectance_correction.cc
   PUBLIC_DEPS mb_core
   PRIVATE_DEPS Threads::Threads)
 

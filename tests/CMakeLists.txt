@@ -47,7 +47,7 @@ mb_add_test(reflectance_test
 # Cross-checks with independent tools.
 mb_add_test(peer_test
   SRCS exrenvmap_test.cc cli_runner.cc
-  DEPS mb_mapgen mb_capture
+  DEPS mb_pipeline
   LABELS integration)
 
 # Batch processing: manifests, shards, idempotent re-runs (in process, with

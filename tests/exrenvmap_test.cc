@@ -9,7 +9,7 @@
 #include <gtest/gtest.h>
 
 #include "core/image_io.h"
-#include "mapgen/convert.h"
+#include "pipeline/convert_job.h"
 #include "tests/cli_runner.h"
 
 namespace mb {

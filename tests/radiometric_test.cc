@@ -1,7 +1,7 @@
 // Radiometric accuracy on real environments: a mirror ball rendered in a real
 // HDRI (synth/, its own ray tracer, float linear output) is unwrapped with the
 // true calibration and compared with the truth environment by the validator
-// (synth/validate.h ValidateMap: relative luminance error, weighted by solid
+// (validate/map_validation.h ValidateMap: relative luminance error, weighted by solid
 // angle, truth filtered over each map texel's footprint).
 //
 // Compared directions: those the map holds validly (A = 1: not the blind
@@ -26,7 +26,7 @@
 #include "mapgen/unwrap.h"
 #include "synth/render.h"
 #include "synth/scene.h"
-#include "synth/validate.h"
+#include "validate/map_validation.h"
 
 namespace mb {
 namespace {
@@ -108,7 +108,7 @@ Measured Measure(const Case& c) {
   Image ortho = UnwrapBall(render.radiance, camera, ball, latlong, options);
 
   // Under-sampled texels of the exact map get A = 0 in both maps.
-  const std::vector<double> texel_sr = synth::MapPixelSolidAngles(latlong);
+  const std::vector<double> texel_sr = MapPixelSolidAngles(latlong);
   for (int y = 0; y < exact.height; ++y) {
     for (int x = 0; x < exact.width; ++x) {
       const double photo_px = exact.at(x, y, 4) * texel_sr[static_cast<size_t>(y) * width + x];
@@ -117,13 +117,13 @@ Measured Measure(const Case& c) {
       ortho.at(x, y, 3) = keep ? 1.0f : 0.0f;
     }
   }
-  synth::MapValidationOptions v;
+  MapValidationOptions v;
   v.alpha_channel = 3;
   v.rim_band_deg = rim.band_deg;
-  const synth::MapValidationResult e =
-      synth::ValidateMap(exact, MapType::kLatLong, Eigen::Matrix3d::Identity(), scene, v);
-  const synth::MapValidationResult o =
-      synth::ValidateMap(ortho, MapType::kLatLong, Eigen::Matrix3d::Identity(), scene, v);
+  const MapValidationResult e =
+      ValidateMap(exact, MapType::kLatLong, Eigen::Matrix3d::Identity(), scene, v);
+  const MapValidationResult o =
+      ValidateMap(ortho, MapType::kLatLong, Eigen::Matrix3d::Identity(), scene, v);
   Measured m;
   m.exact_median = e.relative_error.weighted_median;
   m.exact_p95 = e.relative_error.weighted_p95;
@@ -178,7 +178,7 @@ INSTANTIATE_TEST_SUITE_P(DISABLED_FullSetting, RadiometricTest,
 // Energy: the solid-angle integral of the map's radiance over every direction
 // it holds (A = 1, under-sampled texels included: interpolating between photo
 // pixels moves energy between neighbouring texels but keeps it), against the
-// truth's over the same directions (synth/validate.h).
+// truth's over the same directions (validate/map_validation.h).
 struct EnergyCase {
   Case c;
   double ratio_tol;  // |energy ratio - 1|, per channel and for the luminance
@@ -203,12 +203,12 @@ TEST_P(EnergyTest, UnwrappedMapKeepsTheEnergy) {
   UnwrapOptions options;
   options.rim_band_deg = rim.band_deg;
   const Image map = UnwrapBall(render.radiance, camera, ball, latlong, options);
-  synth::MapValidationOptions v;
+  MapValidationOptions v;
   v.alpha_channel = 3;
   v.rim_band_deg = rim.band_deg;
-  const synth::MapValidationResult r =
-      synth::ValidateMap(map, MapType::kLatLong, Eigen::Matrix3d::Identity(), scene, v);
-  const synth::EnergyStats& e = r.energy;
+  const MapValidationResult r =
+      ValidateMap(map, MapType::kLatLong, Eigen::Matrix3d::Identity(), scene, v);
+  const EnergyStats& e = r.energy;
   std::cout << c.env << ": energy ratio " << e.ratio << " (R " << e.ratio_rgb[0] << ", G "
             << e.ratio_rgb[1] << ", B " << e.ratio_rgb[2] << ") over "
             << 100.0 * e.solid_angle_sr / (4.0 * M_PI) << " % of the sphere; bright ratio "

@@ -1,4 +1,6 @@
-#include "synth/validate.h"
+#include "pipeline/validate_job.h"
+#include "validate/fit_validation.h"
+#include "validate/map_validation.h"
 
 #include <gtest/gtest.h>
 

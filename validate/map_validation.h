@@ -1,10 +1,8 @@
 #pragma once
-// The validator (DESIGN.md section 7): compares what the pipeline produced (a
-// map, a detection, a calibration) with the truth of a synthetic render
-// (synth/scene.h, the truth JSON written by synth/render.h).
+// Validating a map against the truth of a synthetic render (synth/scene.h,
+// the truth JSON written by synth/render.h; docs/algorithms.md, validation).
 //
-// ---------------------------------------------------------------------------
-// Maps. A map pixel (x, y) of projection P (mapgen/projection.h) shows the
+// A map pixel (x, y) of projection P (mapgen/projection.h) shows the
 // direction d_out = P.DirFromPixel(x, y) in the map's output frame. With the
 // map's output_from_world M (the `mirrorball:output_from_world` attribute,
 // row-major, dir_in_output = M dir_in_world; identity if absent):
@@ -110,49 +108,23 @@
 // photo), dark magenta for map invalid / non-finite, black where the map holds
 // no direction.
 //
-// ---------------------------------------------------------------------------
-// Fits. The truth outline ellipse is BallTruth::outline_ellipse (core's
-// OutlineEllipse at the truth camera and ball; none with lens distortion);
-// the truth outline points are BallTruth::outline_points_px (360, with
-// distortion). A detection is compared by
-//   centre error (px, Euclidean and the offset detected - truth),
-//   semi-axis errors (px, detected - truth), axis angle error (deg, detected -
-//   truth folded into (-90, 90]; only when the truth is not a circle: (major -
-//   minor) / major >= kMinEllipticityForAngle),
-//   outline residual: RMS and max distance (px) from the truth outline points
-//   to the detected ellipse.
-// A calibration by
-//   axis error (deg, angle between axes), eps relative error (eps / eps_true -
-//   1), focal relative error (fx / fx_true - 1, fy likewise), principal point
-//   error (px), outline residual of the fitted model (truth outline points to
-//   the fitted cone projected with the fitted camera, px), and the direction
-//   error of the fit: for photo positions on the truth ball (an area-uniform
-//   grid of disc positions outside the rim band), the angle between the
-//   direction the fitted geometry assigns (Camera::RayFromPixel then
-//   MirrorBall::ReflectRay at the fitted values) and the truth direction.
 
 #include <cmath>
 #include <cstdint>
 #include <memory>
-#include <optional>
 #include <string>
 #include <vector>
 
 #include <Eigen/Core>
 
-#include "core/camera.h"
 #include "core/image.h"
-#include "core/image_io.h"
-#include "core/mirror_ball.h"
-#include "core/outline.h"
+#include "core/map_io.h"
 #include "mapgen/projection.h"
 #include "synth/scene.h"
+#include "validate/error_stats.h"
 
-namespace mb::synth {
+namespace mb {
 
-// A truth ellipse with (major - minor) / major below this has no
-// meaningful orientation (a circle): angle errors are not reported.
-inline constexpr double kMinEllipticityForAngle = 1e-3;
 // Taps per footprint side of the truth's box filter over environment files.
 inline constexpr int kMaxTruthTapsPerAxis = 16;
 
@@ -192,23 +164,6 @@ struct MapValidationOptions {
 
   // Empty if usable, otherwise what is wrong (with the option's name).
   std::string ValidationError() const;
-};
-
-// Pixels of one class and the fraction of the sphere they stand for.
-struct DirectionCount {
-  std::int64_t pixels = 0;
-  double sphere_fraction = 0.0;  // solid angle / 4 pi
-};
-
-// Statistics of a per-pixel error over the compared pixels (NaN when none).
-struct ErrorStats {
-  std::int64_t pixels = 0;
-  double median = NAN;  // per pixel
-  double p95 = NAN;
-  double max = NAN;
-  double weighted_median = NAN;  // by solid angle
-  double weighted_p95 = NAN;
-  double weighted_mean = NAN;
 };
 
 // The solid-angle integral of radiance over a set of pixels (see the header
@@ -294,7 +249,7 @@ std::unique_ptr<MapProjection> ProjectionForMap(MapType type, int width_px, int 
 // every pixel with a direction, plus A = 1 where the truth ball really showed
 // the direction (not blind cone, rim band or outside the photo), else 0.
 // Throws InputError like ValidateMap.
-Image TruthMap(const Scene& truth, MapType type, int width_px, int height_px,
+Image TruthMap(const synth::Scene& truth, MapType type, int width_px, int height_px,
                const Eigen::Matrix3d& output_from_world, const MapValidationOptions& options);
 
 // Compares a map (linear radiance; colour in channels 0..2, or 0 for grey)
@@ -303,83 +258,8 @@ Image TruthMap(const Scene& truth, MapType type, int width_px, int height_px,
 // whose size does not fit `type`, a map without colour channels, or an
 // output_from_world that is not a rotation.
 MapValidationResult ValidateMap(const Image& map, MapType type,
-                                const Eigen::Matrix3d& output_from_world, const Scene& truth,
+                                const Eigen::Matrix3d& output_from_world, const synth::Scene& truth,
                                 const MapValidationOptions& options);
 
 // What a fit produced: the outline of a detection and/or the camera and ball
-// of a calibration (a ball needs its camera).
-struct FitEstimate {
-  std::optional<Ellipse> outline;  // detection: balls[0].ellipse
-  std::optional<Camera> camera;    // calibration: camera
-  std::optional<MirrorBall> ball;  // calibration: balls[0]
-};
-
-struct FitValidationResult {
-  // Detection (when FitEstimate::outline).
-  bool has_detection = false;
-  bool truth_ellipse_available = false;  // false with lens distortion
-  Ellipse truth_ellipse;
-  Ellipse detected_ellipse;
-  Eigen::Vector2d center_offset_px = Eigen::Vector2d::Constant(NAN);  // detected - truth
-  double center_error_px = NAN;
-  double semi_major_error_px = NAN;  // detected - truth
-  double semi_minor_error_px = NAN;
-  double angle_error_deg = NAN;  // NaN when the truth is a circle
-  double outline_rms_px = NAN;   // truth outline points to the detected ellipse
-  double outline_max_px = NAN;
-
-  // Calibration (when FitEstimate::camera and ball).
-  bool has_calibration = false;
-  double axis_error_deg = NAN;
-  double eps_rel_error = NAN;    // eps / eps_true - 1
-  double focal_rel_error = NAN;  // fx / fx_true - 1
-  double fy_rel_error = NAN;
-  double principal_point_error_px = NAN;
-  double calib_outline_rms_px = NAN;  // truth outline points to the fitted cone's image
-  double calib_outline_max_px = NAN;
-  // Per disc sample; the weighted fields weigh samples equally (the grid is
-  // area-uniform on the disc, which is equal-solid-angle for eps = 0).
-  ErrorStats direction_error_deg;
-  // Disc samples whose photo position the fitted ball does not cover.
-  std::int64_t direction_misses = 0;
-};
-
-// Throws InputError for a truth that does not validate, an estimate for
-// another image size, or a bad rim band.
-FitValidationResult ValidateFit(const Scene& truth, const FitEstimate& estimate,
-                                double rim_band_deg = 3.0);
-
-// ---------------------------------------------------------------------------
-// The `mirrorball validate` command.
-
-struct ValidateOptions {
-  std::string truth_path;  // the render's truth JSON (required)
-  std::string map_path;    // a recovered map (EXR, HDR, ...); optional
-  // Projection name (mapgen/projection.h MapTypeName). Empty: from the map's
-  // `mirrorball:projection` attribute, else OpenEXR's envmap attribute
-  // (latlong, or cube for the strip). Given: overrides the metadata.
-  std::string projection;
-  std::string detection_path;  // `mirrorball detect` JSON; optional
-  std::string calib_path;      // calibration JSON (calibrate/calibration.h); optional
-  std::string json_path;       // write the report here; empty: not written
-  std::string heatmap_path;    // write the heat map here (needs map_path); PNG, JPEG, TIFF, EXR
-  double max_megapixels = kDefaultMaxMegapixels;  // the map's pixel limit (ReadOptions)
-  // rim band, scale, floor, ...; alpha_channel is taken from the map file's
-  // channel named "A" (none: -1) and make_heatmap from heatmap_path.
-  MapValidationOptions map;
-
-  std::string ValidationError() const;
-};
-
-// Reads every input and checks it before anything is written (InputError
-// naming the file and the problem: missing or unreadable files, a truth that
-// does not parse or validate, a map without a known projection, a detection
-// or calibration for another image size), computes, writes the heat map
-// (mb::WriteImage) and the JSON report (mb::WriteTextFileAtomic) and returns
-// the JSON text.
-std::string RunValidate(const ValidateOptions& options);
-
-// A short human-readable table of a RunValidate report.
-std::string ValidationTableFromJson(const std::string& json_text);
-
-}  // namespace mb::synth
+}  // namespace mb

@@ -1,4 +1,4 @@
-#include "mapgen/convert.h"
+#include "pipeline/convert_job.h"
 
 #include <cmath>
 #include <filesystem>
