@@ -47,6 +47,9 @@ void AddMergeCommand(CLI::App& app) {
       ->expected(3);
   cmd->add_option("--max-shift", opt->bracket.max_shift_px,
                   "Largest believable shift between frames, px (default 16)");
+  cmd->add_option("--threads", opt->bracket.threads,
+                  "Worker threads (0 = all cores; the result does not depend on it)")
+      ->check(CLI::NonNegativeNumber);
   cmd->add_option("--max-megapixels", opt->bracket.max_megapixels,
                   "Refuse photos above this many megapixels (default 200)");
   cmd->add_option("--mask", opt->mask_path,

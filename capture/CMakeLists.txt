@@ -1,6 +1,6 @@
 # nlohmann_json is public: MergedBracket::ToJson (bracket.h) returns a json.
 mb_add_library(mb_capture
-  SRCS bracket.cc detect.cc detect_candidates.cc detect_edges.cc detect_ellipse_fit.cc
+  SRCS bracket.cc bracket_align.cc bracket_response.cc bracket_merge.cc detect.cc detect_candidates.cc detect_edges.cc detect_ellipse_fit.cc
   PUBLIC_DEPS mb_core nlohmann_json::nlohmann_json
   PRIVATE_DEPS ${OpenCV_LIBS} Threads::Threads)
 

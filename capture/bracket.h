@@ -107,6 +107,9 @@ struct BracketOptions {
   // overriding the files' EXIF ExposureTime. Empty (default): from EXIF.
   std::vector<double> exposures_s;
   ResponseMethod response = ResponseMethod::kAuto;  // Default auto.
+  // Worker threads of the alignment and the merge; 0 (default): the
+  // hardware's. The result does not depend on it (core/parallel.h).
+  int threads = 0;
   // Estimate and undo each frame's translation to the reference. Default on.
   bool align = true;
   // (cx, cy, r) in pixels of the reference frame: only this disc is used to

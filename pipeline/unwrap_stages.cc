@@ -121,6 +121,7 @@ MergedBracket MergeBracketOnBall(const UnwrapJobOptions& options, ImageMetadata*
                                  StageTimes* times) {
   BracketOptions bracket = options.bracket;
   bracket.max_megapixels = options.read.max_megapixels;
+  bracket.threads = options.unwrap.threads;
   Clock::time_point t = Clock::now();
   const int reference = ReferenceFrame(options, bracket);
   const auto& hint = options.calibrate.detect.hint;
