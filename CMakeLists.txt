@@ -77,6 +77,21 @@ add_subdirectory(fuzz)
 if(MB_BUILD_TESTS)
   add_subdirectory(tests)
 endif()
+
+# Install: the binary, the module libraries with their headers, and a CMake
+# package (find_package(mirrorball); docs/installation.md).
+install(FILES "${CMAKE_CURRENT_BINARY_DIR}/generated/mb/version.h"
+  DESTINATION "${MB_INSTALL_INCLUDEDIR}/mb")
+include(CMakePackageConfigHelpers)
+set(MB_CMAKE_DIR "${CMAKE_INSTALL_LIBDIR}/cmake/mirrorball")
+install(EXPORT mirrorballTargets NAMESPACE mirrorball:: DESTINATION "${MB_CMAKE_DIR}")
+configure_package_config_file(cmake/mirrorballConfig.cmake.in
+  "${CMAKE_CURRENT_BINARY_DIR}/mirrorballConfig.cmake" INSTALL_DESTINATION "${MB_CMAKE_DIR}")
+write_basic_package_version_file("${CMAKE_CURRENT_BINARY_DIR}/mirrorballConfigVersion.cmake"
+  COMPATIBILITY SameMinorVersion)
+install(FILES "${CMAKE_CURRENT_BINARY_DIR}/mirrorballConfig.cmake"
+  "${CMAKE_CURRENT_BINARY_DIR}/mirrorballConfigVersion.cmake" DESTINATION "${MB_CMAKE_DIR}")
+install(FILES LICENSE DESTINATION "${CMAKE_INSTALL_DATADIR}/doc/mirrorball")
 if(MB_BUILD_BENCHMARKS)
   add_subdirectory(bench)
 endif()

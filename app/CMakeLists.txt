@@ -2,7 +2,7 @@
 
 # The flags shared by several commands and by the batch manifest's options
 # (a library so that tests can parse options exactly as the binary does).
-mb_add_library(mb_app_flags
+mb_add_library(mb_app_flags NO_INSTALL
   SRCS common_options.cc unwrap_flags.cc
   PUBLIC_DEPS mb_pipeline CLI11::CLI11)
 
@@ -22,3 +22,4 @@ target_include_directories(mirrorball PRIVATE "${PROJECT_SOURCE_DIR}" "${PROJECT
 target_compile_options(mirrorball PRIVATE ${MB_WARNING_FLAGS})
 # build/mirrorball, where the README says it is.
 set_target_properties(mirrorball PROPERTIES RUNTIME_OUTPUT_DIRECTORY "${PROJECT_BINARY_DIR}")
+install(TARGETS mirrorball RUNTIME DESTINATION "${CMAKE_INSTALL_BINDIR}")

@@ -4,15 +4,33 @@
 # module can only reach a sibling through the sibling's target (and its public
 # headers), which keeps the dependency direction explicit in CMake.
 
-set(MB_WARNING_FLAGS -Wall -Wextra -Wpedantic -Wshadow -Wnon-virtual-dtor)
+include(GNUInstallDirs)
 
+set(MB_WARNING_FLAGS -Wall -Wextra -Wpedantic -Wshadow -Wnon-virtual-dtor)
+# Where the libraries' headers go when installed: include/mirrorball/<module>/<file>.h,
+# so that users include them exactly as the sources do.
+set(MB_INSTALL_INCLUDEDIR "${CMAKE_INSTALL_INCLUDEDIR}/mirrorball")
+
+# A static library of one module. Installed with its headers and exported as
+# mirrorball::NAME (docs/installation.md) unless NO_INSTALL is given.
 function(mb_add_library NAME)
-  cmake_parse_arguments(ARG "" "" "SRCS;PUBLIC_DEPS;PRIVATE_DEPS" ${ARGN})
+  cmake_parse_arguments(ARG "NO_INSTALL" "" "SRCS;PUBLIC_DEPS;PRIVATE_DEPS" ${ARGN})
   add_library(${NAME} STATIC ${ARG_SRCS})
   target_include_directories(${NAME} PUBLIC
-    "${PROJECT_SOURCE_DIR}" "${PROJECT_BINARY_DIR}/generated")
+    "$<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}>"
+    "$<BUILD_INTERFACE:${PROJECT_BINARY_DIR}/generated>"
+    "$<INSTALL_INTERFACE:${MB_INSTALL_INCLUDEDIR}>")
   target_link_libraries(${NAME} PUBLIC ${ARG_PUBLIC_DEPS} PRIVATE ${ARG_PRIVATE_DEPS})
   target_compile_options(${NAME} PRIVATE ${MB_WARNING_FLAGS} $<$<BOOL:${MB_WERROR}>:-Werror>)
+  if(NOT ARG_NO_INSTALL)
+    install(TARGETS ${NAME} EXPORT mirrorballTargets
+      ARCHIVE DESTINATION "${CMAKE_INSTALL_LIBDIR}")
+    file(RELATIVE_PATH module "${PROJECT_SOURCE_DIR}" "${CMAKE_CURRENT_SOURCE_DIR}")
+    install(DIRECTORY "${CMAKE_CURRENT_SOURCE_DIR}/"
+      DESTINATION "${MB_INSTALL_INCLUDEDIR}/${module}"
+      FILES_MATCHING PATTERN "*.h"
+      PATTERN "*_test*" EXCLUDE PATTERN "test_*" EXCLUDE)
+  endif()
 endfunction()
 
 # A GoogleTest executable; every TEST becomes its own CTest entry. It links

@@ -1,9 +1,9 @@
-# Fuzzing (README "Robustness"). The targets (fuzz_targets.cc) are a normal
+# Fuzzing (docs/robustness.md). The targets (fuzz_targets.cc) are a normal
 # library, so that the test suite replays the kept corpus and every crash found
 # so far (fuzz_replay_test). With MB_BUILD_FUZZERS (clang), each target also
 # becomes a libFuzzer executable fuzz_<name>; scripts/fuzz.sh builds and runs
 # them.
-mb_add_library(mb_fuzz_targets
+mb_add_library(mb_fuzz_targets NO_INSTALL
   SRCS fuzz_targets.cc
   PUBLIC_DEPS mb_core
   PRIVATE_DEPS mb_capture mb_calibrate mb_synth)
