@@ -25,10 +25,10 @@ mb_add_test(accuracy_test
   DEPS mb_mapgen mb_synth
   LABELS integration)
 
-# report.json against its JSON Schema in docs/formats/, both ways.
-mb_add_test(report_schema_test
-  SRCS report_schema_test.cc json_schema.cc
-  DEPS mb_pipeline
+# The file formats against their JSON Schemas in docs/formats/.
+mb_add_test(schema_test
+  SRCS schema_test.cc json_schema.cc
+  DEPS mb_pipeline mb_synth
   LABELS integration)
 
 # The main job end to end on small renders.
@@ -86,7 +86,7 @@ mb_add_test(hard_cases_test
   LABELS integration)
 add_dependencies(hard_cases_test mirrorball)
 
-# The catalogue of bad input, interrupts and determinism (README "Robustness").
+# The catalogue of bad input, interrupts and determinism (docs/robustness.md).
 mb_add_test(bad_input_test
   SRCS bad_input_test.cc cli_runner.cc
   DEPS mb_synth mb_capture mb_core nlohmann_json::nlohmann_json

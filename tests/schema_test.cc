@@ -1,7 +1,8 @@
-// report.json (pipeline/unwrap_report.h) against its JSON Schema
-// (docs/formats/report.schema.json, with calibration.schema.json and
-// bracket.schema.json): what the type writes is what the schema says, both
-// ways, and the reports of real runs conform.
+// The file formats against their JSON Schemas in docs/formats/: report.json
+// (pipeline/unwrap_report.h; with calibration.schema.json and
+// bracket.schema.json), both ways (what the type writes is what the schema
+// says); the reports of real runs; a render's truth file and the bundled one
+// (scene.schema.json); the example manifest (manifest_line.schema.json).
 
 #include "pipeline/unwrap_report.h"
 
@@ -14,6 +15,7 @@
 #include "capture/bracket.h"
 #include "core/json_util.h"
 #include "pipeline/unwrap_job.h"
+#include "synth/render.h"
 #include "tests/json_schema.h"
 #include "tests/scratch_dir.h"
 
@@ -24,6 +26,13 @@ namespace fs = std::filesystem;
 using nlohmann::json;
 
 const char* const kSchemaDir = MB_SOURCE_DIR "/docs/formats";
+
+json ReadJson(const std::string& path) {
+  std::ifstream in(path);
+  std::stringstream text;
+  text << in.rdbuf();
+  return json::parse(text.str());
+}
 
 std::string Join(const std::vector<std::string>& lines) {
   std::string all;
@@ -171,6 +180,38 @@ TEST(ReportSchemaTest, ReportsOfRealRunsConform) {
     text << in.rdbuf();
     EXPECT_EQ(Join(schema.Check(json::parse(text.str()), "report.schema.json")), "") << o.out_dir;
   }
+}
+
+// A truth file as the renderer writes it, and the bundled one, are scenes.
+TEST(SceneSchemaTest, TruthFilesConform) {
+  const std::string dir = testing::FreshTempDir("scene_schema");
+  synth::Scene scene;
+  scene.image.width_px = scene.image.height_px = 64;
+  scene.camera.fx_px = scene.camera.fy_px = 160.0;
+  scene.camera.cx_px = scene.camera.cy_px = 31.5;
+  scene.ball.center_in_cam = Eigen::Vector3d(0.5, 0.0, 8.0);
+  scene.env.source = synth::EnvSource::kSky;
+  scene.sensor.exposure_times_s = {0.5, 2.0};
+  scene.render.supersample = 1;
+  const synth::WrittenRender written =
+      synth::WriteRender(scene, synth::Render(scene), dir + "/photo.png");
+  testing::SchemaChecker schema(kSchemaDir);
+  for (const std::string& path :
+       {written.truth_path, std::string(MB_SOURCE_DIR "/samples/bracket/courtyard.json")}) {
+    EXPECT_EQ(Join(schema.Check(ReadJson(path), "scene.schema.json")), "") << path;
+  }
+}
+
+TEST(ManifestSchemaTest, TheExampleManifestConforms) {
+  std::ifstream in(MB_SOURCE_DIR "/docs/batch/captures.jsonl");
+  testing::SchemaChecker schema(kSchemaDir);
+  int lines = 0;
+  for (std::string line; std::getline(in, line);) {
+    if (line.empty() || line[0] == '#') continue;
+    EXPECT_EQ(Join(schema.Check(json::parse(line), "manifest_line.schema.json")), "") << line;
+    ++lines;
+  }
+  EXPECT_GT(lines, 0);
 }
 
 }  // namespace
