@@ -1,7 +1,7 @@
 #pragma once
 // Subcommands of the `mirrorball` binary. Each Add*Command registers a CLI11
 // subcommand and its action with SetAction. The action parses the flags into
-// the library's options struct and calls one library function (CONVENTIONS.md:
+// the library's options struct and calls one library function (docs/development.md:
 // library first, thin CLI). main() runs the chosen command's action only after
 // the whole command line has parsed cleanly, so a mistyped flag never leaves a
 // half-done job. Actions report bad input by throwing mb::InputError; main()

@@ -1,5 +1,5 @@
 // The `mirrorball` command-line tool: one binary, thin subcommands over the
-// libraries. Exit statuses are listed in core/error.h and README.md.
+// libraries. Exit statuses are listed in core/error.h and docs/commands/README.md.
 
 #include <iostream>
 #include <string>

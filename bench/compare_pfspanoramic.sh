@@ -26,7 +26,7 @@
 # `pfspanoramic -i` (bilinear), our adaptive (the default) vs `-i -o 3` (3 x 3
 # oversampling, its anti-aliased mode).
 #
-# Conventions (found with the direction-coded render, see README.md): the
+# Conventions (found with the direction-coded render, see docs/conventions.md): the
 # polar output of pfspanoramic is the OpenEXR lat-long mirrored left to right
 # (x = W/4 shows -X, not +X; the centre column +Z and the top row +Y agree)
 # and texel-centred (lon = pi (1 - 2 (x + 1/2) / W)). The maps are aligned by

@@ -1,5 +1,5 @@
 # calibrate/: Ceres fits of the ball's outline cone and (later) the camera,
-# model selection, and the calibration file (DESIGN.md section 4).
+# model selection, and the calibration file (docs/algorithms.md, fitting).
 mb_add_library(mb_calibrate
   SRCS calibration.cc camera_fit.cc cone_fit.cc model_selection.cc
   PUBLIC_DEPS mb_core

@@ -1,6 +1,6 @@
 #pragma once
 // Joint fit of the camera's intrinsics and the outline cones of one or more
-// balls (DESIGN.md section 4): several photos of one camera share the
+// balls (docs/algorithms.md, fitting): several photos of one camera share the
 // intrinsics, each ball has its own axis and eps.
 //
 // Parameters: one focal length f (fx = f, fy = f * the starting camera's

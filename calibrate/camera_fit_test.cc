@@ -98,7 +98,7 @@ TEST(CameraFitTest, OneOffAxisBallDeterminesTheFocalLength) {
   const CameraFitResult fit = FitCameraAndBalls(start, free, {edges}, {fixed.balls[0].cone});
   ASSERT_TRUE(fit.converged) << fit.message;
   ASSERT_TRUE(fit.covariance_ok);
-  // DESIGN.md: ~0.2 % at 20 deg off axis (for a smaller ball); the issue's
+  // docs/algorithms.md: ~0.2 % at 20 deg off axis (for a smaller ball); the issue's
   // target is 0.5 %.
   constexpr double kFocalRelTol = 0.005;
   EXPECT_NEAR(fit.camera.fx() / 1200.0, 1.0, kFocalRelTol);
@@ -191,7 +191,7 @@ TEST(CameraFitTest, ACentredBallDoesNotDetermineTheFocalLength) {
 }
 
 TEST(CameraFitTest, OnePhotoCannotSeparateFocalLengthFromDistortion) {
-  // DESIGN.md: on one outline, k1 and f trade off. Assessed at the truth
+  // docs/algorithms.md: on one outline, k1 and f trade off. Assessed at the truth
   // with both free, their correlation is near 1.
   const Camera truth(1600, 1200, 1200, 1200, 799.5, 599.5, {-0.1, 0, 0, 0, 0});
   const MirrorBall ball = BallAt(22.0, 30.0, 0.1);

@@ -1,5 +1,5 @@
 #pragma once
-// Fitting a ball's outline cone to edge points (DESIGN.md section 4).
+// Fitting a ball's outline cone to edge points (docs/algorithms.md, fitting).
 //
 // A ray u is on the outline iff angle(u, a) = asin(eps). With the camera's
 // intrinsics known, the edge pixels become rays and the fit has three

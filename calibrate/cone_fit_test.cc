@@ -111,7 +111,7 @@ TEST(ConeFitTest, PartialArcStillFitsAndReportsLargerUncertainty) {
   ASSERT_TRUE(full.converged && quarter.converged);
   EXPECT_GT(quarter.axis_sigma_deg, 2.0 * full.axis_sigma_deg);
   EXPECT_LT(AxisErrorDeg(quarter, truth), 4.0 * quarter.axis_sigma_deg + 1e-9);
-  // DESIGN.md: 90 degrees of arc with 0.2 px noise still gives the axis to
+  // docs/algorithms.md: 90 degrees of arc with 0.2 px noise still gives the axis to
   // about a thousandth of a degree with known intrinsics.
   EXPECT_LT(AxisErrorDeg(quarter, truth), 0.01);
 }

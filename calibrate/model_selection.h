@@ -1,5 +1,5 @@
 #pragma once
-// Choosing the camera model that the data determine (DESIGN.md section 4,
+// Choosing the camera model that the data determine (docs/algorithms.md, fitting,
 // "Model only what the scene needs").
 //
 // Nested models, each adding one group of intrinsics to the model accepted so

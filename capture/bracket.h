@@ -1,6 +1,6 @@
 #pragma once
 // Exposure brackets: from several photos of the same scene at different
-// exposure times to one linear HDR radiance image (DESIGN.md section 6).
+// exposure times to one linear HDR radiance image (docs/algorithms.md, exposure brackets).
 //
 // What a merged value means: radiance = linear sensor value / exposure time,
 // in the reference frame's pixel grid (OpenCV pixel convention, core/image.h),

@@ -1,7 +1,7 @@
 #pragma once
 // Pinhole camera with OpenCV's distortion model.
 //
-// Conventions (DESIGN.md section 2):
+// Conventions (docs/conventions.md):
 // - Photo pixels: x right, y down, the centre of pixel (0,0) at (0,0), exactly
 //   OpenCV's convention, so K and distortion coefficients from
 //   cv::calibrateCamera apply unchanged.

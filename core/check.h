@@ -1,6 +1,6 @@
 #pragma once
 // Checks for programming errors (the first of the three error tiers in
-// CONVENTIONS.md): a failed check is a bug, so it prints both operands and
+// docs/development.md): a failed check is a bug, so it prints both operands and
 // aborts. Bad input is reported with mb::InputError (core/error.h) instead.
 
 #include <cstdlib>

@@ -1,6 +1,5 @@
 #pragma once
-// The world frame of every output map, and user rotations (DESIGN.md
-// section 2).
+// The world frame of every output map, and user rotations (docs/conventions.md).
 //
 // World frame: right-handed, Y up, fixed to the camera:
 //   X_world = x_cam, Y_world = -y_cam, Z_world = -z_cam.

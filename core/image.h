@@ -3,7 +3,7 @@
 //
 // Pixels are float, interleaved (channel fastest), rows top to bottom, and the
 // centre of pixel (x, y) is at coordinates (x, y) (OpenCV's convention,
-// DESIGN.md section 2). `encoding` says what the numbers mean: linear
+// docs/conventions.md). `encoding` says what the numbers mean: linear
 // scene-referred radiance, or sRGB-encoded display values in [0, 1].
 
 #include <cstddef>

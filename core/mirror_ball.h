@@ -1,6 +1,5 @@
 #pragma once
-// A mirror ball seen by a pinhole camera at finite distance (DESIGN.md
-// section 3).
+// A mirror ball seen by a pinhole camera at finite distance (docs/conventions.md, mirror geometry).
 //
 // The ball has centre C in the camera frame and radius r. Only directions
 // matter for the maps, and they depend on two things: the unit axis

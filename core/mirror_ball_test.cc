@@ -321,7 +321,7 @@ TEST(MirrorBallTest, ReflectedDirectionIsContinuousAtTheRim) {
 }
 
 TEST(MirrorBallTest, ReproducesTheOrthographicErrorTableOfTheDesign) {
-  // DESIGN.md section 1: a centred ball unwrapped with the orthographic
+  // docs/conventions.md, why a finite distance: a centred ball unwrapped with the orthographic
   // mapping (direction from the pixel's radius in units of the outline's image
   // radius). Max and disc-area mean of the direction error, in degrees.
   struct Row {

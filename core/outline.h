@@ -1,13 +1,11 @@
 #pragma once
 // The image of a ball's outline under a distortion-free pinhole camera.
 //
-// The outline is the cone of rays u with angle(u, a) = asin(eps) (DESIGN.md
-// section 4). In normalised coordinates m = (x, y, 1) that is the quadric
-// m^T (a a^T - (1 - eps^2) I) m = 0 with m.a > 0; in pixels p = K m it is
-// an ellipse whose major axis points at the principal point (a circle when the
-// ball is on the optical axis). It is computed in closed form from the axis's
-// angle to the optical axis and eps (outline.cc), accurate to round-off from
-// eps = 1e-9 to kMaxEps.
+// The outline is the cone of rays u with angle(u, a) = asin(eps) (docs/algorithms.md, fitting). In
+// normalised coordinates m = (x, y, 1) that is the quadric m^T (a a^T - (1 - eps^2) I) m = 0 with
+// m.a > 0; in pixels p = K m it is an ellipse whose major axis points at the principal point (a
+// circle when the ball is on the optical axis). It is computed in closed form from the axis's angle
+// to the optical axis and eps (outline.cc), accurate to round-off from eps = 1e-9 to kMaxEps.
 //
 // Ellipse convention used everywhere in the project: centre in OpenCV pixel
 // coordinates, semi-axes (major >= minor) in pixels, angle of the major axis in

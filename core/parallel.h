@@ -6,8 +6,7 @@
 // one included) take the blocks in turn. When fn(begin, end) writes only
 // what belongs to its items, or keeps a partial result per block that the
 // caller combines in block order, the result is bit-identical for any thread
-// count (DESIGN section "Resampling": the same input gives the same output at
-// any thread count; docs/conventions.md).
+// count (docs/conventions.md, determinism).
 
 #include <cstddef>
 #include <functional>

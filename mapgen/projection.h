@@ -1,6 +1,6 @@
 #pragma once
 // Map projections: world direction <-> map pixel, for every map mirrorball
-// writes (DESIGN.md section 2). This header owns these conventions; every other
+// writes (docs/conventions.md). This header owns these conventions; every other
 // module refers to them here.
 //
 // World frame (of all maps): right-handed, Y up, fixed to the camera
@@ -111,7 +111,7 @@
 //     u = 2 (x + 1/2) / N - 1,   v = 1 - 2 (y + 1/2) / N   (v up),
 // and for a unit direction d at angle theta = atan2(hypot(d.x, d.y), d.z) from
 // +Z:  (u, v) = (theta / pi) (d.x, d.y) / hypot(d.x, d.y),
-// the same as DESIGN.md's r = acos(d.z) / (pi hypot(d.x, d.y)), (u, v) = r d.
+// the same as docs/conventions.md's r = acos(d.z) / (pi hypot(d.x, d.y)), (u, v) = r d.
 // The radius is linear in the angle from +Z (equal-angle): the centre is +Z,
 // radius 1/2 is the plane Z = 0 (+X at (1/2, 0), +Y at (0, 1/2)), and the
 // whole rim circle |(u, v)| = 1 is -Z. The closed disc |(u, v)| <= 1 is valid.

@@ -1,5 +1,5 @@
 #pragma once
-// Resampling a mirror-ball photo into a map (DESIGN.md section 5).
+// Resampling a mirror-ball photo into a map (docs/algorithms.md, resampling).
 //
 // For each output pixel: direction in the output frame -> world -> camera
 // frame (core/frames.h) -> the ball's forward map -> view ray -> photo pixel
@@ -137,7 +137,7 @@ double RimBandWidthPx(const Camera& camera, const MirrorBall& ball, double rim_b
 //    or across the ray's meridian (core's exact backward map at the moved
 //    parameters; a ray that misses the moved ball is in the band). Near the
 //    rim the error grows as 2 sigma_eps tan(theta) and 2 sigma_axis /
-//    (eps cos(theta)) (DESIGN.md section 3: the rim is ill-conditioned).
+//    (eps cos(theta)) (docs/conventions.md, mirror geometry: the rim is ill-conditioned).
 // The band is capped at 45 degrees (the option's limit), which a fit whose
 // predicted error exceeds the threshold even at the ball's centre reaches;
 // RimBandChoice::reason says so.

@@ -192,7 +192,7 @@ TEST(UnwrapTest, BlindConeAndOutsideThePhotoHaveZeroAlpha) {
 }
 
 TEST(UnwrapTest, RimBandWidthMatchesTheDesignsConditioning) {
-  // DESIGN.md section 3: a 0.1 px error in the outline radius moves the rim
+  // docs/conventions.md, mirror geometry: a 0.1 px error in the outline radius moves the rim
   // directions by 3.2 deg on a 250 px ball. Conversely the outermost 0.1 px of
   // a 250 px ball shows about 3.2 degrees of directions.
   const Camera cam(2000, 2000, 5000, 5000, 999.5, 999.5);

@@ -3,7 +3,7 @@
 // each through the main job (pipeline/unwrap_job.h) into a folder of its own,
 //   OUT/<id>/  maps, previews, report.json (the job's) and batch.json (ours),
 // with idempotent re-runs, shards for any scheduler, and several captures at
-// once within a memory budget. The README's `batch` section is the user's
+// once within a memory budget. docs/commands/batch.md is the user's
 // view; this header states the rules.
 //
 // The manifest's format: pipeline/batch_manifest.h.

@@ -3,7 +3,7 @@
 // looked up by direction in the environment's own frame (synth/scene.h) with a
 // filter that matches the footprint of the ray.
 //
-// Lat-long convention: OpenEXR's LatLongMap exactly (DESIGN.md section 2),
+// Lat-long convention: OpenEXR's LatLongMap exactly (docs/conventions.md),
 // implemented here on purpose instead of reusing mapgen/ (the renderer must
 // be independent of the pipeline it validates). For pixel (px, py) of a W x H
 // image, centre of pixel (0, 0) at (0, 0):

@@ -1,7 +1,7 @@
 #pragma once
-// The renderer of synthetic mirror-ball photos with known truth (DESIGN.md
-// section 7): the photo a known camera takes of a known ball in a known
-// environment, and the truth file that describes it.
+// The renderer of synthetic mirror-ball photos with known truth (docs/algorithms.md, validation):
+// the photo a known camera takes of a known ball in a known environment, and the truth file that
+// describes it.
 //
 // Independence: the renderer traces its own rays and must never use the
 // pipeline's geometry or resamplers (MirrorBall's forward and backward maps,

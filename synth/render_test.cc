@@ -176,7 +176,7 @@ TEST(RenderTest, OutlineMatchesTruthEllipse) {
             << measured_minor - e.semi_minor_px << " px\n";
   // Sub-sample quantisation of the coverage averages out along the ~300 px
   // perimeter; 0.01 px is 10x the expected residual and 1/10 of the 0.1 px
-  // that matters for the rim directions (DESIGN.md section 3).
+  // that matters for the rim directions (docs/conventions.md, mirror geometry).
   constexpr double kRadiusTolerancePx = 0.01;
   constexpr double kCenterTolerancePx = 0.01;
   // Second moments weigh the edge pixels more; Sheppard's correction is

@@ -1,9 +1,9 @@
 #pragma once
-// The scene of a synthetic mirror-ball photo with known truth (DESIGN.md
-// section 7): a camera, a ball, an environment, the ball's reflectance, what
-// is seen around the ball, and the sensor that turns radiance into pixels.
+// The scene of a synthetic mirror-ball photo with known truth (docs/algorithms.md, validation): a
+// camera, a ball, an environment, the ball's reflectance, what is seen around the ball, and the
+// sensor that turns radiance into pixels.
 //
-// Frames and units (DESIGN.md section 2; written once here for synth/):
+// Frames and units (docs/conventions.md; written once here for synth/):
 // - Photo pixels and camera frame: OpenCV's (core/camera.h): x right, y down,
 //   z forward, the centre of pixel (0, 0) at (0, 0).
 // - World frame: core/frames.h, X_world = x_cam, Y_world = -y_cam,

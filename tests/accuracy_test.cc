@@ -122,9 +122,9 @@ INSTANTIATE_TEST_SUITE_P(Distances, AccuracyTest,
 class OrthographicTest : public ::testing::TestWithParam<Case> {};
 
 TEST_P(OrthographicTest, TheOrthographicMappingIsFarWorseAtFiniteDistance) {
-  // What other tools do, on the same render: DESIGN.md section 1 quotes a mean
-  // of 3.6 deg at D/r = 10 on axis (over the ball's image; this median is over
-  // the sphere of directions) and far worse off axis.
+  // What other tools do, on the same render: docs/conventions.md, why a finite distance quotes a
+  // mean of 3.6 deg at D/r = 10 on axis (over the ball's image; this median is over the sphere of
+  // directions) and far worse off axis.
   const Case c = GetParam();
   const Errors ortho = Measure(c, BallMapping::kOrthographic, kRimBandDeg);
   std::cout << "D/r " << c.distance_over_radius << ", " << c.off_axis_deg

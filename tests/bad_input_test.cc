@@ -1,4 +1,4 @@
-// The catalogue of bad input (README "Robustness"): every command as a user
+// The catalogue of bad input (docs/robustness.md): every command as a user
 // runs it, fed what real users and hostile files throw at it. Each case checks
 // the exit status (core/error.h), that the message names the file and the
 // problem, and that nothing is left behind: no output, no temporary, no

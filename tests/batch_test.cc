@@ -205,7 +205,7 @@ TEST(ManifestTest, ParsesCsv) {
   EXPECT_EQ(UnwrapFlagArgs(m, m.entries[2]), std::vector<std::string>{"--camera=/data/cam.yml"});
 }
 
-// The README's and docs/batch/'s two sample manifests say the same thing.
+// docs/batch/'s two sample manifests (JSON Lines, CSV) say the same thing.
 TEST(ManifestTest, DocumentedSamplesParseAlike) {
   const std::string docs = std::string(MB_TEST_DATA_DIR) + "/../../docs/batch/";
   const Manifest jsonl = ReadManifest(docs + "captures.jsonl");

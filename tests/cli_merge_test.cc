@@ -215,7 +215,7 @@ TEST(CliMergeTest, RefusesToOverwriteAnInput) {
     WriteImage(photos.back(), img, o);
   }
   // Status 4 (an output that would overwrite an input), as for every command
-  // (README "Exit statuses").
+  // (docs/commands/README.md, exit statuses).
   const auto before = fs::last_write_time(photos[1]);
   const auto r = RunMirrorball(Args(photos, {"--out", photos[1]}));
   EXPECT_EQ(r.exit_status, kExitOutputError);

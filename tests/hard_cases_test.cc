@@ -74,7 +74,7 @@ double Percentile(std::vector<double> v, double q) {
 // ---------------------------------------------------------------------------
 // An independent forward map in long double: the photo position (distortion-
 // free pinhole) at which the ball shows a direction, by bisection on
-// g(theta) = 2 theta - asin(eps sin theta) = pi - alpha (DESIGN.md section 3),
+// g(theta) = 2 theta - asin(eps sin theta) = pi - alpha (docs/conventions.md, mirror geometry),
 // not by core's Newton solve. False in the blind cone.
 bool ReferencePhotoPosition(const Camera& cam, const Eigen::Vector3d& axis_in, double eps,
                             const Eigen::Vector3d& dir_in_cam, Eigen::Vector2d* px) {
@@ -136,7 +136,7 @@ Eigen::Vector2d SampledPosition(const Image& map, int x, int y, const Eigen::Vec
 // Float values of magnitude <= 256 are rounded to 1.5e-5 px; the double
 // geometry is good to ~1e-9 px. 1e-4 px is therefore several float roundings,
 // and it is reached by float32 arithmetic on photo coordinates of ~5000 px
-// (rounding up to 2.4e-4 px) - which DESIGN.md section 3 asks to rule out.
+// (rounding up to 2.4e-4 px) - which docs/conventions.md, mirror geometry asks to rule out.
 constexpr double kSamplePositionTolPx = 1e-4;
 
 // A "map" whose pixels are chosen directions (one row), to send exactly the
@@ -397,7 +397,7 @@ TEST_P(OutlinePixelsTest, PixelsOnTheOutlineReflectGrazingAndMapBack) {
       continue;
     }
     // A ray |delta| inside the outline reflects 2 sqrt(2 |delta| / eps) away
-    // from grazing (DESIGN.md: the rim is ill-conditioned), with 1e-15 rad of
+    // from grazing (docs/conventions.md: the rim is ill-conditioned), with 1e-15 rad of
     // round-off in the ray itself.
     const double tol = 2.0 * std::sqrt(2.0 * (std::abs(delta) + 1e-15) / c.eps) * 1.01 + 1e-12;
     EXPECT_LE(AngleBetween(hit.dir_in_cam, ray), tol) << c.name << " k " << k;
@@ -541,7 +541,7 @@ INSTANTIATE_TEST_SUITE_P(Distances, ExtremeDistanceTest, ::testing::Values(5e-4,
                          DistanceName);
 
 // The orthographic limit: at eps -> 0 the exact mapping becomes the
-// orthographic one (DESIGN.md section 3), end to end on one photo of a
+// orthographic one (docs/conventions.md, mirror geometry), end to end on one photo of a
 // centred ball (the orthographic mapping assumes the view along the optical
 // axis).
 TEST(OrthographicLimitTest, ExactAndOrthographicMapsAgreeAtEps5e4) {

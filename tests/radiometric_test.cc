@@ -155,8 +155,8 @@ TEST_P(RadiometricTest, RealEnvironmentUnwrapsToTheTrueRadiance) {
   // Enough of the sphere to mean something: the ball's front half, roughly.
   EXPECT_GT(m.compared_fraction, 0.1);
   EXPECT_LE(m.exact_median, kMedianTarget);
-  // The orthographic mapping misplaces directions by degrees (DESIGN.md
-  // section 1): on textured environments that is far more radiance error.
+  // The orthographic mapping misplaces directions by degrees (docs/conventions.md, why a finite
+  // distance): on textured environments that is far more radiance error.
   EXPECT_GT(m.ortho_median, 2.0 * m.exact_median);
 }
 

@@ -462,8 +462,8 @@ TEST(UnwrapJob, CameraConeAndUserMaskGetAlphaZero) {
   EXPECT_GT(cam["photo_pixels_masked"].get<int>(), 0);
   const Eigen::Vector3d to_camera(cam["direction_in_output"][0], cam["direction_in_output"][1],
                                   cam["direction_in_output"][2]);
-  // The ball is on the optical axis and the camera looks along -Z (DESIGN.md
-  // section 2): the ball sees the camera towards +Z.
+  // The ball is on the optical axis and the camera looks along -Z (docs/conventions.md): the ball
+  // sees the camera towards +Z.
   EXPECT_NEAR((to_camera - Eigen::Vector3d(0, 0, 1)).norm(), 0.0, 1e-9);
   const LatLongProjection proj(256, 128);
   int inside = 0, outside = 0;

@@ -131,7 +131,7 @@ inline constexpr int kMaxTruthTapsPerAxis = 16;
 struct MapValidationOptions {
   // Directions within this angle (degrees) of the truth blind cone are not
   // compared: the ball shows them in its outermost ring where resolution
-  // collapses (DESIGN.md section 3). In [0, 45]. Default 3.
+  // collapses (docs/conventions.md, mirror geometry). In [0, 45]. Default 3.
   double rim_band_deg = 3.0;
   // Index of the map's validity (alpha) channel, or -1 for none (every
   // direction the map holds is valid). RunValidate sets it from the channel

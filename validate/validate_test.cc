@@ -737,7 +737,7 @@ TEST(ValidateFitTest, CalibrationErrorsAreReported) {
 
   // An axis error alone is amplified: near the ball's centre the reflection
   // of a view ray turns by d alpha / d beta = -(2 / eps - 1) times the change
-  // of its angle to the axis (DESIGN.md section 3 at theta = 0), give or take
+  // of its angle to the axis (docs/conventions.md, mirror geometry at theta = 0), give or take
   // the rotation itself (1x), and more towards the rim.
   FitEstimate axis_only;
   axis_only.camera = truth_camera;
