@@ -1,7 +1,7 @@
 # calibrate/: Ceres fits of the ball's outline cone and (later) the camera,
 # model selection, and the calibration file (docs/algorithms.md, fitting).
 mb_add_library(mb_calibrate
-  SRCS calibration.cc camera_fit.cc cone_fit.cc model_selection.cc
+  SRCS calibration.cc camera_fit.cc cone_fit.cc fit_options.cc model_selection.cc
   PUBLIC_DEPS mb_core
   PRIVATE_DEPS Ceres::ceres ${OpenCV_LIBS})
 

@@ -278,14 +278,6 @@ std::string FreeIntrinsics::Name() const {
   return name.empty() ? "fixed" : name;
 }
 
-std::string CameraFitOptions::ValidationError() const {
-  if (!(loss_scale_px > 0)) return "the loss scale must be positive";
-  if (!(outlier_sigmas > 0)) return "the outlier threshold must be positive";
-  if (max_iterations < 1) return "max_iterations must be >= 1";
-  if (!(rim_band_deg >= 0)) return "the rim band must be >= 0 degrees";
-  return "";
-}
-
 std::vector<double> ConeResidualsPx(const Camera& camera, const OutlineCone& cone,
                                     const std::vector<Eigen::Vector2d>& edge_px) {
   std::vector<double> out;
@@ -315,124 +307,120 @@ double MaxDirectionChangeDeg(const Camera& camera_a, const OutlineCone& cone_a,
 
 namespace {
 
-CameraFitResult Run(const Camera& start, const FreeIntrinsics& free,
-                    const std::vector<std::vector<Eigen::Vector2d>>& edges,
-                    const std::vector<OutlineCone>& start_cones, const CameraFitOptions& options,
-                    bool solve) {
-  const std::string error = options.ValidationError();
-  if (!error.empty()) throw InputError(error);
-  MB_CHECK(start_cones.empty() || start_cones.size() == edges.size());
-  MB_CHECK(solve || !start_cones.empty());
-  CameraFitResult result;
-  result.free = free;
-  result.camera = start;
-  const int num_balls = static_cast<int>(edges.size());
-  if (num_balls == 0) {
-    result.message = "no ball to fit";
-    return result;
-  }
-  for (const auto& e : edges) {
-    result.num_points += static_cast<int>(e.size());
-    if (e.size() < 5) {
-      result.message = "too few edge points (" + std::to_string(e.size()) + ") for a fit";
-      return result;
-    }
-  }
+// The edge points under the starting camera: rays (for the start cones),
+// normalised coordinates and pixel-to-normalised maps (the residuals with
+// fixed intrinsics).
+struct StartRays {
+  std::vector<std::vector<Eigen::Vector3d>> rays;
+  std::vector<std::vector<Eigen::Vector2d>> normalized;
+  std::vector<std::vector<std::array<double, 4>>> maps;
+};
 
-  Setup setup;
-  setup.width = start.width();
-  setup.height = start.height();
-  setup.aspect = start.fy() / start.fx();
+bool UndistortEdges(const Camera& start, const std::vector<std::vector<Eigen::Vector2d>>& edges,
+                    StartRays* out, std::string* message) {
   const auto dist = start.distortion();
-  setup.fixed_p1_p2_k3 = {dist[2], dist[3], dist[4]};
-
-  // Rays under the starting camera (for the start cones and, with fixed
-  // intrinsics, the residuals).
-  std::vector<std::vector<Eigen::Vector3d>> rays(num_balls);
-  std::vector<std::vector<Eigen::Vector2d>> normalized(num_balls);
-  std::vector<std::vector<std::array<double, 4>>> maps(num_balls);
-  for (int b = 0; b < num_balls; ++b) {
+  const size_t num_balls = edges.size();
+  out->rays.resize(num_balls);
+  out->normalized.resize(num_balls);
+  out->maps.resize(num_balls);
+  for (size_t b = 0; b < num_balls; ++b) {
     for (const Eigen::Vector2d& px : edges[b]) {
       double x, y;
       if (!UndistortNormalized(dist.data(), (px.x() - start.cx()) / start.fx(),
                                (px.y() - start.cy()) / start.fy(), &x, &y)) {
-        result.message = "an edge point lies beyond the lens model's valid radius";
-        return result;
+        *message = "an edge point lies beyond the lens model's valid radius";
+        return false;
       }
       std::array<double, 4> m;
       internal::NormalizedFromPixelJacobian(dist.data(), x, y, start.fx(), start.fy(), m.data());
-      rays[b].push_back(Eigen::Vector3d(x, y, 1.0).normalized());
-      normalized[b].push_back({x, y});
-      maps[b].push_back(m);
+      out->rays[b].push_back(Eigen::Vector3d(x, y, 1.0).normalized());
+      out->normalized[b].push_back({x, y});
+      out->maps[b].push_back(m);
     }
   }
-  State state;
-  state.focal = start.fx();
-  state.principal[0] = start.cx();
-  state.principal[1] = start.cy();
-  state.k1 = dist[0];
-  state.k2 = dist[1];
-  const bool any_free = free.NumParams() > 0;
-  for (int b = 0; b < num_balls; ++b) {
-    const OutlineCone cone = start_cones.empty() ? MeanRayCone(rays[b]) : start_cones[b];
+  return true;
+}
+
+// The starting parameters: the camera's intrinsics, and each ball's cone
+// (given, or the outline's mean ray) with the pixel of its axis.
+bool StartState(const Camera& start, bool any_free, const StartRays& rays,
+                const std::vector<OutlineCone>& start_cones, State* state, std::string* message) {
+  const auto dist = start.distortion();
+  state->focal = start.fx();
+  state->principal[0] = start.cx();
+  state->principal[1] = start.cy();
+  state->k1 = dist[0];
+  state->k2 = dist[1];
+  for (size_t b = 0; b < rays.rays.size(); ++b) {
+    const OutlineCone cone = start_cones.empty() ? MeanRayCone(rays.rays[b]) : start_cones[b];
     const Eigen::Vector3d axis = cone.axis_in_cam.normalized();
-    state.axes.push_back({axis.x(), axis.y(), axis.z()});
-    state.gammas.push_back(std::asin(std::clamp(cone.eps, 1e-300, MirrorBall::kMaxEps)));
+    state->axes.push_back({axis.x(), axis.y(), axis.z()});
+    state->gammas.push_back(std::asin(std::clamp(cone.eps, 1e-300, MirrorBall::kMaxEps)));
     Eigen::Vector2d axis_px = Eigen::Vector2d::Zero();
     if (any_free && !start.PixelFromRay(axis, &axis_px)) {
-      result.message = "a ball's centre lies beyond the lens model's valid radius";
-      return result;
+      *message = "a ball's centre lies beyond the lens model's valid radius";
+      return false;
     }
-    state.axis_px.push_back({axis_px.x(), axis_px.y()});
+    state->axis_px.push_back({axis_px.x(), axis_px.y()});
   }
+  return true;
+}
 
-  // One loss for all residuals, whose scale adapts to them (camera_fit.h).
-  ceres::LossFunctionWrapper loss(new ceres::CauchyLoss(options.loss_scale_px),
-                                  ceres::TAKE_OWNERSHIP);
-  ceres::Problem::Options problem_options;
-  problem_options.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
-  ceres::Problem problem(problem_options);
-  for (int b = 0; b < num_balls; ++b) {
-    double* axis = any_free ? state.axis_px[b].data() : state.axes[b].data();
-    double* gamma = &state.gammas[b];
+// One residual per edge point (cone_residual.h): with the pixel undistorted
+// inside the functor when any intrinsic is free, else on the precomputed ray.
+void AddResiduals(const Setup& setup, const std::vector<std::vector<Eigen::Vector2d>>& edges,
+                  const StartRays& rays, bool any_free, ceres::LossFunction* loss, State* state,
+                  ceres::Problem* problem) {
+  for (size_t b = 0; b < edges.size(); ++b) {
+    double* axis = any_free ? state->axis_px[b].data() : state->axes[b].data();
+    double* gamma = &state->gammas[b];
     for (size_t i = 0; i < edges[b].size(); ++i) {
       if (any_free) {
-        problem.AddResidualBlock(
-            PixelConeResidual::Create(edges[b][i], setup.aspect, setup.fixed_p1_p2_k3), &loss,
-            &state.focal, state.principal, &state.k1, &state.k2, axis, gamma);
+        problem->AddResidualBlock(
+            PixelConeResidual::Create(edges[b][i], setup.aspect, setup.fixed_p1_p2_k3), loss,
+            &state->focal, state->principal, &state->k1, &state->k2, axis, gamma);
       } else {
-        problem.AddResidualBlock(RayConeResidual::Create(normalized[b][i], maps[b][i]), &loss, axis,
-                                 gamma);
+        problem->AddResidualBlock(RayConeResidual::Create(rays.normalized[b][i], rays.maps[b][i]),
+                                  loss, axis, gamma);
       }
     }
-    if (!any_free) problem.SetManifold(axis, new ceres::SphereManifold<3>());
-    problem.SetParameterLowerBound(gamma, 0, 0.0);
-    problem.SetParameterUpperBound(gamma, 0, std::asin(MirrorBall::kMaxEps));
+    if (!any_free) problem->SetManifold(axis, new ceres::SphereManifold<3>());
+    problem->SetParameterLowerBound(gamma, 0, 0.0);
+    problem->SetParameterUpperBound(gamma, 0, std::asin(MirrorBall::kMaxEps));
   }
-  if (any_free) {
-    if (!free.focal) problem.SetParameterBlockConstant(&state.focal);
-    if (!free.principal) problem.SetParameterBlockConstant(state.principal);
-    if (!free.k1) problem.SetParameterBlockConstant(&state.k1);
-    if (!free.k2) problem.SetParameterBlockConstant(&state.k2);
-    // Generous bounds that keep the solver in the physical range.
-    if (free.focal) {
-      problem.SetParameterLowerBound(&state.focal, 0, start.fx() / 20.0);
-      problem.SetParameterUpperBound(&state.focal, 0, start.fx() * 20.0);
-    }
-    if (free.principal) {
-      problem.SetParameterLowerBound(state.principal, 0, -1.0 * start.width());
-      problem.SetParameterUpperBound(state.principal, 0, 2.0 * start.width());
-      problem.SetParameterLowerBound(state.principal, 1, -1.0 * start.height());
-      problem.SetParameterUpperBound(state.principal, 1, 2.0 * start.height());
-    }
-    for (double* k : {&state.k1, &state.k2}) {
-      if ((k == &state.k1 && free.k1) || (k == &state.k2 && free.k2)) {
-        problem.SetParameterLowerBound(k, 0, -2.0);
-        problem.SetParameterUpperBound(k, 0, 2.0);
-      }
-    }
-  }
+}
 
+// The intrinsics that are not free held constant; generous bounds that keep
+// the solver in the physical range on those that are.
+void ConstrainIntrinsics(const Camera& start, const FreeIntrinsics& free, State* state,
+                         ceres::Problem* problem) {
+  if (!free.focal) problem->SetParameterBlockConstant(&state->focal);
+  if (!free.principal) problem->SetParameterBlockConstant(state->principal);
+  if (!free.k1) problem->SetParameterBlockConstant(&state->k1);
+  if (!free.k2) problem->SetParameterBlockConstant(&state->k2);
+  if (free.focal) {
+    problem->SetParameterLowerBound(&state->focal, 0, start.fx() / 20.0);
+    problem->SetParameterUpperBound(&state->focal, 0, start.fx() * 20.0);
+  }
+  if (free.principal) {
+    problem->SetParameterLowerBound(state->principal, 0, -1.0 * start.width());
+    problem->SetParameterUpperBound(state->principal, 0, 2.0 * start.width());
+    problem->SetParameterLowerBound(state->principal, 1, -1.0 * start.height());
+    problem->SetParameterUpperBound(state->principal, 1, 2.0 * start.height());
+  }
+  for (double* k : {&state->k1, &state->k2}) {
+    if ((k == &state->k1 && free.k1) || (k == &state->k2 && free.k2)) {
+      problem->SetParameterLowerBound(k, 0, -2.0);
+      problem->SetParameterUpperBound(k, 0, 2.0);
+    }
+  }
+}
+
+// Solves with the loss scale of the option, or kLossSigmas robust standard
+// deviations of the residuals if larger, re-estimated after each solve until
+// it settles. False when Ceres found no usable solution.
+bool SolveWithAdaptiveLoss(const CameraFitOptions& options, ceres::Problem* problem,
+                           ceres::LossFunctionWrapper* loss, CameraFitResult* result) {
   ceres::Solver::Options solver;
   solver.linear_solver_type = ceres::DENSE_QR;
   solver.max_num_iterations = options.max_iterations;
@@ -443,82 +431,87 @@ CameraFitResult Run(const Camera& start, const FreeIntrinsics& free,
   solver.gradient_tolerance = 1e-12;
   solver.parameter_tolerance = 1e-10;
   solver.num_threads = 1;
-  if (solve) {
-    // The loss scale: the option, or kLossSigmas robust standard deviations
-    // of the residuals if larger, re-estimated after each solve until it
-    // settles.
-    auto adapted_scale = [&]() {
-      ceres::Problem::EvaluateOptions eval;
-      eval.apply_loss_function = false;
-      std::vector<double> r;
-      if (!problem.Evaluate(eval, nullptr, &r, nullptr, nullptr)) return options.loss_scale_px;
-      for (double& v : r) v = std::abs(v);
-      return std::max(options.loss_scale_px, kLossSigmas * 1.4826 * Median(r));
-    };
-    double scale = adapted_scale();
-    int iterations = 0;
-    ceres::Solver::Summary summary;
-    for (int round = 0; round < kMaxLossRounds; ++round) {
-      loss.Reset(new ceres::CauchyLoss(scale), ceres::TAKE_OWNERSHIP);
-      ceres::Solve(solver, &problem, &summary);
-      iterations += static_cast<int>(summary.iterations.size());
-      if (!summary.IsSolutionUsable()) break;
-      const double next = adapted_scale();
-      if (next > scale / 1.5) break;
-      scale = next;
-    }
-    result.message = summary.BriefReport() + " (" + std::to_string(iterations) +
-                     " iterations in all, loss scale " + std::to_string(scale) + " px)";
-    // A usable solution that has not converged (a flat direction the data
-    // do not determine) is still evaluated: its covariance says which one.
-    result.converged = summary.IsSolutionUsable() && summary.termination_type == ceres::CONVERGENCE;
-    if (!summary.IsSolutionUsable()) return result;
-  } else {
-    result.converged = true;
-    result.message = "evaluated at the given parameters";
+  auto adapted_scale = [&]() {
+    ceres::Problem::EvaluateOptions eval;
+    eval.apply_loss_function = false;
+    std::vector<double> r;
+    if (!problem->Evaluate(eval, nullptr, &r, nullptr, nullptr)) return options.loss_scale_px;
+    for (double& v : r) v = std::abs(v);
+    return std::max(options.loss_scale_px, kLossSigmas * 1.4826 * Median(r));
+  };
+  double scale = adapted_scale();
+  int iterations = 0;
+  ceres::Solver::Summary summary;
+  for (int round = 0; round < kMaxLossRounds; ++round) {
+    loss->Reset(new ceres::CauchyLoss(scale), ceres::TAKE_OWNERSHIP);
+    ceres::Solve(solver, problem, &summary);
+    iterations += static_cast<int>(summary.iterations.size());
+    if (!summary.IsSolutionUsable()) break;
+    const double next = adapted_scale();
+    if (next > scale / 1.5) break;
+    scale = next;
   }
-  const std::string cam_error = CameraError(setup, state);
-  if (!cam_error.empty()) {
-    result.converged = false;
-    result.message = "the fitted camera is not valid: " + cam_error;
-    return result;
-  }
-  result.camera = CameraOf(setup, state);
-  result.num_params = free.NumParams() + 3 * num_balls;
-  const double intr0[kNumFitIntrinsics] = {state.focal, state.principal[0], state.principal[1],
-                                           state.k1, state.k2};
-  if (any_free) {
-    for (int b = 0; b < num_balls; ++b) {
-      Eigen::Vector3d axis;
-      if (!AxisFromPixel(setup, intr0, state.axis_px[b].data(), &axis)) {
-        result.converged = false;
-        result.message = "the fitted lens model folds over at a ball's centre";
-        return result;
-      }
-      state.axes[b] = {axis.x(), axis.y(), axis.z()};
-    }
-  }
+  result->message = summary.BriefReport() + " (" + std::to_string(iterations) +
+                    " iterations in all, loss scale " + std::to_string(scale) + " px)";
+  // A usable solution that has not converged (a flat direction the data
+  // do not determine) is still evaluated: its covariance says which one.
+  result->converged = summary.IsSolutionUsable() && summary.termination_type == ceres::CONVERGENCE;
+  return summary.IsSolutionUsable();
+}
 
-  // Residuals with the weights of the solution, inliers per ball.
-  for (int b = 0; b < num_balls; ++b) {
+// The fitted camera, and with free intrinsics each ball's unit axis from
+// its pixel. False (result says why) when the camera is not valid or the
+// lens model folds over at a ball's centre.
+bool FinishCamera(const Setup& setup, const FreeIntrinsics& free, bool any_free, State* state,
+                  CameraFitResult* result) {
+  const std::string cam_error = CameraError(setup, *state);
+  if (!cam_error.empty()) {
+    result->converged = false;
+    result->message = "the fitted camera is not valid: " + cam_error;
+    return false;
+  }
+  result->camera = CameraOf(setup, *state);
+  result->num_params = free.NumParams() + 3 * static_cast<int>(state->gammas.size());
+  const double intr0[kNumFitIntrinsics] = {state->focal, state->principal[0], state->principal[1],
+                                           state->k1, state->k2};
+  if (!any_free) return true;
+  for (size_t b = 0; b < state->axes.size(); ++b) {
+    Eigen::Vector3d axis;
+    if (!AxisFromPixel(setup, intr0, state->axis_px[b].data(), &axis)) {
+      result->converged = false;
+      result->message = "the fitted lens model folds over at a ball's centre";
+      return false;
+    }
+    state->axes[b] = {axis.x(), axis.y(), axis.z()};
+  }
+  return true;
+}
+
+// Each ball's cone, residuals (with the weights of the solution), robust
+// scale and inliers. False (result says why) for a cone of zero size or an
+// edge point the fitted lens model cannot unproject.
+bool FitBalls(const std::vector<std::vector<Eigen::Vector2d>>& edges,
+              const CameraFitOptions& options, State* state, CameraFitResult* result) {
+  for (size_t b = 0; b < edges.size(); ++b) {
     BallFit ball;
-    Eigen::Map<Eigen::Vector3d> axis(state.axes[b].data());
+    Eigen::Map<Eigen::Vector3d> axis(state->axes[b].data());
     axis.normalize();
     ball.cone.axis_in_cam = axis;
-    ball.cone.eps = std::sin(state.gammas[b]);
+    ball.cone.eps = std::sin(state->gammas[b]);
     if (!(ball.cone.eps > 0.0)) {
-      result.converged = false;
-      result.message = "the fitted outline has zero size";
-      return result;
+      result->converged = false;
+      result->message = "the fitted outline has zero size";
+      return false;
     }
     ball.num_points = static_cast<int>(edges[b].size());
     for (const Eigen::Vector2d& px : edges[b]) {
       double r;
       Eigen::Vector3d ray;
-      if (!result.camera.RayFromPixel(px, &ray) || !ResidualPx(result.camera, ball.cone, px, &r)) {
-        result.converged = false;
-        result.message = "the fitted lens model folds over at an edge point";
-        return result;
+      if (!result->camera.RayFromPixel(px, &ray) ||
+          !ResidualPx(result->camera, ball.cone, px, &r)) {
+        result->converged = false;
+        result->message = "the fitted lens model folds over at an edge point";
+        return false;
       }
       ball.residuals_px.push_back(r);
     }
@@ -536,139 +529,167 @@ CameraFitResult Run(const Camera& start, const FreeIntrinsics& free,
       }
     }
     ball.rms_px = ball.num_inliers ? std::sqrt(sum_sq / ball.num_inliers) : 0.0;
-    result.num_inliers += ball.num_inliers;
-    result.balls.push_back(ball);
+    result->num_inliers += ball.num_inliers;
+    result->balls.push_back(ball);
   }
+  return true;
+}
 
-  // Covariance of the free parameters and sensitivities of the kept ones,
-  // from the Jacobian of all parameters at the solution (inlier rows).
+// The linearised covariance at the solution, over the inlier rows of the
+// Jacobian of the free parameters (free intrinsics, then 3 per ball).
+struct Covariance {
+  std::vector<int> inlier_rows;  // rows of the full Jacobian
+  std::vector<int> cols;         // the free columns
+  std::vector<int> col_of_intrinsic{std::vector<int>(kNumFitIntrinsics, -1)};  // or -1
+  Eigen::MatrixXd jf;                                                          // n x p, inlier rows
+  Eigen::VectorXd res;                                                         // all rows
+  Eigen::MatrixXd normal_inv;                                                  // (J^T J)^-1
+  Eigen::MatrixXd cov;  // variance * normal_inv
+  int n = 0, p = 0;
+};
+
+// The covariance (Jacobi column scaling and a tiny ridge, so that a
+// parameter the data do not determine gets a huge standard deviation), and
+// the intrinsics' sigmas and correlations in *result. False when it cannot
+// be formed.
+bool ComputeCovariance(const Setup& setup, const State& state,
+                       const std::vector<std::vector<Eigen::Vector2d>>& edges,
+                       const StartRays& rays, const FreeIntrinsics& free, bool any_free,
+                       CameraFitResult* result, Covariance* c) {
   Eigen::MatrixXd jac;
-  Eigen::VectorXd res;
-  if (!EvaluateJacobian(setup, state, edges, any_free ? nullptr : &normalized,
-                        any_free ? nullptr : &maps, &jac, &res)) {
-    return result;
+  if (!EvaluateJacobian(setup, state, edges, any_free ? nullptr : &rays.normalized,
+                        any_free ? nullptr : &rays.maps, &jac, &c->res)) {
+    return false;
   }
-  std::vector<int> inlier_rows;
-  {
-    int row = 0;
-    for (const BallFit& ball : result.balls) {
-      for (bool in : ball.inlier) {
-        if (in) inlier_rows.push_back(row);
-        ++row;
-      }
+  int row = 0;
+  for (const BallFit& ball : result->balls) {
+    for (bool in : ball.inlier) {
+      if (in) c->inlier_rows.push_back(row);
+      ++row;
     }
   }
   const bool intrinsic_free[kNumFitIntrinsics] = {free.focal, free.principal, free.principal,
                                                   free.k1, free.k2};
-  std::vector<int> cols;  // the free columns of jac
   for (int k = 0; k < kNumFitIntrinsics; ++k) {
-    if (intrinsic_free[k]) cols.push_back(k);
+    if (intrinsic_free[k]) c->cols.push_back(k);
   }
-  for (int c = kNumFitIntrinsics; c < jac.cols(); ++c) cols.push_back(c);
-  const int p = static_cast<int>(cols.size());
-  const int n = static_cast<int>(inlier_rows.size());
-  if (n <= p) return result;
-  Eigen::MatrixXd jf(n, p);
+  for (int col = kNumFitIntrinsics; col < jac.cols(); ++col) c->cols.push_back(col);
+  const int p = c->p = static_cast<int>(c->cols.size());
+  const int n = c->n = static_cast<int>(c->inlier_rows.size());
+  if (n <= p) return false;
+  c->jf.resize(n, p);
   double sum_sq = 0.0;
   for (int i = 0; i < n; ++i) {
-    for (int c = 0; c < p; ++c) jf(i, c) = jac(inlier_rows[i], cols[c]);
-    sum_sq += res(inlier_rows[i]) * res(inlier_rows[i]);
+    for (int col = 0; col < p; ++col) c->jf(i, col) = jac(c->inlier_rows[i], c->cols[col]);
+    sum_sq += c->res(c->inlier_rows[i]) * c->res(c->inlier_rows[i]);
   }
   const double variance = sum_sq / (n - p);
-  result.residual_sigma_px = std::sqrt(variance);
-  const Eigen::MatrixXd normal = jf.transpose() * jf;
+  result->residual_sigma_px = std::sqrt(variance);
+  const Eigen::MatrixXd normal = c->jf.transpose() * c->jf;
   Eigen::VectorXd scale(p);
-  for (int c = 0; c < p; ++c) scale(c) = normal(c, c) > 0 ? 1.0 / std::sqrt(normal(c, c)) : 1.0;
+  for (int col = 0; col < p; ++col) {
+    scale(col) = normal(col, col) > 0 ? 1.0 / std::sqrt(normal(col, col)) : 1.0;
+  }
   Eigen::MatrixXd scaled = scale.asDiagonal() * normal * scale.asDiagonal();
   scaled.diagonal().array() += kRidge;
   const Eigen::LDLT<Eigen::MatrixXd> ldlt(scaled);
-  if (ldlt.info() != Eigen::Success) return result;
-  // (J^T J)^-1 and the covariance.
-  const Eigen::MatrixXd normal_inv =
+  if (ldlt.info() != Eigen::Success) return false;
+  c->normal_inv =
       scale.asDiagonal() * ldlt.solve(Eigen::MatrixXd::Identity(p, p)) * scale.asDiagonal();
-  Eigen::MatrixXd cov = variance * normal_inv;
-  if (!cov.allFinite()) return result;
-  result.covariance_ok = true;
+  c->cov = variance * c->normal_inv;
+  if (!c->cov.allFinite()) return false;
+  result->covariance_ok = true;
 
-  std::vector<int> col_of_intrinsic(kNumFitIntrinsics, -1);
-  for (int c = 0; c < p; ++c) {
-    if (cols[c] < kNumFitIntrinsics) col_of_intrinsic[cols[c]] = c;
+  for (int col = 0; col < p; ++col) {
+    if (c->cols[col] < kNumFitIntrinsics) c->col_of_intrinsic[c->cols[col]] = col;
   }
+  const Eigen::MatrixXd& cov = c->cov;
   for (int k = 0; k < kNumFitIntrinsics; ++k) {
-    const int c = col_of_intrinsic[k];
-    if (c < 0) continue;
-    result.sigma[k] = std::sqrt(std::max(cov(c, c), 0.0));
+    const int ck = c->col_of_intrinsic[k];
+    if (ck < 0) continue;
+    result->sigma[k] = std::sqrt(std::max(cov(ck, ck), 0.0));
     double worst = 0.0;
     for (int c2 = 0; c2 < p; ++c2) {
-      if (c2 == c) continue;
-      const double rho = cov(c, c2) / std::sqrt(cov(c, c) * cov(c2, c2));
+      if (c2 == ck) continue;
+      const double rho = cov(ck, c2) / std::sqrt(cov(ck, ck) * cov(c2, c2));
       worst = std::max(worst, std::abs(rho));
-      if (cols[c2] < kNumFitIntrinsics) result.correlation(k, cols[c2]) = rho;
+      if (c->cols[c2] < kNumFitIntrinsics) result->correlation(k, c->cols[c2]) = rho;
     }
-    result.max_abs_correlation[k] = worst;
+    result->max_abs_correlation[k] = worst;
   }
-  // The balls' uncertainties (what the rim band and the predicted direction
-  // error come from). Edge errors are not independent from point to point:
-  // what the rim reflects (a bright band, a window, a dark doorway) biases
-  // the edge over whole arcs, which the residuals' variance over independent
-  // points understates by up to the square root of the points per arc. The
-  // cluster-robust (sandwich) covariance over arcs of each outline sees that;
-  // each parameter's sigma is the larger of the two, with the independent
-  // model's correlations (a covariance still: D R D). Only at a solution (the
-  // sandwich assumes the scores sum to zero), and not for the intrinsics'
-  // sigmas above, which say whether the data determine them.
-  if (solve) {
-    std::vector<int> cluster(n);
-    int row = 0, k = 0;
-    for (int b = 0; b < num_balls; ++b) {
-      const BallFit& ball = result.balls[b];
-      Eigen::Vector2d centre = Eigen::Vector2d::Zero();
-      for (const Eigen::Vector2d& px : edges[b])
-        centre += px / static_cast<double>(edges[b].size());
-      for (size_t i = 0; i < edges[b].size(); ++i, ++row) {
-        if (!ball.inlier[i]) continue;
-        const Eigen::Vector2d d = edges[b][i] - centre;
-        const double turn = (std::atan2(d.y(), d.x()) + M_PI) / (2.0 * M_PI);
-        const int arc = std::min(kUncertaintyArcs - 1, static_cast<int>(turn * kUncertaintyArcs));
-        cluster[k++] = b * kUncertaintyArcs + arc;
-      }
-    }
-    std::vector<Eigen::VectorXd> score(static_cast<size_t>(num_balls) * kUncertaintyArcs,
-                                       Eigen::VectorXd::Zero(p));
-    std::vector<bool> used(score.size(), false);
-    for (int i = 0; i < n; ++i) {
-      score[cluster[i]] += jf.row(i).transpose() * res(inlier_rows[i]);
-      used[cluster[i]] = true;
-    }
-    const int groups = static_cast<int>(std::count(used.begin(), used.end(), true));
-    if (groups > p) {
-      Eigen::MatrixXd meat = Eigen::MatrixXd::Zero(p, p);
-      for (size_t g = 0; g < score.size(); ++g) {
-        if (used[g]) meat += score[g] * score[g].transpose();
-      }
-      // The usual small-sample factor G / (G - 1) * (n - 1) / (n - p).
-      const double factor = groups / (groups - 1.0) * (n - 1.0) / (n - p);
-      const Eigen::MatrixXd robust = factor * normal_inv * meat * normal_inv;
-      if (robust.allFinite()) {
-        Eigen::VectorXd sd(p);
-        for (int c = 0; c < p; ++c) {
-          const double independent = std::max(cov(c, c), 0.0);
-          const double clustered = std::max(robust(c, c), 0.0);
-          sd(c) =
-              independent > 0.0 ? std::sqrt(std::max(independent, clustered) / independent) : 1.0;
-          result.arc_correlation_inflation = std::max(result.arc_correlation_inflation, sd(c));
-        }
-        cov = sd.asDiagonal() * cov * sd.asDiagonal();
-      }
+  return true;
+}
+
+// Edge errors are not independent from point to point: what the rim
+// reflects (a bright band, a window, a dark doorway) biases the edge over
+// whole arcs, which the residuals' variance over independent points
+// understates by up to the square root of the points per arc. The
+// cluster-robust (sandwich) covariance over arcs of each outline sees that;
+// each parameter's sigma becomes the larger of the two, with the independent
+// model's correlations (a covariance still: D R D). Only at a solution (the
+// sandwich assumes the scores sum to zero), and not for the intrinsics'
+// sigmas, which say whether the data determine them.
+void InflateForCorrelatedArcs(const std::vector<std::vector<Eigen::Vector2d>>& edges,
+                              CameraFitResult* result, Covariance* c) {
+  const int n = c->n, p = c->p;
+  const int num_balls = static_cast<int>(edges.size());
+  std::vector<int> cluster(n);
+  int row = 0, k = 0;
+  for (int b = 0; b < num_balls; ++b) {
+    const BallFit& ball = result->balls[b];
+    Eigen::Vector2d centre = Eigen::Vector2d::Zero();
+    for (const Eigen::Vector2d& px : edges[b]) centre += px / static_cast<double>(edges[b].size());
+    for (size_t i = 0; i < edges[b].size(); ++i, ++row) {
+      if (!ball.inlier[i]) continue;
+      const Eigen::Vector2d d = edges[b][i] - centre;
+      const double turn = (std::atan2(d.y(), d.x()) + M_PI) / (2.0 * M_PI);
+      const int arc = std::min(kUncertaintyArcs - 1, static_cast<int>(turn * kUncertaintyArcs));
+      cluster[k++] = b * kUncertaintyArcs + arc;
     }
   }
-  // Per ball: cone sigmas and predicted direction error, by propagating the
-  // covariance of the free intrinsics and the ball's 3 parameters through
-  // central differences of the axis and of the directions that pixels of
-  // its disc show.
+  std::vector<Eigen::VectorXd> score(static_cast<size_t>(num_balls) * kUncertaintyArcs,
+                                     Eigen::VectorXd::Zero(p));
+  std::vector<bool> used(score.size(), false);
+  for (int i = 0; i < n; ++i) {
+    score[cluster[i]] += c->jf.row(i).transpose() * c->res(c->inlier_rows[i]);
+    used[cluster[i]] = true;
+  }
+  const int groups = static_cast<int>(std::count(used.begin(), used.end(), true));
+  if (groups <= p) return;
+  Eigen::MatrixXd meat = Eigen::MatrixXd::Zero(p, p);
+  for (size_t g = 0; g < score.size(); ++g) {
+    if (used[g]) meat += score[g] * score[g].transpose();
+  }
+  // The usual small-sample factor G / (G - 1) * (n - 1) / (n - p).
+  const double factor = groups / (groups - 1.0) * (n - 1.0) / (n - p);
+  const Eigen::MatrixXd robust = factor * c->normal_inv * meat * c->normal_inv;
+  if (!robust.allFinite()) return;
+  Eigen::VectorXd sd(p);
+  for (int col = 0; col < p; ++col) {
+    const double independent = std::max(c->cov(col, col), 0.0);
+    const double clustered = std::max(robust(col, col), 0.0);
+    sd(col) = independent > 0.0 ? std::sqrt(std::max(independent, clustered) / independent) : 1.0;
+    result->arc_correlation_inflation = std::max(result->arc_correlation_inflation, sd(col));
+  }
+  c->cov = sd.asDiagonal() * c->cov * sd.asDiagonal();
+}
+
+// Per ball: the cone's sigmas and the predicted direction error, by
+// propagating the covariance of the free intrinsics and the ball's 3
+// parameters through central differences of the axis and of the directions
+// that pixels of its disc show.
+void PropagateToBalls(const Setup& setup, const State& state, bool any_free,
+                      const CameraFitOptions& options, const Covariance& c,
+                      CameraFitResult* result) {
+  const int p = c.p;
+  const int num_balls = static_cast<int>(result->balls.size());
+  const Eigen::MatrixXd& cov = c.cov;
+  const std::vector<int>& col_of_intrinsic = c.col_of_intrinsic;
+  const double intr0[kNumFitIntrinsics] = {state.focal, state.principal[0], state.principal[1],
+                                           state.k1, state.k2};
   const ceres::SphereManifold<3> sphere;
   for (int b = 0; b < num_balls; ++b) {
-    BallFit& ball = result.balls[b];
+    BallFit& ball = result->balls[b];
     const int base = p - 3 * (num_balls - b);  // this ball's columns in cov
     const double gamma = state.gammas[b];
     ball.eps_sigma_rel =
@@ -732,7 +753,7 @@ CameraFitResult Run(const Camera& start, const FreeIntrinsics& free,
     }
     double worst_sigma = 0.0;
     for (const Eigen::Vector2d& px :
-         DiscSamplePixels(result.camera, ball.ball(), options.rim_band_deg)) {
+         DiscSamplePixels(result->camera, ball.ball(), options.rim_band_deg)) {
       Eigen::MatrixXd gd(3, nsel);
       bool ok = true;
       for (int i = 0; i < nsel && ok; ++i) {
@@ -753,6 +774,67 @@ CameraFitResult Run(const Camera& start, const FreeIntrinsics& free,
     }
     ball.predicted_direction_error_deg = worst_sigma * kRadToDeg;
   }
+}
+
+CameraFitResult Run(const Camera& start, const FreeIntrinsics& free,
+                    const std::vector<std::vector<Eigen::Vector2d>>& edges,
+                    const std::vector<OutlineCone>& start_cones, const CameraFitOptions& options,
+                    bool solve) {
+  const std::string error = options.ValidationError();
+  if (!error.empty()) throw InputError(error);
+  MB_CHECK(start_cones.empty() || start_cones.size() == edges.size());
+  MB_CHECK(solve || !start_cones.empty());
+  CameraFitResult result;
+  result.free = free;
+  result.camera = start;
+  if (edges.empty()) {
+    result.message = "no ball to fit";
+    return result;
+  }
+  for (const auto& e : edges) {
+    result.num_points += static_cast<int>(e.size());
+    if (e.size() < 5) {
+      result.message = "too few edge points (" + std::to_string(e.size()) + ") for a fit";
+      return result;
+    }
+  }
+  Setup setup;
+  setup.width = start.width();
+  setup.height = start.height();
+  setup.aspect = start.fy() / start.fx();
+  const auto dist = start.distortion();
+  setup.fixed_p1_p2_k3 = {dist[2], dist[3], dist[4]};
+  const bool any_free = free.NumParams() > 0;
+  StartRays rays;
+  State state;
+  if (!UndistortEdges(start, edges, &rays, &result.message) ||
+      !StartState(start, any_free, rays, start_cones, &state, &result.message)) {
+    return result;
+  }
+
+  // One loss for all residuals, whose scale adapts to them (camera_fit.h).
+  ceres::LossFunctionWrapper loss(new ceres::CauchyLoss(options.loss_scale_px),
+                                  ceres::TAKE_OWNERSHIP);
+  ceres::Problem::Options problem_options;
+  problem_options.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
+  ceres::Problem problem(problem_options);
+  AddResiduals(setup, edges, rays, any_free, &loss, &state, &problem);
+  if (any_free) ConstrainIntrinsics(start, free, &state, &problem);
+  if (solve) {
+    if (!SolveWithAdaptiveLoss(options, &problem, &loss, &result)) return result;
+  } else {
+    result.converged = true;
+    result.message = "evaluated at the given parameters";
+  }
+  if (!FinishCamera(setup, free, any_free, &state, &result)) return result;
+  if (!FitBalls(edges, options, &state, &result)) return result;
+
+  // Covariance of the free parameters and sensitivities of the kept ones,
+  // from the Jacobian of all parameters at the solution (inlier rows).
+  Covariance c;
+  if (!ComputeCovariance(setup, state, edges, rays, free, any_free, &result, &c)) return result;
+  if (solve) InflateForCorrelatedArcs(edges, &result, &c);
+  PropagateToBalls(setup, state, any_free, options, c, &result);
   return result;
 }
 

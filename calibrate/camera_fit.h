@@ -60,6 +60,7 @@
 
 #include <Eigen/Core>
 
+#include "calibrate/fit_options.h"
 #include "core/camera.h"
 #include "core/mirror_ball.h"
 
@@ -84,20 +85,8 @@ struct FreeIntrinsics {
 enum IntrinsicIndex : int { kFocal = 0, kCx = 1, kCy = 2, kK1 = 3, kK2 = 4 };
 inline constexpr int kNumFitIntrinsics = 5;
 
-struct CameraFitOptions {
-  // Scale of the Cauchy loss, px. Default 1; > 0.
-  double loss_scale_px = 1.0;
-  // Inlier threshold in robust standard deviations (and at least 1 px).
-  // Default 3; > 0.
-  double outlier_sigmas = 3.0;
-  // Ceres iterations. Default 100; >= 1.
-  int max_iterations = 100;
-  // Rim band (deg) left out when predicting the map's direction error.
-  // Default 2; >= 0.
-  double rim_band_deg = 2.0;
-  // Empty if usable, otherwise what is wrong.
-  std::string ValidationError() const;
-};
+// The fit options (calibrate/fit_options.h), shared with FitOutlineCone.
+using CameraFitOptions = OutlineFitOptions;
 
 // A ball's cone: axis (unit, camera frame) and eps = sin(half-angle).
 struct OutlineCone {

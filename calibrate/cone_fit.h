@@ -29,25 +29,15 @@
 
 #include <Eigen/Core>
 
+#include "calibrate/camera_fit.h"
+#include "calibrate/fit_options.h"
 #include "core/camera.h"
 #include "core/mirror_ball.h"
 
 namespace mb {
 
-struct ConeFitOptions {
-  // Scale of the Cauchy loss, in pixels. Default 1; > 0.
-  double loss_scale_px = 1.0;
-  // Points whose final residual exceeds this many robust standard deviations
-  // (and at least 1 px) are reported as outliers. Default 3; > 0.
-  double outlier_sigmas = 3.0;
-  // Ceres iterations. Default 100; >= 1.
-  int max_iterations = 100;
-  // Rim band (degrees) excluded when predicting the map's direction error.
-  // Default 2; >= 0.
-  double rim_band_deg = 2.0;
-  // Empty if usable, otherwise what is wrong.
-  std::string ValidationError() const;
-};
+// The fit options (calibrate/fit_options.h), shared with FitCameraAndBalls.
+using ConeFitOptions = OutlineFitOptions;
 
 struct ConeFitResult {
   bool converged = false;
@@ -71,5 +61,9 @@ struct ConeFitResult {
 // converged = false with a message. Throws InputError for bad options.
 ConeFitResult FitOutlineCone(const Camera& camera, const std::vector<Eigen::Vector2d>& edge_px,
                              const ConeFitOptions& options = {});
+
+// Ball `index` of a camera fit as a cone fit (converged and message of the
+// whole fit; only those when there is no such ball).
+ConeFitResult ConeFitOf(const CameraFitResult& fit, size_t index);
 
 }  // namespace mb

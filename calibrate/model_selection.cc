@@ -504,237 +504,209 @@ std::string ModelSelectionOptions::ValidationError() const {
   return "";
 }
 
-ModelSelectionResult SelectCameraModel(const IntrinsicsPrior& prior,
-                                       const std::vector<std::vector<Eigen::Vector2d>>& edges,
-                                       const ModelSelectionOptions& options) {
-  const std::string error = options.ValidationError();
-  if (!error.empty()) throw InputError(error);
-  ModelSelectionResult out;
-  out.forced = options.choice != ModelChoice::kAuto;
-
-  const CameraFitResult base = FitCameraAndBalls(prior.camera, {}, edges, {}, options.fit);
-  if (!base.converged) {
-    out.message = base.message;
-    return out;
-  }
-  const std::vector<double> base_off_axis = OffAxisDeg(base);
-  const double max_off_axis = *std::max_element(base_off_axis.begin(), base_off_axis.end());
-
-  // The choice is made on at most max_selection_points per ball (every k-th
-  // point, so the arcs stay evenly covered); the chosen model is refitted
-  // with all points.
+// Every k-th point of each outline, so that the arcs stay evenly covered,
+// with at most max_points per ball; *subsampled when any was dropped.
+std::vector<std::vector<Eigen::Vector2d>> Subsample(
+    const std::vector<std::vector<Eigen::Vector2d>>& edges, int max_points, bool* subsampled) {
   std::vector<std::vector<Eigen::Vector2d>> sub(edges.size());
-  bool subsampled = false;
+  *subsampled = false;
   for (size_t b = 0; b < edges.size(); ++b) {
-    const size_t step = std::max<size_t>(1, (edges[b].size() + options.max_selection_points - 1) /
-                                                static_cast<size_t>(options.max_selection_points));
+    const size_t step =
+        std::max<size_t>(1, (edges[b].size() + max_points - 1) / static_cast<size_t>(max_points));
     for (size_t i = 0; i < edges[b].size(); i += step) sub[b].push_back(edges[b][i]);
-    subsampled = subsampled || step > 1;
+    *subsampled = *subsampled || step > 1;
   }
-  const CameraFitResult sub_base =
-      subsampled ? FitCameraAndBalls(prior.camera, {}, sub, ConesOf(base), options.fit) : base;
-  CameraFitResult current = sub_base;
+  return sub;
+}
 
-  if (out.forced) {
-    FreeIntrinsics free;
-    free.focal = options.choice != ModelChoice::kFixed;
-    free.principal =
-        options.choice == ModelChoice::kFocalPrincipal || options.choice == ModelChoice::kFull;
-    free.k1 = options.choice == ModelChoice::kFull;
-    if (free.NumParams() > 0) {
-      current = FitCameraAndBalls(prior.camera, free, sub, ConesOf(sub_base), options.fit);
-      if (current.balls.empty()) {
-        out.message =
-            "the forced model '" + free.Name() + "' could not be fitted: " + current.message;
-        return out;
-      }
-    }
-  } else {
-    // The arcs are split by the current model's cones; its fold fits are
-    // kept until another model is accepted.
-    std::optional<FoldFits> current_folds;
-    std::vector<Group> ladder = {kGroupFocal, kGroupPrincipal, kGroupK1};
-    if (options.consider_k2) ladder.push_back(kGroupK2);
-    for (Group g : ladder) {
-      ModelCandidate cand;
-      cand.adds = kGroupNames[g];
-      const FreeIntrinsics free = With(current.free, g);
-      cand.name = free.Name();
-      auto reject = [&](const std::string& verdict) {
-        cand.verdict = verdict;
-        out.candidates.push_back(cand);
-      };
-      const bool given = (g == kGroupFocal && prior.focal_given) ||
-                         (g == kGroupPrincipal && prior.principal_given) ||
-                         ((g == kGroupK1 || g == kGroupK2) && prior.distortion_given);
-      if (given) {
-        reject("given: kept");
-        continue;
-      }
-      if (g == kGroupK2 && !current.free.k1) {
-        reject("k2 is only tried after k1");
-        continue;
-      }
-      if ((g == kGroupK1 || g == kGroupK2) && edges.size() < 2) {
-        reject(kOneOutlineVerdict);
-        continue;
-      }
-      // Pre-check, linearised at the current solution: skip the fit of a
-      // parameter that is hopelessly undetermined (the solver would wander
-      // along a flat valley). The current model may have absorbed the new
-      // parameter (a focal-only fit takes up k1 = -0.1 as an 80 % longer
-      // focal length, measured), so a parameter that fails there is
-      // assessed again at the fixed model's solution, and fitted from
-      // whichever start passed.
-      const CameraFitResult* start = &current;
-      CameraFitResult assessed = PreCheck(current, free, sub, options.fit);
-      std::string why;
-      if (!Identifiable(assessed, g, prior, options, kPreCheckSlack, false, &why) &&
-          current.free.NumParams() > 0) {
-        const CameraFitResult at_base = PreCheck(sub_base, free, sub, options.fit);
-        std::string why_base;
-        if (Identifiable(at_base, g, prior, options, kPreCheckSlack, false, &why_base)) {
-          assessed = at_base;
-          start = &sub_base;
-        }
-      }
-      cand.sigma = assessed.sigma;
-      if (!Identifiable(assessed, g, prior, options, kPreCheckSlack, false, &why)) {
-        reject("not determined: " + why);
-        continue;
-      }
-      const CameraFitResult fit =
-          FitCameraAndBalls(start->camera, free, sub, ConesOf(*start), options.fit);
-      cand.sigma = fit.sigma;
-      if (fit.balls.empty()) {
-        reject("the fit failed: " + fit.message);
-        continue;
-      }
-      if (!Identifiable(fit, g, prior, options, 1.0, true, &why)) {
-        reject("not determined: " + why);
-        continue;
-      }
-      if (!fit.converged) {
-        reject("the fit did not converge: " + fit.message);
-        continue;
-      }
-      const Scales scales = ScalesOf(fit);
-      cand.delta_bic = Bic(fit, scales) - Bic(current, scales);
-      if (!(cand.delta_bic < 0.0)) {
-        reject("does not improve the fit enough to be worth the parameter (BIC +" +
-               Fixed(cand.delta_bic, 1) + ")");
-        continue;
-      }
-      // Held-out arcs: the same arcs for both models.
-      if (!current_folds) {
-        current_folds = FitFolds(
-            current, SplitArcs(current.camera, ConesOf(current), sub, options.held_out_arcs),
-            options);
-      }
-      const double held_cand = HeldOutCost(FitFolds(fit, current_folds->folds, options), scales);
-      const double held_cur = HeldOutCost(*current_folds, scales);
-      cand.held_out_cost = held_cand;
-      cand.held_out_cost_current = held_cur;
-      if (std::isfinite(held_cand) && std::isfinite(held_cur) && !(held_cand < held_cur)) {
-        reject(
-            "improves the fit but not on held-out arcs of the outline (likely systematic edge "
-            "errors)");
-        continue;
-      }
-      const double change = MaxChangeDeg(current, fit, options.fit.rim_band_deg);
-      if (change < options.negligible_direction_deg) {
-        reject("changes the map's directions by only " + Sig(change) + " deg: not worth it");
-        continue;
-      }
-      cand.accepted = true;
-      cand.verdict = "accepted (BIC " + Fixed(cand.delta_bic, 1) + ")";
-      out.candidates.push_back(cand);
-      current = fit;
-      current_folds.reset();
+// Tries adding group g to the current model (model_selection.h, steps 1 to
+// 6); the candidate with its verdict and, when it is accepted, its fit in
+// *accepted. The current model's fold fits are made once and kept in
+// *current_folds until another model is accepted.
+ModelCandidate TryGroup(Group g, const IntrinsicsPrior& prior,
+                        const std::vector<std::vector<Eigen::Vector2d>>& sub, size_t num_outlines,
+                        const CameraFitResult& current, const CameraFitResult& sub_base,
+                        const ModelSelectionOptions& options,
+                        std::optional<FoldFits>* current_folds, CameraFitResult* accepted) {
+  ModelCandidate cand;
+  cand.adds = kGroupNames[g];
+  const FreeIntrinsics free = With(current.free, g);
+  cand.name = free.Name();
+  auto reject = [&](const std::string& verdict) {
+    cand.verdict = verdict;
+    return cand;
+  };
+  const bool given = (g == kGroupFocal && prior.focal_given) ||
+                     (g == kGroupPrincipal && prior.principal_given) ||
+                     ((g == kGroupK1 || g == kGroupK2) && prior.distortion_given);
+  if (given) {
+    return reject("given: kept");
+  }
+  if (g == kGroupK2 && !current.free.k1) {
+    return reject("k2 is only tried after k1");
+  }
+  if ((g == kGroupK1 || g == kGroupK2) && num_outlines < 2) {
+    return reject(kOneOutlineVerdict);
+  }
+  // Pre-check, linearised at the current solution: skip the fit of a
+  // parameter that is hopelessly undetermined (the solver would wander
+  // along a flat valley). The current model may have absorbed the new
+  // parameter (a focal-only fit takes up k1 = -0.1 as an 80 % longer
+  // focal length, measured), so a parameter that fails there is
+  // assessed again at the fixed model's solution, and fitted from
+  // whichever start passed.
+  const CameraFitResult* start = &current;
+  CameraFitResult assessed = PreCheck(current, free, sub, options.fit);
+  std::string why;
+  if (!Identifiable(assessed, g, prior, options, kPreCheckSlack, false, &why) &&
+      current.free.NumParams() > 0) {
+    const CameraFitResult at_base = PreCheck(sub_base, free, sub, options.fit);
+    std::string why_base;
+    if (Identifiable(at_base, g, prior, options, kPreCheckSlack, false, &why_base)) {
+      assessed = at_base;
+      start = &sub_base;
     }
   }
+  cand.sigma = assessed.sigma;
+  if (!Identifiable(assessed, g, prior, options, kPreCheckSlack, false, &why)) {
+    return reject("not determined: " + why);
+  }
+  const CameraFitResult fit =
+      FitCameraAndBalls(start->camera, free, sub, ConesOf(*start), options.fit);
+  cand.sigma = fit.sigma;
+  if (fit.balls.empty()) {
+    return reject("the fit failed: " + fit.message);
+  }
+  if (!Identifiable(fit, g, prior, options, 1.0, true, &why)) {
+    return reject("not determined: " + why);
+  }
+  if (!fit.converged) {
+    return reject("the fit did not converge: " + fit.message);
+  }
+  const Scales scales = ScalesOf(fit);
+  cand.delta_bic = Bic(fit, scales) - Bic(current, scales);
+  if (!(cand.delta_bic < 0.0)) {
+    return reject("does not improve the fit enough to be worth the parameter (BIC +" +
+                  Fixed(cand.delta_bic, 1) + ")");
+  }
+  // Held-out arcs: the same arcs for both models.
+  if (!*current_folds) {
+    *current_folds = FitFolds(
+        current, SplitArcs(current.camera, ConesOf(current), sub, options.held_out_arcs), options);
+  }
+  const double held_cand = HeldOutCost(FitFolds(fit, (*current_folds)->folds, options), scales);
+  const double held_cur = HeldOutCost(**current_folds, scales);
+  cand.held_out_cost = held_cand;
+  cand.held_out_cost_current = held_cur;
+  if (std::isfinite(held_cand) && std::isfinite(held_cur) && !(held_cand < held_cur)) {
+    return reject(
+        "improves the fit but not on held-out arcs of the outline (likely systematic edge "
+        "errors)");
+  }
+  const double change = MaxChangeDeg(current, fit, options.fit.rim_band_deg);
+  if (change < options.negligible_direction_deg) {
+    return reject("changes the map's directions by only " + Sig(change) + " deg: not worth it");
+  }
+  cand.accepted = true;
+  cand.verdict = "accepted (BIC " + Fixed(cand.delta_bic, 1) + ")";
+  *accepted = fit;
+  return cand;
+}
 
-  // The chosen model with all points.
-  if (current.free.NumParams() == 0) {
-    out.fit = base;
-  } else if (!subsampled) {
-    out.fit = current;
-  } else {
-    out.fit = FitCameraAndBalls(current.camera, current.free, edges, ConesOf(current), options.fit);
-    if (out.fit.balls.empty()) {
-      out.message = "the chosen model '" + current.free.Name() +
-                    "' could not be fitted to all points: " + out.fit.message;
-      return out;
+// The forced model (--model), fitted as asked from the fixed model's cones.
+bool FitForcedModel(const IntrinsicsPrior& prior,
+                    const std::vector<std::vector<Eigen::Vector2d>>& sub,
+                    const CameraFitResult& sub_base, const ModelSelectionOptions& options,
+                    CameraFitResult* current, std::string* message) {
+  FreeIntrinsics free;
+  free.focal = options.choice != ModelChoice::kFixed;
+  free.principal =
+      options.choice == ModelChoice::kFocalPrincipal || options.choice == ModelChoice::kFull;
+  free.k1 = options.choice == ModelChoice::kFull;
+  if (free.NumParams() == 0) return true;
+  *current = FitCameraAndBalls(prior.camera, free, sub, ConesOf(sub_base), options.fit);
+  if (current->balls.empty()) {
+    *message = "the forced model '" + free.Name() + "' could not be fitted: " + current->message;
+    return false;
+  }
+  return true;
+}
+
+// The reason for a forced model, with warnings for the parameters the data
+// do not determine.
+void ForcedReason(const CameraFitResult& fit, const IntrinsicsPrior& prior,
+                  const ModelSelectionOptions& options, std::ostringstream* out) {
+  std::ostringstream& reason = *out;
+  reason << "Model forced (--model " << ModelChoiceName(options.choice) << "): " << fit.free.Name()
+         << ". " << Capitalized(OffAxisWords(OffAxisDeg(fit))) << ".";
+  if (!fit.converged) reason << " Warning: the fit did not converge (" << fit.message << ").";
+  for (Group g : {kGroupFocal, kGroupPrincipal, kGroupK1}) {
+    if (!IsFitted(fit.free, GroupParams(g)[0])) continue;
+    reason << " " << Capitalized(FittedWords(g, fit, prior)) << ".";
+    std::string why;
+    if (!Identifiable(fit, g, prior, options, 1.0, true, &why)) {
+      reason << " Warning: " << ParamWords(GroupParams(g)[0])
+             << " is not determined by this data: " << why << "; the auto model would keep it.";
     }
   }
-  if (!out.fit.converged && !out.forced) {
-    out.message =
-        "the chosen model '" + current.free.Name() + "' did not converge: " + out.fit.message;
-    return out;
-  }
-  const CameraFitResult& fit = out.fit;
+}
 
-  // The reason, in words.
-  std::ostringstream reason;
-  if (out.forced) {
-    reason << "Model forced (--model " << ModelChoiceName(options.choice)
-           << "): " << fit.free.Name() << ". " << Capitalized(OffAxisWords(OffAxisDeg(fit))) << ".";
-    if (!fit.converged) reason << " Warning: the fit did not converge (" << fit.message << ").";
-    for (Group g : {kGroupFocal, kGroupPrincipal, kGroupK1}) {
-      if (!IsFitted(fit.free, GroupParams(g)[0])) continue;
+// The reason for the auto model: what was fitted, and for each group that
+// was not, why (in words a user understands).
+void AutoReason(const CameraFitResult& fit, const IntrinsicsPrior& prior,
+                const std::vector<ModelCandidate>& candidates, double max_off_axis,
+                std::ostringstream* out) {
+  std::ostringstream& reason = *out;
+  reason << Capitalized(OffAxisWords(OffAxisDeg(fit))) << ".";
+  for (const ModelCandidate& cand : candidates) {
+    const Group g =
+        static_cast<Group>(std::find(std::begin(kGroupNames), std::end(kGroupNames), cand.adds) -
+                           std::begin(kGroupNames));
+    if (cand.accepted) {
       reason << " " << Capitalized(FittedWords(g, fit, prior)) << ".";
-      std::string why;
-      if (!Identifiable(fit, g, prior, options, 1.0, true, &why)) {
-        reason << " Warning: " << ParamWords(GroupParams(g)[0])
-               << " is not determined by this data: " << why << "; the auto model would keep it.";
-      }
+      continue;
     }
-  } else {
-    reason << Capitalized(OffAxisWords(OffAxisDeg(fit))) << ".";
-    for (const ModelCandidate& cand : out.candidates) {
-      const Group g =
-          static_cast<Group>(std::find(std::begin(kGroupNames), std::end(kGroupNames), cand.adds) -
-                             std::begin(kGroupNames));
-      if (cand.accepted) {
-        reason << " " << Capitalized(FittedWords(g, fit, prior)) << ".";
-        continue;
-      }
-      if (g == kGroupK2) continue;  // k2 is mentioned only when fitted
-      const bool not_determined = cand.verdict.rfind("not determined: ", 0) == 0;
-      const std::string detail = not_determined
-                                     ? cand.verdict.substr(std::string("not determined: ").size())
-                                     : cand.verdict;
-      if (cand.verdict == "given: kept") {
-        reason << " " << Capitalized(KeptWords(g, prior)) << ", as given.";
-      } else if (g == kGroupFocal && not_determined && max_off_axis < 10.0) {
-        reason << " That is too close to the centre to tell the focal length (" << detail << "); "
-               << KeptWords(g, prior) << ".";
-      } else if (g == kGroupK1 && cand.verdict == kOneOutlineVerdict) {
-        reason << " One outline cannot separate lens distortion from the focal length and from "
-                  "systematic edge errors: "
-               << KeptWords(g, prior)
-               << "; if the lens distorts, calibrate with several photos of the ball at "
-                  "different places in the frame, or give --distortion or --camera.";
-      } else {
-        const char* what = g == kGroupFocal       ? "The focal length"
-                           : g == kGroupPrincipal ? "The principal point"
-                                                  : "Lens distortion";
-        reason << " " << what << " is not fitted: " << (not_determined ? "not determined, " : "")
-               << detail << "; " << KeptWords(g, prior) << ".";
-      }
+    if (g == kGroupK2) continue;  // k2 is mentioned only when fitted
+    const bool not_determined = cand.verdict.rfind("not determined: ", 0) == 0;
+    const std::string detail =
+        not_determined ? cand.verdict.substr(std::string("not determined: ").size()) : cand.verdict;
+    if (cand.verdict == "given: kept") {
+      reason << " " << Capitalized(KeptWords(g, prior)) << ", as given.";
+    } else if (g == kGroupFocal && not_determined && max_off_axis < 10.0) {
+      reason << " That is too close to the centre to tell the focal length (" << detail << "); "
+             << KeptWords(g, prior) << ".";
+    } else if (g == kGroupK1 && cand.verdict == kOneOutlineVerdict) {
+      reason << " One outline cannot separate lens distortion from the focal length and from "
+                "systematic edge errors: "
+             << KeptWords(g, prior)
+             << "; if the lens distorts, calibrate with several photos of the ball at "
+                "different places in the frame, or give --distortion or --camera.";
+    } else {
+      const char* what = g == kGroupFocal       ? "The focal length"
+                         : g == kGroupPrincipal ? "The principal point"
+                                                : "Lens distortion";
+      reason << " " << what << " is not fitted: " << (not_determined ? "not determined, " : "")
+             << detail << "; " << KeptWords(g, prior) << ".";
     }
-    if (fit.free.NumParams() == 0) reason << " Only the ball's cone is fitted.";
   }
+  if (fit.free.NumParams() == 0) reason << " Only the ball's cone is fitted.";
+}
 
-  // What the kept intrinsics' prior uncertainty costs: each kept (not given)
-  // focal length, principal point coordinate and k1 moved by +1 prior sigma,
-  // the fitted parameters refitted (on the subsample), the largest direction
-  // change; root sum of squares.
+// What the kept intrinsics' prior uncertainty costs: each kept (not given)
+// focal length, principal point coordinate and k1 moved by +1 prior sigma,
+// the fitted parameters refitted (on the subsample), the largest direction
+// change; root sum of squares (out->kept_direction_error_deg, and of the
+// medians). *kept names what was kept, for the reason.
+void KeptIntrinsicsCost(const IntrinsicsPrior& prior, const CameraFitResult& fit,
+                        const CameraFitResult& current,
+                        const std::vector<std::vector<Eigen::Vector2d>>& sub,
+                        const ModelSelectionOptions& options, ModelSelectionResult* out,
+                        std::vector<std::string>* kept_words) {
+  std::vector<std::string>& kept = *kept_words;
   const auto prior_sigma = PriorSigmas(prior);
   CameraFitOptions kept_cost_fit = options.fit;
   kept_cost_fit.max_iterations = std::min(options.fit.max_iterations, kMaxKeptCostIterations);
   double sum_sq = 0.0, sum_sq_median = 0.0;
-  std::vector<std::string> kept;
   for (int k = kFocal; k <= kK1; ++k) {  // k2 is a second-order term
     if (IsFitted(fit.free, k) || prior_sigma[k] == 0.0) continue;
     const Camera& c = current.camera;
@@ -763,8 +735,83 @@ ModelSelectionResult SelectCameraModel(const IntrinsicsPrior& prior,
     sum_sq += change * change;
     sum_sq_median += median * median;
   }
-  out.kept_direction_error_deg = std::sqrt(sum_sq);
-  out.kept_direction_error_median_deg = std::sqrt(sum_sq_median);
+  out->kept_direction_error_deg = std::sqrt(sum_sq);
+  out->kept_direction_error_median_deg = std::sqrt(sum_sq_median);
+}
+
+ModelSelectionResult SelectCameraModel(const IntrinsicsPrior& prior,
+                                       const std::vector<std::vector<Eigen::Vector2d>>& edges,
+                                       const ModelSelectionOptions& options) {
+  const std::string error = options.ValidationError();
+  if (!error.empty()) throw InputError(error);
+  ModelSelectionResult out;
+  out.forced = options.choice != ModelChoice::kAuto;
+
+  const CameraFitResult base = FitCameraAndBalls(prior.camera, {}, edges, {}, options.fit);
+  if (!base.converged) {
+    out.message = base.message;
+    return out;
+  }
+  const std::vector<double> base_off_axis = OffAxisDeg(base);
+  const double max_off_axis = *std::max_element(base_off_axis.begin(), base_off_axis.end());
+
+  // The choice is made on at most max_selection_points per ball; the chosen
+  // model is refitted with all points.
+  bool subsampled = false;
+  const std::vector<std::vector<Eigen::Vector2d>> sub =
+      Subsample(edges, options.max_selection_points, &subsampled);
+  const CameraFitResult sub_base =
+      subsampled ? FitCameraAndBalls(prior.camera, {}, sub, ConesOf(base), options.fit) : base;
+  CameraFitResult current = sub_base;
+
+  if (out.forced) {
+    if (!FitForcedModel(prior, sub, sub_base, options, &current, &out.message)) return out;
+  } else {
+    // The arcs are split by the current model's cones; its fold fits are
+    // kept until another model is accepted.
+    std::optional<FoldFits> current_folds;
+    std::vector<Group> ladder = {kGroupFocal, kGroupPrincipal, kGroupK1};
+    if (options.consider_k2) ladder.push_back(kGroupK2);
+    for (Group g : ladder) {
+      CameraFitResult accepted;
+      out.candidates.push_back(TryGroup(g, prior, sub, edges.size(), current, sub_base, options,
+                                        &current_folds, &accepted));
+      if (out.candidates.back().accepted) {
+        current = accepted;
+        current_folds.reset();
+      }
+    }
+  }
+
+  // The chosen model with all points.
+  if (current.free.NumParams() == 0) {
+    out.fit = base;
+  } else if (!subsampled) {
+    out.fit = current;
+  } else {
+    out.fit = FitCameraAndBalls(current.camera, current.free, edges, ConesOf(current), options.fit);
+    if (out.fit.balls.empty()) {
+      out.message = "the chosen model '" + current.free.Name() +
+                    "' could not be fitted to all points: " + out.fit.message;
+      return out;
+    }
+  }
+  if (!out.fit.converged && !out.forced) {
+    out.message =
+        "the chosen model '" + current.free.Name() + "' did not converge: " + out.fit.message;
+    return out;
+  }
+  const CameraFitResult& fit = out.fit;
+
+  // The reason, in words.
+  std::ostringstream reason;
+  if (out.forced) {
+    ForcedReason(fit, prior, options, &reason);
+  } else {
+    AutoReason(fit, prior, out.candidates, max_off_axis, &reason);
+  }
+  std::vector<std::string> kept;
+  KeptIntrinsicsCost(prior, fit, current, sub, options, &out, &kept);
   if (!kept.empty()) {
     reason << " If the kept values are off by their typical uncertainty (";
     for (size_t i = 0; i < kept.size(); ++i) reason << (i ? ", " : "") << kept[i];

@@ -121,10 +121,7 @@ MultiPhotoCalibration CalibratePhotos(const std::vector<CalibrationPhoto>& photo
 
   ModelSelectionOptions selection;
   selection.choice = options.model;
-  selection.fit.loss_scale_px = options.fit.loss_scale_px;
-  selection.fit.outlier_sigmas = options.fit.outlier_sigmas;
-  selection.fit.max_iterations = options.fit.max_iterations;
-  selection.fit.rim_band_deg = options.fit.rim_band_deg;
+  selection.fit = options.fit;
   out.selection = SelectCameraModel(PriorFromResolved(intrinsics), edges, selection);
   if (!out.selection.ok) {
     std::string names;
@@ -186,20 +183,7 @@ PhotoCalibration CalibratePhoto(const Image& photo, const std::string& photo_nam
   PhotoCalibration out;
   out.calibration = multi.calibration;
   out.detection = multi.detections[0];
-  const CameraFitResult& fit = multi.selection.fit;
-  const BallFit& ball = fit.balls[0];
-  out.fit.converged = fit.converged;
-  out.fit.message = fit.message;
-  out.fit.axis_in_cam = ball.cone.axis_in_cam;
-  out.fit.eps = ball.cone.eps;
-  out.fit.num_points = ball.num_points;
-  out.fit.num_inliers = ball.num_inliers;
-  out.fit.rms_px = ball.rms_px;
-  out.fit.covariance_ok = fit.covariance_ok;
-  out.fit.axis_sigma_deg = ball.axis_sigma_deg;
-  out.fit.eps_sigma_rel = ball.eps_sigma_rel;
-  out.fit.predicted_direction_error_deg = ball.predicted_direction_error_deg;
-  out.fit.inlier = ball.inlier;
+  out.fit = ConeFitOf(multi.selection.fit, 0);
   return out;
 }
 
