@@ -190,6 +190,265 @@ std::string ReflectanceDescription(const ReflectanceSpec& r) {
   return "fresnel n " + Num(r.n) + ", k " + Num(r.k);
 }
 
+// The map to validate and what its header says (projection, frame,
+// alpha channel); the map options with its alpha channel and the heat map.
+struct MapInput {
+  Image map;
+  MapType type = MapType::kLatLong;
+  std::string projection_source;
+  Eigen::Matrix3d output_from_world = Eigen::Matrix3d::Identity();
+  std::string alpha_name;
+  MapHeader header;
+  MapValidationOptions options;
+};
+
+// Throws InputError naming the file: unreadable, no known projection, a
+// size that does not fit it, a single cube face, no colour channel.
+MapInput ReadMapInput(const ValidateOptions& options) {
+  MapInput in;
+  in.options = options.map;
+  if (options.map_path.empty()) return in;
+  Image& map = in.map;
+  MapType& type = in.type;
+  std::string& projection_source = in.projection_source;
+  Eigen::Matrix3d& output_from_world = in.output_from_world;
+  std::string& alpha_name = in.alpha_name;
+  MapHeader& header = in.header;
+  MapValidationOptions& map_options = in.options;
+  const std::string& path = options.map_path;
+  ReadOptions read;
+  read.max_megapixels = options.max_megapixels;
+  map = ReadImage(path, read).image;  // missing, unreadable, damaged: InputError
+  header = ReadMapHeader(path);
+  if (!options.projection.empty()) {
+    MapTypeFromName(options.projection, &type);
+    projection_source = "--projection";
+    if (!header.projection.empty() && header.projection != options.projection) {
+      projection_source += " (the file says " + header.projection + ")";
+    }
+  } else if (!header.projection.empty()) {
+    if (!MapTypeFromName(header.projection, &type)) {
+      throw InputError(path + ": unknown mirrorball:projection '" + header.projection +
+                       "'; give --projection");
+    }
+    projection_source = "mirrorball:projection";
+  } else if (header.textureformat == "LatLong Environment") {
+    type = MapType::kLatLong;
+    projection_source = "envmap (latlong)";
+  } else if (header.textureformat == "CubeFace Environment") {
+    type = MapType::kCube;
+    projection_source = "envmap (cube)";
+  } else {
+    throw InputError(path +
+                     ": no known projection (the file has no mirrorball:projection or OpenEXR "
+                     "envmap attribute); give --projection latlong, cube, cube_hcross, "
+                     "cube_vcross, angular or sphere");
+  }
+  if (type == MapType::kCube && !header.cube_face.empty() && map.width == map.height) {
+    throw InputError(path + ": a single cube face (mirrorball:cube_face " + header.cube_face +
+                     ") cannot be validated on its own; validate the strip or a cross");
+  }
+  try {
+    ProjectionForMap(type, map.width, map.height);  // the size check, naming the file
+  } catch (const InputError& e) {
+    throw InputError(path + ": " + e.what());
+  }
+  if (!header.output_from_world.empty()) {
+    output_from_world = ParseOutputFromWorld(header.output_from_world, path);
+  }
+  map_options.alpha_channel = -1;
+  for (int c = static_cast<int>(header.channel_names.size()) - 1; c >= 0; --c) {
+    if (header.channel_names[c] == "A" && c < map.channels) {
+      map_options.alpha_channel = c;
+      alpha_name = "A";
+      break;
+    }
+  }
+  if (map_options.alpha_channel == 0) {
+    throw InputError(path + ": the map has no colour channel before its alpha channel A");
+  }
+  map_options.make_heatmap = !options.heatmap_path.empty();
+  return in;
+}
+
+// The detection and/or the calibration to validate (a calibration of
+// several photos: the ball of the truth's photo, by file name, as unwrap
+// picks it). Throws InputError for files for another image size.
+FitEstimate ReadFitEstimate(const ValidateOptions& options, const Scene& truth) {
+  FitEstimate estimate;
+  if (!options.detection_path.empty()) {
+    estimate.outline = ReadDetection(options.detection_path, truth);
+  }
+  if (!options.calib_path.empty()) {
+    const Calibration calib = ReadCalibrationFile(options.calib_path);
+    if (calib.camera.width() != truth.image.width_px ||
+        calib.camera.height() != truth.image.height_px) {
+      throw InputError(options.calib_path + ": the calibration is for " +
+                       Size(calib.camera.width(), calib.camera.height()) +
+                       " photos, but the truth photo is " +
+                       Size(truth.image.width_px, truth.image.height_px));
+    }
+    estimate.camera = calib.camera;
+    // In a calibration of several photos, the ball of the truth's photo (its
+    // first output, by file name, as unwrap picks it).
+    std::string photo = options.truth_path;
+    const json truth_json = json::parse(ReadTextFile(options.truth_path), nullptr, false);
+    if (truth_json.is_object() && truth_json.contains("outputs") &&
+        truth_json["outputs"].is_array() && !truth_json["outputs"].empty() &&
+        truth_json["outputs"][0].is_object() && truth_json["outputs"][0].contains("file") &&
+        truth_json["outputs"][0]["file"].is_string()) {
+      photo = truth_json["outputs"][0]["file"].get<std::string>();
+    }
+    estimate.ball = BallForPhoto(calib, photo, options.calib_path).ball();
+  }
+
+  return estimate;
+}
+
+json TruthJson(const ValidateOptions& options, const Scene& truth) {
+  const BallTruth bt = ComputeBallTruth(truth, 0);
+  return {{"file", options.truth_path},
+          {"eps", bt.eps},
+          {"distance_over_radius", bt.distance_over_radius},
+          {"blind_cone_half_angle_deg", bt.angular_radius_deg},
+          {"env", EnvDescription(truth.env)},
+          {"reflectance", ReflectanceDescription(truth.reflectance)}};
+}
+
+json MapReportJson(const ValidateOptions& options, const MapInput& in,
+                   const MapValidationResult& mr) {
+  const Image& map = in.map;
+  const MapValidationOptions& map_options = in.options;
+  const MapHeader& header = in.header;
+  const Eigen::Matrix3d& output_from_world = in.output_from_world;
+  const MapType type = in.type;
+  const std::string& projection_source = in.projection_source;
+  const std::string& alpha_name = in.alpha_name;
+  json m;
+  m["file"] = options.map_path;
+  m["projection"] = MapTypeName(type);
+  m["projection_source"] = projection_source;
+  m["width"] = map.width;
+  m["height"] = map.height;
+  m["channels"] = map.channels;
+  m["alpha_channel"] = alpha_name.empty() ? json(nullptr) : json(alpha_name);
+  json mat = json::array();
+  for (int i = 0; i < 9; ++i) mat.push_back(output_from_world(i / 3, i % 3));
+  m["output_from_world"] = mat;
+  m["output_from_world_source"] =
+      header.output_from_world.empty() ? "identity (no attribute)" : "mirrorball:output_from_world";
+  m["rim_band_deg"] = mr.rim_band_deg;
+  // The rim band the map itself masked (its alpha), as written by unwrap.
+  char* end = nullptr;
+  const double map_rim = std::strtod(header.rim_band_deg.c_str(), &end);
+  m["map_rim_band_deg"] = !header.rim_band_deg.empty() && *end == '\0' && std::isfinite(map_rim)
+                              ? json(map_rim)
+                              : json(nullptr);
+  m["total_solid_angle_sr"] = mr.total_solid_angle_sr;
+  m["coverage"] = {{"valid_fraction", mr.coverage_fraction},
+                   {"shown_valid_fraction", mr.shown_coverage_fraction},
+                   {"claimed_unseen_fraction", mr.claimed_unseen_fraction}};
+  m["directions"] = {
+      {"no_direction", CountJson(mr.no_direction)}, {"blind_cone", CountJson(mr.blind_cone)},
+      {"rim_band", CountJson(mr.rim_band)},         {"outside_photo", CountJson(mr.outside_photo)},
+      {"map_invalid", CountJson(mr.map_invalid)},   {"map_nonfinite", CountJson(mr.map_nonfinite)},
+      {"compared", CountJson(mr.compared)}};
+  m["radiometric"] = {{"radiance_scale", mr.radiance_scale},
+                      {"scale_fitted", map_options.fit_scale},
+                      {"truth_includes_reflectance", map_options.truth_includes_reflectance},
+                      {"luminance_ratio_median", mr.luminance_ratio_median},
+                      {"relative_error_floor", mr.relative_error_floor},
+                      {"relative_error", StatsJson(mr.relative_error)},
+                      {"log_rmse_stops", mr.log_rmse_stops},
+                      {"log_psnr_db", mr.log_psnr_db},
+                      {"psnr_range_stops", mr.psnr_range_stops},
+                      {"energy", EnergyJson(mr.energy)}};
+  json bright = EnergyJson(mr.bright_energy);
+  bright["min_energy_fraction"] = mr.bright_energy_fraction;
+  bright["threshold_luminance"] = mr.bright_threshold_luminance;
+  m["radiometric"]["bright_energy"] = bright;
+  json g = {{"available", mr.geometric_available}};
+  if (mr.geometric_available) {
+    g["error_deg"] = StatsJson(mr.geometric_error_deg);
+    g["undecodable_pixels"] = mr.undecodable_pixels;
+  } else {
+    g["note"] = mr.geometric_note;
+  }
+  m["geometric"] = g;
+  if (!options.heatmap_path.empty()) {
+    m["heatmap"] = {{"file", options.heatmap_path},
+                    {"quantity", mr.geometric_available ? "geometric_error_deg" : "relative_error"},
+                    {"scale", mr.geometric_available ? "0 to " + Num(map_options.heatmap_max_deg) +
+                                                           " deg, dark blue to red"
+                                                     : "log10 from 0.001 to 1, dark blue to red"},
+                    {"legend",
+                     "grey: blind cone, rim band or outside the photo; dark magenta: map "
+                     "invalid or non-finite; black: no direction"}};
+  }
+  return m;
+}
+
+// The detection's and the calibration's errors, into `report`.
+void AddFitReports(const ValidateOptions& options, const Scene& truth, const FitEstimate& estimate,
+                   const MapValidationOptions& map_options, json* report_out) {
+  json& report = *report_out;
+  if (estimate.outline || estimate.camera) {
+    const FitValidationResult fr = ValidateFit(truth, estimate, map_options.rim_band_deg);
+    if (fr.has_detection) {
+      json d;
+      d["file"] = options.detection_path;
+      d["truth_ellipse"] =
+          fr.truth_ellipse_available ? EllipseJson(fr.truth_ellipse) : json(nullptr);
+      d["detected_ellipse"] = EllipseJson(fr.detected_ellipse);
+      d["center_error_px"] = fr.center_error_px;
+      d["center_offset_px"] = {fr.center_offset_px.x(), fr.center_offset_px.y()};
+      d["semi_major_error_px"] = fr.semi_major_error_px;
+      d["semi_minor_error_px"] = fr.semi_minor_error_px;
+      d["angle_error_deg"] = fr.angle_error_deg;
+      d["outline_rms_px"] = fr.outline_rms_px;
+      d["outline_max_px"] = fr.outline_max_px;
+      if (!fr.truth_ellipse_available) {
+        d["note"] =
+            "the truth camera has lens distortion: its outline is not an ellipse; only "
+            "the outline residual is compared";
+      }
+      report["detection"] = d;
+    }
+    if (fr.has_calibration) {
+      report["calibration"] = {{"file", options.calib_path},
+                               {"axis_error_deg", fr.axis_error_deg},
+                               {"eps_rel_error", fr.eps_rel_error},
+                               {"focal_rel_error", fr.focal_rel_error},
+                               {"fy_rel_error", fr.fy_rel_error},
+                               {"principal_point_error_px", fr.principal_point_error_px},
+                               {"outline_rms_px", fr.calib_outline_rms_px},
+                               {"outline_max_px", fr.calib_outline_max_px},
+                               {"direction_error_deg", StatsJson(fr.direction_error_deg)},
+                               {"direction_misses", fr.direction_misses}};
+    }
+  }
+}
+
+json DefinitionsJson(const MapValidationOptions& map_options) {
+  return {
+      {"relative_error",
+       "|L_map / s - L_truth| / max(L_truth, floor), L = mean of R, G, B; floor = " +
+           Num(map_options.relative_floor_fraction) +
+           " x the median truth luminance; weighted = by solid angle"},
+      {"log_psnr_db", "20 log10(range / RMSE of log2 luminance), range " +
+                          Num(map_options.psnr_range_stops) + " stops"},
+      {"geometric_error_deg",
+       "angle between the direction decoded from the map's RGB "
+       "(normalize(2 rgb - 1) in the env frame) and the pixel's own"},
+      {"energy",
+       "solid-angle integral of radiance (per channel and L) over the compared directions, map / "
+       "s over truth; bright_energy: the same over the compared directions whose truth L is at "
+       "least threshold_luminance, the brightest ones holding min_energy_fraction of the truth's "
+       "energy"},
+      {"coverage", "solid-angle fraction of the sphere with alpha > 0.5"},
+      {"directions", "each map pixel in the first class that applies, in the order listed"}};
+}
+
 }  // namespace
 
 // ---------------------------------------------------------------------------
@@ -238,234 +497,24 @@ std::string RunValidate(const ValidateOptions& options) {
                                            truth.env.file,         truth.background.file};
   if (!options.json_path.empty()) CheckOutputPath(options.json_path, "--json", inputs);
   if (!options.heatmap_path.empty()) CheckOutputPath(options.heatmap_path, "--heatmap", inputs);
-
-  Image map;
-  MapType type = MapType::kLatLong;
-  std::string projection_source;
-  Eigen::Matrix3d output_from_world = Eigen::Matrix3d::Identity();
-  std::string alpha_name;
-  MapHeader header;
-  MapValidationOptions map_options = options.map;
-  if (!options.map_path.empty()) {
-    const std::string& path = options.map_path;
-    ReadOptions read;
-    read.max_megapixels = options.max_megapixels;
-    map = ReadImage(path, read).image;  // missing, unreadable, damaged: InputError
-    header = ReadMapHeader(path);
-    if (!options.projection.empty()) {
-      MapTypeFromName(options.projection, &type);
-      projection_source = "--projection";
-      if (!header.projection.empty() && header.projection != options.projection) {
-        projection_source += " (the file says " + header.projection + ")";
-      }
-    } else if (!header.projection.empty()) {
-      if (!MapTypeFromName(header.projection, &type)) {
-        throw InputError(path + ": unknown mirrorball:projection '" + header.projection +
-                         "'; give --projection");
-      }
-      projection_source = "mirrorball:projection";
-    } else if (header.textureformat == "LatLong Environment") {
-      type = MapType::kLatLong;
-      projection_source = "envmap (latlong)";
-    } else if (header.textureformat == "CubeFace Environment") {
-      type = MapType::kCube;
-      projection_source = "envmap (cube)";
-    } else {
-      throw InputError(path +
-                       ": no known projection (the file has no mirrorball:projection or OpenEXR "
-                       "envmap attribute); give --projection latlong, cube, cube_hcross, "
-                       "cube_vcross, angular or sphere");
-    }
-    if (type == MapType::kCube && !header.cube_face.empty() && map.width == map.height) {
-      throw InputError(path + ": a single cube face (mirrorball:cube_face " + header.cube_face +
-                       ") cannot be validated on its own; validate the strip or a cross");
-    }
-    try {
-      ProjectionForMap(type, map.width, map.height);  // the size check, naming the file
-    } catch (const InputError& e) {
-      throw InputError(path + ": " + e.what());
-    }
-    if (!header.output_from_world.empty()) {
-      output_from_world = ParseOutputFromWorld(header.output_from_world, path);
-    }
-    map_options.alpha_channel = -1;
-    for (int c = static_cast<int>(header.channel_names.size()) - 1; c >= 0; --c) {
-      if (header.channel_names[c] == "A" && c < map.channels) {
-        map_options.alpha_channel = c;
-        alpha_name = "A";
-        break;
-      }
-    }
-    if (map_options.alpha_channel == 0) {
-      throw InputError(path + ": the map has no colour channel before its alpha channel A");
-    }
-    map_options.make_heatmap = !options.heatmap_path.empty();
-  }
-
-  FitEstimate estimate;
-  if (!options.detection_path.empty()) {
-    estimate.outline = ReadDetection(options.detection_path, truth);
-  }
-  if (!options.calib_path.empty()) {
-    const Calibration calib = ReadCalibrationFile(options.calib_path);
-    if (calib.camera.width() != truth.image.width_px ||
-        calib.camera.height() != truth.image.height_px) {
-      throw InputError(options.calib_path + ": the calibration is for " +
-                       Size(calib.camera.width(), calib.camera.height()) +
-                       " photos, but the truth photo is " +
-                       Size(truth.image.width_px, truth.image.height_px));
-    }
-    estimate.camera = calib.camera;
-    // In a calibration of several photos, the ball of the truth's photo (its
-    // first output, by file name, as unwrap picks it).
-    std::string photo = options.truth_path;
-    const json truth_json = json::parse(ReadTextFile(options.truth_path), nullptr, false);
-    if (truth_json.is_object() && truth_json.contains("outputs") &&
-        truth_json["outputs"].is_array() && !truth_json["outputs"].empty() &&
-        truth_json["outputs"][0].is_object() && truth_json["outputs"][0].contains("file") &&
-        truth_json["outputs"][0]["file"].is_string()) {
-      photo = truth_json["outputs"][0]["file"].get<std::string>();
-    }
-    estimate.ball = BallForPhoto(calib, photo, options.calib_path).ball();
-  }
+  const MapInput map = ReadMapInput(options);
+  const FitEstimate estimate = ReadFitEstimate(options, truth);
 
   // Compute (the truth's environment file is read here: still before writing).
-  const BallTruth bt = ComputeBallTruth(truth, 0);
   json report;
   report["tool"] = std::string("mirrorball ") + kVersion + " validate";
-  report["truth"] = {{"file", options.truth_path},
-                     {"eps", bt.eps},
-                     {"distance_over_radius", bt.distance_over_radius},
-                     {"blind_cone_half_angle_deg", bt.angular_radius_deg},
-                     {"env", EnvDescription(truth.env)},
-                     {"reflectance", ReflectanceDescription(truth.reflectance)}};
+  report["truth"] = TruthJson(options, truth);
   MapValidationResult mr;
   if (!options.map_path.empty()) {
     try {
-      mr = ValidateMap(map, type, output_from_world, truth, map_options);
+      mr = ValidateMap(map.map, map.type, map.output_from_world, truth, map.options);
     } catch (const InputError& e) {
       throw InputError(options.map_path + ": " + e.what());
     }
-    json m;
-    m["file"] = options.map_path;
-    m["projection"] = MapTypeName(type);
-    m["projection_source"] = projection_source;
-    m["width"] = map.width;
-    m["height"] = map.height;
-    m["channels"] = map.channels;
-    m["alpha_channel"] = alpha_name.empty() ? json(nullptr) : json(alpha_name);
-    json mat = json::array();
-    for (int i = 0; i < 9; ++i) mat.push_back(output_from_world(i / 3, i % 3));
-    m["output_from_world"] = mat;
-    m["output_from_world_source"] = header.output_from_world.empty()
-                                        ? "identity (no attribute)"
-                                        : "mirrorball:output_from_world";
-    m["rim_band_deg"] = mr.rim_band_deg;
-    // The rim band the map itself masked (its alpha), as written by unwrap.
-    char* end = nullptr;
-    const double map_rim = std::strtod(header.rim_band_deg.c_str(), &end);
-    m["map_rim_band_deg"] = !header.rim_band_deg.empty() && *end == '\0' && std::isfinite(map_rim)
-                                ? json(map_rim)
-                                : json(nullptr);
-    m["total_solid_angle_sr"] = mr.total_solid_angle_sr;
-    m["coverage"] = {{"valid_fraction", mr.coverage_fraction},
-                     {"shown_valid_fraction", mr.shown_coverage_fraction},
-                     {"claimed_unseen_fraction", mr.claimed_unseen_fraction}};
-    m["directions"] = {{"no_direction", CountJson(mr.no_direction)},
-                       {"blind_cone", CountJson(mr.blind_cone)},
-                       {"rim_band", CountJson(mr.rim_band)},
-                       {"outside_photo", CountJson(mr.outside_photo)},
-                       {"map_invalid", CountJson(mr.map_invalid)},
-                       {"map_nonfinite", CountJson(mr.map_nonfinite)},
-                       {"compared", CountJson(mr.compared)}};
-    m["radiometric"] = {{"radiance_scale", mr.radiance_scale},
-                        {"scale_fitted", map_options.fit_scale},
-                        {"truth_includes_reflectance", map_options.truth_includes_reflectance},
-                        {"luminance_ratio_median", mr.luminance_ratio_median},
-                        {"relative_error_floor", mr.relative_error_floor},
-                        {"relative_error", StatsJson(mr.relative_error)},
-                        {"log_rmse_stops", mr.log_rmse_stops},
-                        {"log_psnr_db", mr.log_psnr_db},
-                        {"psnr_range_stops", mr.psnr_range_stops},
-                        {"energy", EnergyJson(mr.energy)}};
-    json bright = EnergyJson(mr.bright_energy);
-    bright["min_energy_fraction"] = mr.bright_energy_fraction;
-    bright["threshold_luminance"] = mr.bright_threshold_luminance;
-    m["radiometric"]["bright_energy"] = bright;
-    json g = {{"available", mr.geometric_available}};
-    if (mr.geometric_available) {
-      g["error_deg"] = StatsJson(mr.geometric_error_deg);
-      g["undecodable_pixels"] = mr.undecodable_pixels;
-    } else {
-      g["note"] = mr.geometric_note;
-    }
-    m["geometric"] = g;
-    if (!options.heatmap_path.empty()) {
-      m["heatmap"] = {
-          {"file", options.heatmap_path},
-          {"quantity", mr.geometric_available ? "geometric_error_deg" : "relative_error"},
-          {"scale", mr.geometric_available
-                        ? "0 to " + Num(map_options.heatmap_max_deg) + " deg, dark blue to red"
-                        : "log10 from 0.001 to 1, dark blue to red"},
-          {"legend",
-           "grey: blind cone, rim band or outside the photo; dark magenta: map "
-           "invalid or non-finite; black: no direction"}};
-    }
-    report["map"] = m;
+    report["map"] = MapReportJson(options, map, mr);
   }
-
-  if (estimate.outline || estimate.camera) {
-    const FitValidationResult fr = ValidateFit(truth, estimate, map_options.rim_band_deg);
-    if (fr.has_detection) {
-      json d;
-      d["file"] = options.detection_path;
-      d["truth_ellipse"] =
-          fr.truth_ellipse_available ? EllipseJson(fr.truth_ellipse) : json(nullptr);
-      d["detected_ellipse"] = EllipseJson(fr.detected_ellipse);
-      d["center_error_px"] = fr.center_error_px;
-      d["center_offset_px"] = {fr.center_offset_px.x(), fr.center_offset_px.y()};
-      d["semi_major_error_px"] = fr.semi_major_error_px;
-      d["semi_minor_error_px"] = fr.semi_minor_error_px;
-      d["angle_error_deg"] = fr.angle_error_deg;
-      d["outline_rms_px"] = fr.outline_rms_px;
-      d["outline_max_px"] = fr.outline_max_px;
-      if (!fr.truth_ellipse_available) {
-        d["note"] =
-            "the truth camera has lens distortion: its outline is not an ellipse; only "
-            "the outline residual is compared";
-      }
-      report["detection"] = d;
-    }
-    if (fr.has_calibration) {
-      report["calibration"] = {{"file", options.calib_path},
-                               {"axis_error_deg", fr.axis_error_deg},
-                               {"eps_rel_error", fr.eps_rel_error},
-                               {"focal_rel_error", fr.focal_rel_error},
-                               {"fy_rel_error", fr.fy_rel_error},
-                               {"principal_point_error_px", fr.principal_point_error_px},
-                               {"outline_rms_px", fr.calib_outline_rms_px},
-                               {"outline_max_px", fr.calib_outline_max_px},
-                               {"direction_error_deg", StatsJson(fr.direction_error_deg)},
-                               {"direction_misses", fr.direction_misses}};
-    }
-  }
-  report["definitions"] = {
-      {"relative_error",
-       "|L_map / s - L_truth| / max(L_truth, floor), L = mean of R, G, B; floor = " +
-           Num(map_options.relative_floor_fraction) +
-           " x the median truth luminance; weighted = by solid angle"},
-      {"log_psnr_db", "20 log10(range / RMSE of log2 luminance), range " +
-                          Num(map_options.psnr_range_stops) + " stops"},
-      {"geometric_error_deg",
-       "angle between the direction decoded from the map's RGB "
-       "(normalize(2 rgb - 1) in the env frame) and the pixel's own"},
-      {"energy",
-       "solid-angle integral of radiance (per channel and L) over the compared directions, map / "
-       "s over truth; bright_energy: the same over the compared directions whose truth L is at "
-       "least threshold_luminance, the brightest ones holding min_energy_fraction of the truth's "
-       "energy"},
-      {"coverage", "solid-angle fraction of the sphere with alpha > 0.5"},
-      {"directions", "each map pixel in the first class that applies, in the order listed"}};
+  AddFitReports(options, truth, estimate, map.options, &report);
+  report["definitions"] = DefinitionsJson(map.options);
 
   std::string text = report.dump(2) + "\n";
   if (!options.heatmap_path.empty()) {
