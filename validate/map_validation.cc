@@ -373,6 +373,298 @@ Eigen::Vector3f Ramp(double t) {
   return Linear(c[0], c[1], c[2]);
 }
 
+// What the passes over a map share: the map, its projection and pixel
+// weights, the truth, the options.
+struct MapContext {
+  const Image& map;
+  const MapProjection& proj;
+  const CubeProjection* cube;  // when the map is a cube layout
+  const std::vector<double>& weights;
+  const TruthContext& t;
+  const MapValidationOptions& options;
+  int w, h;
+  int num_colour;  // 3, or 1 for a grey map
+  int alpha;       // the alpha channel, or -1
+
+  // The map's colour as RGB (a grey map's channel thrice, see EnergySums).
+  Eigen::Vector3d MapRgb(int x, int y) const {
+    if (num_colour == 1) return Eigen::Vector3d::Constant(map.at(x, y, 0));
+    return Eigen::Vector3d(map.at(x, y, 0), map.at(x, y, 1), map.at(x, y, 2));
+  }
+};
+
+// Per pixel: its class, whether the map holds it (a direction and alpha >
+// 0.5), the luminances, and R(theta) * env.scale for decoding directions.
+// Floats: what the map holds anyway, and 12 bytes a pixel on maps of 1e7 px.
+struct PixelPass {
+  std::vector<std::uint8_t> cls;
+  std::vector<std::uint8_t> valid;
+  std::vector<float> l_map, l_truth, code_gain;
+  std::vector<EnergySums> row_energy;  // per row, summed in row order
+  std::vector<size_t> compared;        // indices of the compared pixels
+};
+
+PixelPass ClassifyPixels(const MapContext& ctx) {
+  const size_t n = static_cast<size_t>(ctx.w) * ctx.h;
+  const Image& map = ctx.map;
+  const int w = ctx.w, h = ctx.h, alpha = ctx.alpha, num_colour = ctx.num_colour;
+  const TruthContext& t = ctx.t;
+  PixelPass pass;
+  pass.cls.assign(n, kNoDirection);
+  pass.valid.assign(n, 0);
+  pass.l_map.assign(n, 0.0f);
+  pass.l_truth.assign(n, 0.0f);
+  pass.code_gain.assign(n, 0.0f);
+  std::vector<std::uint8_t>& cls = pass.cls;
+  std::vector<std::uint8_t>& valid = pass.valid;
+  std::vector<float>&l_map = pass.l_map, &l_truth = pass.l_truth, &code_gain = pass.code_gain;
+  pass.row_energy.resize(h);
+  std::vector<EnergySums>& row_energy = pass.row_energy;
+  // Per row, summed in row order: the result does not depend on the threads.
+  ParallelRows(h, ctx.options.threads, [&](int y) {
+    for (int x = 0; x < w; ++x) {
+      const size_t i = static_cast<size_t>(y) * w + x;
+      Eigen::Vector3d dir;
+      if (!ctx.proj.DirFromPixel(Eigen::Vector2d(x, y), &dir)) continue;
+      valid[i] = alpha < 0 || map.at(x, y, alpha) > kAlphaValid;
+      const Shown s = ClassifyTruth(t, dir);
+      if (s.cls != kCompared) {
+        cls[i] = s.cls;
+        continue;
+      }
+      if (!valid[i]) {
+        cls[i] = kMapInvalid;
+        continue;
+      }
+      bool finite = true;
+      for (int c = 0; c < num_colour; ++c) finite = finite && std::isfinite(map.at(x, y, c));
+      if (!finite) {
+        cls[i] = kMapNonfinite;
+        continue;
+      }
+      cls[i] = kCompared;
+      // The radiance scale is applied to the map below.
+      const Eigen::Vector3d rgb =
+          TruthRadiance(t, ctx.proj, ctx.cube, x, y, dir, ctx.weights[i], s.gain);
+      const Eigen::Vector3d m = ctx.MapRgb(x, y);
+      l_truth[i] = static_cast<float>(rgb.mean());
+      l_map[i] = static_cast<float>(m.mean());
+      code_gain[i] = static_cast<float>(s.gain * t.env_scale);
+      row_energy[y].Add(ctx.weights[i], rgb, m);
+    }
+  });
+
+  for (size_t i = 0; i < n; ++i) {
+    if (cls[i] == kCompared) pass.compared.push_back(i);
+  }
+  return pass;
+}
+
+// The classes' pixel counts and solid angles, and the coverage.
+void CountClasses(const PixelPass& pass, const std::vector<double>& weights,
+                  MapValidationResult* result) {
+  MapValidationResult& r = *result;
+  const std::vector<std::uint8_t>& cls = pass.cls;
+  const std::vector<std::uint8_t>& valid = pass.valid;
+  const size_t n = cls.size();
+  double total = 0.0, valid_sum = 0.0, shown_sum = 0.0, shown_valid = 0.0, unseen_valid = 0.0;
+  DirectionCount* counts[] = {&r.no_direction, &r.blind_cone,    &r.rim_band, &r.outside_photo,
+                              &r.map_invalid,  &r.map_nonfinite, &r.compared};
+  std::vector<double> class_weight(7, 0.0);
+  for (size_t i = 0; i < n; ++i) {
+    const double wi = weights[i];
+    total += wi;
+    counts[cls[i]]->pixels += 1;
+    class_weight[cls[i]] += wi;
+    if (valid[i]) valid_sum += wi;
+    if (cls[i] == kMapInvalid || cls[i] == kMapNonfinite || cls[i] == kCompared) {
+      shown_sum += wi;
+      if (valid[i]) shown_valid += wi;
+    }
+    if (valid[i] && (cls[i] == kBlindCone || cls[i] == kOutsidePhoto)) unseen_valid += wi;
+  }
+  r.total_solid_angle_sr = total;
+  for (int c = 0; c < 7; ++c) counts[c]->sphere_fraction = total > 0 ? class_weight[c] / total : 0;
+  r.coverage_fraction = total > 0 ? valid_sum / total : 0.0;
+  r.shown_coverage_fraction = shown_sum > 0 ? shown_valid / shown_sum : NAN;
+  r.claimed_unseen_fraction = total > 0 ? unseen_valid / total : 0.0;
+}
+
+// The relative error, the luminance ratio (and the fitted scale), the
+// log-radiance PSNR; per pixel the relative error for the heat map.
+void Radiometric(const MapContext& ctx, const PixelPass& pass, MapValidationResult* result,
+                 std::vector<float>* rel_error) {
+  MapValidationResult& r = *result;
+  const MapValidationOptions& options = ctx.options;
+  const std::vector<double>& weights = ctx.weights;
+  const std::vector<float>&l_map = pass.l_map, &l_truth = pass.l_truth;
+  const std::vector<size_t>& compared = pass.compared;
+  r.radiance_scale = options.radiance_scale;
+  if (!compared.empty()) {
+    std::vector<std::pair<double, double>> vw;
+    vw.reserve(compared.size());
+    for (size_t i : compared) vw.emplace_back(l_truth[i], weights[i]);
+    const double median_truth = ComputeStats(&vw).weighted_median;
+    r.relative_error_floor = options.relative_floor_fraction * median_truth;
+    if (!(r.relative_error_floor > 0.0))
+      r.relative_error_floor = std::numeric_limits<double>::min();
+    const double floor = r.relative_error_floor;
+
+    vw.clear();
+    for (size_t i : compared) {
+      if (l_truth[i] >= floor) vw.emplace_back(double{l_map[i]} / l_truth[i], weights[i]);
+    }
+    r.luminance_ratio_median = ComputeStats(&vw).weighted_median;
+    if (options.fit_scale && r.luminance_ratio_median > 0.0 &&
+        std::isfinite(r.luminance_ratio_median)) {
+      r.radiance_scale = r.luminance_ratio_median;
+    }
+    const double s = r.radiance_scale;
+
+    vw.clear();
+    double sum_w = 0.0, sum_sq = 0.0;
+    for (size_t i : compared) {
+      const double lm = l_map[i] / s;
+      const double lt = l_truth[i];
+      const double e = std::abs(lm - lt) / std::max(lt, floor);
+      vw.emplace_back(e, weights[i]);
+      if (!rel_error->empty()) (*rel_error)[i] = static_cast<float>(e);
+      const double d = std::log2(std::max(lm, floor)) - std::log2(std::max(lt, floor));
+      sum_w += weights[i];
+      sum_sq += weights[i] * d * d;
+    }
+    r.relative_error = ComputeStats(&vw);
+    if (sum_w > 0.0) {
+      r.log_rmse_stops = std::sqrt(sum_sq / sum_w);
+      r.log_psnr_db = r.log_rmse_stops > 0.0
+                          ? 20.0 * std::log10(options.psnr_range_stops / r.log_rmse_stops)
+                          : std::numeric_limits<double>::infinity();
+    }
+  }
+}
+
+// The integrated energy over the compared directions and over the bright
+// ones (the header's definition).
+void Energy(const MapContext& ctx, const PixelPass& pass, MapValidationResult* result) {
+  MapValidationResult& r = *result;
+  const MapValidationOptions& options = ctx.options;
+  const std::vector<double>& weights = ctx.weights;
+  const std::vector<size_t>& compared = pass.compared;
+  const std::vector<float>& l_truth = pass.l_truth;
+  const int w = ctx.w, h = ctx.h, num_colour = ctx.num_colour;
+  const TruthContext& t = ctx.t;
+  EnergySums all;
+  for (const EnergySums& row : pass.row_energy) all += row;
+  const double all_truth = all.truth.mean();
+  r.energy = FinishEnergy(all, num_colour == 3, r.radiance_scale, all_truth);
+  r.bright_energy_fraction = options.bright_energy_fraction;
+  {
+    std::vector<std::pair<double, double>> vw;
+    vw.reserve(compared.size());
+    for (size_t i : compared) vw.emplace_back(l_truth[i], weights[i]);
+    r.bright_threshold_luminance = BrightThreshold(&vw, options.bright_energy_fraction);
+  }
+  if (!std::isnan(r.bright_threshold_luminance)) {
+    // The truth's RGB is not kept per pixel (memory): computed again for B.
+    const double threshold = r.bright_threshold_luminance;
+    std::vector<EnergySums> row_bright(h);
+    ParallelRows(h, options.threads, [&](int y) {
+      for (int x = 0; x < w; ++x) {
+        const size_t i = static_cast<size_t>(y) * w + x;
+        if (pass.cls[i] != kCompared || pass.l_truth[i] < threshold) continue;
+        Eigen::Vector3d dir;
+        ctx.proj.DirFromPixel(Eigen::Vector2d(x, y), &dir);
+        const Eigen::Vector3d rgb =
+            TruthRadiance(t, ctx.proj, ctx.cube, x, y, dir, weights[i], ClassifyTruth(t, dir).gain);
+        row_bright[y].Add(weights[i], rgb, ctx.MapRgb(x, y));
+      }
+    });
+    EnergySums bright;
+    for (const EnergySums& row : row_bright) bright += row;
+    r.bright_energy = FinishEnergy(bright, num_colour == 3, r.radiance_scale, all_truth);
+  }
+}
+
+// The geometric error of a direction-coded truth, or why there is none; per
+// pixel the error for the heat map.
+void Geometric(const MapContext& ctx, const PixelPass& pass, const synth::Scene& truth,
+               MapValidationResult* result, std::vector<float>* geo_error) {
+  MapValidationResult& r = *result;
+  const Image& map = ctx.map;
+  const std::vector<size_t>& compared = pass.compared;
+  const int w = ctx.w, num_colour = ctx.num_colour;
+  if (truth.env.source != EnvSource::kDirection) {
+    r.geometric_note =
+        "the truth environment is not direction-coded (render with --env-generator direction "
+        "to measure it)";
+  } else if (num_colour != 3) {
+    r.geometric_note = "the map has no RGB channels to decode directions from";
+  } else if (!(truth.env.scale > 0.0)) {
+    r.geometric_note = "the truth env.scale is 0: no direction code";
+  } else if (compared.empty()) {
+    r.geometric_note = "no direction was compared";
+  } else {
+    r.geometric_available = true;
+    const Eigen::Matrix3d output_from_env = ctx.t.output_from_env;
+    std::vector<std::pair<double, double>> vw;
+    vw.reserve(compared.size());
+    for (size_t i : compared) {
+      const int x = static_cast<int>(i % w), y = static_cast<int>(i / w);
+      Eigen::Vector3d dir;
+      ctx.proj.DirFromPixel(Eigen::Vector2d(x, y), &dir);
+      const double g = r.radiance_scale * pass.code_gain[i];
+      double error_deg = 180.0;
+      if (g > 0.0) {
+        const Eigen::Vector3d rgb(map.at(x, y, 0), map.at(x, y, 1), map.at(x, y, 2));
+        const Eigen::Vector3d code = 2.0 * rgb / g - Eigen::Vector3d::Ones();
+        if (code.norm() >= kMinCodeLength) {
+          error_deg = AngleBetweenRad(output_from_env * code.normalized(), dir) * kRadToDeg;
+        } else {
+          ++r.undecodable_pixels;
+        }
+      } else {
+        ++r.undecodable_pixels;
+      }
+      vw.emplace_back(error_deg, ctx.weights[i]);
+      if (!geo_error->empty()) (*geo_error)[i] = static_cast<float>(error_deg);
+    }
+    r.geometric_error_deg = ComputeStats(&vw);
+  }
+}
+
+// The false-colour heat map (map_validation.h).
+Image Heatmap(const PixelPass& pass, const MapValidationResult& r,
+              const MapValidationOptions& options, const std::vector<float>& rel_error,
+              const std::vector<float>& geo_error, int w, int h) {
+  const std::vector<std::uint8_t>& cls = pass.cls;
+  const size_t n = cls.size();
+  Image heat(w, h, 3);
+  const Eigen::Vector3f excluded = Linear(0.5f, 0.5f, 0.5f);
+  const Eigen::Vector3f invalid = Linear(0.35f, 0.0f, 0.35f);
+  for (size_t i = 0; i < n; ++i) {
+    Eigen::Vector3f c = Eigen::Vector3f::Zero();
+    switch (cls[i]) {
+      case kNoDirection:
+        break;
+      case kBlindCone:
+      case kRimBand:
+      case kOutsidePhoto:
+        c = excluded;
+        break;
+      case kMapInvalid:
+      case kMapNonfinite:
+        c = invalid;
+        break;
+      case kCompared:
+        c = r.geometric_available ? Ramp(geo_error[i] / options.heatmap_max_deg)
+                                  : Ramp((std::log10(std::max(rel_error[i], 1e-30f)) + 3.0) / 3.0);
+        break;
+    }
+    for (int k = 0; k < 3; ++k) heat.pixels[i * 3 + k] = c[k];
+  }
+  return heat;
+}
+
 }  // namespace
 
 // ---------------------------------------------------------------------------
@@ -544,6 +836,7 @@ MapValidationResult ValidateMap(const Image& map, MapType type,
   const TruthContext t(truth, output_from_world, options);
   const int w = map.width, h = map.height;
   const size_t n = static_cast<size_t>(w) * h;
+  const MapContext ctx{map, *proj, cube, weights, t, options, w, h, num_colour, alpha};
 
   MapValidationResult r;
   r.type = type;
@@ -553,223 +846,14 @@ MapValidationResult ValidateMap(const Image& map, MapType type,
   r.rim_band_deg = options.rim_band_deg;
   r.psnr_range_stops = options.psnr_range_stops;
 
-  // Per-pixel pass: class, luminances, and R(theta) * env.scale for decoding.
-  std::vector<std::uint8_t> cls(n, kNoDirection);
-  std::vector<std::uint8_t> valid(n, 0);  // has a direction and alpha > 0.5
-  // Float: what the map holds anyway, and 12 bytes a pixel on maps of 1e7 px.
-  std::vector<float> l_map(n, 0.0f), l_truth(n, 0.0f), code_gain(n, 0.0f);
-  // The map's colour as RGB (a grey map's channel thrice, see EnergySums).
-  auto map_rgb = [&](int x, int y) -> Eigen::Vector3d {
-    if (num_colour == 1) return Eigen::Vector3d::Constant(map.at(x, y, 0));
-    return Eigen::Vector3d(map.at(x, y, 0), map.at(x, y, 1), map.at(x, y, 2));
-  };
-  // Per row, summed in row order: the result does not depend on the threads.
-  std::vector<EnergySums> row_energy(h);
-  ParallelRows(h, options.threads, [&](int y) {
-    for (int x = 0; x < w; ++x) {
-      const size_t i = static_cast<size_t>(y) * w + x;
-      Eigen::Vector3d dir;
-      if (!proj->DirFromPixel(Eigen::Vector2d(x, y), &dir)) continue;
-      valid[i] = alpha < 0 || map.at(x, y, alpha) > kAlphaValid;
-      const Shown s = ClassifyTruth(t, dir);
-      if (s.cls != kCompared) {
-        cls[i] = s.cls;
-        continue;
-      }
-      if (!valid[i]) {
-        cls[i] = kMapInvalid;
-        continue;
-      }
-      bool finite = true;
-      for (int c = 0; c < num_colour; ++c) finite = finite && std::isfinite(map.at(x, y, c));
-      if (!finite) {
-        cls[i] = kMapNonfinite;
-        continue;
-      }
-      cls[i] = kCompared;
-      // The radiance scale is applied to the map below.
-      const Eigen::Vector3d rgb = TruthRadiance(t, *proj, cube, x, y, dir, weights[i], s.gain);
-      const Eigen::Vector3d m = map_rgb(x, y);
-      l_truth[i] = static_cast<float>(rgb.mean());
-      l_map[i] = static_cast<float>(m.mean());
-      code_gain[i] = static_cast<float>(s.gain * t.env_scale);
-      row_energy[y].Add(weights[i], rgb, m);
-    }
-  });
-
-  // Classes and coverage.
-  double total = 0.0, valid_sum = 0.0, shown_sum = 0.0, shown_valid = 0.0, unseen_valid = 0.0;
-  DirectionCount* counts[] = {&r.no_direction, &r.blind_cone,    &r.rim_band, &r.outside_photo,
-                              &r.map_invalid,  &r.map_nonfinite, &r.compared};
-  std::vector<double> class_weight(7, 0.0);
-  for (size_t i = 0; i < n; ++i) {
-    const double wi = weights[i];
-    total += wi;
-    counts[cls[i]]->pixels += 1;
-    class_weight[cls[i]] += wi;
-    if (valid[i]) valid_sum += wi;
-    if (cls[i] == kMapInvalid || cls[i] == kMapNonfinite || cls[i] == kCompared) {
-      shown_sum += wi;
-      if (valid[i]) shown_valid += wi;
-    }
-    if (valid[i] && (cls[i] == kBlindCone || cls[i] == kOutsidePhoto)) unseen_valid += wi;
-  }
-  r.total_solid_angle_sr = total;
-  for (int c = 0; c < 7; ++c) counts[c]->sphere_fraction = total > 0 ? class_weight[c] / total : 0;
-  r.coverage_fraction = total > 0 ? valid_sum / total : 0.0;
-  r.shown_coverage_fraction = shown_sum > 0 ? shown_valid / shown_sum : NAN;
-  r.claimed_unseen_fraction = total > 0 ? unseen_valid / total : 0.0;
-
-  // Radiometric.
-  std::vector<size_t> compared;
-  compared.reserve(static_cast<size_t>(r.compared.pixels));
-  for (size_t i = 0; i < n; ++i) {
-    if (cls[i] == kCompared) compared.push_back(i);
-  }
-  r.radiance_scale = options.radiance_scale;
+  const PixelPass pass = ClassifyPixels(ctx);
+  CountClasses(pass, weights, &r);
   std::vector<float> rel_error(options.make_heatmap ? n : 0, NAN);
   std::vector<float> geo_error(options.make_heatmap ? n : 0, NAN);
-  if (!compared.empty()) {
-    std::vector<std::pair<double, double>> vw;
-    vw.reserve(compared.size());
-    for (size_t i : compared) vw.emplace_back(l_truth[i], weights[i]);
-    const double median_truth = ComputeStats(&vw).weighted_median;
-    r.relative_error_floor = options.relative_floor_fraction * median_truth;
-    if (!(r.relative_error_floor > 0.0))
-      r.relative_error_floor = std::numeric_limits<double>::min();
-    const double floor = r.relative_error_floor;
-
-    vw.clear();
-    for (size_t i : compared) {
-      if (l_truth[i] >= floor) vw.emplace_back(double{l_map[i]} / l_truth[i], weights[i]);
-    }
-    r.luminance_ratio_median = ComputeStats(&vw).weighted_median;
-    if (options.fit_scale && r.luminance_ratio_median > 0.0 &&
-        std::isfinite(r.luminance_ratio_median)) {
-      r.radiance_scale = r.luminance_ratio_median;
-    }
-    const double s = r.radiance_scale;
-
-    vw.clear();
-    double sum_w = 0.0, sum_sq = 0.0;
-    for (size_t i : compared) {
-      const double lm = l_map[i] / s;
-      const double lt = l_truth[i];
-      const double e = std::abs(lm - lt) / std::max(lt, floor);
-      vw.emplace_back(e, weights[i]);
-      if (!rel_error.empty()) rel_error[i] = static_cast<float>(e);
-      const double d = std::log2(std::max(lm, floor)) - std::log2(std::max(lt, floor));
-      sum_w += weights[i];
-      sum_sq += weights[i] * d * d;
-    }
-    r.relative_error = ComputeStats(&vw);
-    if (sum_w > 0.0) {
-      r.log_rmse_stops = std::sqrt(sum_sq / sum_w);
-      r.log_psnr_db = r.log_rmse_stops > 0.0
-                          ? 20.0 * std::log10(options.psnr_range_stops / r.log_rmse_stops)
-                          : std::numeric_limits<double>::infinity();
-    }
-  }
-
-  // Integrated energy (the header's definition).
-  EnergySums all;
-  for (const EnergySums& row : row_energy) all += row;
-  const double all_truth = all.truth.mean();
-  r.energy = FinishEnergy(all, num_colour == 3, r.radiance_scale, all_truth);
-  r.bright_energy_fraction = options.bright_energy_fraction;
-  {
-    std::vector<std::pair<double, double>> vw;
-    vw.reserve(compared.size());
-    for (size_t i : compared) vw.emplace_back(l_truth[i], weights[i]);
-    r.bright_threshold_luminance = BrightThreshold(&vw, options.bright_energy_fraction);
-  }
-  if (!std::isnan(r.bright_threshold_luminance)) {
-    // The truth's RGB is not kept per pixel (memory): computed again for B.
-    const double threshold = r.bright_threshold_luminance;
-    std::vector<EnergySums> row_bright(h);
-    ParallelRows(h, options.threads, [&](int y) {
-      for (int x = 0; x < w; ++x) {
-        const size_t i = static_cast<size_t>(y) * w + x;
-        if (cls[i] != kCompared || l_truth[i] < threshold) continue;
-        Eigen::Vector3d dir;
-        proj->DirFromPixel(Eigen::Vector2d(x, y), &dir);
-        const Eigen::Vector3d rgb =
-            TruthRadiance(t, *proj, cube, x, y, dir, weights[i], ClassifyTruth(t, dir).gain);
-        row_bright[y].Add(weights[i], rgb, map_rgb(x, y));
-      }
-    });
-    EnergySums bright;
-    for (const EnergySums& row : row_bright) bright += row;
-    r.bright_energy = FinishEnergy(bright, num_colour == 3, r.radiance_scale, all_truth);
-  }
-
-  // Geometric.
-  if (truth.env.source != EnvSource::kDirection) {
-    r.geometric_note =
-        "the truth environment is not direction-coded (render with --env-generator direction "
-        "to measure it)";
-  } else if (num_colour != 3) {
-    r.geometric_note = "the map has no RGB channels to decode directions from";
-  } else if (!(truth.env.scale > 0.0)) {
-    r.geometric_note = "the truth env.scale is 0: no direction code";
-  } else if (compared.empty()) {
-    r.geometric_note = "no direction was compared";
-  } else {
-    r.geometric_available = true;
-    const Eigen::Matrix3d output_from_env = t.output_from_env;
-    std::vector<std::pair<double, double>> vw;
-    vw.reserve(compared.size());
-    for (size_t i : compared) {
-      const int x = static_cast<int>(i % w), y = static_cast<int>(i / w);
-      Eigen::Vector3d dir;
-      proj->DirFromPixel(Eigen::Vector2d(x, y), &dir);
-      const double g = r.radiance_scale * code_gain[i];
-      double error_deg = 180.0;
-      if (g > 0.0) {
-        const Eigen::Vector3d rgb(map.at(x, y, 0), map.at(x, y, 1), map.at(x, y, 2));
-        const Eigen::Vector3d code = 2.0 * rgb / g - Eigen::Vector3d::Ones();
-        if (code.norm() >= kMinCodeLength) {
-          error_deg = AngleBetweenRad(output_from_env * code.normalized(), dir) * kRadToDeg;
-        } else {
-          ++r.undecodable_pixels;
-        }
-      } else {
-        ++r.undecodable_pixels;
-      }
-      vw.emplace_back(error_deg, weights[i]);
-      if (!geo_error.empty()) geo_error[i] = static_cast<float>(error_deg);
-    }
-    r.geometric_error_deg = ComputeStats(&vw);
-  }
-
-  if (options.make_heatmap) {
-    Image heat(w, h, 3);
-    const Eigen::Vector3f excluded = Linear(0.5f, 0.5f, 0.5f);
-    const Eigen::Vector3f invalid = Linear(0.35f, 0.0f, 0.35f);
-    for (size_t i = 0; i < n; ++i) {
-      Eigen::Vector3f c = Eigen::Vector3f::Zero();
-      switch (cls[i]) {
-        case kNoDirection:
-          break;
-        case kBlindCone:
-        case kRimBand:
-        case kOutsidePhoto:
-          c = excluded;
-          break;
-        case kMapInvalid:
-        case kMapNonfinite:
-          c = invalid;
-          break;
-        case kCompared:
-          c = r.geometric_available
-                  ? Ramp(geo_error[i] / options.heatmap_max_deg)
-                  : Ramp((std::log10(std::max(rel_error[i], 1e-30f)) + 3.0) / 3.0);
-          break;
-      }
-      for (int k = 0; k < 3; ++k) heat.pixels[i * 3 + k] = c[k];
-    }
-    r.heatmap = std::move(heat);
-  }
+  Radiometric(ctx, pass, &r, &rel_error);
+  Energy(ctx, pass, &r);
+  Geometric(ctx, pass, truth, &r, &geo_error);
+  if (options.make_heatmap) r.heatmap = Heatmap(pass, r, options, rel_error, geo_error, w, h);
   return r;
 }
 
