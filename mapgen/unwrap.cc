@@ -442,6 +442,231 @@ RimBandChoice RimBandFromFit(const Camera& camera, const MirrorBall& ball, doubl
   return choice;
 }
 
+namespace {
+
+// Samples of one map row y: centres (x, y), vertical edges (x - 1/2, y) for
+// x in [0, W], and horizontal edges (x, y -+ 1/2) above and below.
+struct Rows {
+  SampleRow centre, vertical, above, below;
+};
+
+// A pixel edge's sample for the differences over texel (x, y): the shared
+// one of a row, except where the edge lies on another piece of the map (a
+// cube face's last row or column, whose outer edge belongs to the next
+// cell): there the texel's own face is continued beyond its edge.
+struct EdgeSample {
+  bool has_dir = false;
+  const Eigen::Vector3d* dir = nullptr;  // the shared sample's, or own_dir
+  const Eigen::Vector2d* px = nullptr;   // likewise; set where status has a position
+  Status status = Status::kNoDirection;
+  Eigen::Vector3d own_dir;
+  Eigen::Vector2d own_px;
+};
+
+struct EdgeSampler {
+  const MapProjection& target;
+  const PhotoMapper& mapper;
+  bool need_jacobian;
+  int piece;  // the map's piece size (cube faces), 0 for one piece
+
+  // Only a texel's +x and +y edges can lie on another piece: texel k N - 1's
+  // edge at k N - 1/2 belongs to the piece of texel k N (not at the image's
+  // outer edge, which belongs to the outermost piece).
+  bool Crosses(int t, int size) const { return piece > 0 && (t + 1) % piece == 0 && t + 1 < size; }
+
+  void Sample(const SampleRow& row, int i, bool other_piece, double ex, double ey, int x, int y,
+              EdgeSample* e) const {
+    if (other_piece) {
+      e->has_dir = target.DirFromPixelOnPieceOf({ex, ey}, Eigen::Vector2d(x, y), &e->own_dir);
+      e->dir = &e->own_dir;
+      e->px = &e->own_px;
+      if (e->has_dir && need_jacobian) e->status = mapper.PhotoPixel(e->own_dir, &e->own_px);
+      return;
+    }
+    e->has_dir = row.has_dir[i];
+    if (!e->has_dir) return;
+    e->dir = &row.dir[i];
+    e->status = row.status[i];
+    if (HasPhotoPosition(e->status)) e->px = &row.px[i];
+  }
+
+  // Central differences over texel (x, y) of a width x height map, along x
+  // and y: of the direction (d_cols, for the texel's solid angle) and, where
+  // the texel has a photo position, of the photo position (j_cols, the
+  // footprint in photo px per map px); one-sided, doubled, where an edge has
+  // no direction.
+  void Differences(const Rows& r, int x, int y, int width, int height, const Eigen::Vector3d& dir,
+                   Status status, const Eigen::Vector2d& photo_px, Eigen::Vector2d j_cols[2],
+                   Eigen::Vector3d d_cols[2]) const {
+    for (int axis = 0; axis < 2; ++axis) {
+      const SampleRow& plus = axis == 0 ? r.vertical : r.below;
+      const SampleRow& minus = axis == 0 ? r.vertical : r.above;
+      const int ia = axis == 0 ? x + 1 : x, ib = x;
+      const bool plus_crosses = axis == 0 ? Crosses(x, width) : Crosses(y, height);
+      EdgeSample a, b;
+      Sample(plus, ia, plus_crosses, axis == 0 ? x + 0.5 : x, axis == 0 ? y : y + 0.5, x, y, &a);
+      Sample(minus, ib, false, axis == 0 ? x - 0.5 : x, axis == 0 ? y : y - 0.5, x, y, &b);
+      if (!a.has_dir && !b.has_dir) continue;
+      const Eigen::Vector3d& da = a.has_dir ? *a.dir : dir;
+      const Eigen::Vector3d& db = b.has_dir ? *b.dir : dir;
+      const double scale = (a.has_dir && b.has_dir) ? 1.0 : 2.0;
+      d_cols[axis] = scale * (da - db);
+      if (!need_jacobian || !HasPhotoPosition(status)) continue;
+      const bool ok_a = a.has_dir && HasPhotoPosition(a.status);
+      const bool ok_b = b.has_dir && HasPhotoPosition(b.status);
+      if (ok_a && ok_b) {
+        j_cols[axis] = *a.px - *b.px;
+      } else if (ok_a) {
+        j_cols[axis] = 2.0 * (*a.px - photo_px);
+      } else if (ok_b) {
+        j_cols[axis] = 2.0 * (photo_px - *b.px);
+      }
+    }
+  }
+};
+
+// The box sampled along each footprint axis, shrunk so that with the blur
+// already in the samples it has the footprint's second moment, and the
+// sub-samples along each (at most max_supersample).
+void FootprintBox(const Eigen::Vector2d j_cols[2], int max_supersample, Eigen::Vector2d box[2],
+                  int* ku, int* kv) {
+  for (int axis = 0; axis < 2; ++axis) {
+    const double length = j_cols[axis].norm();
+    const double shrunk = std::sqrt(std::max(length * length - kSampleBlurVariance12, 0.0));
+    if (length > 0.0) box[axis] = (shrunk / length) * j_cols[axis];
+  }
+  *ku = std::clamp(static_cast<int>(std::ceil(box[0].norm())), 1, max_supersample);
+  *kv = std::clamp(static_cast<int>(std::ceil(box[1].norm())), 1, max_supersample);
+}
+
+// The fractions of the sphere by status, from the rows' solid angles summed
+// in row order (deterministic), and the largest supersampling.
+UnwrapStats FinishStats(const std::vector<std::array<double, kNumCounted + 1>>& row_solid_angle,
+                        const std::vector<int>& row_max_k) {
+  std::array<double, kNumCounted + 1> total{};
+  for (const auto& row : row_solid_angle)
+    for (int i = 0; i <= kNumCounted; ++i) total[i] += row[i];
+  double sphere = 0.0;
+  for (int i = 0; i < kNumCounted; ++i) sphere += total[i];
+  UnwrapStats stats;
+  if (sphere > 0) {
+    stats.valid_fraction = total[static_cast<int>(Status::kValid)] / sphere;
+    stats.rim_band_fraction = total[static_cast<int>(Status::kRimBand)] / sphere;
+    stats.blind_cone_fraction = total[static_cast<int>(Status::kBlindCone)] / sphere;
+    stats.outside_photo_fraction = total[static_cast<int>(Status::kOutsidePhoto)] / sphere;
+    stats.masked_fraction = total[static_cast<int>(Status::kMasked)] / sphere;
+    stats.clipped_fraction = total[kNumCounted] / sphere;
+  }
+  stats.max_supersample_used = *std::max_element(row_max_k.begin(), row_max_k.end());
+  return stats;
+}
+
+// Checks the photo mask against the photo; the mask (or null) and whether
+// any pixel is clipped (then the maps get a `clipped` channel).
+const std::uint8_t* CheckedPhotoMask(const Image& photo, const UnwrapOptions& options,
+                                     bool* any_clipped) {
+  *any_clipped = false;
+  if (!options.photo_mask) return nullptr;
+  const std::vector<std::uint8_t>& m = *options.photo_mask;
+  const size_t expected = static_cast<size_t>(photo.width) * photo.height;
+  if (m.size() != expected) {
+    throw InputError("the photo mask has " + std::to_string(m.size()) + " values, the photo " +
+                     std::to_string(photo.width) + " x " + std::to_string(photo.height) +
+                     " pixels");
+  }
+  const std::uint8_t max_value = *std::max_element(m.begin(), m.end());
+  if (max_value > kPhotoMaskInvalid) {
+    throw InputError("the photo mask holds " + std::to_string(max_value) +
+                     " (0 ok, 1 clipped, 2 invalid)");
+  }
+  *any_clipped = std::find(m.begin(), m.end(), kPhotoMaskClipped) != m.end();
+  return m.data();
+}
+
+// The channels of a map: colour (3, or 1 for a grey photo), alpha, and on
+// request the density D and the clipped share (-1 when absent).
+struct MapChannels {
+  int colour = 3;
+  int alpha = 3;
+  int density = -1;
+  int clipped = -1;
+  int count = 4;
+  MapChannels(const Image& photo, bool density_channel, bool any_clipped)
+      : colour(ColourChannels(photo)),
+        alpha(colour),
+        density(density_channel ? colour + 1 : -1),
+        clipped(any_clipped ? colour + 1 + (density_channel ? 1 : 0) : -1),
+        count(colour + 1 + (density_channel ? 1 : 0) + (any_clipped ? 1 : 0)) {}
+  std::vector<std::string> Names() const {
+    std::vector<std::string> names =
+        colour == 3 ? std::vector<std::string>{"R", "G", "B"} : std::vector<std::string>{"Y"};
+    names.push_back("A");
+    if (density >= 0) names.push_back("D");
+    if (clipped >= 0) names.push_back("clipped");
+    return names;
+  }
+};
+
+// The filtered sample of the photo at `photo_px` into o[0..colour): nearest,
+// bilinear, or the mean of ku x kv bilinear taps over the footprint box;
+// with a mask, only its valid taps count (no valid tap: *status becomes
+// kMasked, colour 0). Returns the clipped share of the taps.
+float SampleFootprint(const Image& photo, const std::uint8_t* mask, int colour, SampleFilter filter,
+                      const Eigen::Vector2d& photo_px, const Eigen::Vector2d box[2], int ku, int kv,
+                      float* o, Status* status_io) {
+  Status& status = *status_io;
+  float sample[3], sum[3];
+  float clipped_share = 0.0f;
+  if (!mask) {
+    if (filter == SampleFilter::kNearest) {
+      SampleNearest(photo, colour, photo_px, o);
+    } else if (ku == 1 && kv == 1) {
+      SampleBilinear(photo, colour, photo_px, o);
+    } else {
+      std::fill(sum, sum + colour, 0.0f);
+      for (int j = 0; j < kv; ++j) {
+        const double v = (j + 0.5) / kv - 0.5;
+        const Eigen::Vector2d row_px = photo_px + v * box[1];
+        for (int i = 0; i < ku; ++i) {
+          const double u = (i + 0.5) / ku - 0.5;
+          SampleBilinear(photo, colour, row_px + u * box[0], sample);
+          for (int c = 0; c < colour; ++c) sum[c] += sample[c];
+        }
+      }
+      const float inv = 1.0f / static_cast<float>(ku * kv);
+      for (int c = 0; c < colour; ++c) o[c] = sum[c] * inv;
+    }
+  } else {
+    MaskedSum acc;
+    if (filter == SampleFilter::kNearest) {
+      const int px = std::clamp(static_cast<int>(std::lround(photo_px.x())), 0, photo.width - 1);
+      const int py = std::clamp(static_cast<int>(std::lround(photo_px.y())), 0, photo.height - 1);
+      AddTap(photo, mask, colour, px, py, 1.0f, &acc);
+    } else {
+      for (int j = 0; j < kv; ++j) {
+        const double v = (j + 0.5) / kv - 0.5;
+        const Eigen::Vector2d row_px = photo_px + v * box[1];
+        for (int i = 0; i < ku; ++i) {
+          const double u = (i + 0.5) / ku - 0.5;
+          // A single sample sits at the centre (u = v = 0): the bilinear
+          // path of the unmasked filters.
+          AccumulateBilinearMasked(photo, mask, colour, row_px + u * box[0], &acc);
+        }
+      }
+    }
+    if (acc.valid > 0.0f) {
+      const float inv = 1.0f / acc.valid;
+      for (int c = 0; c < colour; ++c) o[c] = acc.colour[c] * inv;
+      clipped_share = acc.clipped * inv;
+    } else if (status == Status::kValid) {
+      status = Status::kMasked;  // colour stays 0
+    }
+  }
+  return clipped_share;
+}
+
+}  // namespace
+
 Image UnwrapBall(const Image& photo, const Camera& camera, const MirrorBall& ball,
                  const MapProjection& target, const UnwrapOptions& options, UnwrapStats* stats) {
   const std::string error = options.ValidationError();
@@ -454,30 +679,11 @@ Image UnwrapBall(const Image& photo, const Camera& camera, const MirrorBall& bal
   }
   MB_CHECK_EQ(photo.width, camera.width());
   MB_CHECK_EQ(photo.height, camera.height());
-  const std::uint8_t* mask = nullptr;
   bool any_clipped = false;
-  if (options.photo_mask) {
-    const std::vector<std::uint8_t>& m = *options.photo_mask;
-    const size_t expected = static_cast<size_t>(photo.width) * photo.height;
-    if (m.size() != expected) {
-      throw InputError("the photo mask has " + std::to_string(m.size()) + " values, the photo " +
-                       std::to_string(photo.width) + " x " + std::to_string(photo.height) +
-                       " pixels");
-    }
-    const std::uint8_t max_value = *std::max_element(m.begin(), m.end());
-    if (max_value > kPhotoMaskInvalid) {
-      throw InputError("the photo mask holds " + std::to_string(max_value) +
-                       " (0 ok, 1 clipped, 2 invalid)");
-    }
-    any_clipped = std::find(m.begin(), m.end(), kPhotoMaskClipped) != m.end();
-    mask = m.data();
-  }
-  const int colour = ColourChannels(photo);
-  const int alpha_channel = colour;
-  const int density_channel = options.density_channel ? colour + 1 : -1;
-  const int clipped_channel = any_clipped ? colour + 1 + (options.density_channel ? 1 : 0) : -1;
-  const int channels = colour + 1 + (options.density_channel ? 1 : 0) + (any_clipped ? 1 : 0);
-  Image out = ZeroImage(target.width(), target.height(), channels);
+  const std::uint8_t* mask = CheckedPhotoMask(photo, options, &any_clipped);
+  const MapChannels ch(photo, options.density_channel, any_clipped);
+  const int colour = ch.colour;
+  Image out = ZeroImage(target.width(), target.height(), ch.count);
   const PhotoMapper mapper(camera, ball, options);
   const DirectionSource dirs(target);
   const int width = out.width;
@@ -490,9 +696,6 @@ Image UnwrapBall(const Image& photo, const Camera& camera, const MirrorBall& bal
 
   // Samples of one row y: centres (x, y), vertical edges (x - 1/2, y) for x in
   // [0, W], and horizontal edges (x, y -+ 1/2) above and below.
-  struct Rows {
-    SampleRow centre, vertical, above, below;
-  };
   // A lat-long texel's solid angle depends on its row only (the map is
   // symmetric about +Y): computed once per row, at x = 0, with the formula of
   // the general case below. Then the pixel edges are needed only for the
@@ -508,39 +711,7 @@ Image UnwrapBall(const Image& photo, const Camera& camera, const MirrorBall& bal
     return (h[1] - h[0]).cross(v[1] - v[0]).norm();
   };
 
-  // A pixel edge's sample for the differences over texel (x, y): the shared
-  // one of `row`, except where the edge lies on another piece of the map (a
-  // cube face's last row or column, whose outer edge belongs to the next
-  // cell): there the texel's own face is continued beyond its edge.
-  struct EdgeSample {
-    bool has_dir = false;
-    const Eigen::Vector3d* dir = nullptr;  // the shared sample's, or own_dir
-    const Eigen::Vector2d* px = nullptr;   // likewise; set where status has a position
-    Status status = Status::kNoDirection;
-    Eigen::Vector3d own_dir;
-    Eigen::Vector2d own_px;
-  };
-  // Only a texel's +x and +y edges can lie on another piece: texel k N - 1's
-  // edge at k N - 1/2 belongs to the piece of texel k N (not at the image's
-  // outer edge, which belongs to the outermost piece).
-  const int piece = target.PieceSizePx();
-  auto crosses = [&](int t, int size) { return piece > 0 && (t + 1) % piece == 0 && t + 1 < size; };
-  auto edge_sample = [&](const SampleRow& row, int i, bool other_piece, double ex, double ey, int x,
-                         int y, EdgeSample* e) {
-    if (other_piece) {
-      e->has_dir = target.DirFromPixelOnPieceOf({ex, ey}, Eigen::Vector2d(x, y), &e->own_dir);
-      e->dir = &e->own_dir;
-      e->px = &e->own_px;
-      if (e->has_dir && need_jacobian) e->status = mapper.PhotoPixel(e->own_dir, &e->own_px);
-      return;
-    }
-    e->has_dir = row.has_dir[i];
-    if (!e->has_dir) return;
-    e->dir = &row.dir[i];
-    e->status = row.status[i];
-    if (HasPhotoPosition(e->status)) e->px = &row.px[i];
-  };
-
+  const EdgeSampler edges{target, mapper, need_jacobian, target.PieceSizePx()};
   auto do_row = [&](int y, Rows& r, bool above_ready) {
     r.centre.Fill(dirs, mapper, 0.0, y, width, true);
     if (need_edges) {
@@ -552,7 +723,6 @@ Image UnwrapBall(const Image& photo, const Camera& camera, const MirrorBall& bal
 
     std::array<double, kNumCounted + 1> solid{};
     int max_k = 0;
-    float sample[3], sum[3];
     for (int x = 0; x < width; ++x) {
       PrefetchPhoto(photo, r.centre, x + kPrefetchDistance);
       if (!r.centre.has_dir[x]) continue;  // all zero
@@ -565,31 +735,8 @@ Image UnwrapBall(const Image& photo, const Camera& camera, const MirrorBall& bal
       // map px) and the pixel's solid angle.
       Eigen::Vector2d j_cols[2] = {Eigen::Vector2d::Zero(), Eigen::Vector2d::Zero()};
       Eigen::Vector3d d_cols[2] = {Eigen::Vector3d::Zero(), Eigen::Vector3d::Zero()};
-      for (int axis = 0; axis < (need_edges ? 2 : 0); ++axis) {
-        const SampleRow& plus = axis == 0 ? r.vertical : r.below;
-        const SampleRow& minus = axis == 0 ? r.vertical : r.above;
-        const int ia = axis == 0 ? x + 1 : x, ib = x;
-        const bool plus_crosses = axis == 0 ? crosses(x, width) : crosses(y, out.height);
-        EdgeSample a, b;
-        edge_sample(plus, ia, plus_crosses, axis == 0 ? x + 0.5 : x, axis == 0 ? y : y + 0.5, x, y,
-                    &a);
-        edge_sample(minus, ib, false, axis == 0 ? x - 0.5 : x, axis == 0 ? y : y - 0.5, x, y, &b);
-        if (!a.has_dir && !b.has_dir) continue;
-        const Eigen::Vector3d& da = a.has_dir ? *a.dir : dir;
-        const Eigen::Vector3d& db = b.has_dir ? *b.dir : dir;
-        const double scale = (a.has_dir && b.has_dir) ? 1.0 : 2.0;
-        d_cols[axis] = scale * (da - db);
-        if (!need_jacobian || !HasPhotoPosition(status)) continue;
-        const bool ok_a = a.has_dir && HasPhotoPosition(a.status);
-        const bool ok_b = b.has_dir && HasPhotoPosition(b.status);
-        if (ok_a && ok_b) {
-          j_cols[axis] = *a.px - *b.px;
-        } else if (ok_a) {
-          j_cols[axis] = 2.0 * (*a.px - photo_px);
-        } else if (ok_b) {
-          j_cols[axis] = 2.0 * (photo_px - *b.px);
-        }
-      }
+      if (need_edges)
+        edges.Differences(r, x, y, width, out.height, dir, status, photo_px, j_cols, d_cols);
       const double pixel_solid_angle =
           latlong ? latlong_solid_angle : d_cols[0].cross(d_cols[1]).norm();
       if (!HasPhotoPosition(status)) {
@@ -600,77 +747,23 @@ Image UnwrapBall(const Image& photo, const Camera& camera, const MirrorBall& bal
       int ku = 1, kv = 1;
       Eigen::Vector2d box[2] = {Eigen::Vector2d::Zero(), Eigen::Vector2d::Zero()};
       if (options.filter == SampleFilter::kAdaptive) {
-        // The box sampled along each footprint axis, shrunk so that with the
-        // blur already in the samples it has the footprint's second moment.
-        for (int axis = 0; axis < 2; ++axis) {
-          const double length = j_cols[axis].norm();
-          const double shrunk = std::sqrt(std::max(length * length - kSampleBlurVariance12, 0.0));
-          if (length > 0.0) box[axis] = (shrunk / length) * j_cols[axis];
-        }
-        ku = std::clamp(static_cast<int>(std::ceil(box[0].norm())), 1, options.max_supersample);
-        kv = std::clamp(static_cast<int>(std::ceil(box[1].norm())), 1, options.max_supersample);
+        FootprintBox(j_cols, options.max_supersample, box, &ku, &kv);
         max_k = std::max({max_k, ku, kv});
       }
-      float clipped_share = 0.0f;
-      if (!mask) {
-        if (options.filter == SampleFilter::kNearest) {
-          SampleNearest(photo, colour, photo_px, o);
-        } else if (ku == 1 && kv == 1) {
-          SampleBilinear(photo, colour, photo_px, o);
-        } else {
-          std::fill(sum, sum + colour, 0.0f);
-          for (int j = 0; j < kv; ++j) {
-            const double v = (j + 0.5) / kv - 0.5;
-            const Eigen::Vector2d row_px = photo_px + v * box[1];
-            for (int i = 0; i < ku; ++i) {
-              const double u = (i + 0.5) / ku - 0.5;
-              SampleBilinear(photo, colour, row_px + u * box[0], sample);
-              for (int c = 0; c < colour; ++c) sum[c] += sample[c];
-            }
-          }
-          const float inv = 1.0f / static_cast<float>(ku * kv);
-          for (int c = 0; c < colour; ++c) o[c] = sum[c] * inv;
-        }
-      } else {
-        MaskedSum acc;
-        if (options.filter == SampleFilter::kNearest) {
-          const int px =
-              std::clamp(static_cast<int>(std::lround(photo_px.x())), 0, photo.width - 1);
-          const int py =
-              std::clamp(static_cast<int>(std::lround(photo_px.y())), 0, photo.height - 1);
-          AddTap(photo, mask, colour, px, py, 1.0f, &acc);
-        } else {
-          for (int j = 0; j < kv; ++j) {
-            const double v = (j + 0.5) / kv - 0.5;
-            const Eigen::Vector2d row_px = photo_px + v * box[1];
-            for (int i = 0; i < ku; ++i) {
-              const double u = (i + 0.5) / ku - 0.5;
-              // A single sample sits at the centre (u = v = 0): the bilinear
-              // path of the unmasked filters.
-              AccumulateBilinearMasked(photo, mask, colour, row_px + u * box[0], &acc);
-            }
-          }
-        }
-        if (acc.valid > 0.0f) {
-          const float inv = 1.0f / acc.valid;
-          for (int c = 0; c < colour; ++c) o[c] = acc.colour[c] * inv;
-          clipped_share = acc.clipped * inv;
-        } else if (status == Status::kValid) {
-          status = Status::kMasked;  // colour stays 0
-        }
-      }
+      const float clipped_share =
+          SampleFootprint(photo, mask, colour, options.filter, photo_px, box, ku, kv, o, &status);
       solid[static_cast<int>(status)] += pixel_solid_angle;
       if (status == Status::kValid && clipped_share > 0.0f) {
         solid[kNumCounted] += pixel_solid_angle;
       }
-      o[alpha_channel] = status == Status::kValid ? 1.0f : 0.0f;
-      if (density_channel >= 0) {
+      o[ch.alpha] = status == Status::kValid ? 1.0f : 0.0f;
+      if (ch.density >= 0) {
         const double photo_area =
             std::abs(j_cols[0].x() * j_cols[1].y() - j_cols[0].y() * j_cols[1].x());
-        o[density_channel] =
+        o[ch.density] =
             pixel_solid_angle > 0 ? static_cast<float>(photo_area / pixel_solid_angle) : 0.0f;
       }
-      if (clipped_channel >= 0) o[clipped_channel] = clipped_share;
+      if (ch.clipped >= 0) o[ch.clipped] = clipped_share;
     }
     row_solid_angle[y] = solid;
     row_max_k[y] = max_k;
@@ -689,32 +782,11 @@ Image UnwrapBall(const Image& photo, const Camera& camera, const MirrorBall& bal
       kRowsPerBlock);
 
   if (stats) {
-    std::array<double, kNumCounted + 1> total{};
-    for (const auto& row : row_solid_angle)
-      for (int i = 0; i <= kNumCounted; ++i) total[i] += row[i];
-    double sphere = 0.0;
-    for (int i = 0; i < kNumCounted; ++i) sphere += total[i];
-    *stats = UnwrapStats{};
-    if (sphere > 0) {
-      stats->valid_fraction = total[static_cast<int>(Status::kValid)] / sphere;
-      stats->rim_band_fraction = total[static_cast<int>(Status::kRimBand)] / sphere;
-      stats->blind_cone_fraction = total[static_cast<int>(Status::kBlindCone)] / sphere;
-      stats->outside_photo_fraction = total[static_cast<int>(Status::kOutsidePhoto)] / sphere;
-      stats->masked_fraction = total[static_cast<int>(Status::kMasked)] / sphere;
-      stats->clipped_fraction = total[kNumCounted] / sphere;
-    }
-    stats->max_supersample_used = *std::max_element(row_max_k.begin(), row_max_k.end());
+    *stats = FinishStats(row_solid_angle, row_max_k);
     stats->rim_band_px = options.mapping == BallMapping::kFiniteDistance
                              ? RimBandWidthPx(camera, ball, options.rim_band_deg)
                              : 0.0;
-    if (colour == 3) {
-      stats->channel_names = {"R", "G", "B"};
-    } else {
-      stats->channel_names = {"Y"};
-    }
-    stats->channel_names.push_back("A");
-    if (density_channel >= 0) stats->channel_names.push_back("D");
-    if (clipped_channel >= 0) stats->channel_names.push_back("clipped");
+    stats->channel_names = ch.Names();
   }
   return out;
 }
