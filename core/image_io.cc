@@ -767,18 +767,9 @@ std::string ExrCompressionError(const std::string& option, const std::string& na
          name + "')";
 }
 
-void WriteImage(const std::string& path, const Image& image, const WriteOptions& options) {
-  MB_CHECK(!image.empty());
-  const fs::path dest(path);
-  // Same folder (so rename is atomic), same extension (so OIIO picks the
-  // format), hidden name; checks the folder and that `path` is no input.
-  // Checked before the (possibly long) encoding; WriteFileAtomic checks again.
-  CheckOutputPath(path);
-  auto out = ImageOutput::create(path);
-  if (!out) {
-    throw OutputError(path + ": cannot write: no image format for extension '" +
-                      dest.extension().string() + "'");
-  }
+// The storage type of a write: the options' format, 8-bit for formats that
+// hold no floats (PNG, JPEG).
+TypeDesc StorageType(const ImageOutput& out, const WriteOptions& options) {
   TypeDesc type = TypeDesc::HALF;
   switch (options.format) {
     case PixelFormat::kHalf:
@@ -794,10 +785,17 @@ void WriteImage(const std::string& path, const Image& image, const WriteOptions&
       type = TypeDesc::UINT16;
       break;
   }
-  if (!out->supports("channelformats") && (type == TypeDesc::HALF || type == TypeDesc::FLOAT) &&
-      (out->format_name() == std::string("png") || out->format_name() == std::string("jpeg"))) {
+  if (!out.supports("channelformats") && (type == TypeDesc::HALF || type == TypeDesc::FLOAT) &&
+      (out.format_name() == std::string("png") || out.format_name() == std::string("jpeg"))) {
     type = TypeDesc::UINT8;
   }
+  return type;
+}
+
+// The header: size, the channels written (the first `channels` of each
+// pixel) and their formats, the envmap and other attributes.
+ImageSpec MakeSpec(const Image& image, const WriteOptions& options, const ImageOutput& out,
+                   TypeDesc type) {
   const bool integer = !type.is_floating_point();
   // The channels written: the first `channels` of each pixel.
   const int channels = options.colour_only ? (image.channels >= 3 ? 3 : 1) : image.channels;
@@ -806,8 +804,7 @@ void WriteImage(const std::string& path, const Image& image, const WriteOptions&
     MB_CHECK_EQ(static_cast<int>(options.channel_names.size()), channels);
     spec.channelnames = options.channel_names;
   }
-  if (type == TypeDesc::HALF && !options.float_channels.empty() &&
-      out->supports("channelformats")) {
+  if (type == TypeDesc::HALF && !options.float_channels.empty() && out.supports("channelformats")) {
     spec.channelformats.assign(channels, TypeDesc::HALF);
     for (int c = 0; c < channels; ++c) {
       const auto& f = options.float_channels;
@@ -830,89 +827,119 @@ void WriteImage(const std::string& path, const Image& image, const WriteOptions&
   // (6), for a file 17 % larger.
   spec.attribute("png:compressionLevel", 1);
   MB_CHECK(IsExrCompression(options.compression));
-  if (out->format_name() == std::string("openexr"))
+  if (out.format_name() == std::string("openexr"))
     spec.attribute("compression", options.compression);
   // Last, so that callers can override the defaults (e.g. a linear 16-bit file).
   for (const auto& [key, value] : options.attributes) spec.attribute(key, value);
   for (const auto& [key, value] : options.float_attributes) spec.attribute(key, value);
   for (const auto& [key, value] : options.int_attributes) spec.attribute(key, value);
 
-  std::vector<float> pixels;
+  return spec;
+}
+
+// The pixels as they are written: a pointer to them (the image's own, or
+// one of the buffers here) and their type.
+struct WritePixels {
+  std::vector<float> floats;
   std::vector<std::uint8_t> bytes8;
   std::vector<std::uint16_t> words16;
-  const void* data = image.pixels.data();
-  TypeDesc data_type = TypeDesc::FLOAT;
-  if (integer && image.encoding == Encoding::kLinear) {
-    // Encoded and quantised here (rounding to nearest, as OIIO does), so that
-    // no float copy of a large image is needed.
-    const float gain = static_cast<float>(std::exp2(options.exposure_stops));
-    const bool wide = type == TypeDesc::UINT16;
-    const std::size_t count = static_cast<std::size_t>(image.width) * image.height;
-    if (wide) {
-      words16.resize(count * channels);
-    } else {
-      bytes8.resize(count * channels);
-    }
-    const Srgb8Encoder& srgb8 = Srgb8Encoder::Get();
-    auto linear_code = [](float v, float top) {
-      const float unit = std::isfinite(v) ? std::min(std::max(v, 0.0f), 1.0f) : 0.0f;
-      return static_cast<std::uint32_t>(unit * top + 0.5f);
-    };
-    for (std::size_t p = 0; p < count; ++p) {
-      const float* in = image.pixels.data() + p * image.channels;
-      for (int c = 0; c < channels; ++c) {
-        const std::size_t i = p * channels + c;
-        if (c == spec.alpha_channel) {
-          const std::uint32_t q = linear_code(in[c], wide ? 65535.0f : 255.0f);
-          if (wide) {
-            words16[i] = static_cast<std::uint16_t>(q);
-          } else {
-            bytes8[i] = static_cast<std::uint8_t>(q);
-          }
-        } else if (wide) {
-          // +infinity is white, as in the 8-bit encoder; NaN black.
-          words16[i] = static_cast<std::uint16_t>(
-              linear_code(std::min(LinearToSrgb(in[c] * gain), 1.0f), 65535.0f));
-        } else {
-          bytes8[i] = srgb8(in[c] * gain);
-        }
-      }
-    }
-    data = wide ? static_cast<const void*>(words16.data()) : bytes8.data();
-    data_type = wide ? TypeDesc::UINT16 : TypeDesc::UINT8;
+  const void* data = nullptr;
+  TypeDesc type = TypeDesc::FLOAT;
+};
+
+// Linear values to 8- or 16-bit codes: sRGB-encoded after the exposure
+// (alpha linear), quantised here (rounding to nearest, as OIIO does) so that
+// no float copy of a large image is needed.
+void EncodeIntegers(const Image& image, const ImageSpec& spec, TypeDesc type, double exposure_stops,
+                    WritePixels* px) {
+  const int channels = spec.nchannels;
+  std::vector<std::uint8_t>& bytes8 = px->bytes8;
+  std::vector<std::uint16_t>& words16 = px->words16;
+  const float gain = static_cast<float>(std::exp2(exposure_stops));
+  const bool wide = type == TypeDesc::UINT16;
+  const std::size_t count = static_cast<std::size_t>(image.width) * image.height;
+  if (wide) {
+    words16.resize(count * channels);
   } else {
-    if (channels != image.channels) {
-      const std::size_t count = static_cast<std::size_t>(image.width) * image.height;
-      pixels.resize(count * channels);
-      for (std::size_t p = 0; p < count; ++p)
-        for (int c = 0; c < channels; ++c)
-          pixels[p * channels + c] = image.pixels[p * image.channels + c];
-      data = pixels.data();
-    }
-    if (type == TypeDesc::HALF) {
-      // Beyond the half range a value would be stored as infinity (the
-      // channels stored as float excepted).
-      std::vector<bool> half(channels, true);
-      for (int c = 0; c < channels && !spec.channelformats.empty(); ++c) {
-        half[c] = spec.channelformats[c] == TypeDesc::HALF;
-      }
-      auto outside = [](float v) { return !(std::abs(v) <= kHalfMax); };
-      const float* values = pixels.empty() ? image.pixels.data() : pixels.data();
-      const std::size_t n = static_cast<std::size_t>(image.width) * image.height * channels;
-      bool any = false;
-      for (std::size_t i = 0; i < n && !any; ++i) any = half[i % channels] && outside(values[i]);
-      if (any && pixels.empty()) {
-        pixels.assign(image.pixels.begin(), image.pixels.end());
-        data = pixels.data();
-      }
-      for (std::size_t i = 0; i < pixels.size() && any; ++i) {
-        if (!half[i % channels]) continue;
-        float& v = pixels[i];
-        if (std::isnan(v)) v = 0.0f;
-        v = std::clamp(v, -kHalfMax, kHalfMax);
+    bytes8.resize(count * channels);
+  }
+  const Srgb8Encoder& srgb8 = Srgb8Encoder::Get();
+  auto linear_code = [](float v, float top) {
+    const float unit = std::isfinite(v) ? std::min(std::max(v, 0.0f), 1.0f) : 0.0f;
+    return static_cast<std::uint32_t>(unit * top + 0.5f);
+  };
+  for (std::size_t p = 0; p < count; ++p) {
+    const float* in = image.pixels.data() + p * image.channels;
+    for (int c = 0; c < channels; ++c) {
+      const std::size_t i = p * channels + c;
+      if (c == spec.alpha_channel) {
+        const std::uint32_t q = linear_code(in[c], wide ? 65535.0f : 255.0f);
+        if (wide) {
+          words16[i] = static_cast<std::uint16_t>(q);
+        } else {
+          bytes8[i] = static_cast<std::uint8_t>(q);
+        }
+      } else if (wide) {
+        // +infinity is white, as in the 8-bit encoder; NaN black.
+        words16[i] = static_cast<std::uint16_t>(
+            linear_code(std::min(LinearToSrgb(in[c] * gain), 1.0f), 65535.0f));
+      } else {
+        bytes8[i] = srgb8(in[c] * gain);
       }
     }
   }
+  px->data = wide ? static_cast<const void*>(words16.data()) : bytes8.data();
+  px->type = wide ? TypeDesc::UINT16 : TypeDesc::UINT8;
+}
+
+// Float data: only the channels written, and in a half file values beyond
+// the half range clamped to it (NaN to 0; the channels stored as float
+// excepted), copied only when needed.
+void PrepareFloats(const Image& image, const ImageSpec& spec, TypeDesc type, WritePixels* px) {
+  const int channels = spec.nchannels;
+  std::vector<float>& pixels = px->floats;
+  const void*& data = px->data;
+  data = image.pixels.data();
+  if (channels != image.channels) {
+    const std::size_t count = static_cast<std::size_t>(image.width) * image.height;
+    pixels.resize(count * channels);
+    for (std::size_t p = 0; p < count; ++p)
+      for (int c = 0; c < channels; ++c)
+        pixels[p * channels + c] = image.pixels[p * image.channels + c];
+    data = pixels.data();
+  }
+  if (type == TypeDesc::HALF) {
+    // Beyond the half range a value would be stored as infinity (the
+    // channels stored as float excepted).
+    std::vector<bool> half(channels, true);
+    for (int c = 0; c < channels && !spec.channelformats.empty(); ++c) {
+      half[c] = spec.channelformats[c] == TypeDesc::HALF;
+    }
+    auto outside = [](float v) { return !(std::abs(v) <= kHalfMax); };
+    const float* values = pixels.empty() ? image.pixels.data() : pixels.data();
+    const std::size_t n = static_cast<std::size_t>(image.width) * image.height * channels;
+    bool any = false;
+    for (std::size_t i = 0; i < n && !any; ++i) any = half[i % channels] && outside(values[i]);
+    if (any && pixels.empty()) {
+      pixels.assign(image.pixels.begin(), image.pixels.end());
+      data = pixels.data();
+    }
+    for (std::size_t i = 0; i < pixels.size() && any; ++i) {
+      if (!half[i % channels]) continue;
+      float& v = pixels[i];
+      if (std::isnan(v)) v = 0.0f;
+      v = std::clamp(v, -kHalfMax, kHalfMax);
+    }
+  }
+}
+
+// Encodes (OpenEXR, PNG, JPEG, Radiance HDR in memory, then written by
+// WriteFileAtomic; other formats by OIIO into the temporary file) and puts
+// the file in place. Throws OutputError.
+void EncodeAndWrite(std::unique_ptr<ImageOutput> out, const std::string& path,
+                    const ImageSpec& spec, const WritePixels& px, const WriteOptions& options) {
+  const void* data = px.data;
+  const TypeDesc data_type = px.type;
   // OpenEXR, PNG, JPEG and Radiance HDR are encoded in memory, then written
   // by WriteFileAtomic, which checks every write: OIIO's PNG writer does not
   // notice a full disk, and libjpeg's default error handler calls exit() on a
@@ -951,6 +978,29 @@ void WriteImage(const std::string& path, const Image& image, const WriteOptions&
   } else {
     FinishTempFile(tmp, path);
   }
+}
+
+void WriteImage(const std::string& path, const Image& image, const WriteOptions& options) {
+  MB_CHECK(!image.empty());
+  const fs::path dest(path);
+  // Same folder (so rename is atomic), same extension (so OIIO picks the
+  // format), hidden name; checks the folder and that `path` is no input.
+  // Checked before the (possibly long) encoding; WriteFileAtomic checks again.
+  CheckOutputPath(path);
+  auto out = ImageOutput::create(path);
+  if (!out) {
+    throw OutputError(path + ": cannot write: no image format for extension '" +
+                      dest.extension().string() + "'");
+  }
+  const TypeDesc type = StorageType(*out, options);
+  const ImageSpec spec = MakeSpec(image, options, *out, type);
+  WritePixels px;
+  if (!type.is_floating_point() && image.encoding == Encoding::kLinear) {
+    EncodeIntegers(image, spec, type, options.exposure_stops, &px);
+  } else {
+    PrepareFloats(image, spec, type, &px);
+  }
+  EncodeAndWrite(std::move(out), path, spec, px, options);
 }
 
 }  // namespace mb
