@@ -543,117 +543,109 @@ double DefaultMemoryBudgetMb() {
   return 0.5 * bytes / 1e6;
 }
 
-BatchResult RunBatch(const Manifest& manifest, const std::vector<BatchCapture>& captures,
-                     const BatchOptions& options) {
-  const Clock::time_point start = Clock::now();
-  const std::string error = options.ValidationError();
-  if (!error.empty()) throw InputError(error);
+namespace {
 
-  std::error_code ec;
-  const fs::path out(options.out_dir);
-  // Another shard may make it at the same moment: that is fine.
-  MakeOutputFolder(options.out_dir);
-
-  std::vector<size_t> mine;  // indices into captures
-  for (size_t k = 0; k < captures.size(); ++k) {
+// The captures of this shard: every shard_count-th, from shard_index.
+std::vector<size_t> ShardCaptures(size_t count, const BatchOptions& options) {
+  std::vector<size_t> mine;  // indices into the captures
+  for (size_t k = 0; k < count; ++k) {
     if (static_cast<int>(k % options.shard_count) == options.shard_index) mine.push_back(k);
   }
+  return mine;
+}
 
-  // Temporary folders of this shard's captures, left by an interrupted run.
-  {
-    std::set<std::string> prefixes;
-    for (const size_t k : mine) {
-      prefixes.insert(TempPrefix(captures[k].entry.id));
-      prefixes.insert(OldPrefix(captures[k].entry.id));
-    }
-    std::vector<fs::path> stale;
-    for (const auto& e : fs::directory_iterator(out, ec)) {
-      const std::string name = e.path().filename().string();
-      if (name.size() < 2 || name[0] != '.') continue;
-      const size_t dash = name.rfind('-');
-      if (dash != std::string::npos && prefixes.count(name.substr(0, dash + 1))) {
-        stale.push_back(e.path());
-      }
-    }
-    for (const fs::path& p : stale) fs::remove_all(p, ec);
+// Removes the temporary folders of this shard's captures that an
+// interrupted run left in `out`.
+void RemoveStaleTemporaries(const fs::path& out, const std::vector<BatchCapture>& captures,
+                            const std::vector<size_t>& mine) {
+  std::error_code ec;
+  std::set<std::string> prefixes;
+  for (const size_t k : mine) {
+    prefixes.insert(TempPrefix(captures[k].entry.id));
+    prefixes.insert(OldPrefix(captures[k].entry.id));
   }
-
-  BatchResult result;
-  result.memory_budget_mb =
-      options.memory_budget_mb > 0 ? options.memory_budget_mb : DefaultMemoryBudgetMb();
-  const int total_threads = ResolveThreads(options.threads);
-  result.threads_per_capture = std::max(1, total_threads / options.jobs);
-  result.captures.resize(mine.size());
-
-  const std::vector<fs::path> inputs = ManifestInputs(captures);
-  MemoryBudget budget(result.memory_budget_mb);
-  BatchProgress progress(options.progress, static_cast<int>(mine.size()));
-
-  auto process = [&](const BatchCapture& capture, CaptureOutcome* outcome) {
-    const Clock::time_point t0 = Clock::now();
-    const fs::path dest = out / capture.entry.id;
-    bool running = false;
-    fs::path tmp;
-    try {
-      outcome->hash = CaptureHash(manifest, capture);
-      if (const std::string foreign = ForeignDestinationError(dest, capture.job, inputs);
-          !foreign.empty()) {
-        throw OutputError(foreign);
-      }
-      if (IsComplete(dest, outcome->hash)) {
-        outcome->status = CaptureStatus::kSkipped;
-      } else {
-        UnwrapJobOptions job = capture.job;
-        outcome->memory_estimate_mb = EstimateCapturePeakMb(job);
-        budget.Acquire(outcome->memory_estimate_mb);
-        progress.Started();
-        running = true;
-        tmp = MakeTempDir(out, TempPrefix(capture.entry.id));
-        job.out_dir = tmp.string();
-        job.quiet = true;
-        job.unwrap.threads = result.threads_per_capture;
-        job.calibrate.detect.threads = result.threads_per_capture;
-        RunUnwrapJob(job);
-        WriteTextFileAtomic((tmp / kBatchFile).string(),
-                            BatchRecordText(capture.entry, outcome->hash, tmp));
-        Publish(tmp, dest, capture.entry.id);
-        tmp.clear();
-        outcome->status = CaptureStatus::kDone;
-      }
-    } catch (const Error& e) {
-      outcome->status = CaptureStatus::kFailed;
-      outcome->error = e.what();
-      outcome->exit_status = e.exit_status();
-    } catch (const std::exception& e) {
-      outcome->status = CaptureStatus::kFailed;
-      outcome->error = e.what();
-      outcome->exit_status = kExitFailure;
+  std::vector<fs::path> stale;
+  for (const auto& e : fs::directory_iterator(out, ec)) {
+    const std::string name = e.path().filename().string();
+    if (name.size() < 2 || name[0] != '.') continue;
+    const size_t dash = name.rfind('-');
+    if (dash != std::string::npos && prefixes.count(name.substr(0, dash + 1))) {
+      stale.push_back(e.path());
     }
-    if (!tmp.empty()) fs::remove_all(tmp, ec);
-    if (running) budget.Release(outcome->memory_estimate_mb);
-    outcome->seconds = SecondsSince(t0);
-    progress.Finished(outcome->status, running);
-  };
+  }
+  for (const fs::path& p : stale) fs::remove_all(p, ec);
+}
 
-  // `jobs` captures at a time, each one its own block, while this thread
-  // draws the progress line. The captures run off this thread, outside the
-  // caller's OutputTransaction (core/file_util.h: transactions belong to
-  // threads): each publishes its own folder. Every outcome lands in its own
-  // slot: the summary lists them in manifest order whatever finished first.
-  std::thread runner([&] {
-    ParallelFor(mine.size(), options.jobs, [&](size_t begin, size_t end) {
-      for (size_t i = begin; i < end; ++i) {
-        const BatchCapture& capture = captures[mine[i]];
-        CaptureOutcome* outcome = &result.captures[i];
-        outcome->id = capture.entry.id;
-        outcome->line = capture.entry.line;
-        process(capture, outcome);
-      }
-    });
-  });
-  progress.WaitAndDraw();
-  runner.join();
+// What every capture of a run shares.
+struct BatchRun {
+  const Manifest& manifest;
+  const fs::path& out;
+  const std::vector<fs::path>& inputs;
+  int threads_per_capture;
+  MemoryBudget& budget;
+  BatchProgress& progress;
+};
 
+// One capture: skipped when its folder is complete for the same inputs,
+// else unwrapped into a temporary folder (within the memory budget) that is
+// published as its folder. Every failure is recorded in *outcome, never
+// thrown.
+void ProcessCapture(BatchRun& run, const BatchCapture& capture, CaptureOutcome* outcome) {
+  const fs::path& out = run.out;
+  MemoryBudget& budget = run.budget;
+  BatchProgress& progress = run.progress;
+  const Manifest& manifest = run.manifest;
+  const std::vector<fs::path>& inputs = run.inputs;
+  std::error_code ec;
+  const Clock::time_point t0 = Clock::now();
+  const fs::path dest = out / capture.entry.id;
+  bool running = false;
+  fs::path tmp;
+  try {
+    outcome->hash = CaptureHash(manifest, capture);
+    if (const std::string foreign = ForeignDestinationError(dest, capture.job, inputs);
+        !foreign.empty()) {
+      throw OutputError(foreign);
+    }
+    if (IsComplete(dest, outcome->hash)) {
+      outcome->status = CaptureStatus::kSkipped;
+    } else {
+      UnwrapJobOptions job = capture.job;
+      outcome->memory_estimate_mb = EstimateCapturePeakMb(job);
+      budget.Acquire(outcome->memory_estimate_mb);
+      progress.Started();
+      running = true;
+      tmp = MakeTempDir(out, TempPrefix(capture.entry.id));
+      job.out_dir = tmp.string();
+      job.quiet = true;
+      job.unwrap.threads = run.threads_per_capture;
+      job.calibrate.detect.threads = run.threads_per_capture;
+      RunUnwrapJob(job);
+      WriteTextFileAtomic((tmp / kBatchFile).string(),
+                          BatchRecordText(capture.entry, outcome->hash, tmp));
+      Publish(tmp, dest, capture.entry.id);
+      tmp.clear();
+      outcome->status = CaptureStatus::kDone;
+    }
+  } catch (const Error& e) {
+    outcome->status = CaptureStatus::kFailed;
+    outcome->error = e.what();
+    outcome->exit_status = e.exit_status();
+  } catch (const std::exception& e) {
+    outcome->status = CaptureStatus::kFailed;
+    outcome->error = e.what();
+    outcome->exit_status = kExitFailure;
+  }
+  if (!tmp.empty()) fs::remove_all(tmp, ec);
+  if (running) budget.Release(outcome->memory_estimate_mb);
+  outcome->seconds = SecondsSince(t0);
+  progress.Finished(outcome->status, running);
+}
+
+// batch_summary.json: the run's options, counts and each capture's outcome
+// (manifest order); counts the outcomes into *result.
+json SummaryJson(const Manifest& manifest, const BatchOptions& options, BatchResult* result_io) {
+  BatchResult& result = *result_io;
   json list = json::array();
   for (const CaptureOutcome& o : result.captures) {
     (o.status == CaptureStatus::kDone      ? result.done
@@ -671,7 +663,6 @@ BatchResult RunBatch(const Manifest& manifest, const std::vector<BatchCapture>& 
     if (o.memory_estimate_mb > 0) c["memory_estimate_mb"] = o.memory_estimate_mb;
     list.push_back(c);
   }
-  result.seconds = SecondsSince(start);
   json summary;
   summary["tool"] = std::string("mirrorball ") + kVersion;
   summary["manifest"] = manifest.path;
@@ -686,6 +677,56 @@ BatchResult RunBatch(const Manifest& manifest, const std::vector<BatchCapture>& 
   summary["seconds"] = result.seconds;
   summary["exit_status"] = result.ExitStatus();
   summary["captures"] = list;
+  return summary;
+}
+
+}  // namespace
+
+BatchResult RunBatch(const Manifest& manifest, const std::vector<BatchCapture>& captures,
+                     const BatchOptions& options) {
+  const Clock::time_point start = Clock::now();
+  const std::string error = options.ValidationError();
+  if (!error.empty()) throw InputError(error);
+
+  const fs::path out(options.out_dir);
+  // Another shard may make it at the same moment: that is fine.
+  MakeOutputFolder(options.out_dir);
+  const std::vector<size_t> mine = ShardCaptures(captures.size(), options);
+  RemoveStaleTemporaries(out, captures, mine);
+
+  BatchResult result;
+  result.memory_budget_mb =
+      options.memory_budget_mb > 0 ? options.memory_budget_mb : DefaultMemoryBudgetMb();
+  const int total_threads = ResolveThreads(options.threads);
+  result.threads_per_capture = std::max(1, total_threads / options.jobs);
+  result.captures.resize(mine.size());
+
+  const std::vector<fs::path> inputs = ManifestInputs(captures);
+  MemoryBudget budget(result.memory_budget_mb);
+  BatchProgress progress(options.progress, static_cast<int>(mine.size()));
+  BatchRun run{manifest, out, inputs, result.threads_per_capture, budget, progress};
+
+  // `jobs` captures at a time, each one its own block, while this thread
+  // draws the progress line. The captures run off this thread, outside the
+  // caller's OutputTransaction (core/file_util.h: transactions belong to
+  // threads): each publishes its own folder. Every outcome lands in its own
+  // slot: the summary lists them in manifest order whatever finished first.
+  std::thread runner([&] {
+    ParallelFor(mine.size(), options.jobs, [&](size_t begin, size_t end) {
+      for (size_t i = begin; i < end; ++i) {
+        const BatchCapture& capture = captures[mine[i]];
+        CaptureOutcome* outcome = &result.captures[i];
+        outcome->id = capture.entry.id;
+        outcome->line = capture.entry.line;
+        ProcessCapture(run, capture, outcome);
+      }
+    });
+  });
+  progress.WaitAndDraw();
+  runner.join();
+
+  result.seconds = SecondsSince(start);
+  const json summary = SummaryJson(manifest, options, &result);
   result.summary_path =
       (out / BatchSummaryFileName(options.shard_index, options.shard_count)).string();
   WriteTextFileAtomic(result.summary_path, summary.dump(2) + "\n");
