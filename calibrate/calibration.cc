@@ -284,97 +284,119 @@ std::string IntrinsicsOptions::ValidationError() const {
   return "";
 }
 
-ResolvedIntrinsics ResolveIntrinsics(const IntrinsicsOptions& options, int width, int height,
-                                     const ExifFocal& exif) {
-  const std::string error = options.ValidationError();
-  if (!error.empty()) throw InputError(error);
-  double fx = 0, fy = 0;
-  double cx = 0.5 * (width - 1), cy = 0.5 * (height - 1);
-  std::array<double, 5> dist{0, 0, 0, 0, 0};
-  ResolvedIntrinsics r;
-  // The camera's whole frame, in this photo's pixels: the photo itself, or
-  // the frame it was cropped from (an axis-aligned crop; a rotated one is
-  // taken as it is, with a note).
-  double frame_width = width, frame_height = height;
-  std::string crop_note;
-  if (exif.crop && exif.crop->IsValid() && !exif.crop->IsWholeFrame()) {
-    const FrameCrop& c = *exif.crop;
-    std::ostringstream os;
-    if (c.angle_deg == 0.0) {
-      frame_width = width / (c.right - c.left);
-      frame_height = height / (c.bottom - c.top);
-      // The frame's centre, where pixel centres are integers and the frame
-      // starts half a pixel before its first one.
-      cx = -0.5 + (0.5 - c.left) * frame_width;
-      cy = -0.5 + (0.5 - c.top) * frame_height;
-      r.principal_at_frame_centre = true;
-      os << "; the photo is a crop (x " << c.left << " to " << c.right << ", y " << c.top << " to "
-         << c.bottom << ") of a " << std::lround(frame_width) << " x " << std::lround(frame_height)
-         << " px frame, whose centre (" << std::lround(cx) << ", " << std::lround(cy)
-         << ") is taken as the principal point";
-    } else {
-      os << "; the photo is a crop rotated by " << c.angle_deg
-         << " deg: the focal length and the principal point (the photo's centre) are approximate";
-    }
-    crop_note = os.str();
-  }
-  const double diagonal_px = std::hypot(frame_width, frame_height);
+namespace {
 
-  if (!options.camera_file.empty()) {
-    // Checked first: OpenCV would print its own error for a missing file.
-    std::error_code ec;
-    if (!std::filesystem::is_regular_file(options.camera_file, ec)) {
-      throw InputError(
-          options.camera_file + ": cannot open the camera file: " +
-          (std::filesystem::exists(options.camera_file, ec) ? "not a file" : "no such file"));
-    }
-    cv::FileStorage fs;
-    try {
-      fs.open(options.camera_file, cv::FileStorage::READ);
-    } catch (const cv::Exception& e) {
-      throw InputError(options.camera_file + ": cannot parse the camera file: " + e.what());
-    }
-    if (!fs.isOpened()) throw InputError(options.camera_file + ": cannot open the camera file");
-    NoteInputFile(options.camera_file);
-    cv::Mat k, d;
-    fs["camera_matrix"] >> k;
-    fs["distortion_coefficients"] >> d;
-    if (k.empty()) fs["K"] >> k;
-    if (d.empty()) fs["D"] >> d;
-    if (k.rows != 3 || k.cols != 3) {
-      throw InputError(options.camera_file +
-                       ": no 3x3 'camera_matrix' (as cv::calibrateCamera's sample writes)");
-    }
-    k.convertTo(k, CV_64F);
-    int file_w = 0, file_h = 0;
-    fs["image_width"] >> file_w;
-    fs["image_height"] >> file_h;
-    if (file_w > 0 && file_h > 0 && (file_w != width || file_h != height)) {
-      throw InputError(options.camera_file + ": calibrated for " + std::to_string(file_w) + " x " +
-                       std::to_string(file_h) + " images, but the photo is " +
-                       std::to_string(width) + " x " + std::to_string(height));
-    }
-    fx = k.at<double>(0, 0);
-    fy = k.at<double>(1, 1);
-    cx = k.at<double>(0, 2);
-    cy = k.at<double>(1, 2);
-    if (!d.empty()) {
-      d.convertTo(d, CV_64F);
-      const int n = static_cast<int>(d.total());
-      for (int i = 0; i < std::min(n, 5); ++i) dist[i] = d.at<double>(i);
-    }
-    r.source = "camera file " + options.camera_file;
-    r.focal_known = true;
-    r.focal_source = FocalSource::kCameraFile;
-    r.principal_given = r.distortion_given = true;
-    const std::string file_error = Camera::ValidationError(width, height, fx, fy, cx, cy, dist);
-    if (!file_error.empty()) throw InputError(options.camera_file + ": " + file_error);
-    if (std::abs(cx - 0.5 * width) > 2.0 * width || std::abs(cy - 0.5 * height) > 2.0 * height) {
-      throw InputError(options.camera_file + ": the principal point (" + std::to_string(cx) + ", " +
-                       std::to_string(cy) + ") is far outside the " + std::to_string(width) +
-                       " x " + std::to_string(height) + " image");
-    }
+// The camera's whole frame in this photo's pixels: the photo itself, or the
+// frame it was cropped from (an axis-aligned crop, whose frame's centre is
+// the principal point; a rotated one is taken as it is, with a note).
+struct FrameOfPhoto {
+  double width = 0, height = 0;
+  double cx = 0, cy = 0;
+  bool principal_at_frame_centre = false;
+  std::string note;  // for the source, "; the photo is a crop ..."
+};
+
+FrameOfPhoto FrameOf(int width, int height, const ExifFocal& exif) {
+  FrameOfPhoto f;
+  f.width = width;
+  f.height = height;
+  f.cx = 0.5 * (width - 1);
+  f.cy = 0.5 * (height - 1);
+  if (!exif.crop || !exif.crop->IsValid() || exif.crop->IsWholeFrame()) return f;
+  double& frame_width = f.width;
+  double& frame_height = f.height;
+  double& cx = f.cx;
+  double& cy = f.cy;
+  const FrameCrop& c = *exif.crop;
+  std::ostringstream os;
+  if (c.angle_deg == 0.0) {
+    frame_width = width / (c.right - c.left);
+    frame_height = height / (c.bottom - c.top);
+    // The frame's centre, where pixel centres are integers and the frame
+    // starts half a pixel before its first one.
+    cx = -0.5 + (0.5 - c.left) * frame_width;
+    cy = -0.5 + (0.5 - c.top) * frame_height;
+    f.principal_at_frame_centre = true;
+    os << "; the photo is a crop (x " << c.left << " to " << c.right << ", y " << c.top << " to "
+       << c.bottom << ") of a " << std::lround(frame_width) << " x " << std::lround(frame_height)
+       << " px frame, whose centre (" << std::lround(cx) << ", " << std::lround(cy)
+       << ") is taken as the principal point";
+  } else {
+    os << "; the photo is a crop rotated by " << c.angle_deg
+       << " deg: the focal length and the principal point (the photo's centre) are approximate";
   }
+  f.note = os.str();
+  return f;
+}
+
+// An OpenCV calibration file (cv::FileStorage YAML or XML with
+// camera_matrix and distortion_coefficients, as cv::calibrateCamera's
+// sample writes): its focal lengths, principal point and distortion, into
+// *r. Throws InputError naming the file.
+void ReadCameraFile(const std::string& path, int width, int height, double* fx, double* fy,
+                    double* cx, double* cy, std::array<double, 5>* dist, ResolvedIntrinsics* r) {
+  // Checked first: OpenCV would print its own error for a missing file.
+  std::error_code ec;
+  if (!std::filesystem::is_regular_file(path, ec)) {
+    throw InputError(path + ": cannot open the camera file: " +
+                     (std::filesystem::exists(path, ec) ? "not a file" : "no such file"));
+  }
+  cv::FileStorage fs;
+  try {
+    fs.open(path, cv::FileStorage::READ);
+  } catch (const cv::Exception& e) {
+    throw InputError(path + ": cannot parse the camera file: " + e.what());
+  }
+  if (!fs.isOpened()) throw InputError(path + ": cannot open the camera file");
+  NoteInputFile(path);
+  cv::Mat k, d;
+  fs["camera_matrix"] >> k;
+  fs["distortion_coefficients"] >> d;
+  if (k.empty()) fs["K"] >> k;
+  if (d.empty()) fs["D"] >> d;
+  if (k.rows != 3 || k.cols != 3) {
+    throw InputError(path + ": no 3x3 'camera_matrix' (as cv::calibrateCamera's sample writes)");
+  }
+  k.convertTo(k, CV_64F);
+  int file_w = 0, file_h = 0;
+  fs["image_width"] >> file_w;
+  fs["image_height"] >> file_h;
+  if (file_w > 0 && file_h > 0 && (file_w != width || file_h != height)) {
+    throw InputError(path + ": calibrated for " + std::to_string(file_w) + " x " +
+                     std::to_string(file_h) + " images, but the photo is " + std::to_string(width) +
+                     " x " + std::to_string(height));
+  }
+  *fx = k.at<double>(0, 0);
+  *fy = k.at<double>(1, 1);
+  *cx = k.at<double>(0, 2);
+  *cy = k.at<double>(1, 2);
+  if (!d.empty()) {
+    d.convertTo(d, CV_64F);
+    const int n = static_cast<int>(d.total());
+    for (int i = 0; i < std::min(n, 5); ++i) (*dist)[i] = d.at<double>(i);
+  }
+  r->source = "camera file " + path;
+  r->focal_known = true;
+  r->focal_source = FocalSource::kCameraFile;
+  r->principal_given = r->distortion_given = true;
+  const std::string file_error = Camera::ValidationError(width, height, *fx, *fy, *cx, *cy, *dist);
+  if (!file_error.empty()) throw InputError(path + ": " + file_error);
+  if (std::abs(*cx - 0.5 * width) > 2.0 * width || std::abs(*cy - 0.5 * height) > 2.0 * height) {
+    throw InputError(path + ": the principal point (" + std::to_string(*cx) + ", " +
+                     std::to_string(*cy) + ") is far outside the " + std::to_string(width) + " x " +
+                     std::to_string(height) + " image");
+  }
+}
+
+// The focal length, in order of preference: the command line, the camera
+// file (already in *fx), the EXIF 35 mm-equivalent, an assumption; and
+// where it came from, into *r.
+void ChooseFocal(const IntrinsicsOptions& options, int width, double frame_width,
+                 double diagonal_px, const ExifFocal& exif, double* fx_io, double* fy_io,
+                 ResolvedIntrinsics* r_io) {
+  double& fx = *fx_io;
+  double& fy = *fy_io;
+  ResolvedIntrinsics& r = *r_io;
   if (options.focal_px) {
     fx = fy = *options.focal_px;
     r.source = "command line (--focal-px)";
@@ -410,7 +432,26 @@ ResolvedIntrinsics ResolveIntrinsics(const IntrinsicsOptions& options, int width
     r.focal_source = FocalSource::kAssumed;
     r.focal_35mm = options.assumed_focal_35mm;
   }
-  if (r.focal_source != FocalSource::kCameraFile) r.source += crop_note;
+}
+
+}  // namespace
+
+ResolvedIntrinsics ResolveIntrinsics(const IntrinsicsOptions& options, int width, int height,
+                                     const ExifFocal& exif) {
+  const std::string error = options.ValidationError();
+  if (!error.empty()) throw InputError(error);
+  ResolvedIntrinsics r;
+  const FrameOfPhoto frame = FrameOf(width, height, exif);
+  r.principal_at_frame_centre = frame.principal_at_frame_centre;
+  double fx = 0, fy = 0;
+  double cx = frame.cx, cy = frame.cy;
+  std::array<double, 5> dist{0, 0, 0, 0, 0};
+  const double diagonal_px = std::hypot(frame.width, frame.height);
+  if (!options.camera_file.empty()) {
+    ReadCameraFile(options.camera_file, width, height, &fx, &fy, &cx, &cy, &dist, &r);
+  }
+  ChooseFocal(options, width, frame.width, diagonal_px, exif, &fx, &fy, &r);
+  if (r.focal_source != FocalSource::kCameraFile) r.source += frame.note;
   if (options.principal_px) {
     cx = options.principal_px->x();
     cy = options.principal_px->y();
