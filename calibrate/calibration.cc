@@ -69,6 +69,71 @@ void CheckBall(const BallCalibration& b, const std::string& where) {
 
 }  // namespace
 
+nlohmann::json ToJson(const BallCalibration& b) {
+  json jb = {{"axis_in_cam", {b.axis_in_cam.x(), b.axis_in_cam.y(), b.axis_in_cam.z()}},
+             {"eps", b.eps},
+             {"distance_over_radius", 1.0 / b.eps},
+             {"off_axis_deg", b.off_axis_deg},
+             {"rms_px", b.rms_px},
+             {"num_edge_points", b.num_edge_points},
+             {"num_inliers", b.num_inliers},
+             {"uncertainty",
+              {{"axis_deg", b.axis_sigma_deg},
+               {"eps_rel", b.eps_sigma_rel},
+               {"predicted_direction_error_deg", b.predicted_direction_error_deg}}}};
+  if (!b.photo.empty()) jb["photo"] = b.photo;
+  if (b.radius_mm) {
+    const Eigen::Vector3d centre = b.axis_in_cam * (*b.radius_mm / b.eps);
+    jb["radius_mm"] = *b.radius_mm;
+    jb["center_in_cam"] = {centre.x(), centre.y(), centre.z()};
+  }
+  return jb;
+}
+
+BallCalibration BallFromJson(const json& ball_json, const std::string& w) {
+  BallCalibration b;
+  const Eigen::Vector3d axis = JsonVector3(ball_json, "axis_in_cam", w);
+  if (std::abs(axis.norm() - 1.0) > 1e-6)
+    throw InputError(w + ": axis_in_cam is not a unit vector");
+  // Normalised only when it is not already a unit vector to rounding:
+  // normalizing a unit vector can change its last bits, and a written
+  // calibration must read back as itself.
+  b.axis_in_cam = std::abs(axis.squaredNorm() - 1.0) <= 8 * std::numeric_limits<double>::epsilon()
+                      ? axis
+                      : axis.normalized();
+  b.eps = JsonNumber(ball_json, "eps", w);
+  if (ball_json.contains("radius_mm")) b.radius_mm = JsonNumber(ball_json, "radius_mm", w);
+  if (ball_json.contains("photo")) {
+    if (!ball_json.at("photo").is_string()) throw InputError(w + ": 'photo' must be a string");
+    b.photo = ball_json.at("photo").get<std::string>();
+  }
+  // The fit's quality and uncertainty, as calibrate wrote them: unwrap's
+  // rim band widens where the uncertainty predicts errors (without them
+  // it would be only the --rim-band-deg floor).
+  const json& jb = ball_json;
+  if (jb.contains("off_axis_deg")) b.off_axis_deg = JsonNumber(jb, "off_axis_deg", w);
+  if (jb.contains("rms_px")) b.rms_px = JsonNumber(jb, "rms_px", w);
+  if (jb.contains("num_edge_points")) {
+    b.num_edge_points = static_cast<int>(JsonNumber(jb, "num_edge_points", w));
+  }
+  if (jb.contains("num_inliers"))
+    b.num_inliers = static_cast<int>(JsonNumber(jb, "num_inliers", w));
+  if (jb.contains("uncertainty") && jb.at("uncertainty").is_object()) {
+    const json& u = jb.at("uncertainty");
+    const std::string wu = w + ".uncertainty";
+    if (u.contains("axis_deg")) b.axis_sigma_deg = JsonNumber(u, "axis_deg", wu);
+    if (u.contains("eps_rel")) b.eps_sigma_rel = JsonNumber(u, "eps_rel", wu);
+    if (u.contains("predicted_direction_error_deg")) {
+      b.predicted_direction_error_deg = JsonNumber(u, "predicted_direction_error_deg", wu);
+    }
+    if (b.axis_sigma_deg < 0.0 || b.eps_sigma_rel < 0.0 || b.predicted_direction_error_deg < 0.0) {
+      throw InputError(wu + ": uncertainties cannot be negative");
+    }
+  }
+  CheckBall(b, w);
+  return b;
+}
+
 nlohmann::json ToJson(const Calibration& c) {
   json root;
   root["tool"] = std::string("mirrorball ") + kVersion;
@@ -108,24 +173,7 @@ nlohmann::json ToJson(const Calibration& c) {
                    {"steps", steps}};
   json balls = json::array();
   for (const BallCalibration& b : c.balls) {
-    json jb = {{"axis_in_cam", {b.axis_in_cam.x(), b.axis_in_cam.y(), b.axis_in_cam.z()}},
-               {"eps", b.eps},
-               {"distance_over_radius", 1.0 / b.eps},
-               {"off_axis_deg", b.off_axis_deg},
-               {"rms_px", b.rms_px},
-               {"num_edge_points", b.num_edge_points},
-               {"num_inliers", b.num_inliers},
-               {"uncertainty",
-                {{"axis_deg", b.axis_sigma_deg},
-                 {"eps_rel", b.eps_sigma_rel},
-                 {"predicted_direction_error_deg", b.predicted_direction_error_deg}}}};
-    if (!b.photo.empty()) jb["photo"] = b.photo;
-    if (b.radius_mm) {
-      const Eigen::Vector3d centre = b.axis_in_cam * (*b.radius_mm / b.eps);
-      jb["radius_mm"] = *b.radius_mm;
-      jb["center_in_cam"] = {centre.x(), centre.y(), centre.z()};
-    }
-    balls.push_back(jb);
+    balls.push_back(ToJson(b));
   }
   root["balls"] = balls;
   return root;
@@ -145,50 +193,7 @@ Calibration CalibrationFromJson(const std::string& text, const std::string& wher
     const json& balls = root.at("balls");
     if (!balls.is_array()) throw InputError(where + ": 'balls' must be an array");
     for (size_t i = 0; i < balls.size(); ++i) {
-      const std::string w = where + " balls[" + std::to_string(i) + "]";
-      BallCalibration b;
-      const Eigen::Vector3d axis = JsonVector3(balls[i], "axis_in_cam", w);
-      if (std::abs(axis.norm() - 1.0) > 1e-6)
-        throw InputError(w + ": axis_in_cam is not a unit vector");
-      // Normalised only when it is not already a unit vector to rounding:
-      // normalizing a unit vector can change its last bits, and a written
-      // calibration must read back as itself.
-      b.axis_in_cam =
-          std::abs(axis.squaredNorm() - 1.0) <= 8 * std::numeric_limits<double>::epsilon()
-              ? axis
-              : axis.normalized();
-      b.eps = JsonNumber(balls[i], "eps", w);
-      if (balls[i].contains("radius_mm")) b.radius_mm = JsonNumber(balls[i], "radius_mm", w);
-      if (balls[i].contains("photo")) {
-        if (!balls[i].at("photo").is_string()) throw InputError(w + ": 'photo' must be a string");
-        b.photo = balls[i].at("photo").get<std::string>();
-      }
-      // The fit's quality and uncertainty, as calibrate wrote them: unwrap's
-      // rim band widens where the uncertainty predicts errors (without them
-      // it would be only the --rim-band-deg floor).
-      const json& jb = balls[i];
-      if (jb.contains("off_axis_deg")) b.off_axis_deg = JsonNumber(jb, "off_axis_deg", w);
-      if (jb.contains("rms_px")) b.rms_px = JsonNumber(jb, "rms_px", w);
-      if (jb.contains("num_edge_points")) {
-        b.num_edge_points = static_cast<int>(JsonNumber(jb, "num_edge_points", w));
-      }
-      if (jb.contains("num_inliers"))
-        b.num_inliers = static_cast<int>(JsonNumber(jb, "num_inliers", w));
-      if (jb.contains("uncertainty") && jb.at("uncertainty").is_object()) {
-        const json& u = jb.at("uncertainty");
-        const std::string wu = w + ".uncertainty";
-        if (u.contains("axis_deg")) b.axis_sigma_deg = JsonNumber(u, "axis_deg", wu);
-        if (u.contains("eps_rel")) b.eps_sigma_rel = JsonNumber(u, "eps_rel", wu);
-        if (u.contains("predicted_direction_error_deg")) {
-          b.predicted_direction_error_deg = JsonNumber(u, "predicted_direction_error_deg", wu);
-        }
-        if (b.axis_sigma_deg < 0.0 || b.eps_sigma_rel < 0.0 ||
-            b.predicted_direction_error_deg < 0.0) {
-          throw InputError(wu + ": uncertainties cannot be negative");
-        }
-      }
-      CheckBall(b, w);
-      c.balls.push_back(b);
+      c.balls.push_back(BallFromJson(balls[i], where + " balls[" + std::to_string(i) + "]"));
     }
   } else if (root.contains("ball")) {  // a render's truth JSON
     const json& ball = root.at("ball");

@@ -97,6 +97,11 @@ struct Calibration {
 const BallCalibration& BallForPhoto(const Calibration& calibration, const std::string& photo_path,
                                     const std::string& calibration_name);
 
+// One ball of "balls" (above), written and read back; BallFromJson throws
+// InputError naming `where` and the field.
+nlohmann::json ToJson(const BallCalibration& ball);
+BallCalibration BallFromJson(const nlohmann::json& json, const std::string& where);
+
 // The JSON above (docs/formats/calibration.schema.json); CalibrationToJson is
 // its text, as `calibrate` writes it.
 nlohmann::json ToJson(const Calibration& calibration);
