@@ -56,11 +56,12 @@ std::string CalibrateJobOptions::ValidationError() const {
   return calibrate.ValidationError();
 }
 
-MultiPhotoCalibration CalibratePhotos(const std::vector<CalibrationPhoto>& photos,
-                                      const CalibrateOptions& options) {
-  const std::string error = options.ValidationError();
-  if (!error.empty()) throw InputError(error);
-  if (photos.empty()) throw InputError("no photo given");
+namespace {
+
+// The photos share a size, a crop and (where EXIF gives it) a focal
+// length; the EXIF focal length of the calibration. Throws InputError naming
+// the photo that differs.
+ExifFocal CommonExif(const std::vector<CalibrationPhoto>& photos) {
   const Image& first = *photos[0].image;
   ExifFocal exif;
   std::string exif_photo;
@@ -98,6 +99,72 @@ MultiPhotoCalibration CalibratePhotos(const std::vector<CalibrationPhoto>& photo
       exif.focal_mm = p.exif.focal_mm;
     }
   }
+  return exif;
+}
+
+// The calibration of a model selection: the fitted camera, where its
+// intrinsics came from, the model and its steps, and one ball per photo.
+Calibration CalibrationOf(const ModelSelectionResult& selection,
+                          const ResolvedIntrinsics& intrinsics,
+                          const std::vector<CalibrationPhoto>& photos,
+                          const CalibrateOptions& options) {
+  Calibration calibration;
+  const CameraFitResult& fit = selection.fit;
+  Calibration& c = calibration;
+  c.camera = fit.camera;
+  const FreeIntrinsics& free = fit.free;
+  if (free.focal) c.fitted_intrinsics.push_back("focal");
+  if (free.principal) c.fitted_intrinsics.push_back("principal");
+  if (free.k1) c.fitted_intrinsics.push_back("k1");
+  if (free.k2) c.fitted_intrinsics.push_back("k2");
+  if (c.fitted_intrinsics.empty()) {
+    c.intrinsics_source = intrinsics.source;
+  } else {
+    c.intrinsics_source = "fitted to the ball outline" + std::string(photos.size() > 1 ? "s" : "") +
+                          " (" + free.Name() + "); starting values: " + intrinsics.source;
+  }
+  c.focal_known = intrinsics.focal_known || free.focal;
+  c.fx_sigma_px = fit.sigma[kFocal];
+  c.cx_sigma_px = fit.sigma[kCx];
+  c.cy_sigma_px = fit.sigma[kCy];
+  c.k1_sigma = fit.sigma[kK1];
+  c.k2_sigma = fit.sigma[kK2];
+  c.model_chosen = selection.chosen;
+  c.model_reason = selection.reason;
+  c.model_forced = selection.forced;
+  c.kept_intrinsics_direction_error_deg = selection.kept_direction_error_deg;
+  c.kept_intrinsics_direction_error_median_deg = selection.kept_direction_error_median_deg;
+  for (const ModelCandidate& cand : selection.candidates) {
+    c.model_steps.push_back({cand.name, cand.adds, cand.accepted, cand.verdict});
+  }
+  for (size_t i = 0; i < photos.size(); ++i) {
+    const BallFit& ball = fit.balls[i];
+    BallCalibration b;
+    b.photo = photos[i].name;
+    b.axis_in_cam = ball.cone.axis_in_cam;
+    b.eps = ball.cone.eps;
+    b.radius_mm = options.ball_radius_mm;
+    b.rms_px = ball.rms_px;
+    b.num_edge_points = ball.num_points;
+    b.num_inliers = ball.num_inliers;
+    b.axis_sigma_deg = ball.axis_sigma_deg;
+    b.eps_sigma_rel = ball.eps_sigma_rel;
+    b.predicted_direction_error_deg = ball.predicted_direction_error_deg;
+    b.off_axis_deg = selection.off_axis_deg[i];
+    c.balls.push_back(b);
+  }
+  return calibration;
+}
+
+}  // namespace
+
+MultiPhotoCalibration CalibratePhotos(const std::vector<CalibrationPhoto>& photos,
+                                      const CalibrateOptions& options) {
+  const std::string error = options.ValidationError();
+  if (!error.empty()) throw InputError(error);
+  if (photos.empty()) throw InputError("no photo given");
+  const Image& first = *photos[0].image;
+  const ExifFocal exif = CommonExif(photos);
   const ResolvedIntrinsics intrinsics =
       ResolveIntrinsics(options.intrinsics, first.width, first.height, exif);
 
@@ -130,50 +197,7 @@ MultiPhotoCalibration CalibratePhotos(const std::vector<CalibrationPhoto>& photo
                        ": the ball's outline could not be fitted: " + out.selection.message);
   }
 
-  const CameraFitResult& fit = out.selection.fit;
-  Calibration& c = out.calibration;
-  c.camera = fit.camera;
-  const FreeIntrinsics& free = fit.free;
-  if (free.focal) c.fitted_intrinsics.push_back("focal");
-  if (free.principal) c.fitted_intrinsics.push_back("principal");
-  if (free.k1) c.fitted_intrinsics.push_back("k1");
-  if (free.k2) c.fitted_intrinsics.push_back("k2");
-  if (c.fitted_intrinsics.empty()) {
-    c.intrinsics_source = intrinsics.source;
-  } else {
-    c.intrinsics_source = "fitted to the ball outline" + std::string(photos.size() > 1 ? "s" : "") +
-                          " (" + free.Name() + "); starting values: " + intrinsics.source;
-  }
-  c.focal_known = intrinsics.focal_known || free.focal;
-  c.fx_sigma_px = fit.sigma[kFocal];
-  c.cx_sigma_px = fit.sigma[kCx];
-  c.cy_sigma_px = fit.sigma[kCy];
-  c.k1_sigma = fit.sigma[kK1];
-  c.k2_sigma = fit.sigma[kK2];
-  c.model_chosen = out.selection.chosen;
-  c.model_reason = out.selection.reason;
-  c.model_forced = out.selection.forced;
-  c.kept_intrinsics_direction_error_deg = out.selection.kept_direction_error_deg;
-  c.kept_intrinsics_direction_error_median_deg = out.selection.kept_direction_error_median_deg;
-  for (const ModelCandidate& cand : out.selection.candidates) {
-    c.model_steps.push_back({cand.name, cand.adds, cand.accepted, cand.verdict});
-  }
-  for (size_t i = 0; i < photos.size(); ++i) {
-    const BallFit& ball = fit.balls[i];
-    BallCalibration b;
-    b.photo = photos[i].name;
-    b.axis_in_cam = ball.cone.axis_in_cam;
-    b.eps = ball.cone.eps;
-    b.radius_mm = options.ball_radius_mm;
-    b.rms_px = ball.rms_px;
-    b.num_edge_points = ball.num_points;
-    b.num_inliers = ball.num_inliers;
-    b.axis_sigma_deg = ball.axis_sigma_deg;
-    b.eps_sigma_rel = ball.eps_sigma_rel;
-    b.predicted_direction_error_deg = ball.predicted_direction_error_deg;
-    b.off_axis_deg = out.selection.off_axis_deg[i];
-    c.balls.push_back(b);
-  }
+  out.calibration = CalibrationOf(out.selection, intrinsics, photos, options);
   return out;
 }
 
