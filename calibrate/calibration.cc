@@ -10,6 +10,7 @@
 
 #include "core/error.h"
 #include "core/file_util.h"
+#include "core/json_util.h"
 #include "mb/version.h"
 
 namespace mb {
@@ -21,37 +22,14 @@ using nlohmann::json;
 // lengths.
 constexpr double kFullFrameDiagonalMm = 43.2666;
 
-double Number(const json& j, const char* key, const std::string& where) {
-  if (!j.contains(key)) throw InputError(where + ": missing field '" + key + "'");
-  const json& v = j.at(key);
-  if (!v.is_number()) throw InputError(where + ": field '" + key + "' must be a number");
-  const double d = v.get<double>();
-  if (!std::isfinite(d)) throw InputError(where + ": field '" + key + "' is not finite");
-  return d;
-}
-
-Eigen::Vector3d Vector3(const json& j, const char* key, const std::string& where) {
-  if (!j.contains(key) || !j.at(key).is_array() || j.at(key).size() != 3) {
-    throw InputError(where + ": field '" + key + "' must be an array of 3 numbers");
-  }
-  Eigen::Vector3d v;
-  for (int i = 0; i < 3; ++i) {
-    if (!j.at(key)[i].is_number()) {
-      throw InputError(where + ": field '" + key + "' must be an array of 3 numbers");
-    }
-    v[i] = j.at(key)[i].get<double>();
-  }
-  if (!v.allFinite()) throw InputError(where + ": field '" + key + "' is not finite");
-  return v;
-}
-
 Camera CameraFromJson(const json& root, const std::string& where) {
   if (!root.contains("image") || !root.contains("camera")) {
     throw InputError(where + ": not a calibration (needs 'image' and 'camera')");
   }
   const json& image = root.at("image");
   const json& cam = root.at("camera");
-  const double w = Number(image, "width", where + " image"), h = Number(image, "height", where);
+  const double w = JsonNumber(image, "width", where + " image"),
+               h = JsonNumber(image, "height", where);
   std::array<double, 5> dist{0, 0, 0, 0, 0};
   if (cam.contains("distortion")) {
     const json& d = cam.at("distortion");
@@ -63,8 +41,8 @@ Camera CameraFromJson(const json& root, const std::string& where) {
       dist[i] = d[i].get<double>();
     }
   }
-  const double fx = Number(cam, "fx", where + " camera"), fy = Number(cam, "fy", where);
-  const double cx = Number(cam, "cx", where), cy = Number(cam, "cy", where);
+  const double fx = JsonNumber(cam, "fx", where + " camera"), fy = JsonNumber(cam, "fy", where);
+  const double cx = JsonNumber(cam, "cx", where), cy = JsonNumber(cam, "cy", where);
   // Before any conversion to int (out of range it is undefined behaviour).
   if (!(w >= 1 && h >= 1 && w <= 1e6 && h <= 1e6) || w != std::floor(w) || h != std::floor(h)) {
     throw InputError(where + ": image size must be whole numbers of pixels, 1 to 1000000");
@@ -91,7 +69,72 @@ void CheckBall(const BallCalibration& b, const std::string& where) {
 
 }  // namespace
 
-std::string CalibrationToJson(const Calibration& c) {
+nlohmann::json ToJson(const BallCalibration& b) {
+  json jb = {{"axis_in_cam", {b.axis_in_cam.x(), b.axis_in_cam.y(), b.axis_in_cam.z()}},
+             {"eps", b.eps},
+             {"distance_over_radius", 1.0 / b.eps},
+             {"off_axis_deg", b.off_axis_deg},
+             {"rms_px", b.rms_px},
+             {"num_edge_points", b.num_edge_points},
+             {"num_inliers", b.num_inliers},
+             {"uncertainty",
+              {{"axis_deg", b.axis_sigma_deg},
+               {"eps_rel", b.eps_sigma_rel},
+               {"predicted_direction_error_deg", b.predicted_direction_error_deg}}}};
+  if (!b.photo.empty()) jb["photo"] = b.photo;
+  if (b.radius_mm) {
+    const Eigen::Vector3d centre = b.axis_in_cam * (*b.radius_mm / b.eps);
+    jb["radius_mm"] = *b.radius_mm;
+    jb["center_in_cam"] = {centre.x(), centre.y(), centre.z()};
+  }
+  return jb;
+}
+
+BallCalibration BallFromJson(const json& ball_json, const std::string& w) {
+  BallCalibration b;
+  const Eigen::Vector3d axis = JsonVector3(ball_json, "axis_in_cam", w);
+  if (std::abs(axis.norm() - 1.0) > 1e-6)
+    throw InputError(w + ": axis_in_cam is not a unit vector");
+  // Normalised only when it is not already a unit vector to rounding:
+  // normalizing a unit vector can change its last bits, and a written
+  // calibration must read back as itself.
+  b.axis_in_cam = std::abs(axis.squaredNorm() - 1.0) <= 8 * std::numeric_limits<double>::epsilon()
+                      ? axis
+                      : axis.normalized();
+  b.eps = JsonNumber(ball_json, "eps", w);
+  if (ball_json.contains("radius_mm")) b.radius_mm = JsonNumber(ball_json, "radius_mm", w);
+  if (ball_json.contains("photo")) {
+    if (!ball_json.at("photo").is_string()) throw InputError(w + ": 'photo' must be a string");
+    b.photo = ball_json.at("photo").get<std::string>();
+  }
+  // The fit's quality and uncertainty, as calibrate wrote them: unwrap's
+  // rim band widens where the uncertainty predicts errors (without them
+  // it would be only the --rim-band-deg floor).
+  const json& jb = ball_json;
+  if (jb.contains("off_axis_deg")) b.off_axis_deg = JsonNumber(jb, "off_axis_deg", w);
+  if (jb.contains("rms_px")) b.rms_px = JsonNumber(jb, "rms_px", w);
+  if (jb.contains("num_edge_points")) {
+    b.num_edge_points = static_cast<int>(JsonNumber(jb, "num_edge_points", w));
+  }
+  if (jb.contains("num_inliers"))
+    b.num_inliers = static_cast<int>(JsonNumber(jb, "num_inliers", w));
+  if (jb.contains("uncertainty") && jb.at("uncertainty").is_object()) {
+    const json& u = jb.at("uncertainty");
+    const std::string wu = w + ".uncertainty";
+    if (u.contains("axis_deg")) b.axis_sigma_deg = JsonNumber(u, "axis_deg", wu);
+    if (u.contains("eps_rel")) b.eps_sigma_rel = JsonNumber(u, "eps_rel", wu);
+    if (u.contains("predicted_direction_error_deg")) {
+      b.predicted_direction_error_deg = JsonNumber(u, "predicted_direction_error_deg", wu);
+    }
+    if (b.axis_sigma_deg < 0.0 || b.eps_sigma_rel < 0.0 || b.predicted_direction_error_deg < 0.0) {
+      throw InputError(wu + ": uncertainties cannot be negative");
+    }
+  }
+  CheckBall(b, w);
+  return b;
+}
+
+nlohmann::json ToJson(const Calibration& c) {
   json root;
   root["tool"] = std::string("mirrorball ") + kVersion;
   root["image"] = {{"width", c.camera.width()}, {"height", c.camera.height()}};
@@ -130,36 +173,16 @@ std::string CalibrationToJson(const Calibration& c) {
                    {"steps", steps}};
   json balls = json::array();
   for (const BallCalibration& b : c.balls) {
-    json jb = {{"axis_in_cam", {b.axis_in_cam.x(), b.axis_in_cam.y(), b.axis_in_cam.z()}},
-               {"eps", b.eps},
-               {"distance_over_radius", 1.0 / b.eps},
-               {"off_axis_deg", b.off_axis_deg},
-               {"rms_px", b.rms_px},
-               {"num_edge_points", b.num_edge_points},
-               {"num_inliers", b.num_inliers},
-               {"uncertainty",
-                {{"axis_deg", b.axis_sigma_deg},
-                 {"eps_rel", b.eps_sigma_rel},
-                 {"predicted_direction_error_deg", b.predicted_direction_error_deg}}}};
-    if (!b.photo.empty()) jb["photo"] = b.photo;
-    if (b.radius_mm) {
-      const Eigen::Vector3d centre = b.axis_in_cam * (*b.radius_mm / b.eps);
-      jb["radius_mm"] = *b.radius_mm;
-      jb["center_in_cam"] = {centre.x(), centre.y(), centre.z()};
-    }
-    balls.push_back(jb);
+    balls.push_back(ToJson(b));
   }
   root["balls"] = balls;
-  return root.dump(2) + "\n";
+  return root;
 }
 
+std::string CalibrationToJson(const Calibration& c) { return ToJson(c).dump(2) + "\n"; }
+
 Calibration CalibrationFromJson(const std::string& text, const std::string& where) {
-  json root;
-  try {
-    root = json::parse(text);
-  } catch (const json::exception& e) {
-    throw InputError(where + ": not valid JSON: " + e.what());
-  }
+  const json root = ParseJson(text, where);
   if (!root.is_object()) throw InputError(where + ": not a JSON object");
   Calibration c;
   c.camera = CameraFromJson(root, where);
@@ -170,55 +193,12 @@ Calibration CalibrationFromJson(const std::string& text, const std::string& wher
     const json& balls = root.at("balls");
     if (!balls.is_array()) throw InputError(where + ": 'balls' must be an array");
     for (size_t i = 0; i < balls.size(); ++i) {
-      const std::string w = where + " balls[" + std::to_string(i) + "]";
-      BallCalibration b;
-      const Eigen::Vector3d axis = Vector3(balls[i], "axis_in_cam", w);
-      if (std::abs(axis.norm() - 1.0) > 1e-6)
-        throw InputError(w + ": axis_in_cam is not a unit vector");
-      // Normalised only when it is not already a unit vector to rounding:
-      // normalizing a unit vector can change its last bits, and a written
-      // calibration must read back as itself.
-      b.axis_in_cam =
-          std::abs(axis.squaredNorm() - 1.0) <= 8 * std::numeric_limits<double>::epsilon()
-              ? axis
-              : axis.normalized();
-      b.eps = Number(balls[i], "eps", w);
-      if (balls[i].contains("radius_mm")) b.radius_mm = Number(balls[i], "radius_mm", w);
-      if (balls[i].contains("photo")) {
-        if (!balls[i].at("photo").is_string()) throw InputError(w + ": 'photo' must be a string");
-        b.photo = balls[i].at("photo").get<std::string>();
-      }
-      // The fit's quality and uncertainty, as calibrate wrote them: unwrap's
-      // rim band widens where the uncertainty predicts errors (without them
-      // it would be only the --rim-band-deg floor).
-      const json& jb = balls[i];
-      if (jb.contains("off_axis_deg")) b.off_axis_deg = Number(jb, "off_axis_deg", w);
-      if (jb.contains("rms_px")) b.rms_px = Number(jb, "rms_px", w);
-      if (jb.contains("num_edge_points")) {
-        b.num_edge_points = static_cast<int>(Number(jb, "num_edge_points", w));
-      }
-      if (jb.contains("num_inliers"))
-        b.num_inliers = static_cast<int>(Number(jb, "num_inliers", w));
-      if (jb.contains("uncertainty") && jb.at("uncertainty").is_object()) {
-        const json& u = jb.at("uncertainty");
-        const std::string wu = w + ".uncertainty";
-        if (u.contains("axis_deg")) b.axis_sigma_deg = Number(u, "axis_deg", wu);
-        if (u.contains("eps_rel")) b.eps_sigma_rel = Number(u, "eps_rel", wu);
-        if (u.contains("predicted_direction_error_deg")) {
-          b.predicted_direction_error_deg = Number(u, "predicted_direction_error_deg", wu);
-        }
-        if (b.axis_sigma_deg < 0.0 || b.eps_sigma_rel < 0.0 ||
-            b.predicted_direction_error_deg < 0.0) {
-          throw InputError(wu + ": uncertainties cannot be negative");
-        }
-      }
-      CheckBall(b, w);
-      c.balls.push_back(b);
+      c.balls.push_back(BallFromJson(balls[i], where + " balls[" + std::to_string(i) + "]"));
     }
   } else if (root.contains("ball")) {  // a render's truth JSON
     const json& ball = root.at("ball");
-    const Eigen::Vector3d centre = Vector3(ball, "center_in_cam", where + " ball");
-    const double radius = Number(ball, "radius", where + " ball");
+    const Eigen::Vector3d centre = JsonVector3(ball, "center_in_cam", where + " ball");
+    const double radius = JsonNumber(ball, "radius", where + " ball");
     if (!(radius > 0.0) || !(centre.norm() > radius)) {
       throw InputError(where + ": the ball must have a positive radius and not contain the camera");
     }
@@ -241,8 +221,8 @@ Calibration CalibrationFromJson(const std::string& text, const std::string& wher
       const json& k = m.at("kept_intrinsics_direction_error_deg");
       const std::string wk = where + " model.kept_intrinsics_direction_error_deg";
       if (k.contains("median"))
-        c.kept_intrinsics_direction_error_median_deg = Number(k, "median", wk);
-      if (k.contains("max")) c.kept_intrinsics_direction_error_deg = Number(k, "max", wk);
+        c.kept_intrinsics_direction_error_median_deg = JsonNumber(k, "median", wk);
+      if (k.contains("max")) c.kept_intrinsics_direction_error_deg = JsonNumber(k, "max", wk);
     }
   }
   const json& cam = root.at("camera");
@@ -254,11 +234,11 @@ Calibration CalibrationFromJson(const std::string& text, const std::string& wher
   if (cam.contains("uncertainty") && cam.at("uncertainty").is_object()) {
     const json& u = cam.at("uncertainty");
     const std::string w = where + " camera.uncertainty";
-    if (u.contains("fx_px")) c.fx_sigma_px = Number(u, "fx_px", w);
-    if (u.contains("cx_px")) c.cx_sigma_px = Number(u, "cx_px", w);
-    if (u.contains("cy_px")) c.cy_sigma_px = Number(u, "cy_px", w);
-    if (u.contains("k1")) c.k1_sigma = Number(u, "k1", w);
-    if (u.contains("k2")) c.k2_sigma = Number(u, "k2", w);
+    if (u.contains("fx_px")) c.fx_sigma_px = JsonNumber(u, "fx_px", w);
+    if (u.contains("cx_px")) c.cx_sigma_px = JsonNumber(u, "cx_px", w);
+    if (u.contains("cy_px")) c.cy_sigma_px = JsonNumber(u, "cy_px", w);
+    if (u.contains("k1")) c.k1_sigma = JsonNumber(u, "k1", w);
+    if (u.contains("k2")) c.k2_sigma = JsonNumber(u, "k2", w);
   }
   return c;
 }
@@ -309,97 +289,119 @@ std::string IntrinsicsOptions::ValidationError() const {
   return "";
 }
 
-ResolvedIntrinsics ResolveIntrinsics(const IntrinsicsOptions& options, int width, int height,
-                                     const ExifFocal& exif) {
-  const std::string error = options.ValidationError();
-  if (!error.empty()) throw InputError(error);
-  double fx = 0, fy = 0;
-  double cx = 0.5 * (width - 1), cy = 0.5 * (height - 1);
-  std::array<double, 5> dist{0, 0, 0, 0, 0};
-  ResolvedIntrinsics r;
-  // The camera's whole frame, in this photo's pixels: the photo itself, or
-  // the frame it was cropped from (an axis-aligned crop; a rotated one is
-  // taken as it is, with a note).
-  double frame_width = width, frame_height = height;
-  std::string crop_note;
-  if (exif.crop && exif.crop->IsValid() && !exif.crop->IsWholeFrame()) {
-    const FrameCrop& c = *exif.crop;
-    std::ostringstream os;
-    if (c.angle_deg == 0.0) {
-      frame_width = width / (c.right - c.left);
-      frame_height = height / (c.bottom - c.top);
-      // The frame's centre, where pixel centres are integers and the frame
-      // starts half a pixel before its first one.
-      cx = -0.5 + (0.5 - c.left) * frame_width;
-      cy = -0.5 + (0.5 - c.top) * frame_height;
-      r.principal_at_frame_centre = true;
-      os << "; the photo is a crop (x " << c.left << " to " << c.right << ", y " << c.top << " to "
-         << c.bottom << ") of a " << std::lround(frame_width) << " x " << std::lround(frame_height)
-         << " px frame, whose centre (" << std::lround(cx) << ", " << std::lround(cy)
-         << ") is taken as the principal point";
-    } else {
-      os << "; the photo is a crop rotated by " << c.angle_deg
-         << " deg: the focal length and the principal point (the photo's centre) are approximate";
-    }
-    crop_note = os.str();
-  }
-  const double diagonal_px = std::hypot(frame_width, frame_height);
+namespace {
 
-  if (!options.camera_file.empty()) {
-    // Checked first: OpenCV would print its own error for a missing file.
-    std::error_code ec;
-    if (!std::filesystem::is_regular_file(options.camera_file, ec)) {
-      throw InputError(
-          options.camera_file + ": cannot open the camera file: " +
-          (std::filesystem::exists(options.camera_file, ec) ? "not a file" : "no such file"));
-    }
-    cv::FileStorage fs;
-    try {
-      fs.open(options.camera_file, cv::FileStorage::READ);
-    } catch (const cv::Exception& e) {
-      throw InputError(options.camera_file + ": cannot parse the camera file: " + e.what());
-    }
-    if (!fs.isOpened()) throw InputError(options.camera_file + ": cannot open the camera file");
-    NoteInputFile(options.camera_file);
-    cv::Mat k, d;
-    fs["camera_matrix"] >> k;
-    fs["distortion_coefficients"] >> d;
-    if (k.empty()) fs["K"] >> k;
-    if (d.empty()) fs["D"] >> d;
-    if (k.rows != 3 || k.cols != 3) {
-      throw InputError(options.camera_file +
-                       ": no 3x3 'camera_matrix' (as cv::calibrateCamera's sample writes)");
-    }
-    k.convertTo(k, CV_64F);
-    int file_w = 0, file_h = 0;
-    fs["image_width"] >> file_w;
-    fs["image_height"] >> file_h;
-    if (file_w > 0 && file_h > 0 && (file_w != width || file_h != height)) {
-      throw InputError(options.camera_file + ": calibrated for " + std::to_string(file_w) + " x " +
-                       std::to_string(file_h) + " images, but the photo is " +
-                       std::to_string(width) + " x " + std::to_string(height));
-    }
-    fx = k.at<double>(0, 0);
-    fy = k.at<double>(1, 1);
-    cx = k.at<double>(0, 2);
-    cy = k.at<double>(1, 2);
-    if (!d.empty()) {
-      d.convertTo(d, CV_64F);
-      const int n = static_cast<int>(d.total());
-      for (int i = 0; i < std::min(n, 5); ++i) dist[i] = d.at<double>(i);
-    }
-    r.source = "camera file " + options.camera_file;
-    r.focal_known = true;
-    r.focal_source = FocalSource::kCameraFile;
-    r.principal_given = r.distortion_given = true;
-    const std::string file_error = Camera::ValidationError(width, height, fx, fy, cx, cy, dist);
-    if (!file_error.empty()) throw InputError(options.camera_file + ": " + file_error);
-    if (std::abs(cx - 0.5 * width) > 2.0 * width || std::abs(cy - 0.5 * height) > 2.0 * height) {
-      throw InputError(options.camera_file + ": the principal point (" + std::to_string(cx) + ", " +
-                       std::to_string(cy) + ") is far outside the " + std::to_string(width) +
-                       " x " + std::to_string(height) + " image");
-    }
+// The camera's whole frame in this photo's pixels: the photo itself, or the
+// frame it was cropped from (an axis-aligned crop, whose frame's centre is
+// the principal point; a rotated one is taken as it is, with a note).
+struct FrameOfPhoto {
+  double width = 0, height = 0;
+  double cx = 0, cy = 0;
+  bool principal_at_frame_centre = false;
+  std::string note;  // for the source, "; the photo is a crop ..."
+};
+
+FrameOfPhoto FrameOf(int width, int height, const ExifFocal& exif) {
+  FrameOfPhoto f;
+  f.width = width;
+  f.height = height;
+  f.cx = 0.5 * (width - 1);
+  f.cy = 0.5 * (height - 1);
+  if (!exif.crop || !exif.crop->IsValid() || exif.crop->IsWholeFrame()) return f;
+  double& frame_width = f.width;
+  double& frame_height = f.height;
+  double& cx = f.cx;
+  double& cy = f.cy;
+  const FrameCrop& c = *exif.crop;
+  std::ostringstream os;
+  if (c.angle_deg == 0.0) {
+    frame_width = width / (c.right - c.left);
+    frame_height = height / (c.bottom - c.top);
+    // The frame's centre, where pixel centres are integers and the frame
+    // starts half a pixel before its first one.
+    cx = -0.5 + (0.5 - c.left) * frame_width;
+    cy = -0.5 + (0.5 - c.top) * frame_height;
+    f.principal_at_frame_centre = true;
+    os << "; the photo is a crop (x " << c.left << " to " << c.right << ", y " << c.top << " to "
+       << c.bottom << ") of a " << std::lround(frame_width) << " x " << std::lround(frame_height)
+       << " px frame, whose centre (" << std::lround(cx) << ", " << std::lround(cy)
+       << ") is taken as the principal point";
+  } else {
+    os << "; the photo is a crop rotated by " << c.angle_deg
+       << " deg: the focal length and the principal point (the photo's centre) are approximate";
   }
+  f.note = os.str();
+  return f;
+}
+
+// An OpenCV calibration file (cv::FileStorage YAML or XML with
+// camera_matrix and distortion_coefficients, as cv::calibrateCamera's
+// sample writes): its focal lengths, principal point and distortion, into
+// *r. Throws InputError naming the file.
+void ReadCameraFile(const std::string& path, int width, int height, double* fx, double* fy,
+                    double* cx, double* cy, std::array<double, 5>* dist, ResolvedIntrinsics* r) {
+  // Checked first: OpenCV would print its own error for a missing file.
+  std::error_code ec;
+  if (!std::filesystem::is_regular_file(path, ec)) {
+    throw InputError(path + ": cannot open the camera file: " +
+                     (std::filesystem::exists(path, ec) ? "not a file" : "no such file"));
+  }
+  cv::FileStorage fs;
+  try {
+    fs.open(path, cv::FileStorage::READ);
+  } catch (const cv::Exception& e) {
+    throw InputError(path + ": cannot parse the camera file: " + e.what());
+  }
+  if (!fs.isOpened()) throw InputError(path + ": cannot open the camera file");
+  NoteInputFile(path);
+  cv::Mat k, d;
+  fs["camera_matrix"] >> k;
+  fs["distortion_coefficients"] >> d;
+  if (k.empty()) fs["K"] >> k;
+  if (d.empty()) fs["D"] >> d;
+  if (k.rows != 3 || k.cols != 3) {
+    throw InputError(path + ": no 3x3 'camera_matrix' (as cv::calibrateCamera's sample writes)");
+  }
+  k.convertTo(k, CV_64F);
+  int file_w = 0, file_h = 0;
+  fs["image_width"] >> file_w;
+  fs["image_height"] >> file_h;
+  if (file_w > 0 && file_h > 0 && (file_w != width || file_h != height)) {
+    throw InputError(path + ": calibrated for " + std::to_string(file_w) + " x " +
+                     std::to_string(file_h) + " images, but the photo is " + std::to_string(width) +
+                     " x " + std::to_string(height));
+  }
+  *fx = k.at<double>(0, 0);
+  *fy = k.at<double>(1, 1);
+  *cx = k.at<double>(0, 2);
+  *cy = k.at<double>(1, 2);
+  if (!d.empty()) {
+    d.convertTo(d, CV_64F);
+    const int n = static_cast<int>(d.total());
+    for (int i = 0; i < std::min(n, 5); ++i) (*dist)[i] = d.at<double>(i);
+  }
+  r->source = "camera file " + path;
+  r->focal_known = true;
+  r->focal_source = FocalSource::kCameraFile;
+  r->principal_given = r->distortion_given = true;
+  const std::string file_error = Camera::ValidationError(width, height, *fx, *fy, *cx, *cy, *dist);
+  if (!file_error.empty()) throw InputError(path + ": " + file_error);
+  if (std::abs(*cx - 0.5 * width) > 2.0 * width || std::abs(*cy - 0.5 * height) > 2.0 * height) {
+    throw InputError(path + ": the principal point (" + std::to_string(*cx) + ", " +
+                     std::to_string(*cy) + ") is far outside the " + std::to_string(width) + " x " +
+                     std::to_string(height) + " image");
+  }
+}
+
+// The focal length, in order of preference: the command line, the camera
+// file (already in *fx), the EXIF 35 mm-equivalent, an assumption; and
+// where it came from, into *r.
+void ChooseFocal(const IntrinsicsOptions& options, int width, double frame_width,
+                 double diagonal_px, const ExifFocal& exif, double* fx_io, double* fy_io,
+                 ResolvedIntrinsics* r_io) {
+  double& fx = *fx_io;
+  double& fy = *fy_io;
+  ResolvedIntrinsics& r = *r_io;
   if (options.focal_px) {
     fx = fy = *options.focal_px;
     r.source = "command line (--focal-px)";
@@ -435,7 +437,26 @@ ResolvedIntrinsics ResolveIntrinsics(const IntrinsicsOptions& options, int width
     r.focal_source = FocalSource::kAssumed;
     r.focal_35mm = options.assumed_focal_35mm;
   }
-  if (r.focal_source != FocalSource::kCameraFile) r.source += crop_note;
+}
+
+}  // namespace
+
+ResolvedIntrinsics ResolveIntrinsics(const IntrinsicsOptions& options, int width, int height,
+                                     const ExifFocal& exif) {
+  const std::string error = options.ValidationError();
+  if (!error.empty()) throw InputError(error);
+  ResolvedIntrinsics r;
+  const FrameOfPhoto frame = FrameOf(width, height, exif);
+  r.principal_at_frame_centre = frame.principal_at_frame_centre;
+  double fx = 0, fy = 0;
+  double cx = frame.cx, cy = frame.cy;
+  std::array<double, 5> dist{0, 0, 0, 0, 0};
+  const double diagonal_px = std::hypot(frame.width, frame.height);
+  if (!options.camera_file.empty()) {
+    ReadCameraFile(options.camera_file, width, height, &fx, &fy, &cx, &cy, &dist, &r);
+  }
+  ChooseFocal(options, width, frame.width, diagonal_px, exif, &fx, &fy, &r);
+  if (r.focal_source != FocalSource::kCameraFile) r.source += frame.note;
   if (options.principal_px) {
     cx = options.principal_px->x();
     cy = options.principal_px->y();

@@ -44,6 +44,7 @@
 #include <vector>
 
 #include <Eigen/Core>
+#include <nlohmann/json.hpp>
 
 #include "core/camera.h"
 #include "core/mirror_ball.h"
@@ -96,6 +97,14 @@ struct Calibration {
 const BallCalibration& BallForPhoto(const Calibration& calibration, const std::string& photo_path,
                                     const std::string& calibration_name);
 
+// One ball of "balls" (above), written and read back; BallFromJson throws
+// InputError naming `where` and the field.
+nlohmann::json ToJson(const BallCalibration& ball);
+BallCalibration BallFromJson(const nlohmann::json& json, const std::string& where);
+
+// The JSON above (docs/formats/calibration.schema.json); CalibrationToJson is
+// its text, as `calibrate` writes it.
+nlohmann::json ToJson(const Calibration& calibration);
 std::string CalibrationToJson(const Calibration& calibration);
 // Throws InputError naming the file and the field for anything malformed or
 // absurd (non-positive focal length, eps outside (0, 1), a non-unit axis...).
@@ -122,7 +131,7 @@ struct IntrinsicsOptions {
 struct ExifFocal {
   std::optional<double> focal_mm;
   std::optional<double> focal_35mm;
-  // The photo is this crop of the camera's frame (capture/image_io.h
+  // The photo is this crop of the camera's frame (core/image_io.h
   // ImageMetadata::crop): the focal length's conversion to pixels (35 mm
   // equivalent, --focal-mm with --sensor-mm) uses the whole frame, and the
   // principal point is the frame's centre, unless given.

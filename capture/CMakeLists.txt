@@ -1,14 +1,12 @@
 # nlohmann_json is public: MergedBracket::ToJson (bracket.h) returns a json.
 mb_add_library(mb_capture
-  SRCS image_io.cc bracket.cc detect.cc detect_candidates.cc detect_edges.cc detect_ellipse_fit.cc
-       internal/pyramid.cc internal/arcs.cc internal/concentric.cc internal/outline_search.cc internal/outlines.cc internal/pipeline.cc internal/score.cc internal/proposals.cc internal/refine.cc internal/rim_fit.cc internal/verify.cc
+  SRCS bracket.cc bracket_align.cc bracket_response.cc bracket_merge.cc
+       detect.cc detect_candidates.cc detect_edges.cc detect_ellipse_fit.cc
+       internal/arcs.cc internal/concentric.cc internal/outline_search.cc internal/outlines.cc
+       internal/pipeline.cc internal/proposals.cc internal/pyramid.cc internal/refine.cc
+       internal/rim_fit.cc internal/score.cc internal/verify.cc
   PUBLIC_DEPS mb_core nlohmann_json::nlohmann_json
-  PRIVATE_DEPS OpenImageIO::OpenImageIO ${OpenCV_LIBS} Ceres::ceres Threads::Threads)
-
-mb_add_test(capture_test
-  SRCS image_io_test.cc
-  DEPS mb_capture OpenImageIO::OpenImageIO OpenEXR::OpenEXR
-  LABELS unit)
+  PRIVATE_DEPS ${OpenCV_LIBS} Ceres::ceres Threads::Threads)
 
 # Ball detection against synthetic renders (mb_synth; OpenCV blurs them) and
 # annotated photos.

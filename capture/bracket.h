@@ -1,6 +1,6 @@
 #pragma once
 // Exposure brackets: from several photos of the same scene at different
-// exposure times to one linear HDR radiance image (DESIGN.md section 6).
+// exposure times to one linear HDR radiance image (docs/algorithms.md, exposure brackets).
 //
 // What a merged value means: radiance = linear sensor value / exposure time,
 // in the reference frame's pixel grid (OpenCV pixel convention, core/image.h),
@@ -61,7 +61,7 @@
 //    clipped area is grown by clip_grow_px to cover JPEG ringing and
 //    resampling), for samples under the noise floor, and for NaN, infinite
 //    or negative input and transparent pixels (alpha 0 in a file with alpha:
-//    no data, as capture/image_io.h ReadPhoto masks them for a single photo;
+//    no data, as core/image_io.h ReadPhoto masks them for a single photo;
 //    `mirrorball merge` and `unwrap` with several photos both merge here). For float linear input
 //    (hat = 1) the mean is sum(v) / sum(t), exact for noise-free data. A pixel with no usable
 //    sample gets, in that order: the darkest frame's value when it is clipped there (a lower bound;
@@ -78,8 +78,8 @@
 #include <Eigen/Core>
 #include <nlohmann/json_fwd.hpp>
 
-#include "capture/image_io.h"
 #include "core/image.h"
+#include "core/image_io.h"
 
 namespace mb {
 
@@ -107,6 +107,9 @@ struct BracketOptions {
   // overriding the files' EXIF ExposureTime. Empty (default): from EXIF.
   std::vector<double> exposures_s;
   ResponseMethod response = ResponseMethod::kAuto;  // Default auto.
+  // Worker threads of the alignment and the merge; 0 (default): the
+  // hardware's. The result does not depend on it (core/parallel.h).
+  int threads = 0;
   // Estimate and undo each frame's translation to the reference. Default on.
   bool align = true;
   // (cx, cy, r) in pixels of the reference frame: only this disc is used to

@@ -7,10 +7,11 @@
 #include <set>
 #include <sstream>
 
-#include "capture/image_io.h"
+#include "core/diagnostics.h"
 #include "core/error.h"
 #include "core/file_util.h"
-#include "mapgen/map_writer.h"
+#include "core/image_io.h"
+#include "core/map_io.h"
 
 namespace mb {
 namespace {
@@ -55,11 +56,12 @@ std::string CalibrateJobOptions::ValidationError() const {
   return calibrate.ValidationError();
 }
 
-MultiPhotoCalibration CalibratePhotos(const std::vector<CalibrationPhoto>& photos,
-                                      const CalibrateOptions& options) {
-  const std::string error = options.ValidationError();
-  if (!error.empty()) throw InputError(error);
-  if (photos.empty()) throw InputError("no photo given");
+namespace {
+
+// The photos share a size, a crop and (where EXIF gives it) a focal
+// length; the EXIF focal length of the calibration. Throws InputError naming
+// the photo that differs.
+ExifFocal CommonExif(const std::vector<CalibrationPhoto>& photos) {
   const Image& first = *photos[0].image;
   ExifFocal exif;
   std::string exif_photo;
@@ -97,43 +99,18 @@ MultiPhotoCalibration CalibratePhotos(const std::vector<CalibrationPhoto>& photo
       exif.focal_mm = p.exif.focal_mm;
     }
   }
-  const ResolvedIntrinsics intrinsics =
-      ResolveIntrinsics(options.intrinsics, first.width, first.height, exif);
+  return exif;
+}
 
-  MultiPhotoCalibration out;
-  std::vector<std::vector<Eigen::Vector2d>> edges;
-  for (const CalibrationPhoto& p : photos) {
-    DetectResult detected;
-    try {
-      detected = DetectBalls(*p.image, options.detect);
-    } catch (const InputError& e) {  // e.g. a photo too small to search
-      throw InputError(p.name + ": " + e.what(), e.exit_status());
-    }
-    if (detected.balls.empty()) {
-      throw InputError(p.name + ": no mirror ball found (" +
-                           NoBallAdvice(options.detect, p.image->width, p.image->height) + ")",
-                       kExitNoBall);
-    }
-    out.detections.push_back(detected.balls[0]);
-    edges.push_back(detected.balls[0].edge_points_px);
-  }
-
-  ModelSelectionOptions selection;
-  selection.choice = options.model;
-  selection.fit.loss_scale_px = options.fit.loss_scale_px;
-  selection.fit.outlier_sigmas = options.fit.outlier_sigmas;
-  selection.fit.max_iterations = options.fit.max_iterations;
-  selection.fit.rim_band_deg = options.fit.rim_band_deg;
-  out.selection = SelectCameraModel(PriorFromResolved(intrinsics), edges, selection);
-  if (!out.selection.ok) {
-    std::string names;
-    for (const CalibrationPhoto& p : photos) names += (names.empty() ? "" : ", ") + p.name;
-    throw InputError(names + ": the ball's outline could not be fitted: " + out.selection.message,
-                     kExitFailure);
-  }
-
-  const CameraFitResult& fit = out.selection.fit;
-  Calibration& c = out.calibration;
+// The calibration of a model selection: the fitted camera, where its
+// intrinsics came from, the model and its steps, and one ball per photo.
+Calibration CalibrationOf(const ModelSelectionResult& selection,
+                          const ResolvedIntrinsics& intrinsics,
+                          const std::vector<CalibrationPhoto>& photos,
+                          const CalibrateOptions& options) {
+  Calibration calibration;
+  const CameraFitResult& fit = selection.fit;
+  Calibration& c = calibration;
   c.camera = fit.camera;
   const FreeIntrinsics& free = fit.free;
   if (free.focal) c.fitted_intrinsics.push_back("focal");
@@ -152,12 +129,12 @@ MultiPhotoCalibration CalibratePhotos(const std::vector<CalibrationPhoto>& photo
   c.cy_sigma_px = fit.sigma[kCy];
   c.k1_sigma = fit.sigma[kK1];
   c.k2_sigma = fit.sigma[kK2];
-  c.model_chosen = out.selection.chosen;
-  c.model_reason = out.selection.reason;
-  c.model_forced = out.selection.forced;
-  c.kept_intrinsics_direction_error_deg = out.selection.kept_direction_error_deg;
-  c.kept_intrinsics_direction_error_median_deg = out.selection.kept_direction_error_median_deg;
-  for (const ModelCandidate& cand : out.selection.candidates) {
+  c.model_chosen = selection.chosen;
+  c.model_reason = selection.reason;
+  c.model_forced = selection.forced;
+  c.kept_intrinsics_direction_error_deg = selection.kept_direction_error_deg;
+  c.kept_intrinsics_direction_error_median_deg = selection.kept_direction_error_median_deg;
+  for (const ModelCandidate& cand : selection.candidates) {
     c.model_steps.push_back({cand.name, cand.adds, cand.accepted, cand.verdict});
   }
   for (size_t i = 0; i < photos.size(); ++i) {
@@ -173,9 +150,54 @@ MultiPhotoCalibration CalibratePhotos(const std::vector<CalibrationPhoto>& photo
     b.axis_sigma_deg = ball.axis_sigma_deg;
     b.eps_sigma_rel = ball.eps_sigma_rel;
     b.predicted_direction_error_deg = ball.predicted_direction_error_deg;
-    b.off_axis_deg = out.selection.off_axis_deg[i];
+    b.off_axis_deg = selection.off_axis_deg[i];
     c.balls.push_back(b);
   }
+  return calibration;
+}
+
+}  // namespace
+
+MultiPhotoCalibration CalibratePhotos(const std::vector<CalibrationPhoto>& photos,
+                                      const CalibrateOptions& options) {
+  const std::string error = options.ValidationError();
+  if (!error.empty()) throw InputError(error);
+  if (photos.empty()) throw InputError("no photo given");
+  const Image& first = *photos[0].image;
+  const ExifFocal exif = CommonExif(photos);
+  const ResolvedIntrinsics intrinsics =
+      ResolveIntrinsics(options.intrinsics, first.width, first.height, exif);
+
+  MultiPhotoCalibration out;
+  std::vector<std::vector<Eigen::Vector2d>> edges;
+  for (const CalibrationPhoto& p : photos) {
+    DetectResult detected;
+    try {
+      detected = DetectBalls(*p.image, options.detect);
+    } catch (const InputError& e) {  // e.g. a photo too small to search
+      throw InputError(p.name + ": " + e.what(), e.exit_status());
+    }
+    if (detected.balls.empty()) {
+      throw OutcomeError(p.name + ": no mirror ball found (" +
+                             NoBallAdvice(options.detect, p.image->width, p.image->height) + ")",
+                         kExitNoBall);
+    }
+    out.detections.push_back(detected.balls[0]);
+    edges.push_back(detected.balls[0].edge_points_px);
+  }
+
+  ModelSelectionOptions selection;
+  selection.choice = options.model;
+  selection.fit = options.fit;
+  out.selection = SelectCameraModel(PriorFromResolved(intrinsics), edges, selection);
+  if (!out.selection.ok) {
+    std::string names;
+    for (const CalibrationPhoto& p : photos) names += (names.empty() ? "" : ", ") + p.name;
+    throw OutcomeError(names +
+                       ": the ball's outline could not be fitted: " + out.selection.message);
+  }
+
+  out.calibration = CalibrationOf(out.selection, intrinsics, photos, options);
   return out;
 }
 
@@ -185,20 +207,7 @@ PhotoCalibration CalibratePhoto(const Image& photo, const std::string& photo_nam
   PhotoCalibration out;
   out.calibration = multi.calibration;
   out.detection = multi.detections[0];
-  const CameraFitResult& fit = multi.selection.fit;
-  const BallFit& ball = fit.balls[0];
-  out.fit.converged = fit.converged;
-  out.fit.message = fit.message;
-  out.fit.axis_in_cam = ball.cone.axis_in_cam;
-  out.fit.eps = ball.cone.eps;
-  out.fit.num_points = ball.num_points;
-  out.fit.num_inliers = ball.num_inliers;
-  out.fit.rms_px = ball.rms_px;
-  out.fit.covariance_ok = fit.covariance_ok;
-  out.fit.axis_sigma_deg = ball.axis_sigma_deg;
-  out.fit.eps_sigma_rel = ball.eps_sigma_rel;
-  out.fit.predicted_direction_error_deg = ball.predicted_direction_error_deg;
-  out.fit.inlier = ball.inlier;
+  out.fit = ConeFitOf(multi.selection.fit, 0);
   return out;
 }
 
@@ -206,17 +215,18 @@ std::string AssumedFocalWarning(const std::string& what, const Calibration& cali
                                 const CalibrateOptions& options) {
   if (calib.focal_known) return "";
   std::ostringstream os;
-  os << "mirrorball: warning: " << what
+  os << what
      << ": the focal length is not known (no --focal-px or --focal-mm, none in EXIF) and the "
         "ball's outline cannot tell it: a "
      << options.intrinsics.assumed_focal_35mm << " mm-equivalent lens ("
      << std::lround(calib.camera.fx()) << " px) is assumed; directions may be off by about "
      << std::setprecision(2) << calib.kept_intrinsics_direction_error_median_deg
-     << " deg (median; calibration.model.kept_intrinsics_direction_error_deg)\n";
+     << " deg (median; calibration.model.kept_intrinsics_direction_error_deg)";
   return os.str();
 }
 
 std::string RunCalibrateJob(const CalibrateJobOptions& options) {
+  Diagnostics& diag = DiagnosticsOrDefault(options.diagnostics);
   const std::string error = options.ValidationError();
   if (!error.empty()) throw InputError(error);
   // Everything that can be wrong with the inputs and outputs is checked
@@ -229,9 +239,7 @@ std::string RunCalibrateJob(const CalibrateJobOptions& options) {
   for (const std::string& path : options.photos) {
     loaded.push_back(ReadPhoto(path, options.read));
     const std::string repaired = loaded.back().repair.Summary(path);
-    if (!repaired.empty() && !options.quiet) {
-      std::cerr << "mirrorball: warning: " << repaired << "\n";
-    }
+    if (!repaired.empty() && !options.quiet) diag.Warn(repaired);
   }
   std::vector<CalibrationPhoto> photos;
   for (size_t i = 0; i < loaded.size(); ++i) {
@@ -244,12 +252,11 @@ std::string RunCalibrateJob(const CalibrateJobOptions& options) {
     photos.push_back(p);
   }
   const MultiPhotoCalibration result = CalibratePhotos(photos, options.calibrate);
-  if (!options.quiet) {
-    std::cerr << AssumedFocalWarning(options.photos.size() == 1
-                                         ? options.photos[0]
-                                         : std::to_string(options.photos.size()) + " photos",
-                                     result.calibration, options.calibrate);
-  }
+  const std::string assumed = AssumedFocalWarning(
+      options.photos.size() == 1 ? options.photos[0]
+                                 : std::to_string(options.photos.size()) + " photos",
+      result.calibration, options.calibrate);
+  if (!options.quiet && !assumed.empty()) diag.Warn(assumed);
   const std::string json = CalibrationToJson(result.calibration);
   if (!options.overlay_path.empty()) {
     for (size_t i = 0; i < photos.size(); ++i) {

@@ -11,9 +11,9 @@
 
 #include <Eigen/Eigenvalues>
 
-#include "capture/image_io.h"
 #include "core/error.h"
 #include "core/frames.h"
+#include "core/image_io.h"
 #include "synth/scene_json.h"
 #include "synth/sensor.h"
 #include "tests/scratch_dir.h"
@@ -176,7 +176,7 @@ TEST(RenderTest, OutlineMatchesTruthEllipse) {
             << measured_minor - e.semi_minor_px << " px\n";
   // Sub-sample quantisation of the coverage averages out along the ~300 px
   // perimeter; 0.01 px is 10x the expected residual and 1/10 of the 0.1 px
-  // that matters for the rim directions (DESIGN.md section 3).
+  // that matters for the rim directions (docs/conventions.md, mirror geometry).
   constexpr double kRadiusTolerancePx = 0.01;
   constexpr double kCenterTolerancePx = 0.01;
   // Second moments weigh the edge pixels more; Sheppard's correction is
@@ -842,7 +842,7 @@ TEST(RenderTest, RefusesToOverwriteInputs) {
   try {
     WriteRender(s, r, env_path);
     ADD_FAILURE() << "overwrote the environment";
-  } catch (const InputError& e) {
+  } catch (const OutputError& e) {
     EXPECT_NE(std::string(e.what()).find("would overwrite an input"), std::string::npos);
   }
   EXPECT_EQ(std::distance(fs::directory_iterator(dir), fs::directory_iterator()), 1);

@@ -25,6 +25,12 @@ mb_add_test(accuracy_test
   DEPS mb_mapgen mb_synth
   LABELS integration)
 
+# The file formats against their JSON Schemas in docs/formats/.
+mb_add_test(schema_test
+  SRCS schema_test.cc json_schema.cc
+  DEPS mb_pipeline mb_synth
+  LABELS integration)
+
 # The main job end to end on small renders.
 mb_add_test(unwrap_job_test
   SRCS unwrap_job_test.cc cli_runner.cc
@@ -41,7 +47,7 @@ mb_add_test(reflectance_test
 # Cross-checks with independent tools.
 mb_add_test(peer_test
   SRCS exrenvmap_test.cc cli_runner.cc
-  DEPS mb_mapgen mb_capture
+  DEPS mb_pipeline
   LABELS integration)
 
 # Batch processing: manifests, shards, idempotent re-runs (in process, with
@@ -80,7 +86,7 @@ mb_add_test(hard_cases_test
   LABELS integration)
 add_dependencies(hard_cases_test mirrorball)
 
-# The catalogue of bad input, interrupts and determinism (README "Robustness").
+# The catalogue of bad input, interrupts and determinism (docs/robustness.md).
 mb_add_test(bad_input_test
   SRCS bad_input_test.cc cli_runner.cc
   DEPS mb_synth mb_capture mb_core nlohmann_json::nlohmann_json

@@ -8,8 +8,8 @@
 
 #include <gtest/gtest.h>
 
-#include "capture/image_io.h"
-#include "mapgen/convert.h"
+#include "core/image_io.h"
+#include "pipeline/convert_job.h"
 #include "tests/cli_runner.h"
 
 namespace mb {

@@ -14,7 +14,7 @@
 //    (mapgen/unwrap.cc);
 //  - maps written as EXR half (the default --format exr): 11 significant bits,
 //    a relative radiance error up to 2^-11 and about 0.015 degrees of
-//    direction-code quantisation (capture/image_io_test.cc checks the bits).
+//    direction-code quantisation (core/image_io_test.cc checks the bits).
 // Sample positions, directions, camera and ball geometry are double; the
 // coordinate-coded tests below check that they stay accurate to 1e-4 px even
 // where the photo coordinates are large (a ball of radius 5000 px).
@@ -34,10 +34,10 @@
 
 #include "calibrate/cone_fit.h"
 #include "capture/detect.h"
-#include "capture/image_io.h"
 #include "core/camera.h"
 #include "core/error.h"
 #include "core/frames.h"
+#include "core/image_io.h"
 #include "core/mirror_ball.h"
 #include "core/outline.h"
 #include "mapgen/projection.h"
@@ -74,7 +74,7 @@ double Percentile(std::vector<double> v, double q) {
 // ---------------------------------------------------------------------------
 // An independent forward map in long double: the photo position (distortion-
 // free pinhole) at which the ball shows a direction, by bisection on
-// g(theta) = 2 theta - asin(eps sin theta) = pi - alpha (DESIGN.md section 3),
+// g(theta) = 2 theta - asin(eps sin theta) = pi - alpha (docs/conventions.md, mirror geometry),
 // not by core's Newton solve. False in the blind cone.
 bool ReferencePhotoPosition(const Camera& cam, const Eigen::Vector3d& axis_in, double eps,
                             const Eigen::Vector3d& dir_in_cam, Eigen::Vector2d* px) {
@@ -136,7 +136,7 @@ Eigen::Vector2d SampledPosition(const Image& map, int x, int y, const Eigen::Vec
 // Float values of magnitude <= 256 are rounded to 1.5e-5 px; the double
 // geometry is good to ~1e-9 px. 1e-4 px is therefore several float roundings,
 // and it is reached by float32 arithmetic on photo coordinates of ~5000 px
-// (rounding up to 2.4e-4 px) - which DESIGN.md section 3 asks to rule out.
+// (rounding up to 2.4e-4 px) - which docs/conventions.md, mirror geometry asks to rule out.
 constexpr double kSamplePositionTolPx = 1e-4;
 
 // A "map" whose pixels are chosen directions (one row), to send exactly the
@@ -397,7 +397,7 @@ TEST_P(OutlinePixelsTest, PixelsOnTheOutlineReflectGrazingAndMapBack) {
       continue;
     }
     // A ray |delta| inside the outline reflects 2 sqrt(2 |delta| / eps) away
-    // from grazing (DESIGN.md: the rim is ill-conditioned), with 1e-15 rad of
+    // from grazing (docs/conventions.md: the rim is ill-conditioned), with 1e-15 rad of
     // round-off in the ray itself.
     const double tol = 2.0 * std::sqrt(2.0 * (std::abs(delta) + 1e-15) / c.eps) * 1.01 + 1e-12;
     EXPECT_LE(AngleBetween(hit.dir_in_cam, ray), tol) << c.name << " k " << k;
@@ -541,7 +541,7 @@ INSTANTIATE_TEST_SUITE_P(Distances, ExtremeDistanceTest, ::testing::Values(5e-4,
                          DistanceName);
 
 // The orthographic limit: at eps -> 0 the exact mapping becomes the
-// orthographic one (DESIGN.md section 3), end to end on one photo of a
+// orthographic one (docs/conventions.md, mirror geometry), end to end on one photo of a
 // centred ball (the orthographic mapping assumes the view along the optical
 // axis).
 TEST(OrthographicLimitTest, ExactAndOrthographicMapsAgreeAtEps5e4) {
@@ -706,7 +706,7 @@ FitErrors CalibrateAgainstTruth(const synth::Scene& s, const Image& photo,
   PhotoCalibration cal;
   try {
     cal = CalibratePhoto(photo, "render", ExifFocal{}, opt);
-  } catch (const InputError& error) {
+  } catch (const OutcomeError& error) {
     // No ball (exit 3) or no fit (exit 1): a reported outcome.
     EXPECT_TRUE(error.exit_status() == kExitNoBall || error.exit_status() == kExitFailure)
         << error.what();
@@ -1016,7 +1016,7 @@ bool AllFinite(const Image& img) {
 }
 
 // KNOWN FAILURE at 9c890dc: NaN and Inf photo pixels are read as they are
-// (capture/image_io.cc); with --calib the resampler interpolates them into
+// (core/image_io.cc); with --calib the resampler interpolates them into
 // the maps (mapgen/unwrap.cc), and without it detection crashes (SIGSEGV in
 // BuildPyramid, capture/detect.cc: SrgbEncoder casts a NaN position to int).
 // Issue 9 (hardening) asks for them to be masked and reported. The assertion

@@ -16,7 +16,7 @@
 #include <nlohmann/json.hpp>
 
 #include "capture/detect.h"
-#include "capture/image_io.h"
+#include "core/image_io.h"
 #include "capture/internal/proposals.h"
 #include "capture/internal/pyramid.h"
 #include "capture/internal/refine.h"

@@ -13,7 +13,7 @@
 
 #include <nlohmann/json.hpp>
 
-#include "capture/image_io.h"
+#include "core/image_io.h"
 #include "capture/internal/pipeline.h"
 
 using namespace mb;

@@ -13,7 +13,7 @@
 
 #include <nlohmann/json.hpp>
 
-#include "capture/image_io.h"
+#include "core/image_io.h"
 #include "capture/internal/pyramid.h"
 #include "capture/internal/rim_fit.h"
 

@@ -1,4 +1,6 @@
-#include "synth/validate.h"
+#include "pipeline/validate_job.h"
+#include "validate/fit_validation.h"
+#include "validate/map_validation.h"
 
 #include <gtest/gtest.h>
 
@@ -11,12 +13,12 @@
 #include <nlohmann/json.hpp>
 
 #include "calibrate/calibration.h"
-#include "capture/image_io.h"
 #include "core/error.h"
 #include "core/file_util.h"
 #include "core/frames.h"
+#include "core/image_io.h"
+#include "core/map_io.h"
 #include "core/mirror_ball.h"
-#include "mapgen/map_writer.h"
 #include "synth/environment.h"
 #include "synth/sensor.h"
 #include "tests/scratch_dir.h"
@@ -735,7 +737,7 @@ TEST(ValidateFitTest, CalibrationErrorsAreReported) {
 
   // An axis error alone is amplified: near the ball's centre the reflection
   // of a view ray turns by d alpha / d beta = -(2 / eps - 1) times the change
-  // of its angle to the axis (DESIGN.md section 3 at theta = 0), give or take
+  // of its angle to the axis (docs/conventions.md, mirror geometry at theta = 0), give or take
   // the rotation itself (1x), and more towards the rim.
   FitEstimate axis_only;
   axis_only.camera = truth_camera;
