@@ -4,9 +4,9 @@
 #include <array>
 #include <chrono>
 #include <cmath>
+#include <iomanip>
 #include <limits>
 #include <numeric>
-#include <iomanip>
 #include <sstream>
 #include <thread>
 
@@ -26,28 +26,27 @@
 
 namespace mb {
 
+using detect_internal::AgreesWithHint;
 using detect_internal::Candidate;
 using detect_internal::ClipValue;
 using detect_internal::CoarseBall;
-using detect_internal::AgreesWithHint;
+using detect_internal::EdgeHit;
+using detect_internal::EllipseFitOptions;
+using detect_internal::EllipseFitResult;
 using detect_internal::InsideRegion;
-using detect_internal::MsSince;
-using detect_internal::ReflectedDetail;
 using detect_internal::kChromeHalfDetail;
 using detect_internal::kChromeThreshold;
 using detect_internal::kHintConfidenceFactor;
-using detect_internal::EdgeHit;
 using detect_internal::LevelForRadius;
-using detect_internal::Pyramid;
-using detect_internal::ToLevel;
-using detect_internal::ToPhoto;
-using detect_internal::EllipseFitOptions;
-using detect_internal::EllipseFitResult;
 using detect_internal::LumaPlane;
 using detect_internal::LumaSampler;
+using detect_internal::MsSince;
 using detect_internal::PhotoLuma;
 using detect_internal::ProfileSearch;
-
+using detect_internal::Pyramid;
+using detect_internal::ReflectedDetail;
+using detect_internal::ToLevel;
+using detect_internal::ToPhoto;
 
 std::string DetectOptions::ValidationError() const {
   std::ostringstream os;

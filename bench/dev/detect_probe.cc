@@ -6,21 +6,21 @@
 //
 //   detect_probe SET_DIR [LABEL_PREFIX]
 //   PROBE_RAW_ONLY=1 detect_probe SET_DIR   # the proposals only
+#include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
-#include <chrono>
 #include <fstream>
 #include <string>
 
 #include <nlohmann/json.hpp>
 
 #include "capture/detect.h"
-#include "core/image_io.h"
 #include "capture/internal/proposals.h"
 #include "capture/internal/pyramid.h"
 #include "capture/internal/refine.h"
 #include "capture/internal/verify.h"
+#include "core/image_io.h"
 
 using namespace mb;
 using namespace mb::detect_internal;
@@ -69,7 +69,8 @@ int main(int argc, char** argv) {
   std::ifstream(dir + "/index.json") >> index;
   std::printf(
       "image\tlabel\terr\tsource\tr_px\tr_rel\tin_frame\tdominance\tconc_in\tconc_out\tagree\tstep"
-      "\tdetail\ttexture\treflected\taxis_ratio\tsupport\touter_support\tinner_support\tchance\tmismatch\tspread\tgain\n");
+      "\tdetail\ttexture\treflected\taxis_ratio\tsupport\touter_support\tinner_"
+      "support\tchance\tmismatch\tspread\tgain\n");
   for (const auto& item : index) {
     const std::string img = item["image"];
     nlohmann::json truth;
@@ -136,14 +137,15 @@ int main(int argc, char** argv) {
       double err = 0.0;
       const std::string label = Label(b.ellipse, truths, &err);
       const OutlineEvidence ev = MeasureOutline(pyr, b.ellipse);
-      std::printf("%s%s\t%s\t%.3f\t%s\t%.1f\t%.3f\t%.2f\t%.3f\t%.3f\t%.3f\t%.3f\t%.3f\t%.3f\t%.3f"
-                  "\t%.4f\t%.3f\t%.3f\t%.3f\t%.3f\t%.3f\t%.3f\t%.3f\t%.3f\n",
-                  prefix.c_str(), img.c_str(), label.c_str(), std::min(err, 9.0), src.c_str(),
-                  b.ellipse.EquivalentRadius(), b.ellipse.EquivalentRadius() / diag, ev.in_frame,
-                  b.dominance, ev.concentric_in, ev.concentric_out, ev.agreement, ev.step,
-                  ev.detail_ratio, ev.texture_change, ReflectedDetail(pyr, b.ellipse),
-                  b.ellipse.semi_major_px / b.ellipse.semi_minor_px, ev.support, ev.outer_support,
-                  ev.inner_support, ev.chance_support, ev.rim_mismatch, ev.rim_spread, ev.rim_gain);
+      std::printf(
+          "%s%s\t%s\t%.3f\t%s\t%.1f\t%.3f\t%.2f\t%.3f\t%.3f\t%.3f\t%.3f\t%.3f\t%.3f\t%.3f"
+          "\t%.4f\t%.3f\t%.3f\t%.3f\t%.3f\t%.3f\t%.3f\t%.3f\t%.3f\n",
+          prefix.c_str(), img.c_str(), label.c_str(), std::min(err, 9.0), src.c_str(),
+          b.ellipse.EquivalentRadius(), b.ellipse.EquivalentRadius() / diag, ev.in_frame,
+          b.dominance, ev.concentric_in, ev.concentric_out, ev.agreement, ev.step, ev.detail_ratio,
+          ev.texture_change, ReflectedDetail(pyr, b.ellipse),
+          b.ellipse.semi_major_px / b.ellipse.semi_minor_px, ev.support, ev.outer_support,
+          ev.inner_support, ev.chance_support, ev.rim_mismatch, ev.rim_spread, ev.rim_gain);
     }
     std::fflush(stdout);
   }

@@ -13,8 +13,8 @@
 
 #include <nlohmann/json.hpp>
 
-#include "core/image_io.h"
 #include "capture/internal/pipeline.h"
+#include "core/image_io.h"
 
 using namespace mb;
 using namespace mb::detect_internal;
@@ -76,8 +76,8 @@ int main(int argc, char** argv) {
     };
     for (const auto& e : trace.coarse) print("coarse", e);
     for (const auto& e : trace.refined) print("refined", e);
-    std::fprintf(stderr, "%s: %zu coarse, %zu refined, %.0f ms\n", img.c_str(),
-                 trace.coarse.size(), trace.refined.size(), r.timings.total_ms);
+    std::fprintf(stderr, "%s: %zu coarse, %zu refined, %.0f ms\n", img.c_str(), trace.coarse.size(),
+                 trace.refined.size(), r.timings.total_ms);
     std::fflush(stdout);
   }
 }

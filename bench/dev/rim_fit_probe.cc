@@ -3,9 +3,9 @@
 // errors of the centre and the axes, and in units of the reported sigmas.
 //
 //   rim_fit_probe SET_DIR [PERTURB_PX]
+#include <chrono>
 #include <cmath>
 #include <cstdio>
-#include <chrono>
 #include <cstdlib>
 #include <fstream>
 #include <random>
@@ -13,9 +13,9 @@
 
 #include <nlohmann/json.hpp>
 
-#include "core/image_io.h"
 #include "capture/internal/pyramid.h"
 #include "capture/internal/rim_fit.h"
+#include "core/image_io.h"
 
 using namespace mb;
 using namespace mb::detect_internal;
@@ -40,7 +40,8 @@ int main(int argc, char** argv) {
     t.semi_major_px = el["semi_major_px"];
     t.semi_minor_px = el["semi_minor_px"];
     t.angle_deg = el["angle_deg"];
-    if (t.EquivalentRadius() < 100 || truth["ball"]["in_frame_fraction"].get<double>() < 0.5) continue;
+    if (t.EquivalentRadius() < 100 || truth["ball"]["in_frame_fraction"].get<double>() < 0.5)
+      continue;
     const LoadedImage li = ReadPhoto(dir + "/" + img);
     const PhotoLuma luma(li.image);
     Ellipse init = t;

@@ -168,8 +168,8 @@ std::vector<CircleCandidate> FindArcCircles(const LumaPlane& plane, const ArcSea
   cv::Mat smooth, u8, edges;
   cv::GaussianBlur(v, smooth, cv::Size(0, 0), kPreSmoothSigma, 0.0, cv::BORDER_REPLICATE);
   smooth.convertTo(u8, CV_8U, 255.0);
-  cv::Canny(u8, edges, kSobelStepGain * 255.0 * s.low_step, kSobelStepGain * 255.0 * s.high_step,
-            3, true);
+  cv::Canny(u8, edges, kSobelStepGain * 255.0 * s.low_step, kSobelStepGain * 255.0 * s.high_step, 3,
+            true);
   std::vector<Arc> arcs;
   for (const std::vector<cv::Point>& chain : LinkEdges(edges)) {
     SplitIntoArcs(chain, 0, chain.size(), s, &arcs);

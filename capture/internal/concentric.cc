@@ -39,8 +39,8 @@ std::vector<float> Smooth3(const std::vector<float>& v, int w, int h) {
       const int xm = std::max(x - 1, 0), xp = std::min(x + 1, w - 1);
       auto at = [&](int xx, int yy) { return v[static_cast<size_t>(yy) * w + xx]; };
       s[static_cast<size_t>(y) * w + x] =
-          (at(xm, ym) + 2 * at(x, ym) + at(xp, ym) + 2 * at(xm, y) + 4 * at(x, y) +
-           2 * at(xp, y) + at(xm, yp) + 2 * at(x, yp) + at(xp, yp)) /
+          (at(xm, ym) + 2 * at(x, ym) + at(xp, ym) + 2 * at(xm, y) + 4 * at(x, y) + 2 * at(xp, y) +
+           at(xm, yp) + 2 * at(x, yp) + at(xp, yp)) /
           16.0f;
     }
   }
@@ -141,7 +141,8 @@ std::vector<Peak> FindPeaks(const Accumulator& acc, int max_peaks, double separa
       if (is_max) peaks.push_back({x - acc.margin + 0.0, y - acc.margin + 0.0, v});
     }
   }
-  std::sort(peaks.begin(), peaks.end(), [](const Peak& a, const Peak& b) { return a.value > b.value; });
+  std::sort(peaks.begin(), peaks.end(),
+            [](const Peak& a, const Peak& b) { return a.value > b.value; });
   std::vector<Peak> kept;
   for (const Peak& p : peaks) {
     bool near = false;
@@ -249,8 +250,9 @@ std::vector<CircleCandidate> FindConcentricCandidates(const LumaPlane& plane,
   const std::vector<Peak> peaks =
       FindPeaks(acc, s.max_centres, std::max(kPeakSeparation, 0.5 * s.min_radius_px));
   for (const Peak& p : peaks) RadiiForCentre(voters, p, plane, s, &out);
-  std::stable_sort(out.begin(), out.end(),
-                   [](const CircleCandidate& a, const CircleCandidate& b) { return a.score > b.score; });
+  std::stable_sort(out.begin(), out.end(), [](const CircleCandidate& a, const CircleCandidate& b) {
+    return a.score > b.score;
+  });
   return out;
 }
 

@@ -42,8 +42,8 @@ std::vector<double> DerivativeKernel(double sigma, double h, int* half) {
   return k;
 }
 
-RayPeaks FindRayPeaks(const std::vector<EdgeChannel>& channels, const Eigen::Vector2d& c,
-                      double r, const OutlineSearch& s) {
+RayPeaks FindRayPeaks(const std::vector<EdgeChannel>& channels, const Eigen::Vector2d& c, double r,
+                      const OutlineSearch& s) {
   int half = 0;
   const std::vector<double> kernel = DerivativeKernel(s.sigma_px, s.step_px, &half);
   const double h = s.step_px;
@@ -70,8 +70,8 @@ RayPeaks FindRayPeaks(const std::vector<EdgeChannel>& channels, const Eigen::Vec
         if (ch.structure) {
           double radial = 0.0, tangential = 0.0;
           ch.structure->Energies(q.x(), q.y(), dir.x(), dir.y(), &radial, &tangential);
-          prof[j] = 0.25 * std::log((tangential + ch.anisotropy_floor) /
-                                    (radial + ch.anisotropy_floor));
+          prof[j] =
+              0.25 * std::log((tangential + ch.anisotropy_floor) / (radial + ch.anisotropy_floor));
         } else {
           prof[j] = ch.sampler->Sample(q.x(), q.y());
         }
@@ -163,8 +163,8 @@ bool ConicToEllipse(const Conic& q, Ellipse* e) {
   e->center_px = q.origin + Eigen::Vector2d(x0, y0);
   e->semi_major_px = std::sqrt(-f0 / l_small);
   e->semi_minor_px = std::sqrt(-f0 / l_large);
-  double angle = std::abs(b) < 1e-300 ? (a <= c ? 0.0 : 90.0)
-                                      : std::atan2(l_small - a, b / 2) * 180.0 / M_PI;
+  double angle =
+      std::abs(b) < 1e-300 ? (a <= c ? 0.0 : 90.0) : std::atan2(l_small - a, b / 2) * 180.0 / M_PI;
   angle = std::fmod(angle + 360.0, 180.0);
   e->angle_deg = angle;
   return std::isfinite(e->semi_major_px) && std::isfinite(e->semi_minor_px);
@@ -312,10 +312,9 @@ std::vector<OutlineHypothesis> FindOutlines(const std::vector<EdgeChannel>& chan
     o.support = o.in_frame > 0 ? std::min(1.0, o.rays / (o.in_frame * n)) : 0.0;
     if (o.rays >= kMinRays) out.push_back(o);
   }
-  std::stable_sort(out.begin(), out.end(), [](const OutlineHypothesis& a,
-                                              const OutlineHypothesis& b) {
-    return a.rays > b.rays;
-  });
+  std::stable_sort(
+      out.begin(), out.end(),
+      [](const OutlineHypothesis& a, const OutlineHypothesis& b) { return a.rays > b.rays; });
   // Refinement can bring two hypotheses together.
   std::vector<OutlineHypothesis> kept;
   for (const OutlineHypothesis& o : out) {

@@ -176,10 +176,9 @@ void Decide(std::vector<Refined> refined, const DetectOptions& opt, DetectResult
     return a.confidence > b.confidence;
   });
   if (static_cast<int>(kept.size()) > opt.max_balls) kept.resize(opt.max_balls);
-  std::stable_sort(alternatives.begin(), alternatives.end(),
-                   [](const DetectedBall& a, const DetectedBall& b) {
-                     return a.confidence > b.confidence;
-                   });
+  std::stable_sort(
+      alternatives.begin(), alternatives.end(),
+      [](const DetectedBall& a, const DetectedBall& b) { return a.confidence > b.confidence; });
   if (alternatives.size() > kMaxAlternatives) alternatives.resize(kMaxAlternatives);
   result->balls = std::move(kept);
   result->alternatives = std::move(alternatives);
@@ -263,14 +262,15 @@ DetectResult RunDetection(const Image& photo, const DetectOptions& options, Dete
   std::vector<OutlineFeatures> ball_features(chosen.size());
   ParallelFor(chosen.size(), threads, [&](size_t b, size_t e) {
     for (size_t i = b; i < e; ++i) {
-      balls[i] = RefineCandidate(photo_luma, pyr, chosen[i]->coarse, ungated, &tm[i],
-                                 &blur_estimates[i]);
+      balls[i] =
+          RefineCandidate(photo_luma, pyr, chosen[i]->coarse, ungated, &tm[i], &blur_estimates[i]);
       if (!balls[i]) continue;
       DetectedBall& ball = *balls[i];
       if (!InsideRegion(options, ball.ellipse.center_px) ||
           !AgreesWithHint(options, ball.ellipse.center_px, ball.equivalent_radius_px) ||
           ball.equivalent_radius_px < 0.8 * options.min_radius_px ||
-          (options.max_radius_px > 0.0 && ball.equivalent_radius_px > 1.25 * options.max_radius_px)) {
+          (options.max_radius_px > 0.0 &&
+           ball.equivalent_radius_px > 1.25 * options.max_radius_px)) {
         balls[i].reset();
         continue;
       }

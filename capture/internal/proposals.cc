@@ -81,7 +81,8 @@ std::vector<Candidate> ArcCandidates(const Pyramid& pyr, const DetectOptions& op
     const LumaPlane& plane = pyr.levels[li];
     ArcSearch as;
     as.min_radius_px = std::max(kArcMinRadius, min_r / plane.factor);
-    as.max_radius_px = std::min(max_r / plane.factor, kArcMaxRadiusFraction * std::max(plane.w, plane.h));
+    as.max_radius_px =
+        std::min(max_r / plane.factor, kArcMaxRadiusFraction * std::max(plane.w, plane.h));
     if (as.max_radius_px <= as.min_radius_px) continue;
     const double noise_step = kArcNoiseSteps * pyr.noise[li];
     as.low_step = std::max(kArcLowStep, noise_step);
@@ -131,9 +132,8 @@ std::vector<Candidate> ConcentricCandidates(const Pyramid& pyr, const DetectOpti
     const double f = plane.factor;
     ConcentricSearch cs;
     cs.min_radius_px = std::max(kConcentricMinRadius, min_r / f);
-    cs.max_radius_px =
-        li + 1 == num_levels ? kConcentricCoarsestMax * std::max(plane.w, plane.h)
-                             : kConcentricMaxRadius;
+    cs.max_radius_px = li + 1 == num_levels ? kConcentricCoarsestMax * std::max(plane.w, plane.h)
+                                            : kConcentricMaxRadius;
     cs.max_radius_px = std::min(cs.max_radius_px, max_r / f);
     if (cs.max_radius_px <= cs.min_radius_px) continue;
     cs.min_gradient = std::max(kMinEdgeGradient, kEdgeGradientSnr * 0.3 * pyr.noise[li]);

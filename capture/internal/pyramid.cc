@@ -41,10 +41,9 @@ class SrgbEncoder {
   std::vector<float> table_;
 };
 
-// The texture channel and structure tensor (StructureAndTexture): squared gradients smoothed by this
-// sigma (level px), with this floor (a gradient of 0.3 % per px: flat), on
-// a log scale of this range (e^12 above the floor is 1), and its edge
-// pixels at least this steep.
+// The texture channel and structure tensor (StructureAndTexture): squared gradients smoothed by
+// this sigma (level px), with this floor (a gradient of 0.3 % per px: flat), on a log scale of this
+// range (e^12 above the floor is 1), and its edge pixels at least this steep.
 constexpr double kTextureSigma = 1.5;
 constexpr double kTextureFloor = 1e-5;
 constexpr double kTextureLogRange = 12.0;
@@ -80,8 +79,8 @@ void StructureAndTexture(const LumaPlane& plane, double noise, StructureTensor* 
   texture->values.resize(static_cast<size_t>(w) * h);
   const double log_floor = std::log(floor);
   for (size_t i = 0; i < texture->values.size(); ++i) {
-    texture->values[i] =
-        static_cast<float>((std::log(st->xx[i] + st->yy[i] + floor) - log_floor) / kTextureLogRange);
+    texture->values[i] = static_cast<float>((std::log(st->xx[i] + st->yy[i] + floor) - log_floor) /
+                                            kTextureLogRange);
   }
 }
 
@@ -151,7 +150,8 @@ void StructureTensor::Energies(double x, double y, double ux, double uy, double*
   const double fx = x - x0, fy = y - y0;
   auto bil = [&](const std::vector<float>& p) {
     const size_t i = static_cast<size_t>(y0) * w + x0;
-    return (1 - fy) * ((1 - fx) * p[i] + fx * p[i + 1]) + fy * ((1 - fx) * p[i + w] + fx * p[i + w + 1]);
+    return (1 - fy) * ((1 - fx) * p[i] + fx * p[i + 1]) +
+           fy * ((1 - fx) * p[i + w] + fx * p[i + w + 1]);
   };
   const double a = bil(xx), b = bil(xy), c = bil(yy);
   *along = a * ux * ux + 2 * b * ux * uy + c * uy * uy;

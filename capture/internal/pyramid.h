@@ -39,9 +39,9 @@ struct Pyramid {
   // (a perfect mirror before what it reflects) is still an edge.
   std::vector<LumaPlane> texture;
   std::vector<StructureTensor> structure;  // per level
-  double white = 1.0;             // linear luminance encoded as 1
-  double photo_noise = 0.0;       // of the photo's linear luminance
-  float clip_value = 0.0f;        // channel value of clipped pixels (0: none, HDR)
+  double white = 1.0;                      // linear luminance encoded as 1
+  double photo_noise = 0.0;                // of the photo's linear luminance
+  float clip_value = 0.0f;                 // channel value of clipped pixels (0: none, HDR)
 };
 
 // Levels until the long side is <= coarse_size_px (or the short side would
@@ -56,8 +56,7 @@ float ClipValue(const Image& photo);
 
 // The coarsest level on which a ball of photo_radius has at least `radius`
 // level px (the finest if none); its index in *index.
-const LumaPlane& LevelForRadius(const Pyramid& pyr, double photo_radius, double radius,
-                                int* index);
+const LumaPlane& LevelForRadius(const Pyramid& pyr, double photo_radius, double radius, int* index);
 
 // An ellipse in a level's coordinates (photo = F level + (F-1)/2), and back;
 // a null plane is the photo itself.

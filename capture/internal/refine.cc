@@ -246,8 +246,8 @@ bool EllipsePredictsHeldOutArcs(const std::vector<Eigen::Vector2d>& points,
       inliers.push_back(points[i]);
     }
   }
-  const HeldOutArcErrors e = PredictHeldOutArcs(
-      inliers, ellipse_fit.ellipse, circle_fit.ellipse, kHeldOutArcs);
+  const HeldOutArcErrors e =
+      PredictHeldOutArcs(inliers, ellipse_fit.ellipse, circle_fit.ellipse, kHeldOutArcs);
   return e.ellipse_sse_px2 <= e.circle_sse_px2;
 }
 
@@ -291,8 +291,8 @@ PassResult RefinePass(const LumaSampler& luma, const LumaPlane* plane, const Ell
   PassResult out;
   auto t0 = std::chrono::steady_clock::now();
   const Ellipse e = ToLevel(photo_ellipse, plane);
-  const int n = std::clamp(static_cast<int>(std::lround(EllipsePerimeter(e))),
-                           min_normals, max_normals);
+  const int n =
+      std::clamp(static_cast<int>(std::lround(EllipsePerimeter(e))), min_normals, max_normals);
   out.num_normals = n;
   std::vector<Eigen::Vector2d> pts, nrm;
   OutlineSamples(e, n, &pts, &nrm);
@@ -411,9 +411,8 @@ double EstimateRimBlur(const PhotoLuma& luma, const Ellipse& e, const Pyramid& p
                        DetectTimings* timings) {
   const auto t0 = std::chrono::steady_clock::now();
   std::vector<Eigen::Vector2d> pts, nrm;
-  const int num_profiles =
-      std::clamp(static_cast<int>(EllipsePerimeter(e) / kBlurProfileSpacingPx),
-                 kMinBlurProfiles, kBlurProfiles);
+  const int num_profiles = std::clamp(static_cast<int>(EllipsePerimeter(e) / kBlurProfileSpacingPx),
+                                      kMinBlurProfiles, kBlurProfiles);
   OutlineSamples(e, num_profiles, &pts, &nrm);
   ProfileSearch s;
   s.search_px = 2.5;
@@ -515,8 +514,7 @@ double EdgeDominance(const Pyramid& pyr, const Ellipse& photo_ellipse, DetectTim
       LevelForRadius(pyr, photo_ellipse.EquivalentRadius(), kDominanceLevelRadius, &li);
   const double tol_px = std::max(kDominanceTolPx, blur_px / plane.factor);
   const Ellipse e = ToLevel(photo_ellipse, &plane);
-  const int n =
-      std::clamp(static_cast<int>(std::lround(EllipsePerimeter(e))), 64, 1000);
+  const int n = std::clamp(static_cast<int>(std::lround(EllipsePerimeter(e))), 64, 1000);
   std::vector<Eigen::Vector2d> pts, nrm;
   OutlineSamples(e, n, &pts, &nrm);
   ProfileSearch s;
@@ -540,7 +538,6 @@ double EdgeDominance(const Pyramid& pyr, const Ellipse& photo_ellipse, DetectTim
   timings->edges_ms += MsSince(t0);
   return in > 0 ? static_cast<double>(near) / in : 0.0;
 }
-
 
 // Reflected detail inside the outline: the spread (95th minus 5th
 // percentile) of the encoded luminance over the inner 85 % of the ball, less
@@ -571,7 +568,6 @@ double ReflectedDetail(const Pyramid& pyr, const Ellipse& e) {
   return std::max(0.0, spread - 4.0 * pyr.noise[li]);
 }
 
-
 std::optional<CoarseBall> CoarseStage(const Pyramid& pyr, const Candidate& cand,
                                       const DetectOptions& opt, DetectTimings* timings) {
   auto t0 = std::chrono::steady_clock::now();
@@ -596,10 +592,8 @@ std::optional<CoarseBall> CoarseStage(const Pyramid& pyr, const Candidate& cand,
     cs.max_center_offset = kEnclosingCenterOffset;
   }
   const ConsensusCircle cc =
-      cand.hinted
-          ? FindHintedCircle(plane, plane.FromPhoto(cand.center_px), level_r, cs)
-          : FindConsensusCircle(plane, plane.FromPhoto(cand.center_px), level_r,
-                                                 cs);
+      cand.hinted ? FindHintedCircle(plane, plane.FromPhoto(cand.center_px), level_r, cs)
+                  : FindConsensusCircle(plane, plane.FromPhoto(cand.center_px), level_r, cs);
   timings->edges_ms += MsSince(t0);
   if (!cc.ok) return std::nullopt;
   CoarseBall out;
@@ -837,8 +831,7 @@ std::optional<DetectedBall> RefineCandidate(const PhotoLuma& photo_luma, const P
   double center_var = 0.5 * (pass.fit.covariance(0, 0) + pass.fit.covariance(1, 1));
   double radius_var = pass.fit.covariance(2, 2);
   for (int arcs : kJackknifeArcs) {
-    const ArcJackknife jack =
-        ArcJackknifeCovariance(ball.edge_points_px, e, pass.circle, arcs);
+    const ArcJackknife jack = ArcJackknifeCovariance(ball.edge_points_px, e, pass.circle, arcs);
     if (!jack.ok) continue;
     center_var = std::max(center_var, 0.5 * (jack.covariance(0, 0) + jack.covariance(1, 1)));
     radius_var = std::max(radius_var, jack.covariance(2, 2));

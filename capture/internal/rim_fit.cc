@@ -7,8 +7,8 @@
 #include <cstdlib>
 #include <memory>
 
-#include <Eigen/Dense>
 #include <ceres/ceres.h>
+#include <Eigen/Dense>
 
 #include "capture/detect_ellipse_fit.h"
 
@@ -271,9 +271,9 @@ class SectorCost final : public ceres::CostFunction {
     for (int i = 0; i < n; ++i) {
       const Pixel& q = px_[i];
       double grad[5];
-      const double d = (jac ? geo_->DistanceAndGradient(p, q.x, q.y, grad)
-                            : geo_->Distance(p, q.x, q.y)) -
-                       offset;
+      const double d =
+          (jac ? geo_->DistanceAndGradient(p, q.x, q.y, grad) : geo_->Distance(p, q.x, q.y)) -
+          offset;
       const double x = d / s;
       const double phi = gauss(x);
       const double cdf = 0.5 * std::erfc(-x / std::sqrt(2.0));
@@ -326,11 +326,10 @@ class SectorCost final : public ceres::CostFunction {
     return true;
   }
 
-  bool Evaluate(double const* const* params, double* residuals,
-                double** jacobians) const override {
+  bool Evaluate(double const* const* params, double* residuals, double** jacobians) const override {
     Eigen::MatrixXd jac;
-    const bool want = jacobians != nullptr && (jacobians[0] != nullptr ||
-                                               jacobians[1] != nullptr || jacobians[2] != nullptr);
+    const bool want = jacobians != nullptr && (jacobians[0] != nullptr || jacobians[1] != nullptr ||
+                                               jacobians[2] != nullptr);
     if (!Compute(params[0], params[1][0], params[2][0], residuals, want ? &jac : nullptr,
                  nullptr)) {
       return false;
@@ -375,7 +374,8 @@ SectorProfile OutsideProfile(const LumaSampler& luma, const Eigen::Vector2d& bas
     const Eigen::Vector2d q = base + t * normal;
     if (!luma.Inside(q.x(), q.y())) break;
     if (clip > 0.0f) {
-      const int xi = static_cast<int>(std::lround(q.x())), yi = static_cast<int>(std::lround(q.y()));
+      const int xi = static_cast<int>(std::lround(q.x())),
+                yi = static_cast<int>(std::lround(q.y()));
       const float* px = photo.pixels.data() + photo.index(xi, yi);
       bool clipped = false;
       for (int c = 0; c < ch; ++c) clipped = clipped || px[c] >= clip;
@@ -525,8 +525,8 @@ RimFitResult FitRimToPixels(const LumaSampler& luma, const Image& photo, const E
   const double inner = opt.inner_px + kWindowBlurs * s0;
   const double outer = opt.outer_px + kWindowBlurs * s0;
   const InsideBins bins(inner + kGaussMax * kMaxBlur, kInsideBins);
-  const int sectors = std::clamp(static_cast<int>(EllipsePerimeter(initial) / kSectorPx),
-                                 kMinSectors, kMaxSectors);
+  const int sectors =
+      std::clamp(static_cast<int>(EllipsePerimeter(initial) / kSectorPx), kMinSectors, kMaxSectors);
   // Values in units of a robust level of the band (costs of order 1).
   double scale = 0.0;
   {
@@ -553,8 +553,8 @@ RimFitResult FitRimToPixels(const LumaSampler& luma, const Image& photo, const E
   for (int round = 0; round < kRounds; ++round) {
     Ellipse current;
     if (!geo.ToEllipse(p, &current)) return out;
-    const std::vector<std::vector<Pixel>> by_sector = CollectPixels(
-        luma, photo, geo, p, current, inner, outer, opt.clip_value, sectors, scale);
+    const std::vector<std::vector<Pixel>> by_sector =
+        CollectPixels(luma, photo, geo, p, current, inner, outer, opt.clip_value, sectors, scale);
     costs.clear();
     sector_of.clear();
     std::vector<double> start_cost;
@@ -564,8 +564,7 @@ RimFitResult FitRimToPixels(const LumaSampler& luma, const Image& photo, const E
       const double t = 2.0 * M_PI * (k + 0.5) / sectors;
       Eigen::Vector2d base, normal;
       EllipsePointAndNormal(current, t, &base, &normal);
-      SectorProfile prof =
-          OutsideProfile(luma, base, normal, start, scale, photo, opt.clip_value);
+      SectorProfile prof = OutsideProfile(luma, base, normal, start, scale, photo, opt.clip_value);
       if (prof.q.empty()) continue;
       auto* c = new SectorCost(&geo, &bins, std::move(prof), by_sector[k]);
       std::vector<double> r(c->size());

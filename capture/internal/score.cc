@@ -8,21 +8,45 @@
 
 namespace mb::detect_internal {
 
-const std::array<const char*, kNumFeatures> kFeatureNames = {
-    "support",     "outer_support", "inner_support", "chance_support", "dominance",
-    "log_step",    "concentric_in", "concentric_out", "detail_ratio",  "texture_change",
-    "chrome",      "in_frame",      "log_axis_ratio", "log_radius",    "shape_misfit",
-    "saturation_diff", "saturation_in", "range_diff", "visible",       "log_rms",
-    "abs_texture_change", "abs_detail_ratio", "concentric_gain", "log_chroma_spread_in",
-    "log_chroma_spread_ratio"};
+const std::array<const char*, kNumFeatures> kFeatureNames = {"support",
+                                                             "outer_support",
+                                                             "inner_support",
+                                                             "chance_support",
+                                                             "dominance",
+                                                             "log_step",
+                                                             "concentric_in",
+                                                             "concentric_out",
+                                                             "detail_ratio",
+                                                             "texture_change",
+                                                             "chrome",
+                                                             "in_frame",
+                                                             "log_axis_ratio",
+                                                             "log_radius",
+                                                             "shape_misfit",
+                                                             "saturation_diff",
+                                                             "saturation_in",
+                                                             "range_diff",
+                                                             "visible",
+                                                             "log_rms",
+                                                             "abs_texture_change",
+                                                             "abs_detail_ratio",
+                                                             "concentric_gain",
+                                                             "log_chroma_spread_in",
+                                                             "log_chroma_spread_ratio"};
 
 namespace {
 
 // Logistic weights: bias first, then one per feature (kFeatureNames order).
 // Fitted by tests/povray/fit_score.py on the POV-Ray training set (seed
 // 1001) and the small CI set; see docs/detect.md.
-constexpr std::array<double, kNumFeatures + 1> kCoarseWeights = {-13.7875, 8.40275, -0.538124, 4.11355, -9.24844, 6.01977, -0.74494, 0.576804, 0.198266, 0.351915, -0.467858, 4.96895, 5.44689, -5.27682, 1.0137, -19.5725, -0.649581, -1.71448, 0.10261, 0, 0, 0.307054, 0.347726, 0.362394, 1.73556, -0.310186};
-constexpr std::array<double, kNumFeatures + 1> kBallWeights = {-8.38294, 7.57282, -5.89968, 3.16463, -4.40906, 4.92861, -0.893274, 0.445574, -0.204038, -0.100839, 0.445138, 1.30441, 1.7408, -0.343747, 0.748311, -44.0989, -0.851638, -0.764817, -0.790564, 4.38662, -0.231643, -0.355009, 0.336781, 0.4678, 2.10284, -0.677333};
+constexpr std::array<double, kNumFeatures + 1> kCoarseWeights = {
+    -13.7875, 8.40275,   -0.538124, 4.11355,  -9.24844, 6.01977,  -0.74494, 0.576804,  0.198266,
+    0.351915, -0.467858, 4.96895,   5.44689,  -5.27682, 1.0137,   -19.5725, -0.649581, -1.71448,
+    0.10261,  0,         0,         0.307054, 0.347726, 0.362394, 1.73556,  -0.310186};
+constexpr std::array<double, kNumFeatures + 1> kBallWeights = {
+    -8.38294,  7.57282,  -5.89968,  3.16463,   -4.40906,  4.92861,  -0.893274, 0.445574,  -0.204038,
+    -0.100839, 0.445138, 1.30441,   1.7408,    -0.343747, 0.748311, -44.0989,  -0.851638, -0.764817,
+    -0.790564, 4.38662,  -0.231643, -0.355009, 0.336781,  0.4678,   2.10284,   -0.677333};
 
 double Logistic(const std::array<double, kNumFeatures + 1>& w, const OutlineFeatures& f) {
   double z = w[0];
@@ -31,8 +55,7 @@ double Logistic(const std::array<double, kNumFeatures + 1>& w, const OutlineFeat
 }
 
 // Physics-and-shape features shared by coarse and refined outlines.
-void SharedFeatures(const Pyramid& pyr, const Image& photo, const Ellipse& e,
-                    OutlineFeatures* f) {
+void SharedFeatures(const Pyramid& pyr, const Image& photo, const Ellipse& e, OutlineFeatures* f) {
   const OutlineEvidence ev = MeasureOutline(pyr, e);
   const ColourEvidence col = MeasureColour(photo, e);
   const double detail = ReflectedDetail(pyr, e);

@@ -42,8 +42,8 @@ double Coverage(const Ellipse& e, int x, int y) {
   int in = 0;
   for (int sy = 0; sy < 4; ++sy) {
     for (int sx = 0; sx < 4; ++sx) {
-      in += EllipseAlgebraicDistance(e, Eigen::Vector2d(x - 0.375 + 0.25 * sx,
-                                                        y - 0.375 + 0.25 * sy)) <= 0.0;
+      in += EllipseAlgebraicDistance(
+                e, Eigen::Vector2d(x - 0.375 + 0.25 * sx, y - 0.375 + 0.25 * sy)) <= 0.0;
     }
   }
   return in / 16.0;
@@ -118,8 +118,8 @@ TEST(OutlineSearchTest, TextureChannelFindsARimWithoutABrightnessStep) {
 
 TEST(ArcProposalsTest, FindsABrokenCircleAndOneCutByTheFrame) {
   LumaPlane p = Plane(400, 300);
-  const Ellipse a = MakeEllipse(120, 150, 70, 70, 0);   // broken: a third missing
-  const Ellipse b = MakeEllipse(360, 80, 90, 90, 0);    // half outside the frame
+  const Ellipse a = MakeEllipse(120, 150, 70, 70, 0);  // broken: a third missing
+  const Ellipse b = MakeEllipse(360, 80, 90, 90, 0);   // half outside the frame
   for (int y = 0; y < p.h; ++y) {
     for (int x = 0; x < p.w; ++x) {
       const double ang = std::atan2(y - 150.0, x - 120.0);
