@@ -12,4 +12,3 @@ mb_add_benchmark(detect_env_behind SRCS detect_env_behind.cc DEPS mb_capture mb_
 # Development probes (not benchmarks): inspect the detector's stages on a set.
 mb_add_benchmark(detect_probe SRCS dev/detect_probe.cc DEPS mb_capture nlohmann_json::nlohmann_json)
 mb_add_benchmark(detect_trace SRCS dev/detect_trace.cc DEPS mb_capture nlohmann_json::nlohmann_json)
-mb_add_benchmark(rim_fit_probe SRCS dev/rim_fit_probe.cc DEPS mb_capture nlohmann_json::nlohmann_json)

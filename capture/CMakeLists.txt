@@ -2,11 +2,11 @@
 mb_add_library(mb_capture
   SRCS bracket.cc bracket_align.cc bracket_response.cc bracket_merge.cc
        detect.cc detect_candidates.cc detect_edges.cc detect_ellipse_fit.cc
-       internal/arcs.cc internal/concentric.cc internal/outline_search.cc internal/outlines.cc
-       internal/pipeline.cc internal/proposals.cc internal/pyramid.cc internal/refine.cc
-       internal/rim_fit.cc internal/score.cc internal/verify.cc
+       internal/arcs.cc internal/classic.cc internal/concentric.cc internal/outline_search.cc internal/outlines.cc
+       internal/pipeline.cc internal/proposals.cc internal/pyramid.cc internal/reconcile.cc internal/refine.cc
+       internal/score.cc internal/verify.cc
   PUBLIC_DEPS mb_core nlohmann_json::nlohmann_json
-  PRIVATE_DEPS ${OpenCV_LIBS} Ceres::ceres Threads::Threads)
+  PRIVATE_DEPS ${OpenCV_LIBS} Threads::Threads)
 
 # Ball detection against synthetic renders (mb_synth; OpenCV blurs them) and
 # annotated photos.

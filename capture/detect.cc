@@ -17,12 +17,15 @@
 #include "capture/detect_candidates.h"
 #include "capture/detect_edges.h"
 #include "capture/detect_ellipse_fit.h"
+#include "capture/internal/classic.h"
 #include "capture/internal/pipeline.h"
 #include "capture/internal/proposals.h"
 #include "capture/internal/pyramid.h"
+#include "capture/internal/reconcile.h"
 #include "capture/internal/refine.h"
 #include "core/check.h"
 #include "core/error.h"
+#include "core/image_io.h"  // DEVDUMP
 
 namespace mb {
 
@@ -114,7 +117,22 @@ DetectResult DetectBalls(const Image& photo, const DetectOptions& options) {
       throw InputError("detect: region does not overlap the photo");
     }
   }
-  return detect_internal::RunDetection(photo, options, nullptr);
+  if (const char* dump = std::getenv("MB_DETECT_DUMP")) {                       // DEVDUMP
+    static int n = 0;                                                           // DEVDUMP
+    WriteImage(std::string(dump) + "/" + std::to_string(n++) + ".exr", photo);  // DEVDUMP
+  }                                                                             // DEVDUMP
+  const char* which = std::getenv("MB_DETECTOR");                               // DEVDUMP
+  if (which && std::string(which) == "classic")
+    return detect_internal::RunClassicDetection(photo, options);  // DEVDUMP
+  if (which && std::string(which) == "verified")
+    return detect_internal::RunDetection(photo, options, nullptr);  // DEVDUMP
+  const DetectResult classic = detect_internal::RunClassicDetection(photo, options);
+  DetectOptions strict = options;
+  strict.min_confidence = std::max(detect_internal::kVerifiedThreshold, options.min_confidence);
+  std::vector<double> classic_probability;
+  const DetectResult verified =
+      detect_internal::RunDetection(photo, strict, nullptr, classic.balls, &classic_probability);
+  return detect_internal::Reconcile(classic, classic_probability, verified, options);
 }
 
 std::string DetectResultToJson(const DetectResult& result, const DetectJsonOptions& options) {

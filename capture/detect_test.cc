@@ -1,4 +1,5 @@
 #include "capture/detect.h"
+#include "capture/internal/classic.h"
 
 #include <algorithm>
 #include <cmath>
@@ -141,6 +142,9 @@ constexpr double kBlurEstimateRelTol = 0.1;
 // and beyond 1.25 px on a third of the normals. The 0.3 px for
 // radius 20 is for a sharp photo; this guards the figure reached.
 constexpr int kBlurredSmallSeeds = 6;
+// An outline offered as a hint leads to the ball: its centre within this
+// fraction of the radius (a hint within 10 % of the radius always works).
+constexpr double kHintReach = 0.1;
 constexpr double kBlurredSmallCentreTolPx = 0.5;
 constexpr double kBlurredSmallAxesTolPx = 0.8;
 // The blur of a sharp render as the detector samples it: pixel area (1/12
@@ -1024,13 +1028,13 @@ TEST(DetectBallsTest, OutlineEnclosingARingLampReflectedInside) {
 }
 
 TEST(DetectBallsTest, TextureCandidatesAreDroppedBeforeTheBlurEstimate) {
-  // Small circles in the courtyard's texture reach the passes on the photo;
-  // those already far below min_confidence there get no blur estimate (the
-  // costly step).
+  // Small circles in the courtyard's texture reach the classic path's passes
+  // on the photo; those already far below min_confidence there get no blur
+  // estimate (the costly step).
   const synth::Scene s =
       EnvironmentScene((fs::path(MB_TEST_DATA_DIR) / "hdri" / "courtyard.exr").string(), 30.0, 480);
   const Ellipse truth = TruthEllipse(s);
-  const DetectResult r = DetectBalls(RenderPhoto(s));
+  const DetectResult r = detect_internal::RunClassicDetection(RenderPhoto(s), DetectOptions{});
   ASSERT_GE(r.balls.size(), 1u);
   RecordProperty("blur_estimates", std::to_string(r.num_blur_estimates));
 
@@ -1177,6 +1181,12 @@ TEST(DetectBallsTest, BlurredOutline) {
 }
 
 TEST(DetectBallsTest, BlurredSmallBall) {
+  // The classic path's refinement of a blurred 20 px ball is accurate. The
+  // verification does not confirm such an outline (the blur spreads the rim
+  // into a concentric ramp outside it, as a larger rim would), and on
+  // POV-Ray renders the classic path's outlines under 40 px were mostly
+  // wrong, so DetectBalls reports it or refuses with it as the first hint,
+  // never another outline.
   constexpr double kBlur = 2.0;
   std::vector<double> center_err, axes_err;
   for (uint64_t seed = 0; seed < kBlurredSmallSeeds; ++seed) {
@@ -1184,8 +1194,14 @@ TEST(DetectBallsTest, BlurredSmallBall) {
                                  Eigen::Vector2d(190.7 + 3 * seed, 200.2 - 2 * seed), 20.0, seed);
     s.render.supersample = 2;  // the lens blur dominates the pixel's area
     const Ellipse truth = TruthEllipse(s);
-    const DetectResult r = DetectBalls(RenderBlurredPhoto(s, kBlur));
+    const Image photo = RenderBlurredPhoto(s, kBlur);
+    const DetectResult r = detect_internal::RunClassicDetection(photo, DetectOptions{});
     ASSERT_GE(r.balls.size(), 1u) << "seed " << seed;
+    const DetectResult d = DetectBalls(photo);
+    const std::vector<DetectedBall>& said = d.balls.empty() ? d.alternatives : d.balls;
+    ASSERT_GE(said.size(), 1u) << "seed " << seed;
+    EXPECT_LE(Compare(said[0], truth).center, kHintReach * truth.EquivalentRadius())
+        << "seed " << seed;
     const Errors e = Compare(r.balls[0], truth);
     center_err.push_back(e.center);
     axes_err.push_back(e.axes);

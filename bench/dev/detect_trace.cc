@@ -8,11 +8,13 @@
 //   detect_trace SET_DIR [NAME_PREFIX]
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <fstream>
 #include <string>
 
 #include <nlohmann/json.hpp>
 
+#include "capture/internal/classic.h"
 #include "capture/internal/pipeline.h"
 #include "core/image_io.h"
 
@@ -64,7 +66,17 @@ int main(int argc, char** argv) {
     }
     const LoadedImage li = ReadPhoto(dir + "/" + img);
     DetectTrace trace;
-    const DetectResult r = RunDetection(li.image, DetectOptions{}, &trace);
+    const DetectResult classic = RunClassicDetection(li.image, DetectOptions{});
+    DetectResult r;
+    if (std::getenv("TRACE_CLASSIC_ONLY")) {
+      std::vector<OutlineFeatures> f;
+      const std::vector<double> p = JudgeOutlines(li.image, DetectOptions{}, classic.balls, &f);
+      for (size_t k = 0; k < p.size(); ++k) {
+        trace.judged.push_back({classic.balls[k].ellipse, f[k], p[k], false});
+      }
+    } else {
+      r = RunDetection(li.image, DetectOptions{}, &trace, classic.balls);
+    }
     auto print = [&](const char* stage, const DetectTrace::Entry& e) {
       bool reported = false;
       for (const DetectedBall& b : r.balls) {
@@ -76,6 +88,13 @@ int main(int argc, char** argv) {
     };
     for (const auto& e : trace.coarse) print("coarse", e);
     for (const auto& e : trace.refined) print("refined", e);
+    for (size_t k = 0; k < trace.judged.size(); ++k) {
+      // The classic path's balls, with its own confidence in "reported".
+      const DetectTrace::Entry& e = trace.judged[k];
+      std::printf("%s%s\tclassic\t%.4f\t%.4f\t%.4f\t0\t%s\n", prefix.c_str(), img.c_str(),
+                  RelativeError(e.ellipse, truths), e.score, classic.balls[k].confidence,
+                  FeaturesToString(e.features).c_str());
+    }
     std::fprintf(stderr, "%s: %zu coarse, %zu refined, %.0f ms\n", img.c_str(), trace.coarse.size(),
                  trace.refined.size(), r.timings.total_ms);
     std::fflush(stdout);

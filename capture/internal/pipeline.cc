@@ -186,7 +186,8 @@ void Decide(std::vector<Refined> refined, const DetectOptions& opt, DetectResult
 
 }  // namespace
 
-DetectResult RunDetection(const Image& photo, const DetectOptions& options, DetectTrace* trace) {
+DetectResult RunDetection(const Image& photo, const DetectOptions& options, DetectTrace* trace,
+                          const std::vector<DetectedBall>& to_judge, std::vector<double>* judged) {
   const auto t_start = std::chrono::steady_clock::now();
   DetectResult result;
   result.image_width = photo.width;
@@ -210,7 +211,8 @@ DetectResult RunDetection(const Image& photo, const DetectOptions& options, Dete
   t0 = std::chrono::steady_clock::now();
   std::vector<Candidate> plain;
   std::vector<CoarseBall> hinted;
-  for (const Candidate& c : cands) {
+  for (Candidate& c : cands) {
+    c.bounded_moves = true;
     if (!c.hinted) {
       plain.push_back(c);
     } else if (std::optional<CoarseBall> b = CoarseStage(pyr, c, options, &result.timings)) {
@@ -250,8 +252,7 @@ DetectResult RunDetection(const Image& photo, const DetectOptions& options, Dete
   result.timings.coarse_ms = MsSince(t0);
 
   t0 = std::chrono::steady_clock::now();
-  size_t limit = static_cast<size_t>(kRefinePerBall * options.max_balls + kRefineExtra);
-  if (const char* env = std::getenv("MB_REFINE_LIMIT")) limit = std::atoi(env);
+  const size_t limit = static_cast<size_t>(kRefinePerBall * options.max_balls + kRefineExtra);
   const std::vector<const Scored*> chosen = ChooseToRefine(pool, limit);
   DetectOptions ungated = options;
   ungated.min_confidence = 0.0;  // the verdict comes after the refinement
@@ -296,10 +297,33 @@ DetectResult RunDetection(const Image& photo, const DetectOptions& options, Dete
   result.timings.fine_ms = MsSince(t0);
 
   t0 = std::chrono::steady_clock::now();
+  if (judged) judged->clear();
+  for (const DetectedBall& b : to_judge) {
+    const OutlineFeatures f = BallFeatures(pyr, photo, b);
+    const double p = BallScore(f);
+    if (judged) judged->push_back(p);
+    if (trace) trace->judged.push_back({b.ellipse, f, p, false});
+  }
   Decide(std::move(refined), options, &result);
   result.timings.rank_ms = MsSince(t0);
   result.timings.total_ms = MsSince(t_start);
   return result;
+}
+
+std::vector<double> JudgeOutlines(const Image& photo, const DetectOptions& options,
+                                  const std::vector<DetectedBall>& balls,
+                                  std::vector<OutlineFeatures>* features) {
+  Pyramid pyr = BuildPyramid(photo, options.coarse_size_px, WorkerThreads(options));
+  pyr.photo_noise = EstimateNoiseSigma(PhotoLuma(photo));
+  pyr.clip_value = ClipValue(photo);
+  std::vector<double> out;
+  if (features) features->clear();
+  for (const DetectedBall& b : balls) {
+    const OutlineFeatures f = BallFeatures(pyr, photo, b);
+    out.push_back(BallScore(f));
+    if (features) features->push_back(f);
+  }
+  return out;
 }
 
 }  // namespace mb::detect_internal

@@ -20,8 +20,19 @@ struct DetectTrace {
   };
   std::vector<Entry> coarse;
   std::vector<Entry> refined;
+  std::vector<Entry> judged;  // the outlines given to RunDetection to judge
 };
 
-DetectResult RunDetection(const Image& photo, const DetectOptions& options, DetectTrace* trace);
+// The verified path. The outlines in `to_judge` (another path's, photo px)
+// are judged too: their probabilities in `judged`, in order.
+DetectResult RunDetection(const Image& photo, const DetectOptions& options, DetectTrace* trace,
+                          const std::vector<DetectedBall>& to_judge = {},
+                          std::vector<double>* judged = nullptr);
+
+// The verification alone: the probability of each outline (photo px), and
+// its features in `features` if given.
+std::vector<double> JudgeOutlines(const Image& photo, const DetectOptions& options,
+                                  const std::vector<DetectedBall>& balls,
+                                  std::vector<OutlineFeatures>* features = nullptr);
 
 }  // namespace mb::detect_internal

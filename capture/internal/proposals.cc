@@ -182,8 +182,6 @@ std::vector<Candidate> FindCandidates(const Pyramid& pyr, const DetectOptions& o
     max_r = std::min(max_r, 1.5 * opt.hint->radius_px);
     min_r = std::max(min_r, opt.hint->radius_px / 1.5);
   }
-  const char* env = std::getenv("MB_PROPOSALS");
-  const std::string sources = env ? env : "luma,texture,concentric,arcs";
   // Coarsest level first; a finer level only for radii the coarser missed.
   struct Search {
     int level;
@@ -204,11 +202,9 @@ std::vector<Candidate> FindCandidates(const Pyramid& pyr, const DetectOptions& o
       // pixel noise; an edge pixel stands well above that.
       cs.min_gradient = std::max(kMinEdgeGradient, kEdgeGradientSnr * 0.3 * pyr.noise[li]);
       cs.max_edge_pixels = std::max(20000, plane.w * plane.h / 8);
-      if (sources.find("luma") != std::string::npos) searches.push_back({li, false, cs});
-      if (sources.find("texture") != std::string::npos) {
-        cs.min_gradient = kMinTextureGradient;
-        searches.push_back({li, true, cs});
-      }
+      searches.push_back({li, false, cs});
+      cs.min_gradient = kMinTextureGradient;
+      searches.push_back({li, true, cs});
     }
   }
   std::vector<std::vector<CircleCandidate>> found(searches.size());
@@ -255,12 +251,8 @@ std::vector<Candidate> FindCandidates(const Pyramid& pyr, const DetectOptions& o
       all.push_back(cand);
     }
   }
-  if (sources.find("arcs") != std::string::npos) {
-    for (Candidate& c : ArcCandidates(pyr, opt, min_r, max_r, threads)) all.push_back(c);
-  }
-  if (sources.find("concentric") != std::string::npos) {
-    for (Candidate& c : ConcentricCandidates(pyr, opt, min_r, max_r)) all.push_back(c);
-  }
+  for (Candidate& c : ArcCandidates(pyr, opt, min_r, max_r, threads)) all.push_back(c);
+  for (Candidate& c : ConcentricCandidates(pyr, opt, min_r, max_r)) all.push_back(c);
   if (opt.hint) {
     Candidate h;
     h.center_px = opt.hint->center_px;

@@ -23,6 +23,9 @@ struct Candidate {
   bool quota = false;      // one of its level's best few
   bool hinted = false;     // the user's hint (DetectOptions::hint)
   bool enclosing = false;  // an outline enclosing this circle is sought
+  // Refinement passes that move the outline by more than a few search
+  // windows are not taken (the verified path; internal/refine.h).
+  bool bounded_moves = false;
 };
 
 // True if the centre lies in the options' region (or there is none).

@@ -336,10 +336,6 @@ PassResult RefinePass(const LumaSampler& luma, const LumaPlane* plane, const Ell
   EllipseFitOptions fo;
   const double found_fraction = static_cast<double>(measured.size()) / n;
   out.circle = opt.circle_only || found_fraction < opt.min_arc_for_ellipse;
-  if (std::getenv("MB_REFINE_DEBUG")) {
-    std::fprintf(stderr, "  found %zu of %d (%.2f) circle %d\n", measured.size(), n, found_fraction,
-                 out.circle);
-  }
   fo.circle_only = out.circle;
   // The scale floor: 0.1 px on the photo, 0.05 level px on a level.
   fo.min_scale_px = plane == nullptr ? 0.1 : 0.05;
@@ -657,10 +653,6 @@ std::vector<CoarseBall> CoarseHypotheses(const Pyramid& pyr, const Candidate& ca
   const double level_r = cand.radius_px / plane.factor;
   OutlineSearch os;
   os.num_rays = std::clamp(static_cast<int>(std::lround(2.0 * M_PI * level_r)), 90, 360);
-  if (std::getenv("MB_WIDE")) {
-    os.outer = kHypothesisEnclosingOuter;
-    os.max_outlines = 6;
-  }
   if (enclosing) {
     os.inner = kEnclosingInner;
     os.outer = kHypothesisEnclosingOuter;
@@ -673,31 +665,15 @@ std::vector<CoarseBall> CoarseHypotheses(const Pyramid& pyr, const Candidate& ca
   if (!enclosing) {
     channels.insert(channels.begin(), {&plane, kEdgeSnr * DerivativeNoiseSigma(noise, 1.0)});
   }
-  if (!std::getenv("MB_NO_ANISO")) {
-    channels.push_back({&plane, kAnisotropyEdgeStrength, &pyr.structure[li],
-                        kAnisotropyFloor + 4.0 * noise * noise});
-  }
+  channels.push_back({&plane, kAnisotropyEdgeStrength, &pyr.structure[li],
+                      kAnisotropyFloor + 4.0 * noise * noise});
   const std::vector<OutlineHypothesis> found =
       FindOutlines(channels, plane.FromPhoto(cand.center_px), level_r, os);
   timings->edges_ms += MsSince(t0);
   std::vector<CoarseBall> out;
-  const bool passes = std::getenv("MB_NO_LEVEL_PASSES") == nullptr;
   for (const OutlineHypothesis& h : found) {
-    if (passes) {
-      std::optional<CoarseBall> b = PassesOnLevel(pyr, li, cand, h.ellipse, opt, timings);
-      if (b) out.push_back(std::move(*b));
-      continue;
-    }
-    CoarseBall b;
-    b.cand = cand;
-    b.ellipse = ToPhoto(h.ellipse, &plane);
-    b.cand.center_px = b.ellipse.center_px;
-    b.cand.radius_px = b.ellipse.EquivalentRadius();
-    b.cand.level = li;
-    b.in_frame = h.in_frame;
-    b.dominance = h.support;
-    b.score = h.support * std::min(1.0, h.in_frame / 0.25);
-    out.push_back(std::move(b));
+    std::optional<CoarseBall> b = PassesOnLevel(pyr, li, cand, h.ellipse, opt, timings);
+    if (b) out.push_back(std::move(*b));
   }
   return out;
 }
@@ -739,13 +715,11 @@ std::optional<DetectedBall> RefineCandidate(const PhotoLuma& photo_luma, const P
     const LumaPlane& level = pyr.levels[li];
     pass = RefinePass(level, &level, e, 64, 1000, kLevelSearchPx,
                       cand.hinted ? kHintLevelPriorPx : 0.0, 1.0, pyr.noise[li], opt, timings);
-    if (std::getenv("MB_REFINE_DEBUG")) {
-      std::fprintf(stderr, "level %d pass: (%.2f %.2f) %.2f x %.2f ok %d\n", li,
-                   pass.ellipse.center_px.x(), pass.ellipse.center_px.y(),
-                   pass.ellipse.semi_major_px, pass.ellipse.semi_minor_px, pass.ok);
-    }
     if (!pass.ok || !Plausible(pass.ellipse, cand)) return std::nullopt;
-    if (OutlineMove(e, pass.ellipse) > kMaxPassMoveWindows * kLevelSearchPx * level.factor) break;
+    if (cand.bounded_moves &&
+        OutlineMove(e, pass.ellipse) > kMaxPassMoveWindows * kLevelSearchPx * level.factor) {
+      break;
+    }
     e = pass.ellipse;
   }
   // Confidence never exceeds the edge dominance: a candidate that cannot
@@ -785,14 +759,8 @@ std::optional<DetectedBall> RefineCandidate(const PhotoLuma& photo_luma, const P
     pass = RefinePass(photo_luma, nullptr, e, 360, opt.max_normals, search,
                       kPhotoPriorPerFactor * fine_factor, sigma, pyr.photo_noise, opt, timings,
                       last ? psf : 0.0, &photo_luma.photo(), pyr.clip_value);
-    if (std::getenv("MB_REFINE_DEBUG")) {
-      std::fprintf(stderr, "photo pass %d: (%.2f %.2f) %.2f x %.2f ok %d pts %zu psf %.2f\n", i,
-                   pass.ellipse.center_px.x(), pass.ellipse.center_px.y(),
-                   pass.ellipse.semi_major_px, pass.ellipse.semi_minor_px, pass.ok,
-                   pass.points_px.size(), psf);
-    }
     if (!pass.ok || !Plausible(pass.ellipse, cand)) return std::nullopt;
-    if (OutlineMove(e, pass.ellipse) > kMaxPassMoveWindows * search) {
+    if (cand.bounded_moves && OutlineMove(e, pass.ellipse) > kMaxPassMoveWindows * search) {
       // Kept from the pass before; the last pass's edges and fit are then
       // those of a refit on the kept outline with the rim model.
       if (!last) continue;

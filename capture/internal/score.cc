@@ -43,10 +43,17 @@ constexpr std::array<double, kNumFeatures + 1> kCoarseWeights = {
     -13.7875, 8.40275,   -0.538124, 4.11355,  -9.24844, 6.01977,  -0.74494, 0.576804,  0.198266,
     0.351915, -0.467858, 4.96895,   5.44689,  -5.27682, 1.0137,   -19.5725, -0.649581, -1.71448,
     0.10261,  0,         0,         0.307054, 0.347726, 0.362394, 1.73556,  -0.310186};
+// The ball model is fitted on the refined outlines of both paths (the
+// classic path's outlines are the ones it must judge), on POV-Ray's training
+// set, the negatives and the even half of the project's own renders, with
+// log_step left out: a brightness step at the rim is a property of the
+// scene (a dark wall behind a chrome ball, none before a perfect mirror in
+// its environment), not of a ball, and one renderer's balls taught the
+// model to distrust it.
 constexpr std::array<double, kNumFeatures + 1> kBallWeights = {
-    -8.38294,  7.57282,  -5.89968,  3.16463,   -4.40906,  4.92861,  -0.893274, 0.445574,  -0.204038,
-    -0.100839, 0.445138, 1.30441,   1.7408,    -0.343747, 0.748311, -44.0989,  -0.851638, -0.764817,
-    -0.790564, 4.38662,  -0.231643, -0.355009, 0.336781,  0.4678,   2.10284,   -0.677333};
+    -1.21149,  6.36045, -5.59115, 3.92742,   -4.62106, 3.3982,   0,        0.29579,  -0.189666,
+    -0.198462, 0.23653, -2.44761, 0.871103,  -1.19062, 0.816113, -31.1378, -2.21165, -1.26691,
+    -0.786491, 4.61806, 0.22461,  -0.447793, 0.380316, 0.338168, 2.37754,  -0.591601};
 
 double Logistic(const std::array<double, kNumFeatures + 1>& w, const OutlineFeatures& f) {
   double z = w[0];

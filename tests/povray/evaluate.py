@@ -59,6 +59,19 @@ def _match(ball, truths):
     return best
 
 
+def _truth_balls(truth):
+    """The true balls: a POV-Ray set's "balls", or the one "ball" of a scene
+    written by the project's own renderer (make_synth_set.py)."""
+    if truth.get("balls"):
+        return truth["balls"]
+    ball = dict(truth.get("ball") or {})
+    el = ball.get("outline_ellipse")
+    if not el:
+        return []
+    ball.setdefault("equivalent_radius_px", math.sqrt(el["semi_major_px"] * el["semi_minor_px"]))
+    return [ball]
+
+
 def evaluate(set_dir, mirrorball, extra, jobs):
     with open(os.path.join(set_dir, "index.json")) as fp:
         index = json.load(fp)
@@ -84,8 +97,9 @@ def evaluate(set_dir, mirrorball, extra, jobs):
         else:
             b = result["balls"][0]
             row["confidence"] = b.get("confidence")
-            m = _match(b, truth.get("balls", []))
-            extras = [x for x in result["balls"][1:] if _match(x, truth.get("balls", [])) is None]
+            truths = _truth_balls(truth)
+            m = _match(b, truths)
+            extras = [x for x in result["balls"][1:] if _match(x, truths) is None]
             row["false_extra"] = len(extras)
             if m is None:
                 row["outcome"] = "wrong"

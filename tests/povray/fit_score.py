@@ -139,8 +139,14 @@ def main():
     ap.add_argument("--test", required=True)
     ap.add_argument("--emit", action="store_true")
     ap.add_argument("--max-negatives", type=int, default=12000)
+    ap.add_argument("--drop", default="", help="features left out of the ball model, comma-separated")
     args = ap.parse_args()
     train = load(args.train.split(","))
+    # The classic path's outlines (detect_trace's "classic" rows) are refined
+    # outlines the ball model must judge too.
+    for r in train:
+        if r["stage"] == "classic":
+            r["stage"] = "refined"
     names = feature_names(train)
     models = {}
     for stage, pos, neg in (("coarse", 0.05, 0.10), ("refined", 0.02, 0.02)):
@@ -150,7 +156,7 @@ def main():
         negatives = [r for r in rows if float(r["err"]) > neg]
         step = max(1, len(negatives) // args.max_negatives)
         negatives = negatives[::step]
-        drop = PHOTO_LEVEL if stage == "coarse" else ()
+        drop = PHOTO_LEVEL if stage == "coarse" else set(filter(None, args.drop.split(",")))
         xs = [vector(r, names, drop) for r in positives + negatives]
         ys = [1.0] * len(positives) + [0.0] * len(negatives)
         w = fit_logistic(xs, ys)

@@ -1,0 +1,153 @@
+#include "capture/internal/reconcile.h"
+
+#include <algorithm>
+#include <cstdio>  // DEVDUMP
+#include <cstdlib>  // DEVDUMP
+
+#include "capture/internal/outlines.h"
+
+namespace mb::detect_internal {
+namespace {
+
+// The two paths found one outline when centre and radius agree within this
+// fraction of the radius: well inside the 5 % between a rim and the rings
+// reflected inside it, well outside the paths' differences in refinement.
+constexpr double kAgreement = 0.03;
+// Alternatives listed for hints.
+constexpr size_t kMaxAlternatives = 5;
+// With a hint, of two outlines of one ball in conflict, the one whose radius
+// is at most this fraction as far from the hinted radius is taken (as each
+// path does among its own: a hint on a dome's rim selects the rim, not the
+// flange around it).
+constexpr double kHintPreference = 1.0 / 3.0;
+
+// The outline of the two that the hint selects, or nullptr.
+const DetectedBall* HintChoice(const DetectOptions& opt, const DetectedBall& a,
+                               const DetectedBall& b) {
+  if (!opt.hint) return nullptr;
+  const double da = std::abs(a.equivalent_radius_px - opt.hint->radius_px);
+  const double db = std::abs(b.equivalent_radius_px - opt.hint->radius_px);
+  if (da <= kHintPreference * db) return &a;
+  if (db <= kHintPreference * da) return &b;
+  return nullptr;
+}
+
+void AddTimings(const DetectTimings& t, DetectTimings* sum) {
+  sum->pyramid_ms += t.pyramid_ms;
+  sum->candidates_ms += t.candidates_ms;
+  sum->coarse_ms += t.coarse_ms;
+  sum->fine_ms += t.fine_ms;
+  sum->edges_ms += t.edges_ms;
+  sum->fit_ms += t.fit_ms;
+  sum->rank_ms += t.rank_ms;
+  sum->total_ms += t.total_ms;
+}
+
+bool Overlap(const Ellipse& a, const Ellipse& b) {
+  const double d = (a.center_px - b.center_px).norm();
+  return d < 0.8 * (a.EquivalentRadius() + b.EquivalentRadius());
+}
+
+enum class Tier { kAgreed = 0, kVerifiedOnly = 1, kClassicOnly = 2 };
+
+struct Ranked {
+  DetectedBall ball;
+  Tier tier;
+};
+
+void AddAlternative(const DetectedBall& b, std::vector<DetectedBall>* out) {
+  for (const DetectedBall& a : *out) {
+    if (SameOutline(a.ellipse, b.ellipse, kAgreement)) return;
+  }
+  out->push_back(b);
+}
+
+}  // namespace
+
+DetectResult Reconcile(const DetectResult& classic, const std::vector<double>& classic_probability,
+                       const DetectResult& verified, const DetectOptions& opt) {
+  if (std::getenv("MB_RECONCILE_DEBUG")) {  // DEVDUMP
+    for (size_t i = 0; i < classic.balls.size(); ++i) std::fprintf(stderr, "classic (%.1f %.1f) r %.1f conf %.3f p %.3f\n", classic.balls[i].ellipse.center_px.x(), classic.balls[i].ellipse.center_px.y(), classic.balls[i].equivalent_radius_px, classic.balls[i].confidence, classic_probability[i]);  // DEVDUMP
+    for (const DetectedBall& b : verified.balls) std::fprintf(stderr, "verified (%.1f %.1f) r %.1f p %.3f\n", b.ellipse.center_px.x(), b.ellipse.center_px.y(), b.equivalent_radius_px, b.confidence);  // DEVDUMP
+  }  // DEVDUMP
+  DetectResult out = classic;
+  out.balls.clear();
+  out.alternatives.clear();
+  std::vector<Ranked> ranked;
+  std::vector<DetectedBall> conflicts;
+  std::vector<bool> verified_used(verified.balls.size(), false);
+  for (size_t ci = 0; ci < classic.balls.size(); ++ci) {
+    const DetectedBall& c = classic.balls[ci];
+    // hinted: a verified outline of the same ball that the hint passes over
+    // for this one (a dome's flange around its rim): the ball is verified,
+    // the hint chooses the rim.
+    bool agreed = false, conflict = false, hinted = false;
+    for (size_t k = 0; k < verified.balls.size(); ++k) {
+      const DetectedBall& v = verified.balls[k];
+      if (SameOutline(c.ellipse, v.ellipse, kAgreement)) {
+        agreed = true;
+        verified_used[k] = true;
+      } else if (Overlap(c.ellipse, v.ellipse)) {
+        verified_used[k] = true;
+        const DetectedBall* chosen = HintChoice(opt, c, v);
+        if (chosen == &v) {
+          ranked.push_back({v, Tier::kVerifiedOnly});
+          conflicts.push_back(c);
+          conflict = true;
+        } else if (chosen != &c) {
+          conflict = true;
+          conflicts.push_back(v);
+        } else {
+          hinted = true;
+          conflicts.push_back(v);
+        }
+      }
+    }
+    if (agreed && !conflict) {
+      // The classic refinement's outline (its edge model is the tested one),
+      // with the verified path's probability when that is higher.
+      DetectedBall b = c;
+      for (const DetectedBall& v : verified.balls) {
+        if (SameOutline(c.ellipse, v.ellipse, kAgreement)) {
+          b.confidence = std::max(b.confidence, v.confidence);
+        }
+      }
+      ranked.push_back({b, Tier::kAgreed});
+    } else if (conflict || (!hinted && classic_probability[ci] < kClassicMinProbability)) {
+      conflicts.push_back(c);
+    } else {
+      ranked.push_back({c, Tier::kClassicOnly});
+    }
+  }
+  for (size_t k = 0; k < verified.balls.size(); ++k) {
+    if (!verified_used[k]) ranked.push_back({verified.balls[k], Tier::kVerifiedOnly});
+  }
+  std::stable_sort(ranked.begin(), ranked.end(), [](const Ranked& a, const Ranked& b) {
+    if (a.ball.is_chrome != b.ball.is_chrome) return a.ball.is_chrome;
+    if (a.tier != b.tier) return a.tier < b.tier;
+    return a.ball.confidence > b.ball.confidence;
+  });
+  const bool any_chrome =
+      std::any_of(ranked.begin(), ranked.end(), [](const Ranked& r) { return r.ball.is_chrome; });
+  for (const Ranked& r : ranked) {
+    if (!any_chrome) {
+      conflicts.push_back(r.ball);
+    } else if (static_cast<int>(out.balls.size()) < opt.max_balls) {
+      out.balls.push_back(r.ball);
+    }
+  }
+  std::vector<DetectedBall> alternatives;
+  for (const DetectedBall& b : conflicts) AddAlternative(b, &alternatives);
+  for (const DetectedBall& b : verified.alternatives) AddAlternative(b, &alternatives);
+  for (const DetectedBall& b : classic.alternatives) AddAlternative(b, &alternatives);
+  if (alternatives.size() > kMaxAlternatives) alternatives.resize(kMaxAlternatives);
+  out.alternatives = std::move(alternatives);
+  out.timings = DetectTimings{};
+  AddTimings(classic.timings, &out.timings);
+  AddTimings(verified.timings, &out.timings);
+  out.num_candidates = classic.num_candidates + verified.num_candidates;
+  out.num_blur_estimates = classic.num_blur_estimates + verified.num_blur_estimates;
+  return out;
+}
+
+}  // namespace mb::detect_internal
