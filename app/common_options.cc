@@ -28,6 +28,13 @@ void AddCalibrateFlags(CLI::App* cmd, CalibrateFlags* f) {
   cmd->add_option("--hint", f->hint, "Approximate ball centre and radius X,Y,R in pixels")
       ->delimiter(',')
       ->expected(3);
+  cmd->add_option("--region", f->region,
+                  "Search only for balls centred in this rectangle: X,Y,W,H in photo pixels")
+      ->delimiter(',')
+      ->expected(4);
+  cmd->add_option("--min-confidence", f->min_confidence,
+                  "Drop balls below this detection confidence, 0..1 (default 0.35)")
+      ->each([f](const std::string&) { f->min_confidence_given = true; });
   cmd->add_option("--ball-radius-mm", f->ball_radius_mm,
                   "Ball radius in mm (turns the fitted eps into a distance)");
 }
@@ -37,6 +44,30 @@ void AddReadFlags(CLI::App* cmd, ReadOptions* options) {
                   "Refuse images larger than this, before reading their pixels (default " +
                       std::to_string(static_cast<int>(kDefaultMaxMegapixels)) + ")");
 }
+
+namespace {
+
+// --region and --min-confidence, checked here so that the message names the
+// flag (DetectOptions::ValidationError names the field).
+void ApplyDetectFlags(const CalibrateFlags& f, DetectOptions* detect) {
+  if (!f.region.empty()) {
+    if (f.region[2] <= 0 || f.region[3] <= 0) {
+      throw InputError("--region X,Y,W,H: the width and height must be > 0 px (got " +
+                       std::to_string(f.region[2]) + " x " + std::to_string(f.region[3]) + ")");
+    }
+    detect->region = PixelRegion{f.region[0], f.region[1], f.region[2], f.region[3]};
+  }
+  if (f.min_confidence_given) {
+    if (!(f.min_confidence >= 0.0 && f.min_confidence <= 1.0)) {
+      std::ostringstream os;
+      os << "--min-confidence must be a number from 0 to 1 (got " << f.min_confidence << ")";
+      throw InputError(os.str());
+    }
+    detect->min_confidence = f.min_confidence;
+  }
+}
+
+}  // namespace
 
 void ApplyCalibrateFlags(const CalibrateFlags& f, CalibrateOptions* o) {
   auto positive = [](double v, const char* name) {
@@ -69,6 +100,7 @@ void ApplyCalibrateFlags(const CalibrateFlags& f, CalibrateOptions* o) {
     hint.radius_px = f.hint[2];
     o->detect.hint = hint;
   }
+  ApplyDetectFlags(f, &o->detect);
 }
 
 namespace {

@@ -127,8 +127,15 @@ std::string UnwrapJobOptions::ValidationError() const {
     if (in.distortion) unused.push_back("--distortion");
     if (!in.camera_file.empty()) unused.push_back("--camera");
     if (calibrate.model != ModelChoice::kAuto) unused.push_back("--model");
-    // (A bracket's frames are aligned on the hint's disc: used then.)
-    if (calibrate.detect.hint && photos.size() == 1) unused.push_back("--hint");
+    // (A bracket's frames are aligned on the ball the hint, region and
+    // confidence find: used then.)
+    if (photos.size() == 1) {
+      if (calibrate.detect.hint) unused.push_back("--hint");
+      if (calibrate.detect.region) unused.push_back("--region");
+      if (calibrate.detect.min_confidence != DetectOptions{}.min_confidence) {
+        unused.push_back("--min-confidence");
+      }
+    }
     if (calibrate.ball_radius_mm) unused.push_back("--ball-radius-mm");
     if (!unused.empty()) {
       std::string names;

@@ -133,6 +133,49 @@ TEST_F(CliUnwrapTest, SizesOfZeroOrAboveTheLimitsAreRejected) {
   }
 }
 
+// `detect`'s --region and --min-confidence (which the no-ball message
+// suggests) work for `unwrap` too; values that make no sense are usage
+// errors naming the flag, before anything is written.
+TEST_F(CliUnwrapTest, RegionAndMinConfidenceAreCheckedAndUsed) {
+  const std::string tmp = FreshTempDir("region");
+  const std::string out = tmp + "/maps";
+  for (const auto& [option, value, message] :
+       {std::tuple<std::string, std::string, std::string>{
+            "--min-confidence", "nan", "--min-confidence must be a number from 0 to 1 (got nan)"},
+        {"--min-confidence", "1.5", "--min-confidence must be a number from 0 to 1 (got 1.5)"},
+        {"--min-confidence", "-0.1", "--min-confidence must be a number from 0 to 1 (got -0.1)"},
+        {"--region", "10,10,0,20", "--region X,Y,W,H: the width and height must be > 0 px"},
+        {"--region", "10,10,20", "--region"},
+        {"--region", "500,500,20,20", "region does not overlap the photo"}}) {
+    const testing::RunResult r =
+        RunMirrorball({"unwrap", Photo(), "--out", out, "--quiet", option, value});
+    EXPECT_EQ(r.exit_status, kExitUsage) << option << " " << value << ": " << r.err;
+    EXPECT_TRUE(Contains(r.err, message)) << option << " " << value << ": " << r.err;
+    EXPECT_FALSE(fs::exists(out)) << option << " " << value;
+  }
+  // With --calib there is nothing to detect in one photo: refused, not ignored.
+  testing::RunResult r = RunMirrorball(
+      {"unwrap", Photo(), "--calib", Truth(), "--out", out, "--region", "0,0,80,60", "--quiet"});
+  EXPECT_EQ(r.exit_status, kExitUsage) << r.err;
+  EXPECT_TRUE(Contains(r.err, "--region is for finding and fitting")) << r.err;
+  // Used: a region around the ball finds it, one in a corner finds nothing
+  // (exit 3), and no ball reaches a confidence of 1.
+  r = RunMirrorball(
+      {"unwrap", Photo(), "--out", out, "--quiet", "--no-cube", "--region", "60,40,40,40"});
+  EXPECT_EQ(r.exit_status, kExitOk) << r.err;
+  EXPECT_TRUE(fs::exists(out + "/latlong.exr"));
+  for (const std::vector<std::string>& detect :
+       {std::vector<std::string>{"--region", "0,0,12,12"},
+        std::vector<std::string>{"--min-confidence", "1"}}) {
+    std::vector<std::string> args = {"unwrap", Photo(), "--out", tmp + "/none", "--quiet"};
+    args.insert(args.end(), detect.begin(), detect.end());
+    r = RunMirrorball(args);
+    EXPECT_EQ(r.exit_status, kExitNoBall) << detect[0] << ": " << r.err;
+    EXPECT_TRUE(Contains(r.err, "no mirror ball found")) << r.err;
+    EXPECT_FALSE(fs::exists(tmp + "/none")) << detect[0];
+  }
+}
+
 TEST_F(CliUnwrapTest, OutputFolderThatCannotBeMadeOrWritten) {
   const std::string tmp = FreshTempDir("unwritable");
   // A file where the folder should be.
