@@ -32,6 +32,14 @@ constexpr int kMaxFoldIterations = 25;
 const char* const kOneOutlineVerdict =
     "needs outlines at several places in the frame (one outline cannot separate it from the "
     "focal length and from systematic edge errors)";
+// With the focal length kept, one off-axis outline (an ellipse: five
+// numbers) and the ball (axis and eps) plus the principal point are five
+// unknowns: the point is "determined" by the ellipse's tilt alone, and any
+// outline error moves it (ghosting, the stand: 300 to 1200 px off centre
+// with sigmas of a few px on five real photos, issue 27).
+const char* const kOneOutlinePrincipalVerdict =
+    "needs outlines at several places in the frame (from one outline it would follow the "
+    "ellipse's tilt alone, and with it every outline error: ghosting, the stand)";
 // Iterations of the refits that estimate what a kept value costs.
 constexpr int kMaxKeptCostIterations = 30;
 
@@ -547,6 +555,9 @@ ModelCandidate TryGroup(Group g, const IntrinsicsPrior& prior,
   }
   if ((g == kGroupK1 || g == kGroupK2) && num_outlines < 2) {
     return reject(kOneOutlineVerdict);
+  }
+  if (g == kGroupPrincipal && num_outlines < 2) {
+    return reject(kOneOutlinePrincipalVerdict);
   }
   // Pre-check, linearised at the current solution: skip the fit of a
   // parameter that is hopelessly undetermined (the solver would wander

@@ -16,7 +16,10 @@
 //     distortion is tried only with two or more outlines: on one outline it
 //     trades off with the focal length and absorbs systematic edge errors
 //     (a half-visible ball at the frame's edge gave k1 = 0.003 +- 0.001 for
-//     a lens without distortion, measured).
+//     a lens without distortion, measured). Nor is the principal point: with
+//     the focal length kept, one outline's ellipse (five numbers) fixes the
+//     ball and the point exactly, so the point follows every outline error
+//     (real photos: 300 to 1200 px off centre, with sigmas of a few px).
 //  2. Identifiable: at the current model's solution, with the group freed, the
 //     linearised covariance (calibrate/camera_fit.h AssessCameraAndBalls) gives
 //     each new parameter a standard deviation at most 1 / min_gain of its

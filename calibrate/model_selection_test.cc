@@ -75,6 +75,46 @@ TEST(ModelSelectionTest, AnOffAxisBallFitsTheFocalLength) {
   EXPECT_TRUE(Contains(r.reason, "One outline cannot separate lens distortion")) << r.reason;
 }
 
+// A focal length from EXIF (3 %), as on a real photo.
+IntrinsicsPrior ExifFocalPrior(const Camera& truth) {
+  IntrinsicsPrior prior = AssumedFocal(truth, 1.0);
+  prior.focal_words = "the EXIF focal length";
+  prior.focal_sigma_rel = 0.03;
+  return prior;
+}
+
+// One off-axis ellipse has five numbers; with the focal length kept, the
+// ball's axis and eps and the principal point are five too, so the fit
+// "determines" the principal point from the ellipse's tilt alone, and any
+// outline error (ghosting of a misaligned bracket, the stand) moves it by
+// hundreds of pixels with a sigma of a few (issue 27: five real photos). One
+// outline never frees it: it stays at the image centre.
+TEST(ModelSelectionTest, OneOutlineKeepsThePrincipalPointAtTheCentre) {
+  // A close ball far off axis, with the edge noise of a good detection.
+  const MirrorBall ball = BallAt(30.0, 35.0, 0.3);
+  // Ghosting: a second image of the outline shifted by 3 px towards azimuth
+  // 0 widens that side (the union of two outlines).
+  auto ghosted = OutlinePixels(kTruth, ball, 2000, 360, 0.05, 5);
+  Eigen::Vector2d centre = Eigen::Vector2d::Zero();
+  for (const Eigen::Vector2d& p : ghosted) centre += p / double(ghosted.size());
+  for (Eigen::Vector2d& p : ghosted) {
+    const Eigen::Vector2d out = (p - centre).normalized();
+    p += 3.0 * std::max(0.0, out.x()) * out;
+  }
+  for (const auto& edges : {OutlinePixels(kTruth, ball, 2000, 360, 0.05, 5), ghosted}) {
+    const ModelSelectionResult r = SelectCameraModel(ExifFocalPrior(kTruth), {edges});
+    ASSERT_TRUE(r.ok) << r.message;
+    EXPECT_FALSE(r.fit.free.principal) << r.chosen << ": " << r.reason;
+    EXPECT_EQ(r.fit.camera.cx(), 799.5);
+    EXPECT_EQ(r.fit.camera.cy(), 599.5);
+    const ModelCandidate* principal = Step(r, "principal");
+    ASSERT_NE(principal, nullptr);
+    EXPECT_FALSE(principal->accepted);
+    EXPECT_TRUE(Contains(principal->verdict, "from one outline")) << principal->verdict;
+    EXPECT_TRUE(Contains(r.reason, "principal point")) << r.reason;
+  }
+}
+
 TEST(ModelSelectionTest, ThreeBallsWithDistortionFitK1) {
   const Camera truth(1200, 900, 600, 600, 606.5, 444.5, {-0.1, 0, 0, 0, 0});
   std::vector<std::vector<Eigen::Vector2d>> edges;
