@@ -334,6 +334,120 @@ FrameOfPhoto FrameOf(int width, int height, const ExifFocal& exif) {
   return f;
 }
 
+std::string Mm(double v) {
+  std::ostringstream os;
+  os << v << " mm";
+  return os.str();
+}
+
+// Drops focal lengths and pixel pitches that no camera has.
+void DropImplausibleExif(ExifFocal* exif, std::vector<std::string>* warnings) {
+  // 0 is EXIF's "unknown".
+  if (exif->focal_35mm && *exif->focal_35mm == 0.0) exif->focal_35mm.reset();
+  if (exif->focal_35mm &&
+      !(*exif->focal_35mm >= kMinFocal35mm && *exif->focal_35mm <= kMaxFocal35mm)) {
+    std::ostringstream os;
+    os << "EXIF FocalLengthIn35mmFilm is " << *exif->focal_35mm << " mm, which no lens has (a "
+       << "camera that does not know it writes 1 or 65535): ignored";
+    warnings->push_back(os.str());
+    exif->focal_35mm.reset();
+  }
+  if (exif->focal_mm && !(*exif->focal_mm > 0.0 && *exif->focal_mm <= 2000.0)) {
+    if (*exif->focal_mm != 0.0) {
+      warnings->push_back("EXIF FocalLength is " + Mm(*exif->focal_mm) +
+                          ", which no lens has: ignored");
+    }
+    exif->focal_mm.reset();
+  }
+  if (exif->focal_plane_px_per_mm) {
+    const double pitch_um = 1000.0 / *exif->focal_plane_px_per_mm;
+    if (!(pitch_um >= 0.5 && pitch_um <= 20.0)) {
+      std::ostringstream os;
+      os << "EXIF FocalPlaneXResolution gives pixels of " << pitch_um
+         << " um, which no sensor has: ignored";
+      warnings->push_back(os.str());
+      exif->focal_plane_px_per_mm.reset();
+    }
+  }
+}
+
+// The photo's size against the picture size EXIF records: a uniform resize
+// (either orientation; within a pixel of rounding) or not.
+bool IsUniformResize(int width, int height, int recorded_w, int recorded_h, double* scale) {
+  for (const auto& [w0, h0] :
+       {std::pair{recorded_w, recorded_h}, std::pair{recorded_h, recorded_w}}) {
+    const double sx = double(width) / w0, sy = double(height) / h0;
+    // Rounding each side to whole pixels moves its scale by up to 1 / side.
+    const double tolerance = 1.0 / std::min(width, height) + 1.0 / std::min(w0, h0);
+    if (std::abs(sx / sy - 1.0) <= tolerance) {
+      *scale = sx;
+      return true;
+    }
+  }
+  return false;
+}
+
+}  // namespace
+
+ExifFocal ExifFocalOf(const ImageMetadata& m) {
+  ExifFocal exif;
+  exif.focal_mm = m.focal_length_mm;
+  exif.focal_35mm = m.focal_length_35mm;
+  exif.crop = m.crop;
+  exif.recorded_width = m.exif_width;
+  exif.recorded_height = m.exif_height;
+  exif.focal_plane_px_per_mm = m.focal_plane_px_per_mm;
+  return exif;
+}
+
+CheckedExifFocal CheckExifFocal(const ExifFocal& given, int width, int height) {
+  CheckedExifFocal out;
+  out.exif = given;
+  ExifFocal& exif = out.exif;
+  DropImplausibleExif(&exif, &out.warnings);
+  const bool xmp_crop = exif.crop && exif.crop->IsValid() && !exif.crop->IsWholeFrame();
+  if (xmp_crop || (!exif.focal_35mm && !exif.focal_plane_px_per_mm)) return out;
+  std::ostringstream os;
+  os << "the photo (" << width << " x " << height << " px) ";
+  if (exif.recorded_width && exif.recorded_height) {
+    double scale = 1.0;
+    if (IsUniformResize(width, height, *exif.recorded_width, *exif.recorded_height, &scale)) {
+      if (exif.focal_plane_px_per_mm) *exif.focal_plane_px_per_mm *= scale;
+      return out;
+    }
+    if (!exif.focal_35mm) return out;  // a pixel density holds in a crop
+    os << "is not the " << *exif.recorded_width << " x " << *exif.recorded_height
+       << " px picture its EXIF records, nor a resized copy: a crop without XMP crop tags, to "
+          "which the EXIF 35 mm-equivalent focal length ("
+       << Mm(*exif.focal_35mm) << ") does not apply";
+    exif.focal_35mm.reset();
+    os << (exif.focal_mm && exif.focal_plane_px_per_mm
+               ? "; the focal length comes from EXIF FocalLength and FocalPlaneXResolution instead"
+               : "; the focal length is treated as unknown (give --focal-px, or --focal-mm with "
+                 "--sensor-mm)");
+    out.warnings.push_back(os.str());
+    return out;
+  }
+  if (!exif.focal_35mm || !exif.focal_mm) return out;
+  // The 35 mm-equivalent and the real focal length give the sensor's
+  // diagonal; over the photo's diagonal, the size of a pixel.
+  const double sensor_diagonal_mm = kFullFrameDiagonalMm * *exif.focal_mm / *exif.focal_35mm;
+  const double pitch_mm = sensor_diagonal_mm / std::hypot(width, height);
+  if (pitch_mm <= kMaxPixelPitchMm) return out;
+  os << "would have pixels of " << std::lround(1000.0 * pitch_mm)
+     << " um on the sensor its EXIF focal lengths imply (" << Mm(*exif.focal_mm) << ", "
+     << Mm(*exif.focal_35mm)
+     << " 35 mm-equivalent): it is a crop or a downscaled copy of the "
+        "camera's picture, and its EXIF focal length is treated as unknown (give --focal-px, or "
+        "--focal-mm with --sensor-mm)";
+  exif.focal_35mm.reset();
+  exif.focal_plane_px_per_mm.reset();
+  out.warnings.push_back(os.str());
+  return out;
+}
+
+namespace {
+
 // An OpenCV calibration file (cv::FileStorage YAML or XML with
 // camera_matrix and distortion_coefficients, as cv::calibrateCamera's
 // sample writes): its focal lengths, principal point and distortion, into
@@ -425,6 +539,16 @@ void ChooseFocal(const IntrinsicsOptions& options, int width, double frame_width
     r.focal_known = true;
     r.focal_source = FocalSource::kExif;
     r.focal_35mm = *exif.focal_35mm;
+  } else if (fx == 0 && exif.focal_mm && exif.focal_plane_px_per_mm) {
+    // Canon compacts write no 35 mm-equivalent: the focal length over the
+    // pixel pitch (a crop keeps the pitch).
+    fx = fy = *exif.focal_mm * *exif.focal_plane_px_per_mm;
+    std::ostringstream os;
+    os << "EXIF (focal length " << *exif.focal_mm << " mm, focal plane resolution "
+       << *exif.focal_plane_px_per_mm << " px/mm)";
+    r.source = os.str();
+    r.focal_known = true;
+    r.focal_source = FocalSource::kExif;
   } else if (fx == 0) {
     fx = fy = options.assumed_focal_35mm / kFullFrameDiagonalMm * diagonal_px;
     std::ostringstream os;
@@ -455,7 +579,14 @@ ResolvedIntrinsics ResolveIntrinsics(const IntrinsicsOptions& options, int width
   if (!options.camera_file.empty()) {
     ReadCameraFile(options.camera_file, width, height, &fx, &fy, &cx, &cy, &dist, &r);
   }
-  ChooseFocal(options, width, frame.width, diagonal_px, exif, &fx, &fy, &r);
+  // EXIF is checked only when it would give the focal length.
+  const bool focal_from_exif =
+      !options.focal_px && !options.focal_mm && !options.fov_deg && options.camera_file.empty();
+  CheckedExifFocal checked;
+  checked.exif = exif;
+  if (focal_from_exif) checked = CheckExifFocal(exif, width, height);
+  r.warnings = checked.warnings;
+  ChooseFocal(options, width, frame.width, diagonal_px, checked.exif, &fx, &fy, &r);
   if (r.focal_source != FocalSource::kCameraFile) r.source += frame.note;
   if (options.principal_px) {
     cx = options.principal_px->x();

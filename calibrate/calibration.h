@@ -47,6 +47,7 @@
 #include <nlohmann/json.hpp>
 
 #include "core/camera.h"
+#include "core/image_io.h"
 #include "core/mirror_ball.h"
 
 namespace mb {
@@ -136,12 +137,45 @@ struct ExifFocal {
   // equivalent, --focal-mm with --sensor-mm) uses the whole frame, and the
   // principal point is the frame's centre, unless given.
   std::optional<FrameCrop> crop;
+  // The picture size the camera wrote (EXIF PixelXDimension x
+  // PixelYDimension) and the sensor's pixels per mm at that size (EXIF
+  // FocalPlaneXResolution): core/image_io.h ImageMetadata.
+  std::optional<int> recorded_width, recorded_height;
+  std::optional<double> focal_plane_px_per_mm;
 };
+
+// The focal-length fields of a photo's metadata.
+ExifFocal ExifFocalOf(const ImageMetadata& metadata);
+
+// What of `exif` can be trusted for a photo of width x height px, and
+// warnings (one line each) for what cannot:
+// - values no lens or sensor has: a 35 mm-equivalent focal length outside
+//   [kMinFocal35mm, kMaxFocal35mm] (1 mm and 65535 mm are written by
+//   cameras that do not know it), a focal length outside (0, 2000] mm, a
+//   pixel pitch (1 / focal_plane_px_per_mm) outside [0.5, 20] um;
+// - a photo that is not the picture the camera wrote, when its XMP does not
+//   say it was cropped: a size that is not the recorded size scaled
+//   uniformly (a crop: the 35 mm-equivalent focal length is relative to the
+//   whole picture, so it is dropped; the focal plane resolution, a pixel
+//   density, still holds), or, without a recorded size, a 35 mm-equivalent
+//   focal length that gives pixels larger than kMaxPixelPitchMm (a crop or a
+//   downscaled copy: both are dropped). A uniformly resized photo keeps its
+//   35 mm-equivalent focal length; the focal plane resolution is scaled.
+struct CheckedExifFocal {
+  ExifFocal exif;
+  std::vector<std::string> warnings;
+};
+inline constexpr double kMinFocal35mm = 4.0;
+inline constexpr double kMaxFocal35mm = 2400.0;
+// The largest pixel of any digital camera is about 12 um (Nikon D1: 11.8 um).
+inline constexpr double kMaxPixelPitchMm = 0.015;
+CheckedExifFocal CheckExifFocal(const ExifFocal& exif, int width_px, int height_px);
 
 enum class FocalSource {
   kCommandLine,  // --focal-px, --focal-mm with --sensor-mm, --fov-deg
   kCameraFile,   // --camera
-  kExif,         // the 35 mm-equivalent focal length in EXIF
+  kExif,         // EXIF: the 35 mm-equivalent focal length, or the focal length and the
+                 // focal plane resolution
   kAssumed,      // IntrinsicsOptions::assumed_focal_35mm
 };
 
@@ -157,6 +191,10 @@ struct ResolvedIntrinsics {
   // is the centre of the camera's frame, not of the photo.
   bool principal_at_frame_centre = false;
   bool distortion_given = false;  // --distortion or the camera file
+  // What EXIF said that was not used, and why (CheckExifFocal), when the
+  // focal length would have come from EXIF; one line each, for
+  // Diagnostics::Warn.
+  std::vector<std::string> warnings;
 };
 
 // Throws InputError for an unreadable camera file, a camera file for another

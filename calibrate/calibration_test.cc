@@ -178,6 +178,114 @@ TEST(CalibrationTest, ACroppedPhotoHasTheIntrinsicsOfItsFrame) {
   EXPECT_NE(rotated.source.find("approximate"), std::string::npos) << rotated.source;
 }
 
+bool HasWarning(const ResolvedIntrinsics& r, const std::string& part) {
+  for (const std::string& w : r.warnings) {
+    if (w.find(part) != std::string::npos) return true;
+  }
+  return false;
+}
+
+// A Canon G11 (no FocalLengthIn35mmFilm): FocalLength 6.1 mm and
+// FocalPlaneXResolution 3648 px / 0.2929 inch (7.44 mm): f = 6.1 * 490.3 px.
+constexpr double kG11PxPerMm = 3648.0 / 7.44;
+constexpr double kG11FocalMm = 6.1;
+
+TEST(CalibrationTest, FocalPlaneResolutionGivesTheFocalLengthOfACanonCompact) {
+  ExifFocal exif;
+  exif.focal_mm = kG11FocalMm;
+  exif.focal_plane_px_per_mm = kG11PxPerMm;
+  exif.recorded_width = 3648;
+  exif.recorded_height = 2736;
+  ResolvedIntrinsics r = ResolveIntrinsics({}, 3648, 2736, exif);
+  EXPECT_TRUE(r.focal_known);
+  EXPECT_EQ(r.focal_source, FocalSource::kExif);
+  EXPECT_NEAR(r.camera.fx(), kG11FocalMm * kG11PxPerMm, 1e-9);
+  EXPECT_NE(r.source.find("focal plane resolution"), std::string::npos) << r.source;
+  EXPECT_TRUE(r.warnings.empty());
+  // Resized to half: the density is halved with it.
+  r = ResolveIntrinsics({}, 1824, 1368, exif);
+  EXPECT_NEAR(r.camera.fx(), 0.5 * kG11FocalMm * kG11PxPerMm, 1e-9);
+  // Cropped by hand to the ball: the pixels are the sensor's, f is unchanged.
+  r = ResolveIntrinsics({}, 382, 381, exif);
+  EXPECT_NEAR(r.camera.fx(), kG11FocalMm * kG11PxPerMm, 1e-9);
+}
+
+// The case: a 35 mm-equivalent of 33 mm on a 380 px crop gives
+// fx = 33 / 43.27 * 538 = 410 px, where the camera's is about 3000.
+TEST(CalibrationTest, A35mmEquivalentOnACropWithoutXmpIsNotUsed) {
+  ExifFocal exif;
+  exif.focal_35mm = 33.0;
+  exif.focal_mm = 7.0;
+  // The recorded picture size says it is a crop (not a resize: the aspect
+  // differs): unknown, with a warning.
+  exif.recorded_width = 4000;
+  exif.recorded_height = 3000;
+  ResolvedIntrinsics r = ResolveIntrinsics({}, 380, 381, exif);
+  EXPECT_FALSE(r.focal_known);
+  EXPECT_TRUE(HasWarning(r, "a crop without XMP crop tags")) << r.source;
+  // A uniform resize keeps it (the 35 mm-equivalent scales with the diagonal).
+  r = ResolveIntrinsics({}, 1000, 750, exif);
+  EXPECT_TRUE(r.focal_known);
+  EXPECT_NEAR(r.camera.fx(), 33.0 / 43.2666 * 1250.0, 1e-9);
+  EXPECT_TRUE(r.warnings.empty());
+  // The turned picture (EXIF records the stored size) is the same picture.
+  r = ResolveIntrinsics({}, 3000, 4000, exif);
+  EXPECT_TRUE(r.focal_known);
+  EXPECT_TRUE(r.warnings.empty());
+  // With the focal plane resolution the crop's focal length is known.
+  exif.focal_plane_px_per_mm = 4000.0 / 7.6;
+  r = ResolveIntrinsics({}, 380, 381, exif);
+  EXPECT_TRUE(r.focal_known);
+  EXPECT_NEAR(r.camera.fx(), 7.0 * 4000.0 / 7.6, 1e-9);
+  EXPECT_TRUE(HasWarning(r, "FocalPlaneXResolution instead"));
+  // No recorded size: the pixel pitch the two focal lengths imply (sensor
+  // diagonal 43.27 * 7 / 33 = 9.2 mm over 538 px: 17 um) is no camera's.
+  exif = ExifFocal{};
+  exif.focal_35mm = 33.0;
+  exif.focal_mm = 7.0;
+  r = ResolveIntrinsics({}, 380, 381, exif);
+  EXPECT_FALSE(r.focal_known);
+  EXPECT_TRUE(HasWarning(r, "a crop or a downscaled copy")) << r.source;
+  // The whole picture (1.8 um pixels) is fine.
+  r = ResolveIntrinsics({}, 4000, 3000, exif);
+  EXPECT_TRUE(r.focal_known);
+  EXPECT_TRUE(r.warnings.empty());
+  // A focal length on the command line: EXIF is not looked at, nor warned about.
+  IntrinsicsOptions given;
+  given.focal_px = 3000.0;
+  r = ResolveIntrinsics(given, 380, 381, exif);
+  EXPECT_EQ(r.camera.fx(), 3000.0);
+  EXPECT_TRUE(r.warnings.empty());
+}
+
+TEST(CalibrationTest, ImplausibleExifFocalLengthsAreUnknown) {
+  ExifFocal unknown;
+  unknown.focal_35mm = 0.0;  // EXIF's "unknown": no warning
+  EXPECT_FALSE(ResolveIntrinsics({}, 4000, 3000, unknown).focal_known);
+  EXPECT_TRUE(ResolveIntrinsics({}, 4000, 3000, unknown).warnings.empty());
+  for (const double focal_35mm : {1.0, 65535.0}) {
+    ExifFocal exif;
+    exif.focal_35mm = focal_35mm;
+    const ResolvedIntrinsics r = ResolveIntrinsics({}, 4000, 3000, exif);
+    EXPECT_FALSE(r.focal_known) << focal_35mm;
+    EXPECT_EQ(r.focal_source, FocalSource::kAssumed) << focal_35mm;
+    EXPECT_TRUE(HasWarning(r, "FocalLengthIn35mmFilm")) << focal_35mm;
+  }
+  // The limits themselves are lenses.
+  for (const double focal_35mm : {kMinFocal35mm, kMaxFocal35mm}) {
+    ExifFocal exif;
+    exif.focal_35mm = focal_35mm;
+    EXPECT_TRUE(ResolveIntrinsics({}, 4000, 3000, exif).focal_known) << focal_35mm;
+  }
+  // A pixel pitch no sensor has (100 um): not used for the focal length.
+  ExifFocal pitch;
+  pitch.focal_mm = 6.1;
+  pitch.focal_plane_px_per_mm = 10.0;
+  const ResolvedIntrinsics r = ResolveIntrinsics({}, 4000, 3000, pitch);
+  EXPECT_FALSE(r.focal_known);
+  EXPECT_TRUE(HasWarning(r, "FocalPlaneXResolution"));
+}
+
 TEST(CalibrationTest, ReadsAnOpenCvCalibrationFile) {
   const std::string path = ::mb::testing::FreshTempDir("opencv") + "/camera.yml";
   {

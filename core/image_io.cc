@@ -114,6 +114,24 @@ std::unique_ptr<ImageInput> OpenInput(const std::string& path, ImageSpec* spec) 
   return in;
 }
 
+// EXIF's record of the camera's picture size and the sensor's pixel density
+// (ImageMetadata::exif_width, focal_plane_px_per_mm).
+void ReadSensorGeometry(const ImageSpec& spec, ImageMetadata* m) {
+  const int w = spec.get_int_attribute("Exif:PixelXDimension", 0);
+  const int h = spec.get_int_attribute("Exif:PixelYDimension", 0);
+  if (w > 0 && h > 0) {
+    m->exif_width = w;
+    m->exif_height = h;
+  }
+  const std::optional<double> resolution = FloatAttribute(spec, "Exif:FocalPlaneXResolution");
+  if (!resolution || !(*resolution > 0.0) || !std::isfinite(*resolution)) return;
+  // EXIF ResolutionUnit: 2 inch (the default), 3 cm; 4 (mm) and 5 (um) are
+  // written by some cameras although EXIF does not define them.
+  const int unit = spec.get_int_attribute("Exif:FocalPlaneResolutionUnit", 2);
+  const double mm_per_unit = unit == 3 ? 10.0 : unit == 4 ? 1.0 : unit == 5 ? 1e-3 : 25.4;
+  m->focal_plane_px_per_mm = *resolution / mm_per_unit;
+}
+
 ImageMetadata MetadataFromSpec(const ImageInput& in, const ImageSpec& spec) {
   ImageMetadata m;
   m.exposure_time_s = FloatAttribute(spec, "ExposureTime");
@@ -135,6 +153,7 @@ ImageMetadata MetadataFromSpec(const ImageInput& in, const ImageSpec& spec) {
   if (!m.iso) m.iso = FloatAttribute(spec, "Exif:ISOSpeedRatings");
   m.focal_length_mm = FloatAttribute(spec, "Exif:FocalLength");
   m.focal_length_35mm = FloatAttribute(spec, "Exif:FocalLengthIn35mmFilm");
+  ReadSensorGeometry(spec, &m);
   m.camera_make = spec.get_string_attribute("Make");
   m.camera_model = spec.get_string_attribute("Model");
   m.file_format = in.format_name();

@@ -40,6 +40,15 @@ struct ImageMetadata {
   std::optional<double> iso;
   std::optional<double> focal_length_mm;
   std::optional<double> focal_length_35mm;
+  // The size of the picture the camera wrote, as EXIF records it
+  // (PixelXDimension x PixelYDimension, of the stored image; a photo cropped
+  // or resized later usually keeps them). Unset when absent or not positive.
+  std::optional<int> exif_width, exif_height;
+  // The sensor's pixels per mm along x at that size (EXIF
+  // FocalPlaneXResolution in FocalPlaneResolutionUnit: inch when absent, as
+  // EXIF says, cm, or mm), e.g. 3648 px / 7.44 mm = 490 for a Canon G11;
+  // unset when absent or not positive.
+  std::optional<double> focal_plane_px_per_mm;
   std::string camera_make;
   std::string camera_model;
   std::string file_format;     // OIIO's format name, e.g. "jpeg", "openexr"

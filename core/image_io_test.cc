@@ -591,6 +591,35 @@ TEST_F(ImageIoTest, JpegExposureTimeRoundTripsAsAnExactRational) {
   }
 }
 
+// The tags that say whether a focal length applies to this picture
+// (calibrate/calibration.h CheckExifFocal): the camera's picture size and the
+// focal plane resolution, whose unit is inch unless the file says cm or mm.
+TEST_F(ImageIoTest, JpegPictureSizeAndFocalPlaneResolutionAreRead) {
+  WriteOptions opt;
+  opt.format = PixelFormat::kUint8;
+  opt.int_attributes["Exif:PixelXDimension"] = 3648;
+  opt.int_attributes["Exif:PixelYDimension"] = 2736;
+  opt.float_attributes["Exif:FocalPlaneXResolution"] = 12453.0f;  // px per inch
+  opt.float_attributes["Exif:FocalLength"] = 6.1f;
+  WriteImage(Path("g11.jpg"), Gradient(8, 6, 3), opt);
+  int w = 0, h = 0, c = 0;
+  ImageMetadata m = ReadImageMetadata(Path("g11.jpg"), &w, &h, &c);
+  ASSERT_TRUE(m.exif_width && m.exif_height);
+  EXPECT_EQ(*m.exif_width, 3648);
+  EXPECT_EQ(*m.exif_height, 2736);
+  ASSERT_TRUE(m.focal_plane_px_per_mm);
+  EXPECT_NEAR(*m.focal_plane_px_per_mm, 12453.0 / 25.4, 1e-3);
+  opt.int_attributes["Exif:FocalPlaneResolutionUnit"] = 3;  // cm
+  WriteImage(Path("cm.jpg"), Gradient(8, 6, 3), opt);
+  m = ReadImageMetadata(Path("cm.jpg"), &w, &h, &c);
+  ASSERT_TRUE(m.focal_plane_px_per_mm);
+  EXPECT_NEAR(*m.focal_plane_px_per_mm, 1245.3, 1e-3);
+  // Absent: unset.
+  WriteImage(Path("none.jpg"), Gradient(8, 6, 3), WriteOptions{PixelFormat::kUint8});
+  m = ReadImageMetadata(Path("none.jpg"), &w, &h, &c);
+  EXPECT_FALSE(m.focal_plane_px_per_mm.has_value());
+}
+
 TEST_F(ImageIoTest, EveryWritableFormatReadsBack) {
   // Each format goes through a different writer path (in memory, or a
   // temporary file for TIFF): each file must read back with its pixels.

@@ -97,6 +97,9 @@ ExifFocal CommonExif(const std::vector<CalibrationPhoto>& photos) {
       }
     } else if (!exif.focal_mm && !exif.focal_35mm) {
       exif.focal_mm = p.exif.focal_mm;
+      exif.focal_plane_px_per_mm = p.exif.focal_plane_px_per_mm;
+      exif.recorded_width = p.exif.recorded_width;
+      exif.recorded_height = p.exif.recorded_height;
     }
   }
   return exif;
@@ -198,6 +201,7 @@ MultiPhotoCalibration CalibratePhotos(const std::vector<CalibrationPhoto>& photo
   }
 
   out.calibration = CalibrationOf(out.selection, intrinsics, photos, options);
+  out.warnings = intrinsics.warnings;
   return out;
 }
 
@@ -208,6 +212,7 @@ PhotoCalibration CalibratePhoto(const Image& photo, const std::string& photo_nam
   out.calibration = multi.calibration;
   out.detection = multi.detections[0];
   out.fit = ConeFitOf(multi.selection.fit, 0);
+  out.warnings = multi.warnings;
   return out;
 }
 
@@ -216,7 +221,8 @@ std::string AssumedFocalWarning(const std::string& what, const Calibration& cali
   if (calib.focal_known) return "";
   std::ostringstream os;
   os << what
-     << ": the focal length is not known (no --focal-px or --focal-mm, none in EXIF) and the "
+     << ": the focal length is not known (no --focal-px or --focal-mm, none usable in EXIF) and "
+        "the "
         "ball's outline cannot tell it: a "
      << options.intrinsics.assumed_focal_35mm << " mm-equivalent lens ("
      << std::lround(calib.camera.fx()) << " px) is assumed; directions may be off by about "
@@ -246,12 +252,16 @@ std::string RunCalibrateJob(const CalibrateJobOptions& options) {
     CalibrationPhoto p;
     p.name = options.photos[i];
     p.image = &loaded[i].image;
-    p.exif.focal_mm = loaded[i].metadata.focal_length_mm;
-    p.exif.focal_35mm = loaded[i].metadata.focal_length_35mm;
-    p.exif.crop = loaded[i].metadata.crop;
+    p.exif = ExifFocalOf(loaded[i].metadata);
     photos.push_back(p);
   }
   const MultiPhotoCalibration result = CalibratePhotos(photos, options.calibrate);
+  const std::string what = options.photos.size() == 1
+                               ? options.photos[0]
+                               : std::to_string(options.photos.size()) + " photos";
+  for (const std::string& w : result.warnings) {
+    if (!options.quiet) diag.Warn(what + ": " + w);
+  }
   const std::string assumed = AssumedFocalWarning(
       options.photos.size() == 1 ? options.photos[0]
                                  : std::to_string(options.photos.size()) + " photos",

@@ -31,6 +31,8 @@ struct PhotoCalibration {
   Calibration calibration;  // camera + the fitted ball (balls[0])
   DetectedBall detection;   // the ball that was fitted (the best one)
   ConeFitResult fit;        // that ball's cone fit (with the chosen camera)
+  // What EXIF said that was not used (ResolvedIntrinsics::warnings).
+  std::vector<std::string> warnings;
 };
 
 struct CalibrateOptions {
@@ -55,6 +57,9 @@ struct MultiPhotoCalibration {
   Calibration calibration;               // balls[i] belongs to photos[i]
   std::vector<DetectedBall> detections;  // per photo
   ModelSelectionResult selection;
+  // What EXIF said that was not used, and why (ResolvedIntrinsics::warnings);
+  // for the caller's Diagnostics.
+  std::vector<std::string> warnings;
 };
 
 // Throws InputError naming the photo: kExitNoBall when a photo has no ball,

@@ -118,6 +118,16 @@ MergedBracket RunMergeJob(const MergeJobOptions& options) {
       hdr.int_attributes["Exif:FocalLengthIn35mmFilm"] =
           static_cast<int>(std::lround(*m.focal_length_35mm));
     }
+    // The picture size and pixel density (calibrate/calibration.h
+    // CheckExifFocal): whether the focal length applies to this picture.
+    if (m.exif_width && m.exif_height) {
+      hdr.int_attributes["Exif:PixelXDimension"] = *m.exif_width;
+      hdr.int_attributes["Exif:PixelYDimension"] = *m.exif_height;
+    }
+    if (m.focal_plane_px_per_mm) {
+      hdr.float_attributes["Exif:FocalPlaneXResolution"] = float(*m.focal_plane_px_per_mm);
+      hdr.int_attributes["Exif:FocalPlaneResolutionUnit"] = 4;  // mm (read back as such)
+    }
     if (m.f_number) hdr.float_attributes["FNumber"] = float(*m.f_number);
     if (!m.camera_make.empty()) hdr.attributes["Make"] = m.camera_make;
     if (!m.camera_model.empty()) hdr.attributes["Model"] = m.camera_model;

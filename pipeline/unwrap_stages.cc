@@ -329,12 +329,10 @@ UnwrapCalibration CalibrateUnwrap(JobContext& ctx, const UnwrapInput& input) {
     cal.calibration = ReadCalibrationFile(options.calib_path);
   } else {
     const Clock::time_point t = Clock::now();
-    ExifFocal exif;
-    exif.focal_mm = input.photo.metadata.focal_length_mm;
-    exif.focal_35mm = input.photo.metadata.focal_length_35mm;
-    exif.crop = input.photo.metadata.crop;
+    const ExifFocal exif = ExifFocalOf(input.photo.metadata);
     cal.fitted = CalibratePhoto(photo, input.is_bracket() ? "the merged bracket" : input.photo_path,
                                 exif, options.calibrate);
+    for (const std::string& w : cal.fitted->warnings) ctx.Warn(input.photo_path + ": " + w);
     cal.calibration = cal.fitted->calibration;
     ctx.times.Add("detect_and_fit", t);
     const std::string assumed =
