@@ -148,15 +148,66 @@ void CheckExposures(const std::vector<Frame>& frames) {
   }
 }
 
+// The frame the others are aligned to: the middle exposure (the lower
+// middle of an even count), as Merge orders them.
+int ReferenceIndex(const std::vector<Frame>& frames) {
+  std::vector<int> order(frames.size());
+  std::iota(order.begin(), order.end(), 0);
+  std::sort(order.begin(), order.end(),
+            [&](int a, int b) { return frames[a].exposure_s < frames[b].exposure_s; });
+  return order[(frames.size() - 1) / 2];
+}
+
+// `f` cut or padded to width x height, centred on that grid (a frame's
+// centre at the grid's centre, to the pixel); padded pixels hold no data
+// (NaN in a float frame, transparent in an 8/16-bit one).
+void PlaceCentred(int width, int height, Frame* f) {
+  const int dx = (width - f->data.cols) / 2, dy = (height - f->data.rows) / 2;
+  cv::Mat data(height, width, f->data.type(), cv::Scalar::all(0));
+  cv::Mat clear(height, width, CV_8U, cv::Scalar(1));
+  if (f->data.depth() == CV_32F) data.setTo(cv::Scalar::all(kNaN));
+  // The overlap, in the grid's pixels and in the frame's.
+  const cv::Rect grid(0, 0, width, height);
+  const cv::Rect placed = cv::Rect(dx, dy, f->data.cols, f->data.rows) & grid;
+  const cv::Rect source(placed.x - dx, placed.y - dy, placed.width, placed.height);
+  f->data(source).copyTo(data(placed));
+  if (f->transparent.empty()) {
+    clear(placed).setTo(0);
+  } else {
+    f->transparent(source).copyTo(clear(placed));
+  }
+  f->data = data;
+  if (f->data.depth() != CV_32F) f->transparent = clear;
+}
+
+// Frames cut by hand to slightly different sizes (382 x 381, 380 x 377: as
+// course material ships them) are placed centred on the reference frame's
+// grid; the alignment (on the ball) finds what remains of their offsets.
+// Sizes that differ by more than kMaxSizeDifference are no such crops.
+void PlaceOnReferenceGrid(std::vector<Frame>* frames, std::vector<std::string>* warnings) {
+  const Frame& ref = (*frames)[ReferenceIndex(*frames)];
+  const int w = ref.data.cols, h = ref.data.rows;
+  for (Frame& f : *frames) {
+    if (f.data.cols == w && f.data.rows == h) continue;
+    const std::string size = f.name + ": is " + std::to_string(f.data.cols) + " x " +
+                             std::to_string(f.data.rows) + " but ";
+    const std::string ref_size = ref.name + " is " + std::to_string(w) + " x " + std::to_string(h);
+    if (std::abs(f.data.cols - w) > kMaxSizeDifference * w ||
+        std::abs(f.data.rows - h) > kMaxSizeDifference * h) {
+      throw InputError(size + ref_size +
+                       " (the frames of a bracket must have the same size; frames cut by hand "
+                       "may differ by up to 10 %)");
+    }
+    warnings->push_back(size + "the reference frame " + ref_size +
+                        ": placed centred on the reference's pixels and aligned from there "
+                        "(pixels outside it hold no data)");
+    PlaceCentred(w, h, &f);
+  }
+}
+
 void CheckSameFormat(const std::vector<Frame>& frames) {
   const Frame& a = frames[0];
   for (const Frame& f : frames) {
-    if (f.data.cols != a.data.cols || f.data.rows != a.data.rows) {
-      throw InputError(f.name + ": is " + std::to_string(f.data.cols) + " x " +
-                       std::to_string(f.data.rows) + " but " + a.name + " is " +
-                       std::to_string(a.data.cols) + " x " + std::to_string(a.data.rows) +
-                       " (the frames of a bracket must have the same size)");
-    }
     if (f.data.depth() != a.data.depth() || f.linear != a.linear) {
       auto describe = [](const Frame& x) {
         return std::to_string(Bits(x)) + "-bit " + (x.linear ? "linear" : "display-encoded");
@@ -475,6 +526,7 @@ MergedBracket MergeFrames(const std::vector<Image>& images, const std::vector<do
   }
   CheckSameFormat(plan.frames);
   CheckExposures(plan.frames);
+  PlaceOnReferenceGrid(&plan.frames, &plan.warnings);
   return Merge(std::move(plan), options);
 }
 
@@ -563,6 +615,7 @@ MergedBracket MergeBracket(const std::vector<std::string>& paths, const BracketO
   }
   CheckSameFormat(plan.frames);
   CheckExposures(plan.frames);
+  PlaceOnReferenceGrid(&plan.frames, &plan.warnings);
   return Merge(std::move(plan), options);
 }
 

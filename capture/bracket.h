@@ -216,7 +216,11 @@ struct MergedBracket {
 // Reads, validates and merges the photos of one bracket (grey is repeated
 // into R, G, B; an alpha channel marks transparent pixels, then is dropped).
 // Throws InputError
-// naming the file and the problem for: an unreadable file, mixed sizes,
+// naming the file and the problem for: an unreadable file, sizes that differ
+// from the reference frame's by more than 10 % (frames cropped by hand to
+// slightly different sizes are placed centred on the reference frame's grid,
+// with a warning, and aligned from there; their pixels outside it hold no
+// data),
 // mixed bit depths or channel counts, a missing exposure time (suggests
 // --exposures; a single photo without one gets 1 s and a warning), duplicate
 // exposure times, every frame clipped or dark, fewer distinct exposures than

@@ -53,6 +53,10 @@ inline constexpr int kAlignWeakPixels = 50;
 // Shifts below this are not resampled: far below what the alignment
 // resolves, and an unmoved frame stays exact.
 inline constexpr double kMinWarpPx = 1.0 / 64;
+// Frames whose width or height differs from the reference frame's by more
+// than this fraction are refused; closer ones (cropped by hand) are placed
+// centred on its grid and aligned.
+inline constexpr double kMaxSizeDifference = 0.1;
 // Rows per band of the final merge (bands are processed in parallel).
 inline constexpr int kMergeBandRows = 64;
 // Response recovery: n x n samples for Debevec (OpenCV solves its system by

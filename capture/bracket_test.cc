@@ -333,6 +333,69 @@ TEST(BracketTest, AlignmentFindsSubPixelShifts) {
   EXPECT_EQ(std::count(m.mask.begin(), m.mask.end(), kMaskInvalid), 0);
 }
 
+// Frames cut by hand to slightly different sizes (as course material ships
+// brackets: 382 x 381, 380 x 377, ...), each from its own place: they are
+// placed centred on the reference frame's grid and the alignment finds the
+// rest of each offset; the merge matches the reference.
+TEST(BracketTest, FramesCroppedToDifferentSizesAreAligned) {
+  constexpr double kShiftTolerancePx = 0.05;
+  constexpr double kResampledMedianRel = 0.01;
+  auto radiance = [](double x, double y) {
+    return std::exp(1.5 * std::sin(0.21 * x + 0.4) * std::cos(0.17 * y) +
+                    0.8 * std::sin(0.07 * (x + 2 * y)) + 0.4 * std::cos(0.5 * x - 0.3 * y));
+  };
+  const std::vector<double> t = {0.02, 0.1, 0.5};
+  // Size and where the crop starts in the scene (the reference at 0, 0).
+  const std::vector<std::pair<int, int>> size = {{157, 118}, {160, 120}, {163, 121}};
+  // Chosen so that the shifts left after centring are those of
+  // AlignmentFindsSubPixelShifts (the same pattern shifted by (-2, 3) px
+  // without any crop aligns to 0.076 px: that is the alignment's, not the
+  // crop's).
+  const std::vector<Eigen::Vector2d> origin = {{-0.35, 1.8}, {0, 0}, {1.6, -1.15}};
+  std::vector<Image> frames;
+  std::vector<Eigen::Vector2d> expected;
+  for (size_t i = 0; i < t.size(); ++i) {
+    Image f(size[i].first, size[i].second, 3);
+    for (int y = 0; y < f.height; ++y) {
+      for (int x = 0; x < f.width; ++x) {
+        const double v = radiance(x + origin[i].x(), y + origin[i].y()) * t[i];
+        for (int c = 0; c < 3; ++c) f.at(x, y, c) = static_cast<float>(v * (0.8 + 0.2 * c));
+      }
+    }
+    frames.push_back(f);
+    // Placed with its first pixel at ((160 - w) / 2, (120 - h) / 2), rounded
+    // towards 0: the scene point at x of the reference is then at
+    // x + that - origin.
+    const Eigen::Vector2d placed((160 - f.width) / 2, (120 - f.height) / 2);
+    expected.push_back(placed - origin[i]);
+  }
+  const MergedBracket m = MergeFrames(frames, t, {"a", "b", "c"}, BracketOptions());
+  EXPECT_EQ(m.reference_index, 1);
+  EXPECT_EQ(m.radiance.width, 160);
+  EXPECT_EQ(m.radiance.height, 120);
+  for (size_t i = 0; i < t.size(); ++i) {
+    EXPECT_TRUE(m.frames[i].aligned || i == 1) << i;
+    EXPECT_NEAR(m.frames[i].shift_px.x(), expected[i].x(), kShiftTolerancePx) << i;
+    EXPECT_NEAR(m.frames[i].shift_px.y(), expected[i].y(), kShiftTolerancePx) << i;
+  }
+  // Said, naming the frames and the sizes.
+  int size_notes = 0;
+  for (const std::string& w : m.warnings) {
+    size_notes += w.find("placed centred on the reference") != std::string::npos;
+  }
+  EXPECT_EQ(size_notes, 2);
+  std::vector<double> rel;
+  for (int y = 4; y < 116; ++y) {
+    for (int x = 4; x < 156; ++x) {
+      const double truth = radiance(x, y) * 0.8;
+      rel.push_back(std::abs(m.radiance.at(x, y, 0) - truth) / truth);
+    }
+  }
+  std::nth_element(rel.begin(), rel.begin() + rel.size() / 2, rel.end());
+  EXPECT_LT(rel[rel.size() / 2], kResampledMedianRel);
+  EXPECT_EQ(std::count(m.mask.begin(), m.mask.end(), kMaskInvalid), 0);
+}
+
 TEST(BracketTest, BadBracketsAreRefusedNamingTheFrame) {
   const Image e = RandomRadiance(16, 12, 0.1, 10, 4);
   const std::vector<double> t = {0.01, 0.1};
@@ -347,9 +410,9 @@ TEST(BracketTest, BadBracketsAreRefusedNamingTheFrame) {
   const std::vector<Image> good = {ExposeLinear(e, t[0]), ExposeLinear(e, t[1])};
   expect_error(
       [&] {
-        MergeFrames({good[0], RandomRadiance(16, 13, 0.1, 10, 5)}, t, {"a.exr", "b.exr"}, {});
+        MergeFrames({good[0], RandomRadiance(16, 16, 0.1, 10, 5)}, t, {"a.exr", "b.exr"}, {});
       },
-      "b.exr: is 16 x 13 but a.exr is 16 x 12");
+      "b.exr: is 16 x 16 but a.exr is 16 x 12 (the frames of a bracket must have the same size");
   expect_error(
       [&] {
         MergeFrames({good[0], ExposeSrgb(e, 0.1)}, t, {"a", "b"}, {});
