@@ -114,6 +114,12 @@ int ReferenceFrame(const UnwrapJobOptions& options, const BracketOptions& bracke
   return by_time[by_time.size() / 2].second;
 }
 
+// How far `unwrap` searches for a frame's shift, as a fraction of the
+// frame's long side (at least BracketOptions' default, 16 px): hand-held
+// brackets move by tens of pixels between frames (issue 27), which `merge`'s
+// default of 16 px leaves unaligned.
+constexpr double kHandHeldShiftFraction = 0.1;
+
 // Merges the bracket, aligned on the ball: the hint when given, else the ball
 // found in the reference frame (the middle exposure), else the whole frame.
 // The reference frame's metadata (EXIF focal length) goes to *metadata.
@@ -132,6 +138,12 @@ MergedBracket MergeBracketOnBall(const UnwrapJobOptions& options, ImageMetadata*
   const LoadedImage ref = ReadPhoto(options.photos[reference], options.read);
   *metadata = ref.metadata;
   times->Add("read", t);
+  // A hand-held bracket moves further than `merge`'s default search; unwrap
+  // has no --max-shift, so it searches what hand-held frames need.
+  if (bracket.max_shift_px == BracketOptions{}.max_shift_px) {
+    bracket.max_shift_px = std::max(
+        bracket.max_shift_px, kHandHeldShiftFraction * std::max(ref.image.width, ref.image.height));
+  }
   if (bracket.align && !bracket.align_region) {
     t = Clock::now();
     DetectOptions detect = options.calibrate.detect;

@@ -432,6 +432,125 @@ TEST(UnwrapJobCli, RenderedJpegBracketUnwrapsToTheTruth) {
   EXPECT_LT(median, kBracketLatLongMedianRelTarget);
 }
 
+// A hand-held bracket: the frames move by 40 px, more than `merge`'s
+// default search (16 px). `unwrap` has no --max-shift and must align them
+// itself: every frame aligned to its true offset, and the map as right as a
+// tripod's. Then the same frames cropped by hand to different sizes around
+// the ball (course material ships brackets so): aligned on the ball too.
+constexpr double kHandHeldShiftTolPx = 0.3;  // JPEG frames; the tripod test gets 0.1
+TEST(UnwrapJobCli, HandHeldBracketShiftedByFortyPixelsIsAligned) {
+  const std::string dir = testing::FreshTempDir("unwrap_job_handheld");
+  synth::Scene s;
+  s.image = {480, 480};
+  s.camera.fx_px = s.camera.fy_px = 1500;
+  s.camera.cx_px = s.camera.cy_px = 239.5;
+  s.ball.center_in_cam = Eigen::Vector3d(0.02, -0.01, 10.0);  // about 150 px in radius
+  s.env.source = synth::EnvSource::kFile;
+  s.env.file = std::string(MB_TEST_DATA_DIR) + "/hdri/sunrise.exr";
+  s.background.kind = synth::BackgroundKind::kConstant;
+  s.background.rgb = Eigen::Vector3d(30, 30, 30);
+  // 3 EV apart; the reference is the second (the lower middle). Without a
+  // frame that shows only the sun: how that one aligns is
+  // capture/bracket_test.cc's.
+  s.sensor.exposure_times_s = {1.0 / 2048, 1.0 / 256, 1.0 / 32, 1.0 / 4};
+  // 40 px between the reference and its neighbours; the brightest moves a
+  // little more from its neighbour.
+  s.sensor.frame_offsets_px = {{-40.0, 3.5}, {0, 0}, {24.3, -32.0}, {20.0, -28.0}};
+  s.sensor.noise.photons_at_full_scale = 20000;
+  s.sensor.noise.read_sigma = 0.0005;
+  s.sensor.seed = 12;
+  s.sensor.jpeg_quality = 95;
+  s.render.supersample = 2;
+  const synth::RenderResult r = synth::Render(s);
+  const synth::WrittenRender written = synth::WriteRender(s, r, dir + "/bracket.jpg");
+  ASSERT_EQ(written.image_paths.size(), 4u);
+
+  auto unwrap = [&](const std::vector<std::string>& photos, const std::string& out,
+                    const std::vector<std::string>& more = {}) {
+    std::vector<std::string> args = {"unwrap"};
+    args.insert(args.end(), photos.begin(), photos.end());
+    args.insert(args.end(), more.begin(), more.end());
+    // The frames are aligned on the ball's disc (the hint's: the truth's
+    // outline, centre (242.5, 238.0), radius 150.8 px, rounded). The
+    // detector under rework (issue 27, part 1) finds this outline but scores
+    // it 0.13 to 0.24, below the default 0.35, hence --min-confidence.
+    for (const std::string& a :
+         {std::string("--out"), out, std::string("--quiet"), std::string("--no-preview"),
+          std::string("--no-cube"), std::string("--focal-px"), std::string("1500"),
+          std::string("--hint"), std::string("243,238,150"), std::string("--min-confidence"),
+          std::string("0.1")}) {
+      args.push_back(a);
+    }
+    return testing::RunMirrorball(args);
+  };
+  auto check = [&](const std::string& out, const std::vector<Eigen::Vector2d>& shifts) {
+    std::ifstream in(out + "/report.json");
+    const json report = json::parse(in);
+    const json& frames = report["bracket"]["frames"];
+    ASSERT_EQ(frames.size(), 4u);
+    for (int i : {0, 2, 3}) {
+      EXPECT_TRUE(frames[i]["aligned"].get<bool>()) << i;
+      EXPECT_NEAR(frames[i]["shift_px"][0].get<double>(), shifts[i].x(), kHandHeldShiftTolPx) << i;
+      EXPECT_NEAR(frames[i]["shift_px"][1].get<double>(), shifts[i].y(), kHandHeldShiftTolPx) << i;
+    }
+    const auto v = testing::RunMirrorball({"validate", "--truth", written.truth_path, "--map",
+                                           out + "/latlong.exr", "--json", out + "/v.json", "-q"});
+    ASSERT_EQ(v.exit_status, kExitOk) << v.err;
+    std::ifstream vin(out + "/v.json");
+    const double median =
+        json::parse(vin)["map"]["radiometric"]["relative_error"]["weighted_median"];
+    std::cout << out << ": lat-long median relative error " << median << "\n";
+    EXPECT_LT(median, kBracketLatLongMedianRelTarget);
+  };
+  const auto run = unwrap(written.image_paths, dir + "/out");
+  ASSERT_EQ(run.exit_status, kExitOk) << run.err;
+  EXPECT_EQ(run.err.find("not aligned"), std::string::npos) << run.err;
+  check(dir + "/out", s.sensor.frame_offsets_px);
+
+  // Cropped by hand: the frames but the reference lose a few rows and
+  // columns at the top left and bottom right (the reference, the middle
+  // exposure, keeps its size, so the truth still applies to the maps).
+  struct Crop {
+    int x, y, width, height;
+  };
+  const std::vector<Crop> crops = {
+      {3, 1, 475, 477}, {0, 0, 480, 480}, {0, 2, 478, 476}, {2, 4, 477, 474}};
+  std::vector<std::string> cropped;
+  std::vector<Eigen::Vector2d> shifts;
+  for (int i = 0; i < 4; ++i) {
+    LoadedImage frame = ReadImage(written.image_paths[i]);
+    const Crop c = crops[i];
+    Image cut(c.width, c.height, frame.image.channels);
+    cut.encoding = frame.image.encoding;
+    for (int y = 0; y < c.height; ++y) {
+      for (int x = 0; x < c.width; ++x) {
+        for (int k = 0; k < cut.channels; ++k) {
+          cut.at(x, y, k) = frame.image.at(c.x + x, c.y + y, k);
+        }
+      }
+    }
+    const std::string path = dir + "/cut" + std::to_string(i) + ".png";
+    WriteOptions wo;
+    wo.format = PixelFormat::kUint8;
+    WriteImage(path, cut, wo);
+    cropped.push_back(path);
+    // Placed centred on the 480 x 480 grid, then moved by the offset.
+    const Eigen::Vector2d placed((480 - c.width) / 2, (480 - c.height) / 2);
+    shifts.push_back(s.sensor.frame_offsets_px[i] + placed - Eigen::Vector2d(c.x, c.y));
+  }
+  // (PNG has no EXIF exposure time.)
+  const auto cut_run = unwrap(cropped, dir + "/cut_out", {"--exposures", "1/2048,1/256,1/32,1/4"});
+  ASSERT_EQ(cut_run.exit_status, kExitOk) << cut_run.err;
+  check(dir + "/cut_out", shifts);
+  std::ifstream in(dir + "/cut_out/report.json");
+  const json report = json::parse(in);
+  int size_notes = 0;
+  for (const json& w : report["bracket"]["warnings"]) {
+    size_notes += w.get<std::string>().find("placed centred on the reference") != std::string::npos;
+  }
+  EXPECT_EQ(size_notes, 3);
+}
+
 // The camera and the photographer, and what the user paints out: masked
 // directions get alpha 0, the rest of the map is untouched, and the report
 // says where the camera direction is.
