@@ -302,6 +302,9 @@ TEST(ManifestTest, OptionsAreCheckedByTheUnwrapFlagParserNamingTheLine) {
       {R"({"no-latlong": true, "no-cube": true})", "no map requested"},
       {R"({"exposures": "1/0"})", "'1/0' is not a positive time"},
       {R"({"exposures": "1/x"})", "'1/x' is not a time in seconds"},
+      {R"({"min-confidence": 1.5})", "--min-confidence must be a number from 0 to 1 (got 1.5)"},
+      {R"({"min-confidence": "nan"})", "--min-confidence must be a number from 0 to 1 (got nan)"},
+      {R"({"region": [0, 0, 0, 5]})", "--region X,Y,W,H: the width and height must be > 0"},
   };
   for (const Case& c : cases) {
     const std::string text =
@@ -347,6 +350,16 @@ TEST(ManifestTest, OptionsAreCheckedByTheUnwrapFlagParserNamingTheLine) {
     EXPECT_TRUE(Contains(e.what(), "/d/m.jsonl:1: capture 'c': --calib gives the camera"))
         << e.what();
   }
+  // The detection's options, as `detect` takes them.
+  const Manifest detect =
+      ParseManifest(R"({"id": "d", "photos": "a.jpg", "options": {"region": [10, 20, 300, 200], )"
+                    R"("min-confidence": 0.2}})",
+                    "/d/m.jsonl");
+  const DetectOptions& d = PrepareCaptures(detect, app::ParseUnwrapFlags)[0].job.calibrate.detect;
+  ASSERT_TRUE(d.region.has_value());
+  EXPECT_EQ(d.region->x, 10);
+  EXPECT_EQ(d.region->height, 200);
+  EXPECT_EQ(d.min_confidence, 0.2);
   // A mask is a file: resolved against the manifest's folder like the photos.
   const Manifest masked = ParseManifest(
       R"({"id": "m", "photos": "a.jpg", "options": {"mask": "masks/a.png"}})", "/d/m.jsonl");
