@@ -4,6 +4,7 @@
 
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <sstream>
 #include <string>
 #include <tuple>
@@ -17,6 +18,7 @@
 #include <nlohmann/json.hpp>
 
 #include "core/error.h"
+#include "core/image_io.h"
 #include "pipeline/unwrap_job.h"
 #include "tests/cli_runner.h"
 
@@ -173,6 +175,45 @@ TEST_F(CliUnwrapTest, RegionAndMinConfidenceAreCheckedAndUsed) {
     EXPECT_EQ(r.exit_status, kExitNoBall) << detect[0] << ": " << r.err;
     EXPECT_TRUE(Contains(r.err, "no mirror ball found")) << r.err;
     EXPECT_FALSE(fs::exists(tmp + "/none")) << detect[0];
+  }
+}
+
+// EXIF focal lengths that cannot be right for the photo are said to be
+// unknown, with a warning, and not used (calibrate/calibration.h
+// CheckExifFocal): a camera's 65535 mm, and 33 mm-equivalent with 7 mm on a
+// 160 x 120 px picture (46 um pixels: a crop or a downscaled copy).
+TEST_F(CliUnwrapTest, ExifFocalLengthsThatCannotBeRightAreWarnedAboutAndNotUsed) {
+  const std::string tmp = FreshTempDir("exif");
+  const LoadedImage photo = ReadImage(Photo());
+  struct Case {
+    std::map<std::string, float> floats;
+    std::map<std::string, int> ints;
+    std::string warning;
+  };
+  const std::vector<Case> cases = {
+      {{}, {{"Exif:FocalLengthIn35mmFilm", 65535}}, "FocalLengthIn35mmFilm is 65535 mm"},
+      {{{"Exif:FocalLength", 7.0f}},
+       {{"Exif:FocalLengthIn35mmFilm", 33}},
+       "it is a crop or a downscaled copy"},
+  };
+  for (size_t i = 0; i < cases.size(); ++i) {
+    // An EXR carries the tags as attributes (as `merge` writes them), and
+    // keeps the render's pixels.
+    const std::string tagged = tmp + "/photo" + std::to_string(i) + ".exr";
+    WriteOptions wo;
+    wo.format = PixelFormat::kFloat;
+    wo.float_attributes = cases[i].floats;
+    wo.int_attributes = cases[i].ints;
+    WriteImage(tagged, photo.image, wo);
+    const std::string out = tmp + "/maps" + std::to_string(i);
+    const testing::RunResult r =
+        RunMirrorball({"unwrap", tagged, "--out", out, "--no-cube", "--no-preview"});
+    ASSERT_EQ(r.exit_status, kExitOk) << r.err;
+    EXPECT_TRUE(Contains(r.err, "warning: " + tagged + ": ")) << r.err;
+    EXPECT_TRUE(Contains(r.err, cases[i].warning)) << r.err;
+    const nlohmann::json report = nlohmann::json::parse(Slurp(out + "/report.json"));
+    const std::string source = report["calibration"]["camera"]["source"];
+    EXPECT_FALSE(Contains(source, "EXIF (")) << source;
   }
 }
 

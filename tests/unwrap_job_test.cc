@@ -438,6 +438,8 @@ TEST(UnwrapJobCli, RenderedJpegBracketUnwrapsToTheTruth) {
 // tripod's. Then the same frames cropped by hand to different sizes around
 // the ball (course material ships brackets so): aligned on the ball too.
 constexpr double kHandHeldShiftTolPx = 0.3;  // JPEG frames; the tripod test gets 0.1
+// Below capture/bracket's warning (a quarter stop).
+constexpr double kExposureAgreementStops = 0.25;
 TEST(UnwrapJobCli, HandHeldBracketShiftedByFortyPixelsIsAligned) {
   const std::string dir = testing::FreshTempDir("unwrap_job_handheld");
   synth::Scene s;
@@ -492,6 +494,11 @@ TEST(UnwrapJobCli, HandHeldBracketShiftedByFortyPixelsIsAligned) {
       EXPECT_TRUE(frames[i]["aligned"].get<bool>()) << i;
       EXPECT_NEAR(frames[i]["shift_px"][0].get<double>(), shifts[i].x(), kHandHeldShiftTolPx) << i;
       EXPECT_NEAR(frames[i]["shift_px"][1].get<double>(), shifts[i].y(), kHandHeldShiftTolPx) << i;
+    }
+    // The exposure check compares aligned pixels: the times agree with them.
+    for (const json& stops : report["bracket"]["exposure_disagreement_stops"]) {
+      ASSERT_TRUE(stops.is_number()) << stops;
+      EXPECT_LT(std::abs(stops.get<double>()), kExposureAgreementStops) << stops;
     }
     const auto v = testing::RunMirrorball({"validate", "--truth", written.truth_path, "--map",
                                            out + "/latlong.exr", "--json", out + "/v.json", "-q"});
