@@ -114,6 +114,12 @@ int ReferenceFrame(const UnwrapJobOptions& options, const BracketOptions& bracke
   return by_time[by_time.size() / 2].second;
 }
 
+// How far `unwrap` searches for a frame's shift, as a fraction of the
+// frame's long side (at least BracketOptions' default, 16 px): hand-held
+// brackets move by tens of pixels between frames (issue 27), which `merge`'s
+// default of 16 px leaves unaligned.
+constexpr double kHandHeldShiftFraction = 0.1;
+
 // Merges the bracket, aligned on the ball: the hint when given, else the ball
 // found in the reference frame (the middle exposure), else the whole frame.
 // The reference frame's metadata (EXIF focal length) goes to *metadata.
@@ -132,6 +138,12 @@ MergedBracket MergeBracketOnBall(const UnwrapJobOptions& options, ImageMetadata*
   const LoadedImage ref = ReadPhoto(options.photos[reference], options.read);
   *metadata = ref.metadata;
   times->Add("read", t);
+  // A hand-held bracket moves further than `merge`'s default search; unwrap
+  // has no --max-shift, so it searches what hand-held frames need.
+  if (bracket.max_shift_px == BracketOptions{}.max_shift_px) {
+    bracket.max_shift_px = std::max(
+        bracket.max_shift_px, kHandHeldShiftFraction * std::max(ref.image.width, ref.image.height));
+  }
   if (bracket.align && !bracket.align_region) {
     t = Clock::now();
     DetectOptions detect = options.calibrate.detect;
@@ -329,12 +341,10 @@ UnwrapCalibration CalibrateUnwrap(JobContext& ctx, const UnwrapInput& input) {
     cal.calibration = ReadCalibrationFile(options.calib_path);
   } else {
     const Clock::time_point t = Clock::now();
-    ExifFocal exif;
-    exif.focal_mm = input.photo.metadata.focal_length_mm;
-    exif.focal_35mm = input.photo.metadata.focal_length_35mm;
-    exif.crop = input.photo.metadata.crop;
+    const ExifFocal exif = ExifFocalOf(input.photo.metadata);
     cal.fitted = CalibratePhoto(photo, input.is_bracket() ? "the merged bracket" : input.photo_path,
                                 exif, options.calibrate);
+    for (const std::string& w : cal.fitted->warnings) ctx.Warn(input.photo_path + ": " + w);
     cal.calibration = cal.fitted->calibration;
     ctx.times.Add("detect_and_fit", t);
     const std::string assumed =

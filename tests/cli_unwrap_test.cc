@@ -4,6 +4,7 @@
 
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <sstream>
 #include <string>
 #include <tuple>
@@ -17,6 +18,7 @@
 #include <nlohmann/json.hpp>
 
 #include "core/error.h"
+#include "core/image_io.h"
 #include "pipeline/unwrap_job.h"
 #include "tests/cli_runner.h"
 
@@ -130,6 +132,88 @@ TEST_F(CliUnwrapTest, SizesOfZeroOrAboveTheLimitsAreRejected) {
     good.cube_size = cube;
     good.angular_size = good.sphere_size = disc;
     EXPECT_EQ(good.ValidationError(), "") << latlong;
+  }
+}
+
+// `detect`'s --region and --min-confidence (which the no-ball message
+// suggests) work for `unwrap` too; values that make no sense are usage
+// errors naming the flag, before anything is written.
+TEST_F(CliUnwrapTest, RegionAndMinConfidenceAreCheckedAndUsed) {
+  const std::string tmp = FreshTempDir("region");
+  const std::string out = tmp + "/maps";
+  for (const auto& [option, value, message] :
+       {std::tuple<std::string, std::string, std::string>{
+            "--min-confidence", "nan", "--min-confidence must be a number from 0 to 1 (got nan)"},
+        {"--min-confidence", "1.5", "--min-confidence must be a number from 0 to 1 (got 1.5)"},
+        {"--min-confidence", "-0.1", "--min-confidence must be a number from 0 to 1 (got -0.1)"},
+        {"--region", "10,10,0,20", "--region X,Y,W,H: the width and height must be > 0 px"},
+        {"--region", "10,10,20", "--region"},
+        {"--region", "500,500,20,20", "region does not overlap the photo"}}) {
+    const testing::RunResult r =
+        RunMirrorball({"unwrap", Photo(), "--out", out, "--quiet", option, value});
+    EXPECT_EQ(r.exit_status, kExitUsage) << option << " " << value << ": " << r.err;
+    EXPECT_TRUE(Contains(r.err, message)) << option << " " << value << ": " << r.err;
+    EXPECT_FALSE(fs::exists(out)) << option << " " << value;
+  }
+  // With --calib there is nothing to detect in one photo: refused, not ignored.
+  testing::RunResult r = RunMirrorball(
+      {"unwrap", Photo(), "--calib", Truth(), "--out", out, "--region", "0,0,80,60", "--quiet"});
+  EXPECT_EQ(r.exit_status, kExitUsage) << r.err;
+  EXPECT_TRUE(Contains(r.err, "--region is for finding and fitting")) << r.err;
+  // Used: a region around the ball finds it, one in a corner finds nothing
+  // (exit 3), and no ball reaches a confidence of 1.
+  r = RunMirrorball(
+      {"unwrap", Photo(), "--out", out, "--quiet", "--no-cube", "--region", "60,40,40,40"});
+  EXPECT_EQ(r.exit_status, kExitOk) << r.err;
+  EXPECT_TRUE(fs::exists(out + "/latlong.exr"));
+  for (const std::vector<std::string>& detect :
+       {std::vector<std::string>{"--region", "0,0,12,12"},
+        std::vector<std::string>{"--min-confidence", "1"}}) {
+    std::vector<std::string> args = {"unwrap", Photo(), "--out", tmp + "/none", "--quiet"};
+    args.insert(args.end(), detect.begin(), detect.end());
+    r = RunMirrorball(args);
+    EXPECT_EQ(r.exit_status, kExitNoBall) << detect[0] << ": " << r.err;
+    EXPECT_TRUE(Contains(r.err, "no mirror ball found")) << r.err;
+    EXPECT_FALSE(fs::exists(tmp + "/none")) << detect[0];
+  }
+}
+
+// EXIF focal lengths that cannot be right for the photo are said to be
+// unknown, with a warning, and not used (calibrate/calibration.h
+// CheckExifFocal): a camera's 65535 mm, and 33 mm-equivalent with 7 mm on a
+// 160 x 120 px picture (46 um pixels: a crop or a downscaled copy).
+TEST_F(CliUnwrapTest, ExifFocalLengthsThatCannotBeRightAreWarnedAboutAndNotUsed) {
+  const std::string tmp = FreshTempDir("exif");
+  const LoadedImage photo = ReadImage(Photo());
+  struct Case {
+    std::map<std::string, float> floats;
+    std::map<std::string, int> ints;
+    std::string warning;
+  };
+  const std::vector<Case> cases = {
+      {{}, {{"Exif:FocalLengthIn35mmFilm", 65535}}, "FocalLengthIn35mmFilm is 65535 mm"},
+      {{{"Exif:FocalLength", 7.0f}},
+       {{"Exif:FocalLengthIn35mmFilm", 33}},
+       "it is a crop or a downscaled copy"},
+  };
+  for (size_t i = 0; i < cases.size(); ++i) {
+    // An EXR carries the tags as attributes (as `merge` writes them), and
+    // keeps the render's pixels.
+    const std::string tagged = tmp + "/photo" + std::to_string(i) + ".exr";
+    WriteOptions wo;
+    wo.format = PixelFormat::kFloat;
+    wo.float_attributes = cases[i].floats;
+    wo.int_attributes = cases[i].ints;
+    WriteImage(tagged, photo.image, wo);
+    const std::string out = tmp + "/maps" + std::to_string(i);
+    const testing::RunResult r =
+        RunMirrorball({"unwrap", tagged, "--out", out, "--no-cube", "--no-preview"});
+    ASSERT_EQ(r.exit_status, kExitOk) << r.err;
+    EXPECT_TRUE(Contains(r.err, "warning: " + tagged + ": ")) << r.err;
+    EXPECT_TRUE(Contains(r.err, cases[i].warning)) << r.err;
+    const nlohmann::json report = nlohmann::json::parse(Slurp(out + "/report.json"));
+    const std::string source = report["calibration"]["camera"]["source"];
+    EXPECT_FALSE(Contains(source, "EXIF (")) << source;
   }
 }
 
