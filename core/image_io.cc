@@ -85,6 +85,13 @@ std::unique_ptr<ImageInput> OpenInput(const std::string& path, ImageSpec* spec) 
   std::error_code ec;
   if (!fs::exists(path, ec)) throw InputError(path + ": no such file");
   if (fs::is_directory(path, ec)) throw InputError(path + ": is a folder, not an image");
+  // A device (/dev/zero, /dev/urandom), a FIFO or a socket would be read
+  // forever, or block: refused before any byte is read.
+  if (!fs::is_regular_file(path, ec)) {
+    throw InputError(path +
+                     ": is not a regular file (a device, a pipe or a socket): give an image "
+                     "file");
+  }
   if (fs::file_size(path, ec) == 0) throw InputError(path + ": the file is empty");
   if (access(path.c_str(), R_OK) != 0 && errno == EACCES) {
     throw InputError(path + ": cannot read the file: permission denied");
