@@ -1,18 +1,54 @@
 #include "core/json_util.h"
 
 #include <cmath>
+#include <set>
+#include <vector>
 
 #include "core/error.h"
 #include "core/file_util.h"
 
 namespace mb {
 
-Json ParseJson(const std::string& text, const std::string& where) {
+namespace {
+
+template <typename J>
+J ParseJsonAs(const std::string& text, const std::string& where) {
+  // The keys seen so far in each object being parsed, innermost last: JSON
+  // leaves duplicate keys undefined and nlohmann keeps the last value, so a
+  // second "fx" would silently win.
+  std::vector<std::set<std::string>> keys;
+  std::string duplicate;
+  auto track = [&](int /*depth*/, typename J::parse_event_t event, J& parsed) {
+    if (event == J::parse_event_t::object_start) keys.emplace_back();
+    if (event == J::parse_event_t::object_end && !keys.empty()) keys.pop_back();
+    if (event == J::parse_event_t::key && !keys.empty() && duplicate.empty()) {
+      const std::string key = parsed.template get<std::string>();
+      if (!keys.back().insert(key).second) duplicate = key;
+    }
+    return true;
+  };
+  const std::string prefix = where.empty() ? "" : where + ": ";
+  J json;
   try {
-    return Json::parse(text);
-  } catch (const Json::exception& e) {  // parse_error, or out_of_range for 1e999
-    throw InputError(where + ": not valid JSON: " + e.what());
+    json = J::parse(text, track);
+  } catch (const typename J::exception& e) {  // parse_error, or out_of_range for 1e999
+    throw InputError(prefix + "not valid JSON: " + e.what());
   }
+  if (!duplicate.empty()) {
+    throw InputError(prefix + "not valid JSON: the key '" + duplicate +
+                     "' is given twice in one object");
+  }
+  return json;
+}
+
+}  // namespace
+
+Json ParseJson(const std::string& text, const std::string& where) {
+  return ParseJsonAs<Json>(text, where);
+}
+
+nlohmann::ordered_json ParseOrderedJson(const std::string& text, const std::string& where) {
+  return ParseJsonAs<nlohmann::ordered_json>(text, where);
 }
 
 Json ReadJsonFile(const std::string& path) { return ParseJson(ReadTextFile(path), path); }

@@ -15,8 +15,12 @@ namespace mb {
 using Json = nlohmann::json;  // insertion order is not kept (sorted keys)
 
 // The document in `text`; throws InputError "<where>: not valid JSON: ..."
-// (numbers out of range, such as 1e999, included).
+// (without "<where>: " when `where` is empty)
+// (numbers out of range, such as 1e999, and a key given twice in one object
+// included).
 Json ParseJson(const std::string& text, const std::string& where);
+// The same, keeping the keys' order.
+nlohmann::ordered_json ParseOrderedJson(const std::string& text, const std::string& where);
 // ReadTextFile (core/file_util.h: the file counts as an input) and ParseJson.
 Json ReadJsonFile(const std::string& path);
 

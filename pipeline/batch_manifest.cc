@@ -10,6 +10,7 @@
 
 #include "core/error.h"
 #include "core/file_util.h"
+#include "core/json_util.h"
 
 namespace mb {
 namespace {
@@ -114,12 +115,7 @@ std::string JsonValueText(const json& v, const std::string& key) {
 }
 
 ManifestEntry ParseJsonLine(const std::string& line_text) {
-  json j;
-  try {
-    j = json::parse(line_text);
-  } catch (const json::exception& e) {  // parse_error, or out_of_range for 1e999
-    throw InputError(std::string("not valid JSON: ") + e.what());
-  }
+  const json j = ParseJson(line_text, "");  // the caller names the line; duplicates refused
   if (!j.is_object()) throw InputError("a line must be a JSON object");
   ManifestEntry entry;
   for (const auto& [key, value] : j.items()) {
