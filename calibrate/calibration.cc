@@ -22,7 +22,10 @@ using nlohmann::json;
 // lengths.
 constexpr double kFullFrameDiagonalMm = 43.2666;
 
-Camera CameraFromJson(const json& root, const std::string& where) {
+// The camera of a calibration; an impossible one (CheckPlausibility) is
+// refused, an unusual one added to `warnings`.
+Camera CameraFromJson(const json& root, const std::string& where,
+                      std::vector<std::string>* warnings) {
   if (!root.contains("image") || !root.contains("camera")) {
     throw InputError(where + ": not a calibration (needs 'image' and 'camera')");
   }
@@ -54,13 +57,25 @@ Camera CameraFromJson(const json& root, const std::string& where) {
     throw InputError(where + ": principal point (" + std::to_string(cx) + ", " +
                      std::to_string(cy) + ") is far outside the image");
   }
-  return Camera(static_cast<int>(w), static_cast<int>(h), fx, fy, cx, cy, dist);
+  const Camera camera(static_cast<int>(w), static_cast<int>(h), fx, fy, cx, cy, dist);
+  const CameraPlausibility plausible = CheckPlausibility(camera);
+  if (!plausible.error.empty()) throw InputError(where + ": camera: " + plausible.error);
+  if (warnings) {
+    for (const std::string& w2 : plausible.warnings) warnings->push_back(where + ": " + w2);
+  }
+  return camera;
 }
 
 void CheckBall(const BallCalibration& b, const std::string& where) {
-  if (!(b.eps > 0.0 && b.eps <= MirrorBall::kMaxEps)) {
-    throw InputError(where + ": eps must be in (0, " + std::to_string(MirrorBall::kMaxEps) +
-                     "] (got " + std::to_string(b.eps) + ")");
+  if (!(b.eps >= MirrorBall::kMinInputEps && b.eps <= MirrorBall::kMaxEps)) {
+    std::ostringstream os;
+    os << where << ": eps must be in [" << MirrorBall::kMinInputEps << ", " << MirrorBall::kMaxEps
+       << "] (got " << b.eps
+       << (b.eps < MirrorBall::kMinInputEps ? ": the ball is absurdly far)" : ")");
+    throw InputError(os.str());
+  }
+  if (!(b.axis_in_cam.allFinite() && b.axis_in_cam.norm() > 0.0)) {
+    throw InputError(where + ": the ball axis must be a finite, non-zero vector");
   }
   if (!(b.axis_in_cam.z() > 0.0)) {
     throw InputError(where + ": the ball axis must point in front of the camera (z > 0)");
@@ -185,7 +200,7 @@ Calibration CalibrationFromJson(const std::string& text, const std::string& wher
   const json root = ParseJson(text, where);
   if (!root.is_object()) throw InputError(where + ": not a JSON object");
   Calibration c;
-  c.camera = CameraFromJson(root, where);
+  c.camera = CameraFromJson(root, where, &c.warnings);
   if (root.at("camera").contains("source") && root.at("camera").at("source").is_string()) {
     c.intrinsics_source = root.at("camera").at("source").get<std::string>();
   }
@@ -199,12 +214,14 @@ Calibration CalibrationFromJson(const std::string& text, const std::string& wher
     const json& ball = root.at("ball");
     const Eigen::Vector3d centre = JsonVector3(ball, "center_in_cam", where + " ball");
     const double radius = JsonNumber(ball, "radius", where + " ball");
-    if (!(radius > 0.0) || !(centre.norm() > radius)) {
+    // |centre / radius| overflows later than |centre| (1e308 components).
+    const double distance_over_radius = (centre / radius).norm();
+    if (!(radius > 0.0) || !(distance_over_radius > 1.0)) {
       throw InputError(where + ": the ball must have a positive radius and not contain the camera");
     }
     BallCalibration b;
-    b.axis_in_cam = centre.normalized();
-    b.eps = radius / centre.norm();
+    b.axis_in_cam = (centre / radius).normalized();
+    b.eps = std::isfinite(distance_over_radius) ? 1.0 / distance_over_radius : 0.0;
     CheckBall(b, where + " ball");
     c.balls.push_back(b);
     c.intrinsics_source = "render truth";
@@ -439,6 +456,30 @@ void ChooseFocal(const IntrinsicsOptions& options, int width, double frame_width
   }
 }
 
+// The plausibility (CheckPlausibility) of what the user gave: the focal
+// length of the command line or of the camera file, a distortion. A focal
+// length from EXIF or assumed is not judged here.
+void CheckGivenIntrinsics(const IntrinsicsOptions& options, ResolvedIntrinsics* r) {
+  const bool focal_given =
+      r->focal_source == FocalSource::kCommandLine || r->focal_source == FocalSource::kCameraFile;
+  if (!focal_given && !r->distortion_given) return;
+  const CameraPlausibility p = CheckPlausibility(r->camera);
+  const bool distortion_problem = p.error.rfind("distortion", 0) == 0;
+  const std::string what = r->focal_source == FocalSource::kCameraFile ? options.camera_file
+                           : options.focal_px                          ? "--focal-px"
+                           : options.focal_mm                          ? "--focal-mm, --sensor-mm"
+                           : options.fov_deg                           ? "--fov-deg"
+                                                                       : "intrinsics";
+  if (!p.error.empty() && (focal_given || distortion_problem)) {
+    throw InputError(
+        (distortion_problem && options.distortion ? std::string("--distortion") : what) + ": " +
+        p.error);
+  }
+  if (focal_given) {
+    for (const std::string& w : p.warnings) r->warnings.push_back(what + ": " + w);
+  }
+}
+
 }  // namespace
 
 ResolvedIntrinsics ResolveIntrinsics(const IntrinsicsOptions& options, int width, int height,
@@ -476,6 +517,7 @@ ResolvedIntrinsics ResolveIntrinsics(const IntrinsicsOptions& options, int width
     throw InputError(os.str());
   }
   r.camera = Camera(width, height, fx, fy, cx, cy, dist);
+  CheckGivenIntrinsics(options, &r);
   return r;
 }
 

@@ -90,6 +90,9 @@ struct Calibration {
   double kept_intrinsics_direction_error_median_deg = 0.0;  // median over the ball
   std::vector<ModelStep> model_steps;
   std::vector<BallCalibration> balls;
+  // Unusual intrinsics (CheckPlausibility in core/camera.h) of a calibration
+  // file or of the intrinsics given, for the caller to pass on; not written.
+  std::vector<std::string> warnings;
 };
 
 // The ball for a photo (see the rule above). Throws InputError naming
@@ -157,10 +160,14 @@ struct ResolvedIntrinsics {
   // is the centre of the camera's frame, not of the photo.
   bool principal_at_frame_centre = false;
   bool distortion_given = false;  // --distortion or the camera file
+  // Unusual values given (CheckPlausibility), for the caller to pass on.
+  std::vector<std::string> warnings;
 };
 
 // Throws InputError for an unreadable camera file, a camera file for another
-// image size, or values that make no sense.
+// image size, or values that make no sense; given intrinsics (the command
+// line, a camera file; not EXIF) must also be plausible (CheckPlausibility in
+// core/camera.h: an impossible one is refused, an unusual one warned about).
 ResolvedIntrinsics ResolveIntrinsics(const IntrinsicsOptions& options, int width_px, int height_px,
                                      const ExifFocal& exif);
 

@@ -200,4 +200,87 @@ bool Camera::RayFromPixel(const Eigen::Vector2d& pixel, Eigen::Vector3d* ray_in_
   return true;
 }
 
+namespace {
+
+std::string FovText(const char* which, double fov_deg, int size_px, double f_px) {
+  std::ostringstream os;
+  os.precision(4);
+  os << "a " << which << " field of view of " << fov_deg << " deg (" << f_px << " px for "
+     << size_px << " px)";
+  return os.str();
+}
+
+// The field-of-view checks of one axis.
+void CheckFov(const char* which, int size_px, double f_px, CameraPlausibility* out) {
+  const double fov_deg = 2.0 * std::atan(0.5 * size_px / f_px) * 180.0 / M_PI;
+  const std::string text = FovText(which, fov_deg, size_px, f_px);
+  std::ostringstream os;
+  if (!(fov_deg >= CameraPlausibility::kMinFovDeg)) {
+    os << "focal length: " << text << " is impossible (at least " << CameraPlausibility::kMinFovDeg
+       << " deg; was it given in the wrong unit?)";
+  } else if (!(fov_deg <= CameraPlausibility::kMaxFovDeg)) {
+    os << "focal length: " << text << " is impossible for a pinhole camera with OpenCV "
+       << "distortion (at most " << CameraPlausibility::kMaxFovDeg << " deg)";
+  }
+  if (!os.str().empty()) {
+    if (out->error.empty()) out->error = os.str();
+    return;
+  }
+  if (fov_deg < CameraPlausibility::kUnusualMinFovDeg ||
+      fov_deg > CameraPlausibility::kUnusualMaxFovDeg) {
+    out->warnings.push_back("focal length: " + text + " is unusual; check the focal length");
+  }
+}
+
+// The first pixel of the frame's border (16 per side and the corners) that
+// has no ray, if any.
+bool BorderFolds(const Camera& camera, Eigen::Vector2d* pixel) {
+  constexpr int kPerSide = 16;
+  const double x0 = -0.5, y0 = -0.5, x1 = camera.width() - 0.5, y1 = camera.height() - 0.5;
+  Eigen::Vector3d ray;
+  for (int i = 0; i <= kPerSide; ++i) {
+    const double t = static_cast<double>(i) / kPerSide;
+    const double x = x0 + t * (x1 - x0), y = y0 + t * (y1 - y0);
+    for (const Eigen::Vector2d& p : {Eigen::Vector2d(x, y0), Eigen::Vector2d(x, y1),
+                                     Eigen::Vector2d(x0, y), Eigen::Vector2d(x1, y)}) {
+      if (!camera.RayFromPixel(p, &ray)) {
+        *pixel = p;
+        return true;
+      }
+    }
+  }
+  return false;
+}
+
+}  // namespace
+
+CameraPlausibility CheckPlausibility(const Camera& camera) {
+  CameraPlausibility out;
+  CheckFov("horizontal", camera.width(), camera.fx(), &out);
+  CheckFov("vertical", camera.height(), camera.fy(), &out);
+  const double aspect = camera.fx() / camera.fy();
+  std::ostringstream os;
+  os.precision(4);
+  os << "fx / fy = " << camera.fx() << " / " << camera.fy() << " = " << aspect;
+  if (out.error.empty() && !(aspect >= 1.0 / CameraPlausibility::kMaxAspect &&
+                             aspect <= CameraPlausibility::kMaxAspect)) {
+    out.error = "focal lengths: " + os.str() + " is impossible (pixels at most " +
+                std::to_string(static_cast<int>(CameraPlausibility::kMaxAspect)) +
+                " times as wide as high, or as high as wide)";
+  } else if (aspect > CameraPlausibility::kUnusualAspect ||
+             aspect < 1.0 / CameraPlausibility::kUnusualAspect) {
+    out.warnings.push_back("focal lengths: " + os.str() +
+                           " is unusual (pixels are nearly always square: fx = fy)");
+  }
+  Eigen::Vector2d pixel;
+  if (out.error.empty() && camera.has_distortion() && BorderFolds(camera, &pixel)) {
+    std::ostringstream e;
+    e << "distortion: the lens model folds over inside the frame (pixel (" << pixel.x() << ", "
+      << pixel.y() << ") has no unique ray): the coefficients do not describe this "
+      << camera.width() << " x " << camera.height() << " image";
+    out.error = e.str();
+  }
+  return out;
+}
+
 }  // namespace mb

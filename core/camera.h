@@ -29,6 +29,7 @@
 #include <cmath>
 #include <limits>
 #include <string>
+#include <vector>
 
 #include <Eigen/Core>
 
@@ -126,6 +127,31 @@ class Camera {
   std::array<double, kCameraNumParams> params_{};
   double max_normalized_radius_ = std::numeric_limits<double>::infinity();
 };
+
+// Whether a camera's intrinsics are plausible (docs/robustness.md, plausible
+// intrinsics). `error` (empty if none) for the impossible, `warnings` for the
+// unusual:
+// - the horizontal and vertical fields of view (from fx, fy and the image
+//   size): impossible below kMinFovDeg (more than 1000 image widths of focal
+//   length; a typo) or above kMaxFovDeg (a pinhole cannot reach 180 deg, and
+//   the 5-coefficient model does not describe a fisheye); unusual below 1 deg
+//   or above 120 deg;
+// - fx / fy: impossible outside [1 / kMaxAspect, kMaxAspect] (square pixels
+//   give 1, a 2x anamorphic squeeze 2), unusual beyond 5 % from 1;
+// - the distortion must stay invertible (the model monotonic) over the whole
+//   frame: every pixel of its border must have a ray.
+struct CameraPlausibility {
+  static constexpr double kMinFovDeg = 0.05;
+  static constexpr double kMaxFovDeg = 170.0;
+  static constexpr double kUnusualMinFovDeg = 1.0;
+  static constexpr double kUnusualMaxFovDeg = 120.0;
+  static constexpr double kMaxAspect = 2.0;
+  static constexpr double kUnusualAspect = 1.05;
+
+  std::string error;
+  std::vector<std::string> warnings;
+};
+CameraPlausibility CheckPlausibility(const Camera& camera);
 
 // The part of the camera's frame a photo shows, when it was cropped after
 // it was taken (Lightroom and Camera Raw record this as crs:CropLeft, ...):

@@ -56,6 +56,11 @@ class MirrorBall {
  public:
   static constexpr double kIncidenceTolerance = 1e-15;  // radians, on theta
   static constexpr double kMaxEps = 0.999;
+  // The smallest eps input may give (a ball a million radii away, a 25 mm
+  // ball at 25 km): below it a ball is taken for a mistake (a centre of
+  // 1e300) rather than a telephoto. eps = 0 itself is the orthographic
+  // mapping, which code asks for explicitly, never input.
+  static constexpr double kMinInputEps = 1e-6;
   // A direction this far (radians) inside the blind cone is still the rim:
   // the round-off of the angle alpha computed from a unit vector.
   static constexpr double kRimRoundOffRad = 4e-16 * M_PI;

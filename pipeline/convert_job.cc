@@ -5,6 +5,8 @@
 #include <iostream>
 #include <sstream>
 
+#include <Eigen/LU>
+
 #include "core/diagnostics.h"
 #include "core/error.h"
 #include "core/file_util.h"
@@ -57,6 +59,10 @@ std::string ConvertOptions::ValidationError() const {
     return "no output map requested (give --latlong, --cube, --angular or --spheremap)";
   }
   if (threads < 0) return "--threads must be >= 0";
+  if (!rotation.allFinite() || !(std::abs(rotation.determinant() - 1.0) < 1e-6) ||
+      !((rotation * rotation.transpose() - Eigen::Matrix3d::Identity()).norm() < 1e-6)) {
+    return "--rotate must be finite angles in degrees (the rotation is not a rotation matrix)";
+  }
   if (!std::isfinite(preview_exposure)) return "--preview-exposure must be a number of stops";
   return ExrCompressionError("--compression", compression);
 }

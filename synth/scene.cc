@@ -93,30 +93,22 @@ void ValidateImageAndCamera(const Scene& scene) {
   }
 }
 
+// The ball's image must be at least this big (radius, px): a smaller one
+// cannot be rendered, found or unwrapped.
+constexpr double kMinBallImageRadiusPx = 0.5;
+
 void ValidateBall(const Scene& scene) {
   const BallSpec& ball = scene.ball;
-  if (!Finite(ball.center_in_cam)) Fail("ball.center_in_cam", "must be finite");
-  if (!std::isfinite(ball.radius) || ball.radius <= 0.0) {
-    Fail("ball.radius", "must be positive and finite (got " + Num(ball.radius) + ")");
-  }
+  const std::string error = BallGeometryError(ball);
+  if (!error.empty()) throw InputError(error);
   const Eigen::Vector3d& c = ball.center_in_cam;
-  const double distance = c.norm();
-  if (distance <= ball.radius) {
-    Fail("ball.center_in_cam", "the camera is inside the ball (distance " + Num(distance) +
-                                   " <= radius " + Num(ball.radius) + ")");
-  }
-  if (ball.radius / distance > MirrorBall::kMaxEps) {
-    Fail("ball.center_in_cam", "the camera is (almost) touching the ball: radius / distance = " +
-                                   Num(ball.radius / distance) + " > " + Num(MirrorBall::kMaxEps));
-  }
-  if (c.z() <= 0.0) {
-    Fail("ball.center_in_cam",
-         "the ball is behind the camera (z = " + Num(c.z()) + " <= 0; the camera looks along +z)");
-  }
-  if (c.z() <= ball.radius) {
-    Fail("ball.center_in_cam", "the ball reaches behind the camera (z = " + Num(c.z()) +
-                                   " <= radius " + Num(ball.radius) +
-                                   "), so its image is unbounded");
+  const double eps = ball.radius / c.norm();
+  const double radius_px =
+      std::min(scene.camera.fx_px, scene.camera.fy_px) * eps / std::sqrt((1.0 - eps) * (1.0 + eps));
+  if (!(radius_px >= kMinBallImageRadiusPx)) {
+    Fail("ball.center_in_cam", "the ball is too far to be seen: its image would be " +
+                                   Num(radius_px) + " px in radius (at least " +
+                                   Num(kMinBallImageRadiusPx) + " px)");
   }
   // Completely outside the frame? The outline points, the image of the
   // centre, or the ball covering the whole frame (seen from a corner).
@@ -294,6 +286,39 @@ void ValidateSensor(const SensorSpec& s) {
 
 }  // namespace
 
+std::string BallGeometryError(const BallSpec& ball) {
+  if (!Finite(ball.center_in_cam)) return "ball.center_in_cam: must be finite";
+  if (!std::isfinite(ball.radius) || ball.radius <= 0.0) {
+    return "ball.radius: must be positive and finite (got " + Num(ball.radius) + ")";
+  }
+  const Eigen::Vector3d& c = ball.center_in_cam;
+  // The norm of c / radius overflows less often than |c| itself, but
+  // [1e308, 0, 1e308] overflows both: such a ball is absurdly far.
+  const double distance_over_radius = (c / ball.radius).norm();
+  const double eps = 1.0 / distance_over_radius;
+  if (!std::isfinite(distance_over_radius) || eps < MirrorBall::kMinInputEps) {
+    return "ball.center_in_cam: the ball is absurdly far: " + Num(distance_over_radius) +
+           " radii from the camera (at most " + Num(1.0 / MirrorBall::kMinInputEps) + ")";
+  }
+  if (distance_over_radius <= 1.0) {
+    return "ball.center_in_cam: the camera is inside the ball (distance " + Num(c.norm()) +
+           " <= radius " + Num(ball.radius) + ")";
+  }
+  if (eps > MirrorBall::kMaxEps) {
+    return "ball.center_in_cam: the camera is (almost) touching the ball: radius / distance = " +
+           Num(eps) + " > " + Num(MirrorBall::kMaxEps);
+  }
+  if (c.z() <= 0.0) {
+    return "ball.center_in_cam: the ball is behind the camera (z = " + Num(c.z()) +
+           " <= 0; the camera looks along +z)";
+  }
+  if (c.z() <= ball.radius) {
+    return "ball.center_in_cam: the ball reaches behind the camera (z = " + Num(c.z()) +
+           " <= radius " + Num(ball.radius) + "), so its image is unbounded";
+  }
+  return "";
+}
+
 Eigen::Matrix3d EnvRotation::EnvFromWorld() const {
   if (from_yaw_pitch_roll) return RotationFromYawPitchRoll(yaw_deg, pitch_deg, roll_deg);
   return matrix;
@@ -360,6 +385,11 @@ Eigen::Vector3d BallCenterFromPixel(const Scene& scene, const Eigen::Vector2d& c
   if (!std::isfinite(distance_over_radius) || distance_over_radius <= 1.0) {
     Fail("ball.distance_over_radius", "must be above 1 (the camera must be outside the ball; got " +
                                           Num(distance_over_radius) + ")");
+  }
+  if (distance_over_radius * MirrorBall::kMinInputEps > 1.0) {
+    Fail("ball.distance_over_radius", "is absurdly far (" + Num(distance_over_radius) +
+                                          " radii; at most " + Num(1.0 / MirrorBall::kMinInputEps) +
+                                          ")");
   }
   if (!std::isfinite(radius) || radius <= 0.0) {
     Fail("ball.radius", "must be positive and finite (got " + Num(radius) + ")");

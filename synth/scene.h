@@ -233,6 +233,14 @@ inline constexpr double kMaxFrameOffsetPx = 1000.0;  // per component of sensor.
 // (Render does, before anything is written).
 void ValidateScene(const Scene& scene);
 
+// Empty when ComputeBallTruth can use the ball (whatever the camera), else
+// "ball.center_in_cam: <problem>" (or ball.radius): a centre or
+// radius that is not finite, the camera inside the ball or touching it, a
+// ball behind the camera or reaching behind it, one absurdly far
+// (radius / distance below MirrorBall::kMinInputEps, or a distance that
+// overflows).
+std::string BallGeometryError(const BallSpec& ball);
+
 // The camera of the scene. ValidateScene first (a bad camera is a CHECK here).
 Camera MakeCamera(const Scene& scene);
 

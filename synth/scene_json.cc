@@ -8,6 +8,7 @@
 
 #include "core/error.h"
 #include "core/frames.h"
+#include "core/json_util.h"
 
 namespace mb::synth {
 namespace {
@@ -154,9 +155,7 @@ bool GeometryComputable(const Scene& s) {
            .empty()) {
     return false;
   }
-  const double r = s.ball.radius;
-  return std::isfinite(r) && r > 0.0 && s.ball.center_in_cam.allFinite() &&
-         s.ball.center_in_cam.norm() > r;
+  return BallGeometryError(s.ball).empty();
 }
 
 double HfovDeg(int width_px, double fx_px) {
@@ -686,13 +685,7 @@ Json SceneToJson(const Scene& s) {
 }
 
 Scene SceneFromJsonText(const std::string& text, const std::string& source_name) {
-  Json json;
-  try {
-    json = Json::parse(text);
-  } catch (const Json::exception& e) {  // parse_error, or out_of_range for 1e999
-    throw InputError(source_name + ": not valid JSON: " + e.what());
-  }
-  return SceneFromJson(json, source_name);
+  return SceneFromJson(ParseOrderedJson(text, source_name), source_name);
 }
 
 std::string SceneToJsonText(const Scene& scene) { return FormatJson(SceneToJson(scene)); }
