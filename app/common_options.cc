@@ -32,6 +32,37 @@ void AddCalibrateFlags(CLI::App* cmd, CalibrateFlags* f) {
                   "Ball radius in mm (turns the fitted eps into a distance)");
 }
 
+namespace {
+
+// Empty when `text` is a finite number (as strtod reads it), else why not.
+std::string FiniteNumberError(const std::string& text) {
+  if (text.empty()) return "an empty value is not a number";
+  errno = 0;
+  char* end = nullptr;
+  const double v = std::strtod(text.c_str(), &end);
+  if (end == text.c_str()) return {};  // not a number at all: CLI11's conversion reports it
+  if (!std::isfinite(v)) return "'" + text + "' is not a finite number";
+  return {};
+}
+
+}  // namespace
+
+void RefuseEmptyAndNonFiniteValues(CLI::App* app) {
+  for (CLI::Option* opt : app->get_options()) {
+    if (opt->get_type_size() == 0) continue;  // a flag, no value
+    const std::string type = opt->get_type_name();
+    const bool numeric =
+        type.find("FLOAT") != std::string::npos || type.find("INT") != std::string::npos;
+    opt->check(CLI::Validator(
+        [numeric](std::string& value) -> std::string {
+          if (value.empty()) return "an empty value is not allowed (leave the option out instead)";
+          return numeric ? FiniteNumberError(value) : std::string();
+        },
+        "", "given"));
+  }
+  for (CLI::App* sub : app->get_subcommands({})) RefuseEmptyAndNonFiniteValues(sub);
+}
+
 void AddReadFlags(CLI::App* cmd, ReadOptions* options) {
   cmd->add_option("--max-megapixels", options->max_megapixels,
                   "Refuse images larger than this, before reading their pixels (default " +
@@ -39,15 +70,21 @@ void AddReadFlags(CLI::App* cmd, ReadOptions* options) {
 }
 
 void ApplyCalibrateFlags(const CalibrateFlags& f, CalibrateOptions* o) {
-  auto positive = [](double v, const char* name) {
-    if (v < 0) throw InputError(std::string(name) + " must be positive");
-    return v > 0;
+  // A flag given is a value the user wants: 0 is not "the default".
+  auto given = [](double v, const char* name) {
+    if (std::isnan(v)) return false;
+    if (!(v > 0)) {
+      std::ostringstream os;
+      os << name << " must be positive (got " << v << ")";
+      throw InputError(os.str());
+    }
+    return true;
   };
-  if (positive(f.focal_px, "--focal-px")) o->intrinsics.focal_px = f.focal_px;
-  if (positive(f.focal_mm, "--focal-mm")) o->intrinsics.focal_mm = f.focal_mm;
-  if (positive(f.sensor_mm, "--sensor-mm")) o->intrinsics.sensor_width_mm = f.sensor_mm;
-  if (positive(f.fov_deg, "--fov-deg")) o->intrinsics.fov_deg = f.fov_deg;
-  if (positive(f.ball_radius_mm, "--ball-radius-mm")) o->ball_radius_mm = f.ball_radius_mm;
+  if (given(f.focal_px, "--focal-px")) o->intrinsics.focal_px = f.focal_px;
+  if (given(f.focal_mm, "--focal-mm")) o->intrinsics.focal_mm = f.focal_mm;
+  if (given(f.sensor_mm, "--sensor-mm")) o->intrinsics.sensor_width_mm = f.sensor_mm;
+  if (given(f.fov_deg, "--fov-deg")) o->intrinsics.fov_deg = f.fov_deg;
+  if (given(f.ball_radius_mm, "--ball-radius-mm")) o->ball_radius_mm = f.ball_radius_mm;
   if (!f.principal.empty()) {
     o->intrinsics.principal_px = Eigen::Vector2d(f.principal[0], f.principal[1]);
   }

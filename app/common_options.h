@@ -3,6 +3,7 @@
 // detection hints. Each Add* binds flags to raw storage; the matching Apply*
 // turns them into the library's options after a clean parse.
 
+#include <cmath>
 #include <memory>
 #include <string>
 #include <vector>
@@ -15,7 +16,8 @@
 namespace mb::app {
 
 struct CalibrateFlags {
-  double focal_px = 0, focal_mm = 0, sensor_mm = 0, fov_deg = 0, ball_radius_mm = 0;
+  // NaN: not given (a given value is finite: RefuseEmptyAndNonFiniteValues).
+  double focal_px = NAN, focal_mm = NAN, sensor_mm = NAN, fov_deg = NAN, ball_radius_mm = NAN;
   std::vector<double> principal, distortion, hint;
   std::string camera_file;
   std::string model = "auto";
@@ -31,6 +33,13 @@ void ApplyCalibrateFlags(const CalibrateFlags& flags, CalibrateOptions* options)
 // Exposure times "T1,T2,..." in seconds, each a number or a fraction
 // ("0.004", "1/250"). Throws InputError naming --exposures and the item.
 std::vector<double> ParseExposures(const std::string& text);
+
+// Adds to every option of `app` and of its subcommands (call it after all
+// are added) a check that refuses an empty value (`--latlong ''`, which CLI11
+// would read as 0, i.e. "the default") and, for numeric options, a value that
+// is not a finite number (nan, inf, 1e400), each element of a list included.
+// A value given is then never mistaken for one not given.
+void RefuseEmptyAndNonFiniteValues(CLI::App* app);
 
 // Adds --max-megapixels (ReadOptions::max_megapixels) for commands that read
 // photos or maps; ReadImage rejects values <= 0.

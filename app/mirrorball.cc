@@ -7,6 +7,7 @@
 #include <CLI/CLI.hpp>
 
 #include "app/commands.h"
+#include "app/common_options.h"
 #include "core/error.h"
 #include "core/file_util.h"
 #include "mb/version.h"
@@ -30,6 +31,7 @@ int main(int argc, char** argv) {
   mb::app::AddValidateCommand(app);
   mb::app::AddConvertCommand(app);
   mb::app::AddBatchCommand(app);
+  mb::app::RefuseEmptyAndNonFiniteValues(&app);
 
   // A first word that is neither a flag nor a command is a typo: say so
   // (CLI11 would only say that a command is required).

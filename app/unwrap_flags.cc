@@ -124,6 +124,7 @@ UnwrapJobOptions ParseUnwrapFlags(const std::vector<std::string>& args) {
   UnwrapFlags flags;
   CLI::App parser{"per-capture unwrap options", "options"};
   AddUnwrapFlags(&parser, &flags);
+  RefuseEmptyAndNonFiniteValues(&parser);
   // CLI11 takes a vector of arguments last first.
   std::vector<std::string> reversed(args.rbegin(), args.rend());
   try {
