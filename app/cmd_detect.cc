@@ -1,5 +1,6 @@
 // mirrorball detect: find the mirror ball(s) in a photo (capture/detect.h).
 
+#include <filesystem>
 #include <iomanip>
 #include <iostream>
 #include <memory>
@@ -73,6 +74,13 @@ void AddDetectCommand(CLI::App& app) {
     }
     const std::string problem = opt.ValidationError();
     if (!problem.empty()) throw InputError("detect: " + problem);
+    std::error_code ec;
+    if (!args->json_path.empty() && !args->overlay_path.empty() &&
+        std::filesystem::weakly_canonical(args->json_path, ec) ==
+            std::filesystem::weakly_canonical(args->overlay_path, ec)) {
+      throw InputError("--json and --overlay are the same file (" + args->json_path +
+                       "): one would be lost");
+    }
 
     const LoadedImage loaded = ReadPhoto(args->photo, args->read);
     const std::string repaired = loaded.repair.Summary(args->photo);

@@ -1,6 +1,7 @@
 #include "core/file_util.h"
 
 #include <fcntl.h>
+#include <sys/file.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -13,6 +14,7 @@
 #include <filesystem>
 #include <fstream>
 #include <mutex>
+#include <regex>
 #include <sstream>
 
 #include "core/check.h"
@@ -370,6 +372,10 @@ std::string ReadTextFile(const std::string& path) {
   std::error_code ec;
   if (!fs::exists(path, ec)) throw InputError(path + ": no such file");
   if (fs::is_directory(path, ec)) throw InputError(path + ": is a folder, not a file");
+  // A device or a FIFO would be read forever, or block.
+  if (!fs::is_regular_file(path, ec)) {
+    throw InputError(path + ": is not a regular file (a device, a pipe or a socket)");
+  }
   std::ifstream in(path, std::ios::binary);
   if (!in) throw InputError(path + ": cannot open for reading");
   std::ostringstream os;
@@ -377,6 +383,47 @@ std::string ReadTextFile(const std::string& path) {
   if (in.bad()) throw InputError(path + ": read error");
   NoteInputFile(path);
   return os.str();
+}
+
+namespace {
+
+// The pid in a temporary's name (MakeTempPath), or -1 for other names.
+long TempFilePid(const std::string& name) {
+  static const std::regex kTemp(R"(^\..*\.tmp([0-9]{1,9})-[0-9]+(\.[^.]*)?$)");
+  std::smatch m;
+  if (!std::regex_match(name, m, kTemp)) return -1;
+  return std::stol(m[1].str());
+}
+
+bool ProcessRuns(long pid) { return ::kill(static_cast<pid_t>(pid), 0) == 0 || errno != ESRCH; }
+
+}  // namespace
+
+OutputFolderClaim::OutputFolderClaim(const std::string& dir) {
+  fd_ = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+  if (fd_ < 0) ThrowOutputError(dir, std::string("cannot open the folder: ") + strerror(errno));
+  if (::flock(fd_, LOCK_EX | LOCK_NB) != 0) {
+    const int err = errno;
+    ::close(fd_);
+    fd_ = -1;
+    if (err == EWOULDBLOCK) {
+      throw OutputError(dir +
+                        ": the folder is in use by another mirrorball run; wait for it to finish "
+                        "or choose another output folder");
+    }
+    ThrowOutputError(dir, std::string("cannot lock the folder: ") + strerror(err));
+  }
+  std::error_code ec;
+  for (const fs::directory_entry& e : fs::directory_iterator(dir, ec)) {
+    const long pid = TempFilePid(e.path().filename().string());
+    if (pid <= 0 || pid == ::getpid() || ProcessRuns(pid)) continue;
+    std::error_code rm;
+    if (e.is_regular_file(rm) && fs::remove(e.path(), rm)) removed_.push_back(e.path().string());
+  }
+}
+
+OutputFolderClaim::~OutputFolderClaim() {
+  if (fd_ >= 0) ::close(fd_);  // releases the lock
 }
 
 }  // namespace mb

@@ -114,6 +114,25 @@ bool InOutputTransaction();
 // naming `dir` when a part of the path is a file or a folder cannot be made.
 std::vector<std::string> MakeOutputFolder(const std::string& dir);
 
+// Claims the existing folder `dir` while it lives (flock on the folder
+// itself, so nothing is added to it): another claim of it meanwhile, by
+// another process or thread, throws OutputError "... is in use by another
+// mirrorball run" instead of mixing the two runs' outputs. Then removes the
+// temporaries of dead processes (".<stem>.tmp<pid>-<n><ext>" of a pid that
+// no longer runs, left by kill -9); removed() lists them.
+class OutputFolderClaim {
+ public:
+  explicit OutputFolderClaim(const std::string& dir);
+  ~OutputFolderClaim();
+  OutputFolderClaim(const OutputFolderClaim&) = delete;
+  OutputFolderClaim& operator=(const OutputFolderClaim&) = delete;
+  const std::vector<std::string>& removed() const { return removed_; }
+
+ private:
+  int fd_ = -1;
+  std::vector<std::string> removed_;
+};
+
 // Records that the current transaction (if any) read this file.
 void NoteInputFile(const std::string& path);
 // Whether an existing file at `path` is one of the inputs of the current

@@ -4,8 +4,11 @@
 #include <filesystem>
 #include <fstream>
 #include <iomanip>
+#include <memory>
+#include <mutex>
 #include <optional>
 #include <sstream>
+#include <vector>
 
 #include <unistd.h>
 
@@ -160,6 +163,31 @@ std::string UnwrapJobOptions::ValidationError() const {
   return unwrap.ValidationError();
 }
 
+namespace {
+
+// A map with no valid texel is not a result (a calibration whose ball lies
+// outside the photo, a mask that covers the whole ball): an error, and the
+// staged files are dropped with the transaction.
+void CheckMapsNotEmpty(const std::vector<UnwrapReport::Map>& maps,
+                       const UnwrapJobOptions& options) {
+  for (const UnwrapReport::Map& m : maps) {
+    if (m.coverage.valid_fraction > 0.0) return;
+  }
+  if (maps.empty()) return;
+  const UnwrapStats& s = maps[0].coverage;
+  std::ostringstream os;
+  os << "the maps would be empty: no direction has data (masked by --mask or --mask-camera: "
+     << std::setprecision(3) << 100.0 * s.masked_fraction
+     << " %, outside the photo: " << 100.0 * s.outside_photo_fraction
+     << " %, rim band: " << 100.0 * s.rim_band_fraction
+     << " %, blind cone: " << 100.0 * s.blind_cone_fraction << " %)"
+     << (options.mask_path.empty() ? "" : "; check --mask " + options.mask_path)
+     << (options.calib_path.empty() ? "" : "; check --calib " + options.calib_path);
+  throw OutcomeError(os.str(), kExitFailure);
+}
+
+}  // namespace
+
 UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
   namespace st = unwrap_stages;
   const int num_maps = (options.latlong ? 1 : 0) + (options.cube ? 1 : 0) +
@@ -191,9 +219,26 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
   if (!InOutputTransaction()) own_transaction.emplace();
   MakeOutputFolder(options.out_dir);
   CheckWritable(options.out_dir);
+  // One run at a time in a folder, or report.json of one run could sit
+  // beside latlong.exr of another. The claim must last until the files are
+  // renamed into place: with the job's own transaction that is here; the
+  // caller's (the CLI's) commits after the return, so the claim then lasts
+  // as long as the process.
+  auto claim = std::make_unique<OutputFolderClaim>(options.out_dir);
+  for (const std::string& stale : claim->removed()) {
+    ctx.diagnostics.Note("removed " + stale + ", a temporary file left by a run that was killed");
+  }
+  if (!own_transaction) {
+    static std::vector<std::unique_ptr<OutputFolderClaim>>* held =
+        new std::vector<std::unique_ptr<OutputFolderClaim>>;  // never freed: until exit
+    static std::mutex held_mutex;
+    std::lock_guard<std::mutex> lock(held_mutex);
+    held->push_back(std::move(claim));
+  }
 
   st::MapWriter maps(ctx, input, cal, plan);
   maps.WriteAll();
+  CheckMapsNotEmpty(maps.maps(), options);
   UnwrapJobResult result;
   result.written = maps.written();
   if (cal.fitted) result.written.push_back(st::WriteOverlay(ctx, input, cal.fitted->detection));
