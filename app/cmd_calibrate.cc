@@ -27,7 +27,8 @@ void AddCalibrateCommand(CLI::App& app) {
   cmd->add_option("--json", opt->json_path, "Write the calibration here");
   cmd->add_option("--overlay", opt->overlay_path, "Write a PNG of the fitted outline");
   cmd->add_flag("-q,--quiet", opt->quiet,
-                "No warnings on stderr (the calibration still goes to stdout)");
+                "Accepted for symmetry with the other commands: warnings still go to stderr "
+                "and the calibration to stdout");
   AddCalibrateFlags(cmd, flags.get());
   AddReadFlags(cmd, &opt->read);
   SetAction(cmd, [=]() {

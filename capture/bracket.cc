@@ -371,11 +371,21 @@ std::string ResponseMethodName(ResponseMethod method) {
   return "";
 }
 
+// Exposure times a camera can take (a nanosecond to 11 days). Outside them
+// the radiance pixel / time leaves the float range of the merged map
+// (1e-40 s gave an all-zero HDR), and such a time is a typo.
+constexpr double kMinExposureS = 1e-9;
+constexpr double kMaxExposureS = 1e6;
+
 std::string BracketOptions::ValidationError() const {
   for (double t : exposures_s) {
     if (!std::isfinite(t) || t <= 0.0) {
       return "--exposures: every exposure time must be a positive number of seconds (got " +
              Num(t) + ")";
+    }
+    if (t < kMinExposureS || t > kMaxExposureS) {
+      return "--exposures: " + Num(t) + " s is not an exposure time a camera takes (" +
+             Num(kMinExposureS) + " to " + Num(kMaxExposureS) + " s)";
     }
   }
   if (align_region) {

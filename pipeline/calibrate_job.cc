@@ -44,6 +44,11 @@ std::string CalibrateOptions::ValidationError() const {
 
 std::string CalibrateJobOptions::ValidationError() const {
   if (photos.empty()) return "no photo given";
+  std::error_code ec;
+  if (!json_path.empty() && !overlay_path.empty() &&
+      fs::weakly_canonical(json_path, ec) == fs::weakly_canonical(overlay_path, ec)) {
+    return "--json and --overlay are the same file (" + json_path + "): one would be lost";
+  }
   std::set<std::string> names;
   for (const std::string& p : photos) {
     const std::string name = fs::path(p).filename().string();
@@ -124,6 +129,7 @@ Calibration CalibrationOf(const ModelSelectionResult& selection,
                           " (" + free.Name() + "); starting values: " + intrinsics.source;
   }
   c.focal_known = intrinsics.focal_known || free.focal;
+  c.warnings = intrinsics.warnings;
   c.fx_sigma_px = fit.sigma[kFocal];
   c.cx_sigma_px = fit.sigma[kCx];
   c.cy_sigma_px = fit.sigma[kCy];
@@ -239,7 +245,7 @@ std::string RunCalibrateJob(const CalibrateJobOptions& options) {
   for (const std::string& path : options.photos) {
     loaded.push_back(ReadPhoto(path, options.read));
     const std::string repaired = loaded.back().repair.Summary(path);
-    if (!repaired.empty() && !options.quiet) diag.Warn(repaired);
+    if (!repaired.empty()) diag.Warn(repaired);
   }
   std::vector<CalibrationPhoto> photos;
   for (size_t i = 0; i < loaded.size(); ++i) {
@@ -256,7 +262,8 @@ std::string RunCalibrateJob(const CalibrateJobOptions& options) {
       options.photos.size() == 1 ? options.photos[0]
                                  : std::to_string(options.photos.size()) + " photos",
       result.calibration, options.calibrate);
-  if (!options.quiet && !assumed.empty()) diag.Warn(assumed);
+  if (!assumed.empty()) diag.Warn(assumed);
+  for (const std::string& w : result.calibration.warnings) diag.Warn(w);
   const std::string json = CalibrationToJson(result.calibration);
   if (!options.overlay_path.empty()) {
     for (size_t i = 0; i < photos.size(); ++i) {

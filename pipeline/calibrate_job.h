@@ -83,7 +83,7 @@ struct CalibrateJobOptions {
   // "_<i>" before the extension (fit.png -> fit_0.png, fit_1.png, ...).
   std::string overlay_path;
   ReadOptions read;    // pixel limit of the photos
-  bool quiet = false;  // no warnings (errors still throw)
+  bool quiet = false;  // kept for callers; warnings print regardless (they are about the result)
   // Where warnings go (core/diagnostics.h); nullptr: stderr.
   Diagnostics* diagnostics = nullptr;
   std::string ValidationError() const;

@@ -282,9 +282,9 @@ JobContext::JobContext(const UnwrapJobOptions& job_options, int num_steps)
 
 void JobContext::Step(const std::string& what) { progress.Step(steps_done++, what); }
 
-void JobContext::Warn(const std::string& text) {
-  if (!options.quiet) diagnostics.Warn(text);
-}
+// Warnings print whatever --quiet says (it drops the progress bar and the
+// summary only): a warning is about the result.
+void JobContext::Warn(const std::string& text) { diagnostics.Warn(text); }
 
 UnwrapInput ReadUnwrapInput(JobContext& ctx) {
   const UnwrapJobOptions& options = ctx.options;
@@ -341,6 +341,7 @@ UnwrapCalibration CalibrateUnwrap(JobContext& ctx, const UnwrapInput& input) {
         AssumedFocalWarning(input.photo_path, cal.calibration, options.calibrate);
     if (!assumed.empty()) ctx.Warn(assumed);
   }
+  for (const std::string& w : cal.calibration.warnings) ctx.Warn(w);
   const Camera& camera = cal.calibration.camera;
   const std::string& calib_name =
       options.calib_path.empty() ? input.photo_path : options.calib_path;
