@@ -8,7 +8,11 @@
 // row to kCommands; a new kind of bad file by adding a row to kBadFiles. All
 // bad files are made at run time in the test's own folder.
 
+#include <fcntl.h>
 #include <signal.h>
+#include <sys/file.h>
+#include <sys/stat.h>
+#include <sys/wait.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -1373,6 +1377,340 @@ TEST_F(UnusualInputTest, SameInputGivesTheSameBitsAtAnyThreadCount) {
   };
   EXPECT_EQ(fit("t1"), fit("t2"));
   EXPECT_EQ(fit("t2"), fit("t2_again"));
+}
+
+// ------------------------------------------------- issue 33: exit 0 means right
+
+// A scene file with the ball's centre at `center` (JSON text of 3 numbers).
+std::string SceneWithBall(const std::string& d, const std::string& center) {
+  WriteBytes(d + "/scene.json",
+             "{\"image\": {\"width\": 64, \"height\": 48}, \"ball\": "
+             "{\"center_in_cam\": " +
+                 center + ", \"radius\": 1}}");
+  return d + "/scene.json";
+}
+
+std::vector<std::string> RenderArgs(const std::string& d, std::vector<std::string> extra) {
+  std::vector<std::string> args = {"render", "--out", d + "/out/r.png", "--supersample", "1"};
+  args.insert(args.end(), extra.begin(), extra.end());
+  return args;
+}
+
+// A ball behind the camera or absurdly far, from a scene, a truth or a flag:
+// an InputError, never an MB_CHECK abort (which was exit 134).
+std::vector<Scenario> BallPlacementScenarios() {
+  std::vector<Scenario> out;
+  const std::vector<std::pair<std::string, std::string>> centres = {
+      {"Behind", "[0, 0, -8]"}, {"Far", "[0, 0, 1e300]"}, {"Overflowing", "[1e308, 0, 1e308]"}};
+  for (const auto& [name, centre] : centres) {
+    const std::string c = centre;
+    const std::string problem = name == "Behind" ? "behind the camera" : "absurdly far";
+    out.push_back({"RenderScene" + name,
+                   [c](const std::string& d) {
+                     return RenderArgs(d, {"--scene", SceneWithBall(d, c)});
+                   },
+                   kExitUsage,
+                   {"ball.center_in_cam", problem}});
+    out.push_back({"ValidateTruth" + name,
+                   [c](const std::string& d) {
+                     const std::string truth = SceneWithBall(d, c);
+                     return std::vector<std::string>{"validate",       "--truth", truth,
+                                                     "--calib",        truth,     "--json",
+                                                     d + "/out/e.json"};
+                   },
+                   kExitUsage,
+                   {problem}});
+  }
+  out.push_back({"RenderBallCenterFar",
+                 [](const std::string& d) {
+                   return RenderArgs(d, {"--ball-center", "0,0,1e300"});
+                 },
+                 kExitUsage,
+                 {"absurdly far"}});
+  out.push_back({"RenderDistanceRatioFar",
+                 [](const std::string& d) {
+                   return RenderArgs(d, {"--ball-pixel", "256,256", "--distance-ratio", "1e300"});
+                 },
+                 kExitUsage,
+                 {"absurdly far"}});
+  out.push_back({"UnwrapTruthFar",
+                 [](const std::string& d) {
+                   return UnwrapWithCalibration(d, nullptr,
+                                                ReadBytes(SceneWithBall(d, "[0, 0, 1e300]")));
+                 },
+                 kExitUsage,
+                 {"absurdly far"}});
+  for (const char* angle : {"nan", "inf", "1e400"}) {
+    out.push_back({std::string("ConvertRotate_") + (angle[0] == '1' ? "1e400" : angle),
+                   [angle](const std::string& d) {
+                     return std::vector<std::string>{
+                         "convert",   LatLongEnv(d), "--out",    d + "/out/maps",
+                         "--latlong", "64",          "--rotate", std::string(angle) + ",0,0"};
+                   },
+                   kExitUsage,
+                   {"--rotate", "not a finite number"}});
+  }
+  return out;
+}
+
+INSTANTIATE_TEST_SUITE_P(BallPlacement, ScenarioTest, ::testing::ValuesIn(BallPlacementScenarios()),
+                         ScenarioName);
+
+TEST(ConvertRotateTest, ANonFiniteAngleLeavesNoOutputFolder) {
+  const std::string d = FreshTempDir("convert_rotate_nan");
+  const RunResult r = RunMirrorball(
+      {"convert", LatLongEnv(d), "--out", d + "/maps", "--latlong", "64", "--rotate", "nan,0,0"});
+  EXPECT_EQ(r.exit_status, kExitUsage) << r.err;
+  EXPECT_FALSE(fs::exists(d + "/maps")) << "an empty output folder was left";
+}
+
+// A value given explicitly (0, nan, an empty string) is refused, not taken
+// for "not given" (which fell back to the defaults with exit 0).
+std::vector<Scenario> ExplicitValueScenarios() {
+  std::vector<Scenario> out;
+  struct Case {
+    const char* name;
+    std::vector<std::string> flags;
+    const char* message;
+  };
+  const std::vector<Case> cases = {
+      {"FocalPxZero", {"--focal-px", "0"}, "--focal-px must be positive"},
+      {"FocalPxNan", {"--focal-px", "nan"}, "not a finite number"},
+      {"FocalPxEmpty", {"--focal-px", ""}, "empty value"},
+      {"FocalMmZero", {"--focal-mm", "0", "--sensor-mm", "36"}, "--focal-mm must be positive"},
+      {"FovDegZero", {"--fov-deg", "0"}, "--fov-deg must be positive"},
+      {"FovDegNan", {"--fov-deg", "nan"}, "not a finite number"},
+      {"BallRadiusMmZero", {"--ball-radius-mm", "0"}, "--ball-radius-mm must be positive"},
+      {"BallRadiusMmInf", {"--ball-radius-mm", "inf"}, "not a finite number"},
+      {"LatLongEmpty", {"--latlong", ""}, "empty value"},
+  };
+  for (const Case& c : cases) {
+    const std::vector<std::string> flags = c.flags;
+    out.push_back(
+        {std::string("Unwrap") + c.name,
+         [flags](const std::string& d) {
+           std::vector<std::string> args = {"unwrap", Good(d, ".png"), "--out", d + "/out/maps"};
+           args.insert(args.end(), flags.begin(), flags.end());
+           return args;
+         },
+         kExitUsage,
+         {c.message}});
+    if (std::string(c.name).rfind("LatLong", 0) == 0) continue;
+    out.push_back({std::string("Calibrate") + c.name,
+                   [flags](const std::string& d) {
+                     std::vector<std::string> args = {"calibrate", Good(d, ".png"), "--json",
+                                                      d + "/out/c.json"};
+                     args.insert(args.end(), flags.begin(), flags.end());
+                     return args;
+                   },
+                   kExitUsage,
+                   {c.message}});
+  }
+  return out;
+}
+
+INSTANTIATE_TEST_SUITE_P(ExplicitValues, ScenarioTest,
+                         ::testing::ValuesIn(ExplicitValueScenarios()), ScenarioName);
+
+// Intrinsics that no camera has are refused before any fit (no Ceres or glog
+// lines reach the user); the calibration file's and the flags' alike.
+std::vector<Scenario> ImplausibleIntrinsicsScenarios() {
+  using nlohmann::json;
+  std::vector<Scenario> out;
+  const std::vector<std::pair<std::string, std::function<void(json*)>>> edits = {
+      {"FxHuge", [](json* j) { (*j)["camera"]["fx"] = 1e308; }},
+      {"FxFyTiny",
+       [](json* j) {
+         (*j)["camera"]["fx"] = 1e-300;
+         (*j)["camera"]["fy"] = 1e-300;
+       }},
+      {"DistortionHuge",
+       [](json* j) {
+         (*j)["camera"]["distortion"] = {1e10, -1e10, 0, 0, 1e10};
+       }},
+      {"FyTen", [](json* j) { (*j)["camera"]["fy"] = 10; }},
+  };
+  const std::vector<std::string> messages = {"impossible", "impossible", "folds over", "fx / fy"};
+  for (size_t i = 0; i < edits.size(); ++i) {
+    const auto edit = edits[i].second;
+    out.push_back({"Calibration" + edits[i].first,
+                   [edit](const std::string& d) { return UnwrapWithCalibration(d, edit); },
+                   kExitUsage,
+                   {"@/calib.json", messages[i]}});
+  }
+  for (const char* focal : {"2", "1e308"}) {
+    const std::string f = focal;
+    out.push_back({std::string("FocalPx") + (f == "2" ? "Two" : "Huge"),
+                   [f](const std::string& d) {
+                     return std::vector<std::string>{"unwrap",        Good(d, ".png"), "--out",
+                                                     d + "/out/maps", "--focal-px",    f};
+                   },
+                   kExitUsage,
+                   {"--focal-px", "impossible"}});
+  }
+  return out;
+}
+
+INSTANTIATE_TEST_SUITE_P(ImplausibleIntrinsics, ScenarioTest,
+                         ::testing::ValuesIn(ImplausibleIntrinsicsScenarios()), ScenarioName);
+
+TEST(ImplausibleIntrinsicsTest, NoCeresOrGlogOutputReachesTheUser) {
+  const std::string d = FreshTempDir("focal_1e308");
+  const RunResult r =
+      RunMirrorball({"unwrap", Good(d, ".png"), "--out", d + "/maps", "--focal-px", "1e308"});
+  EXPECT_EQ(r.exit_status, kExitUsage) << r.err;
+  EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
+}
+
+// Results that exit 0 only if they are results; outputs that would lose one
+// another; inputs that are not files; duplicate keys.
+std::vector<Scenario> Issue33OtherScenarios() {
+  std::vector<Scenario> out;
+  out.push_back({"MergeExposuresUnderflow",
+                 [](const std::string& d) {
+                   return std::vector<std::string>{"merge",
+                                                   BracketFrame(d + "/a.png", 0.01),
+                                                   BracketFrame(d + "/b.png", 0.1),
+                                                   "--exposures",
+                                                   "1e-40,4e-40",
+                                                   "--out",
+                                                   d + "/out/hdr.exr"};
+                 },
+                 kExitUsage,
+                 {"not an exposure time a camera takes"}});
+  out.push_back({"MergeExposuresOverflow",
+                 [](const std::string& d) {
+                   return std::vector<std::string>{"merge",
+                                                   BracketFrame(d + "/a.png", 0.01),
+                                                   BracketFrame(d + "/b.png", 0.1),
+                                                   "--exposures",
+                                                   "1e300,4e300",
+                                                   "--out",
+                                                   d + "/out/hdr.exr"};
+                 },
+                 kExitUsage,
+                 {"not an exposure time a camera takes"}});
+  out.push_back({"UnwrapAllWhiteMask",
+                 [](const std::string& d) {
+                   WriteOptions byte;
+                   byte.format = PixelFormat::kUint8;
+                   Image white(240, 180, 1);
+                   for (float& v : white.pixels) v = 1.0f;
+                   WriteImage(d + "/mask.png", white, byte);
+                   auto args = UnwrapWithCalibration(d, nullptr);
+                   args.insert(args.end(), {"--mask", d + "/mask.png"});
+                   return args;
+                 },
+                 kExitFailure,
+                 {"the maps would be empty", "--mask"}});
+  out.push_back({"DetectJsonAndOverlayOnOnePath",
+                 [](const std::string& d) {
+                   return std::vector<std::string>{"detect",    Good(d, ".png"),
+                                                   "--json",    d + "/out/x.png",
+                                                   "--overlay", d + "/out/x.png"};
+                 },
+                 kExitUsage,
+                 {"--json and --overlay are the same file"}});
+  out.push_back({"CalibrateJsonAndOverlayOnOnePath",
+                 [](const std::string& d) {
+                   return std::vector<std::string>{"calibrate", Good(d, ".png"),
+                                                   "--json",    d + "/out/x.png",
+                                                   "--overlay", d + "/out/./x.png"};
+                 },
+                 kExitUsage,
+                 {"--json and --overlay are the same file"}});
+  for (const char* device : {"/dev/zero", "/dev/urandom"}) {
+    const std::string dev = device;
+    out.push_back({std::string("PhotoIs") + (dev == "/dev/zero" ? "DevZero" : "DevUrandom"),
+                   [dev](const std::string& d) {
+                     return std::vector<std::string>{"unwrap", dev, "--out", d + "/out/maps"};
+                   },
+                   kExitUsage,
+                   {dev, "not a regular file"}});
+  }
+  out.push_back({"PhotoIsAFifo",
+                 [](const std::string& d) {
+                   const std::string fifo = d + "/photo.jpg";
+                   EXPECT_EQ(::mkfifo(fifo.c_str(), 0600), 0);
+                   return std::vector<std::string>{"detect", fifo};
+                 },
+                 kExitUsage,
+                 {"@/photo.jpg", "not a regular file"}});
+  out.push_back({"CalibrationDuplicateKey",
+                 [](const std::string& d) {
+                   const std::string good =
+                       nlohmann::json::parse(ReadBytes(TruthOf(Good(d, ".exr")))).dump();
+                   // The same object with "image" given a second time, last.
+                   const std::string text = good.substr(0, good.size() - 1) +
+                                            ", \"image\": {\"width\": 240, \"height\": 180}}";
+                   return UnwrapWithCalibration(d, nullptr, text);
+                 },
+                 kExitUsage,
+                 {"@/calib.json", "'image' is given twice"}});
+  out.push_back({"SceneDuplicateKey",
+                 [](const std::string& d) {
+                   WriteBytes(d + "/scene.json", "{\"ball\": {\"radius\": 1, \"radius\": 2}}");
+                   return RenderArgs(d, {"--scene", d + "/scene.json"});
+                 },
+                 kExitUsage,
+                 {"@/scene.json", "'radius' is given twice"}});
+  return out;
+}
+
+INSTANTIATE_TEST_SUITE_P(Issue33, ScenarioTest, ::testing::ValuesIn(Issue33OtherScenarios()),
+                         ScenarioName);
+
+// Two runs into one folder: the second is refused while the first holds it.
+TEST(OutputFolderTest, ABusyFolderIsRefused) {
+  const std::string d = FreshTempDir("busy_folder");
+  fs::create_directories(d + "/maps");
+  const int fd = ::open((d + "/maps").c_str(), O_RDONLY | O_DIRECTORY);
+  ASSERT_GE(fd, 0);
+  ASSERT_EQ(::flock(fd, LOCK_EX), 0);  // as a running unwrap holds it
+  const std::string photo = Good(d, ".exr");
+  const RunResult r = RunMirrorball({"unwrap", photo, "--calib", TruthOf(photo), "--out",
+                                     d + "/maps", "--latlong", "64", "--no-preview"});
+  ::close(fd);
+  EXPECT_EQ(r.exit_status, kExitOutputError) << r.err;
+  EXPECT_NE(r.err.find("in use by another mirrorball run"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(d + "/maps/report.json"));
+}
+
+// Temporaries of a killed run (kill -9 leaves them) go on the next run; a
+// live process's stay.
+TEST(OutputFolderTest, StaleTemporariesOfDeadProcessesAreRemoved) {
+  const std::string d = FreshTempDir("stale_temporaries");
+  fs::create_directories(d + "/maps");
+  const pid_t child = ::fork();
+  if (child == 0) ::_exit(0);
+  ASSERT_GT(child, 0);
+  ::waitpid(child, nullptr, 0);  // a pid that no longer runs
+  const std::string stale = d + "/maps/.latlong.tmp" + std::to_string(child) + "-0.exr";
+  const std::string live = d + "/maps/.cube.tmp" + std::to_string(::getpid()) + "-0.exr";
+  WriteBytes(stale, "half a map");
+  WriteBytes(live, "being written");
+  const std::string photo = Good(d, ".exr");
+  const RunResult r = RunMirrorball({"unwrap", photo, "--calib", TruthOf(photo), "--out",
+                                     d + "/maps", "--latlong", "64", "--no-preview"});
+  EXPECT_EQ(r.exit_status, kExitOk) << r.err;
+  EXPECT_FALSE(fs::exists(stale)) << "the dead run's temporary is still there";
+  EXPECT_TRUE(fs::exists(live)) << "a live process's temporary was removed";
+}
+
+// -q drops the progress bar and the summary, never a warning (it hid them
+// all); here the warning about unusual intrinsics (fy 10 % above fx).
+TEST(QuietTest, UnwrapKeepsWarnings) {
+  Scenario quiet{"QuietUnwrapKeepsWarnings",
+                 [](const std::string& d) {
+                   auto args = UnwrapWithCalibration(d, [](nlohmann::json* j) {
+                     (*j)["camera"]["fy"] = 1.1 * (*j)["camera"]["fx"].get<double>();
+                   });
+                   args.push_back("-q");
+                   return args;
+                 },
+                 kExitOk,
+                 {"warning", "fx / fy", "unusual"}};
+  RunScenario(quiet);
 }
 
 }  // namespace
