@@ -1468,12 +1468,12 @@ TEST(ConvertRotateTest, ANonFiniteAngleLeavesNoOutputFolder) {
 // for "not given" (which fell back to the defaults with exit 0).
 std::vector<Scenario> ExplicitValueScenarios() {
   std::vector<Scenario> out;
-  struct Case {
+  struct FlagCase {
     const char* name;
     std::vector<std::string> flags;
     const char* message;
   };
-  const std::vector<Case> cases = {
+  const std::vector<FlagCase> cases = {
       {"FocalPxZero", {"--focal-px", "0"}, "--focal-px must be positive"},
       {"FocalPxNan", {"--focal-px", "nan"}, "not a finite number"},
       {"FocalPxEmpty", {"--focal-px", ""}, "empty value"},
@@ -1484,7 +1484,7 @@ std::vector<Scenario> ExplicitValueScenarios() {
       {"BallRadiusMmInf", {"--ball-radius-mm", "inf"}, "not a finite number"},
       {"LatLongEmpty", {"--latlong", ""}, "empty value"},
   };
-  for (const Case& c : cases) {
+  for (const FlagCase& c : cases) {
     const std::vector<std::string> flags = c.flags;
     out.push_back(
         {std::string("Unwrap") + c.name,
