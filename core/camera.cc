@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <sstream>
 
+#include <Eigen/Geometry>
 #include <Eigen/LU>
 
 #include "core/check.h"
@@ -210,9 +211,20 @@ std::string FovText(const char* which, double fov_deg, int size_px, double f_px)
   return os.str();
 }
 
-// The field-of-view checks of one axis.
-void CheckFov(const char* which, int size_px, double f_px, CameraPlausibility* out) {
-  const double fov_deg = 2.0 * std::atan(0.5 * size_px / f_px) * 180.0 / M_PI;
+// The field of view (deg) between the rays of two pixels on opposite edges,
+// through the principal point: with distortion, what the frame really sees
+// (k1 = 1e10 squeezes it to a hundredth of a degree). NaN if a pixel has no
+// ray.
+double FovBetween(const Camera& camera, const Eigen::Vector2d& a, const Eigen::Vector2d& b) {
+  Eigen::Vector3d ra, rb;
+  if (!camera.RayFromPixel(a, &ra) || !camera.RayFromPixel(b, &rb)) return NAN;
+  return std::atan2(ra.cross(rb).norm(), ra.dot(rb)) * 180.0 / M_PI;
+}
+
+// The field-of-view checks of one axis: `fov_deg` seen by `size_px` pixels
+// of focal length `f_px`.
+void CheckFov(const char* which, double fov_deg, int size_px, double f_px,
+              CameraPlausibility* out) {
   const std::string text = FovText(which, fov_deg, size_px, f_px);
   std::ostringstream os;
   if (!(fov_deg >= CameraPlausibility::kMinFovDeg)) {
@@ -256,8 +268,19 @@ bool BorderFolds(const Camera& camera, Eigen::Vector2d* pixel) {
 
 CameraPlausibility CheckPlausibility(const Camera& camera) {
   CameraPlausibility out;
-  CheckFov("horizontal", camera.width(), camera.fx(), &out);
-  CheckFov("vertical", camera.height(), camera.fy(), &out);
+  const double w = camera.width(), h = camera.height();
+  double hfov = 2.0 * std::atan(0.5 * w / camera.fx()) * 180.0 / M_PI;
+  double vfov = 2.0 * std::atan(0.5 * h / camera.fy()) * 180.0 / M_PI;
+  const double cx = std::clamp(camera.cx(), -0.5, w - 0.5);
+  const double cy = std::clamp(camera.cy(), -0.5, h - 0.5);
+  if (camera.has_distortion()) {
+    const double hd = FovBetween(camera, {-0.5, cy}, {w - 0.5, cy});
+    const double vd = FovBetween(camera, {cx, -0.5}, {cx, h - 0.5});
+    if (std::isfinite(hd)) hfov = hd;  // otherwise the fold-over check below says so
+    if (std::isfinite(vd)) vfov = vd;
+  }
+  CheckFov("horizontal", hfov, camera.width(), camera.fx(), &out);
+  CheckFov("vertical", vfov, camera.height(), camera.fy(), &out);
   const double aspect = camera.fx() / camera.fy();
   std::ostringstream os;
   os.precision(4);

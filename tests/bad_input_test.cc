@@ -1435,8 +1435,11 @@ std::vector<Scenario> BallPlacementScenarios() {
                  {"absurdly far"}});
   out.push_back({"UnwrapTruthFar",
                  [](const std::string& d) {
-                   return UnwrapWithCalibration(d, nullptr,
-                                                ReadBytes(SceneWithBall(d, "[0, 0, 1e300]")));
+                   // A render's truth: "ball" with a centre and a radius.
+                   return UnwrapWithCalibration(d, [](nlohmann::json* j) {
+                     j->erase("balls");
+                     (*j)["ball"] = {{"center_in_cam", {0, 0, 1e300}}, {"radius", 1}};
+                   });
                  },
                  kExitUsage,
                  {"absurdly far"}});
@@ -1530,7 +1533,7 @@ std::vector<Scenario> ImplausibleIntrinsicsScenarios() {
        }},
       {"FyTen", [](json* j) { (*j)["camera"]["fy"] = 10; }},
   };
-  const std::vector<std::string> messages = {"impossible", "impossible", "folds over", "fx / fy"};
+  const std::vector<std::string> messages = {"impossible", "impossible", "impossible", "fx / fy"};
   for (size_t i = 0; i < edits.size(); ++i) {
     const auto edit = edits[i].second;
     out.push_back({"Calibration" + edits[i].first,
