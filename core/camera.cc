@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <sstream>
 
+#include <Eigen/Geometry>
 #include <Eigen/LU>
 
 #include "core/check.h"
@@ -198,6 +199,111 @@ bool Camera::RayFromPixel(const Eigen::Vector2d& pixel, Eigen::Vector3d* ray_in_
   if (!Undistort(distorted, &normalized)) return false;
   *ray_in_cam = Eigen::Vector3d(normalized.x(), normalized.y(), 1.0).normalized();
   return true;
+}
+
+namespace {
+
+std::string FovText(const char* which, double fov_deg, int size_px, double f_px) {
+  std::ostringstream os;
+  os.precision(4);
+  os << "a " << which << " field of view of " << fov_deg << " deg (" << f_px << " px for "
+     << size_px << " px)";
+  return os.str();
+}
+
+// The field of view (deg) between the rays of two pixels on opposite edges,
+// through the principal point: with distortion, what the frame really sees
+// (k1 = 1e10 squeezes it to a hundredth of a degree). NaN if a pixel has no
+// ray.
+double FovBetween(const Camera& camera, const Eigen::Vector2d& a, const Eigen::Vector2d& b) {
+  Eigen::Vector3d ra, rb;
+  if (!camera.RayFromPixel(a, &ra) || !camera.RayFromPixel(b, &rb)) return NAN;
+  return std::atan2(ra.cross(rb).norm(), ra.dot(rb)) * 180.0 / M_PI;
+}
+
+// The field-of-view checks of one axis: `fov_deg` seen by `size_px` pixels
+// of focal length `f_px`.
+void CheckFov(const char* which, double fov_deg, int size_px, double f_px,
+              CameraPlausibility* out) {
+  const std::string text = FovText(which, fov_deg, size_px, f_px);
+  std::ostringstream os;
+  if (!(fov_deg >= CameraPlausibility::kMinFovDeg)) {
+    os << "focal length: " << text << " is impossible (at least " << CameraPlausibility::kMinFovDeg
+       << " deg; was it given in the wrong unit?)";
+  } else if (!(fov_deg <= CameraPlausibility::kMaxFovDeg)) {
+    os << "focal length: " << text << " is impossible for a pinhole camera with OpenCV "
+       << "distortion (at most " << CameraPlausibility::kMaxFovDeg << " deg)";
+  }
+  if (!os.str().empty()) {
+    if (out->error.empty()) out->error = os.str();
+    return;
+  }
+  if (fov_deg < CameraPlausibility::kUnusualMinFovDeg ||
+      fov_deg > CameraPlausibility::kUnusualMaxFovDeg) {
+    out->warnings.push_back("focal length: " + text + " is unusual; check the focal length");
+  }
+}
+
+// The first pixel of the frame's border (16 per side and the corners) that
+// has no ray, if any.
+bool BorderFolds(const Camera& camera, Eigen::Vector2d* pixel) {
+  constexpr int kPerSide = 16;
+  const double x0 = -0.5, y0 = -0.5, x1 = camera.width() - 0.5, y1 = camera.height() - 0.5;
+  Eigen::Vector3d ray;
+  for (int i = 0; i <= kPerSide; ++i) {
+    const double t = static_cast<double>(i) / kPerSide;
+    const double x = x0 + t * (x1 - x0), y = y0 + t * (y1 - y0);
+    for (const Eigen::Vector2d& p : {Eigen::Vector2d(x, y0), Eigen::Vector2d(x, y1),
+                                     Eigen::Vector2d(x0, y), Eigen::Vector2d(x1, y)}) {
+      if (!camera.RayFromPixel(p, &ray)) {
+        *pixel = p;
+        return true;
+      }
+    }
+  }
+  return false;
+}
+
+}  // namespace
+
+CameraPlausibility CheckPlausibility(const Camera& camera) {
+  CameraPlausibility out;
+  const double w = camera.width(), h = camera.height();
+  double hfov = 2.0 * std::atan(0.5 * w / camera.fx()) * 180.0 / M_PI;
+  double vfov = 2.0 * std::atan(0.5 * h / camera.fy()) * 180.0 / M_PI;
+  const double cx = std::clamp(camera.cx(), -0.5, w - 0.5);
+  const double cy = std::clamp(camera.cy(), -0.5, h - 0.5);
+  if (camera.has_distortion()) {
+    const double hd = FovBetween(camera, {-0.5, cy}, {w - 0.5, cy});
+    const double vd = FovBetween(camera, {cx, -0.5}, {cx, h - 0.5});
+    if (std::isfinite(hd)) hfov = hd;  // otherwise the fold-over check below says so
+    if (std::isfinite(vd)) vfov = vd;
+  }
+  CheckFov("horizontal", hfov, camera.width(), camera.fx(), &out);
+  CheckFov("vertical", vfov, camera.height(), camera.fy(), &out);
+  const double aspect = camera.fx() / camera.fy();
+  std::ostringstream os;
+  os.precision(4);
+  os << "fx / fy = " << camera.fx() << " / " << camera.fy() << " = " << aspect;
+  if (out.error.empty() && !(aspect >= 1.0 / CameraPlausibility::kMaxAspect &&
+                             aspect <= CameraPlausibility::kMaxAspect)) {
+    out.error = "focal lengths: " + os.str() + " is impossible (pixels at most " +
+                std::to_string(static_cast<int>(CameraPlausibility::kMaxAspect)) +
+                " times as wide as high, or as high as wide)";
+  } else if (aspect > CameraPlausibility::kUnusualAspect ||
+             aspect < 1.0 / CameraPlausibility::kUnusualAspect) {
+    out.warnings.push_back("focal lengths: " + os.str() +
+                           " is unusual (pixels are nearly always square: fx = fy)");
+  }
+  Eigen::Vector2d pixel;
+  if (out.error.empty() && camera.has_distortion() && BorderFolds(camera, &pixel)) {
+    std::ostringstream e;
+    e << "distortion: the lens model folds over inside the frame (pixel (" << pixel.x() << ", "
+      << pixel.y() << ") has no unique ray): the coefficients do not describe this "
+      << camera.width() << " x " << camera.height() << " image";
+    out.error = e.str();
+  }
+  return out;
 }
 
 }  // namespace mb
