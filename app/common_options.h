@@ -3,8 +3,8 @@
 // detection hints. Each Add* binds flags to raw storage; the matching Apply*
 // turns them into the library's options after a clean parse.
 
-#include <limits>
 #include <cmath>
+#include <limits>
 #include <memory>
 #include <string>
 #include <vector>

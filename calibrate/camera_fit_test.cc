@@ -33,10 +33,12 @@ TEST(ConeResidualTest, ImplicitUndistortionDerivativesMatchCentralDifferences) {
   std::unique_ptr<ceres::CostFunction> cost(
       internal::PixelConeResidual::Create(pixel, aspect, fixed));
   double focal = 1500.0, principal[2] = {960.0, 540.0}, k1 = -0.12, k2 = 0.03;
-  Eigen::Vector3d axis = Eigen::Vector3d(0.4, -0.2, 1.0).normalized();
+  // The axis is parametrised by its image (a pixel), two values.
+  double axis_px[2] = {1560.0, 240.0};
   double gamma = 0.1;
-  double* params[6] = {&focal, principal, &k1, &k2, axis.data(), &gamma};
-  const int sizes[6] = {1, 2, 1, 1, 3, 1};
+  double* params[6] = {&focal, principal, &k1, &k2, axis_px, &gamma};
+  const std::vector<int32_t>& sizes = cost->parameter_block_sizes();
+  ASSERT_EQ(sizes.size(), 6u);
   double residual = 0.0;
   double j0[1], j1[2], j2[1], j3[1], j4[3], j5[1];
   double* jacobians[6] = {j0, j1, j2, j3, j4, j5};

@@ -25,7 +25,6 @@
 #include "capture/internal/refine.h"
 #include "core/check.h"
 #include "core/error.h"
-#include "core/image_io.h"  // DEVDUMP
 
 namespace mb {
 
@@ -105,6 +104,22 @@ std::string DetectOptions::ValidationError() const {
   return "";
 }
 
+namespace {
+
+// True if the photo has no colour: one channel, or equal channels in every
+// pixel (a greyscale file is read as RGB).
+bool IsGreyscale(const Image& photo) {
+  if (photo.channels < 3) return true;
+  for (size_t i = 0; i + 2 < photo.pixels.size(); i += photo.channels) {
+    if (photo.pixels[i] != photo.pixels[i + 1] || photo.pixels[i] != photo.pixels[i + 2]) {
+      return false;
+    }
+  }
+  return true;
+}
+
+}  // namespace
+
 DetectResult DetectBalls(const Image& photo, const DetectOptions& options) {
   const std::string problem = options.ValidationError();
   if (!problem.empty()) throw InputError("detect: " + problem);
@@ -117,21 +132,19 @@ DetectResult DetectBalls(const Image& photo, const DetectOptions& options) {
       throw InputError("detect: region does not overlap the photo");
     }
   }
-  if (const char* dump = std::getenv("MB_DETECT_DUMP")) {                       // DEVDUMP
-    static int n = 0;                                                           // DEVDUMP
-    WriteImage(std::string(dump) + "/" + std::to_string(n++) + ".exr", photo);  // DEVDUMP
-  }                                                                             // DEVDUMP
-  const char* which = std::getenv("MB_DETECTOR");                               // DEVDUMP
-  if (which && std::string(which) == "classic")
-    return detect_internal::RunClassicDetection(photo, options);  // DEVDUMP
-  if (which && std::string(which) == "verified")
-    return detect_internal::RunDetection(photo, options, nullptr);  // DEVDUMP
+  // Both paths, then one verdict (internal/reconcile.h).
   const DetectResult classic = detect_internal::RunClassicDetection(photo, options);
   DetectOptions strict = options;
   strict.min_confidence = std::max(detect_internal::kVerifiedThreshold, options.min_confidence);
   std::vector<double> classic_probability;
   const DetectResult verified =
       detect_internal::RunDetection(photo, strict, nullptr, classic.balls, &classic_probability);
+  if (IsGreyscale(photo)) {
+    // The verification's model needs colour (a mirror shows the colours
+    // around it, an orange one hue); on a greyscale photo it cannot judge the
+    // classic path's outlines, which stand on their own evidence there.
+    classic_probability.assign(classic.balls.size(), 1.0);
+  }
   return detect_internal::Reconcile(classic, classic_probability, verified, options);
 }
 

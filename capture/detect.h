@@ -1,44 +1,28 @@
 #pragma once
-// Finding mirror balls in a photo, to sub-pixel accuracy (DESIGN.md section 4,
-// "Detect").
-//
-// Pipeline, coarse to fine:
-//  1. Luminance pyramid: one pass over the photo averages it into F x F
-//     blocks (the "fine" level, long side <= 1024 px, whatever the photo's
-//     size), halved down to the "coarse" level (long side <=
-//     DetectOptions::coarse_size_px).
-//  2. Candidates: gradient-based circle candidates on the coarse level (and on
-//     finer levels for balls too small to show there), each scored by the edge
-//     support around its circumference; or the user's hint. The few most
-//     significant of each level (score * sqrt(radius): a long arc of texture
-//     is rarer than a short one) go on whatever the other levels found.
-//  3. Consensus (detect_candidates.h FindConsensusCircle): on a level where
-//     the candidate has about 100 px of radius, every edge along rays from its
-//     centre is a possible outline point; the circle with an edge on the most
-//     rays wins, the outermost of those with nearly as many (rings reflected
-//     inside a ball are concentric with it). A few refine -> fit passes on
-//     that level let it grow into an ellipse; candidates are then ranked by
-//     edge dominance (chrome first), outlines inside an enclosing one merged
-//     into it, and only the best max_balls + 2 go on. An enclosing outline
-//     that fails in step 4 gives way to those it replaced.
-//  4. For each of those, refine -> fit, level by level down to the photo's own
-//     pixels: sample the luminance along normals of the current outline, find
-//     the sub-pixel edge on each (the peak of the derivative of the
-//     Gaussian-smoothed profile, located by a Gaussian fit; on the last pass
-//     the rim model of detect_edges.h, after a blur estimate that a
-//     candidate far below min_confidence by then does not get), drop edges
-//     within 4 px of clipped pixels, then fit an ellipse to the edge points by iteratively
-//     reweighted least squares on the Sampson distance with Tukey's biweight and a MAD scale, which
-//     rejects the stand, occluders and highlights as outliers. A circle replaces the ellipse when
-//     the ellipse's two extra parameters do not pay for themselves (Bayesian information criterion
-//     on the inliers).
-//  5. Rank: overlapping detections are merged, balls below min_confidence are
-//     dropped, and chrome balls (high-contrast reflected detail inside) come
-//     before smooth (grey, diffuse) ones; ties by confidence.
+// Finding mirror balls in a photo, to sub-pixel accuracy. The stages and
+// the verdict are described in docs/detect.md; in short:
+//  1. Luminance pyramid (internal/pyramid.h): the photo averaged into F x F
+//     blocks (the "fine" level, long side <= 1024 px), halved down to the
+//     "coarse" level (long side <= DetectOptions::coarse_size_px), with a
+//     texture channel and the structure tensor per level.
+//  2. Two paths on it. The classic path (internal/classic.h): circle voting
+//     on luminance, consensus outlines, refinement passes, ranked by the
+//     refinement's own evidence. The verified path (internal/pipeline.h):
+//     four proposers, outlines on luminance, texture and anisotropy, each
+//     judged by a model of physical evidence (internal/score.h).
+//  3. Refinement, level by level down to the photo's own pixels: the
+//     sub-pixel edge along normals of the outline (the rim model of
+//     detect_edges.h on the last pass), edges near clipped pixels dropped,
+//     an ellipse fitted by iteratively reweighted least squares on the
+//     Sampson distance with Tukey's biweight, or a circle when the ellipse's
+//     two extra parameters do not pay for themselves (BIC on the inliers).
+//  4. One verdict (internal/reconcile.h): a ball where the paths agree, or
+//     where one finds it and the other nothing there; nothing where they
+//     find different outlines of one ball; chrome balls before smooth ones.
 //
 // Profiles are smoothed only along the normal, which passes through the
 // centre of curvature, so the sigma^2/(2R) inward bias of 2-D smoothing
-// (DESIGN.md section 4) does not arise; the refinement works on linear
+// (docs/conventions.md) does not arise; the refinement works on linear
 // luminance, where an anti-aliased edge is a coverage-weighted mix.
 //
 // Coordinates are photo pixels in OpenCV's convention (the centre of pixel

@@ -774,7 +774,7 @@ TEST(DetectBallsTest, StronglyEllipticalOutlineNearTheCornerOfAWideLens) {
   EXPECT_EQ(b.model, "ellipse");
   EXPECT_NEAR(b.ellipse.semi_major_px / b.ellipse.semi_minor_px, truth_ratio,
               kAxisRatioTol * truth_ratio);
-  // The major axis points at the principal point (DESIGN.md section 4).
+  // The major axis points at the principal point (docs/conventions.md, the outline).
   EXPECT_NEAR(b.ellipse.angle_deg, truth.angle_deg, 1.0);
   RecordProperty("axis_ratio", std::to_string(b.ellipse.semi_major_px / b.ellipse.semi_minor_px));
   RecordProperty("truth_axis_ratio", std::to_string(truth_ratio));

@@ -303,7 +303,7 @@ TEST(ManifestTest, OptionsAreCheckedByTheUnwrapFlagParserNamingTheLine) {
       {R"({"exposures": "1/0"})", "'1/0' is not a positive time"},
       {R"({"exposures": "1/x"})", "'1/x' is not a time in seconds"},
       {R"({"min-confidence": 1.5})", "--min-confidence must be a number from 0 to 1 (got 1.5)"},
-      {R"({"min-confidence": "nan"})", "--min-confidence must be a number from 0 to 1 (got nan)"},
+      {R"({"min-confidence": "nan"})", "--min-confidence: 'nan' is not a finite number"},
       {R"({"region": [0, 0, 0, 5]})", "--region X,Y,W,H: the width and height must be > 0"},
   };
   for (const Case& c : cases) {

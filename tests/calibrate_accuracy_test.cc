@@ -256,7 +256,14 @@ TEST(CalibrateAccuracyTest, HardCaseNoiseAtTwoPercentOfTheSignal) {
   scene.env.constant_rgb = Eigen::Vector3d(0.5, 0.5, 0.5);
   scene.sensor.noise.read_sigma = 0.02 * (0.5 - 0.05);
   scene.sensor.seed = 7;
-  const OneBall r = CalibrateRender(scene, KnownFocal(600));
+  // A uniform disc is no evidence of a mirror (a grey disc looks the same):
+  // the detector reports one only with a hint, here 5 % off in radius.
+  CalibrateOptions options = KnownFocal(600);
+  const Camera camera = synth::MakeCamera(scene);
+  Eigen::Vector2d centre;
+  ASSERT_TRUE(camera.PixelFromRay(scene.ball.center_in_cam, &centre));
+  options.detect.hint = CircleHint{centre, 1.05 * 600.0 * std::tan(std::asin(0.25))};
+  const OneBall r = CalibrateRender(scene, options);
   ExpectHardCaseAccuracy(r);
 }
 

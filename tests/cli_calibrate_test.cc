@@ -178,7 +178,8 @@ TEST(CliCalibrateTest, SeveralPhotosShareTheCamera) {
 }
 
 // A focal length nobody gave, that EXIF does not hold and the outlines cannot
-// tell is assumed: calibrate says so on stderr, as unwrap does (-q: not).
+// tell is assumed: calibrate says so on stderr, as unwrap does (-q too: it
+// drops the summary, never a warning).
 TEST(CliCalibrateTest, AnAssumedFocalLengthIsWarnedAbout) {
   const std::string dir = FreshTempDir("t");
   // Centred: the outline is a circle whatever the focal length.
@@ -192,7 +193,8 @@ TEST(CliCalibrateTest, AnAssumedFocalLengthIsWarnedAbout) {
   EXPECT_TRUE(Contains(assumed.err, "mm-equivalent lens")) << assumed.err;
   const auto quiet = RunMirrorball({"calibrate", a, "-q"});
   ASSERT_EQ(quiet.exit_status, 0) << quiet.err;
-  EXPECT_EQ(quiet.err, "");
+  EXPECT_TRUE(Contains(quiet.err, "warning: " + a + ": the focal length is not known"))
+      << quiet.err;
   EXPECT_EQ(json::parse(quiet.out), calib);
   const auto given = RunMirrorball({"calibrate", a, "--focal-px", "400"});
   ASSERT_EQ(given.exit_status, 0) << given.err;

@@ -48,15 +48,16 @@ std::string Slurp(const fs::path& path) {
   return os.str();
 }
 
-// A small float render (photo.exr) with its truth (photo.json), shared by the
-// tests of this file.
+// A small float render (photo.exr, 240 x 180: at 160 x 120 the checker's
+// rings inside the ball are as likely an outline as its rim, and detection
+// refuses) with its truth (photo.json), shared by the tests of this file.
 class CliUnwrapTest : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
     dir_ = new std::string(FreshTempDir("render"));
     const testing::RunResult r =
         RunMirrorball({"render", "--out", *dir_ + "/photo.exr", "--env-generator", "checker",
-                       "--size", "160x120", "--supersample", "1", "--ball-center", "0,0,6"});
+                       "--size", "240x180", "--supersample", "1", "--ball-center", "0,0,6"});
     ASSERT_EQ(r.exit_status, 0) << r.err;
   }
   static void TearDownTestSuite() { delete dir_; }
@@ -81,7 +82,7 @@ TEST_F(CliUnwrapTest, CalibrationForAnotherPhotoSizeIsRejectedBeforeAnythingIsWr
   EXPECT_EQ(r.exit_status, kExitUsage) << r.err;
   EXPECT_TRUE(Contains(r.err, "other.json")) << r.err;
   EXPECT_TRUE(Contains(r.err, "200 x 100")) << r.err;
-  EXPECT_TRUE(Contains(r.err, "160 x 120")) << r.err;
+  EXPECT_TRUE(Contains(r.err, "240 x 180")) << r.err;
   EXPECT_FALSE(fs::exists(out));
 }
 
@@ -143,7 +144,7 @@ TEST_F(CliUnwrapTest, RegionAndMinConfidenceAreCheckedAndUsed) {
   const std::string out = tmp + "/maps";
   for (const auto& [option, value, message] :
        {std::tuple<std::string, std::string, std::string>{
-            "--min-confidence", "nan", "--min-confidence must be a number from 0 to 1 (got nan)"},
+            "--min-confidence", "nan", "--min-confidence: 'nan' is not a finite number"},
         {"--min-confidence", "1.5", "--min-confidence must be a number from 0 to 1 (got 1.5)"},
         {"--min-confidence", "-0.1", "--min-confidence must be a number from 0 to 1 (got -0.1)"},
         {"--region", "10,10,0,20", "--region X,Y,W,H: the width and height must be > 0 px"},
@@ -163,7 +164,7 @@ TEST_F(CliUnwrapTest, RegionAndMinConfidenceAreCheckedAndUsed) {
   // Used: a region around the ball finds it, one in a corner finds nothing
   // (exit 3), and no ball reaches a confidence of 1.
   r = RunMirrorball(
-      {"unwrap", Photo(), "--out", out, "--quiet", "--no-cube", "--region", "60,40,40,40"});
+      {"unwrap", Photo(), "--out", out, "--quiet", "--no-cube", "--region", "100,70,40,40"});
   EXPECT_EQ(r.exit_status, kExitOk) << r.err;
   EXPECT_TRUE(fs::exists(out + "/latlong.exr"));
   for (const std::vector<std::string>& detect :
@@ -181,7 +182,7 @@ TEST_F(CliUnwrapTest, RegionAndMinConfidenceAreCheckedAndUsed) {
 // EXIF focal lengths that cannot be right for the photo are said to be
 // unknown, with a warning, and not used (calibrate/calibration.h
 // CheckExifFocal): a camera's 65535 mm, and 33 mm-equivalent with 7 mm on a
-// 160 x 120 px picture (46 um pixels: a crop or a downscaled copy).
+// 240 x 180 px picture (32 um pixels: a crop or a downscaled copy).
 TEST_F(CliUnwrapTest, ExifFocalLengthsThatCannotBeRightAreWarnedAboutAndNotUsed) {
   const std::string tmp = FreshTempDir("exif");
   const LoadedImage photo = ReadImage(Photo());

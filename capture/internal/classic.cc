@@ -41,8 +41,6 @@ constexpr int kMinCandidates = 8;
 constexpr int kCandidatesPerLevel = 3;
 constexpr double kLevelQuotaBonus = 1.0;
 
-
-
 // ... and if its radius is at most this fraction as far from the hinted one
 // as the nearest other ball's found there (the others near a hint are
 // concentric with it: a ball's reflected rings, a dome's flange).
@@ -159,7 +157,6 @@ std::vector<T> MergeOverlapping(std::vector<T> items, EllipseOf ellipse_of, Scor
   }
   return kept;
 }
-
 
 // The candidates of the luminance voting, best score first (photo px).
 std::vector<Candidate> ClassicCandidates(const Pyramid& pyr, const DetectOptions& opt,

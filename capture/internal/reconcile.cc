@@ -1,8 +1,6 @@
 #include "capture/internal/reconcile.h"
 
 #include <algorithm>
-#include <cstdio>  // DEVDUMP
-#include <cstdlib>  // DEVDUMP
 
 #include "capture/internal/outlines.h"
 
@@ -66,10 +64,6 @@ void AddAlternative(const DetectedBall& b, std::vector<DetectedBall>* out) {
 
 DetectResult Reconcile(const DetectResult& classic, const std::vector<double>& classic_probability,
                        const DetectResult& verified, const DetectOptions& opt) {
-  if (std::getenv("MB_RECONCILE_DEBUG")) {  // DEVDUMP
-    for (size_t i = 0; i < classic.balls.size(); ++i) std::fprintf(stderr, "classic (%.1f %.1f) r %.1f conf %.3f p %.3f\n", classic.balls[i].ellipse.center_px.x(), classic.balls[i].ellipse.center_px.y(), classic.balls[i].equivalent_radius_px, classic.balls[i].confidence, classic_probability[i]);  // DEVDUMP
-    for (const DetectedBall& b : verified.balls) std::fprintf(stderr, "verified (%.1f %.1f) r %.1f p %.3f\n", b.ellipse.center_px.x(), b.ellipse.center_px.y(), b.equivalent_radius_px, b.confidence);  // DEVDUMP
-  }  // DEVDUMP
   DetectResult out = classic;
   out.balls.clear();
   out.alternatives.clear();
@@ -127,7 +121,10 @@ DetectResult Reconcile(const DetectResult& classic, const std::vector<double>& c
     if (a.tier != b.tier) return a.tier < b.tier;
     return a.ball.confidence > b.ball.confidence;
   });
+  // A hint vouches for a smooth ball (a chrome ball in a featureless room
+  // looks like a grey disc, which nothing in the photo tells apart).
   const bool any_chrome =
+      opt.hint.has_value() ||
       std::any_of(ranked.begin(), ranked.end(), [](const Ranked& r) { return r.ball.is_chrome; });
   for (const Ranked& r : ranked) {
     if (!any_chrome) {

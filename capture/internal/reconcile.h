@@ -26,7 +26,7 @@ constexpr double kClassicMinProbability = 0.05;
 // gives them at least kClassicMinProbability (`classic_probability`, one
 // per classic ball), chrome before smooth within each, at most
 // opt.max_balls. Smooth outlines (no reflected detail: a grey disc) are
-// reported only behind a chrome one. The alternatives of both and the
+// reported only behind a chrome one, or with a hint. The alternatives of both and the
 // outlines in conflict or refused here are the alternatives.
 DetectResult Reconcile(const DetectResult& classic, const std::vector<double>& classic_probability,
                        const DetectResult& verified, const DetectOptions& opt);

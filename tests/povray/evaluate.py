@@ -4,7 +4,7 @@ against the truth, as a user would run it: no options, the exit status and
 the JSON.
 
     tests/povray/evaluate.py --set DIR --mirrorball build/mirrorball [--table FILE]
-        [--require-found F] [--require-no-wrong] [--require-subpixel]
+        [--require-found F] [--require-no-wrong] [--max-wrong N]
 
 Each image is one of:
 - found: the first ball's centre and equivalent radius are within 2 % of the
@@ -175,6 +175,9 @@ def main():
                     help="fail unless at least this fraction is found")
     ap.add_argument("--require-no-wrong", action="store_true",
                     help="fail if any image gives a wrong ball with exit 0")
+    ap.add_argument("--max-wrong", type=int, default=None,
+                    help="fail if more than this many images give a wrong ball with exit 0 "
+                         "(a guard against regressions where the target of none is not met)")
     ap.add_argument("--extra", default="", help="extra options for detect, space-separated")
     args = ap.parse_args()
     rows = evaluate(args.set, args.mirrorball, args.extra.split(), args.jobs)
@@ -196,6 +199,10 @@ def main():
         ok = False
     if args.require_no_wrong and s["wrong"] + s["error"] > 0:
         print("FAIL: %d wrong balls with exit 0, %d errors" % (s["wrong"], s["error"]))
+        ok = False
+    if args.max_wrong is not None and s["wrong"] + s["error"] > args.max_wrong:
+        print("FAIL: %d wrong balls with exit 0, %d errors (at most %d)" %
+              (s["wrong"], s["error"], args.max_wrong))
         ok = False
     return 0 if ok else 1
 
