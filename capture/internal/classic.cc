@@ -288,6 +288,244 @@ std::vector<Candidate> ClassicCandidates(const Pyramid& pyr, const DetectOptions
   return kept;
 }
 
+// A coarse outline worth refining: its coarse score can still reach
+// min_confidence, and it lies in the region and agrees with the hint.
+bool Usable(const CoarseBall& b, const DetectOptions& options) {
+  const double min_score =
+      (b.cand.hinted ? kHintConfidenceFactor : 1.0) * kCoarseScoreMargin * options.min_confidence;
+  return b.score >= min_score && InsideRegion(options, b.ellipse.center_px) &&
+         AgreesWithHint(options, b.ellipse.center_px, b.ellipse.EquivalentRadius());
+}
+
+// Consensus outlines and passes on the candidates' levels (in parallel: each
+// candidate keeps its own stage times, summed, so they are CPU times); the
+// usable ones best first, and the hint's apart.
+std::vector<CoarseBall> CoarseOutlines(const Pyramid& pyr, const std::vector<Candidate>& candidates,
+                                       const DetectOptions& options, int threads,
+                                       DetectTimings* timings, std::optional<CoarseBall>* hinted) {
+  std::vector<std::optional<CoarseBall>> all(candidates.size());
+  std::vector<DetectTimings> cand_timings(candidates.size());
+  ParallelFor(candidates.size(), threads, [&](size_t b, size_t e) {
+    for (size_t i = b; i < e; ++i)
+      all[i] = CoarseStage(pyr, candidates[i], options, &cand_timings[i]);
+  });
+  for (const DetectTimings& tt : cand_timings) {
+    timings->edges_ms += tt.edges_ms;
+    timings->fit_ms += tt.fit_ms;
+  }
+  std::vector<CoarseBall> coarse;
+  for (std::optional<CoarseBall>& b : all) {
+    if (!b || !Usable(*b, options)) continue;
+    if (b->cand.hinted) {
+      *hinted = std::move(*b);
+    } else {
+      coarse.push_back(std::move(*b));
+    }
+  }
+  std::stable_sort(coarse.begin(), coarse.end(),
+                   [](const CoarseBall& a, const CoarseBall& b) { return a.score > b.score; });
+  return coarse;
+}
+
+// Outside each of the best distinct outlines, one enclosing it: one with more
+// support than the outline inside it competes in its own right, one with
+// less is refined after the inner one (CoarseBall::enclosing).
+void AddEnclosingOutlines(const Pyramid& pyr, const DetectOptions& options, int threads,
+                          size_t limit, std::vector<CoarseBall>* coarse, DetectTimings* timings) {
+  std::vector<size_t> seeds;  // indices into coarse
+  for (size_t k = 0; k < coarse->size() && seeds.size() < limit; ++k) {
+    const Ellipse& e = (*coarse)[k].ellipse;
+    const double r = e.EquivalentRadius();
+    const bool same = std::any_of(seeds.begin(), seeds.end(), [&](size_t j) {
+      const Ellipse& f = (*coarse)[j].ellipse;
+      return (f.center_px - e.center_px).norm() < kSameOutline * r &&
+             std::abs(f.EquivalentRadius() - r) < kSameOutline * r;
+    });
+    if (!same) seeds.push_back(k);
+  }
+  std::vector<std::optional<CoarseBall>> outer(seeds.size());
+  std::vector<DetectTimings> outer_timings(seeds.size());
+  ParallelFor(seeds.size(), threads, [&](size_t b, size_t e) {
+    for (size_t i = b; i < e; ++i) {
+      const CoarseBall& seed = (*coarse)[seeds[i]];
+      Candidate c = seed.cand;
+      c.center_px = seed.ellipse.center_px;
+      c.radius_px = seed.ellipse.EquivalentRadius();
+      c.enclosing = true;
+      outer[i] = CoarseStage(pyr, c, options, &outer_timings[i]);
+    }
+  });
+  std::vector<CoarseBall> better;
+  for (size_t i = 0; i < seeds.size(); ++i) {
+    timings->edges_ms += outer_timings[i].edges_ms;
+    timings->fit_ms += outer_timings[i].fit_ms;
+    CoarseBall& seed = (*coarse)[seeds[i]];
+    if (!outer[i] || !Usable(*outer[i], options) || outer[i]->in_frame < kEnclosingMinInFrame ||
+        !Contains(outer[i]->ellipse, seed.ellipse)) {
+      continue;
+    }
+    if (outer[i]->score >= seed.score) {
+      better.push_back(std::move(*outer[i]));
+    } else {
+      seed.enclosing.push_back(std::move(*outer[i]));
+    }
+  }
+  for (CoarseBall& b : better) coarse->push_back(std::move(b));
+  std::stable_sort(coarse->begin(), coarse->end(),
+                   [](const CoarseBall& a, const CoarseBall& b) { return a.score > b.score; });
+}
+
+// The coarse outlines merged (a ball may contain the outline of a round
+// reflection, so an enclosing outline of comparable score wins, keeping the
+// ones it replaced as alternatives), chrome first, at most `limit`.
+std::vector<CoarseBall> MergeCoarse(const Pyramid& pyr, std::vector<CoarseBall> coarse,
+                                    size_t limit) {
+  std::vector<std::vector<CoarseBall>> replaced;
+  std::vector<CoarseBall> kept = MergeOverlapping(
+      std::move(coarse), [](const CoarseBall& b) -> const Ellipse& { return b.ellipse; },
+      [](const CoarseBall& b) { return b.score; }, &replaced);
+  for (size_t i = 0; i < kept.size(); ++i) kept[i].replaced = std::move(replaced[i]);
+  for (CoarseBall& b : kept) {
+    b.detail = ReflectedDetail(pyr, b.ellipse);
+    b.is_chrome = b.detail / (b.detail + kChromeHalfDetail) >= kChromeThreshold;
+  }
+  std::stable_sort(kept.begin(), kept.end(), [](const CoarseBall& a, const CoarseBall& b) {
+    if (a.is_chrome != b.is_chrome) return a.is_chrome;
+    return a.score > b.score;
+  });
+  if (kept.size() > limit) kept.resize(limit);
+  return kept;
+}
+
+// The photo-level stage: refines coarse outlines on the finer levels and the
+// photo's pixels, keeping those in the region, at the hint and in the radius
+// range.
+class Refiner {
+ public:
+  Refiner(const PhotoLuma& photo_luma, const Pyramid& pyr, const DetectOptions& options,
+          DetectResult* result)
+      : photo_luma_(photo_luma), pyr_(pyr), options_(options), result_(result) {}
+
+  // One outline; min_confidence is the options' unless given (the candidate
+  // is dropped before the costly passes once it cannot reach it).
+  std::optional<DetectedBall> Refine(const CoarseBall& c, double min_confidence = -1.0) {
+    DetectOptions o = options_;
+    if (min_confidence >= 0.0) o.min_confidence = min_confidence;
+    std::optional<DetectedBall> b =
+        RefineCandidate(photo_luma_, pyr_, c, o, &result_->timings, &result_->num_blur_estimates);
+    if (!b || !InsideRegion(options_, b->ellipse.center_px) ||
+        !AgreesWithHint(options_, b->ellipse.center_px, b->equivalent_radius_px) ||
+        b->equivalent_radius_px < options_.min_radius_px * 0.8 ||
+        (options_.max_radius_px > 0.0 && b->equivalent_radius_px > options_.max_radius_px * 1.25)) {
+      return std::nullopt;
+    }
+    return b;
+  }
+
+  // An outline and, if it holds, the one enclosing it, if any (the final
+  // merge judges the two), into `balls`. True if either held. The enclosing
+  // outline is refined only as far as it can still win the merge; if the
+  // inner one does not hold, it may be the ball itself (a faint rim around a
+  // ring lamp reflected inside it).
+  bool RefineWithEnclosing(const CoarseBall& c, std::vector<DetectedBall>* balls) {
+    std::optional<DetectedBall> b = Refine(c);
+    const bool held = b && b->confidence >= options_.min_confidence;
+    double to_win = options_.min_confidence;
+    if (held) to_win = std::max(to_win, kEnclosingWinsAt * b->confidence);
+    if (b) balls->push_back(std::move(*b));
+    bool enclosing_held = false;
+    for (const CoarseBall& e : c.enclosing) {
+      std::optional<DetectedBall> eb = Refine(e, to_win);
+      if (!eb) continue;
+      enclosing_held = enclosing_held || eb->confidence >= options_.min_confidence;
+      balls->push_back(std::move(*eb));
+    }
+    return held || enclosing_held;
+  }
+
+ private:
+  const PhotoLuma& photo_luma_;
+  const Pyramid& pyr_;
+  const DetectOptions& options_;
+  DetectResult* result_;
+};
+
+// Refines the kept outlines. One that does not hold up gives way to its
+// alternatives: the outlines it replaced (it was a circle of texture around
+// the ball, larger than the frame), then those it kept out of the merge (a
+// small circle of texture across the rim, with more dominance).
+std::vector<DetectedBall> RefineKept(std::vector<CoarseBall>* kept, size_t limit,
+                                     const DetectOptions& options, Refiner* refiner) {
+  std::vector<DetectedBall> balls;
+  for (CoarseBall& c : *kept) {
+    if (c.replaced.size() > limit) c.replaced.resize(limit);
+    if (refiner->RefineWithEnclosing(c, &balls)) continue;
+    for (const CoarseBall& inner : c.replaced) {
+      // One already found there (a near-identical outline kept apart).
+      const bool found = std::any_of(balls.begin(), balls.end(), [&](const DetectedBall& f) {
+        return f.confidence >= options.min_confidence && Overlap(f.ellipse, inner.ellipse);
+      });
+      if (found) continue;
+      if (refiner->RefineWithEnclosing(inner, &balls)) break;
+    }
+  }
+  return balls;
+}
+
+// The outline found at the hint replaces the others when the hint is clearly
+// closer to it than to any of them: a hint on a dome's rim selects the rim,
+// not the flange around it, while a rough hint near a ball still gives the
+// ball's outline, not a ring reflected inside it. True if it did.
+bool ApplyHint(const std::optional<CoarseBall>& hinted, const DetectOptions& options,
+               Refiner* refiner, std::vector<DetectedBall>* balls) {
+  if (!hinted) return false;
+  std::optional<DetectedBall> at_hint = refiner->Refine(*hinted);
+  if (!at_hint || at_hint->confidence < kHintConfidenceFactor * options.min_confidence) {
+    return false;
+  }
+  auto hint_distance = [&](const DetectedBall& b) {
+    return std::abs(b.equivalent_radius_px - options.hint->radius_px);
+  };
+  double nearest = std::numeric_limits<double>::infinity();
+  for (const DetectedBall& b : *balls) {
+    if (b.confidence >= options.min_confidence) nearest = std::min(nearest, hint_distance(b));
+  }
+  if (hint_distance(*at_hint) > kHintPreference * nearest) return false;
+  balls->clear();
+  balls->push_back(std::move(*at_hint));
+  return true;
+}
+
+// Overlapping detections merged (an enclosing outline of comparable
+// confidence wins), those below min_confidence dropped unless the hint chose
+// them, chrome first, at most max_balls.
+std::vector<DetectedBall> RankBalls(const Pyramid& pyr, std::vector<DetectedBall> balls,
+                                    bool hint_wins, const DetectOptions& options) {
+  std::stable_sort(balls.begin(), balls.end(), [](const DetectedBall& a, const DetectedBall& b) {
+    return a.confidence > b.confidence;
+  });
+  if (!hint_wins) {
+    balls.erase(std::remove_if(
+                    balls.begin(), balls.end(),
+                    [&](const DetectedBall& b) { return b.confidence < options.min_confidence; }),
+                balls.end());
+  }
+  std::vector<DetectedBall> kept = MergeOverlapping(
+      std::move(balls), [](const DetectedBall& b) -> const Ellipse& { return b.ellipse; },
+      [](const DetectedBall& b) { return b.confidence; });
+  for (DetectedBall& b : kept) {
+    const double detail = ReflectedDetail(pyr, b.ellipse);
+    b.chrome_score = detail / (detail + kChromeHalfDetail);
+    b.is_chrome = b.chrome_score >= kChromeThreshold;
+  }
+  std::stable_sort(kept.begin(), kept.end(), [](const DetectedBall& a, const DetectedBall& b) {
+    if (a.is_chrome != b.is_chrome) return a.is_chrome;
+    return a.confidence > b.confidence;
+  });
+  if (static_cast<int>(kept.size()) > options.max_balls) kept.resize(options.max_balls);
+  return kept;
+}
+
 }  // namespace
 
 DetectResult RunClassicDetection(const Image& photo, const DetectOptions& options) {
@@ -310,214 +548,24 @@ DetectResult RunClassicDetection(const Image& photo, const DetectOptions& option
       ClassicCandidates(pyr, options, std::max(photo.width, photo.height), threads);
   result.num_candidates = static_cast<int>(candidates.size());
   result.timings.candidates_ms = MsSince(t0);
-  // Consensus outlines and passes on the candidates' levels; ranked, merged
-  // (a ball may contain the outline of a round reflection, so an enclosing
-  // outline of comparable score wins) and only the best few refined on the
-  // finer levels and the photo.
-  const auto t_coarse = std::chrono::steady_clock::now();
-  // Candidates are independent: each keeps its own stage times (summed
-  // below, so they are CPU times).
-  std::vector<std::optional<CoarseBall>> coarse_all(candidates.size());
-  {
-    std::vector<DetectTimings> cand_timings(candidates.size());
-    ParallelFor(candidates.size(), threads, [&](size_t b, size_t e) {
-      for (size_t i = b; i < e; ++i) {
-        coarse_all[i] = CoarseStage(pyr, candidates[i], options, &cand_timings[i]);
-      }
-    });
-    for (const DetectTimings& tt : cand_timings) {
-      result.timings.edges_ms += tt.edges_ms;
-      result.timings.fit_ms += tt.fit_ms;
-    }
-  }
-  auto usable = [&](const CoarseBall& b) {
-    const double min_score =
-        (b.cand.hinted ? kHintConfidenceFactor : 1.0) * kCoarseScoreMargin * options.min_confidence;
-    return b.score >= min_score && InsideRegion(options, b.ellipse.center_px) &&
-           AgreesWithHint(options, b.ellipse.center_px, b.ellipse.EquivalentRadius());
-  };
-  std::vector<CoarseBall> coarse;
-  std::optional<CoarseBall> hinted;
-  for (size_t ci = 0; ci < candidates.size(); ++ci) {
-    std::optional<CoarseBall>& b = coarse_all[ci];
-    if (!b || !usable(*b)) continue;
-    if (b->cand.hinted) {
-      hinted = std::move(*b);
-    } else {
-      coarse.push_back(std::move(*b));
-    }
-  }
-  auto by_score = [](const CoarseBall& a, const CoarseBall& b) { return a.score > b.score; };
-  std::stable_sort(coarse.begin(), coarse.end(), by_score);
-  const size_t refine_limit = static_cast<size_t>(options.max_balls + kExtraRefined);
-  {
-    // Outside each of the best distinct outlines, one enclosing it.
-    std::vector<size_t> seeds;  // indices into coarse
-    for (size_t k = 0; k < coarse.size() && seeds.size() < refine_limit; ++k) {
-      const Ellipse& e = coarse[k].ellipse;
-      const double r = e.EquivalentRadius();
-      const bool same = std::any_of(seeds.begin(), seeds.end(), [&](size_t j) {
-        const Ellipse& f = coarse[j].ellipse;
-        return (f.center_px - e.center_px).norm() < kSameOutline * r &&
-               std::abs(f.EquivalentRadius() - r) < kSameOutline * r;
-      });
-      if (!same) seeds.push_back(k);
-    }
-    std::vector<std::optional<CoarseBall>> outer(seeds.size());
-    std::vector<DetectTimings> outer_timings(seeds.size());
-    ParallelFor(seeds.size(), threads, [&](size_t b, size_t e) {
-      for (size_t i = b; i < e; ++i) {
-        const CoarseBall& seed = coarse[seeds[i]];
-        Candidate c = seed.cand;
-        c.center_px = seed.ellipse.center_px;
-        c.radius_px = seed.ellipse.EquivalentRadius();
-        c.enclosing = true;
-        outer[i] = CoarseStage(pyr, c, options, &outer_timings[i]);
-      }
-    });
-    std::vector<CoarseBall> better;
-    for (size_t i = 0; i < seeds.size(); ++i) {
-      result.timings.edges_ms += outer_timings[i].edges_ms;
-      result.timings.fit_ms += outer_timings[i].fit_ms;
-      CoarseBall& seed = coarse[seeds[i]];
-      if (!outer[i] || !usable(*outer[i]) || outer[i]->in_frame < kEnclosingMinInFrame ||
-          !Contains(outer[i]->ellipse, seed.ellipse)) {
-        continue;
-      }
-      // One with more support than the outline inside it competes in its own
-      // right; one with less is refined after the inner one.
-      if (outer[i]->score >= seed.score) {
-        better.push_back(std::move(*outer[i]));
-      } else {
-        seed.enclosing.push_back(std::move(*outer[i]));
-      }
-    }
-    for (CoarseBall& b : better) coarse.push_back(std::move(b));
-    std::stable_sort(coarse.begin(), coarse.end(), by_score);
-  }
-  std::vector<std::vector<CoarseBall>> replaced;
-  std::vector<CoarseBall> coarse_kept = MergeOverlapping(
-      std::move(coarse), [](const CoarseBall& b) -> const Ellipse& { return b.ellipse; },
-      [](const CoarseBall& b) { return b.score; }, &replaced);
-  for (size_t i = 0; i < coarse_kept.size(); ++i) coarse_kept[i].replaced = std::move(replaced[i]);
-  for (CoarseBall& b : coarse_kept) {
-    b.detail = ReflectedDetail(pyr, b.ellipse);
-    b.is_chrome = b.detail / (b.detail + kChromeHalfDetail) >= kChromeThreshold;
-  }
-  std::stable_sort(coarse_kept.begin(), coarse_kept.end(),
-                   [](const CoarseBall& a, const CoarseBall& b) {
-                     if (a.is_chrome != b.is_chrome) return a.is_chrome;
-                     return a.score > b.score;
-                   });
-  if (coarse_kept.size() > refine_limit) coarse_kept.resize(refine_limit);
-  result.timings.coarse_ms = MsSince(t_coarse);
-  const auto t_fine = std::chrono::steady_clock::now();
-  // min_confidence: the options' unless given (the candidate is dropped
-  // before the costly passes once it cannot reach it).
-  auto refine = [&](const CoarseBall& c,
-                    double min_confidence = -1.0) -> std::optional<DetectedBall> {
-    DetectOptions o = options;
-    if (min_confidence >= 0.0) o.min_confidence = min_confidence;
-    std::optional<DetectedBall> b =
-        RefineCandidate(photo_luma, pyr, c, o, &result.timings, &result.num_blur_estimates);
-    if (!b) return std::nullopt;
-    if (!InsideRegion(options, b->ellipse.center_px)) return std::nullopt;
-    if (!AgreesWithHint(options, b->ellipse.center_px, b->equivalent_radius_px)) {
-      return std::nullopt;
-    }
-    if (b->equivalent_radius_px < options.min_radius_px * 0.8) return std::nullopt;
-    if (options.max_radius_px > 0.0 && b->equivalent_radius_px > options.max_radius_px * 1.25) {
-      return std::nullopt;
-    }
-    return b;
-  };
-  std::vector<DetectedBall> balls;
-  // Refines an outline; if it holds, also the one enclosing it, if any (the
-  // merge below then judges the two). True if it held.
-  auto refine_with_enclosing = [&](const CoarseBall& c) {
-    std::optional<DetectedBall> b = refine(c);
-    const bool held = b && b->confidence >= options.min_confidence;
-    // The enclosing outline is refined only as far as it can still win the
-    // merge; if the inner one does not hold, it may be the ball itself (a
-    // faint rim around a ring lamp reflected inside it).
-    double to_win = options.min_confidence;
-    if (held) to_win = std::max(to_win, kEnclosingWinsAt * b->confidence);
-    if (b) balls.push_back(std::move(*b));
-    bool enclosing_held = false;
-    for (const CoarseBall& e : c.enclosing) {
-      std::optional<DetectedBall> eb = refine(e, to_win);
-      if (!eb) continue;
-      enclosing_held = enclosing_held || eb->confidence >= options.min_confidence;
-      balls.push_back(std::move(*eb));
-    }
-    return held || enclosing_held;
-  };
-  for (CoarseBall& c : coarse_kept) {
-    if (c.replaced.size() > refine_limit) c.replaced.resize(refine_limit);
-    if (refine_with_enclosing(c)) continue;
-    // An outline that does not hold up gives way to its alternatives: the
-    // outlines it replaced (it was a circle of texture around the ball,
-    // larger than the frame), then those it kept out of the merge (it was a
-    // small circle of texture across the rim, with more dominance).
-    for (const CoarseBall& inner : c.replaced) {
-      // One already found there (a near-identical outline kept apart).
-      const bool found = std::any_of(balls.begin(), balls.end(), [&](const DetectedBall& f) {
-        return f.confidence >= options.min_confidence && Overlap(f.ellipse, inner.ellipse);
-      });
-      if (found) continue;
-      if (refine_with_enclosing(inner)) break;
-    }
-  }
-  // The outline found at the hint replaces the others when the hint is
-  // clearly closer to it than to any of them: a hint on a dome's rim selects
-  // the rim, not the flange around it, while a rough hint near a ball still
-  // gives the ball's outline, not a ring reflected inside it.
-  bool hint_wins = false;
-  if (hinted) {
-    std::optional<DetectedBall> at_hint = refine(*hinted);
-    if (at_hint && at_hint->confidence >= kHintConfidenceFactor * options.min_confidence) {
-      auto hint_distance = [&](const DetectedBall& b) {
-        return std::abs(b.equivalent_radius_px - options.hint->radius_px);
-      };
-      double nearest = std::numeric_limits<double>::infinity();
-      for (const DetectedBall& b : balls) {
-        if (b.confidence >= options.min_confidence) nearest = std::min(nearest, hint_distance(b));
-      }
-      hint_wins = hint_distance(*at_hint) <= kHintPreference * nearest;
-      if (hint_wins) {
-        balls.clear();
-        balls.push_back(std::move(*at_hint));
-      }
-    }
-  }
 
-  result.timings.fine_ms = MsSince(t_fine);
   t0 = std::chrono::steady_clock::now();
-  std::stable_sort(balls.begin(), balls.end(), [](const DetectedBall& a, const DetectedBall& b) {
-    return a.confidence > b.confidence;
-  });
-  // Merge overlapping detections. A ball may contain the outline of a round
-  // reflection, so an enclosing outline of comparable confidence wins.
-  if (!hint_wins) {
-    balls.erase(std::remove_if(
-                    balls.begin(), balls.end(),
-                    [&](const DetectedBall& b) { return b.confidence < options.min_confidence; }),
-                balls.end());
-  }
-  std::vector<DetectedBall> kept = MergeOverlapping(
-      std::move(balls), [](const DetectedBall& b) -> const Ellipse& { return b.ellipse; },
-      [](const DetectedBall& b) { return b.confidence; });
-  for (DetectedBall& b : kept) {
-    const double detail = ReflectedDetail(pyr, b.ellipse);
-    b.chrome_score = detail / (detail + kChromeHalfDetail);
-    b.is_chrome = b.chrome_score >= kChromeThreshold;
-  }
-  std::stable_sort(kept.begin(), kept.end(), [](const DetectedBall& a, const DetectedBall& b) {
-    if (a.is_chrome != b.is_chrome) return a.is_chrome;
-    return a.confidence > b.confidence;
-  });
-  if (static_cast<int>(kept.size()) > options.max_balls) kept.resize(options.max_balls);
-  result.balls = std::move(kept);
+  std::optional<CoarseBall> hinted;
+  std::vector<CoarseBall> coarse =
+      CoarseOutlines(pyr, candidates, options, threads, &result.timings, &hinted);
+  const size_t refine_limit = static_cast<size_t>(options.max_balls + kExtraRefined);
+  AddEnclosingOutlines(pyr, options, threads, refine_limit, &coarse, &result.timings);
+  std::vector<CoarseBall> kept = MergeCoarse(pyr, std::move(coarse), refine_limit);
+  result.timings.coarse_ms = MsSince(t0);
+
+  t0 = std::chrono::steady_clock::now();
+  Refiner refiner(photo_luma, pyr, options, &result);
+  std::vector<DetectedBall> balls = RefineKept(&kept, refine_limit, options, &refiner);
+  const bool hint_wins = ApplyHint(hinted, options, &refiner, &balls);
+  result.timings.fine_ms = MsSince(t0);
+
+  t0 = std::chrono::steady_clock::now();
+  result.balls = RankBalls(pyr, std::move(balls), hint_wins, options);
   result.timings.rank_ms = MsSince(t0);
   result.timings.total_ms = MsSince(t_start);
   return result;
