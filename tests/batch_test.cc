@@ -355,7 +355,7 @@ TEST(ManifestTest, OptionsAreCheckedByTheUnwrapFlagParserNamingTheLine) {
       ParseManifest(R"({"id": "d", "photos": "a.jpg", "options": {"region": [10, 20, 300, 200], )"
                     R"("min-confidence": 0.2}})",
                     "/d/m.jsonl");
-  const DetectOptions& d = PrepareCaptures(detect, app::ParseUnwrapFlags)[0].job.calibrate.detect;
+  const DetectOptions d = PrepareCaptures(detect, app::ParseUnwrapFlags)[0].job.calibrate.detect;
   ASSERT_TRUE(d.region.has_value());
   EXPECT_EQ(d.region->x, 10);
   EXPECT_EQ(d.region->height, 200);
