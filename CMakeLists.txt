@@ -33,7 +33,8 @@ if(MB_BUILD_FUZZERS)
   # Everything instrumented for coverage and the sanitizers; only the fuzz
   # executables link libFuzzer's main (fuzz/CMakeLists.txt).
   add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-omit-frame-pointer
-                      -fno-sanitize-recover=undefined)
+                      -fno-sanitize-recover=undefined
+                      "-fsanitize-coverage-ignorelist=${PROJECT_SOURCE_DIR}/fuzz/coverage_ignorelist.txt")
   add_link_options(-fsanitize=address,undefined)
 endif()
 

@@ -188,7 +188,9 @@ int FuzzImageDetect(const std::uint8_t* data, std::size_t size) {
     out.write(reinterpret_cast<const char*>(data), static_cast<std::streamsize>(size));
   }
   ReadOptions read;
-  read.max_megapixels = 1.0;  // keeps each input fast; the limit itself is tested
+  // Keeps each input fast (a textured 0.1 MP image takes ~0.5 s in a release build,
+  // ~20 s instrumented); the limit itself is tested.
+  read.max_megapixels = 0.1;
   try {
     const LoadedImage photo = ReadPhoto(path, read);
     const Image& image = photo.image;

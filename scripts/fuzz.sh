@@ -6,7 +6,8 @@
 #   bash scripts/fuzz.sh           # 60 s per harness
 #   bash scripts/fuzz.sh 20        # the CI run
 #
-# A crash, a hang (> 10 s per input), a sanitizer report or a violated
+# A crash, a hang (> 30 s per input; the instrumented build runs the detector
+# ~40 times slower than a release build), a sanitizer report or a violated
 # property stops the harness and leaves the input in build-fuzz/artifacts/;
 # the script then exits non-zero. Keep such an input, once fixed, in
 # fuzz/regressions/<harness>/: the test suite replays it (fuzz_replay_test).
@@ -28,7 +29,7 @@ for harness in image_detect json geometry; do
   # A fixed seed (FUZZ_SEED, default 1): a run explores the same inputs in the
   # same order, so a CI run only fails on what a run of its length finds.
   if ! build-fuzz/fuzz/fuzz_$harness -seed="${FUZZ_SEED:-1}" -max_total_time="$seconds" \
-      -timeout=10 -rss_limit_mb=2560 \
+      -timeout=30 -rss_limit_mb=2560 \
       -max_len=65536 -print_final_stats=1 -artifact_prefix="build-fuzz/artifacts/$harness-" \
       "build-fuzz/corpus/$harness" "fuzz/corpus/$harness" 2> "build-fuzz/$harness.log"; then
     echo "fuzz.sh: $harness FOUND A PROBLEM (build-fuzz/$harness.log, build-fuzz/artifacts/):" >&2
