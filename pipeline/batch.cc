@@ -203,7 +203,8 @@ std::vector<fs::path> ManifestInputs(const std::vector<BatchCapture>& captures) 
 // run is redone). Anything else (a user's folder that happens to have the
 // capture's name, photos kept in it, a note added) would be deleted, so the
 // capture fails instead and the folder stays as it is.
-std::string ForeignDestinationError(const fs::path& dest, const UnwrapJobOptions& job,
+std::string ForeignDestinationError(const fs::path& dest, const std::string& id,
+                                    const UnwrapJobOptions& job,
                                     const std::vector<fs::path>& inputs) {
   std::error_code ec;
   const fs::file_status status = fs::symlink_status(dest, ec);
@@ -216,11 +217,13 @@ std::string ForeignDestinationError(const fs::path& dest, const UnwrapJobOptions
   UnwrapJobOptions here = job;
   here.out_dir = dest.string();
   for (const std::string& p : UnwrapJobOutputs(here)) ours.insert(fs::path(p).filename().string());
+  bool recorded = false;
   try {
     const json record = json::parse(ReadTextFile((dest / kBatchFile).string()));
+    recorded = record.at("id").get<std::string>() == id;
     for (const json& o : record.at("outputs")) ours.insert(o.at("file").get<std::string>());
   } catch (const std::exception&) {
-    // No record, or a damaged one: only the job's own names are known.
+    // No record, or a damaged one: batch cannot show that it wrote the folder.
   }
   const fs::path inside = fs::weakly_canonical(dest, ec);
   for (const fs::path& input : inputs) {
@@ -236,6 +239,13 @@ std::string ForeignDestinationError(const fs::path& dest, const UnwrapJobOptions
     }
   }
   if (ec) return dest.string() + ": cannot list it: " + ec.message() + keep;
+  // A folder batch published always holds this capture's record (it is
+  // renamed into place whole), so one without it is somebody else's, even if
+  // its files have the names batch would write.
+  if (!recorded && !fs::is_empty(dest, ec)) {
+    return dest.string() + " holds no batch.json of capture '" + id +
+           "', so batch did not write it" + keep;
+  }
   return "";
 }
 
@@ -603,7 +613,7 @@ void ProcessCapture(BatchRun& run, const BatchCapture& capture, CaptureOutcome* 
   fs::path tmp;
   try {
     outcome->hash = CaptureHash(manifest, capture);
-    if (const std::string foreign = ForeignDestinationError(dest, capture.job, inputs);
+    if (const std::string foreign = ForeignDestinationError(dest, capture.entry.id, capture.job, inputs);
         !foreign.empty()) {
       throw OutputError(foreign);
     }

@@ -583,6 +583,30 @@ TEST_F(BatchTest, FoldersBatchDidNotMakeAndFoldersHoldingInputsAreLeftAlone) {
   EXPECT_TRUE(fs::exists(dir_ / "out/b/b.json"));
 }
 
+// Only a folder holding this capture's own record may be replaced: one whose
+// files merely have the names batch writes (a user's own latlong.exr), or
+// whose record is damaged or another capture's, is left alone. An empty one
+// is used.
+TEST_F(BatchTest, FoldersWithoutTheCapturesRecordAreLeftAlone) {
+  ASSERT_EQ(Run("first").done, 4);
+  fs::create_directories(dir_ / "out/a");
+  WriteFile(dir_ / "out/a/latlong.exr", "the user's own map");
+  fs::copy(dir_ / "first/b", dir_ / "out/b", fs::copy_options::recursive);
+  fs::resize_file(dir_ / "out/b/batch.json", 20);
+  fs::copy(dir_ / "first/d", dir_ / "out/c", fs::copy_options::recursive);  // d's record
+  fs::create_directories(dir_ / "out/d");
+  const BatchResult r = Run("out");
+  EXPECT_EQ(Statuses(r), (std::map<std::string, std::string>{
+                             {"a", "failed"}, {"b", "failed"}, {"c", "failed"}, {"d", "done"}}));
+  for (int i = 0; i < 3; ++i) {
+    EXPECT_EQ(r.captures[i].exit_status, kExitOutputError);
+    EXPECT_TRUE(Contains(r.captures[i].error, "holds no batch.json of capture"))
+        << r.captures[i].error;
+  }
+  EXPECT_EQ(ReadTextFile((dir_ / "out/a/latlong.exr").string()), "the user's own map");
+  EXPECT_EQ(fs::file_size(dir_ / "out/b/batch.json"), 20u);
+}
+
 TEST_F(BatchTest, JobsTwoGivesTheSameBytesAsJobsOne) {
   // With a fifth capture whose ball is detected and fitted (no calibration;
   // it adds overlay.png): detection too must not depend on the threads.
@@ -607,11 +631,11 @@ TEST_F(BatchTest, JobsTwoGivesTheSameBytesAsJobsOne) {
 
 TEST_F(BatchTest, InterruptedOrDamagedOutputsAreRedone) {
   ASSERT_EQ(Run("out").done, 4);
-  // An interrupted run: a temporary folder, and a folder without batch.json
-  // (never produced by a run, which renames a finished folder into place).
+  // An interrupted run: a temporary folder (a's own folder is published
+  // whole, so it stays as it was).
   fs::create_directory(dir_ / "out/.a.tmp-Xy12ab");
   WriteFile(dir_ / "out/.a.tmp-Xy12ab/latlong.exr", "half");
-  fs::remove(dir_ / "out/a/batch.json");
+  fs::remove(dir_ / "out/a/latlong.exr");
   // A damaged output: b's lat-long is gone; c's cube is truncated.
   fs::remove(dir_ / "out/b/latlong.exr");
   fs::resize_file(dir_ / "out/c/cube_hcross.exr", 100);
