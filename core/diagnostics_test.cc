@@ -1,5 +1,8 @@
 #include "core/diagnostics.h"
 
+#include <cmath>
+#include <limits>
+
 #include <gtest/gtest.h>
 
 #include "core/error.h"
@@ -60,6 +63,27 @@ TEST(JsonUtilTest, FieldsNameTheFileAndTheField) {
             std::string::npos);
   EXPECT_TRUE(FiniteOrNull(std::nan("")).is_null());
   EXPECT_EQ(ToJson(Eigen::Vector2d(1, 2)), Json::array({1.0, 2.0}));
+}
+
+// A file we write never holds a NaN or infinity (dumped as null): the field
+// is named and nothing is written.
+TEST(JsonUtilTest, NonFiniteNumbersAreFoundAndNeverWritten) {
+  Json j = {{"balls", Json::array({{{"center_in_cam", {1.0, 2.0, 3.0}}}})}, {"n", 4}};
+  EXPECT_EQ(NonFiniteField(j), "");
+  EXPECT_EQ(FiniteJsonText(j, "r.json"), j.dump(2) + "\n");
+  j["photo"] = Json();  // a declared null is not a number
+  EXPECT_EQ(NonFiniteField(j), "");
+  j["balls"][0]["center_in_cam"][2] = std::numeric_limits<double>::infinity();
+  EXPECT_EQ(NonFiniteField(j), "/balls/0/center_in_cam/2");
+  EXPECT_EQ(NonFiniteField(Json(std::nan(""))), "/");
+  try {
+    FiniteJsonText(j, "r.json");
+    ADD_FAILURE() << "no error";
+  } catch (const OutcomeError& e) {
+    EXPECT_NE(std::string(e.what()).find("r.json: the value of /balls/0/center_in_cam/2"),
+              std::string::npos)
+        << e.what();
+  }
 }
 
 TEST(MathUtilTest, MedianIsTheValueOfRankHalfTheCount) {

@@ -99,4 +99,30 @@ Json ToJson(const Eigen::Vector2d& v) { return Json::array({v.x(), v.y()}); }
 Json ToJson(const Eigen::Vector3d& v) { return Json::array({v.x(), v.y(), v.z()}); }
 Json FiniteOrNull(double v) { return std::isfinite(v) ? Json(v) : Json(); }
 
+std::string NonFiniteField(const Json& j) {
+  if (j.is_number_float()) return std::isfinite(j.get<double>()) ? "" : "/";
+  if (j.is_object()) {
+    for (auto it = j.begin(); it != j.end(); ++it) {
+      const std::string inner = NonFiniteField(it.value());
+      if (!inner.empty()) return "/" + it.key() + (inner == "/" ? "" : inner);
+    }
+  } else if (j.is_array()) {
+    for (size_t i = 0; i < j.size(); ++i) {
+      const std::string inner = NonFiniteField(j[i]);
+      if (!inner.empty()) return "/" + std::to_string(i) + (inner == "/" ? "" : inner);
+    }
+  }
+  return "";
+}
+
+std::string FiniteJsonText(const Json& j, const std::string& path) {
+  const std::string field = NonFiniteField(j);
+  if (!field.empty()) {
+    throw OutcomeError(path + ": the value of " + field +
+                       " is not a finite number, so the file is not written (this is a bug: "
+                       "please report it with the command that led to it)");
+  }
+  return j.dump(2) + "\n";
+}
+
 }  // namespace mb

@@ -41,4 +41,13 @@ Json ToJson(const Eigen::Vector3d& v);
 // The number, or null when it is NaN or infinite (JSON has neither).
 Json FiniteOrNull(double v);
 
+// The JSON pointer ("/balls/0/center_in_cam/2") of the first NaN or infinite
+// number in `j`, or "" when every number is finite. Such a number would be
+// written as null, which no reader of our files expects.
+std::string NonFiniteField(const Json& j);
+// `j` as text (indented by 2, newline-terminated) for the file `path`;
+// throws OutcomeError naming the file and the field when NonFiniteField finds
+// one, so that a file we write never holds a silent null.
+std::string FiniteJsonText(const Json& j, const std::string& path);
+
 }  // namespace mb

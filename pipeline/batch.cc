@@ -613,7 +613,8 @@ void ProcessCapture(BatchRun& run, const BatchCapture& capture, CaptureOutcome* 
   fs::path tmp;
   try {
     outcome->hash = CaptureHash(manifest, capture);
-    if (const std::string foreign = ForeignDestinationError(dest, capture.entry.id, capture.job, inputs);
+    if (const std::string foreign =
+            ForeignDestinationError(dest, capture.entry.id, capture.job, inputs);
         !foreign.empty()) {
       throw OutputError(foreign);
     }

@@ -21,6 +21,9 @@ namespace fs = std::filesystem;
 // EXIF focal lengths of the photos of one calibration may differ by this
 // (relative) before they count as different lenses or zoom settings.
 constexpr double kExifFocalTolerance = 0.005;
+// The largest --ball-radius-mm taken: beyond it the ball's centre (radius /
+// eps, in mm) is no longer a distance anyone measures, and soon overflows.
+constexpr double kMaxBallRadiusMm = 1e6;
 
 std::string OverlayPath(const std::string& path, size_t index, size_t count) {
   if (count == 1) return path;
@@ -38,6 +41,12 @@ std::string CalibrateOptions::ValidationError() const {
   if (e.empty()) e = fit.ValidationError();
   if (e.empty() && ball_radius_mm && !(*ball_radius_mm > 0 && std::isfinite(*ball_radius_mm))) {
     e = "--ball-radius-mm must be positive";
+  }
+  if (e.empty() && ball_radius_mm && *ball_radius_mm > kMaxBallRadiusMm) {
+    std::ostringstream os;
+    os << "--ball-radius-mm " << *ball_radius_mm
+       << " is not a mirror ball's radius (at most 1 km = 1e6 mm)";
+    e = os.str();
   }
   return e;
 }

@@ -12,6 +12,7 @@
 #include "core/error.h"
 #include "core/file_util.h"
 #include "core/image_io.h"
+#include "core/json_util.h"
 #include "mb/version.h"
 
 namespace mb {
@@ -168,7 +169,7 @@ MergedBracket RunMergeJob(const MergeJobOptions& options) {
     j["mask_values"] = {
         {"ok", kMaskPngOk}, {"clipped", kMaskPngClipped}, {"invalid", kMaskPngInvalid}};
     j["merge"] = merged.ToJson();
-    WriteTextFileAtomic(options.json_path, j.dump(2) + "\n");
+    WriteTextFileAtomic(options.json_path, FiniteJsonText(j, options.json_path));
   }
   return merged;
 }

@@ -14,6 +14,7 @@
 
 #include "core/error.h"
 #include "core/file_util.h"
+#include "core/json_util.h"
 #include "pipeline/unwrap_stages.h"
 
 namespace mb {
@@ -252,7 +253,7 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
   const UnwrapReport report =
       st::BuildUnwrapReport(ctx, st::ReportInputs{input, cal, clipped, masks, plan, maps});
   result.report_path = (fs::path(options.out_dir) / "report.json").string();
-  WriteTextFileAtomic(result.report_path, report.ToJson().dump(2) + "\n");
+  WriteTextFileAtomic(result.report_path, FiniteJsonText(report.ToJson(), result.report_path));
   result.written.push_back(result.report_path);
   if (own_transaction) own_transaction->Commit();
   ctx.progress.Finish();

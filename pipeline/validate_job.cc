@@ -404,7 +404,7 @@ void AddFitReports(const ValidateOptions& options, const Scene& truth, const Fit
       d["center_offset_px"] = {fr.center_offset_px.x(), fr.center_offset_px.y()};
       d["semi_major_error_px"] = fr.semi_major_error_px;
       d["semi_minor_error_px"] = fr.semi_minor_error_px;
-      d["angle_error_deg"] = fr.angle_error_deg;
+      d["angle_error_deg"] = FiniteOrNull(fr.angle_error_deg);  // null: the truth is a circle
       d["outline_rms_px"] = fr.outline_rms_px;
       d["outline_max_px"] = fr.outline_max_px;
       if (!fr.truth_ellipse_available) {
@@ -516,6 +516,8 @@ std::string RunValidate(const ValidateOptions& options) {
   AddFitReports(options, truth, estimate, map.options, &report);
   report["definitions"] = DefinitionsJson(map.options);
 
+  // Undefined statistics (no pixels compared, an exact match's infinite PSNR)
+  // are written as null, as docs/commands/validate.md says.
   std::string text = report.dump(2) + "\n";
   if (!options.heatmap_path.empty()) {
     WriteOptions wo;

@@ -1485,6 +1485,7 @@ std::vector<Scenario> ExplicitValueScenarios() {
       {"FovDegNan", {"--fov-deg", "nan"}, "not a finite number"},
       {"BallRadiusMmZero", {"--ball-radius-mm", "0"}, "--ball-radius-mm must be positive"},
       {"BallRadiusMmInf", {"--ball-radius-mm", "inf"}, "not a finite number"},
+      {"BallRadiusMmHuge", {"--ball-radius-mm", "1e308"}, "is not a mirror ball's radius"},
       {"LatLongEmpty", {"--latlong", ""}, "empty value"},
   };
   for (const FlagCase& c : cases) {
