@@ -2,6 +2,8 @@
 // (pipeline/unwrap_job.h). The map and calibration flags live in
 // app/unwrap_flags.h, shared with the batch manifest's options.
 
+#include <iostream>
+
 #include "app/commands.h"
 #include "app/unwrap_flags.h"
 #include "pipeline/unwrap_job.h"
@@ -30,7 +32,13 @@ void AddUnwrapCommand(CLI::App& app) {
   cmd->add_flag("-q,--quiet", opt->quiet,
                 "No progress bar (drawn only on a terminal) and no summary line");
   AddReadFlags(cmd, &opt->read);
-  SetAction(cmd, [=]() { RunUnwrapJob(ApplyUnwrapFlags(*flags)); });
+  SetAction(cmd, [=]() {
+    const UnwrapJobOptions options = ApplyUnwrapFlags(*flags);
+    const UnwrapJobResult result = RunUnwrapJob(options);
+    if (options.quiet) return;
+    for (const std::string& path : result.written) std::cout << "wrote " << path << "\n";
+    std::cout << "mirrorball: " << result.summary << "\n";
+  });
 }
 
 }  // namespace mb::app

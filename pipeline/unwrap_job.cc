@@ -257,12 +257,10 @@ UnwrapJobResult RunUnwrapJob(const UnwrapJobOptions& options) {
   result.written.push_back(result.report_path);
   if (own_transaction) own_transaction->Commit();
   ctx.progress.Finish();
-  if (!options.quiet) {
-    std::ostringstream os;
-    os << "mirrorball: " << result.written.size() << " files in " << options.out_dir << " ("
-       << ctx.times.Summary() << ", total " << std::setprecision(3) << ctx.total.Seconds() << " s)";
-    ctx.diagnostics.Note(os.str());
-  }
+  std::ostringstream os;
+  os << result.written.size() << " files in " << options.out_dir << " (" << ctx.times.Summary()
+     << ", total " << std::setprecision(3) << ctx.total.Seconds() << " s)";
+  result.summary = os.str();
   return result;
 }
 

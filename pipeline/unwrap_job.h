@@ -74,8 +74,11 @@ struct UnwrapJobOptions {
 };
 
 struct UnwrapJobResult {
-  std::vector<std::string> written;
+  std::vector<std::string> written;  // in the order written; report.json last
   std::string report_path;
+  // "N files in DIR (read 0.07 s, ..., total 1.2 s)": the CLI prints it on
+  // stdout after the "wrote" lines, as every command does.
+  std::string summary;
 };
 
 // Throws InputError for bad options or inputs (nothing is written then) and

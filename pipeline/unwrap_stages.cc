@@ -595,7 +595,6 @@ void MapWriter::Write(const std::string& stem, const Image& map, MapType type,
   record.coverage = stats;
   record.values_clamped_to_half_max = clamped;
   maps_.push_back(record);
-  if (!options.quiet && !ctx_.progress.enabled()) ctx_.diagnostics.Note("wrote " + path.string());
 }
 
 std::string WriteOverlay(JobContext& ctx, const UnwrapInput& input, const DetectedBall& ball) {

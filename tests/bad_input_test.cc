@@ -457,7 +457,7 @@ struct Scenario {
   // Makes the inputs in the folder (argument) and returns the command line.
   std::function<std::vector<std::string>(const std::string& dir)> make;
   int exit_status;
-  std::vector<std::string> messages;  // each must appear on stderr ("@" = the folder)
+  std::vector<std::string> messages;  // each must appear on stderr or stdout ("@" = the folder)
   RunOptions options = {};
 };
 
@@ -479,8 +479,9 @@ void RunScenario(const Scenario& s) {
   EXPECT_EQ(r.exit_status, s.exit_status) << r.err;
   EXPECT_EQ(r.term_signal, 0) << "killed by a signal";
   for (const std::string& m : s.messages) {
-    EXPECT_TRUE(Contains(r.err, Expand(m, dir))) << "missing '" << Expand(m, dir) << "' in:\n"
-                                                 << r.err;
+    EXPECT_TRUE(Contains(r.err + r.out, Expand(m, dir)))
+        << "missing '" << Expand(m, dir) << "' in:\n"
+        << r.err << r.out;
   }
   std::map<std::string, std::string> after;
   for (const std::string& f : Tree(dir)) {

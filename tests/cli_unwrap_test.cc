@@ -259,7 +259,8 @@ TEST_F(CliUnwrapTest, AFailureAfterTheFirstMapLeavesNothingPartial) {
                   std::to_string(fs::file_size(tmp + "/whole/latlong.exr") + 10)};
   const testing::RunResult r = RunMirrorball(partial, fills_up);
   EXPECT_EQ(r.exit_status, kExitOutputError) << r.err;
-  EXPECT_TRUE(Contains(r.out + r.err, "wrote")) << "the lat-long should have been written first";
+  // The cube failed (the lat-long, written first, fitted): its temporary went too.
+  EXPECT_TRUE(Contains(r.err, "cube")) << "the lat-long should have been written first: " << r.err;
   EXPECT_TRUE(Contains(r.err, "nothing was written")) << r.err;
   EXPECT_EQ(FilesIn(out), std::vector<std::string>{"notes.txt"});
   EXPECT_EQ(Slurp((out / "notes.txt").string()), "mine");

@@ -363,14 +363,18 @@ TEST(UnwrapJobCli, SummaryLineNamesTheStages) {
   const auto run = testing::RunMirrorball({"unwrap", r.photo, "--calib", r.truth, "--out",
                                            dir + "/out", "--latlong", "64", "--no-preview"});
   ASSERT_EQ(run.exit_status, 0) << run.err;
-  EXPECT_NE(run.err.find("resample"), std::string::npos) << run.err;
-  EXPECT_NE(run.err.find("total"), std::string::npos) << run.err;
+  // On stdout, as every command's "wrote" lines (the lat-long and the report).
+  EXPECT_NE(run.out.find("wrote " + dir + "/out/latlong.exr\n"), std::string::npos) << run.out;
+  EXPECT_NE(run.out.find("wrote " + dir + "/out/report.json\n"), std::string::npos) << run.out;
+  EXPECT_NE(run.out.find("resample"), std::string::npos) << run.out;
+  EXPECT_NE(run.out.find("total"), std::string::npos) << run.out;
   // Not a terminal: no progress bar (no carriage returns).
   EXPECT_EQ(run.err.find('\r'), std::string::npos) << run.err;
   const auto quiet = testing::RunMirrorball({"unwrap", r.photo, "--calib", r.truth, "--out",
                                              dir + "/out2", "--latlong", "64", "--quiet"});
   ASSERT_EQ(quiet.exit_status, 0) << quiet.err;
   EXPECT_EQ(quiet.err, "");
+  EXPECT_EQ(quiet.out, "");
 }
 
 // The target of issue 7 at the level of the map, through the whole main job
