@@ -95,36 +95,49 @@ Image ConvertCubeLayout(const Image& cube, CubeLayout from, CubeLayout to) {
   return out;
 }
 
-std::array<Image, kNumCubeFaces> CubeFacesFromStrip(const Image& strip) {
+CubeFace WorldFaceOfGlFace(int gl_face) {
+  MB_CHECK_GE(gl_face, 0);
+  MB_CHECK_LT(gl_face, kNumGlCubeFaces);
+  // d_gl = (x, y, -z): the X and Y faces keep their names, +Z and -Z swap.
+  static constexpr CubeFace kWorldFace[kNumGlCubeFaces] = {CubeFace::kPosX, CubeFace::kNegX,
+                                                           CubeFace::kPosY, CubeFace::kNegY,
+                                                           CubeFace::kNegZ, CubeFace::kPosZ};
+  return kWorldFace[gl_face];
+}
+
+std::array<Image, kNumGlCubeFaces> GlCubeFacesFromStrip(const Image& strip) {
   const int n = CubeFaceSizeOfImage(CubeLayout::kStrip, strip.width, strip.height);
-  std::array<Image, kNumCubeFaces> faces;
+  std::array<Image, kNumGlCubeFaces> faces;
   const size_t face_values = static_cast<size_t>(n) * n * strip.channels;
-  for (int face = 0; face < kNumCubeFaces; ++face) {
-    faces[face] = Image(n, n, strip.channels, strip.encoding);
+  for (int gl_face = 0; gl_face < kNumGlCubeFaces; ++gl_face) {
+    const int strip_face = static_cast<int>(WorldFaceOfGlFace(gl_face));
+    faces[gl_face] = Image(n, n, strip.channels, strip.encoding);
     // Faces are consecutive blocks of rows in the strip.
-    std::copy_n(strip.row(face * n), face_values, faces[face].pixels.data());
+    std::copy_n(strip.row(strip_face * n), face_values, faces[gl_face].pixels.data());
   }
   return faces;
 }
 
-Image CubeStripFromFaces(const std::array<Image, kNumCubeFaces>& faces) {
-  const Image& first = faces[0];
-  for (int face = 0; face < kNumCubeFaces; ++face) {
-    const Image& f = faces[face];
+Image CubeStripFromGlFaces(const std::array<Image, kNumGlCubeFaces>& gl_faces) {
+  const Image& first = gl_faces[0];
+  for (int face = 0; face < kNumGlCubeFaces; ++face) {
+    const Image& f = gl_faces[face];
     if (f.width != first.width || f.height != first.width || f.width < 1 ||
         f.channels != first.channels || f.encoding != first.encoding) {
       std::ostringstream os;
-      os << "cube faces must be square images of equal size, channels and encoding; face " << face
-         << " is " << f.width << " x " << f.height << " with " << f.channels
-         << " channels, face 0 is " << first.width << " x " << first.height << " with "
-         << first.channels << " channels";
+      os << "cube faces must be square images of equal size, channels and encoding; face "
+         << kGlCubeFaceNames[face] << " is " << f.width << " x " << f.height << " with "
+         << f.channels << " channels, face px is " << first.width << " x " << first.height
+         << " with " << first.channels << " channels";
       throw InputError(os.str());
     }
   }
   const int n = first.width;
   Image strip(n, kNumCubeFaces * n, first.channels, first.encoding);
-  for (int face = 0; face < kNumCubeFaces; ++face) {
-    std::copy(faces[face].pixels.begin(), faces[face].pixels.end(), strip.row(face * n));
+  for (int gl_face = 0; gl_face < kNumGlCubeFaces; ++gl_face) {
+    const int strip_face = static_cast<int>(WorldFaceOfGlFace(gl_face));
+    std::copy(gl_faces[gl_face].pixels.begin(), gl_faces[gl_face].pixels.end(),
+              strip.row(strip_face * n));
   }
   return strip;
 }

@@ -1,6 +1,7 @@
 #pragma once
 // Cutting and pasting cube faces between layouts: the strip (OpenEXR's N x 6N
-// CubeMap), the two crosses and six separate face images. These are pure
+// CubeMap), the two crosses (cmft's) and six separate face images (named and
+// ordered as OpenGL's cube-map faces). These are pure
 // index mappings, texel to texel, with no resampling; the layouts and face
 // orientations are defined in mapgen/projection.h. Texels of the empty cells
 // of a cross are set to 0.
@@ -30,10 +31,19 @@ int CubeFaceSizeOfImage(CubeLayout layout, int width_px, int height_px);
 // InputError if `cube` does not have the shape of layout `from`.
 Image ConvertCubeLayout(const Image& cube, CubeLayout from, CubeLayout to);
 
-// Six separate N x N face images (indexed by CubeFace, in strip orientation)
-// and back. Throw InputError on a wrong shape, or faces of unequal size,
-// channels or encoding.
-std::array<Image, kNumCubeFaces> CubeFacesFromStrip(const Image& strip);
-Image CubeStripFromFaces(const std::array<Image, kNumCubeFaces>& faces);
+// OpenGL cube-map faces, GL_TEXTURE_CUBE_MAP_POSITIVE_X + i (also the layer
+// order of Vulkan, D3D, KTX and DDS), in the GL cube frame d_gl = (x, y, -z)
+// of mapgen/projection.h: GL face i is the strip face image of
+// WorldFaceOfGlFace(i) as it is (GL +Z is world -Z, GL -Z is world +Z).
+constexpr int kNumGlCubeFaces = 6;
+// The faces' file-name suffixes, in GL order (cube_px ... cube_nz).
+inline constexpr const char* kGlCubeFaceNames[kNumGlCubeFaces] = {"px", "nx", "py",
+                                                                  "ny", "pz", "nz"};
+CubeFace WorldFaceOfGlFace(int gl_face);
+
+// Six separate N x N face images in GL order, and back. Throw InputError on a
+// wrong shape, or faces of unequal size, channels or encoding.
+std::array<Image, kNumGlCubeFaces> GlCubeFacesFromStrip(const Image& strip);
+Image CubeStripFromGlFaces(const std::array<Image, kNumGlCubeFaces>& gl_faces);
 
 }  // namespace mb

@@ -81,22 +81,53 @@ TEST(CubeLayoutTest, IndexMappingsAreInverse) {
   }
 }
 
-TEST(CubeLayoutTest, SeparateFacesAreTheStripFaces) {
+TEST(CubeLayoutTest, SeparateFacesAreTheStripFacesInGlOrder) {
   const int n = 7;
   const Image strip = DirectionCodedStrip(n);
-  const auto faces = CubeFacesFromStrip(strip);
-  for (int face = 0; face < kNumCubeFaces; ++face) {
-    ASSERT_EQ(faces[face].width, n);
-    ASSERT_EQ(faces[face].height, n);
+  const auto faces = GlCubeFacesFromStrip(strip);
+  for (int gl_face = 0; gl_face < kNumGlCubeFaces; ++gl_face) {
+    ASSERT_EQ(faces[gl_face].width, n);
+    ASSERT_EQ(faces[gl_face].height, n);
     for (int y = 0; y < n; ++y) {
       for (int x = 0; x < n; ++x) {
         const Eigen::Vector3d dir =
-            DirFromCubeFacePixel(static_cast<CubeFace>(face), n, Eigen::Vector2d(x, y));
-        for (int c = 0; c < 3; ++c) EXPECT_NEAR(faces[face].at(x, y, c), dir[c], kFloatDirTol);
+            DirFromCubeFacePixel(WorldFaceOfGlFace(gl_face), n, Eigen::Vector2d(x, y));
+        for (int c = 0; c < 3; ++c) EXPECT_NEAR(faces[gl_face].at(x, y, c), dir[c], kFloatDirTol);
       }
     }
   }
-  EXPECT_EQ(CubeStripFromFaces(faces).pixels, strip.pixels);
+  EXPECT_EQ(CubeStripFromGlFaces(faces).pixels, strip.pixels);
+}
+
+// The OpenGL spec's cube-map table (GL 4.6, table 8.19): for each face, the
+// major axis and the axes of sc and tc, with s = (sc / |ma| + 1) / 2 to the
+// right and t = (tc / |ma| + 1) / 2 down the face image. In the GL frame
+// d_gl = (x, y, -z), the face image of GL face i at face coordinates (a, b)
+// must look along major + a sc_axis + b tc_axis.
+TEST(CubeLayoutTest, GlFacesFollowTheGlFaceTable) {
+  struct GlFaceAxes {
+    Eigen::Vector3d major, sc, tc;
+  };
+  const Eigen::Vector3d x = Eigen::Vector3d::UnitX(), y = Eigen::Vector3d::UnitY(),
+                        z = Eigen::Vector3d::UnitZ();
+  const GlFaceAxes table[kNumGlCubeFaces] = {{x, -z, -y}, {-x, z, -y}, {y, x, z},
+                                             {-y, x, -z}, {z, x, -y},  {-z, -x, -y}};
+  // Directions from face coordinates, in double: a few ulps.
+  constexpr double kTableTol = 1e-12;
+  const int n = 9;
+  for (int gl_face = 0; gl_face < kNumGlCubeFaces; ++gl_face) {
+    for (const Eigen::Vector2d& px :
+         {Eigen::Vector2d(0, 0), Eigen::Vector2d(8, 0), Eigen::Vector2d(2, 7),
+          Eigen::Vector2d(4, 4), Eigen::Vector2d(8, 8)}) {
+      const Eigen::Vector2d ab = px * 2.0 / (n - 1) - Eigen::Vector2d::Ones();
+      const GlFaceAxes& t = table[gl_face];
+      const Eigen::Vector3d gl_dir = (t.major + ab.x() * t.sc + ab.y() * t.tc).normalized();
+      const Eigen::Vector3d world = DirFromCubeFacePixel(WorldFaceOfGlFace(gl_face), n, px);
+      const Eigen::Vector3d world_in_gl(world.x(), world.y(), -world.z());
+      EXPECT_LT((world_in_gl - gl_dir).norm(), kTableTol)
+          << kGlCubeFaceNames[gl_face] << " at " << px.transpose();
+    }
+  }
 }
 
 TEST(CubeLayoutTest, WrongShapesAreInputErrors) {
@@ -107,10 +138,10 @@ TEST(CubeLayoutTest, WrongShapesAreInputErrors) {
       ConvertCubeLayout(Image(40, 40, 3), CubeLayout::kHorizontalCross, CubeLayout::kStrip),
       InputError);
   EXPECT_EQ(CubeFaceSizeOfImage(CubeLayout::kVerticalCross, 30, 40), 10);
-  std::array<Image, kNumCubeFaces> faces;
+  std::array<Image, kNumGlCubeFaces> faces;
   for (auto& face : faces) face = Image(4, 4, 3);
   faces[3] = Image(4, 4, 1);
-  EXPECT_THROW(CubeStripFromFaces(faces), InputError);
+  EXPECT_THROW(CubeStripFromGlFaces(faces), InputError);
 }
 
 }  // namespace

@@ -166,17 +166,18 @@ Eigen::Vector3d DirFromCubeFacePixel(CubeFace face, int face_size_px,
 }
 
 const CubeLayoutInfo& GetCubeLayoutInfo(CubeLayout layout) {
-  // Cells in CubeFace order: +X, -X, +Y, -Y, +Z, -Z. See the header for why
-  // +Y, -Y (and -Z in the vertical cross) are rotated.
+  // Cells in CubeFace order: +X, -X, +Y, -Y, +Z, -Z (world faces). The
+  // crosses are cmft's, of the GL faces (world -Z is GL +Z, in the centre);
+  // see the header.
   static const CubeLayoutInfo kStrip = MakeLayoutInfo(
       1, 6,
       {{{0, 0, false}, {0, 1, false}, {0, 2, false}, {0, 3, false}, {0, 4, false}, {0, 5, false}}});
   static const CubeLayoutInfo kHorizontalCross = MakeLayoutInfo(
       4, 3,
-      {{{0, 1, false}, {2, 1, false}, {1, 0, true}, {1, 2, true}, {1, 1, false}, {3, 1, false}}});
+      {{{2, 1, false}, {0, 1, false}, {1, 0, false}, {1, 2, false}, {3, 1, false}, {1, 1, false}}});
   static const CubeLayoutInfo kVerticalCross = MakeLayoutInfo(
       3, 4,
-      {{{0, 1, false}, {2, 1, false}, {1, 0, true}, {1, 2, true}, {1, 1, false}, {1, 3, true}}});
+      {{{2, 1, false}, {0, 1, false}, {1, 0, false}, {1, 2, false}, {1, 3, true}, {1, 1, false}}});
   switch (layout) {
     case CubeLayout::kStrip:
       return kStrip;

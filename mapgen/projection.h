@@ -73,38 +73,55 @@
 // image pixel used here; Imf::CubeMap::pixelPosition(face, dw, pif) minus
 // (0, N * face) is our face image pixel.
 //
+// The GL cube frame. OpenGL's cube map (GL 4.6 section 8.13, table 8.19: the
+// face of the major axis, s = (sc / |ma| + 1) / 2, t = (tc / |ma| + 1) / 2,
+// t = 0 the face image's first row), which Vulkan, D3D, KTX, DDS, Unity,
+// three.js and cmft share, is left-handed seen from inside. Its frame is the
+// world frame with Z negated:
+//     d_gl = (x_world, y_world, -z_world),
+// +Y up and +X right as in the photo, GL +Z the camera's viewing direction
+// (world -Z). With it each GL face image is a strip face image unchanged: GL
+// +X, -X, +Y, -Y are the world's, GL +Z is world -Z and GL -Z is world +Z
+// (mapgen/cube_layout.h names them; docs/conventions.md says how tools load
+// them).
+//
 // Cube layouts (CubeLayout) place the same face images in one picture. Cells
 // are N x N; (col, row) counts cells from the top left:
 //
 //   strip, N x 6N (OpenEXR's CubeMap; the "cube" envmap attribute): faces
 //   +X, -X, +Y, -Y, +Z, -Z from top to bottom, each in the face orientation
-//   above. "Six separate faces" are these face images, one per file.
+//   above. Six separate faces are these face images, one per file, named
+//   by their GL face.
 //
-//   horizontal cross, 4N x 3N:        vertical cross, 3N x 4N:
-//          +----+                            +----+
-//          |+Y* |                            |+Y* |
-//     +----+----+----+----+             +----+----+----+
-//     | +X | +Z | -X | -Z |             | +X | +Z | -X |
-//     +----+----+----+----+             +----+----+----+
-//          |-Y* |                            |-Y* |
-//          +----+                            +----+
-//                                            |-Z* |
-//                                            +----+
-//   * = the face image rotated by 180 degrees; all others as in the strip.
+//   The crosses are cmft's (and Unity's horizontal cross), of the GL faces;
+//   in world faces, with GL's names in brackets:
 //
-// Why these rotations: a cross is a cube unfolded around its centre face +Z
-// (the ball's centre, as in HDRShop's crosses), and it must be continuous
-// across every internal edge when seen from inside. With strip orientations
-// the middle row already is (+Z's right edge is -X's left edge, and so on),
-// but the strip's +Y face has +Z at its top (it joins -Z, not +Z) and -Y has
-// -Z at its bottom, so both are turned by 180 degrees to meet +Z. In the
-// vertical cross -Z hangs below -Y and must be turned by 180 degrees too (the
-// "HDRShop -Z flip"): it then shows the world upside down, as every vertical
-// cross does. The layout given in the brief with unrotated +Y / -Y was not
-// continuous; projection_test.cc checks continuity across each internal edge
-// and that the unrotated variant fails it. As in the strip, the two texel
-// columns (rows) either side of an internal edge both lie on the cube edge and
-// hold the same directions.
+//   horizontal cross, 4N x 3N:              vertical cross, 3N x 4N:
+//              +------+                                +------+
+//              |+Y    |                                |+Y    |
+//       +------+------+------+------+           +------+------+------+
+//       |-X    |-Z    |+X    |+Z    |           |-X    |-Z    |+X    |
+//       |      |(GL+Z)|      |(GL-Z)|           |      |(GL+Z)|      |
+//       +------+------+------+------+           +------+------+------+
+//              |-Y    |                                |-Y    |
+//              +------+                                +------+
+//                                                      |+Z*   |
+//                                                      |(GL-Z)|
+//                                                      +------+
+//   * = the face image rotated by 180 degrees (cmft flips the vertical
+//   cross's GL -Z in x and y); all others as in the strip.
+//
+// The cross is the cube unfolded around GL +Z, the direction the camera
+// looked in (the blind cone behind the ball; the ball's centre, world +Z, is
+// the right-most cell). Seen from inside it is continuous across every
+// internal edge: -X's right edge is -Z's left edge, and so on along the row,
+// +Y's bottom edge is -Z's top edge and -Y's top edge its bottom edge; the
+// vertical cross's +Z, turned, meets -Y's bottom edge and shows the world
+// upside down, as every vertical cross does. projection_test.cc checks
+// continuity across each internal edge; tests/cube_tools_test.cc reads the
+// crosses and the faces as cmft, GL and three.js do. As in the strip, the two
+// texel columns (rows) either side of an internal edge both lie on the cube
+// edge and hold the same directions.
 //
 // ---------------------------------------------------------------------------
 // Angular map (Debevec's light probe), N x N, texel-centred:

@@ -604,16 +604,22 @@ TEST(CubeCrossTest, ContinuousAcrossEveryInternalEdge) {
   }
 }
 
-TEST(CubeCrossTest, UnrotatedYFacesWouldBeDiscontinuous) {
-  // The layout of the brief with strip-oriented +Y / -Y: the check above must
-  // reject it, or it proves nothing.
+TEST(CubeCrossTest, TurnedYFacesWouldBeDiscontinuous) {
+  // The cross with +Y / -Y turned by 180 degrees (as the crosses centred on
+  // world +Z had them): the check above must reject it, or it proves nothing.
   const int n = 8;
-  const CubeLayoutInfo& info = GetCubeLayoutInfo(CubeLayout::kHorizontalCross);
+  CubeLayoutInfo info = GetCubeLayoutInfo(CubeLayout::kHorizontalCross);
+  for (const CubeFace face : {CubeFace::kPosY, CubeFace::kNegY}) {
+    info.cells[static_cast<int>(face)].rotated_180 =
+        !info.cells[static_cast<int>(face)].rotated_180;
+  }
   const auto dir_at = [&](int x, int y, Eigen::Vector3d* dir) {
     for (const CubeFace face : kAllFaces) {
       const CubeCell& cell = info.cells[static_cast<int>(face)];
       if (x / n != cell.col || y / n != cell.row) continue;
-      *dir = DirFromCubeFacePixel(face, n, Eigen::Vector2d(x - cell.col * n, y - cell.row * n));
+      Eigen::Vector2d in_face(x - cell.col * n, y - cell.row * n);
+      if (cell.rotated_180) in_face = Eigen::Vector2d::Constant(n - 1) - in_face;
+      *dir = DirFromCubeFacePixel(face, n, in_face);
       return true;
     }
     return false;
@@ -704,15 +710,15 @@ TEST(CubeTest, AFaceContinuesBeyondItsEdgeOnItsOwnPlane) {
 
 TEST(CubeCrossTest, CentreRowIsThePanoramaAroundY) {
   // Along the middle row of the horizontal cross one turns right (as seen from
-  // inside): +X, +Z, -X, -Z at the cell centres.
+  // inside): -X, -Z, +X, +Z at the cell centres (GL's -X, +Z, +X, -Z).
   const int n = 9;
   const CubeProjection proj(n, CubeLayout::kHorizontalCross);
-  const Eigen::Vector3d expected[] = {Eigen::Vector3d::UnitX(), Eigen::Vector3d::UnitZ(),
-                                      -Eigen::Vector3d::UnitX(), -Eigen::Vector3d::UnitZ()};
+  const Eigen::Vector3d expected[] = {-Eigen::Vector3d::UnitX(), -Eigen::Vector3d::UnitZ(),
+                                      Eigen::Vector3d::UnitX(), Eigen::Vector3d::UnitZ()};
   for (int col = 0; col < 4; ++col) {
     EXPECT_LT(AngleBetween(Dir(proj, {col * n + 4.0, n + 4.0}), expected[col]), kSameDirRad);
   }
-  // Up in the centre column is +Y above +Z, down is -Y.
+  // Up in the centre column is +Y above -Z, down is -Y.
   EXPECT_LT(AngleBetween(Dir(proj, {n + 4.0, 4.0}), Eigen::Vector3d::UnitY()), kSameDirRad);
   EXPECT_LT(AngleBetween(Dir(proj, {n + 4.0, 2 * n + 4.0}), -Eigen::Vector3d::UnitY()),
             kSameDirRad);

@@ -141,13 +141,12 @@ ConvertResult RunConvert(const ConvertOptions& options) {
       if (layout == "strip") {
         emit("cube", strip, MapType::kCube);
       } else {
-        static const char* kFaceNames[6] = {"px", "nx", "py", "ny", "pz", "nz"};
-        const auto faces = CubeFacesFromStrip(strip);
-        // Separate faces are not an OpenEXR cube; they are labelled as faces
-        // of the strip convention.
-        for (int f = 0; f < 6; ++f) {
-          write.attributes["mirrorball:cube_face"] = kFaceNames[f];
-          emit(std::string("cube_") + kFaceNames[f], faces[f], MapType::kCube);
+        const auto faces = GlCubeFacesFromStrip(strip);
+        // Separate faces are not an OpenEXR cube; they are labelled with
+        // their GL face (mapgen/cube_layout.h).
+        for (int f = 0; f < kNumGlCubeFaces; ++f) {
+          write.attributes["mirrorball:cube_face"] = kGlCubeFaceNames[f];
+          emit(std::string("cube_") + kGlCubeFaceNames[f], faces[f], MapType::kCube);
         }
         write.attributes.erase("mirrorball:cube_face");
       }

@@ -17,8 +17,6 @@ namespace {
 
 namespace fs = std::filesystem;
 
-constexpr const char* kCubeFaceNames[6] = {"px", "nx", "py", "ny", "pz", "nz"};
-
 std::string Percent(double fraction) {
   std::ostringstream os;
   os.precision(fraction < 0.001 ? 2 : 3);
@@ -283,7 +281,7 @@ std::vector<std::string> CubeStems(const std::string& layout) {
   if (layout == "hcross") return {"cube_hcross"};
   if (layout == "vcross") return {"cube_vcross"};
   std::vector<std::string> stems;
-  for (const char* face : kCubeFaceNames) stems.push_back(std::string("cube_") + face);
+  for (const char* face : kGlCubeFaceNames) stems.push_back(std::string("cube_") + face);
   return stems;
 }
 
@@ -536,9 +534,9 @@ void MapWriter::WriteCube() {
     Write(stems[0], ConvertCubeLayout(strip, CubeLayout::kStrip, CubeLayout::kVerticalCross),
           MapType::kCubeVerticalCross, stats);
   } else {
-    const auto faces = CubeFacesFromStrip(strip);
-    for (int f = 0; f < 6; ++f) {
-      plan_.write.attributes["mirrorball:cube_face"] = kCubeFaceNames[f];
+    const auto faces = GlCubeFacesFromStrip(strip);
+    for (int f = 0; f < kNumGlCubeFaces; ++f) {
+      plan_.write.attributes["mirrorball:cube_face"] = kGlCubeFaceNames[f];
       Write(stems[f], faces[f], MapType::kCube, stats);
     }
     plan_.write.attributes.erase("mirrorball:cube_face");

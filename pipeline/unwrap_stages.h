@@ -46,7 +46,7 @@ inline constexpr int kMaxCubeFace = 4096;     // cube face (the strip is 4096 x 
 inline constexpr int kMaxDiscMapSize = 8192;  // angular and sphere maps
 
 // The stems of the cube map's files in a layout ("faces": one per face, in
-// CubeFace order: cube_px, cube_nx, ...).
+// GL order and named by GL face: cube_px, cube_nx, ..., mapgen/cube_layout.h).
 std::vector<std::string> CubeStems(const std::string& layout);
 
 // What every stage shares: the options, where messages go, the progress bar

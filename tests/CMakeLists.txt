@@ -50,6 +50,12 @@ mb_add_test(peer_test
   DEPS mb_pipeline
   LABELS integration)
 
+# The cube layouts read as GL, Unity, three.js, cmft and OpenEXR read them.
+mb_add_test(cube_tools_test
+  SRCS cube_tools_test.cc
+  DEPS mb_pipeline mb_core OpenEXR::OpenEXR Imath::Imath
+  LABELS integration)
+
 # Batch processing: manifests, shards, idempotent re-runs (in process, with
 # the CLI's own option parser), and the `batch` command.
 mb_add_test(batch_test
