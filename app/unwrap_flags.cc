@@ -31,8 +31,12 @@ void AddUnwrapFlags(CLI::App* cmd, UnwrapFlags* f) {
   cmd->add_option("--latlong", opt->latlong_width,
                   "Lat-long width in px (default 2.5 x the ball's radius in px)")
       ->check(NotZeroPx("--latlong"));
-  cmd->add_option("--cube", opt->cube_size, "Cube face size in px (default lat-long width / 4)")
+  cmd->add_option("--cube", opt->cube_size,
+                  "Cube face size in px (default lat-long width / 4, rounded by --cube-round)")
       ->check(NotZeroPx("--cube"));
+  cmd->add_option("--cube-round", opt->cube_round,
+                  "Round the default cube face size to even (default: the nearest even size) or "
+                  "pow2 (the nearest power of two)");
   cmd->add_option("--cube-layout", opt->cube_layout, "strip (default), hcross, vcross or faces");
   cmd->add_option("--angular", opt->angular_size, "Also write an angular map of this size (px)")
       ->check(NotZeroPx("--angular"));

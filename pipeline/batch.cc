@@ -33,6 +33,7 @@
 #include "core/progress.h"
 #include "core/timer.h"
 #include "mb/version.h"
+#include "pipeline/unwrap_stages.h"
 
 namespace mb {
 namespace {
@@ -520,7 +521,9 @@ double EstimateCapturePeakMb(const UnwrapJobOptions& job) {
   // Without a width, the job makes the lat-long 2.5 x the ball's radius:
   // at most 1.25 x the photo's shorter side.
   const double latlong_w = job.latlong_width > 0 ? job.latlong_width : 1.25 * min_side;
-  const double cube_n = job.cube_size > 0 ? job.cube_size : latlong_w / 4;
+  const double cube_n = job.cube_size > 0 ? job.cube_size
+                                          : unwrap_stages::DefaultCubeFaceSize(
+                                                static_cast<int>(latlong_w), job.cube_round);
   double map_px = 0.0;
   if (job.latlong) map_px += latlong_w * latlong_w / 2;
   if (job.cube) map_px += 6 * cube_n * cube_n;

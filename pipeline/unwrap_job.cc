@@ -161,6 +161,13 @@ std::string UnwrapJobOptions::ValidationError() const {
       cube_layout != "faces") {
     return "--cube-layout must be strip, hcross, vcross or faces (got '" + cube_layout + "')";
   }
+  if (cube_round != "even" && cube_round != "pow2") {
+    return "--cube-round must be even or pow2 (got '" + cube_round + "')";
+  }
+  if (cube_size != 0 && cube_round != "even") {
+    return "--cube-round rounds the default cube face size; with --cube " +
+           std::to_string(cube_size) + " it would be ignored (give one of them)";
+  }
   if (!latlong && !cube && angular_size == 0 && sphere_size == 0) return "no map requested";
   if (!std::isfinite(preview_exposure)) return "--preview-exposure must be a number of stops";
   if (const std::string e = ExrCompressionError("--compression", compression); !e.empty()) return e;

@@ -35,9 +35,14 @@ struct UnwrapJobOptions {
   CalibrateOptions calibrate;
   std::string out_dir;  // created if missing, with any missing folders above it
   // Map sizes in px; 0 = default / none. Lat-long default: 2.5 x the ball's
-  // image radius (even, in [64, 16384]); cube default: lat-long width / 4.
+  // image radius (even, in [64, 16384]); cube default: lat-long width / 4,
+  // rounded by cube_round.
   int latlong_width = 0;
   int cube_size = 0;
+  // How the default cube face size is rounded: "even" (the nearest even
+  // size) or "pow2" (the nearest power of two); only without cube_size
+  // (pipeline/unwrap_stages.h DefaultCubeFaceSize).
+  std::string cube_round = "even";
   std::string cube_layout = "strip";  // strip | hcross | vcross | faces
   int angular_size = 0;               // 0 = none
   int sphere_size = 0;                // 0 = none

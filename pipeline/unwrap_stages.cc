@@ -276,6 +276,15 @@ void AddMapAttributes(const UnwrapJobOptions& options, const UnwrapInput& input,
 
 }  // namespace
 
+int DefaultCubeFaceSize(int latlong_width, const std::string& rule) {
+  const double quarter = latlong_width / 4.0;
+  // Even: faces split in halves (mip levels, half-size previews); a power of
+  // two: what GPU tools and mip chains prefer.
+  const long size = rule == "pow2" ? 1L << std::max(0L, std::lround(std::log2(quarter)))
+                                   : 2 * std::lround(quarter / 2.0);
+  return static_cast<int>(std::clamp<long>(size, 16, kMaxCubeFace));
+}
+
 std::vector<std::string> CubeStems(const std::string& layout) {
   if (layout == "strip") return {"cube"};
   if (layout == "hcross") return {"cube_hcross"};
@@ -434,8 +443,8 @@ MapPlan PlanMaps(const JobContext& ctx, const UnwrapInput& input, const UnwrapCa
     plan.latlong_width = 2 * static_cast<int>(std::lround(1.25 * cal.radius_px));
     plan.latlong_width = std::clamp(plan.latlong_width, 64, kMaxMapSize);
   }
-  plan.cube_size =
-      options.cube_size ? options.cube_size : std::clamp(plan.latlong_width / 4, 16, kMaxCubeFace);
+  plan.cube_size = options.cube_size ? options.cube_size
+                                     : DefaultCubeFaceSize(plan.latlong_width, options.cube_round);
   plan.unwrap = options.unwrap;
   if (!masks.mask.empty()) plan.unwrap.photo_mask = &masks.mask;
   // The rim band: at least --rim-band-deg, widened to the ball's outermost

@@ -45,6 +45,12 @@ inline constexpr int kMaxMapSize = 16384;     // lat-long width
 inline constexpr int kMaxCubeFace = 4096;     // cube face (the strip is 4096 x 24576)
 inline constexpr int kMaxDiscMapSize = 8192;  // angular and sphere maps
 
+// The cube face size when none is given: lat-long width / 4 rounded by
+// `rule` (UnwrapJobOptions::cube_round): "even", the nearest even size (ties
+// up), or "pow2", the nearest power of two in ratio (256 for 309); then
+// clamped to [16, kMaxCubeFace].
+int DefaultCubeFaceSize(int latlong_width, const std::string& rule);
+
 // The stems of the cube map's files in a layout ("faces": one per face, in
 // GL order and named by GL face: cube_px, cube_nx, ..., mapgen/cube_layout.h).
 std::vector<std::string> CubeStems(const std::string& layout);

@@ -20,6 +20,7 @@
 #include "core/error.h"
 #include "core/image_io.h"
 #include "pipeline/unwrap_job.h"
+#include "pipeline/unwrap_stages.h"
 #include "tests/cli_runner.h"
 
 namespace mb {
@@ -134,6 +135,50 @@ TEST_F(CliUnwrapTest, SizesOfZeroOrAboveTheLimitsAreRejected) {
     good.angular_size = good.sphere_size = disc;
     EXPECT_EQ(good.ValidationError(), "") << latlong;
   }
+}
+
+// The default cube face is lat-long width / 4 made even (it was 309 px for a
+// 1236 px lat-long), or the nearest power of two with --cube-round pow2.
+TEST_F(CliUnwrapTest, DefaultCubeFaceIsEvenOrAPowerOfTwo) {
+  const std::string tmp = FreshTempDir("cube_round");
+  const auto cube_width = [&](const std::vector<std::string>& extra) {
+    std::vector<std::string> args = {"unwrap",       Photo(),       "--calib",   Truth(),
+                                     "--out",        tmp + "/maps", "--latlong", "1236",
+                                     "--no-preview", "--quiet"};
+    args.insert(args.end(), extra.begin(), extra.end());
+    const testing::RunResult r = RunMirrorball(args);
+    EXPECT_EQ(r.exit_status, 0) << r.err;
+    int w = 0, h = 0, c = 0;
+    ReadImageMetadata(tmp + "/maps/cube.exr", &w, &h, &c);
+    EXPECT_EQ(h, 6 * w);
+    return w;
+  };
+  EXPECT_EQ(cube_width({}), 310);
+  EXPECT_EQ(cube_width({"--cube-round", "pow2"}), 256);
+  // Bad values are usage errors naming the flag, before anything is written.
+  for (const auto& [args, message] : std::vector<std::pair<std::vector<std::string>, std::string>>{
+           {{"--cube-round", "odd"}, "--cube-round must be even or pow2 (got 'odd')"},
+           {{"--cube", "100", "--cube-round", "pow2"},
+            "--cube-round rounds the default cube face size; with --cube 100 it would be "
+            "ignored"}}) {
+    std::vector<std::string> run = {"unwrap", Photo(), "--calib", Truth(), "--out", tmp + "/bad"};
+    run.insert(run.end(), args.begin(), args.end());
+    const testing::RunResult r = RunMirrorball(run);
+    EXPECT_EQ(r.exit_status, kExitUsage) << r.err;
+    EXPECT_TRUE(Contains(r.err, message)) << r.err;
+    EXPECT_FALSE(fs::exists(tmp + "/bad"));
+  }
+  // Every lat-long width the job can choose: even faces, or powers of two
+  // within sqrt(2) of width / 4, inside the face limits.
+  for (int w = 64; w <= 16384; w += 2) {
+    const int even = unwrap_stages::DefaultCubeFaceSize(w, "even");
+    const int pow2 = unwrap_stages::DefaultCubeFaceSize(w, "pow2");
+    ASSERT_EQ(even % 2, 0) << w;
+    ASSERT_EQ(pow2 & (pow2 - 1), 0) << w;
+    ASSERT_LE(std::abs(even - w / 4.0), 1.0) << w;
+    ASSERT_LE(std::abs(std::log2(pow2 / (w / 4.0))), 0.5 + 1e-12) << w;
+  }
+  EXPECT_EQ(unwrap_stages::DefaultCubeFaceSize(40, "even"), 16);  // the smallest default face
 }
 
 // `detect`'s --region and --min-confidence (which the no-ball message

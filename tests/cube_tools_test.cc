@@ -12,10 +12,10 @@
 #include <string>
 #include <vector>
 
-#include <Eigen/Core>
-#include <Eigen/Geometry>
 #include <OpenEXR/ImfEnvmap.h>
 #include <gtest/gtest.h>
+#include <Eigen/Core>
+#include <Eigen/Geometry>
 
 #include "core/image_io.h"
 #include "core/map_io.h"
