@@ -53,7 +53,7 @@ mb_add_test(peer_test
 # The cube layouts read as GL, Unity, three.js, cmft and OpenEXR read them.
 mb_add_test(cube_tools_test
   SRCS cube_tools_test.cc
-  DEPS mb_pipeline mb_core OpenEXR::OpenEXR Imath::Imath
+  DEPS mb_pipeline mb_synth mb_core OpenEXR::OpenEXR Imath::Imath
   LABELS integration)
 
 # Batch processing: manifests, shards, idempotent re-runs (in process, with

@@ -9,6 +9,7 @@
 // d_gl = (x, y, -z) of the world direction.
 
 #include <cmath>
+#include <iostream>
 #include <string>
 #include <vector>
 
@@ -20,6 +21,9 @@
 #include "core/image_io.h"
 #include "core/map_io.h"
 #include "pipeline/convert_job.h"
+#include "pipeline/unwrap_job.h"
+#include "synth/render.h"
+#include "synth/scene.h"
 #include "tests/scratch_dir.h"
 
 namespace mb {
@@ -264,6 +268,85 @@ TEST_F(CubeToolsTest, StripReadsAsOpenExrsCubeMap) {
   const LookupErrors e = MeasureLookups(read);
   // Edge-sampled like the strip: only the rounding to the nearest texel.
   EXPECT_LT(e.max_rad, kLookupTolRad) << "mean " << e.mean_rad << " rad";
+}
+
+// ---------------------------------------------------------------------------
+// `unwrap` writes its cubes with the same code; checked once end to end on a
+// render of a direction-coded environment, unwrapped with its true
+// calibration (texels with A = 0, the blind cone and the rim band, skipped).
+
+constexpr int kUnwrapFace = 32;
+// The maps' own direction error for a 240 px render with its truth (a ball of
+// 100 px radius, about 0.5 deg per photo pixel at its centre), away from the
+// rim band: within 1 deg. On top, the nearest-texel error of 32 px faces as
+// above; both far below a wrong face (45 deg or more).
+constexpr double kUnwrapMapTolRad = 0.02;
+const double kUnwrapTolRad = 2.0 * std::sqrt(2.0) / kUnwrapFace + kUnwrapMapTolRad;
+
+std::string UnwrapDirectionRender(const std::string& dir, const std::string& layout) {
+  synth::Scene scene;
+  scene.image.width_px = scene.image.height_px = 240;
+  scene.camera.fx_px = scene.camera.fy_px = 600.0;
+  scene.camera.cx_px = scene.camera.cy_px = 119.5;
+  scene.ball.center_in_cam = Eigen::Vector3d(0.0, 0.0, 6.0);
+  scene.env.source = synth::EnvSource::kDirection;
+  scene.render.supersample = 2;
+  const synth::WrittenRender written =
+      synth::WriteRender(scene, synth::Render(scene), dir + "/photo_" + layout + ".exr");
+  UnwrapJobOptions o;
+  o.photos = {written.image_paths[0]};
+  o.calib_path = written.truth_path;
+  o.out_dir = dir + "/unwrap_" + layout;
+  o.latlong = false;
+  o.cube_size = kUnwrapFace;
+  o.cube_layout = layout;
+  o.format = MapFileFormat::kExrFloat;
+  o.preview = false;
+  o.quiet = true;
+  RunUnwrapJob(o);
+  return o.out_dir;
+}
+
+// Looks the test directions up in texel (face, x, y) terms with `texel_of`,
+// skipping texels without data; returns the largest error and the count.
+template <typename TexelOf>
+std::pair<double, int> MeasureValidLookups(const TexelOf& texel_of) {
+  double max_rad = 0.0;
+  int valid = 0;
+  for (const Eigen::Vector3d& d : TestDirections()) {
+    const auto [img, x, y] = texel_of(d);
+    if (!(img->at(x, y, 3) > 0.0f)) continue;
+    max_rad = std::max(max_rad, AngleRad(Decode(*img, x, y), d));
+    ++valid;
+  }
+  return {max_rad, valid};
+}
+
+TEST_F(CubeToolsTest, UnwrapFacesAndCrossLoadAsGlAndCmftDo) {
+  const std::string faces_dir = UnwrapDirectionRender(*dir_, "faces");
+  const char* const names[6] = {"px", "nx", "py", "ny", "pz", "nz"};
+  std::vector<Image> faces;
+  for (const char* name : names)
+    faces.push_back(ReadImage(faces_dir + "/cube_" + name + ".exr").image);
+  const auto [faces_max, faces_valid] = MeasureValidLookups([&](const Eigen::Vector3d& d) {
+    const GlLookup l = GlCubeLookup(GlFromWorld(d));
+    const Eigen::Vector2i t = NearestTexel(l, kUnwrapFace);
+    return std::tuple{&faces[l.face], t.x(), t.y()};
+  });
+  EXPECT_GT(faces_valid, 1000);  // most of the sphere has data
+  EXPECT_LT(faces_max, kUnwrapTolRad);
+
+  const Image cross = ReadImage(UnwrapDirectionRender(*dir_, "hcross") + "/cube_hcross.exr").image;
+  const auto [cross_max, cross_valid] = MeasureValidLookups([&](const Eigen::Vector3d& d) {
+    const GlLookup l = GlCubeLookup(GlFromWorld(d));
+    const Eigen::Vector2i t = NearestTexel(l, kUnwrapFace);
+    const CrossCell& cell = kCmftHCross[l.face];
+    return std::tuple{&cross, cell.col * kUnwrapFace + t.x(), cell.row * kUnwrapFace + t.y()};
+  });
+  EXPECT_EQ(cross_valid, faces_valid);
+  EXPECT_LT(cross_max, kUnwrapTolRad);
+  std::cout << "unwrap: largest lookup error " << std::max(faces_max, cross_max) << " rad over "
+            << faces_valid << " directions with data\n";
 }
 
 }  // namespace
