@@ -48,6 +48,7 @@ find_package(CLI11 REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(Threads REQUIRED)
 find_package(OpenSSL REQUIRED)  # SHA-256 of batch inputs (pipeline/batch.h)
+find_package(yaml-cpp REQUIRED)  # ROS camera_info files (calibrate/camera_file.h)
 
 if(MB_BUILD_TESTS)
   enable_testing()

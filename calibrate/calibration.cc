@@ -1,13 +1,14 @@
 #include "calibrate/calibration.h"
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <limits>
 #include <sstream>
 
 #include <nlohmann/json.hpp>
-#include <opencv2/core.hpp>
 
+#include "calibrate/camera_file.h"
 #include "core/error.h"
 #include "core/file_util.h"
 #include "core/json_util.h"
@@ -21,6 +22,32 @@ using nlohmann::json;
 // The diagonal of a 36 x 24 mm frame, which defines 35 mm-equivalent focal
 // lengths.
 constexpr double kFullFrameDiagonalMm = 43.2666;
+
+std::string Size(int width, int height) {
+  return std::to_string(width) + " x " + std::to_string(height);
+}
+
+// Why a width x height photo cannot use a calibration made for
+// from_width x from_height (not IsResizedCopy), after ", but the photo is WxH".
+std::string NotResizedReason(int from_width, int from_height, int width, int height) {
+  if (IsResizedCopy(from_width, from_height, height, width)) {
+    return ", turned by 90 degrees against it (turn the photo back; a calibration is not turned)";
+  }
+  return ": another aspect ratio (a crop?), which no scaling fixes; calibrate at this size";
+}
+
+SizeScaling ScalingOf(const std::string& file, int from_width, int from_height, int width,
+                      int height) {
+  SizeScaling s;
+  s.file = file;
+  s.from_width = from_width;
+  s.from_height = from_height;
+  s.to_width = width;
+  s.to_height = height;
+  s.scale_x = double(width) / from_width;
+  s.scale_y = double(height) / from_height;
+  return s;
+}
 
 // The camera of a calibration; an impossible one (CheckPlausibility) is
 // refused, an unusual one added to `warnings`.
@@ -289,6 +316,52 @@ Calibration ReadCalibrationFile(const std::string& path) {
   return CalibrationFromJson(ReadTextFile(path), path);
 }
 
+std::string SizeScaling::Note() const {
+  std::ostringstream os;
+  os << file << ": made for " << Size(from_width, from_height) << " photos; scaled to this "
+     << Size(to_width, to_height) << " one (a resized copy of the same picture) by " << scale_x;
+  if (scale_y != scale_x) os << " x " << scale_y;
+  os << " (focal lengths and principal point; the distortion is unchanged)";
+  return os.str();
+}
+
+bool IsResizedCopy(int from_width, int from_height, int width, int height) {
+  if (!(from_width > 0 && from_height > 0 && width > 0 && height > 0)) return false;
+  const double sx = double(width) / from_width, sy = double(height) / from_height;
+  // Rounding each side to whole pixels moves its scale by up to 1 / side.
+  const double tolerance = 1.0 / std::min(width, height) + 1.0 / std::min(from_width, from_height);
+  return std::abs(sx / sy - 1.0) <= tolerance;
+}
+
+Camera ScaleCamera(const Camera& camera, int width, int height) {
+  const double sx = double(width) / camera.width(), sy = double(height) / camera.height();
+  return Camera(width, height, camera.fx() * sx, camera.fy() * sy, (camera.cx() + 0.5) * sx - 0.5,
+                (camera.cy() + 0.5) * sy - 0.5, camera.distortion());
+}
+
+Calibration CalibrationForPhotoSize(const Calibration& calibration, int width, int height,
+                                    const std::string& calibration_name,
+                                    const std::string& photo_name) {
+  const Camera& camera = calibration.camera;
+  if (camera.width() == width && camera.height() == height) return calibration;
+  if (!IsResizedCopy(camera.width(), camera.height(), width, height)) {
+    throw InputError(calibration_name + ": the calibration is for " +
+                     Size(camera.width(), camera.height()) + " photos, but " + photo_name + " is " +
+                     Size(width, height) +
+                     NotResizedReason(camera.width(), camera.height(), width, height));
+  }
+  Calibration c = calibration;
+  c.scaled = ScalingOf(calibration_name, camera.width(), camera.height(), width, height);
+  const double sx = c.scaled->scale_x, sy = c.scaled->scale_y;
+  c.camera = ScaleCamera(camera, width, height);
+  // Pixel quantities; the balls (axes, eps) are in the camera frame, unchanged.
+  c.fx_sigma_px *= sx;
+  c.cx_sigma_px *= sx;
+  c.cy_sigma_px *= sy;
+  for (BallCalibration& b : c.balls) b.rms_px *= 0.5 * (sx + sy);
+  return c;
+}
+
 std::string IntrinsicsOptions::ValidationError() const {
   auto positive = [](const std::optional<double>& v) {
     return !v || (*v > 0 && std::isfinite(*v));
@@ -393,11 +466,8 @@ void DropImplausibleExif(ExifFocal* exif, std::vector<std::string>* warnings) {
 bool IsUniformResize(int width, int height, int recorded_w, int recorded_h, double* scale) {
   for (const auto& [w0, h0] :
        {std::pair{recorded_w, recorded_h}, std::pair{recorded_h, recorded_w}}) {
-    const double sx = double(width) / w0, sy = double(height) / h0;
-    // Rounding each side to whole pixels moves its scale by up to 1 / side.
-    const double tolerance = 1.0 / std::min(width, height) + 1.0 / std::min(w0, h0);
-    if (std::abs(sx / sy - 1.0) <= tolerance) {
-      *scale = sx;
+    if (IsResizedCopy(w0, h0, width, height)) {
+      *scale = double(width) / w0;
       return true;
     }
   }
@@ -465,53 +535,39 @@ CheckedExifFocal CheckExifFocal(const ExifFocal& given, int width, int height) {
 
 namespace {
 
-// An OpenCV calibration file (cv::FileStorage YAML or XML with
-// camera_matrix and distortion_coefficients, as cv::calibrateCamera's
-// sample writes): its focal lengths, principal point and distortion, into
-// *r. Throws InputError naming the file.
-void ReadCameraFile(const std::string& path, int width, int height, double* fx, double* fy,
-                    double* cx, double* cy, std::array<double, 5>* dist, ResolvedIntrinsics* r) {
-  // Checked first: OpenCV would print its own error for a missing file.
-  std::error_code ec;
-  if (!std::filesystem::is_regular_file(path, ec)) {
-    throw InputError(path + ": cannot open the camera file: " +
-                     (std::filesystem::exists(path, ec) ? "not a file" : "no such file"));
+// The camera file's intrinsics into *fx ... *dist and *r: scaled when the file
+// was made for another size of the same picture. Throws InputError naming
+// the file.
+void ApplyCameraFile(const std::string& path, int width, int height, double* fx, double* fy,
+                     double* cx, double* cy, std::array<double, 5>* dist, ResolvedIntrinsics* r) {
+  const CameraFile file = ReadCameraFile(path);
+  *fx = file.fx;
+  *fy = file.fy;
+  *cx = file.cx;
+  *cy = file.cy;
+  *dist = file.distortion;
+  r->source =
+      "camera file " + path + (file.format == "OpenCV" ? std::string() : " (" + file.format + ")");
+  const bool other_size = file.width && (*file.width != width || *file.height != height);
+  if (other_size) {
+    const std::string at_file_size =
+        Camera::ValidationError(*file.width, *file.height, *fx, *fy, *cx, *cy, *dist);
+    if (!at_file_size.empty()) throw InputError(path + ": " + at_file_size);
+    if (!IsResizedCopy(*file.width, *file.height, width, height)) {
+      throw InputError(path + ": calibrated for " + Size(*file.width, *file.height) +
+                       " images, but the photo is " + Size(width, height) +
+                       NotResizedReason(*file.width, *file.height, width, height));
+    }
+    const Camera scaled =
+        ScaleCamera(Camera(*file.width, *file.height, *fx, *fy, *cx, *cy, *dist), width, height);
+    *fx = scaled.fx();
+    *fy = scaled.fy();
+    *cx = scaled.cx();
+    *cy = scaled.cy();
+    r->scaled = ScalingOf(path, *file.width, *file.height, width, height);
+    r->warnings.push_back(r->scaled->Note());
+    r->source += ", scaled from " + Size(*file.width, *file.height);
   }
-  cv::FileStorage fs;
-  try {
-    fs.open(path, cv::FileStorage::READ);
-  } catch (const cv::Exception& e) {
-    throw InputError(path + ": cannot parse the camera file: " + e.what());
-  }
-  if (!fs.isOpened()) throw InputError(path + ": cannot open the camera file");
-  NoteInputFile(path);
-  cv::Mat k, d;
-  fs["camera_matrix"] >> k;
-  fs["distortion_coefficients"] >> d;
-  if (k.empty()) fs["K"] >> k;
-  if (d.empty()) fs["D"] >> d;
-  if (k.rows != 3 || k.cols != 3) {
-    throw InputError(path + ": no 3x3 'camera_matrix' (as cv::calibrateCamera's sample writes)");
-  }
-  k.convertTo(k, CV_64F);
-  int file_w = 0, file_h = 0;
-  fs["image_width"] >> file_w;
-  fs["image_height"] >> file_h;
-  if (file_w > 0 && file_h > 0 && (file_w != width || file_h != height)) {
-    throw InputError(path + ": calibrated for " + std::to_string(file_w) + " x " +
-                     std::to_string(file_h) + " images, but the photo is " + std::to_string(width) +
-                     " x " + std::to_string(height));
-  }
-  *fx = k.at<double>(0, 0);
-  *fy = k.at<double>(1, 1);
-  *cx = k.at<double>(0, 2);
-  *cy = k.at<double>(1, 2);
-  if (!d.empty()) {
-    d.convertTo(d, CV_64F);
-    const int n = static_cast<int>(d.total());
-    for (int i = 0; i < std::min(n, 5); ++i) (*dist)[i] = d.at<double>(i);
-  }
-  r->source = "camera file " + path;
   r->focal_known = true;
   r->focal_source = FocalSource::kCameraFile;
   r->principal_given = r->distortion_given = true;
@@ -519,8 +575,8 @@ void ReadCameraFile(const std::string& path, int width, int height, double* fx, 
   if (!file_error.empty()) throw InputError(path + ": " + file_error);
   if (std::abs(*cx - 0.5 * width) > 2.0 * width || std::abs(*cy - 0.5 * height) > 2.0 * height) {
     throw InputError(path + ": the principal point (" + std::to_string(*cx) + ", " +
-                     std::to_string(*cy) + ") is far outside the " + std::to_string(width) + " x " +
-                     std::to_string(height) + " image");
+                     std::to_string(*cy) + ") is far outside the " + Size(width, height) +
+                     " image");
   }
 }
 
@@ -618,7 +674,7 @@ ResolvedIntrinsics ResolveIntrinsics(const IntrinsicsOptions& options, int width
   std::array<double, 5> dist{0, 0, 0, 0, 0};
   const double diagonal_px = std::hypot(frame.width, frame.height);
   if (!options.camera_file.empty()) {
-    ReadCameraFile(options.camera_file, width, height, &fx, &fy, &cx, &cy, &dist, &r);
+    ApplyCameraFile(options.camera_file, width, height, &fx, &fy, &cx, &cy, &dist, &r);
   }
   // EXIF is checked only when it would give the focal length.
   const bool focal_from_exif =
@@ -626,7 +682,7 @@ ResolvedIntrinsics ResolveIntrinsics(const IntrinsicsOptions& options, int width
   CheckedExifFocal checked;
   checked.exif = exif;
   if (focal_from_exif) checked = CheckExifFocal(exif, width, height);
-  r.warnings = checked.warnings;
+  r.warnings.insert(r.warnings.end(), checked.warnings.begin(), checked.warnings.end());
   ChooseFocal(options, width, frame.width, diagonal_px, checked.exif, &fx, &fy, &r);
   if (r.focal_source != FocalSource::kCameraFile) r.source += frame.note;
   if (options.principal_px) {

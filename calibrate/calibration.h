@@ -68,6 +68,17 @@ struct BallCalibration {
   MirrorBall ball() const { return MirrorBall(axis_in_cam, eps); }
 };
 
+// A calibration or camera file made for another size of the same picture (a
+// uniformly resized copy: IsResizedCopy), scaled to the photo (ScaleCamera).
+struct SizeScaling {
+  std::string file;                     // the file that was scaled
+  int from_width = 0, from_height = 0;  // the size it was made for, px
+  int to_width = 0, to_height = 0;      // the photo's size, px
+  double scale_x = 1.0, scale_y = 1.0;  // photo px per file px: to / from
+  // One line for a warning: what was scaled, from and to what.
+  std::string Note() const;
+};
+
 // One model tried by the model selection (calibrate/model_selection.h).
 struct ModelStep {
   std::string model;  // e.g. "focal+principal"
@@ -94,7 +105,33 @@ struct Calibration {
   // Unusual intrinsics (CheckPlausibility in core/camera.h) of a calibration
   // file or of the intrinsics given, for the caller to pass on; not written.
   std::vector<std::string> warnings;
+  // Set when the camera (of the --calib file, or the --camera file the fit
+  // started from) was made for another size and scaled to the photo; not
+  // written by ToJson (report.json has it as calibration.scaled_from).
+  std::optional<SizeScaling> scaled;
 };
+
+// Whether a width x height photo is a uniformly resized copy of a
+// from_width x from_height picture: the two sides' scales agree within a
+// pixel of rounding (|sx / sy - 1| <= 1 / min(w, h) + 1 / min(from_w, from_h);
+// a 6000 x 4000 picture gives 3000 x 2000 and 1499 x 1000, not 1498 x 1000).
+// The same orientation only: a turned photo is not a resized copy.
+bool IsResizedCopy(int from_width, int from_height, int width, int height);
+
+// `camera` for a copy of its picture resized to width x height: per axis,
+// with s = new size / old size, f' = f s and c' = (c + 1/2) s - 1/2 (pixel
+// centres at integers, the picture spanning [-1/2, size - 1/2];
+// docs/conventions.md); the distortion, in normalised coordinates, is
+// unchanged.
+Camera ScaleCamera(const Camera& camera, int width, int height);
+
+// The calibration for a width x height photo (`photo_name`): `calibration`
+// itself at its own size; scaled (ScaleCamera, the pixel uncertainties and
+// rms_px too; `scaled` set) for a resized copy (IsResizedCopy); otherwise
+// throws InputError naming `calibration_name`, both sizes and why.
+Calibration CalibrationForPhotoSize(const Calibration& calibration, int width, int height,
+                                    const std::string& calibration_name,
+                                    const std::string& photo_name);
 
 // The ball for a photo (see the rule above). Throws InputError naming
 // `calibration_name` and the photos it holds when none or several match.
@@ -124,7 +161,9 @@ struct IntrinsicsOptions {
   std::optional<double> fov_deg;                    // --fov-deg, horizontal field of view
   std::optional<Eigen::Vector2d> principal_px;      // --principal X,Y
   std::optional<std::array<double, 5>> distortion;  // --distortion k1,k2,p1,p2,k3
-  std::string camera_file;  // --camera: cv::FileStorage YAML/XML from calibrateCamera
+  // --camera: an OpenCV (cv::FileStorage YAML or XML from calibrateCamera) or
+  // ROS camera_info YAML file (calibrate/camera_file.h)
+  std::string camera_file;
   // Used when nothing else gives a focal length: the 35 mm-equivalent focal
   // length assumed, mm. Default 50 (a normal lens).
   double assumed_focal_35mm = 50.0;
@@ -197,12 +236,15 @@ struct ResolvedIntrinsics {
   // Warnings for the caller to pass on (Diagnostics::Warn), one line each:
   // what EXIF said that was not used, and why (CheckExifFocal), when the
   // focal length would have come from EXIF; unusual values given
-  // (CheckPlausibility).
+  // (CheckPlausibility); a camera file scaled to the photo (SizeScaling::Note).
   std::vector<std::string> warnings;
+  // The camera file was made for another size of the same picture and scaled.
+  std::optional<SizeScaling> scaled;
 };
 
 // Throws InputError for an unreadable camera file, a camera file for another
-// image size, or values that make no sense; given intrinsics (the command
+// aspect ratio (one for another size of the same picture is scaled:
+// IsResizedCopy, ScaleCamera), or values that make no sense; given intrinsics (the command
 // line, a camera file; not EXIF) must also be plausible (CheckPlausibility in
 // core/camera.h: an impossible one is refused, an unusual one warned about).
 ResolvedIntrinsics ResolveIntrinsics(const IntrinsicsOptions& options, int width_px, int height_px,

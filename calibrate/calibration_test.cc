@@ -3,6 +3,7 @@
 #include <filesystem>
 #include <fstream>
 #include <random>
+#include <tuple>
 
 #include <gtest/gtest.h>
 #include <opencv2/core.hpp>
@@ -300,16 +301,117 @@ TEST(CalibrationTest, ReadsAnOpenCvCalibrationFile) {
   EXPECT_NEAR(r.camera.fy(), 702, 1e-12);
   EXPECT_NEAR(r.camera.cx(), 321, 1e-12);
   EXPECT_NEAR(r.camera.distortion()[3], 0.002, 1e-15);
-  // Calibrated for another size: refused, with both sizes in the message.
-  try {
-    ResolveIntrinsics(opt, 1280, 960, {});
-    ADD_FAILURE();
-  } catch (const InputError& e) {
-    EXPECT_NE(std::string(e.what()).find("640 x 480"), std::string::npos);
+  // Calibrated for another size of the same picture: scaled, and said.
+  const ResolvedIntrinsics twice = ResolveIntrinsics(opt, 1280, 960, {});
+  EXPECT_NEAR(twice.camera.fy(), 1404, 1e-12);
+  EXPECT_NEAR(twice.camera.cx(), 642.5, 1e-12);  // (321 + 1/2) 2 - 1/2
+  EXPECT_NEAR(twice.camera.distortion()[3], 0.002, 1e-15);
+  ASSERT_TRUE(twice.scaled);
+  EXPECT_EQ(twice.scaled->from_width, 640);
+  EXPECT_TRUE(HasWarning(twice, "made for 640 x 480 photos; scaled"));
+  // Another aspect ratio, or turned: refused, with both sizes in the message.
+  for (const auto& [w, h, why] : {std::tuple{1280, 720, "another aspect ratio"},
+                                  std::tuple{480, 640, "turned by 90 degrees"}}) {
+    try {
+      ResolveIntrinsics(opt, w, h, {});
+      ADD_FAILURE();
+    } catch (const InputError& e) {
+      EXPECT_NE(std::string(e.what()).find("calibrated for 640 x 480"), std::string::npos);
+      EXPECT_NE(std::string(e.what()).find(why), std::string::npos) << e.what();
+    }
   }
   std::ofstream(path) << "%YAML:1.0\n: : broken [\n";
   EXPECT_THROW(ResolveIntrinsics(opt, 640, 480, {}), InputError);
   std::filesystem::remove(path);
+}
+
+TEST(CalibrationTest, ReadsARosCameraInfoFileAndScalesIt) {
+  const std::string path = ::mb::testing::FreshTempDir("ros_intrinsics") + "/ost.yaml";
+  std::ofstream(path) << "image_width: 1280\nimage_height: 960\ncamera_name: cam\n"
+                         "camera_matrix: {rows: 3, cols: 3, data: [1400, 0, 641.5, 0, 1402, "
+                         "481.5, 0, 0, 1]}\ndistortion_model: plumb_bob\n"
+                         "distortion_coefficients: {rows: 1, cols: 5, data: [-0.1, 0.01, 0, 0, "
+                         "0]}\n";
+  IntrinsicsOptions opt;
+  opt.camera_file = path;
+  const ResolvedIntrinsics same = ResolveIntrinsics(opt, 1280, 960, {});
+  EXPECT_EQ(same.focal_source, FocalSource::kCameraFile);
+  EXPECT_NE(same.source.find("ROS camera_info"), std::string::npos) << same.source;
+  EXPECT_NEAR(same.camera.fx(), 1400, 1e-12);
+  EXPECT_FALSE(same.scaled);
+  const ResolvedIntrinsics half = ResolveIntrinsics(opt, 640, 480, {});
+  EXPECT_NEAR(half.camera.fx(), 700, 1e-12);
+  EXPECT_NEAR(half.camera.fy(), 701, 1e-12);
+  EXPECT_NEAR(half.camera.cx(), 320.5, 1e-12);  // (641.5 + 1/2) / 2 - 1/2
+  EXPECT_NEAR(half.camera.cy(), 240.5, 1e-12);
+  EXPECT_NEAR(half.camera.distortion()[0], -0.1, 1e-15);
+  ASSERT_TRUE(half.scaled);
+  EXPECT_EQ(half.scaled->scale_x, 0.5);
+}
+
+// "The same aspect ratio" is a pixel of rounding: 6000 x 4000 resized.
+TEST(CalibrationTest, AResizedCopyIsTheSameAspectRatioWithinAPixel) {
+  EXPECT_TRUE(IsResizedCopy(6000, 4000, 6000, 4000));
+  EXPECT_TRUE(IsResizedCopy(6000, 4000, 3000, 2000));
+  EXPECT_TRUE(IsResizedCopy(6000, 4000, 1500, 1000));
+  EXPECT_TRUE(IsResizedCopy(6000, 4000, 1499, 1000));  // 1499.6 x 999.6 rounded down
+  EXPECT_TRUE(IsResizedCopy(6000, 4000, 1501, 1000));
+  EXPECT_TRUE(IsResizedCopy(1500, 1000, 6000, 4000));  // enlarged
+  EXPECT_FALSE(IsResizedCopy(6000, 4000, 1498, 1000));
+  EXPECT_FALSE(IsResizedCopy(6000, 4000, 1500, 1002));
+  EXPECT_FALSE(IsResizedCopy(6000, 4000, 4000, 4000));  // a crop
+  EXPECT_FALSE(IsResizedCopy(6000, 4000, 2000, 3000));  // turned
+  EXPECT_FALSE(IsResizedCopy(0, 4000, 2000, 3000));
+}
+
+// A ray goes through corresponding points of the picture and of its resized
+// copy: the same fraction of the frame, which spans [-1/2, size - 1/2].
+TEST(CalibrationTest, AScaledCameraSeesTheSameRaysAtCorrespondingPixels) {
+  constexpr double kRayTol = 1e-9;  // undistortion by Newton's method
+  const Camera big(6000, 4000, 4800, 4810, 3010.5, 1990.25, {-0.12, 0.03, 0.001, -0.0005, 0.002});
+  for (const auto& [w, h] : {std::pair{3000, 2000}, std::pair{1499, 1000}}) {
+    const Camera small = ScaleCamera(big, w, h);
+    EXPECT_EQ(small.width(), w);
+    for (const Eigen::Vector2d& p :
+         {Eigen::Vector2d(0, 0), Eigen::Vector2d(5999, 3999), Eigen::Vector2d(1234.5, 3210)}) {
+      const Eigen::Vector2d q((p.x() + 0.5) * w / 6000.0 - 0.5, (p.y() + 0.5) * h / 4000.0 - 0.5);
+      Eigen::Vector3d a, b;
+      ASSERT_TRUE(big.RayFromPixel(p, &a));
+      ASSERT_TRUE(small.RayFromPixel(q, &b));
+      EXPECT_LT((a - b).norm(), kRayTol) << w << " " << p.transpose();
+    }
+  }
+}
+
+TEST(CalibrationTest, ACalibrationForAnotherSizeIsScaledOrRefused) {
+  Calibration c = Sample();  // 1920 x 1080
+  c.fx_sigma_px = 2.0;
+  c.cy_sigma_px = 1.0;
+  EXPECT_FALSE(CalibrationForPhotoSize(c, 1920, 1080, "c.json", "p.jpg").scaled);
+  const Calibration half = CalibrationForPhotoSize(c, 960, 540, "c.json", "p.jpg");
+  ASSERT_TRUE(half.scaled);
+  EXPECT_EQ(half.scaled->file, "c.json");
+  EXPECT_EQ(half.camera.width(), 960);
+  EXPECT_NEAR(half.camera.fx(), 750, 1e-12);
+  EXPECT_NEAR(half.camera.cx(), 479.75, 1e-12);  // (960 + 1/2) / 2 - 1/2
+  EXPECT_NEAR(half.fx_sigma_px, 1.0, 1e-12);
+  EXPECT_NEAR(half.cy_sigma_px, 0.5, 1e-12);
+  EXPECT_NEAR(half.balls[0].rms_px, 0.155, 1e-12);
+  EXPECT_EQ(half.balls[0].axis_in_cam, c.balls[0].axis_in_cam);  // camera frame
+  EXPECT_EQ(half.balls[0].eps, c.balls[0].eps);
+  EXPECT_NE(half.scaled->Note().find("c.json: made for 1920 x 1080 photos; scaled to this 960 x "
+                                     "540 one"),
+            std::string::npos)
+      << half.scaled->Note();
+  try {
+    CalibrationForPhotoSize(c, 1440, 1080, "c.json", "p.jpg");
+    ADD_FAILURE();
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("c.json: the calibration is for 1920 x 1080 photos, but "
+                                         "p.jpg is 1440 x 1080: another aspect ratio"),
+              std::string::npos)
+        << e.what();
+  }
 }
 
 }  // namespace

@@ -133,6 +133,7 @@ Calibration CalibrationOf(const ModelSelectionResult& selection,
   }
   c.focal_known = intrinsics.focal_known || free.focal;
   c.warnings = intrinsics.warnings;
+  c.scaled = intrinsics.scaled;
   c.fx_sigma_px = fit.sigma[kFocal];
   c.cx_sigma_px = fit.sigma[kCx];
   c.cy_sigma_px = fit.sigma[kCy];

@@ -112,6 +112,12 @@ json UnwrapReport::ToJson() const {
   if (bracket) report["bracket"] = *bracket;
   report["calibration"] = mb::ToJson(calibration);
   report["calibration"]["file"] = calibration_file;
+  if (const auto& s = calibration.scaled) {
+    report["calibration"]["scaled_from"] = {{"file", s->file},
+                                            {"width", s->from_width},
+                                            {"height", s->from_height},
+                                            {"scale", {s->scale_x, s->scale_y}}};
+  }
   if (detection) report["detection"] = DetectionJson(*detection);
   report["occlusions"] = OcclusionsJson(occlusions);
   if (previews) {

@@ -5,6 +5,7 @@
 #include <filesystem>
 #include <sstream>
 
+#include "core/check.h"
 #include "core/error.h"
 #include "core/file_util.h"
 #include "core/frames.h"
@@ -337,13 +338,20 @@ UnwrapCalibration CalibrateUnwrap(JobContext& ctx, const UnwrapInput& input) {
   const Image& photo = input.photo.image;
   UnwrapCalibration cal;
   ctx.Step(options.calib_path.empty() ? "finding and fitting the ball" : "reading the calibration");
+  const std::string& calib_name =
+      options.calib_path.empty() ? input.photo_path : options.calib_path;
   if (!options.calib_path.empty()) {
-    cal.calibration = ReadCalibrationFile(options.calib_path);
+    // One made for another size of the same picture is scaled to the photo.
+    cal.calibration = CalibrationForPhotoSize(ReadCalibrationFile(options.calib_path), photo.width,
+                                              photo.height, calib_name, input.photo_path);
+    for (const std::string& w : cal.calibration.warnings) ctx.Warn(w);
+    if (cal.calibration.scaled) ctx.Warn(cal.calibration.scaled->Note());
   } else {
     const Clock::time_point t = Clock::now();
     const ExifFocal exif = ExifFocalOf(input.photo.metadata);
     cal.fitted = CalibratePhoto(photo, input.is_bracket() ? "the merged bracket" : input.photo_path,
                                 exif, options.calibrate);
+    // The calibration's warnings are these (the intrinsics'): said once.
     for (const std::string& w : cal.fitted->warnings) ctx.Warn(input.photo_path + ": " + w);
     cal.calibration = cal.fitted->calibration;
     ctx.times.Add("detect_and_fit", t);
@@ -351,15 +359,10 @@ UnwrapCalibration CalibrateUnwrap(JobContext& ctx, const UnwrapInput& input) {
         AssumedFocalWarning(input.photo_path, cal.calibration, options.calibrate);
     if (!assumed.empty()) ctx.Warn(assumed);
   }
-  for (const std::string& w : cal.calibration.warnings) ctx.Warn(w);
   const Camera& camera = cal.calibration.camera;
-  const std::string& calib_name =
-      options.calib_path.empty() ? input.photo_path : options.calib_path;
-  if (camera.width() != photo.width || camera.height() != photo.height) {
-    throw InputError(calib_name + ": the calibration is for " + std::to_string(camera.width()) +
-                     " x " + std::to_string(camera.height()) + " photos, but " + input.photo_path +
-                     " is " + std::to_string(photo.width) + " x " + std::to_string(photo.height));
-  }
+  // A fit is made at the photo's size.
+  MB_CHECK_EQ(camera.width(), photo.width);
+  MB_CHECK_EQ(camera.height(), photo.height);
   cal.ball_calibration = BallForPhoto(cal.calibration, input.photo_path, calib_name);
   cal.ball = cal.ball_calibration.ball();
   cal.outline = OutlineEllipse(camera, cal.ball);

@@ -19,6 +19,7 @@ PACKAGES=(
   pfstools python3  # bench/compare_pfspanoramic.sh
   povray  # tests/povray: renders by an independent ray tracer
   libcli11-dev nlohmann-json3-dev libssl-dev
+  libyaml-cpp-dev  # ROS camera_info files (--camera)
   libgtest-dev libgmock-dev libbenchmark-dev
   clang-format ccache time
 )

@@ -683,16 +683,42 @@ std::vector<Scenario> CalibrationScenarios() {
        [](const std::string& d) { return UnwrapWithCalibration(d, nullptr, "[1, 2, 3]"); },
        kExitUsage,
        {"@/calib.json", "not a JSON object"}},
-      {"OtherImageSize",
+      // Another aspect ratio: refused; another size of the same picture: scaled.
+      {"OtherAspectRatio",
        [](const std::string& d) {
          return UnwrapWithCalibration(d, [](json* j) {
-           (*j)["image"] = {{"width", 480}, {"height", 360}};
+           (*j)["image"] = {{"width", 480}, {"height", 300}};
            (*j)["camera"]["cx"] = 239.5;
-           (*j)["camera"]["cy"] = 179.5;
+           (*j)["camera"]["cy"] = 149.5;
          });
        },
        kExitUsage,
-       {"@/calib.json", "the calibration is for 480 x 360 photos"}},
+       {"@/calib.json: the calibration is for 480 x 300 photos, but @/good.exr is 240 x 180: "
+        "another aspect ratio"}},
+      {"TurnedImageSize",
+       [](const std::string& d) {
+         return UnwrapWithCalibration(d, [](json* j) {
+           (*j)["image"] = {{"width", 180}, {"height", 240}};
+           (*j)["camera"]["cx"] = 89.5;
+           (*j)["camera"]["cy"] = 119.5;
+         });
+       },
+       kExitUsage,
+       {"@/calib.json", "turned by 90 degrees"}},
+      {"TwiceTheImageSize",
+       [](const std::string& d) {
+         return UnwrapWithCalibration(d, [](json* j) {
+           (*j)["image"] = {{"width", 480}, {"height", 360}};
+           for (const char* f : {"fx", "fy"})
+             (*j)["camera"][f] = 2 * (*j)["camera"][f].get<double>();
+           for (const char* c : {"cx", "cy"}) {
+             (*j)["camera"][c] = 2 * (*j)["camera"][c].get<double>() + 0.5;
+           }
+         });
+       },
+       kExitOk,
+       {"@/calib.json: made for 480 x 360 photos; scaled to this 240 x 180 one",
+        "wrote @/out/maps/latlong.exr"}},
       {"EpsAboveOne",
        [](const std::string& d) {
          return UnwrapWithCalibration(d, [](json* j) { (*j)["balls"][0]["eps"] = 2.5; });
@@ -732,6 +758,99 @@ std::vector<Scenario> CalibrationScenarios() {
 }
 
 INSTANTIATE_TEST_SUITE_P(Calibration, ScenarioTest, ::testing::ValuesIn(CalibrationScenarios()),
+                         ScenarioName);
+
+// `calibrate --camera` with a ROS camera_info file of the ball photo's
+// camera (scaled by `scale`), as `cameracalibrator` writes it; `edit`
+// breaks it.
+std::vector<std::string> CalibrateWithCameraFile(
+    const std::string& d, double scale = 1.0,
+    const std::function<std::string(std::string)>& edit = nullptr) {
+  const std::string photo = Good(d, ".png");
+  const auto truth = nlohmann::json::parse(ReadBytes(TruthOf(photo)));
+  std::ostringstream os;
+  const double f = scale * truth["camera"]["fx"].get<double>();
+  const double cx = (truth["camera"]["cx"].get<double>() + 0.5) * scale - 0.5;
+  const double cy = (truth["camera"]["cy"].get<double>() + 0.5) * scale - 0.5;
+  os << "image_width: " << std::lround(240 * scale)
+     << "\nimage_height: " << std::lround(180 * scale)
+     << "\ncamera_name: ball_cam\ncamera_matrix:\n  rows: 3\n  cols: 3\n"
+     << "  data: [" << f << ", 0, " << cx << ", 0, " << f << ", " << cy << ", 0, 0, 1]\n"
+     << "distortion_model: plumb_bob\ndistortion_coefficients:\n  rows: 1\n  cols: 5\n"
+     << "  data: [0, 0, 0, 0, 0]\nrectification_matrix:\n  rows: 3\n  cols: 3\n"
+     << "  data: [1, 0, 0, 0, 1, 0, 0, 0, 1]\nprojection_matrix:\n  rows: 3\n  cols: 4\n"
+     << "  data: [" << f << ", 0, " << cx << ", 0, 0, " << f << ", " << cy << ", 0, 0, 0, 1, 0]\n";
+  WriteBytes(d + "/camera.yaml", edit ? edit(os.str()) : os.str());
+  return {"calibrate", photo, "--camera", d + "/camera.yaml", "--json", d + "/out/c.json"};
+}
+
+std::string Replace(std::string text, const std::string& from, const std::string& to) {
+  const size_t at = text.find(from);
+  return at == std::string::npos ? text : text.replace(at, from.size(), to);
+}
+
+std::vector<Scenario> CameraFileScenarios() {
+  return {
+      {"RosCameraInfo",
+       [](const std::string& d) { return CalibrateWithCameraFile(d); },
+       kExitOk,
+       {}},
+      {"RosCameraInfoAtTwiceTheSize",
+       [](const std::string& d) { return CalibrateWithCameraFile(d, 2.0); },
+       kExitOk,
+       {"@/camera.yaml: made for 480 x 360 photos; scaled to this 240 x 180 one"}},
+      {"RosCameraInfoOtherAspectRatio",
+       [](const std::string& d) {
+         return CalibrateWithCameraFile(d, 1.0, [](std::string t) {
+           return Replace(t, "image_height: 180", "image_height: 200");
+         });
+       },
+       kExitUsage,
+       {"@/camera.yaml: calibrated for 240 x 200 images, but the photo is 240 x 180: another "
+        "aspect ratio"}},
+      {"RosCameraInfoFisheye",
+       [](const std::string& d) {
+         return CalibrateWithCameraFile(
+             d, 1.0, [](std::string t) { return Replace(t, "plumb_bob", "equidistant"); });
+       },
+       kExitUsage,
+       {"@/camera.yaml: distortion_model equidistant (a fisheye model) is not supported"}},
+      {"RosCameraInfoBroken",
+       [](const std::string& d) {
+         return CalibrateWithCameraFile(d, 1.0, [](std::string t) {
+           return Replace(t, "model: plumb_bob", "model: [plumb_bob");
+         });
+       },
+       kExitUsage,
+       {"@/camera.yaml: not a camera file: not valid YAML (line 9: end of sequence flow not "
+        "found)"}},
+      {"OpenCvFileBroken",
+       [](const std::string& d) {
+         std::vector<std::string> args = CalibrateWithCameraFile(d);
+         WriteBytes(d + "/camera.yaml", "%YAML:1.0\ncamera_matrix: [1, 2\n");
+         return args;
+       },
+       kExitUsage,
+       {"@/camera.yaml: cannot parse the OpenCV calibration file: line 2: Missing , between the "
+        "elements"}},
+      {"RosCameraInfoTruncated",
+       [](const std::string& d) {
+         return CalibrateWithCameraFile(d, 1.0, [](std::string t) { return t.substr(0, 60); });
+       },
+       kExitUsage,
+       {"@/camera.yaml"}},
+      {"CameraFileNotYaml",
+       [](const std::string& d) {
+         std::vector<std::string> args = CalibrateWithCameraFile(d);
+         WriteBytes(d + "/camera.yaml", std::string("\x89PNG\r\n\x1a\n\0\0\0\rIHDR", 16));
+         return args;
+       },
+       kExitUsage,
+       {"@/camera.yaml"}},
+  };
+}
+
+INSTANTIATE_TEST_SUITE_P(CameraFile, ScenarioTest, ::testing::ValuesIn(CameraFileScenarios()),
                          ScenarioName);
 
 // --- Outputs that cannot be written ---------------------------------------------

@@ -87,6 +87,7 @@ UnwrapReport FullReport() {
   ball.radius_mm = 25.0;
   c.balls.push_back(ball);
   r.calibration_file = "fitted from the photo";
+  c.scaled = SizeScaling{"camera.yaml", 1280, 960, 640, 480, 0.5, 0.5};
 
   r.detection = UnwrapReport::Detection{SomeEllipse(), 0.2, 1.0, 0.9, 100, 3};
   r.occlusions.camera_direction_in_output = Eigen::Vector3d(0, 0, 1);
@@ -128,12 +129,14 @@ TEST(ReportSchemaTest, AReportWithoutTheOptionalPartsConforms) {
   r.photo.capture_time.reset();
   r.photo.capture_utc_offset_s.reset();
   r.photo.note.clear();
+  r.calibration.scaled.reset();
   testing::SchemaChecker schema(kSchemaDir);
   EXPECT_EQ(Join(schema.Check(r.ToJson(), "report.schema.json")), "");
   // ... and the optional parts are what it leaves out.
   const std::string unwritten = Join(schema.Unwritten(r.ToJson(), "report.schema.json"));
-  for (const char* part : {"/bracket\n", "/detection\n", "/previews\n", "/ball_image/ellipse\n",
-                           "/occlusions/outline_hidden_deg\n", "/photo/note\n"}) {
+  for (const char* part :
+       {"/bracket\n", "/detection\n", "/previews\n", "/ball_image/ellipse\n",
+        "/occlusions/outline_hidden_deg\n", "/photo/note\n", "/calibration/scaled_from\n"}) {
     EXPECT_NE(unwritten.find(part), std::string::npos) << part << " in\n" << unwritten;
   }
 }

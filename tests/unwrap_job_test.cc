@@ -331,6 +331,79 @@ TEST(UnwrapJob, BadInputsWriteNothing) {
   EXPECT_FALSE(fs::exists(o.out_dir));
 }
 
+// The largest difference of the colour and alpha channels of two maps.
+double MaxDifference(const Image& a, const Image& b) {
+  EXPECT_EQ(a.width, b.width);
+  EXPECT_EQ(a.height, b.height);
+  double most = 0.0;
+  for (int y = 0; y < std::min(a.height, b.height); ++y)
+    for (int x = 0; x < std::min(a.width, b.width); ++x)
+      for (int c = 0; c < 4; ++c)
+        most = std::max(most, double(std::abs(a.at(x, y, c) - b.at(x, y, c))));
+  return most;
+}
+
+// A calibration (--calib) or camera file (--camera, ROS camera_info) made
+// at 2x or 3x the photo's size, of the same picture, gives the map of the
+// one made at the photo's size, with a warning and report.json's
+// calibration.scaled_from.
+TEST(UnwrapJob, ACalibrationMadeAtAnotherResolutionIsScaled) {
+  // The scaled intrinsics equal the photo's to rounding (1e-13 px): the map's
+  // values (about 1, float32) differ by a few float ulps at most.
+  constexpr double kScaledMapTol = 1e-5;
+  const std::string dir = testing::FreshTempDir("unwrap_job_scaled");
+  const Rendered r = RenderPhoto(dir, ".exr", 1.0);
+  const auto run = [&](const std::string& name, const std::string& calib,
+                       const std::string& camera) {
+    UnwrapJobOptions o;
+    o.photos = {r.photo};
+    o.calib_path = calib;
+    o.calibrate.intrinsics.camera_file = camera;
+    o.out_dir = dir + "/" + name;
+    o.latlong_width = 128;
+    o.cube = false;
+    o.preview = false;
+    o.quiet = true;
+    const UnwrapJobResult result = RunUnwrapJob(o);
+    return std::pair{ReadImage(o.out_dir + "/latlong.exr").image,
+                     json::parse(ReadTextFile(result.report_path))};
+  };
+  const auto [truth_map, truth_report] = run("truth", r.truth, "");
+  EXPECT_FALSE(truth_report["calibration"].contains("scaled_from"));
+  // The photo: 240 x 240, fx 600, c 119.5; at s times: fx 600 s, c 120 s - 1/2.
+  for (const int s : {2, 3}) {
+    json calib = json::parse(ReadTextFile(r.truth));
+    calib["image"] = {{"width", 240 * s}, {"height", 240 * s}};
+    calib["camera"]["fx"] = calib["camera"]["fy"] = 600.0 * s;
+    calib["camera"]["cx"] = calib["camera"]["cy"] = 120.0 * s - 0.5;
+    const std::string path = dir + "/calib" + std::to_string(s) + "x.json";
+    std::ofstream(path) << calib.dump();
+    const auto [map, report] = run("calib" + std::to_string(s), path, "");
+    EXPECT_LE(MaxDifference(map, truth_map), kScaledMapTol) << s;
+    ASSERT_TRUE(report["calibration"].contains("scaled_from")) << s;
+    EXPECT_EQ(report["calibration"]["scaled_from"]["width"], 240 * s);
+    EXPECT_NEAR(report["calibration"]["scaled_from"]["scale"][0].get<double>(), 1.0 / s, 1e-15);
+    EXPECT_EQ(report["calibration"]["image"]["width"], 240);
+  }
+  // Fitted from a ROS camera_info file of the same camera, at 1x and 2x.
+  const auto ros = [&](int s) {
+    const std::string path = dir + "/camera" + std::to_string(s) + "x.yaml";
+    const double f = 600.0 * s, c = 120.0 * s - 0.5;
+    std::ofstream(path) << "image_width: " << 240 * s << "\nimage_height: " << 240 * s
+                        << "\ncamera_name: cam\ncamera_matrix:\n  rows: 3\n  cols: 3\n  data: ["
+                        << f << ", 0, " << c << ", 0, " << f << ", " << c
+                        << ", 0, 0, 1]\ndistortion_model: plumb_bob\ndistortion_coefficients:\n"
+                           "  rows: 1\n  cols: 5\n  data: [0, 0, 0, 0, 0]\n";
+    return path;
+  };
+  const auto [fit_map, fit_report] = run("fit1", "", ros(1));
+  EXPECT_FALSE(fit_report["calibration"].contains("scaled_from"));
+  const auto [fit2_map, fit2_report] = run("fit2", "", ros(2));
+  EXPECT_LE(MaxDifference(fit2_map, fit_map), kScaledMapTol);
+  ASSERT_TRUE(fit2_report["calibration"].contains("scaled_from"));
+  EXPECT_EQ(fit2_report["calibration"]["scaled_from"]["file"], dir + "/camera2x.yaml");
+}
+
 TEST(UnwrapJob, WithACalibrationTheHintIsRefusedExceptForABracket) {
   UnwrapJobOptions o;
   o.photos = {"a.jpg"};
