@@ -1,6 +1,7 @@
 #include "calibrate/camera_file.h"
 
 #include <cmath>
+#include <filesystem>
 #include <set>
 #include <sstream>
 #include <vector>
@@ -132,7 +133,8 @@ double YamlNumber(const YAML::Node& n, const std::string& path, const std::strin
   if (!n.IsDefined()) Bad(path, what + " is missing");
   double v = 0.0;
   if (!n.IsScalar() || !YAML::convert<double>::decode(n, v) || !std::isfinite(v)) {
-    Bad(path, what + " must be a finite number" + (n.IsScalar() ? " (got '" + n.Scalar() + "')" : ""));
+    Bad(path,
+        what + " must be a finite number" + (n.IsScalar() ? " (got '" + n.Scalar() + "')" : ""));
   }
   return v;
 }
@@ -173,9 +175,10 @@ void CheckDistortionModel(const YAML::Node& root, const std::string& path,
       "camera with plumb_bob";
   if (model == "plumb_bob") {
     if (d.size() > 5) {
-      Bad(path, "distortion_model plumb_bob has 5 coefficients (k1, k2, p1, p2, k3), but "
-                "distortion_coefficients has " +
-                    std::to_string(d.size()));
+      Bad(path,
+          "distortion_model plumb_bob has 5 coefficients (k1, k2, p1, p2, k3), but "
+          "distortion_coefficients has " +
+              std::to_string(d.size()));
     }
   } else if (model == "rational_polynomial") {
     // k1, k2, p1, p2, k3, k4, k5, k6: plumb_bob when k4 = k5 = k6 = 0.
@@ -233,6 +236,13 @@ CameraFile ReadYamlFile(const std::string& path, const std::string& text) {
 }  // namespace
 
 CameraFile ReadCameraFile(const std::string& path) {
+  std::error_code ec;
+  if (!std::filesystem::is_regular_file(path, ec)) {
+    Bad(path, std::string("cannot open the camera file: ") +
+                  (!std::filesystem::exists(path, ec)        ? "no such file"
+                   : std::filesystem::is_directory(path, ec) ? "is a folder"
+                                                             : "not a regular file"));
+  }
   const std::string text = ReadTextFile(path);
   // What the file begins with, after a byte-order mark and blank space.
   size_t start = text.rfind("\xEF\xBB\xBF", 0) == 0 ? 3 : 0;

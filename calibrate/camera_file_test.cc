@@ -157,8 +157,7 @@ TEST(CameraFileTest, ReadsOpenCvFilesAndRefusesTermsPastTheFifth) {
     ReadCameraFile(path);
     ADD_FAILURE();
   } catch (const InputError& e) {
-    EXPECT_NE(std::string(e.what()).find("distortion coefficient 6 of 8 is 0.3"),
-              std::string::npos)
+    EXPECT_NE(std::string(e.what()).find("distortion coefficient 6 of 8 is 0.3"), std::string::npos)
         << e.what();
   }
 }
