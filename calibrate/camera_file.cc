@@ -121,6 +121,14 @@ CameraFile ReadOpenCvFile(const std::string& path, const std::string& text) {
 
 // --- Plain YAML (ROS camera_info) ---------------------------------------------
 
+// yaml-cpp's message with the bytes it quotes from a binary file made '?'.
+std::string Printable(std::string text) {
+  for (char& c : text) {
+    if (static_cast<unsigned char>(c) < 0x20 || static_cast<unsigned char>(c) >= 0x7f) c = '?';
+  }
+  return text;
+}
+
 void CheckUniqueKeys(const YAML::Node& map, const std::string& path, const std::string& where) {
   std::set<std::string> keys;
   for (const auto& item : map) {
@@ -201,7 +209,7 @@ CameraFile ReadYamlFile(const std::string& path, const std::string& text) {
     loaded = YAML::Load(text);
   } catch (const YAML::Exception& e) {
     Bad(path, "not a camera file: not valid YAML (line " + std::to_string(e.mark.line + 1) + ": " +
-                  e.msg + ")");
+                  Printable(e.msg) + ")");
   }
   const YAML::Node& root = loaded;  // const: a look-up never adds a key
   if (!root.IsMap() || !root["camera_matrix"]) {

@@ -838,7 +838,7 @@ std::vector<Scenario> CameraFileScenarios() {
          return CalibrateWithCameraFile(d, 1.0, [](std::string t) { return t.substr(0, 60); });
        },
        kExitUsage,
-       {"@/camera.yaml"}},
+       {"@/camera.yaml: not a camera file: expected an OpenCV calibration"}},
       {"CameraFileNotYaml",
        [](const std::string& d) {
          std::vector<std::string> args = CalibrateWithCameraFile(d);
@@ -846,7 +846,7 @@ std::vector<Scenario> CameraFileScenarios() {
          return args;
        },
        kExitUsage,
-       {"@/camera.yaml"}},
+       {"@/camera.yaml: not a camera file: not valid YAML (line 3: unknown escape character: ?)"}},
   };
 }
 
