@@ -82,17 +82,20 @@ cv::Mat ToMat3(const Image& image, int depth, const std::string& name) {
   return out;
 }
 
-// Where an 8/16-bit file's alpha channel is 0 (CV_8U, 1 there), or empty
-// when it has no alpha channel or no transparent pixel.
+// Where an 8/16-bit file's alpha channel is 0 or it stores no pixel (outside
+// its data window) (CV_8U, 1 there), or empty when there is none.
 cv::Mat TransparentPixels(const IntegerPixels& px) {
   const int a = px.metadata.alpha_channel;
-  if (a < 0 || a >= px.channels) return {};
+  const bool has_alpha = a >= 0 && a < px.channels;
+  const Image& outside = px.outside_data_window;
+  if (!has_alpha && outside.empty()) return {};
   cv::Mat out(px.height, px.width, CV_8U);
   bool any = false;
   const size_t n = static_cast<size_t>(px.width) * px.height;
   for (size_t i = 0; i < n; ++i) {
     const size_t k = i * px.channels + a;
-    const bool clear = px.bits == 8 ? px.bytes[k] == 0 : px.words[k] == 0;
+    const bool clear = (has_alpha && (px.bits == 8 ? px.bytes[k] == 0 : px.words[k] == 0)) ||
+                       (!outside.empty() && outside.pixels[i] > 0.0f);
     out.data[i] = clear ? 1 : 0;
     any = any || clear;
   }
@@ -566,8 +569,15 @@ MergedBracket MergeBracket(const std::vector<std::string>& paths, const BracketO
       m = loaded.metadata;
       f.linear = loaded.image.encoding == Encoding::kLinear;
       f.data = ToMat3(loaded.image, CV_32F, f.name);
-      // Transparent pixels (alpha <= 0) hold no data, as ReadPhoto masks them:
-      // NaN, which the merge gives no weight.
+      // Transparent pixels (alpha <= 0) and those outside the data window
+      // hold no data, as ReadPhoto masks them: NaN, which the merge gives no
+      // weight.
+      const Image& outside = loaded.outside_data_window;
+      for (size_t i = 0; i < outside.pixels.size(); ++i) {
+        if (outside.pixels[i] > 0.0f) {
+          for (int c = 0; c < 3; ++c) f.data.ptr<float>()[3 * i + c] = kNaN;
+        }
+      }
       const int a = m.alpha_channel;
       if (a >= 0 && a < loaded.image.channels) {
         for (int y = 0; y < loaded.image.height; ++y) {

@@ -7,9 +7,9 @@
 mb_add_library(mb_core
   SRCS camera.cc diagnostics.cc file_util.cc frames.cc image.cc image_io.cc json_util.cc
        large_pages.cc map_io.cc mirror_ball.cc outline.cc parallel.cc progress.cc reflectance.cc
-       timer.cc
+       timer.cc xmp.cc
   PUBLIC_DEPS Eigen3::Eigen nlohmann_json::nlohmann_json
-  PRIVATE_DEPS OpenImageIO::OpenImageIO Threads::Threads)
+  PRIVATE_DEPS OpenImageIO::OpenImageIO exiv2lib Threads::Threads)
 
 mb_add_test(core_test
   SRCS camera_test.cc image_test.cc mirror_ball_test.cc frames_test.cc outline_test.cc reflectance_test.cc

@@ -20,6 +20,7 @@
 
 #include "core/error.h"
 #include "core/file_util.h"
+#include "core/xmp.h"
 
 namespace mb {
 namespace {
@@ -139,7 +140,17 @@ void ReadSensorGeometry(const ImageSpec& spec, ImageMetadata* m) {
   m->focal_plane_px_per_mm = *resolution / mm_per_unit;
 }
 
-ImageMetadata MetadataFromSpec(const ImageInput& in, const ImageSpec& spec) {
+// OpenEXR's display window; OIIO gives other formats one equal to the data
+// window (a reader that leaves it empty: the data window).
+PixelWindow DisplayWindow(const ImageSpec& spec) {
+  if (spec.full_width <= 0 || spec.full_height <= 0) {
+    return {spec.x, spec.y, spec.width, spec.height};
+  }
+  return {spec.full_x, spec.full_y, spec.full_width, spec.full_height};
+}
+
+ImageMetadata MetadataFromSpec(const std::string& path, const ImageInput& in,
+                               const ImageSpec& spec) {
   ImageMetadata m;
   m.exposure_time_s = FloatAttribute(spec, "ExposureTime");
   if (m.exposure_time_s && !(*m.exposure_time_s > 0.0)) m.exposure_time_s.reset();
@@ -168,30 +179,25 @@ ImageMetadata MetadataFromSpec(const ImageInput& in, const ImageSpec& spec) {
   m.is_float_file = spec.format.is_floating_point();
   m.color_space = spec.get_string_attribute("oiio:ColorSpace");
   m.channels = spec.nchannels;
+  m.channel_names = spec.channelnames;
   m.alpha_channel = spec.alpha_channel;
+  m.data_window = {spec.x, spec.y, spec.width, spec.height};
+  m.display_window = DisplayWindow(spec);
   if (const OIIO::ParamValue* icc = spec.find_attribute("ICCProfile")) {
     m.icc_profile = IccProfileDescription(static_cast<const std::uint8_t*>(icc->data()),
                                           static_cast<std::size_t>(icc->type().size()));
   }
   const int orientation = spec.get_int_attribute("Orientation", 1);
   m.orientation = orientation >= 1 && orientation <= 8 ? orientation : 1;
-  // XMP "True" reaches OIIO's spec as the integer 1. Only for pictures
-  // stored upright: whether a turned one's crop is in the stored or the
-  // shown frame is not documented.
-  if (m.orientation == 1 && spec.get_int_attribute("crs:HasCrop", 0) == 1) {
-    FrameCrop crop;
-    const auto left = FloatAttribute(spec, "crs:CropLeft");
-    const auto top = FloatAttribute(spec, "crs:CropTop");
-    const auto right = FloatAttribute(spec, "crs:CropRight");
-    const auto bottom = FloatAttribute(spec, "crs:CropBottom");
-    if (left && top && right && bottom) {
-      crop.left = *left;
-      crop.top = *top;
-      crop.right = *right;
-      crop.bottom = *bottom;
-      crop.angle_deg = FloatAttribute(spec, "crs:CropAngle").value_or(0.0);
-      if (crop.IsValid() && !crop.IsWholeFrame()) m.crop = crop;
-    }
+  // The crop from the XMP, by Exiv2 (core/xmp.h; not OIIO's attributes,
+  // which depend on how the XMP is written), for the formats Lightroom and
+  // Camera Raw export. Only for pictures stored upright: whether a turned
+  // one's crop is in the stored or the shown frame is not documented.
+  const std::string& format = m.file_format;
+  if (m.orientation == 1 &&
+      (format == "jpeg" || format == "tiff" || format == "png" || format == "webp")) {
+    const std::optional<FrameCrop> crop = ReadXmpCrop(path);
+    if (crop && crop->IsValid() && !crop->IsWholeFrame()) m.crop = crop;
   }
   // EXIF's DateTime is when the file was last changed (a raw converter's
   // export), not taken. An EXR's capDate is no better: OpenImageIO writes
@@ -262,6 +268,13 @@ void ShowAsOriented(int orientation, TypeDesc type, int channels, int* width, in
   *values = std::move(turned);
   *width = shown_width;
   *height = shown_height;
+}
+
+// A 1-channel mask turned as ShowAsOriented turns the picture (an empty one
+// stays empty).
+void ShowMaskAsOriented(int orientation, Image* mask) {
+  if (mask->empty()) return;
+  ShowAsOriented(orientation, TypeDesc::FLOAT, 1, &mask->width, &mask->height, &mask->pixels);
 }
 
 std::uint32_t BigEndian32(const std::uint8_t* p) {
@@ -376,13 +389,13 @@ bool IsTaggedSrgb(const ImageMetadata& m) {
   return !(cs == "Linear" || cs == "linear" || cs == "scene_linear" || cs == "lin_srgb");
 }
 
-void CheckSize(const std::string& path, const ImageSpec& spec, const ReadOptions& options) {
-  if (spec.width <= 0 || spec.height <= 0 || spec.nchannels <= 0) {
-    throw InputError(path + ": the image has no pixels");
-  }
-  const double megapixels = static_cast<double>(spec.width) * spec.height / 1e6;
+// Refuses a picture of `width` x `height` pixels (`what`: "" or " display
+// window") above the options' pixel limit.
+void CheckPixelCount(const std::string& path, const char* what, std::int64_t width,
+                     std::int64_t height, int channels, const ReadOptions& options) {
+  const double megapixels = static_cast<double>(width) * height / 1e6;
   std::ostringstream os;
-  os << path << ": the image is " << spec.width << " x " << spec.height << " (" << megapixels
+  os << path << ": the image" << what << " is " << width << " x " << height << " (" << megapixels
      << " megapixels)";
   if (megapixels > options.max_megapixels) {
     os << ", above the limit of " << options.max_megapixels
@@ -391,12 +404,60 @@ void CheckSize(const std::string& path, const ImageSpec& spec, const ReadOptions
   }
   // The limit is stated for up to 4 channels; files with more use as much
   // memory per pixel as more pixels would.
-  if (megapixels * spec.nchannels > 4.0 * options.max_megapixels) {
-    os << " with " << spec.nchannels << " channels, as much data as "
-       << megapixels * spec.nchannels / 4.0 << " megapixels of RGBA, above the limit of "
-       << options.max_megapixels << " (raise it with --max-megapixels)";
+  if (megapixels * channels > 4.0 * options.max_megapixels) {
+    os << " with " << channels << " channels, as much data as " << megapixels * channels / 4.0
+       << " megapixels of RGBA, above the limit of " << options.max_megapixels
+       << " (raise it with --max-megapixels)";
     throw InputError(os.str());
   }
+}
+
+// Both windows are read into memory (the data window, then the display
+// window it is placed in): each is held to the limit.
+void CheckSize(const std::string& path, const ImageSpec& spec, const ReadOptions& options) {
+  const PixelWindow display = DisplayWindow(spec);
+  if (spec.width <= 0 || spec.height <= 0 || spec.nchannels <= 0 || display.width <= 0 ||
+      display.height <= 0) {
+    throw InputError(path + ": the image has no pixels");
+  }
+  CheckPixelCount(path, "", spec.width, spec.height, spec.nchannels, options);
+  if (!(display == PixelWindow{spec.x, spec.y, spec.width, spec.height})) {
+    CheckPixelCount(path, "'s display window", display.width, display.height, spec.nchannels,
+                    options);
+  }
+}
+
+// The data window's pixels (`*values`, interleaved, spec.width x spec.height
+// of spec.nchannels) placed in the display window (OpenEXR's pixel
+// coordinates): 0 where the file stores no pixel (1 there in *outside, which
+// stays empty when there is none), stored pixels beyond it dropped.
+template <typename Values>
+void PlaceInDisplayWindow(const ImageSpec& spec, int* width, int* height, Values* values,
+                          Image* outside) {
+  const PixelWindow d = DisplayWindow(spec);
+  if (d == PixelWindow{spec.x, spec.y, spec.width, spec.height}) return;
+  const std::int64_t channels = spec.nchannels;
+  // The overlap, in 64 bits: a damaged header's windows may be anywhere.
+  const std::int64_t x0 = std::max<std::int64_t>(spec.x, d.x);
+  const std::int64_t x1 =
+      std::min<std::int64_t>(std::int64_t{spec.x} + spec.width, std::int64_t{d.x} + d.width);
+  const std::int64_t y0 = std::max<std::int64_t>(spec.y, d.y);
+  const std::int64_t y1 =
+      std::min<std::int64_t>(std::int64_t{spec.y} + spec.height, std::int64_t{d.y} + d.height);
+  Values placed(static_cast<size_t>(d.width) * d.height * channels, 0);
+  Image mask(d.width, d.height, 1);
+  std::fill(mask.pixels.begin(), mask.pixels.end(), 1.0f);
+  for (std::int64_t y = y0; y < y1 && x0 < x1; ++y) {
+    const auto* from = values->data() + ((y - spec.y) * spec.width + (x0 - spec.x)) * channels;
+    const std::int64_t to = (y - d.y) * d.width + (x0 - d.x);
+    std::copy(from, from + (x1 - x0) * channels, placed.data() + to * channels);
+    std::fill(mask.pixels.begin() + to, mask.pixels.begin() + to + (x1 - x0), 0.0f);
+  }
+  const bool covered = x1 - x0 == d.width && y1 - y0 == d.height;
+  *outside = covered ? Image() : std::move(mask);
+  *values = std::move(placed);
+  *width = d.width;
+  *height = d.height;
 }
 
 // Rows read per call: a truncated file fails after at most this many rows
@@ -502,6 +563,11 @@ std::string PhotoRepair::Summary(const std::string& path) const {
     if (nonfinite_pixels > 0) os << nonfinite_pixels << " pixels are NaN or infinite";
     if (nonfinite_pixels > 0 && transparent_pixels > 0) os << " and ";
     if (transparent_pixels > 0) os << transparent_pixels << " pixels are transparent";
+    if (nonfinite_pixels + transparent_pixels > 0 && outside_data_window_pixels > 0) os << " and ";
+    if (outside_data_window_pixels > 0) {
+      os << outside_data_window_pixels
+         << " pixels of the display window are outside the data window (not stored)";
+    }
     os << ": masked (no map uses them)";
   }
   if (negative_values > 0) {
@@ -509,16 +575,29 @@ std::string PhotoRepair::Summary(const std::string& path) const {
        << " negative values clamped to 0";
   }
   if (!channels_note.empty()) os << (os.tellp() > 0 ? "; " : path + ": ") << channels_note;
+  if (!window_note.empty()) os << (os.tellp() > 0 ? "; " : path + ": ") << window_note;
   return os.str();
 }
 
-PhotoRepair RepairPhotoPixels(Image* image, int alpha_channel) {
+namespace {
+
+// RepairPhotoPixels, and the pixels where `outside` (empty, or 1 channel of
+// the image's size) is 1 masked as outside the data window.
+PhotoRepair RepairPixels(Image* image, int alpha_channel, const Image& outside) {
   MB_CHECK(image != nullptr);
   PhotoRepair r;
   const int channels = image->channels;
   const size_t count = static_cast<size_t>(image->width) * image->height;
+  if (!outside.empty()) {
+    MB_CHECK_EQ(outside.pixels.size(), count);
+    r.invalid_mask = outside;
+  }
   for (size_t i = 0; i < count; ++i) {
     float* px = image->pixels.data() + i * channels;
+    if (!outside.empty() && outside.pixels[i] > 0.0f) {
+      ++r.outside_data_window_pixels;  // 0 already, alpha too
+      continue;
+    }
     bool nonfinite = false;
     for (int c = 0; c < channels; ++c) {
       if (c == alpha_channel) continue;
@@ -543,6 +622,43 @@ PhotoRepair RepairPhotoPixels(Image* image, int alpha_channel) {
   return r;
 }
 
+// Why a photo's colour channels (`colour`, indices into `m.channel_names`)
+// cannot be read as grey or RGB; empty when they can. Two are neither: R, G
+// (or U, V) has no blue, and taking one as grey would drop the other.
+std::string ColourChannelsError(const std::string& path, const ImageMetadata& m,
+                                const std::vector<int>& colour) {
+  if (colour.size() != 2) return "";
+  std::string names;
+  for (int c : colour) {
+    const bool named = c < static_cast<int>(m.channel_names.size());
+    names += (names.empty() ? "" : ", ") + (named ? m.channel_names[c] : std::to_string(c));
+  }
+  return path + ": has 2 colour channels (" + names + (m.alpha_channel >= 0 ? ", and alpha" : "") +
+         "), neither grey (1) nor RGB (3): a photo needs Y or R, G, B (with or without alpha); "
+         "convert it first";
+}
+
+// What ReadPhoto says about stored pixels dropped beyond the display window.
+std::string WindowNote(const ImageMetadata& m) {
+  const PixelWindow& d = m.data_window;
+  const PixelWindow& s = m.display_window;
+  if (d.x >= s.x && d.y >= s.y && std::int64_t{d.x} + d.width <= std::int64_t{s.x} + s.width &&
+      std::int64_t{d.y} + d.height <= std::int64_t{s.y} + s.height) {
+    return "";
+  }
+  std::ostringstream os;
+  os << "its data window (" << d.width << " x " << d.height << " at " << d.x << ", " << d.y
+     << ") reaches beyond its display window (" << s.width << " x " << s.height << " at " << s.x
+     << ", " << s.y << "): the pixels outside the display window are not used";
+  return os.str();
+}
+
+}  // namespace
+
+PhotoRepair RepairPhotoPixels(Image* image, int alpha_channel) {
+  return RepairPixels(image, alpha_channel, Image());
+}
+
 bool IsSrgbEncoded(const ImageMetadata& m, const ReadOptions& options) {
   if (m.is_float_file) return false;
   switch (options.integer_encoding) {
@@ -559,9 +675,10 @@ bool IsSrgbEncoded(const ImageMetadata& m, const ReadOptions& options) {
 ImageMetadata ReadImageMetadata(const std::string& path, int* width, int* height, int* channels) {
   ImageSpec spec;
   auto in = OpenInput(path, &spec);
-  ImageMetadata m = MetadataFromSpec(*in, spec);
-  *width = SwapsSides(m.orientation) ? spec.height : spec.width;
-  *height = SwapsSides(m.orientation) ? spec.width : spec.height;
+  ImageMetadata m = MetadataFromSpec(path, *in, spec);
+  const PixelWindow shown = m.display_window;
+  *width = SwapsSides(m.orientation) ? shown.height : shown.width;
+  *height = SwapsSides(m.orientation) ? shown.width : shown.height;
   *channels = spec.nchannels;
   in->close();
   return m;
@@ -621,7 +738,7 @@ LoadedImage ReadImage(const std::string& path, const ReadOptions& options) {
   auto in = OpenInput(path, &spec);
   CheckSize(path, spec, options);
   LoadedImage out;
-  out.metadata = MetadataFromSpec(*in, spec);
+  out.metadata = MetadataFromSpec(path, *in, spec);
   Image& image = out.image;
   image.width = spec.width;
   image.height = spec.height;
@@ -665,8 +782,10 @@ LoadedImage ReadImage(const std::string& path, const ReadOptions& options) {
     }
     image.encoding = Encoding::kLinear;
   }
+  PlaceInDisplayWindow(spec, &image.width, &image.height, &image.pixels, &out.outside_data_window);
   ShowAsOriented(out.metadata.orientation, TypeDesc::FLOAT, image.channels, &image.width,
                  &image.height, &image.pixels);
+  ShowMaskAsOriented(out.metadata.orientation, &out.outside_data_window);
   return out;
 }
 
@@ -681,9 +800,15 @@ LoadedImage ReadPhoto(const std::string& path, const ReadOptions& options) {
   for (int c = 0; c < channels; ++c)
     if (c != alpha) colour.push_back(c);
   if (colour.empty()) throw InputError(path + ": the image has only an alpha channel, no colour");
+  if (const std::string why = ColourChannelsError(path, loaded.metadata, colour); !why.empty()) {
+    throw InputError(why);
+  }
   // Integer files hold neither negative nor non-finite values: only their
-  // alpha can mask pixels.
-  if (loaded.metadata.is_float_file || alpha >= 0) loaded.repair = RepairPhotoPixels(&image, alpha);
+  // alpha and their data window can mask pixels.
+  if (loaded.metadata.is_float_file || alpha >= 0 || !loaded.outside_data_window.empty()) {
+    loaded.repair = RepairPixels(&image, alpha, loaded.outside_data_window);
+  }
+  loaded.repair.window_note = WindowNote(loaded.metadata);
   if (channels == 3 && alpha < 0) return loaded;
 
   std::ostringstream note;
@@ -720,7 +845,7 @@ IntegerPixels ReadIntegerPixels(const std::string& path, const ReadOptions& opti
   auto in = OpenInput(path, &spec);
   CheckSize(path, spec, options);
   IntegerPixels out;
-  out.metadata = MetadataFromSpec(*in, spec);
+  out.metadata = MetadataFromSpec(path, *in, spec);
   if (out.metadata.is_float_file || spec.format.size() > 2) {
     throw InputError(path + ": has " + std::string(spec.format.c_str()) +
                      " pixels, not 8- or 16-bit integers");
@@ -760,12 +885,15 @@ IntegerPixels ReadIntegerPixels(const std::string& path, const ReadOptions& opti
   }
   in->close();
   if (out.bits == 8) {
+    PlaceInDisplayWindow(spec, &out.width, &out.height, &out.bytes, &out.outside_data_window);
     ShowAsOriented(out.metadata.orientation, TypeDesc::UINT8, out.channels, &out.width, &out.height,
                    &out.bytes);
   } else {
+    PlaceInDisplayWindow(spec, &out.width, &out.height, &out.words, &out.outside_data_window);
     ShowAsOriented(out.metadata.orientation, TypeDesc::UINT16, out.channels, &out.width,
                    &out.height, &out.words);
   }
+  ShowMaskAsOriented(out.metadata.orientation, &out.outside_data_window);
   return out;
 }
 

@@ -30,6 +30,17 @@
 
 namespace mb {
 
+// A rectangle of pixels: the top-left pixel and the size.
+struct PixelWindow {
+  int x = 0;
+  int y = 0;
+  int width = 0;
+  int height = 0;
+  bool operator==(const PixelWindow& o) const {
+    return x == o.x && y == o.y && width == o.width && height == o.height;
+  }
+};
+
 struct ImageMetadata {
   std::optional<double> exposure_time_s;
   // The file has an ExposureTime that is not a positive finite number (OIIO
@@ -51,12 +62,22 @@ struct ImageMetadata {
   std::optional<double> focal_plane_px_per_mm;
   std::string camera_make;
   std::string camera_model;
-  std::string file_format;     // OIIO's format name, e.g. "jpeg", "openexr"
-  int bits_per_sample = 0;     // of the file, before conversion to float
-  bool is_float_file = false;  // true for half/float pixel data
-  std::string color_space;     // as the file declared it, may be empty
-  int channels = 0;            // of the file
-  int alpha_channel = -1;      // index of the file's alpha channel, or -1
+  std::string file_format;                 // OIIO's format name, e.g. "jpeg", "openexr"
+  int bits_per_sample = 0;                 // of the file, before conversion to float
+  bool is_float_file = false;              // true for half/float pixel data
+  std::string color_space;                 // as the file declared it, may be empty
+  int channels = 0;                        // of the file
+  std::vector<std::string> channel_names;  // of the file, e.g. "R", "G", "B", "A"
+  int alpha_channel = -1;                  // index of the file's alpha channel, or -1
+  // OpenEXR's windows, as the file gives them. Pixel coordinates are the
+  // display window's: the readers return the display window, pixel (0, 0)
+  // at its top-left, with the pixels of the data window (what the file
+  // stores: a render region, an overscan) in their place; display pixels the
+  // file does not store are 0 (LoadedImage::outside_data_window), stored
+  // pixels beyond the display window are dropped. In the stored picture,
+  // before the orientation below. Other formats: the two are equal.
+  PixelWindow display_window;
+  PixelWindow data_window;
   // The file's EXIF Orientation (1 to 8; 1 = as stored). The readers below
   // turn the pixels to show the picture as a viewer shows it, so that
   // pixel coordinates (hints, masks, the detected ball) are the ones a
@@ -68,7 +89,8 @@ struct ImageMetadata {
   std::string icc_profile;
   // The part of the camera's frame the picture shows, when its XMP says it
   // was cropped (crs:HasCrop, crs:CropLeft/Top/Right/Bottom/Angle, as
-  // Lightroom and Camera Raw write them); empty when not cropped or unknown.
+  // Lightroom and Camera Raw write them; read by Exiv2 from JPEG, TIFF and
+  // PNG files, core/xmp.h); empty when not cropped or unknown.
   std::optional<FrameCrop> crop;
   // When the picture was taken, local time as "YYYY:MM:DD hh:mm:ss" (EXIF's
   // DateTimeOriginal, else DateTimeDigitized; not EXIF's DateTime, the time
@@ -119,11 +141,17 @@ struct PhotoRepair {
   std::int64_t nonfinite_pixels = 0;    // NaN or +-Inf in a colour channel: masked
   std::int64_t transparent_pixels = 0;  // alpha <= 0 (files with alpha): masked
   std::int64_t negative_values = 0;     // colour values < 0: clamped to 0
-  std::string channels_note;            // how the file's channels became RGB, if they were not RGB
+  // Pixels of the display window the file does not store (outside an
+  // OpenEXR data window): masked.
+  std::int64_t outside_data_window_pixels = 0;
+  std::string channels_note;  // how the file's channels became RGB, if they were not RGB
+  std::string window_note;    // stored pixels dropped beyond the display window, if any
   // 1 channel, 1 where masked, 0 elsewhere; empty when no pixel is masked.
   Image invalid_mask;
 
-  std::int64_t masked_pixels() const { return nonfinite_pixels + transparent_pixels; }
+  std::int64_t masked_pixels() const {
+    return nonfinite_pixels + transparent_pixels + outside_data_window_pixels;
+  }
   // One line naming the file and what was repaired; empty if nothing was.
   std::string Summary(const std::string& path) const;
 };
@@ -132,6 +160,10 @@ struct LoadedImage {
   Image image;
   ImageMetadata metadata;
   PhotoRepair repair;  // filled by ReadPhoto only
+  // 1 channel, 1 at the pixels of the display window that the file does not
+  // store (ImageMetadata::data_window; 0 in `image`), 0 elsewhere; empty when
+  // the file stores them all.
+  Image outside_data_window;
 };
 
 // Throws InputError naming the file and the problem (missing, unreadable,
@@ -142,7 +174,9 @@ LoadedImage ReadImage(const std::string& path, const ReadOptions& options = {});
 // A photo for the pipeline: ReadImage, then linear RGB (grey is replicated;
 // an alpha channel is dropped after masking the transparent pixels; other
 // extra channels are dropped; CMYK files are converted to RGB by
-// OpenImageIO), finite and non-negative (RepairPhotoPixels).
+// OpenImageIO), finite and non-negative (RepairPhotoPixels); the pixels
+// outside the data window are masked. Two colour channels (R, G) are neither
+// grey nor RGB: InputError.
 LoadedImage ReadPhoto(const std::string& path, const ReadOptions& options = {});
 
 // The repair step of ReadPhoto on an image already in memory (e.g. a merged
@@ -165,6 +199,7 @@ struct IntegerPixels {
   std::vector<std::uint8_t> bytes;   // bits == 8
   std::vector<std::uint16_t> words;  // bits == 16
   ImageMetadata metadata;
+  Image outside_data_window;  // as LoadedImage's
 };
 IntegerPixels ReadIntegerPixels(const std::string& path, const ReadOptions& options = {});
 
@@ -178,7 +213,8 @@ std::string IccProfileNote(const std::string& path, const ImageMetadata& m);
 // Whether the readers take a file with metadata `m` as sRGB-encoded.
 bool IsSrgbEncoded(const ImageMetadata& m, const ReadOptions& options);
 
-// Only the header: size, channels, metadata. Throws InputError like ReadImage.
+// Only the header: size (the display window's, as the readers return it),
+// channels, metadata. Throws InputError like ReadImage.
 ImageMetadata ReadImageMetadata(const std::string& path, int* width, int* height, int* channels);
 
 enum class EnvmapKind { kNone, kLatLong, kCube };

@@ -263,20 +263,17 @@ TEST_F(ImageIoTest, PicturesAreReadTurnedAsTheirExifOrientationShowsThem) {
   EXPECT_EQ(phone.metadata.orientation, 6);
 }
 
-// A JPEG as Lightroom exports a crop: an XMP packet (APP1 segment after the
-// SOI marker) with the crs:Crop* settings of the camera frame it shows. (As
-// Lightroom writes it, with an rdf:Description element that is not empty:
-// OIIO 2.4 does not read the attributes of an empty one.)
-void AddCropXmp(const std::string& path, const std::string& crop_attributes) {
+// An XMP packet (APP1 segment after the SOI marker) around `description`,
+// an rdf:Description, added to a JPEG.
+void AddXmp(const std::string& path, const std::string& description) {
   std::ifstream in(path, std::ios::binary);
   std::string bytes((std::istreambuf_iterator<char>(in)), {});
   in.close();
   const std::string packet =
       "<?xpacket begin=\"\xEF\xBB\xBF\" id=\"W5M0MpCehiHzreSzNTczkc9d\"?>"
       "<x:xmpmeta xmlns:x=\"adobe:ns:meta/\"><rdf:RDF "
-      "xmlns:rdf=\"http://www.w3.org/1999/02/22-rdf-syntax-ns#\"><rdf:Description rdf:about=\"\" "
-      "xmlns:crs=\"http://ns.adobe.com/camera-raw-settings/1.0/\" " +
-      crop_attributes + "></rdf:Description></rdf:RDF></x:xmpmeta><?xpacket end=\"w\"?>";
+      "xmlns:rdf=\"http://www.w3.org/1999/02/22-rdf-syntax-ns#\">" +
+      description + "</rdf:RDF></x:xmpmeta><?xpacket end=\"w\"?>";
   const std::string payload = std::string("http://ns.adobe.com/xap/1.0/") + '\0' + packet;
   const size_t length = payload.size() + 2;
   std::string segment = "\xFF\xE1";
@@ -286,6 +283,16 @@ void AddCropXmp(const std::string& path, const std::string& crop_attributes) {
   ASSERT_EQ(bytes.substr(0, 2), "\xFF\xD8");
   bytes.insert(2, segment);
   std::ofstream(path, std::ios::binary) << bytes;
+}
+
+constexpr const char* kCrsDescription =
+    "<rdf:Description rdf:about=\"\" "
+    "xmlns:crs=\"http://ns.adobe.com/camera-raw-settings/1.0/\" ";
+
+// A JPEG as Lightroom exports a crop: the crs:Crop* settings of the camera
+// frame it shows, as attributes of an rdf:Description.
+void AddCropXmp(const std::string& path, const std::string& crop_attributes) {
+  AddXmp(path, kCrsDescription + crop_attributes + "></rdf:Description>");
 }
 
 TEST_F(ImageIoTest, ACropOfTheCameraFrameIsReadFromTheXmp) {
@@ -315,6 +322,45 @@ TEST_F(ImageIoTest, ACropOfTheCameraFrameIsReadFromTheXmp) {
     AddCropXmp(other, attributes);
     EXPECT_FALSE(ReadPhoto(other).metadata.crop.has_value()) << attributes;
   }
+}
+
+// RDF allows a property as an attribute of rdf:Description (empty, as
+// Lightroom writes it, or not) or as an element: each gives the same crop,
+// and so does the bundled Lightroom export samples/photos/tokyo.jpg.
+TEST_F(ImageIoTest, TheXmpCropIsTheSameInEveryRdfSerialisation) {
+  const std::string attributes =
+      "crs:CropTop=\"0.1\" crs:CropLeft=\"0.171463\" crs:CropBottom=\"0.9\" "
+      "crs:CropRight=\"0.923495\" crs:CropAngle=\"0\" crs:HasCrop=\"True\"";
+  const std::string elements =
+      "<crs:CropTop>0.1</crs:CropTop><crs:CropLeft>0.171463</crs:CropLeft>"
+      "<crs:CropBottom>0.9</crs:CropBottom><crs:CropRight>0.923495</crs:CropRight>"
+      "<crs:CropAngle>0</crs:CropAngle><crs:HasCrop>True</crs:HasCrop>";
+  const std::map<std::string, std::string> forms = {
+      {"attributes, empty element", kCrsDescription + attributes + "/>"},
+      {"attributes", kCrsDescription + attributes + "></rdf:Description>"},
+      {"elements", kCrsDescription + std::string(">") + elements + "</rdf:Description>"}};
+  WriteOptions jpeg;
+  jpeg.format = PixelFormat::kUint8;
+  for (const auto& [form, description] : forms) {
+    const std::string path = Path("crop.jpg");
+    WriteImage(path, Gradient(40, 30, 3), jpeg);
+    AddXmp(path, description);
+    const std::optional<FrameCrop> crop = ReadPhoto(path).metadata.crop;
+    ASSERT_TRUE(crop.has_value()) << form;
+    EXPECT_NEAR(crop->left, 0.171463, 1e-9) << form;
+    EXPECT_NEAR(crop->right, 0.923495, 1e-9) << form;
+    EXPECT_NEAR(crop->top, 0.1, 1e-9) << form;
+    EXPECT_NEAR(crop->bottom, 0.9, 1e-9) << form;
+    EXPECT_EQ(crop->angle_deg, 0.0) << form;
+  }
+  int w = 0, h = 0, c = 0;
+  const ImageMetadata tokyo =
+      ReadImageMetadata(std::string(MB_SOURCE_DIR) + "/samples/photos/tokyo.jpg", &w, &h, &c);
+  ASSERT_TRUE(tokyo.crop.has_value());
+  EXPECT_NEAR(tokyo.crop->left, 0.171463, 1e-9);
+  EXPECT_NEAR(tokyo.crop->right, 0.923495, 1e-9);
+  EXPECT_EQ(tokyo.crop->top, 0.0);
+  EXPECT_EQ(tokyo.crop->bottom, 1.0);
 }
 
 // A minimal ICC profile: the 128-byte header ('acsp' at 36), one tag entry
@@ -744,6 +790,108 @@ TEST_F(ImageIoTest, ReadPhotoGivesRgbFromGreyAndRgba) {
   EXPECT_EQ(p.repair.transparent_pixels, 3);
   EXPECT_EQ(p.repair.invalid_mask.at(0, 1), 1.0f);
   EXPECT_EQ(p.repair.invalid_mask.at(1, 0), 0.0f);
+}
+
+// An EXR (float RGB) whose data window is `data` and display window
+// `display`, written by OIIO; pixel (x, y) of the data window (file
+// coordinates) holds (x, y, 1) + 1000.
+void WriteWindowedExr(const std::string& path, const PixelWindow& data,
+                      const PixelWindow& display) {
+  OIIO::ImageSpec spec(data.width, data.height, 3, OIIO::TypeDesc::FLOAT);
+  spec.x = data.x;
+  spec.y = data.y;
+  spec.full_x = display.x;
+  spec.full_y = display.y;
+  spec.full_width = display.width;
+  spec.full_height = display.height;
+  std::vector<float> pixels;
+  for (int y = data.y; y < data.y + data.height; ++y) {
+    for (int x = data.x; x < data.x + data.width; ++x) {
+      for (float v : {x + 1000.0f, y + 1000.0f, 1001.0f}) pixels.push_back(v);
+    }
+  }
+  auto out = OIIO::ImageOutput::create(path);
+  ASSERT_TRUE(out);
+  ASSERT_TRUE(out->open(path, spec));
+  ASSERT_TRUE(out->write_image(OIIO::TypeDesc::FLOAT, pixels.data()));
+  ASSERT_TRUE(out->close());
+}
+
+// OpenEXR pixel coordinates are the display window's: a render region (a
+// data window inside it) is placed where it belongs, and the pixels it
+// does not store are masked; a data window beyond it (an overscan) is cut
+// to it. Both relative to the display window's own origin.
+TEST_F(ImageIoTest, ExrPixelsArePlacedInTheDisplayWindow) {
+  const PixelWindow display{100, 50, 40, 30};
+  const std::string region = Path("region.exr");
+  WriteWindowedExr(region, {110, 55, 20, 15}, display);
+  int w = 0, h = 0, c = 0;
+  ReadImageMetadata(region, &w, &h, &c);
+  EXPECT_EQ(w, 40);
+  EXPECT_EQ(h, 30);
+  const LoadedImage photo = ReadPhoto(region);
+  ASSERT_EQ(photo.image.width, 40);
+  ASSERT_EQ(photo.image.height, 30);
+  EXPECT_EQ(photo.metadata.display_window, display);
+  EXPECT_EQ(photo.metadata.data_window, (PixelWindow{110, 55, 20, 15}));
+  ASSERT_FALSE(photo.repair.invalid_mask.empty());
+  EXPECT_EQ(photo.repair.outside_data_window_pixels, 40 * 30 - 20 * 15);
+  EXPECT_EQ(photo.repair.masked_pixels(), 40 * 30 - 20 * 15);
+  for (int y = 0; y < 30; ++y) {
+    for (int x = 0; x < 40; ++x) {
+      const bool stored = x >= 10 && x < 30 && y >= 5 && y < 20;
+      ASSERT_EQ(photo.repair.invalid_mask.at(x, y), stored ? 0.0f : 1.0f) << x << "," << y;
+      ASSERT_EQ(photo.image.at(x, y, 0), stored ? 1100.0f + x : 0.0f) << x << "," << y;
+      ASSERT_EQ(photo.image.at(x, y, 1), stored ? 1050.0f + y : 0.0f) << x << "," << y;
+    }
+  }
+  const std::string summary = photo.repair.Summary("region.exr");
+  EXPECT_NE(summary.find("900 pixels of the display window are outside the data window"),
+            std::string::npos)
+      << summary;
+
+  const std::string overscan = Path("overscan.exr");
+  WriteWindowedExr(overscan, {90, 45, 60, 40}, display);
+  const LoadedImage wide = ReadPhoto(overscan);
+  ASSERT_EQ(wide.image.width, 40);
+  ASSERT_EQ(wide.image.height, 30);
+  EXPECT_TRUE(wide.repair.invalid_mask.empty());
+  EXPECT_TRUE(wide.outside_data_window.empty());
+  EXPECT_EQ(wide.image.at(0, 0, 0), 1100.0f);
+  EXPECT_EQ(wide.image.at(39, 29, 1), 1079.0f);
+  EXPECT_NE(wide.repair.Summary("o.exr").find("reaches beyond its display window"),
+            std::string::npos)
+      << wide.repair.Summary("o.exr");
+  // ReadImage places the pixels too (maps, masks), 0 outside the data window.
+  const LoadedImage plain = ReadImage(region);
+  EXPECT_EQ(plain.image.width, 40);
+  EXPECT_EQ(plain.image.at(10, 5, 0), 1110.0f);
+  EXPECT_EQ(plain.outside_data_window.at(0, 0), 1.0f);
+}
+
+// Two colour channels are neither grey nor RGB: refused, naming them, not
+// read as grey with G dropped. Grey + alpha (Y, A) is read.
+TEST_F(ImageIoTest, TwoColourChannelsAreRefused) {
+  Image rg(6, 4, 2);
+  rg.at(1, 1, 1) = 0.5f;
+  WriteOptions opt;
+  opt.format = PixelFormat::kFloat;
+  opt.channel_names = {"R", "G"};
+  WriteImage(Path("rg.exr"), rg, opt);
+  try {
+    ReadPhoto(Path("rg.exr"));
+    ADD_FAILURE() << "an R, G file was read";
+  } catch (const InputError& e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find("rg.exr: has 2 colour channels (R, G)"), std::string::npos) << what;
+    EXPECT_EQ(e.exit_status(), 2);
+  }
+  opt.channel_names = {"Y", "A"};
+  rg.at(1, 1, 1) = 1.0f;
+  WriteImage(Path("ya.exr"), rg, opt);
+  const LoadedImage ya = ReadPhoto(Path("ya.exr"));
+  EXPECT_EQ(ya.image.channels, 3);
+  EXPECT_EQ(ya.repair.transparent_pixels, 6 * 4 - 1);
 }
 
 }  // namespace

@@ -34,6 +34,7 @@ json PhotoJson(const UnwrapReport::Photo& p) {
             {"repair",
              {{"nonfinite_pixels_masked", p.nonfinite_pixels_masked},
               {"transparent_pixels_masked", p.transparent_pixels_masked},
+              {"outside_data_window_pixels_masked", p.outside_data_window_pixels_masked},
               {"negative_values_clamped", p.negative_values_clamped},
               {"map_pixels_masked", p.map_pixels_masked},
               {"channels", p.channels_note}}}};

@@ -46,6 +46,7 @@ struct UnwrapReport {
     // What the reader repaired (core/image_io.h PhotoRepair) and what it cost.
     std::int64_t nonfinite_pixels_masked = 0;
     std::int64_t transparent_pixels_masked = 0;
+    std::int64_t outside_data_window_pixels_masked = 0;  // OpenEXR display window
     std::int64_t negative_values_clamped = 0;
     std::int64_t map_pixels_masked = 0;  // over every map
     std::string channels_note;

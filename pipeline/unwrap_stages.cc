@@ -651,6 +651,7 @@ UnwrapReport::Photo PhotoReport(const UnwrapJobOptions& options, const UnwrapInp
   p.clipped_fraction = clipped.Fraction();
   p.nonfinite_pixels_masked = photo.repair.nonfinite_pixels;
   p.transparent_pixels_masked = photo.repair.transparent_pixels;
+  p.outside_data_window_pixels_masked = photo.repair.outside_data_window_pixels;
   p.negative_values_clamped = photo.repair.negative_values;
   p.map_pixels_masked = masked_map_pixels;
   p.channels_note = photo.repair.channels_note;

@@ -15,7 +15,7 @@ cd "$(dirname "$0")/.."
 PACKAGES=(
   build-essential cmake ninja-build pkg-config
   libopencv-dev libceres-dev libopenimageio-dev openimageio-tools
-  libopenexr-dev openexr libeigen3-dev
+  libopenexr-dev openexr libeigen3-dev libexiv2-dev
   pfstools python3  # bench/compare_pfspanoramic.sh
   povray  # tests/povray: renders by an independent ray tracer
   libcli11-dev nlohmann-json3-dev libssl-dev

@@ -89,7 +89,7 @@ add_dependencies(hard_cases_test mirrorball)
 # The catalogue of bad input, interrupts and determinism (docs/robustness.md).
 mb_add_test(bad_input_test
   SRCS bad_input_test.cc cli_runner.cc
-  DEPS mb_synth mb_capture mb_core nlohmann_json::nlohmann_json
+  DEPS mb_synth mb_capture mb_core OpenImageIO::OpenImageIO nlohmann_json::nlohmann_json
   LABELS integration)
 add_dependencies(bad_input_test mirrorball)
 

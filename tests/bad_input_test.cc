@@ -28,6 +28,7 @@
 #include <sstream>
 #include <thread>
 
+#include <OpenImageIO/imageio.h>
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
@@ -1132,6 +1133,106 @@ TEST_F(UnusualInputTest, CmykJpegIsConvertedToRgb) {
   EXPECT_GT(map.at(8, y, 2), 0.5f);
   EXPECT_LT(map.at(56, y, 2), 0.1f);  // yellow: no blue
   EXPECT_GT(map.at(56, y, 0), 0.5f);
+}
+
+// --- OpenEXR windows and channels ---------------------------------------------
+
+// `source`'s pixels from (x0, y0), w x h, written as the data window of an
+// EXR whose display window is the whole of `source` (a render region).
+void WriteRenderRegion(const Image& source, int x0, int y0, int w, int h, const std::string& path) {
+  OIIO::ImageSpec spec(w, h, 3, OIIO::TypeDesc::FLOAT);
+  spec.x = x0;
+  spec.y = y0;
+  spec.full_x = spec.full_y = 0;
+  spec.full_width = source.width;
+  spec.full_height = source.height;
+  std::vector<float> pixels;
+  for (int y = y0; y < y0 + h; ++y) {
+    for (int x = x0; x < x0 + w; ++x) {
+      for (int c = 0; c < 3; ++c) pixels.push_back(source.at(x, y, c));
+    }
+  }
+  auto out = OIIO::ImageOutput::create(path);
+  ASSERT_TRUE(out && out->open(path, spec) &&
+              out->write_image(OIIO::TypeDesc::FLOAT, pixels.data()) && out->close());
+}
+
+// A render region (the data window inside the display window) is a part of
+// the whole frame, not a smaller photo: the ball is found at the frame's
+// pixel coordinates, a calibration of the whole frame applies, and the maps
+// are those of the whole frame (the pixels outside hold only background).
+TEST_F(UnusualInputTest, AnExrRenderRegionKeepsTheFramesPixelCoordinates) {
+  const std::string truth = RenderBall(dir_ + "/full.exr");  // ball at (119.5, 89.5), r 59
+  const Image full = ReadImage(dir_ + "/full.exr").image;
+  WriteRenderRegion(full, 40, 20, 160, 145, dir_ + "/region.exr");
+
+  const RunResult found = RunMirrorball({"detect", dir_ + "/region.exr"});
+  ASSERT_EQ(found.exit_status, kExitOk) << found.err;
+  double cx = 0, cy = 0;
+  const size_t at = found.out.find("center (");
+  ASSERT_NE(at, std::string::npos) << found.out;
+  ASSERT_EQ(std::sscanf(found.out.c_str() + at, "center (%lf, %lf)", &cx, &cy), 2) << found.out;
+  // The detector's error on this render, well under the window's offset.
+  constexpr double kCentreTolPx = 1.0;
+  EXPECT_NEAR(cx, 119.5, kCentreTolPx) << found.out;
+  EXPECT_NEAR(cy, 89.5, kCentreTolPx) << found.out;
+
+  for (const char* name : {"full", "region"}) {
+    const RunResult r =
+        RunMirrorball({"unwrap", dir_ + "/" + name + ".exr", "--calib", truth, "--out",
+                       dir_ + "/" + name, "--latlong", "64", "--no-cube", "--no-preview"});
+    ASSERT_EQ(r.exit_status, kExitOk) << r.err;
+    if (std::string(name) == "region") {
+      EXPECT_TRUE(Contains(r.err, std::to_string(240 * 180 - 160 * 145) +
+                                      " pixels of the display window are outside the data "
+                                      "window"))
+          << r.err;
+    }
+  }
+  const auto report =
+      nlohmann::json::parse(ReadBytes(dir_ + "/region/report.json"))["photo"]["repair"];
+  EXPECT_EQ(report["outside_data_window_pixels_masked"], 240 * 180 - 160 * 145);
+  // The same texels: equal where they hold data (A > 0; texels with A = 0
+  // hold no data, their colour may differ by a half-float step).
+  const Image region = ReadImage(dir_ + "/region/latlong.exr").image;
+  const Image whole = ReadImage(dir_ + "/full/latlong.exr").image;
+  ASSERT_EQ(region.pixels.size(), whole.pixels.size());
+  ASSERT_EQ(region.channels, 4);
+  int compared = 0;
+  for (size_t i = 0; i < whole.pixels.size(); i += 4) {
+    ASSERT_EQ(region.pixels[i + 3], whole.pixels[i + 3]) << "texel " << i / 4;
+    if (whole.pixels[i + 3] == 0.0f) continue;
+    ++compared;
+    for (int c = 0; c < 3; ++c) {
+      ASSERT_EQ(region.pixels[i + c], whole.pixels[i + c]) << "texel " << i / 4;
+    }
+  }
+  EXPECT_GT(compared, 64 * 32 / 2);
+}
+
+// An EXR of two colour channels (R, G) is neither grey nor RGB: refused,
+// naming the file and the channels (not read as grey with G dropped).
+TEST_F(UnusualInputTest, ATwoChannelRgExrIsRefused) {
+  const Image rgb = BallFrame();
+  Image rg(rgb.width, rgb.height, 2);
+  for (int y = 0; y < rgb.height; ++y) {
+    for (int x = 0; x < rgb.width; ++x) {
+      for (int c = 0; c < 2; ++c) rg.at(x, y, c) = rgb.at(x, y, c);
+    }
+  }
+  WriteOptions wo;
+  wo.format = PixelFormat::kFloat;
+  wo.channel_names = {"R", "G"};
+  const std::string path = dir_ + "/rg.exr";
+  WriteImage(path, rg, wo);
+  for (const std::vector<std::string>& args :
+       {std::vector<std::string>{"detect", path},
+        std::vector<std::string>{"unwrap", path, "--out", dir_ + "/maps"}}) {
+    const RunResult r = RunMirrorball(args);
+    EXPECT_EQ(r.exit_status, 2) << args[0] << ": " << r.err;
+    EXPECT_TRUE(Contains(r.err, path + ": has 2 colour channels (R, G)")) << r.err;
+  }
+  EXPECT_FALSE(fs::exists(dir_ + "/maps"));
 }
 
 // --- NaN, infinite and negative pixels ---------------------------------------
