@@ -2,6 +2,7 @@
 
 #include <cmath>
 #include <filesystem>
+#include <iomanip>
 #include <limits>
 #include <sstream>
 
@@ -351,6 +352,32 @@ FrameOfPhoto FrameOf(int width, int height, const ExifFocal& exif) {
   return f;
 }
 
+// A crop narrower or shorter than this fraction of the camera's frame is not
+// one a person made: CropLeft 0.5, CropRight 0.5000001 on a 860 px photo
+// would be an 8.6e9 px frame (and fx = 2.9e10 px). Lightroom's smallest
+// crop of a 6000 px frame is far larger than 1 % of it, and a ball in 1 %
+// of the frame's width is too small to unwrap.
+constexpr double kMinCropFraction = 0.01;
+
+// `exif` without its XMP crop when that is not a real crop, with a warning
+// that says why and what is done instead.
+void DropDegenerateCrop(ExifFocal* exif, int width, int height,
+                        std::vector<std::string>* warnings) {
+  if (!exif->crop || !exif->crop->IsValid() || exif->crop->IsWholeFrame()) return;
+  const FrameCrop& c = *exif->crop;
+  const double w = c.right - c.left, h = c.bottom - c.top;
+  if (w >= kMinCropFraction && h >= kMinCropFraction) return;
+  std::ostringstream os;
+  os << std::setprecision(10) << "the photo's XMP crop (crs:CropLeft " << c.left << ", CropRight "
+     << c.right << ", CropTop " << c.top << ", CropBottom " << c.bottom << ") is "
+     << std::setprecision(3) << 100 * w << " % x " << 100 * h
+     << " % of the camera's frame, which would make the frame " << width / w << " x " << height / h
+     << " px: not a real crop (under " << 100 * kMinCropFraction
+     << " % of the frame's width or height), ignored: the photo is taken as the whole frame";
+  warnings->push_back(os.str());
+  exif->crop.reset();
+}
+
 std::string Mm(double v) {
   std::ostringstream os;
   os << v << " mm";
@@ -607,10 +634,13 @@ void CheckGivenIntrinsics(const IntrinsicsOptions& options, ResolvedIntrinsics* 
 }  // namespace
 
 ResolvedIntrinsics ResolveIntrinsics(const IntrinsicsOptions& options, int width, int height,
-                                     const ExifFocal& exif) {
+                                     const ExifFocal& given_exif) {
   const std::string error = options.ValidationError();
   if (!error.empty()) throw InputError(error);
   ResolvedIntrinsics r;
+  ExifFocal exif = given_exif;
+  std::vector<std::string> crop_warnings;
+  DropDegenerateCrop(&exif, width, height, &crop_warnings);
   const FrameOfPhoto frame = FrameOf(width, height, exif);
   r.principal_at_frame_centre = frame.principal_at_frame_centre;
   double fx = 0, fy = 0;
@@ -626,7 +656,8 @@ ResolvedIntrinsics ResolveIntrinsics(const IntrinsicsOptions& options, int width
   CheckedExifFocal checked;
   checked.exif = exif;
   if (focal_from_exif) checked = CheckExifFocal(exif, width, height);
-  r.warnings = checked.warnings;
+  r.warnings = crop_warnings;
+  r.warnings.insert(r.warnings.end(), checked.warnings.begin(), checked.warnings.end());
   ChooseFocal(options, width, frame.width, diagonal_px, checked.exif, &fx, &fy, &r);
   if (r.focal_source != FocalSource::kCameraFile) r.source += frame.note;
   if (options.principal_px) {

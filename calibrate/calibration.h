@@ -197,7 +197,8 @@ struct ResolvedIntrinsics {
   // Warnings for the caller to pass on (Diagnostics::Warn), one line each:
   // what EXIF said that was not used, and why (CheckExifFocal), when the
   // focal length would have come from EXIF; unusual values given
-  // (CheckPlausibility).
+  // (CheckPlausibility); an XMP crop under 1 % of the frame's width or
+  // height, which is no real crop: ignored (the photo is the whole frame).
   std::vector<std::string> warnings;
 };
 

@@ -210,6 +210,34 @@ TEST(CalibrationTest, FocalPlaneResolutionGivesTheFocalLengthOfACanonCompact) {
   EXPECT_NEAR(r.camera.fx(), kG11FocalMm * kG11PxPerMm, 1e-9);
 }
 
+// A crop of 1e-7 of the frame's width (CropLeft 0.5, CropRight 0.5000001)
+// would make an 860 px photo an 8.6e9 px frame and fx 2.9e10 px: not a
+// real crop, ignored with a warning that says so, the photo taken as the
+// whole frame (as without a crop), with or without a focal length given.
+TEST(CalibrationTest, ADegenerateXmpCropIsIgnoredWithAWarning) {
+  ExifFocal exif;
+  exif.focal_35mm = 28.0;
+  const ResolvedIntrinsics whole = ResolveIntrinsics({}, 860, 640, exif);
+  exif.crop = FrameCrop{0.5, 0.0, 0.5000001, 1.0, 0.0};
+  const ResolvedIntrinsics r = ResolveIntrinsics({}, 860, 640, exif);
+  EXPECT_EQ(r.camera.fx(), whole.camera.fx());
+  EXPECT_EQ(r.camera.cx(), whole.camera.cx());
+  EXPECT_EQ(r.camera.cy(), whole.camera.cy());
+  EXPECT_FALSE(r.principal_at_frame_centre);
+  EXPECT_TRUE(HasWarning(r, "not a real crop (under 1 % of the frame's width or height), ignored"))
+      << r.source;
+  EXPECT_TRUE(HasWarning(r, "CropLeft 0.5, CropRight 0.5000001")) << r.source;
+  EXPECT_TRUE(HasWarning(r, "8.6e+09 x 640 px")) << r.source;
+  IntrinsicsOptions given;
+  given.focal_px = 1000.0;
+  const ResolvedIntrinsics focal = ResolveIntrinsics(given, 860, 640, exif);
+  EXPECT_EQ(focal.camera.cx(), whole.camera.cx());
+  EXPECT_TRUE(HasWarning(focal, "not a real crop")) << focal.source;
+  // A small crop that is one (2 % of the width) is used.
+  exif.crop = FrameCrop{0.5, 0.0, 0.52, 1.0, 0.0};
+  EXPECT_TRUE(ResolveIntrinsics({}, 860, 640, exif).principal_at_frame_centre);
+}
+
 // The case: a 35 mm-equivalent of 33 mm on a 380 px crop gives
 // fx = 33 / 43.27 * 538 = 410 px, where the camera's is about 3000.
 TEST(CalibrationTest, A35mmEquivalentOnACropWithoutXmpIsNotUsed) {

@@ -69,6 +69,9 @@ namespace {
 ExifFocal CommonExif(const std::vector<CalibrationPhoto>& photos) {
   const Image& first = *photos[0].image;
   ExifFocal exif;
+  // The crop (checked below to be every photo's) whatever EXIF says of the
+  // focal length: it sets the principal point too.
+  exif.crop = photos[0].exif.crop;
   std::string exif_photo;
   for (const CalibrationPhoto& p : photos) {
     if (p.image->width != first.width || p.image->height != first.height) {

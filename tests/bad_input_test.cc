@@ -1235,6 +1235,40 @@ TEST_F(UnusualInputTest, ATwoChannelRgExrIsRefused) {
   EXPECT_FALSE(fs::exists(dir_ + "/maps"));
 }
 
+// A JPEG with a Lightroom crop of 1e-7 of its frame's width in its XMP (as
+// the attributes of an empty rdf:Description, as Lightroom writes them):
+// not a real crop (the frame would be 2.4e9 px wide): ignored with a
+// warning, the photo taken as the whole frame.
+TEST_F(UnusualInputTest, ADegenerateXmpCropIsIgnoredWithAWarning) {
+  WriteOptions jpeg;
+  jpeg.format = PixelFormat::kUint8;
+  const std::string photo = dir_ + "/crop.jpg";
+  WriteImage(photo, BallFrame(), jpeg);
+  const std::string packet =
+      "<x:xmpmeta xmlns:x=\"adobe:ns:meta/\"><rdf:RDF "
+      "xmlns:rdf=\"http://www.w3.org/1999/02/22-rdf-syntax-ns#\"><rdf:Description rdf:about=\"\" "
+      "xmlns:crs=\"http://ns.adobe.com/camera-raw-settings/1.0/\" crs:CropTop=\"0\" "
+      "crs:CropLeft=\"0.5\" crs:CropBottom=\"1\" crs:CropRight=\"0.5000001\" crs:CropAngle=\"0\" "
+      "crs:HasCrop=\"True\"/></rdf:RDF></x:xmpmeta>";
+  const std::string payload = std::string("http://ns.adobe.com/xap/1.0/") + '\0' + packet;
+  std::string bytes = ReadBytes(photo);
+  const std::string segment = std::string("\xFF\xE1") +
+                              static_cast<char>((payload.size() + 2) >> 8) +
+                              static_cast<char>((payload.size() + 2) & 0xFF) + payload;
+  bytes.insert(2, segment);
+  WriteBytes(photo, bytes);
+
+  const RunResult r = RunMirrorball({"unwrap", photo, "--focal-px", "400", "--out", dir_ + "/maps",
+                                     "--latlong", "64", "--no-cube", "--no-preview"});
+  ASSERT_EQ(r.exit_status, kExitOk) << r.err;
+  EXPECT_TRUE(Contains(r.err, "not a real crop")) << r.err;
+  const auto camera =
+      nlohmann::json::parse(ReadBytes(dir_ + "/maps/report.json"))["calibration"]["camera"];
+  // The photo's centre, not that of a 2.4e9 px frame.
+  EXPECT_NEAR(camera["cx"].get<double>(), 119.5, 1e-9) << camera;
+  EXPECT_NEAR(camera["cy"].get<double>(), 89.5, 1e-9) << camera;
+}
+
 // --- NaN, infinite and negative pixels ---------------------------------------
 
 TEST_F(UnusualInputTest, NonFiniteAndNegativePixelsAreMaskedAndReported) {
