@@ -560,6 +560,9 @@ MergedBracket MergeBracket(const std::vector<std::string>& paths, const BracketO
   for (size_t i = 0; i < paths.size(); ++i) {
     int width = 0, height = 0, channels = 0;
     const ImageMetadata header = ReadImageMetadata(paths[i], &width, &height, &channels);
+    if (const std::string why = PhotoChannelsError(paths[i], header); !why.empty()) {
+      throw InputError(why);
+    }
     Frame f;
     f.name = paths[i];
     ImageMetadata m;

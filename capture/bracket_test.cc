@@ -106,6 +106,30 @@ TEST(BracketTest, OptionsAreValidated) {
 
 // A noise-free linear bracket merges to the radiance itself, in any input
 // order, with the middle exposure as the reference.
+// Frames of two colour channels (R, G) are neither grey nor RGB: refused,
+// naming the frame, as ReadPhoto refuses a photo of them.
+TEST(BracketTest, TwoColourChannelFramesAreRefused) {
+  const std::string dir = ::mb::testing::FreshTempDir("rg_bracket");
+  std::vector<std::string> paths;
+  for (int i = 0; i < 2; ++i) {
+    WriteOptions o;
+    o.format = PixelFormat::kFloat;
+    o.channel_names = {"R", "G"};
+    paths.push_back(dir + "/rg" + std::to_string(i) + ".exr");
+    WriteImage(paths.back(), Image(8, 8, 2), o);
+  }
+  BracketOptions o = NoAlign();
+  o.exposures_s = {0.01, 0.04};
+  try {
+    MergeBracket(paths, o);
+    ADD_FAILURE() << "an R, G bracket was merged";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find(paths[0] + ": has 2 colour channels (R, G)"),
+              std::string::npos)
+        << e.what();
+  }
+}
+
 TEST(BracketTest, LinearFloatBracketMergesExactly) {
   const Image e = RandomRadiance(64, 48, 1e-3, 1e3, 1);
   const std::vector<double> t = {0.1, 0.001, 0.01};

@@ -389,7 +389,7 @@ bool IsTaggedSrgb(const ImageMetadata& m) {
   return !(cs == "Linear" || cs == "linear" || cs == "scene_linear" || cs == "lin_srgb");
 }
 
-// Refuses a picture of `width` x `height` pixels (`what`: "" or " display
+// Refuses a picture of `width` x `height` pixels (`what`: "" or "'s display
 // window") above the options' pixel limit.
 void CheckPixelCount(const std::string& path, const char* what, std::int64_t width,
                      std::int64_t height, int channels, const ReadOptions& options) {
@@ -622,22 +622,6 @@ PhotoRepair RepairPixels(Image* image, int alpha_channel, const Image& outside) 
   return r;
 }
 
-// Why a photo's colour channels (`colour`, indices into `m.channel_names`)
-// cannot be read as grey or RGB; empty when they can. Two are neither: R, G
-// (or U, V) has no blue, and taking one as grey would drop the other.
-std::string ColourChannelsError(const std::string& path, const ImageMetadata& m,
-                                const std::vector<int>& colour) {
-  if (colour.size() != 2) return "";
-  std::string names;
-  for (int c : colour) {
-    const bool named = c < static_cast<int>(m.channel_names.size());
-    names += (names.empty() ? "" : ", ") + (named ? m.channel_names[c] : std::to_string(c));
-  }
-  return path + ": has 2 colour channels (" + names + (m.alpha_channel >= 0 ? ", and alpha" : "") +
-         "), neither grey (1) nor RGB (3): a photo needs Y or R, G, B (with or without alpha); "
-         "convert it first";
-}
-
 // What ReadPhoto says about stored pixels dropped beyond the display window.
 std::string WindowNote(const ImageMetadata& m) {
   const PixelWindow& d = m.data_window;
@@ -657,6 +641,21 @@ std::string WindowNote(const ImageMetadata& m) {
 
 PhotoRepair RepairPhotoPixels(Image* image, int alpha_channel) {
   return RepairPixels(image, alpha_channel, Image());
+}
+
+std::string PhotoChannelsError(const std::string& path, const ImageMetadata& m) {
+  std::string names;
+  int colour = 0;
+  for (int c = 0; c < m.channels; ++c) {
+    if (c == m.alpha_channel) continue;
+    ++colour;
+    const bool named = c < static_cast<int>(m.channel_names.size());
+    names += (names.empty() ? "" : ", ") + (named ? m.channel_names[c] : std::to_string(c));
+  }
+  if (colour != 2) return "";
+  return path + ": has 2 colour channels (" + names + (m.alpha_channel >= 0 ? ", and alpha" : "") +
+         "), neither grey (1) nor RGB (3): a photo needs Y or R, G, B (with or without alpha); "
+         "convert it first";
 }
 
 bool IsSrgbEncoded(const ImageMetadata& m, const ReadOptions& options) {
@@ -800,7 +799,7 @@ LoadedImage ReadPhoto(const std::string& path, const ReadOptions& options) {
   for (int c = 0; c < channels; ++c)
     if (c != alpha) colour.push_back(c);
   if (colour.empty()) throw InputError(path + ": the image has only an alpha channel, no colour");
-  if (const std::string why = ColourChannelsError(path, loaded.metadata, colour); !why.empty()) {
+  if (const std::string why = PhotoChannelsError(path, loaded.metadata); !why.empty()) {
     throw InputError(why);
   }
   // Integer files hold neither negative nor non-finite values: only their

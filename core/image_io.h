@@ -179,6 +179,11 @@ LoadedImage ReadImage(const std::string& path, const ReadOptions& options = {});
 // grey nor RGB: InputError.
 LoadedImage ReadPhoto(const std::string& path, const ReadOptions& options = {});
 
+// Why a file with metadata `m` cannot be read as a photo's grey or RGB:
+// two colour channels (R, G; U, V) are neither (taking one as grey would
+// drop the other). Empty when it can. ReadPhoto and brackets refuse it.
+std::string PhotoChannelsError(const std::string& path, const ImageMetadata& m);
+
 // The repair step of ReadPhoto on an image already in memory (e.g. a merged
 // bracket): non-finite colour values set to 0 and masked, negative ones
 // clamped to 0. `alpha_channel` (or -1): pixels with alpha <= 0 are masked.
