@@ -18,7 +18,7 @@ mb_add_test(detect_test
 # Exposure-bracket merging: properties, and rendered 8-bit brackets (mb_synth).
 mb_add_test(bracket_test
   SRCS bracket_test.cc
-  DEPS mb_capture mb_synth mb_core ${OpenCV_LIBS}
+  DEPS mb_capture mb_synth mb_core OpenImageIO::OpenImageIO ${OpenCV_LIBS}
   LABELS unit)
 
 # The `mirrorball detect` command: options, JSON fields, exit status.

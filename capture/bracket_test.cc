@@ -11,6 +11,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include <OpenImageIO/imageio.h>
 #include <opencv2/imgproc.hpp>
 
 #include "core/error.h"
@@ -127,6 +128,36 @@ TEST(BracketTest, TwoColourChannelFramesAreRefused) {
     EXPECT_NE(std::string(e.what()).find(paths[0] + ": has 2 colour channels (R, G)"),
               std::string::npos)
         << e.what();
+  }
+}
+
+// An OpenEXR frame's pixels outside its data window (a render region) hold
+// no data: they are no sample of the merge (as ReadPhoto masks them), and
+// the stored ones are in the display window's coordinates.
+TEST(BracketTest, PixelsOutsideAnExrDataWindowAreNoSamples) {
+  const std::string dir = ::mb::testing::FreshTempDir("window_bracket");
+  std::vector<std::string> paths;
+  for (int i = 0; i < 2; ++i) {
+    OIIO::ImageSpec spec(4, 4, 3, OIIO::TypeDesc::FLOAT);
+    spec.x = spec.y = 2;
+    spec.full_x = spec.full_y = 0;
+    spec.full_width = spec.full_height = 8;
+    const std::vector<float> pixels(4 * 4 * 3, 0.1f * (i + 1));
+    paths.push_back(dir + "/region" + std::to_string(i) + ".exr");
+    auto out = OIIO::ImageOutput::create(paths.back());
+    ASSERT_TRUE(out && out->open(paths.back(), spec) &&
+                out->write_image(OIIO::TypeDesc::FLOAT, pixels.data()) && out->close());
+  }
+  BracketOptions o = NoAlign();
+  o.exposures_s = {0.01, 0.02};
+  const MergedBracket m = MergeBracket(paths, o);
+  ASSERT_EQ(m.radiance.width, 8);
+  ASSERT_EQ(m.radiance.height, 8);
+  for (int y = 0; y < 8; ++y) {
+    for (int x = 0; x < 8; ++x) {
+      const bool stored = x >= 2 && x < 6 && y >= 2 && y < 6;
+      EXPECT_EQ(m.mask[y * 8 + x], stored ? kMaskOk : kMaskInvalid) << x << "," << y;
+    }
   }
 }
 
