@@ -11,6 +11,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include <OpenImageIO/imageio.h>
 #include <opencv2/imgproc.hpp>
 
 #include "core/error.h"
@@ -106,6 +107,60 @@ TEST(BracketTest, OptionsAreValidated) {
 
 // A noise-free linear bracket merges to the radiance itself, in any input
 // order, with the middle exposure as the reference.
+// Frames of two colour channels (R, G) are neither grey nor RGB: refused,
+// naming the frame, as ReadPhoto refuses a photo of them.
+TEST(BracketTest, TwoColourChannelFramesAreRefused) {
+  const std::string dir = ::mb::testing::FreshTempDir("rg_bracket");
+  std::vector<std::string> paths;
+  for (int i = 0; i < 2; ++i) {
+    WriteOptions o;
+    o.format = PixelFormat::kFloat;
+    o.channel_names = {"R", "G"};
+    paths.push_back(dir + "/rg" + std::to_string(i) + ".exr");
+    WriteImage(paths.back(), Image(8, 8, 2), o);
+  }
+  BracketOptions o = NoAlign();
+  o.exposures_s = {0.01, 0.04};
+  try {
+    MergeBracket(paths, o);
+    ADD_FAILURE() << "an R, G bracket was merged";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find(paths[0] + ": has 2 colour channels (R, G)"),
+              std::string::npos)
+        << e.what();
+  }
+}
+
+// An OpenEXR frame's pixels outside its data window (a render region) hold
+// no data: they are no sample of the merge (as ReadPhoto masks them), and
+// the stored ones are in the display window's coordinates.
+TEST(BracketTest, PixelsOutsideAnExrDataWindowAreNoSamples) {
+  const std::string dir = ::mb::testing::FreshTempDir("window_bracket");
+  std::vector<std::string> paths;
+  for (int i = 0; i < 2; ++i) {
+    OIIO::ImageSpec spec(4, 4, 3, OIIO::TypeDesc::FLOAT);
+    spec.x = spec.y = 2;
+    spec.full_x = spec.full_y = 0;
+    spec.full_width = spec.full_height = 8;
+    const std::vector<float> pixels(4 * 4 * 3, 0.1f * (i + 1));
+    paths.push_back(dir + "/region" + std::to_string(i) + ".exr");
+    auto out = OIIO::ImageOutput::create(paths.back());
+    ASSERT_TRUE(out && out->open(paths.back(), spec) &&
+                out->write_image(OIIO::TypeDesc::FLOAT, pixels.data()) && out->close());
+  }
+  BracketOptions o = NoAlign();
+  o.exposures_s = {0.01, 0.02};
+  const MergedBracket m = MergeBracket(paths, o);
+  ASSERT_EQ(m.radiance.width, 8);
+  ASSERT_EQ(m.radiance.height, 8);
+  for (int y = 0; y < 8; ++y) {
+    for (int x = 0; x < 8; ++x) {
+      const bool stored = x >= 2 && x < 6 && y >= 2 && y < 6;
+      EXPECT_EQ(m.mask[y * 8 + x], stored ? kMaskOk : kMaskInvalid) << x << "," << y;
+    }
+  }
+}
+
 TEST(BracketTest, LinearFloatBracketMergesExactly) {
   const Image e = RandomRadiance(64, 48, 1e-3, 1e3, 1);
   const std::vector<double> t = {0.1, 0.001, 0.01};
