@@ -4,7 +4,7 @@ mb_add_library(mb_capture
        detect.cc detect_candidates.cc detect_edges.cc detect_ellipse_fit.cc
        internal/arcs.cc internal/classic.cc internal/concentric.cc internal/outline_search.cc internal/outlines.cc
        internal/pipeline.cc internal/proposals.cc internal/pyramid.cc internal/reconcile.cc internal/refine.cc
-       internal/score.cc internal/verify.cc internal/emitter.cc
+       internal/score.cc internal/verify.cc
   PUBLIC_DEPS mb_core nlohmann_json::nlohmann_json
   PRIVATE_DEPS ${OpenCV_LIBS} Threads::Threads)
 

@@ -18,7 +18,6 @@
 #include "capture/detect_edges.h"
 #include "capture/detect_ellipse_fit.h"
 #include "capture/internal/classic.h"
-#include "capture/internal/emitter.h"
 #include "capture/internal/pipeline.h"
 #include "capture/internal/proposals.h"
 #include "capture/internal/pyramid.h"
@@ -121,34 +120,6 @@ bool IsGreyscale(const Image& photo) {
 
 }  // namespace
 
-namespace {
-
-// Moves the balls and alternatives that are lights (internal/emitter.h) to
-// result.lights, whatever vouched for them (a hint included): a mirror
-// reflects its surroundings, so it can never outshine all of them.
-DetectResult RefuseLights(const Image& photo, DetectResult result) {
-  for (std::vector<DetectedBall>* list : {&result.balls, &result.alternatives}) {
-    std::vector<DetectedBall> kept;
-    for (DetectedBall& b : *list) {
-      if (!detect_internal::LooksLikeALight(photo, b.ellipse)) {
-        kept.push_back(std::move(b));
-        continue;
-      }
-      // One light refined twice (a ball and an alternative) is named once.
-      const bool named =
-          std::any_of(result.lights.begin(), result.lights.end(), [&](const DetectedBall& l) {
-            return (l.ellipse.center_px - b.ellipse.center_px).norm() <
-                   0.2 * l.equivalent_radius_px;
-          });
-      if (!named) result.lights.push_back(std::move(b));
-    }
-    *list = std::move(kept);
-  }
-  return result;
-}
-
-}  // namespace
-
 DetectResult DetectBalls(const Image& photo, const DetectOptions& options) {
   const std::string problem = options.ValidationError();
   if (!problem.empty()) throw InputError("detect: " + problem);
@@ -174,8 +145,7 @@ DetectResult DetectBalls(const Image& photo, const DetectOptions& options) {
     // classic path's outlines, which stand on their own evidence there.
     classic_probability.assign(classic.balls.size(), 1.0);
   }
-  return RefuseLights(photo,
-                      detect_internal::Reconcile(classic, classic_probability, verified, options));
+  return detect_internal::Reconcile(classic, classic_probability, verified, options);
 }
 
 std::string DetectResultToJson(const DetectResult& result, const DetectJsonOptions& options) {
@@ -256,12 +226,6 @@ std::string NoBallAdvice(const DetectOptions& options, int width, int height) {
 std::string NoBallAdvice(const DetectOptions& options, const DetectResult& result) {
   std::ostringstream os;
   os << NoBallAdvice(options, result.image_width, result.image_height);
-  os << std::fixed << std::setprecision(0);
-  for (const DetectedBall& b : result.lights) {
-    os << "; the disc at " << b.ellipse.center_px.x() << "," << b.ellipse.center_px.y()
-       << " (radius " << b.equivalent_radius_px
-       << ") outshines everything around it: a light, not a mirror ball";
-  }
   if (!result.alternatives.empty()) {
     os << "; the outlines that came closest, as hints to check against the photo (the overlay "
           "draws them):";

@@ -196,9 +196,6 @@ struct DetectResult {
   // as likely, and the other outlines of the balls reported. What to try as
   // --hint when no ball is reported.
   std::vector<DetectedBall> alternatives;
-  // Outlines refused because every pixel inside outshines what is around
-  // them: a lamp or the sun, not a mirror (capture/internal/emitter.h).
-  std::vector<DetectedBall> lights;
   // Circle candidates found on the levels (and the hint's).
   int num_candidates = 0;
   // Outlines that got the blur estimate for the last pass on the photo: the

@@ -1,6 +1,5 @@
 #include "capture/detect.h"
 #include "capture/internal/classic.h"
-#include "capture/internal/emitter.h"
 
 #include <algorithm>
 #include <cmath>
@@ -1497,44 +1496,6 @@ TEST(DetectBallsTest, RealPhotosAgreeWithHandAnnotations) {
     EXPECT_NEAR(right, c["right"].get<double>(), tol) << file;
     EXPECT_NEAR(top, c["top"].get<double>(), tol) << file;
     EXPECT_NEAR(bot, c["bot"].get<double>(), tol) << file;
-  }
-}
-
-}  // namespace
-}  // namespace mb
-
-namespace mb {
-namespace {
-
-// A lat-long HDRI given as the photo: its two lamps are bright discs with
-// a clean outline, which both paths took for chrome balls (confidence 0.95).
-// A mirror never outshines all of its surroundings (internal/emitter.h), so
-// they are named as lights and nothing is reported; a ball rendered in that
-// very environment stays far from the threshold.
-TEST(DetectBallsTest, ALampIsALightNotABall) {
-  const std::string studio = (fs::path(MB_TEST_DATA_DIR) / "hdri" / "studio.exr").string();
-  const DetectResult r = DetectBalls(ReadPhoto(studio, ReadOptions{}).image);
-  EXPECT_TRUE(r.balls.empty()) << r.balls[0].ellipse.center_px.transpose();
-  ASSERT_FALSE(r.lights.empty());
-  const bool lamp = std::any_of(r.lights.begin(), r.lights.end(), [](const DetectedBall& b) {
-    return (b.ellipse.center_px - Eigen::Vector2d(706, 244)).norm() < 3.0;
-  });
-  EXPECT_TRUE(lamp);
-  EXPECT_NE(NoBallAdvice(DetectOptions{}, r).find("a light, not a mirror ball"), std::string::npos);
-  const synth::Scene s = EnvironmentScene(studio, 150.0, 480);
-  const double ball = detect_internal::EmitterContrast(RenderPhoto(s), TruthEllipse(s));
-  EXPECT_LT(ball, detect_internal::kEmitterContrast / 4) << "a mirror ball taken for a light";
-}
-
-// No lat-long HDRI (tests/data/hdri) is a photo of a ball.
-TEST(DetectBallsTest, NoLatLongEnvironmentHoldsABall) {
-#ifdef MB_SANITIZED
-  GTEST_SKIP() << "seven 1024 x 512 photos: release builds only";
-#endif
-  for (const auto& e : fs::directory_iterator(fs::path(MB_TEST_DATA_DIR) / "hdri")) {
-    if (e.path().extension() != ".exr") continue;
-    const DetectResult r = DetectBalls(ReadPhoto(e.path().string(), ReadOptions{}).image);
-    EXPECT_TRUE(r.balls.empty()) << e.path() << ": " << r.balls[0].ellipse.center_px.transpose();
   }
 }
 
