@@ -120,6 +120,24 @@ bool IsGreyscale(const Image& photo) {
 
 }  // namespace
 
+namespace {
+
+// Moves the balls below options.min_confidence to the front of the
+// alternatives. The stages let a hinted outline through at a fraction of
+// the threshold (so that refinement gets to see it), but what is reported
+// is held to the threshold the user chose, hint or not.
+DetectResult EnforceMinConfidence(DetectResult result, const DetectOptions& options) {
+  std::vector<DetectedBall> kept, below;
+  for (DetectedBall& b : result.balls) {
+    (b.confidence >= options.min_confidence ? kept : below).push_back(std::move(b));
+  }
+  result.balls = std::move(kept);
+  result.alternatives.insert(result.alternatives.begin(), below.begin(), below.end());
+  return result;
+}
+
+}  // namespace
+
 DetectResult DetectBalls(const Image& photo, const DetectOptions& options) {
   const std::string problem = options.ValidationError();
   if (!problem.empty()) throw InputError("detect: " + problem);
@@ -145,7 +163,8 @@ DetectResult DetectBalls(const Image& photo, const DetectOptions& options) {
     // classic path's outlines, which stand on their own evidence there.
     classic_probability.assign(classic.balls.size(), 1.0);
   }
-  return detect_internal::Reconcile(classic, classic_probability, verified, options);
+  return EnforceMinConfidence(
+      detect_internal::Reconcile(classic, classic_probability, verified, options), options);
 }
 
 std::string DetectResultToJson(const DetectResult& result, const DetectJsonOptions& options) {

@@ -1501,3 +1501,29 @@ TEST(DetectBallsTest, RealPhotosAgreeWithHandAnnotations) {
 
 }  // namespace
 }  // namespace mb
+
+namespace mb {
+namespace {
+
+// A hint narrows the search but does not lower the bar: what is reported
+// is held to min_confidence (the stages let a hinted outline through at a
+// fraction of it), and the ball becomes the first alternative instead.
+TEST(DetectBallsTest, AHintDoesNotBypassTheMinimumConfidence) {
+  const std::string studio = (fs::path(MB_TEST_DATA_DIR) / "hdri" / "studio.exr").string();
+  const synth::Scene s = EnvironmentScene(studio, 150.0, 480);
+  const Image photo = RenderPhoto(s);
+  const Ellipse truth = TruthEllipse(s);
+  const DetectResult free_run = DetectBalls(photo);
+  ASSERT_FALSE(free_run.balls.empty());
+  ASSERT_LT(free_run.balls[0].confidence, 1.0);
+  DetectOptions hinted;
+  hinted.hint = CircleHint{truth.center_px, std::sqrt(truth.semi_major_px * truth.semi_minor_px)};
+  hinted.min_confidence = 1.0;  // above any confidence but a perfect one
+  const DetectResult r = DetectBalls(photo, hinted);
+  EXPECT_TRUE(r.balls.empty()) << "reported at " << r.balls[0].confidence;
+  ASSERT_FALSE(r.alternatives.empty());
+  EXPECT_LT((r.alternatives[0].ellipse.center_px - truth.center_px).norm(), 2.0);
+}
+
+}  // namespace
+}  // namespace mb
