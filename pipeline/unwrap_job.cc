@@ -37,13 +37,14 @@ std::string SizeError(const char* option, int value, int min_px, int max_px) {
 // Fails early, before any work, if nothing can be written in the folder.
 void CheckWritable(const std::string& dir) {
   const fs::path probe = fs::path(dir) / (".mirrorball_write_test_" + std::to_string(getpid()));
+  // Registered like any temporary, so that an interrupt now removes it too.
+  RegisterTempFile(probe.string());
   bool ok;
   {
     std::ofstream out(probe);
     ok = out && (out << "x") && out.flush();
   }
-  std::error_code ec;
-  fs::remove(probe, ec);
+  DiscardTempFile(probe.string());
   if (!ok) throw OutputError(dir + ": cannot write in the output folder");
 }
 
