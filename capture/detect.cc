@@ -151,20 +151,29 @@ DetectResult DetectBalls(const Image& photo, const DetectOptions& options) {
     }
   }
   // Both paths, then one verdict (internal/reconcile.h).
-  const DetectResult classic = detect_internal::RunClassicDetection(photo, options);
+  DetectResult classic = detect_internal::RunClassicDetection(photo, options);
   DetectOptions strict = options;
   strict.min_confidence = std::max(detect_internal::kVerifiedThreshold, options.min_confidence);
   std::vector<double> classic_probability;
-  const DetectResult verified =
-      detect_internal::RunDetection(photo, strict, nullptr, classic.balls, &classic_probability);
+  std::vector<bool> classic_wall_edge;
+  const DetectResult verified = detect_internal::RunDetection(
+      photo, strict, nullptr, classic.balls, &classic_probability, &classic_wall_edge);
+  for (size_t i = 0; i < classic.balls.size(); ++i) {
+    classic.balls[i].wall_reflection_edge = classic_wall_edge[i];
+  }
   if (IsGreyscale(photo)) {
     // The verification's model needs colour (a mirror shows the colours
     // around it, an orange one hue); on a greyscale photo it cannot judge the
     // classic path's outlines, which stand on their own evidence there.
     classic_probability.assign(classic.balls.size(), 1.0);
   }
-  return EnforceMinConfidence(
-      detect_internal::Reconcile(classic, classic_probability, verified, options), options);
+  DetectResult result = detect_internal::Reconcile(classic, classic_probability, verified, options);
+  if (IsGreyscale(photo)) {
+    for (DetectedBall& b : result.balls) {
+      if (b.found_by == "classic") b.rim_probability.reset();  // not judged
+    }
+  }
+  return EnforceMinConfidence(std::move(result), options);
 }
 
 std::string DetectResultToJson(const DetectResult& result, const DetectJsonOptions& options) {
@@ -194,6 +203,8 @@ std::string DetectResultToJson(const DetectResult& result, const DetectJsonOptio
     jb["confidence"] = b.confidence;
     jb["chrome_score"] = b.chrome_score;
     jb["is_chrome"] = b.is_chrome;
+    jb["found_by"] = b.found_by;
+    jb["rim_probability"] = b.rim_probability ? json(*b.rim_probability) : json(nullptr);
     jb["num_normals"] = b.num_normals;
     jb["num_edge_points"] = b.edge_points_px.size();
     jb["num_rejected_points"] = b.rejected_points_px.size();
@@ -245,6 +256,7 @@ std::string NoBallAdvice(const DetectOptions& options, int width, int height) {
 std::string NoBallAdvice(const DetectOptions& options, const DetectResult& result) {
   std::ostringstream os;
   os << NoBallAdvice(options, result.image_width, result.image_height);
+  for (const std::string& note : result.notes) os << "; " << note;
   if (!result.alternatives.empty()) {
     os << "; the outlines that came closest, as hints to check against the photo (the overlay "
           "draws them):";

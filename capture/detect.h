@@ -166,6 +166,20 @@ struct DetectedBall {
   // sigma). Near 1 for a chrome ball, near 0 for an evenly lit grey ball.
   double chrome_score = 0.0;
   bool is_chrome = false;
+  // Which path found the outline (docs/detect.md, "One verdict"): "both",
+  // "verification" or "classic" (the classic path alone).
+  std::string found_by;
+  // The verification's probability that the outline is a ball's rim (within
+  // 2 % of its radius), in [0, 1]; empty where it cannot judge (greyscale).
+  std::optional<double> rim_probability;
+  // The outline looks like the edge of a plain wall's reflection inside a
+  // ball, not like a rim: its surroundings are featureless (no texture
+  // beyond the noise, the same brightness all round) but just inside it
+  // there is texture. A mirror's rim reflects what lies just behind it, so
+  // inside a rim before a plain wall lies the wall's reflection, plain too;
+  // the ball's true rim is further out, seamless, and the photo cannot show
+  // it. Such an outline is reported only with a hint.
+  bool wall_reflection_edge = false;
 };
 
 // Time of each stage (milliseconds). The stages in order (wall clock):
@@ -196,6 +210,8 @@ struct DetectResult {
   // as likely, and the other outlines of the balls reported. What to try as
   // --hint when no ball is reported.
   std::vector<DetectedBall> alternatives;
+  // Why outlines were not reported, one line each, for the message.
+  std::vector<std::string> notes;
   // Circle candidates found on the levels (and the hint's).
   int num_candidates = 0;
   // Outlines that got the blur estimate for the last pass on the photo: the

@@ -200,9 +200,9 @@ MultiPhotoCalibration CalibratePhotos(const std::vector<CalibrationPhoto>& photo
       throw InputError(p.name + ": " + e.what(), e.exit_status());
     }
     if (detected.balls.empty()) {
-      throw OutcomeError(p.name + ": no mirror ball found (" +
-                             NoBallAdvice(options.detect, p.image->width, p.image->height) + ")",
-                         kExitNoBall);
+      throw OutcomeError(
+          p.name + ": no mirror ball found (" + NoBallAdvice(options.detect, detected) + ")",
+          kExitNoBall);
     }
     out.detections.push_back(detected.balls[0]);
     edges.push_back(detected.balls[0].edge_points_px);

@@ -273,21 +273,21 @@ MapInput ReadMapInput(const ValidateOptions& options) {
 
 // The detection and/or the calibration to validate (a calibration of
 // several photos: the ball of the truth's photo, by file name, as unwrap
-// picks it). Throws InputError for files for another image size.
-FitEstimate ReadFitEstimate(const ValidateOptions& options, const Scene& truth) {
+// picks it). A calibration of a resized copy of the photo is scaled to it
+// (`scaled` says from what); other sizes are refused (InputError).
+FitEstimate ReadFitEstimate(const ValidateOptions& options, const Scene& truth,
+                            std::optional<SizeScaling>* scaled) {
   FitEstimate estimate;
   if (!options.detection_path.empty()) {
     estimate.outline = ReadDetection(options.detection_path, truth);
   }
   if (!options.calib_path.empty()) {
-    const Calibration calib = ReadCalibrationFile(options.calib_path);
-    if (calib.camera.width() != truth.image.width_px ||
-        calib.camera.height() != truth.image.height_px) {
-      throw InputError(options.calib_path + ": the calibration is for " +
-                       Size(calib.camera.width(), calib.camera.height()) +
-                       " photos, but the truth photo is " +
-                       Size(truth.image.width_px, truth.image.height_px));
-    }
+    // A calibration of a resized copy of the truth's photo is scaled to it,
+    // as unwrap does; any other size is refused.
+    const Calibration calib =
+        CalibrationForPhotoSize(ReadCalibrationFile(options.calib_path), truth.image.width_px,
+                                truth.image.height_px, options.calib_path, options.truth_path);
+    *scaled = calib.scaled;
     estimate.camera = calib.camera;
     // In a calibration of several photos, the ball of the truth's photo (its
     // first output, by file name, as unwrap picks it).
@@ -498,7 +498,8 @@ std::string RunValidate(const ValidateOptions& options) {
   if (!options.json_path.empty()) CheckOutputPath(options.json_path, "--json", inputs);
   if (!options.heatmap_path.empty()) CheckOutputPath(options.heatmap_path, "--heatmap", inputs);
   const MapInput map = ReadMapInput(options);
-  const FitEstimate estimate = ReadFitEstimate(options, truth);
+  std::optional<SizeScaling> scaled;
+  const FitEstimate estimate = ReadFitEstimate(options, truth, &scaled);
 
   // Compute (the truth's environment file is read here: still before writing).
   json report;
@@ -514,6 +515,11 @@ std::string RunValidate(const ValidateOptions& options) {
     report["map"] = MapReportJson(options, map, mr);
   }
   AddFitReports(options, truth, estimate, map.options, &report);
+  if (scaled && report.contains("calibration")) {
+    report["calibration"]["scaled_from"] = {{"width", scaled->from_width},
+                                            {"height", scaled->from_height},
+                                            {"scale", {scaled->scale_x, scaled->scale_y}}};
+  }
   report["definitions"] = DefinitionsJson(map.options);
 
   // Undefined statistics (no pixels compared, an exact match's infinite PSNR)

@@ -123,8 +123,8 @@ add_dependencies(samples_test mirrorball)
 # and their truth are written by a script that uses no code of the project,
 # rendered once per build tree, and `mirrorball detect` is run on them as a
 # user runs it (no options; the exit status and the JSON). The bounds guard
-# against regressions at the level reached (18 of 37 found, 5 wrong: plain
-# backdrops and a blurred brick wall, docs/detect.md); the issue's target, no
+# against regressions at the level reached (17 of 37 found, 3 wrong: a
+# plain backdrop, a blurred brick wall, a 2.5 % fit; docs/detect.md); the issue's target, no
 # wrong ball and 95 % found, is not met. Not under the
 # sanitizers: the detector's code paths are covered by the unit tests, and
 # 37 photos under ASan would take most of the CI's time.
@@ -141,7 +141,7 @@ if(MB_POVRAY AND MB_OIIOTOOL AND Python3_Interpreter_FOUND AND NOT MB_SANITIZE)
   add_test(NAME povray_detect_ci
     COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/tests/povray/evaluate.py
             --set ${MB_POVRAY_CI_DIR} --mirrorball $<TARGET_FILE:mirrorball>
-            --max-wrong 5 --require-found 0.45
+            --max-wrong 3 --require-found 0.45
             --table ${CMAKE_BINARY_DIR}/povray/ci_table.md)
   set_tests_properties(povray_detect_ci PROPERTIES FIXTURES_REQUIRED povray_ci
                        LABELS integration TIMEOUT 1200)

@@ -877,6 +877,38 @@ TEST(RunValidateTest, ACalibrationOfSeveralPhotosIsCheckedOnTheTruthsPhoto) {
   }
 }
 
+// A calibration made for a resized copy of the truth's photo (twice its
+// size) is scaled to it, as unwrap does, and checked there; a calibration of
+// another aspect ratio is refused, naming the file and both sizes.
+TEST(RunValidateTest, ACalibrationOfAnotherSizeOfThePhotoIsScaledToIt) {
+  const Files f = WriteInputs(Eigen::Matrix3d::Identity());
+  Calibration calib = ReadCalibrationFile(f.truth);
+  const int w = calib.camera.width(), h = calib.camera.height();
+  calib.camera = ScaleCamera(calib.camera, 2 * w, 2 * h);
+  const std::string calib_path = f.dir + "/calib2x.json";
+  WriteText(calib_path, CalibrationToJson(calib));
+  ValidateOptions o;
+  o.truth_path = f.truth;
+  o.calib_path = calib_path;
+  const json r = json::parse(RunValidate(o));
+  EXPECT_NEAR(r["calibration"]["axis_error_deg"].get<double>(), 0.0, 1e-9);
+  EXPECT_LT(r["calibration"]["principal_point_error_px"].get<double>(), 1e-9);
+  EXPECT_NEAR(r["calibration"]["focal_rel_error"].get<double>(), 0.0, 1e-12);
+  ASSERT_TRUE(r["calibration"].contains("scaled_from")) << r["calibration"].dump();
+  EXPECT_EQ(r["calibration"]["scaled_from"]["width"], 2 * w);
+  EXPECT_NEAR(r["calibration"]["scaled_from"]["scale"][0].get<double>(), 0.5, 1e-15);
+
+  calib.camera = ScaleCamera(ReadCalibrationFile(f.truth).camera, 2 * w, h);
+  WriteText(calib_path, CalibrationToJson(calib));
+  try {
+    RunValidate(o);
+    ADD_FAILURE() << "accepted a calibration of another aspect ratio";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find(calib_path), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find(std::to_string(2 * w)), std::string::npos) << e.what();
+  }
+}
+
 TEST(RunValidateTest, ProjectionFromTheCommandLine) {
   const Files f = WriteInputs(Eigen::Matrix3d::Identity(), /*metadata=*/false);
   ValidateOptions o;

@@ -187,7 +187,8 @@ void Decide(std::vector<Refined> refined, const DetectOptions& opt, DetectResult
 }  // namespace
 
 DetectResult RunDetection(const Image& photo, const DetectOptions& options, DetectTrace* trace,
-                          const std::vector<DetectedBall>& to_judge, std::vector<double>* judged) {
+                          const std::vector<DetectedBall>& to_judge, std::vector<double>* judged,
+                          std::vector<bool>* judged_wall_edge) {
   const auto t_start = std::chrono::steady_clock::now();
   DetectResult result;
   result.image_width = photo.width;
@@ -280,6 +281,7 @@ DetectResult RunDetection(const Image& photo, const DetectOptions& options, Dete
       ball.is_chrome = ball.chrome_score >= kChromeThreshold;
       ball_features[i] = BallFeatures(pyr, photo, ball);
       ball.confidence = BallScore(ball_features[i]);
+      ball.wall_reflection_edge = WallReflectionEdge(ball_features[i], ball.equivalent_radius_px);
     }
   });
   std::vector<Refined> refined;
@@ -298,10 +300,13 @@ DetectResult RunDetection(const Image& photo, const DetectOptions& options, Dete
 
   t0 = std::chrono::steady_clock::now();
   if (judged) judged->clear();
+  if (judged_wall_edge) judged_wall_edge->clear();
   for (const DetectedBall& b : to_judge) {
     const OutlineFeatures f = BallFeatures(pyr, photo, b);
     const double p = BallScore(f);
     if (judged) judged->push_back(p);
+    if (judged_wall_edge)
+      judged_wall_edge->push_back(WallReflectionEdge(f, b.equivalent_radius_px));
     if (trace) trace->judged.push_back({b.ellipse, f, p, false});
   }
   Decide(std::move(refined), options, &result);

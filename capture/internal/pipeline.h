@@ -24,10 +24,12 @@ struct DetectTrace {
 };
 
 // The verified path. The outlines in `to_judge` (another path's, photo px)
-// are judged too: their probabilities in `judged`, in order.
+// are judged too: their probabilities in `judged`, and whether their
+// surroundings are plain in `judged_wall_edge`, in order.
 DetectResult RunDetection(const Image& photo, const DetectOptions& options, DetectTrace* trace,
                           const std::vector<DetectedBall>& to_judge = {},
-                          std::vector<double>* judged = nullptr);
+                          std::vector<double>* judged = nullptr,
+                          std::vector<bool>* judged_wall_edge = nullptr);
 
 // The verification alone: the probability of each outline (photo px), and
 // its features in `features` if given.

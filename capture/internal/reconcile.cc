@@ -1,6 +1,8 @@
 #include "capture/internal/reconcile.h"
 
 #include <algorithm>
+#include <iomanip>
+#include <sstream>
 
 #include "capture/internal/outlines.h"
 
@@ -60,6 +62,23 @@ void AddAlternative(const DetectedBall& b, std::vector<DetectedBall>* out) {
   out->push_back(b);
 }
 
+DetectedBall Labelled(const DetectedBall& b, const char* found_by, double rim_probability) {
+  DetectedBall out = b;
+  out.found_by = found_by;
+  out.rim_probability = rim_probability;
+  return out;
+}
+
+std::string WallEdgeNote(const DetectedBall& b) {
+  std::ostringstream os;
+  os << std::fixed << std::setprecision(0) << "the outline at " << b.ellipse.center_px.x() << ","
+     << b.ellipse.center_px.y() << "," << b.equivalent_radius_px
+     << " has featureless surroundings and texture just inside: it looks like the edge of a "
+        "plain wall's reflection inside a ball, whose rim, further out, is seamless against "
+        "the wall; if it is the rim, give it as --hint";
+  return os.str();
+}
+
 }  // namespace
 
 DetectResult Reconcile(const DetectResult& classic, const std::vector<double>& classic_probability,
@@ -85,7 +104,7 @@ DetectResult Reconcile(const DetectResult& classic, const std::vector<double>& c
         verified_used[k] = true;
         const DetectedBall* chosen = HintChoice(opt, c, v);
         if (chosen == &v) {
-          ranked.push_back({v, Tier::kVerifiedOnly});
+          ranked.push_back({Labelled(v, "verification", v.confidence), Tier::kVerifiedOnly});
           conflicts.push_back(c);
           conflict = true;
         } else if (chosen != &c) {
@@ -100,21 +119,25 @@ DetectResult Reconcile(const DetectResult& classic, const std::vector<double>& c
     if (agreed && !conflict) {
       // The classic refinement's outline (its edge model is the tested one),
       // with the verified path's probability when that is higher.
-      DetectedBall b = c;
+      DetectedBall b = Labelled(c, "both", 0.0);
       for (const DetectedBall& v : verified.balls) {
         if (SameOutline(c.ellipse, v.ellipse, kAgreement)) {
           b.confidence = std::max(b.confidence, v.confidence);
+          b.rim_probability = std::max(*b.rim_probability, v.confidence);
         }
       }
       ranked.push_back({b, Tier::kAgreed});
     } else if (conflict || (!hinted && classic_probability[ci] < kClassicMinProbability)) {
       conflicts.push_back(c);
     } else {
-      ranked.push_back({c, Tier::kClassicOnly});
+      ranked.push_back({Labelled(c, "classic", classic_probability[ci]), Tier::kClassicOnly});
     }
   }
   for (size_t k = 0; k < verified.balls.size(); ++k) {
-    if (!verified_used[k]) ranked.push_back({verified.balls[k], Tier::kVerifiedOnly});
+    if (!verified_used[k]) {
+      const DetectedBall& v = verified.balls[k];
+      ranked.push_back({Labelled(v, "verification", v.confidence), Tier::kVerifiedOnly});
+    }
   }
   std::stable_sort(ranked.begin(), ranked.end(), [](const Ranked& a, const Ranked& b) {
     if (a.ball.is_chrome != b.ball.is_chrome) return a.ball.is_chrome;
@@ -127,7 +150,10 @@ DetectResult Reconcile(const DetectResult& classic, const std::vector<double>& c
       opt.hint.has_value() ||
       std::any_of(ranked.begin(), ranked.end(), [](const Ranked& r) { return r.ball.is_chrome; });
   for (const Ranked& r : ranked) {
-    if (!any_chrome) {
+    if (r.tier == Tier::kClassicOnly && r.ball.wall_reflection_edge && !opt.hint) {
+      conflicts.push_back(r.ball);
+      out.notes.push_back(WallEdgeNote(r.ball));
+    } else if (!any_chrome) {
       conflicts.push_back(r.ball);
     } else if (static_cast<int>(out.balls.size()) < opt.max_balls) {
       out.balls.push_back(r.ball);

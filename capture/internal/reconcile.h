@@ -17,7 +17,11 @@ namespace mb::detect_internal {
 
 // The verified path's threshold on its probability, and the probability it
 // must give an outline that the classic path alone finds (docs/detect.md
-// gives the tables they were chosen from).
+// gives the tables they were chosen from). A higher one (0.2 or 0.5: on the
+// training renders 18 and 9 of the 20 right outlines the classic path alone
+// finds kept, 10 and 2 of its 19 wrong ones) refuses balls of the project's
+// own renders that the verification, fitted on POV-Ray's, judges poorly: a
+// clean 20 px ball (0.09), a merged JPEG bracket before a clipped wall.
 constexpr double kVerifiedThreshold = 0.7;
 constexpr double kClassicMinProbability = 0.05;
 
@@ -26,7 +30,10 @@ constexpr double kClassicMinProbability = 0.05;
 // gives them at least kClassicMinProbability (`classic_probability`, one
 // per classic ball), chrome before smooth within each, at most
 // opt.max_balls. Smooth outlines (no reflected detail: a grey disc) are
-// reported only behind a chrome one, or with a hint. The alternatives of both and the
+// reported only behind a chrome one, or with a hint; outlines of the classic
+// path alone that look like the edge of a plain wall's reflection
+// (DetectedBall::wall_reflection_edge) only with a hint, with a
+// note in the result saying why. The alternatives of both and the
 // outlines in conflict or refused here are the alternatives.
 DetectResult Reconcile(const DetectResult& classic, const std::vector<double>& classic_probability,
                        const DetectResult& verified, const DetectOptions& opt);

@@ -32,7 +32,9 @@ const std::array<const char*, kNumFeatures> kFeatureNames = {"support",
                                                              "abs_detail_ratio",
                                                              "concentric_gain",
                                                              "log_chroma_spread_in",
-                                                             "log_chroma_spread_ratio"};
+                                                             "log_chroma_spread_ratio",
+                                                             "surround_texture",
+                                                             "surround_spread"};
 
 namespace {
 
@@ -40,9 +42,10 @@ namespace {
 // Fitted by tests/povray/fit_score.py on the POV-Ray training set (seed
 // 1001) and the small CI set; see docs/detect.md.
 constexpr std::array<double, kNumFeatures + 1> kCoarseWeights = {
-    -13.7875, 8.40275,   -0.538124, 4.11355,  -9.24844, 6.01977,  -0.74494, 0.576804,  0.198266,
-    0.351915, -0.467858, 4.96895,   5.44689,  -5.27682, 1.0137,   -19.5725, -0.649581, -1.71448,
-    0.10261,  0,         0,         0.307054, 0.347726, 0.362394, 1.73556,  -0.310186};
+    -13.7875, 8.40275,  -0.538124, 4.11355,   -9.24844,  6.01977, -0.74494,
+    0.576804, 0.198266, 0.351915,  -0.467858, 4.96895,   5.44689, -5.27682,
+    1.0137,   -19.5725, -0.649581, -1.71448,  0.10261,   0,       0,
+    0.307054, 0.347726, 0.362394,  1.73556,   -0.310186, 0,       0};
 // The ball model is fitted on the refined outlines of both paths (the
 // classic path's outlines are the ones it must judge), on POV-Ray's training
 // set, the negatives and the even half of the project's own renders, with
@@ -51,9 +54,10 @@ constexpr std::array<double, kNumFeatures + 1> kCoarseWeights = {
 // its environment), not of a ball, and one renderer's balls taught the
 // model to distrust it.
 constexpr std::array<double, kNumFeatures + 1> kBallWeights = {
-    -1.21149,  6.36045, -5.59115, 3.92742,   -4.62106, 3.3982,   0,        0.29579,  -0.189666,
-    -0.198462, 0.23653, -2.44761, 0.871103,  -1.19062, 0.816113, -31.1378, -2.21165, -1.26691,
-    -0.786491, 4.61806, 0.22461,  -0.447793, 0.380316, 0.338168, 2.37754,  -0.591601};
+    -1.21149,  6.36045,   -5.59115,  3.92742,  -4.62106,  3.3982,   0,
+    0.29579,   -0.189666, -0.198462, 0.23653,  -2.44761,  0.871103, -1.19062,
+    0.816113,  -31.1378,  -2.21165,  -1.26691, -0.786491, 4.61806,  0.22461,
+    -0.447793, 0.380316,  0.338168,  2.37754,  -0.591601, 0,        0};
 
 double Logistic(const std::array<double, kNumFeatures + 1>& w, const OutlineFeatures& f) {
   double z = w[0];
@@ -101,10 +105,19 @@ void SharedFeatures(const Pyramid& pyr, const Image& photo, const Ellipse& e, Ou
           std::abs(ev.detail_ratio),
           ev.concentric_in - ev.concentric_out,
           std::log(col.chroma_spread_in + 1e-3),
-          std::log((col.chroma_spread_in + 1e-3) / (col.chroma_spread_out + 1e-3))};
+          std::log((col.chroma_spread_in + 1e-3) / (col.chroma_spread_out + 1e-3)),
+          ev.surround_texture,
+          ev.surround_spread};
 }
 
 }  // namespace
+
+bool WallReflectionEdge(const OutlineFeatures& f, double radius_px) {
+  if (radius_px < kMinWallEdgeRadiusPx) return false;
+  constexpr int kConcentricIn = 6, kTextureChange = 9;  // kFeatureNames
+  return f.v[kNumFeatures - 2] < kPlainTexture && f.v[kNumFeatures - 1] < kPlainSpread &&
+         f.v[kTextureChange] > kInsideTexture && f.v[kConcentricIn] < kMaxConcentric;
+}
 
 OutlineFeatures CoarseFeatures(const Pyramid& pyr, const Image& photo, const CoarseBall& b) {
   OutlineFeatures f;

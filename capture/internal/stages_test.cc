@@ -11,7 +11,9 @@
 #include "capture/detect_ellipse_fit.h"
 #include "capture/internal/arcs.h"
 #include "capture/internal/outline_search.h"
+#include "capture/internal/pipeline.h"
 #include "capture/internal/pyramid.h"
+#include "capture/internal/score.h"
 
 namespace mb::detect_internal {
 namespace {
@@ -142,6 +144,67 @@ TEST(ArcProposalsTest, FindsABrokenCircleAndOneCutByTheFrame) {
   };
   EXPECT_TRUE(near(a));
   EXPECT_TRUE(near(b));
+}
+
+}  // namespace
+}  // namespace mb::detect_internal
+
+namespace mb::detect_internal {
+namespace {
+
+// A disc of coloured texture (blocks of 6 px, like a reflection) of radius
+// `textured` px inside an outline of radius 90 px in a 320 x 320 photo, a
+// plain band of 0.25 between them; outside, `surround(x, y, rgb)` sets the
+// colour.
+template <typename Surround>
+Image TexturedDisc(Surround surround, double textured = 90.0) {
+  Image img(320, 320, 3);
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<float> u(0.05f, 0.9f);
+  std::vector<float> blocks(54 * 54 * 3);
+  for (float& b : blocks) b = u(rng);
+  for (int y = 0; y < img.height; ++y) {
+    for (int x = 0; x < img.width; ++x) {
+      float* p = &img.at(x, y);
+      const double rho = std::hypot(x - 160.0, y - 150.0);
+      if (rho < textured) {
+        for (int c = 0; c < 3; ++c) p[c] = blocks[((y / 6) * 54 + x / 6) * 3 + c];
+      } else if (rho < 90.0) {
+        p[0] = p[1] = p[2] = 0.25f;
+      } else {
+        surround(x, y, p);
+      }
+    }
+  }
+  return img;
+}
+
+bool WallEdge(const Image& photo) {
+  DetectedBall b;
+  b.ellipse.center_px = {160.0, 150.0};
+  b.ellipse.semi_major_px = b.ellipse.semi_minor_px = 90.0;
+  b.equivalent_radius_px = 90.0;
+  std::vector<OutlineFeatures> f;
+  JudgeOutlines(photo, DetectOptions{}, {b}, &f);
+  return WallReflectionEdge(f.at(0), b.equivalent_radius_px);
+}
+
+// The edge of a plain wall's reflection inside a mirror ball: detail inside,
+// a plain wall outside (a gentle shading, 10 % over the frame). Not such an
+// edge: texture outside; a sky's gradient outside (50 % over the frame); the
+// rim of a chrome ball before a plain wall, whose reflection of the wall
+// makes a plain band inside the rim too.
+TEST(WallReflectionEdgeTest, DetailInsideAPlainWallIsTheEdgeOfItsReflection) {
+  auto wall = [](int x, int, float* p) { p[0] = p[1] = p[2] = 0.4f * (1.0f + 0.1f * x / 320.0f); };
+  EXPECT_TRUE(WallEdge(TexturedDisc(wall)));
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<float> u(0.2f, 0.6f);
+  EXPECT_FALSE(WallEdge(TexturedDisc([&](int, int, float* p) { p[0] = p[1] = p[2] = u(rng); })));
+  EXPECT_FALSE(WallEdge(TexturedDisc([](int, int y, float* p) {
+    p[0] = p[1] = 0.3f * (1.0f + 0.5f * y / 320.0f);
+    p[2] = 0.6f;
+  })));
+  EXPECT_FALSE(WallEdge(TexturedDisc(wall, 60.0)));
 }
 
 }  // namespace

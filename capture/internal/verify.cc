@@ -65,6 +65,32 @@ Energy BandEnergy(const PolarSamples& p, int t0, int t1) {
   return e;
 }
 
+// The tangential energy of BandEnergy over [t0, t1] per sector of the
+// outline (sectors with no finite samples left out), ascending.
+std::vector<double> SectorTangentialEnergy(const PolarSamples& p, int sectors, int t0, int t1) {
+  std::vector<double> sum(sectors, 0.0);
+  std::vector<int> n(sectors, 0);
+  const int k0 = std::max(0, p.column(t0)), k1 = std::min(p.num_offsets - 2, p.column(t1));
+  for (int j = 0; j < p.num_normals; ++j) {
+    const int s = j * sectors / p.num_normals;
+    const int jn = (j + 1) % p.num_normals;
+    for (int k = k0; k <= k1; ++k) {
+      const float v = p.at(j, k), vt = p.at(jn, k);
+      if (!std::isfinite(v) || !std::isfinite(vt)) continue;
+      const double t = p.first_offset + k;
+      const double dt = (vt - v) / (p.arc_step_px * std::max(0.2, 1.0 + t / p.radius_px));
+      sum[s] += dt * dt;
+      ++n[s];
+    }
+  }
+  std::vector<double> e;
+  for (int s = 0; s < sectors; ++s) {
+    if (n[s] > 0) e.push_back(std::max(0.0, sum[s] / n[s] - 2.0 * p.noise * p.noise));
+  }
+  std::sort(e.begin(), e.end());
+  return e;
+}
+
 // Per normal, the mean of the finite samples over [t0, t1] (NaN if none).
 std::vector<double> BandMean(const PolarSamples& p, int t0, int t1) {
   std::vector<double> m(p.num_normals, std::numeric_limits<double>::quiet_NaN());
@@ -190,13 +216,31 @@ double Median(std::vector<double> v) {
   return v[v.size() / 2];
 }
 
-// Rim agreement (OutlineEvidence::rim_mismatch, rim_spread, rim_gain).
-void RimAgreement(const PolarSamples& p, OutlineEvidence* ev) {
+const std::vector<float>& DecodeTable() {
   static const std::vector<float> decode = [] {
     std::vector<float> t(4096);
     for (int i = 0; i < 4096; ++i) t[i] = SrgbToLinear(i / 4095.0f);
     return t;
   }();
+  return decode;
+}
+
+// OutlineEvidence::surround_spread over the offsets [t0, t1].
+double SectorSpread(const PolarSamples& p, int t0, int t1) {
+  constexpr double kTiny = 1e-4;  // linear luminance floor (white = 1)
+  std::vector<double> logs;
+  for (double m : SectorMeans(p, kRimSectors, t0, t1, &DecodeTable())) {
+    if (std::isfinite(m)) logs.push_back(std::log(m + kTiny));
+  }
+  if (logs.size() < kRimSectors / 4) return 0.0;
+  const double mid = Median(logs);
+  for (double& v : logs) v = std::abs(v - mid);
+  return Median(logs);
+}
+
+// Rim agreement (OutlineEvidence::rim_mismatch, rim_spread, rim_gain).
+void RimAgreement(const PolarSamples& p, OutlineEvidence* ev) {
+  const std::vector<float>& decode = DecodeTable();
   constexpr double kTiny = 1e-4;  // linear luminance floor (white = 1)
   const double r = p.radius_px;
   const std::vector<double> in = SectorMeans(p, kRimSectors, -kBandGapPx, -1, &decode);
@@ -283,6 +327,11 @@ OutlineEvidence MeasureOutline(const Pyramid& pyr, const Ellipse& photo_ellipse)
   const Energy deep = BandEnergy(p, -far, -near);
   const Energy away = BandEnergy(p, near, far);
   ev.detail_ratio = LogRatio(deep.radial + deep.tangential, away.radial + away.tangential, floor);
+  const std::vector<double> around = SectorTangentialEnergy(p, kRimSectors, kBandGapPx, far);
+  if (!around.empty()) {
+    ev.surround_texture = std::log1p(around[around.size() * 3 / 4] / floor);
+  }
+  ev.surround_spread = SectorSpread(p, kBandGapPx, far);
 
   const std::vector<double> m_in = BandMean(p, -near, -kBandGapPx);
   const std::vector<double> m_out = BandMean(p, kBandGapPx, far);

@@ -89,6 +89,19 @@ struct OutlineEvidence {
   double rim_mismatch = 0.0;
   double rim_spread = 0.0;
   double rim_gain = 0.0;
+  // Tangential gradient energy (noise removed) over the band outside the
+  // outline, as log(1 + energy / floor), floor the level's flat gradient
+  // squared, in the sector at the 3/4 quantile of 24 (a stand or an object
+  // in a few sectors does not count): 0 for featureless surroundings (a
+  // plain wall, whatever edge concentric with the outline it holds: the
+  // ball's rim beyond the edge of the wall's reflection), a few for any
+  // texture.
+  double surround_texture = 0.0;
+  // The median |log| deviation, over sectors of the outline, of the mean
+  // linear luminance over that band from their median: how much the
+  // surroundings' brightness changes around the outline (0 for a plain wall,
+  // about 0.1 for a sky's gradient). Sector means average out the noise.
+  double surround_spread = 0.0;
   double support = 0.0;
   double outer_support = 0.0;
   double inner_support = 0.0;

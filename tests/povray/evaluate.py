@@ -97,6 +97,8 @@ def evaluate(set_dir, mirrorball, extra, jobs):
         else:
             b = result["balls"][0]
             row["confidence"] = b.get("confidence")
+            row["found_by"] = b.get("found_by", "")
+            row["rim_probability"] = b.get("rim_probability")
             truths = _truth_balls(truth)
             m = _match(b, truths)
             extras = [x for x in result["balls"][1:] if _match(x, truths) is None]
@@ -151,15 +153,16 @@ def summary(rows):
 
 def table(rows):
     lines = ["| image | kind | background | radius px | D/r | off axis deg | in frame | outcome |"
-             " confidence | centre err px | axes err px | centre err / sigma |",
-             "|---|---|---|---:|---:|---:|---:|---|---:|---:|---:|---:|"]
+             " found by | confidence | centre err px | axes err px | centre err / sigma |",
+             "|---|---|---|---:|---:|---:|---:|---|---|---:|---:|---:|---:|"]
     for r in sorted(rows, key=lambda r: r["image"]):
         def f(k, fmt="%.3f"):
             v = r.get(k)
             return fmt % v if isinstance(v, (int, float)) and math.isfinite(v) else ""
-        lines.append("| %s | %s | %s | %.0f | %.1f | %.1f | %.2f | %s | %s | %s | %s | %s |" % (
+        lines.append("| %s | %s | %s | %.0f | %.1f | %.1f | %.2f | %s | %s | %s | %s | %s | %s |" % (
             r["image"], r["kind"], r["background"], r["radius_px"], r["dr"], r["off_axis_deg"],
-            r["in_frame"], r["outcome"], f("confidence", "%.2f"), f("center_err_px"),
+            r["in_frame"], r["outcome"], r.get("found_by", ""), f("confidence", "%.2f"),
+            f("center_err_px"),
             f("axes_err_px"), f("center_sigmas", "%.1f")))
     return "\n".join(lines) + "\n"
 
